@@ -1,0 +1,43 @@
+# The two documented targets are `make lab` and `make test`; everything else supports them.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+# pip honours PIP_CONSTRAINT; the tested set of versions lives in constraints.txt.
+PIP := $(PY) -m pip --disable-pip-version-check
+STAMP := $(VENV)/.rlcourse-installed
+# CPU-only torch, installed explicitly first so no dependency can pull a CUDA build.
+TORCH := torch==2.13.0
+PYTEST_ARGS ?=
+
+.PHONY: lab test venv release constraints bench lint clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PIP) install $(TORCH)
+	$(PIP) install -c constraints.txt -e '.[dev]'
+	touch $(STAMP)
+
+lab: venv
+	$(VENV)/bin/jupyter lab --notebook-dir=lessons
+
+test: venv
+	MPLBACKEND=Agg $(PY) -m pytest $(PYTEST_ARGS)
+
+# Regenerate lessons/ from solutions/ (instructors, after editing a source notebook).
+release: venv
+	$(VENV)/bin/rlcourse release
+
+# Refresh the pinned set after changing dependencies (maintainers only).
+constraints: venv
+	$(PIP) freeze --exclude-editable | grep -v '^rlcourse' > constraints.txt
+
+bench: venv
+	$(PY) -m benchmarks.run
+
+lint: venv
+	$(VENV)/bin/ruff check rlcourse tests autograder benchmarks
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,29 @@
+"""rlcourse: reinforcement-learning courseware with reference implementations.
+
+Importing the package registers the teaching environments (``rlcourse/GridWorld4x4-v0``,
+``rlcourse/GridWorld5x5-v0``, ``rlcourse/MaximizationBias-v0``) with gymnasium.
+"""
+
+from __future__ import annotations
+
+import os
+
+__version__ = "0.1.0"
+
+from rlcourse import envs as envs  # noqa: E402  (registers the environments)
+
+
+def fast_mode() -> bool:
+    """True when lessons should use small budgets: CI, grading, or ``RLCOURSE_FAST=1``.
+
+    nbgrader sets ``NBGRADER_EXECUTION`` while it validates or autogrades a notebook.
+    """
+    flag = os.environ.get("RLCOURSE_FAST", "").strip().lower()
+    if flag in {"1", "true", "yes", "on"}:
+        return True
+    if flag in {"0", "false", "no", "off"}:
+        return False
+    return bool(os.environ.get("NBGRADER_EXECUTION"))
+
+
+__all__ = ["__version__", "envs", "fast_mode"]
