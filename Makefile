@@ -8,6 +8,8 @@ STAMP := $(VENV)/.rlcourse-installed
 # CPU-only torch, installed explicitly first so no dependency can pull a CUDA build.
 TORCH := torch==2.13.0
 PYTEST_ARGS ?=
+# Jupyter refuses to start as root unless told; containers and CI machines often are root.
+LAB_ARGS ?= $(if $(filter 0,$(shell id -u)),--allow-root,)
 
 .PHONY: lab test venv release constraints bench lint clean
 
@@ -20,7 +22,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 lab: venv
-	$(VENV)/bin/jupyter lab --notebook-dir=lessons
+	$(VENV)/bin/jupyter lab --ServerApp.root_dir=lessons $(LAB_ARGS)
 
 test: venv
 	MPLBACKEND=Agg $(PY) -m pytest $(PYTEST_ARGS)

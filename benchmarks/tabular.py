@@ -88,13 +88,14 @@ def main(argv=None) -> None:
         t_naive_full = t_naive
 
     verdict = "meets" if t_fast < 1.0 else "MISSES"
+    fast_cell = f"{t_fast * 1000:.0f} ms (median of {args.repeats}; min {min(times) * 1000:.0f} ms)"
     body = f"""
 Value iteration, {N}×{N} deterministic gridworld ({N * N:,} states, 4 actions, −1 per step,
 terminal corner), γ = {GAMMA}, stop when max |V_k+1 − V_k| < {TOL:g}: {sweeps} sweeps. {pinning}.
 
 | implementation | time | ratio |
 |---|---|---|
-| `rlcourse.tabular.value_iteration` (scipy.sparse, action-major rows) | {t_fast * 1000:.0f} ms (median of {args.repeats}; min {min(times) * 1000:.0f} ms) | 1× |
+| `rlcourse.tabular.value_iteration` (scipy.sparse, action-major rows) | {fast_cell} | 1× |
 | textbook Python loops over the toy-text model (`env.P`) | {naive_note} | {t_naive_full / t_fast:.0f}× slower |
 
 Target: under 1 s on one core: **{verdict}**. Reproduce: `python -m benchmarks.tabular`.

@@ -45,10 +45,13 @@ def test_gridworld_5x5_jumps_and_walls():
 def test_gridworld_5x5_truncates_not_terminates():
     env = gym.make("rlcourse/GridWorld5x5-v0")
     env.reset(seed=1)
-    for t in range(100):
+    steps = 0
+    trunc = False
+    while not trunc:
         _, _, term, trunc, _ = env.step(env.action_space.sample())
+        steps += 1
         assert not term
-    assert trunc and t == 99
+    assert steps == 100
 
 
 def test_sparse_and_dense_models_agree_with_the_toy_text_model():

@@ -88,7 +88,10 @@ def expect_close(
         where = ""
         if got_arr.ndim:
             idx = np.unravel_index(int(np.nanargmax(np.where(np.isnan(diff), np.inf, diff))), diff.shape)
-            where = f"\nLargest difference at index {tuple(int(i) for i in idx)}: got {got_arr[idx]:.6g}, expected {exp_arr[idx]:.6g}."
+            where = (
+                f"\nLargest difference at index {tuple(int(i) for i in idx)}: "
+                f"got {got_arr[idx]:.6g}, expected {exp_arr[idx]:.6g}."
+            )
         raise CheckFailed(
             f"{what}{context} is not right.\nExpected:\n{_format(exp_arr)}\nGot:\n{_format(got_arr)}"
             f"{where}{tip}"
