@@ -27,3 +27,12 @@ def fast_mode() -> bool:
 
 
 __all__ = ["__version__", "envs", "fast_mode"]
+
+
+def __getattr__(name: str):
+    # rlcourse.train imports torch; keep `import rlcourse` light for the tabular lessons.
+    if name in {"train", "Run"}:
+        from rlcourse import run
+
+        return getattr(run, name)
+    raise AttributeError(f"module 'rlcourse' has no attribute {name!r}")

@@ -1,0 +1,103 @@
+"""Uniform experience replay with preallocated numpy storage.
+
+Stores ``terminated`` apart from ``truncated``: a target bootstraps through a time-limit
+truncation (the state was not terminal) but never through a termination. The runner
+(:mod:`rlcourse.common.runner`) never offers the transition that crosses an autoreset, and
+stores the real final observation of a truncated episode as ``next_obs``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Batch:
+    """A sampled minibatch; arrays with a leading batch dimension B."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+
+
+class ReplayBuffer:
+    """A ring buffer of transitions, sampled uniformly with its own seeded generator.
+
+    Args:
+        capacity: the most transitions kept; the oldest are overwritten.
+        obs_shape, obs_dtype: shape and dtype of one observation.
+        action_shape, action_dtype: shape (``()`` for discrete) and dtype of one action.
+        seed: seeds the sampling generator.
+    """
+
+    def __init__(
+        self,
+        capacity: int,
+        obs_shape: tuple[int, ...],
+        action_shape: tuple[int, ...] = (),
+        obs_dtype=np.float32,
+        action_dtype=np.int64,
+        seed: int | None = None,
+    ) -> None:
+        if int(capacity) != capacity or capacity < 1:
+            raise ValueError(f"capacity must be a positive integer, got {capacity!r}")
+        self.capacity = int(capacity)
+        self.obs = np.zeros((self.capacity, *obs_shape), dtype=obs_dtype)
+        self.next_obs = np.zeros_like(self.obs)
+        self.actions = np.zeros((self.capacity, *action_shape), dtype=action_dtype)
+        self.rewards = np.zeros(self.capacity, dtype=np.float32)
+        self.terminated = np.zeros(self.capacity, dtype=bool)
+        self.truncated = np.zeros(self.capacity, dtype=bool)
+        self.rng = np.random.default_rng(seed)
+        self.position = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs, action, reward, next_obs, terminated: bool, truncated: bool) -> None:
+        """Store one transition (s, a, r, s′) with the episode-end flags of s′."""
+        i = self.position
+        self.obs[i] = obs
+        self.actions[i] = action
+        self.rewards[i] = reward
+        self.next_obs[i] = next_obs
+        self.terminated[i] = terminated
+        self.truncated[i] = truncated
+        self.position = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int) -> Batch:
+        """``batch_size`` transitions drawn uniformly with replacement."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = self.rng.integers(0, self.size, size=batch_size)
+        return Batch(
+            self.obs[idx], self.actions[idx], self.rewards[idx],
+            self.next_obs[idx], self.terminated[idx], self.truncated[idx],
+        )
+
+    # -- checkpoints ------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        n = self.size
+        return {
+            "capacity": self.capacity, "position": self.position, "size": n,
+            "obs": self.obs[:n].copy(), "next_obs": self.next_obs[:n].copy(),
+            "actions": self.actions[:n].copy(), "rewards": self.rewards[:n].copy(),
+            "terminated": self.terminated[:n].copy(), "truncated": self.truncated[:n].copy(),
+            "rng": self.rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["capacity"] != self.capacity:
+            raise ValueError(f"checkpoint buffer capacity {state['capacity']} != {self.capacity}")
+        n = state["size"]
+        for name in ("obs", "next_obs", "actions", "rewards", "terminated", "truncated"):
+            getattr(self, name)[:n] = state[name]
+        self.position, self.size = state["position"], n
+        self.rng.bit_generator.state = state["rng"]

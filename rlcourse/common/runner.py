@@ -1,0 +1,157 @@
+"""The training loop shared by off-policy agents (DQN now; DDPG, TD3, SAC later).
+
+The loop is visible here once: act, step the env, store, update, log finished episodes,
+evaluate at intervals, checkpoint. Algorithm modules supply an agent with this interface:
+
+* ``act(obs, step) -> action`` (exploratory) and ``greedy(obs) -> action`` (evaluation);
+* ``observe(obs, action, reward, next_obs, terminated, truncated)``;
+* ``update(step) -> None`` — learn, when its schedule says so;
+* ``end_episode() -> dict`` — algorithm columns for the metrics row;
+* ``state_dict()`` / ``load_state_dict()`` — everything needed to resume exactly.
+
+A single (non-vector) environment is stepped and reset explicitly, so no transition ever
+crosses a reset; a truncated episode stores its real final observation as ``next_obs``.
+"""
+
+from __future__ import annotations
+
+import pickle
+import random
+import signal
+from collections import deque
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import torch
+
+from rlcourse.common.evaluation import evaluate_policy
+from rlcourse.common.runs import RunDir
+
+
+@contextmanager
+def _deferred_interrupt():
+    """Turn Ctrl-C into a flag checked between steps, so a checkpoint is never half a step."""
+    flag = {"hit": False}
+    try:
+        previous = signal.signal(signal.SIGINT, lambda *_: flag.__setitem__("hit", True))
+    except ValueError:  # not the main thread: leave signals alone
+        yield flag
+        return
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _env_state(env) -> bytes | None:
+    """The env pickled mid-episode, if that restores it exactly (pure-Python envs do).
+
+    EzPickle envs (MuJoCo) re-create themselves from constructor arguments when unpickled,
+    losing the physics state, so for them a resume starts a fresh episode instead.
+    """
+    from gymnasium.utils import EzPickle
+
+    if isinstance(env.unwrapped, EzPickle):
+        return None
+    try:
+        return pickle.dumps(env)
+    except Exception:  # noqa: BLE001 - any unpicklable env falls back the same way
+        return None
+
+
+def progress_bar(total: int, initial: int, enabled: bool, desc: str):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, disable=not enabled, desc=desc, unit="step", dynamic_ncols=True,
+                smoothing=0.05)
+
+
+def run_off_policy(
+    agent,
+    env,
+    eval_env,
+    run: RunDir,
+    total_steps: int,
+    seed: int,
+    eval_every: int,
+    eval_episodes: int,
+    checkpoint_every: int,
+    progress: bool = True,
+    desc: str = "train",
+) -> dict[str, Any]:
+    """Train ``agent`` for ``total_steps`` env steps, logging into ``run``; returns a summary."""
+    recent = deque(maxlen=20)
+    state = run.resumed_state
+    if state is not None:
+        agent.load_state_dict(state["agent"])
+        torch.set_rng_state(state["torch_rng"])
+        random.setstate(state["python_rng"])
+        np.random.set_state(state["numpy_rng"])
+        step, episode = state["step"], state["episode"]
+        recent.extend(state["recent"])
+        if state["env"] is not None:
+            env = pickle.loads(state["env"])
+            obs, ep_return, ep_length = state["obs"], state["ep_return"], state["ep_length"]
+        else:
+            obs, _ = env.reset(seed=seed + 7919 * (episode + 1))
+            ep_return, ep_length = 0.0, 0
+            agent.end_episode()
+    else:
+        step, episode = 0, 0
+        obs, _ = env.reset(seed=seed)
+        ep_return, ep_length = 0.0, 0
+
+    def checkpoint() -> None:
+        run.save_checkpoint({
+            "step": step, "episode": episode, "recent": list(recent),
+            "agent": agent.state_dict(), "torch_rng": torch.get_rng_state(),
+            "python_rng": random.getstate(), "numpy_rng": np.random.get_state(),
+            "env": _env_state(env), "obs": obs, "ep_return": ep_return, "ep_length": ep_length,
+        })
+
+    bar = progress_bar(total_steps, step, progress, desc)
+    interrupted = False
+    with _deferred_interrupt() as interrupt:
+        while step < total_steps:
+            action = agent.act(obs, step)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            agent.observe(obs, action, reward, next_obs, terminated, truncated)
+            step += 1
+            ep_return += float(reward)
+            ep_length += 1
+            agent.update(step)
+            if terminated or truncated:
+                episode += 1
+                recent.append(ep_return)
+                run.metrics.write({
+                    "step": step, "episode_return": ep_return, "episode_length": ep_length,
+                    "wall_time": run.wall_time(), **agent.end_episode(),
+                })
+                obs, _ = env.reset()
+                ep_return, ep_length = 0.0, 0
+            else:
+                obs = next_obs
+            if step % eval_every == 0 or step == total_steps:
+                returns = evaluate_policy(eval_env, agent.greedy, eval_episodes, seed)
+                run.eval.write({"step": step, "eval_return": float(returns.mean()), "wall_time": run.wall_time()})
+            if step % checkpoint_every == 0 or step == total_steps:
+                checkpoint()
+            if bar.n != step and (step % 200 == 0 or step == total_steps):
+                bar.update(step - bar.n)
+                if recent:
+                    bar.set_postfix(recent_return=f"{np.mean(recent):.1f}", refresh=False)
+            if interrupt["hit"]:
+                checkpoint()
+                interrupted = True
+                break
+    bar.close()
+    summary = {
+        "steps": step, "episodes": episode, "interrupted": interrupted,
+        "mean_recent_return": float(np.mean(recent)) if recent else None,
+    }
+    if interrupted:
+        run.close()
+        raise KeyboardInterrupt(f"interrupted at step {step}; resume with --resume (checkpoint saved)")
+    run.finish(summary)
+    return summary

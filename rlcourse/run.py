@@ -1,0 +1,150 @@
+"""``rlcourse.train``: one entry point for every algorithm, from Python and the CLI.
+
+Picks the algorithm, builds and checks the environment, seeds everything, creates (or
+resumes) the run directory, and returns a :class:`Run` with the logged data.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rlcourse.common.runs import RunDir, load_run
+from rlcourse.common.seeding import seed_everything, set_torch_threads
+
+# name -> (module, config class name, keyword overrides of the config)
+ALGORITHMS: dict[str, tuple[str, str, dict[str, Any]]] = {
+    "dqn": ("rlcourse.dqn", "DQNConfig", {"double": False}),
+    "ddqn": ("rlcourse.dqn", "DQNConfig", {"double": True}),
+}
+
+
+class TrainError(ValueError):
+    """Bad input to train(): unknown algorithm or env, wrong spaces, bad hyperparameters."""
+
+
+@dataclass
+class Run:
+    """A finished (or interrupted) run, read back from its directory.
+
+    Attributes:
+        path: the run directory.
+        config: the content of config.json.
+        metrics: column name -> numpy array, one entry per finished training episode.
+        eval: column name -> numpy array, one entry per evaluation.
+    """
+
+    path: Path
+    config: dict[str, Any]
+    metrics: dict[str, np.ndarray] = field(repr=False)
+    eval: dict[str, np.ndarray] = field(repr=False)
+
+    @classmethod
+    def load(cls, path) -> Run:
+        data = load_run(path)
+        return cls(Path(path), data["config"], _columns(data["metrics"]), _columns(data["eval"]))
+
+
+def _columns(rows: list[dict[str, str]]) -> dict[str, np.ndarray]:
+    if not rows:
+        return {}
+    out = {}
+    for key in rows[0]:
+        values = [r[key] for r in rows]
+        try:
+            out[key] = np.array([float(v) if v != "" else np.nan for v in values])
+        except ValueError:
+            out[key] = np.array(values)
+    return out
+
+
+def config_class(algo: str):
+    if algo not in ALGORITHMS:
+        raise TrainError(f"unknown algorithm {algo!r}; choose one of: {', '.join(ALGORITHMS)}")
+    module, cls_name, _ = ALGORITHMS[algo]
+    return getattr(importlib.import_module(module), cls_name)
+
+
+def make_config(algo: str, overrides=None):
+    """The algorithm's default config with ``overrides`` (``key=value`` strings or a dict)."""
+    cls = config_class(algo)
+    fixed = ALGORITHMS[algo][2]
+    config = cls().with_overrides(fixed)
+    config = config.with_overrides(overrides)
+    clash = {k: v for k, v in fixed.items() if getattr(config, k) != v}
+    if clash:
+        raise TrainError(f"{algo} fixes {', '.join(f'{k}={v}' for k, v in fixed.items())}; do not override it")
+    return config
+
+
+def make_env(env) -> tuple[gym.Env, gym.Env, str]:
+    """``(train_env, eval_env, env_id)`` from an id or an instance."""
+    import rlcourse.envs  # noqa: F401  (registers the rlcourse/ ids)
+
+    if isinstance(env, str):
+        try:
+            return gym.make(env), gym.make(env), env
+        except gym.error.Error as exc:
+            raise TrainError(f"unknown environment {env!r}: {exc}") from None
+    if not isinstance(env, gym.Env):
+        raise TrainError(f"env must be a gymnasium env id or gymnasium.Env, got {type(env).__name__}")
+    env_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+    eval_env = gym.make(env.spec) if env.spec is not None else copy.deepcopy(env)
+    return env, eval_env, env_id
+
+
+def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress, agent_kwargs=None) -> Run:
+    """Shared body of every off-policy ``train()``."""
+    from rlcourse.common.runner import run_off_policy
+
+    if int(steps) != steps or steps < 1:
+        raise TrainError(f"steps must be a positive integer, got {steps!r}")
+    train_env, eval_env, env_id = make_env(env)
+    set_torch_threads()
+    seed_everything(seed, train_env)
+    try:
+        agent = agent_cls(train_env.observation_space, train_env.action_space, config, int(steps), int(seed),
+                          **(agent_kwargs or {}))
+    except ValueError as exc:
+        raise TrainError(f"{algo} cannot train on {env_id}: {exc}") from None
+    out = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix=f"rlcourse-{algo}-"))
+    run_config = {
+        "algo": algo, "env_id": env_id, "seed": int(seed), "total_steps": int(steps),
+        "hyperparameters": config.to_dict(),
+    }
+    run = RunDir(out, run_config, agent_cls.METRIC_COLUMNS, resume=resume)
+    try:
+        run_off_policy(
+            agent, train_env, eval_env, run, int(steps), int(seed), config.eval_every, config.eval_episodes,
+            config.checkpoint_every, progress=progress, desc=f"{algo} {env_id} seed {seed}",
+        )
+    finally:
+        train_env.close()
+        eval_env.close()
+    return Run.load(out)
+
+
+def train(algo: str, env, steps: int, seed: int = 0, out=None, overrides=None, resume: bool = False,
+          progress: bool = True) -> Run:
+    """Train ``algo`` on ``env`` for ``steps`` env steps and return the :class:`Run`.
+
+    Args:
+        algo: one of ``rlcourse.run.ALGORITHMS`` (``dqn``, ``ddqn``, ...).
+        env: a gymnasium env id or instance with spaces the algorithm supports.
+        steps: env steps to train for.
+        seed: seeds python, numpy, torch and the env; one seed gives identical metrics.
+        out: the run directory (default: a new temporary directory).
+        overrides: hyperparameters, as ``["key=value", ...]`` or a dict.
+        resume: continue the interrupted run in ``out`` from its last checkpoint.
+        progress: show a tqdm progress bar (terminal or notebook).
+    """
+    config = make_config(algo, overrides)
+    module = importlib.import_module(ALGORITHMS[algo][0])
+    return module.train(env, steps, seed=seed, out=out, config=config, resume=resume, progress=progress)
