@@ -60,7 +60,7 @@ def test_replay_buffer_ring_flags_and_seeded_sampling():
     assert len(buf) == 3
     # The oldest two were overwritten: slots hold transitions 3, 4, 2.
     assert sorted(buf.actions.tolist()) == [2, 3, 4]
-    by_action = {int(a): (bool(t), bool(u)) for a, t, u in zip(buf.actions, buf.terminated, buf.truncated)}
+    by_action = {int(a): (bool(t), bool(u)) for a, t, u in zip(buf.actions, buf.terminated, buf.truncated, strict=True)}
     assert by_action == {2: (False, False), 3: (True, False), 4: (False, True)}
     a = ReplayBuffer(10, (1,), seed=5)
     b = ReplayBuffer(10, (1,), seed=5)
@@ -94,10 +94,10 @@ def test_soft_update_polyak_and_copy():
     online, target = mlp(2, 1, [3]), mlp(2, 1, [3])
     before = [p.clone() for p in target.parameters()]
     soft_update(target, online, 0.25)
-    for t, b, o in zip(target.parameters(), before, online.parameters()):
+    for t, b, o in zip(target.parameters(), before, online.parameters(), strict=True):
         torch.testing.assert_close(t, 0.25 * o + 0.75 * b)
     soft_update(target, online, 1.0)
-    for t, o in zip(target.parameters(), online.parameters()):
+    for t, o in zip(target.parameters(), online.parameters(), strict=True):
         torch.testing.assert_close(t, o)
 
 

@@ -1,9 +1,9 @@
 """The set-up promises: bounded dependencies, a pinned tested set, CPU-only torch first."""
 
 import re
-import tomllib
 from pathlib import Path
 
+import tomllib
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
 from packaging.version import Version

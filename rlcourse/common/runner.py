@@ -87,7 +87,7 @@ def run_off_policy(
         agent.load_state_dict(state["agent"])
         torch.set_rng_state(state["torch_rng"])
         random.setstate(state["python_rng"])
-        np.random.set_state(state["numpy_rng"])
+        np.random.set_state(state["numpy_rng"])  # noqa: NPY002 - third-party code may use it
         step, episode = state["step"], state["episode"]
         recent.extend(state["recent"])
         if state["env"] is not None:
@@ -106,7 +106,7 @@ def run_off_policy(
         run.save_checkpoint({
             "step": step, "episode": episode, "recent": list(recent),
             "agent": agent.state_dict(), "torch_rng": torch.get_rng_state(),
-            "python_rng": random.getstate(), "numpy_rng": np.random.get_state(),
+            "python_rng": random.getstate(), "numpy_rng": np.random.get_state(),  # noqa: NPY002
             "env": _env_state(env), "obs": obs, "ep_return": ep_return, "ep_length": ep_length,
         })
 

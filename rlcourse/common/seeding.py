@@ -34,7 +34,7 @@ def seed_everything(seed: int, env=None) -> np.random.Generator:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
     random.seed(seed)
-    np.random.seed(seed % 2**32)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 - for third-party code that draws globally
     torch.manual_seed(seed)
     if env is not None:
         env.action_space.seed(seed)
