@@ -1,0 +1,589 @@
+"""``rlcourse grade``: grade every submission of one lesson into an output folder.
+
+Layout of ``OUT`` (``OUT/nbgrader`` is an ordinary nbgrader course directory)::
+
+    OUT/grades.csv                  student_id,question,score,max_score,status
+    OUT/feedback/<student>.html     what the student gets back
+    OUT/gradebook.db                nbgrader's SQLite gradebook (formgrader, nbgrader export)
+    OUT/nbgrader_config.py          lets `nbgrader formgrader` / `nbgrader export` run in OUT
+    OUT/nbgrader/solutions/<lesson>/   the instructor source graded against
+    OUT/nbgrader/submitted|autograded|feedback/<student>/<lesson>/
+    OUT/nbgrader/results/<student>.json   per-student outcome (the transaction record)
+    OUT/nbgrader/logs/              nbgrader and kernel logs
+
+Grading is a transaction per student: the record is removed before a student is graded and
+written (atomically) after, together with the feedback page. A rerun with the same ``OUT``
+skips students whose submission and lesson source are unchanged and whose record is final,
+regrades the rest, and rebuilds grades.csv from the gradebook (so manual grades entered in
+the formgrader show up).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+import re
+import shutil
+import sys
+import tempfile
+import warnings
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from queue import Queue
+from typing import Any
+
+import nbformat
+from tqdm import tqdm
+
+from autograder._nbgrader import create_gradebook, make_api, nbgrader_error
+from autograder.config import (
+    CONFIG_FILE,
+    COURSE_ID,
+    DEFAULT_CELL_TIMEOUT,
+    DEFAULT_STUDENT_TIMEOUT,
+    SOURCE_DIR,
+    default_course_root,
+)
+from autograder.course import (
+    Question,
+    SourceError,
+    UsageError,
+    copy_lesson_source,
+    lesson_questions,
+    locate_source_problem,
+    resolve_lessons,
+    tree_digest,
+)
+from autograder.feedback import summary_page
+from autograder.runner import DEFAULT_RUNNER, StudentJob, StudentOutcome
+from autograder.workers import GradingWorker
+
+GRADES_COLUMNS = ("student_id", "question", "score", "max_score", "status")
+NBGRADER_DIR = "nbgrader"
+STATE_FILE = "rlcourse-state.json"
+# Folder names nbgrader can use as a student id (its paths are globbed and regex-matched).
+STUDENT_ID = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.@+-]*")
+# Per-student outcomes that mean "no score could be computed": every question scores 0.
+FAILED = ("missing_notebook", "malformed_notebook", "invalid_student_id", "timeout", "error")
+
+
+@dataclass
+class StudentResult:
+    """The persisted outcome of grading one student (``OUT/nbgrader/results/<id>.json``)."""
+
+    student_id: str
+    status: str
+    """``graded`` or one of :data:`FAILED`."""
+    message: str = ""
+    submission_sha256: str = ""
+    source_sha256: str = ""
+    timed_out_cells: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+    """Wall time the grading worker spent on this student (0 when nothing ran)."""
+
+
+@dataclass
+class GradeReport:
+    lesson: str
+    out_dir: Path
+    questions: list[Question]
+    results: dict[str, StudentResult]
+    """Every student found in SUBMISSIONS, by id."""
+    rows: list[dict[str, Any]]
+    """The rows of grades.csv (``score``/``max_score`` as floats)."""
+    skipped: list[str] = field(default_factory=list)
+    """Students not regraded because nothing changed since the last run."""
+    ignored: list[str] = field(default_factory=list)
+    """Entries of SUBMISSIONS that are not student folders (loose files, hidden folders)."""
+
+    def scores(self, student_id: str) -> dict[str, float]:
+        return {r["question"]: r["score"] for r in self.rows if r["student_id"] == student_id}
+
+    def statuses(self, student_id: str) -> dict[str, str]:
+        return {r["question"]: r["status"] for r in self.rows if r["student_id"] == student_id}
+
+
+@dataclass
+class _Submission:
+    student_id: str
+    notebook: Path | None = None
+    digest: str = ""
+    problem: tuple[str, str] | None = None
+    """(status, message) when the submission cannot be graded at all."""
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _write_atomic(path: Path, data: str | bytes) -> None:
+    """Write via a temporary file and rename, so readers never see half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = data.encode("utf-8") if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(payload)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _rmtree(path: Path) -> None:
+    # nbgrader makes autograded files read-only (0444); rmtree copes as we own the folders.
+    if path.exists():
+        shutil.rmtree(path)
+
+
+@contextmanager
+def _gradebook(db_path: Path) -> Iterator[Any]:
+    from nbgrader.api import Gradebook
+
+    with Gradebook(f"sqlite:///{db_path.resolve()}", COURSE_ID) as gb:
+        yield gb
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+# --------------------------------------------------------------------------- discovery
+
+
+def find_submissions(
+    submissions_dir: Path, lesson: str, exclude: Path | None = None
+) -> tuple[list[_Submission], list[str]]:
+    """One entry per student folder, with its notebook or the reason it cannot be graded;
+    and the names of entries that are not student folders (``exclude``: OUT, if inside)."""
+    found: list[_Submission] = []
+    ignored: list[str] = []
+    for folder in sorted(submissions_dir.iterdir()):
+        sid = folder.name
+        if not folder.is_dir() or sid.startswith("."):  # loose files, .ipynb_checkpoints, .git
+            ignored.append(sid)
+            continue
+        if exclude is not None and folder.resolve() == exclude:
+            continue
+        sub = _Submission(sid)
+        found.append(sub)
+        if not STUDENT_ID.fullmatch(sid):
+            sub.problem = (
+                "invalid_student_id",
+                f"folder name {sid!r} is not usable as a student id "
+                "(letters, digits and . _ @ + - only)",
+            )
+            continue
+        wanted = f"{lesson}.ipynb"
+        # SUBMISSIONS/<id>/<lesson>.ipynb, or nbgrader's submitted/<id>/<lesson>/<lesson>.ipynb
+        for candidate in (folder / wanted, folder / lesson / wanted):
+            if candidate.is_file():
+                sub.notebook = candidate
+                break
+        if sub.notebook is None:
+            others = sorted(
+                p.relative_to(folder).as_posix()
+                for p in folder.rglob("*")
+                if p.is_file() and ".ipynb_checkpoints" not in p.parts
+            )
+            if others:
+                shown = ", ".join(others[:5]) + (", …" if len(others) > 5 else "")
+                msg = f"no {wanted} in the submission (found: {shown})"
+            else:
+                msg = f"the submission folder is empty (expected {wanted})"
+            sub.problem = ("missing_notebook", msg)
+            continue
+        data = sub.notebook.read_bytes()
+        sub.digest = hashlib.sha256(data).hexdigest()
+        problem = _notebook_problem(data)
+        if problem:
+            sub.problem = ("malformed_notebook", f"{wanted} {problem}")
+    return found, ignored
+
+
+def _notebook_problem(data: bytes) -> str | None:
+    """Why ``data`` is not a notebook nbgrader can grade, or None."""
+    try:
+        raw = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return f"is not valid JSON ({exc})"
+    if not isinstance(raw, dict) or "cells" not in raw or "nbformat" not in raw:
+        return "is JSON but not a Jupyter notebook"
+    if raw.get("nbformat") != 4:
+        return f"has nbformat {raw.get('nbformat')!r}; open and save it in Jupyter (nbformat 4)"
+    try:
+        nb = nbformat.reads(data.decode("utf-8"), as_version=4)
+        nbformat.validate(nb)
+    except Exception as exc:  # nbformat raises several types for invalid notebooks
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        return f"is not a valid notebook ({first})"
+    return None
+
+
+# --------------------------------------------------------------------------- course set-up
+
+
+def _prepare_course(course_root: Path, lesson: str, out: Path, force: bool) -> tuple[Path, str]:
+    """Create (or reuse) OUT's nbgrader course for ``lesson``.
+
+    Returns the course directory and the digest of the lesson source it grades against.
+    """
+    nb_root = out / NBGRADER_DIR
+    db_path = out / "gradebook.db"
+    state_file = nb_root / STATE_FILE
+    with tempfile.TemporaryDirectory(prefix="rlcourse-grade-") as tmp:
+        staged = Path(tmp) / lesson
+        copy_lesson_source(course_root, lesson, staged)
+        digest = tree_digest(staged)
+        state = json.loads(state_file.read_text()) if state_file.is_file() else None
+        if state is not None:
+            if state.get("lesson") != lesson:
+                raise UsageError(
+                    f"{out} holds grades for lesson {state.get('lesson')!r}; "
+                    f"use another --out for {lesson!r}"
+                )
+            if state.get("source_sha256") == digest:
+                return nb_root, digest
+            if not force:
+                raise UsageError(
+                    f"{SOURCE_DIR}/{lesson} changed since {out} was graded; use a new --out, "
+                    "or --force to regrade from scratch (discards manual grades stored there)"
+                )
+        elif db_path.exists() and not nb_root.exists():
+            raise UsageError(f"{db_path} was not created by `rlcourse grade`; use another --out")
+        # Fresh start: no state, an interrupted set-up, or --force after a source change.
+        _rmtree(nb_root)
+        db_path.unlink(missing_ok=True)
+        _rmtree(out / "feedback")
+        (out / "grades.csv").unlink(missing_ok=True)
+        shutil.copytree(staged, nb_root / SOURCE_DIR / lesson)
+    create_gradebook(db_path)
+    api = make_api(nb_root, db_path)
+    result = api.generate_assignment(lesson, force=True, create=True)
+    if not result["success"]:
+        reason = nbgrader_error(result)
+        where = locate_source_problem(nb_root / SOURCE_DIR / lesson / f"{lesson}.ipynb", reason)
+        raise SourceError(f"nbgrader refused {SOURCE_DIR}/{lesson}/{lesson}.ipynb: {reason}{where}")
+    _write_nbgrader_config(out)
+    _write_atomic(state_file, json.dumps({"lesson": lesson, "source_sha256": digest}))
+    return nb_root, digest
+
+
+def _write_nbgrader_config(out: Path) -> None:
+    _write_atomic(
+        out / "nbgrader_config.py",
+        "# Written by `rlcourse grade`: run `nbgrader formgrader` or `nbgrader export` here.\n"
+        "import os\n\n"
+        "c = get_config()  # noqa: F821\n"
+        f"load_subconfig({str(CONFIG_FILE)!r})  # noqa: F821  (the course's settings)\n"
+        "_here = os.path.dirname(os.path.abspath(__file__))\n"
+        f"c.CourseDirectory.root = os.path.join(_here, {NBGRADER_DIR!r})\n"
+        "c.CourseDirectory.db_url = 'sqlite:///' + os.path.join(_here, 'gradebook.db')\n"
+        "# nbgrader export writes grades.csv by default, which would replace ours.\n"
+        "c.ExportPlugin.to = os.path.join(_here, 'nbgrader_export.csv')\n",
+    )
+
+
+# --------------------------------------------------------------------------- results
+
+
+def _result_path(nb_root: Path, student_id: str) -> Path:
+    return nb_root / "results" / f"{student_id}.json"
+
+
+def _load_result(nb_root: Path, student_id: str) -> StudentResult | None:
+    path = _result_path(nb_root, student_id)
+    try:
+        return StudentResult(**json.loads(path.read_text(encoding="utf-8")))
+    except (OSError, ValueError, TypeError):
+        return None
+
+
+def _zero_grades(gb: Any, lesson: str, student_id: str) -> None:
+    """Record a submission that could not be graded as all zeros, as nbgrader does for a
+    missing notebook, so `nbgrader export` agrees with grades.csv."""
+    import sqlalchemy.exc
+
+    gb.update_or_create_student(student_id)
+    with warnings.catch_warnings():
+        # nbgrader's add_submission builds ORM objects while autoflush is on, which makes
+        # SQLAlchemy 2 warn ("not in session"); harmless, and noise on the terminal.
+        warnings.simplefilter("ignore", sqlalchemy.exc.SAWarning)
+        submission = gb.update_or_create_submission(lesson, student_id)
+    for notebook in submission.notebooks:
+        for grade in notebook.grades:
+            grade.auto_score = 0.0
+            grade.manual_score = None
+            grade.extra_credit = None
+            grade.needs_manual_grade = False
+    gb.db.commit()
+
+
+def _question_status(question: Question, grade: Any, timed_out: list[str]) -> tuple[float, str]:
+    score = float(grade.score or 0.0)
+    if question.grade_id in timed_out:
+        return score, "timeout"
+    if grade.needs_manual_grade:
+        return score, "needs_manual_grading"
+    if question.kind == "manual" and grade.manual_score is None and grade.auto_score == 0:
+        return score, "no_response"  # nbgrader: the answer cell was left unchanged
+    if score >= question.max_score:
+        return score, "ok"
+    return score, ("partial" if score > 0 else "failed")
+
+
+def _rows(
+    db_path: Path, lesson: str, questions: list[Question], results: dict[str, StudentResult]
+) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = []
+    with _gradebook(db_path) as gb:
+        for sid in sorted(results):
+            result = results[sid]
+            grades: dict[str, Any] = {}
+            if result.status == "graded":
+                try:
+                    notebook = gb.find_submission_notebook(lesson, lesson, sid)
+                    grades = {g.name: g for g in notebook.grades}
+                except Exception:  # MissingEntry: the record says graded, the gradebook not
+                    result = StudentResult(sid, "error", "no grades in the gradebook")
+            for q in questions:
+                if result.status == "graded" and q.grade_id in grades:
+                    score, status = _question_status(q, grades[q.grade_id], result.timed_out_cells)
+                else:
+                    score, status = 0.0, result.status if result.status != "graded" else "error"
+                rows.append(
+                    {
+                        "student_id": sid,
+                        "question": q.grade_id,
+                        "score": score,
+                        "max_score": q.max_score,
+                        "status": status,
+                    }
+                )
+    return rows
+
+
+def _write_grades_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(GRADES_COLUMNS)
+    for r in rows:
+        writer.writerow(
+            [r["student_id"], r["question"], _fmt(r["score"]), _fmt(r["max_score"]), r["status"]]
+        )
+    _write_atomic(path, buf.getvalue())
+
+
+# --------------------------------------------------------------------------- main entry
+
+
+def grade_lesson(
+    lesson: str,
+    submissions_dir: Path | str,
+    out_dir: Path | str,
+    *,
+    jobs: int = 1,
+    cell_timeout: int = DEFAULT_CELL_TIMEOUT,
+    student_timeout: float = DEFAULT_STUDENT_TIMEOUT,
+    course_root: Path | str | None = None,
+    force: bool = False,
+    progress: bool = False,
+    runner: str = DEFAULT_RUNNER,
+) -> GradeReport:
+    """Grade every student folder in ``submissions_dir`` against ``solutions/<lesson>``.
+
+    Writes ``out_dir/grades.csv``, ``out_dir/feedback/<student>.html`` and the gradebook
+    ``out_dir/gradebook.db``. Submissions that cannot be graded get status rows with score
+    0; they never stop the others. ``force`` regrades students whose submission did not
+    change (and allows a changed lesson source, starting ``out_dir`` afresh).
+
+    Raises UsageError for an unknown lesson or a missing submissions folder, SourceError
+    when nbgrader refuses the lesson's source notebook.
+    """
+    root = Path(course_root) if course_root is not None else default_course_root()
+    (lesson,) = resolve_lessons(root, lesson)
+    submissions = Path(submissions_dir)
+    if not submissions.is_dir():
+        raise UsageError(f"submissions folder not found: {submissions}")
+    if jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    out = Path(out_dir).resolve()
+    if submissions.resolve().is_relative_to(out / NBGRADER_DIR):
+        # grading rebuilds OUT/nbgrader/submitted/: it would delete what it is reading
+        raise UsageError(f"SUBMISSIONS must not lie inside {out / NBGRADER_DIR}")
+    out.mkdir(parents=True, exist_ok=True)
+
+    nb_root, source_digest = _prepare_course(root, lesson, out, force)
+    db_path = out / "gradebook.db"
+    questions = lesson_questions(nb_root / SOURCE_DIR / lesson / f"{lesson}.ipynb")
+    (nb_root / "logs").mkdir(exist_ok=True)
+
+    results: dict[str, StudentResult] = {}
+    skipped: list[str] = []
+    todo: list[_Submission] = []
+    failed_now: list[StudentResult] = []
+    submitted, ignored = find_submissions(submissions, lesson, exclude=out)
+    for sub in submitted:
+        previous = _load_result(nb_root, sub.student_id)
+        feedback = out / "feedback" / f"{sub.student_id}.html"
+        if (
+            not force
+            and previous is not None
+            and previous.status != "error"  # errors may be transient: always retried
+            and previous.submission_sha256 == sub.digest
+            and previous.source_sha256 == source_digest
+            and feedback.is_file()
+        ):
+            results[sub.student_id] = previous
+            skipped.append(sub.student_id)
+            continue
+        # Start of this student's transaction: no record until it is complete again.
+        _result_path(nb_root, sub.student_id).unlink(missing_ok=True)
+        if sub.problem is not None:
+            status, message = sub.problem
+            failed_now.append(
+                StudentResult(sub.student_id, status, message, sub.digest, source_digest)
+            )
+        else:
+            todo.append(sub)
+
+    bar = tqdm(
+        total=len(skipped) + len(failed_now) + len(todo),
+        desc=f"grading {lesson}",
+        unit="student",
+        disable=not progress,
+        file=sys.stderr,
+    )
+    bar.update(len(skipped))
+
+    def finish(result: StudentResult, nbgrader_html: str | None) -> None:
+        sid = result.student_id
+        if result.status in FAILED:
+            if STUDENT_ID.fullmatch(sid):
+                with _gradebook(db_path) as gb:
+                    _zero_grades(gb, lesson, sid)
+                for step in ("autograded", "feedback"):
+                    _rmtree(nb_root / step / sid)
+            rows = [
+                {"question": q.grade_id, "score": 0.0, "max_score": q.max_score} for q in questions
+            ]
+            page = summary_page(
+                lesson,
+                sid,
+                f"Your submission could not be graded ({result.status}).",
+                result.message,
+                rows,
+            )
+            _write_atomic(out / "feedback" / f"{sid}.html", page)
+        elif nbgrader_html is not None:
+            _write_atomic(out / "feedback" / f"{sid}.html", Path(nbgrader_html).read_bytes())
+        else:
+            fb_rows = _rows(db_path, lesson, questions, {sid: result})
+            page = summary_page(lesson, sid, "Your submission was graded.", result.message, fb_rows)
+            _write_atomic(out / "feedback" / f"{sid}.html", page)
+        # The record is written last: it is what makes the student count as done.
+        _write_atomic(_result_path(nb_root, sid), json.dumps(asdict(result), indent=1))
+        results[sid] = result
+        bar.update(1)
+
+    try:
+        for result in failed_now:
+            _rmtree(nb_root / "submitted" / result.student_id)
+            finish(result, None)
+        if todo:
+            _grade_in_workers(
+                todo,
+                lesson,
+                nb_root,
+                db_path,
+                source_digest,
+                jobs,
+                cell_timeout,
+                student_timeout,
+                runner,
+                finish,
+            )
+    finally:
+        bar.close()
+
+    rows = _rows(db_path, lesson, questions, results)
+    _write_grades_csv(out / "grades.csv", rows)
+    return GradeReport(lesson, out, questions, results, rows, skipped, ignored)
+
+
+def _grade_in_workers(
+    todo: list[_Submission],
+    lesson: str,
+    nb_root: Path,
+    db_path: Path,
+    source_digest: str,
+    jobs: int,
+    cell_timeout: int,
+    student_timeout: float,
+    runner: str,
+    finish: Any,
+) -> None:
+    n_workers = min(jobs, len(todo))
+    workers: Queue[GradingWorker] = Queue()
+    all_workers = [
+        GradingWorker(runner, nb_root / "logs" / f"worker-{i}.log") for i in range(n_workers)
+    ]
+    for worker in all_workers:
+        worker.start()  # start them all now: the imports overlap
+        workers.put(worker)
+
+    def grade_one(sub: _Submission) -> tuple[_Submission, StudentOutcome]:
+        # nbgrader's submitted/<student>/<lesson>/ layout, rebuilt from scratch.
+        submitted = nb_root / "submitted" / sub.student_id / lesson
+        try:
+            _rmtree(submitted.parent)
+            submitted.mkdir(parents=True)
+            assert sub.notebook is not None
+            shutil.copyfile(sub.notebook, submitted / f"{lesson}.ipynb")
+        except OSError as exc:  # one unreadable submission must not stop the others
+            return sub, StudentOutcome("error", f"could not copy the submission: {exc}")
+        job = StudentJob(
+            lesson=lesson,
+            student_id=sub.student_id,
+            course_root=str(nb_root),
+            db_path=str(db_path),
+            cell_timeout=cell_timeout,
+            log_path=str(nb_root / "logs" / f"{sub.student_id}.log"),
+        )
+        worker = workers.get()
+        try:
+            return sub, worker.run(job, student_timeout)
+        finally:
+            workers.put(worker)
+
+    pool = ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="grade")
+    try:
+        futures = [pool.submit(grade_one, sub) for sub in todo]
+        for future in as_completed(futures):
+            sub, outcome = future.result()
+            result = StudentResult(
+                sub.student_id,
+                outcome.status,
+                outcome.message,
+                sub.digest,
+                source_digest,
+                list(outcome.timed_out_cells),
+                outcome.seconds,
+            )
+            finish(result, outcome.feedback_html)
+    except BaseException:
+        # Ctrl-C or a bug here: stop the workers first so the pool's threads return at once.
+        for worker in all_workers:
+            worker.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    finally:
+        pool.shutdown(wait=True)
+        for worker in all_workers:
+            worker.close()

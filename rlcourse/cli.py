@@ -1,0 +1,232 @@
+"""The ``rlcourse`` command line: one entry point, one subcommand per task.
+
+Each subcommand is a ``(register, run)`` pair: ``register`` adds its argparse subparser,
+``run`` takes the parsed arguments and returns the exit code. To add a command (``train``,
+``sweep``, ``compare``), write a ``_register_<name>`` function that calls
+``subparsers.add_parser(...)`` and ``set_defaults(run=...)``, and append it to
+:data:`SUBCOMMANDS`. Heavy imports (nbgrader, torch) belong inside ``run`` so that
+``rlcourse --help`` stays instant.
+
+Exit codes: 0 success; 1 the command ran and found a problem (``release --check`` out of
+date, a source notebook nbgrader refuses); 2 bad input (unknown lesson, missing folder).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from rlcourse import __version__
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class CommandError(Exception):
+    """A failure to report as one line (no traceback), with its exit code."""
+
+    def __init__(self, message: str, code: int = EXIT_FAILED) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _course_root_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--course-root",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="course folder holding solutions/ and lessons/ "
+        "(default: $RLCOURSE_COURSE_ROOT, else this repository)",
+    )
+
+
+def _run_course_command(action: Callable[[], int]) -> int:
+    """Turn autograder's errors into one-line messages with the documented exit codes."""
+    from autograder.course import CourseError, UsageError
+
+    try:
+        return action()
+    except UsageError as exc:
+        raise CommandError(str(exc), EXIT_USAGE) from None
+    except CourseError as exc:
+        raise CommandError(str(exc), EXIT_FAILED) from None
+
+
+# --------------------------------------------------------------------------- release
+
+
+def _register_release(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "release",
+        help="regenerate lessons/ from solutions/ (nbgrader generate_assignment)",
+        description="Regenerate the student notebooks lessons/<id>/<id>.ipynb from the "
+        "nbgrader source notebooks solutions/<id>/<id>.ipynb: solutions become stubs, hidden "
+        "tests are removed. Output is deterministic, so committed lessons/ can be checked "
+        "against a fresh release (--check).",
+    )
+    p.add_argument("lesson", nargs="?", metavar="LESSON", help="lesson id (default: every lesson)")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="write nothing; exit 1 and list the lessons whose lessons/ copy is out of date",
+    )
+    _course_root_argument(p)
+    p.set_defaults(run=_run_release)
+
+
+def _run_release(args: argparse.Namespace) -> int:
+    from autograder.release import release_lessons
+
+    def action() -> int:
+        report = release_lessons(args.course_root, args.lesson, check=args.check)
+        for message in report.errors.values():
+            print(f"rlcourse release: error: {message}", file=sys.stderr)
+        code = EXIT_FAILED if report.errors else EXIT_OK
+        if args.check:
+            if report.outdated:
+                print("out of date (run `rlcourse release`): " + ", ".join(report.outdated))
+                return EXIT_FAILED
+            if report.unchanged:
+                print(f"up to date: {', '.join(report.unchanged)}")
+            return code
+        for name in report.written:
+            print(f"released {name}")
+        if report.unchanged:
+            print(f"unchanged: {', '.join(report.unchanged)}")
+        if not (report.written or report.unchanged or report.errors):
+            print("no lessons found")
+        return code
+
+    return _run_course_command(action)
+
+
+# --------------------------------------------------------------------------- grade
+
+
+def _register_grade(subparsers: argparse._SubParsersAction) -> None:
+    from autograder.config import DEFAULT_CELL_TIMEOUT, DEFAULT_STUDENT_TIMEOUT
+
+    p = subparsers.add_parser(
+        "grade",
+        help="autograde a lesson's submissions; write grades.csv and feedback",
+        description="Grade every student of one lesson with nbgrader (autograde + "
+        "generate_feedback). SUBMISSIONS holds one folder per student, named by student id, "
+        "with LESSON.ipynb inside (nbgrader's submitted/<student>/<lesson>/ layout works "
+        "too). Writes OUT/grades.csv (student_id,question,score,max_score,status), "
+        "OUT/feedback/<student_id>.html and the nbgrader gradebook OUT/gradebook.db. "
+        "Rerunning with the same OUT regrades only changed submissions.",
+        epilog="Exit status is 0 once grading finished, even when some submissions could not "
+        "be graded (their rows say why: missing_notebook, malformed_notebook, timeout, error).",
+    )
+    p.add_argument("lesson", metavar="LESSON", help="lesson id, e.g. 01_value_iteration")
+    p.add_argument(
+        "submissions", type=Path, metavar="SUBMISSIONS", help="folder of student folders"
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="OUT", help="results folder")
+    p.add_argument(
+        "--jobs", type=_positive_int, default=1, metavar="N", help="students graded in parallel"
+    )
+    p.add_argument(
+        "--timeout",
+        type=_positive_int,
+        default=DEFAULT_CELL_TIMEOUT,
+        metavar="SECONDS",
+        help=f"limit per notebook cell (default {DEFAULT_CELL_TIMEOUT})",
+    )
+    p.add_argument(
+        "--student-timeout",
+        type=_positive_int,
+        default=DEFAULT_STUDENT_TIMEOUT,
+        metavar="SECONDS",
+        help=f"limit for one student's whole grading (default {DEFAULT_STUDENT_TIMEOUT})",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="regrade unchanged submissions too; if the lesson source changed since OUT was "
+        "graded, start OUT afresh (discards manual grades stored there)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _course_root_argument(p)
+    p.set_defaults(run=_run_grade)
+
+
+def _run_grade(args: argparse.Namespace) -> int:
+    from autograder.grade import grade_lesson
+
+    def action() -> int:
+        report = grade_lesson(
+            args.lesson,
+            args.submissions,
+            args.out,
+            jobs=args.jobs,
+            cell_timeout=args.timeout,
+            student_timeout=args.student_timeout,
+            course_root=args.course_root,
+            force=args.force,
+            progress=not args.no_progress and sys.stderr.isatty(),
+        )
+        graded = [r for r in report.results.values() if r.status == "graded"]
+        print(
+            f"{report.lesson}: {len(report.results)} students, {len(graded)} graded, "
+            f"{len(report.results) - len(graded)} not gradable, {len(report.skipped)} unchanged "
+            f"since the last run"
+        )
+        if report.ignored:
+            print(f"  ignored (not student folders): {', '.join(report.ignored)}")
+        for result in sorted(report.results.values(), key=lambda r: r.student_id):
+            if result.status != "graded" or result.message:
+                print(f"  {result.student_id}: {result.status}: {result.message}")
+        print(f"grades:   {report.out_dir / 'grades.csv'}")
+        print(f"feedback: {report.out_dir / 'feedback'}/")
+        return EXIT_OK
+
+    return _run_course_command(action)
+
+
+# --------------------------------------------------------------------------- main
+
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    _register_release,
+    _register_grade,
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rlcourse",
+        description="rlcourse: reinforcement-learning courseware. Instructors release lessons "
+        "and grade submissions; everyone can train and compare the reference agents.",
+        epilog="Run `rlcourse COMMAND --help` for the options of a command.",
+    )
+    parser.add_argument("--version", action="version", version=f"rlcourse {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for register in SUBCOMMANDS:
+        register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console-script entry point (``rlcourse = rlcourse.cli:main``); returns the exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args))
+    except CommandError as exc:
+        print(f"rlcourse {args.command}: error: {exc}", file=sys.stderr)
+        return exc.code
+    except KeyboardInterrupt:
+        print(f"rlcourse {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
