@@ -193,11 +193,69 @@ def _run_grade(args: argparse.Namespace) -> int:
     return _run_course_command(action)
 
 
+
+# --------------------------------------------------------------------------- train
+
+
+def _register_train(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train a reference agent; writes a run directory",
+        description="Train ALGO on a gymnasium environment and write the run directory DIR: "
+        "config.json (hyperparameters, seed, package versions), metrics.csv (one row per "
+        "training episode), eval.csv (deterministic policy at intervals) and a checkpoint. "
+        "Ctrl-C saves a checkpoint; --resume continues from it.",
+        epilog="Hyperparameters of an algorithm: rlcourse train ALGO --show-config",
+    )
+    p.add_argument("algo", metavar="ALGO", help="dqn, ddqn (more algorithms as the course grows)")
+    p.add_argument("--env", metavar="ENV", help="gymnasium env id, e.g. CartPole-v1")
+    p.add_argument("--steps", type=_positive_int, metavar="N", help="environment steps to train for")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed for everything (default 0)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="run directory to create (or resume)")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override a hyperparameter; repeatable, e.g. --set learning_rate=1e-3",
+    )
+    p.add_argument("--resume", action="store_true", help="continue the interrupted run in DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--show-config", action="store_true", help="print ALGO's hyperparameters and exit")
+    p.set_defaults(run=_run_train)
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from rlcourse.common.config import ConfigError
+    from rlcourse.common.runs import RunDirError
+    from rlcourse.run import ALGORITHMS, TrainError, config_class, make_config, train
+
+    if args.algo not in ALGORITHMS:
+        raise CommandError(f"unknown algorithm {args.algo!r}; choose one of: {', '.join(ALGORITHMS)}", EXIT_USAGE)
+    if args.show_config:
+        print(f"{args.algo} hyperparameters (name = default):")
+        print(config_class(args.algo).help_text())
+        return EXIT_OK
+    missing = [flag for flag, value in (("--env", args.env), ("--steps", args.steps), ("--out", args.out))
+               if value is None]
+    if missing:
+        raise CommandError(f"missing {', '.join(missing)}", EXIT_USAGE)
+    try:
+        make_config(args.algo, args.overrides)  # fail on bad hyperparameters before any work
+        run = train(args.algo, args.env, args.steps, seed=args.seed, out=args.out, overrides=args.overrides,
+                    resume=args.resume, progress=not args.no_progress)
+    except (TrainError, ConfigError, RunDirError) as exc:
+        raise CommandError(str(exc), EXIT_USAGE) from None
+    summary = run.config.get("summary", {})
+    print(f"{args.algo} on {run.config['env_id']} seed {args.seed}: {summary.get('steps')} steps, "
+          f"{summary.get('episodes')} episodes, mean return of the last 20: {summary.get('mean_recent_return')}")
+    print(f"run directory: {run.path}")
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- main
 
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_release,
     _register_grade,
+    _register_train,
 ]
 
 
@@ -223,8 +281,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CommandError as exc:
         print(f"rlcourse {args.command}: error: {exc}", file=sys.stderr)
         return exc.code
-    except KeyboardInterrupt:
-        print(f"rlcourse {args.command}: interrupted", file=sys.stderr)
+    except BrokenPipeError:  # output piped into `head` and closed early
+        return EXIT_OK
+    except KeyboardInterrupt as exc:
+        detail = f" ({exc})" if str(exc) else ""
+        print(f"rlcourse {args.command}: interrupted{detail}", file=sys.stderr)
         return 130
 
 
