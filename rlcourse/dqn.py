@@ -178,7 +178,8 @@ class DQNAgent:
         self.decay_steps = int(config.exploration_fraction * total_steps)
         self.epsilon = config.exploration_initial_eps
         self.updates = 0
-        self._episode_q: list[float] = []
+        self._episode_obs: list[np.ndarray] = []
+        self._episode_actions: list[int] = []
         self._episode_rewards: list[float] = []
         self._losses: list[float] = []
 
@@ -189,12 +190,12 @@ class DQNAgent:
     def act(self, obs, step: int) -> int:
         c = self.config
         self.epsilon = linear_schedule(c.exploration_initial_eps, c.exploration_final_eps, self.decay_steps, step)
-        q = self._q_values(obs)
         if step < c.learning_starts or self.rng.random() < self.epsilon:
             action = int(self.rng.integers(self.n_actions))
         else:
-            action = int(q.argmax())
-        self._episode_q.append(float(q[action]))
+            action = int(self._q_values(obs).argmax())
+        self._episode_obs.append(np.array(obs, dtype=np.float32))  # envs may reuse obs buffers
+        self._episode_actions.append(action)
         return action
 
     def greedy(self, obs) -> int:
@@ -221,13 +222,19 @@ class DQNAgent:
         next_obs = torch.from_numpy(batch.next_obs)
         rewards = torch.from_numpy(batch.rewards)
         terminated = torch.from_numpy(batch.terminated.astype(np.float32))
+        if c.double:
+            # One forward pass of the online net over s and s′ (half the per-call overhead).
+            q_both = self.q(torch.cat([obs, next_obs]))
+            q_values, next_q_online = q_both[: len(obs)], q_both[len(obs):].detach()
+        else:
+            q_values = self.q(obs)
         with torch.no_grad():
             next_q_target = self.q_target(next_obs)
             if c.double:
-                targets = self.target_fn(rewards, terminated, self.q(next_obs), next_q_target, c.gamma)
+                targets = self.target_fn(rewards, terminated, next_q_online, next_q_target, c.gamma)
             else:
                 targets = self.target_fn(rewards, terminated, next_q_target, c.gamma)
-        loss = td_loss(self.q(obs), torch.from_numpy(batch.actions), torch.as_tensor(targets), c.loss)
+        loss = td_loss(q_values, torch.from_numpy(batch.actions), torch.as_tensor(targets), c.loss)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if c.max_grad_norm > 0:
@@ -237,17 +244,24 @@ class DQNAgent:
         self._losses.append(loss.item())
 
     def end_episode(self) -> dict:
-        """Metrics columns: ε, mean loss since the last episode, mean Q(s_t, a_t) of the
-        episode, and the mean discounted return actually realised from those steps."""
+        """Metrics columns: ε, mean loss since the last episode, the mean estimate
+        Q(s_t, a_t) over the episode's steps (by the current network, in one batch), and the
+        mean discounted return actually realised from those steps."""
         realised = discounted_returns_to_go(self._episode_rewards, self.config.gamma)
+        q_mean = ""
+        if self._episode_obs:
+            with torch.no_grad():
+                q = self.q(torch.as_tensor(np.asarray(self._episode_obs), dtype=torch.float32))
+                taken = torch.as_tensor(self._episode_actions).view(-1, 1)
+                q_mean = float(q.gather(1, taken).mean())
         row = {
             "epsilon": self.epsilon,
             "loss": float(np.mean(self._losses)) if self._losses else "",
-            "q_mean": float(np.mean(self._episode_q[: len(realised)])) if self._episode_q else "",
+            "q_mean": q_mean,
             "return_mean": float(realised.mean()) if realised.size else "",
             "updates": self.updates,
         }
-        self._episode_q, self._episode_rewards, self._losses = [], [], []
+        self._episode_obs, self._episode_actions, self._episode_rewards, self._losses = [], [], [], []
         return row
 
     METRIC_COLUMNS = ["epsilon", "loss", "q_mean", "return_mean", "updates"]
@@ -257,7 +271,8 @@ class DQNAgent:
             "q": self.q.state_dict(), "q_target": self.q_target.state_dict(),
             "optimizer": self.optimizer.state_dict(), "buffer": self.buffer.state_dict(),
             "rng": self.rng.bit_generator.state, "updates": self.updates, "epsilon": self.epsilon,
-            "episode_q": list(self._episode_q), "episode_rewards": list(self._episode_rewards),
+            "episode_obs": list(self._episode_obs), "episode_actions": list(self._episode_actions),
+            "episode_rewards": list(self._episode_rewards),
             "losses": list(self._losses),
         }
 
@@ -268,7 +283,8 @@ class DQNAgent:
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
         self.updates, self.epsilon = state["updates"], state["epsilon"]
-        self._episode_q = list(state["episode_q"])
+        self._episode_obs = list(state["episode_obs"])
+        self._episode_actions = list(state["episode_actions"])
         self._episode_rewards = list(state["episode_rewards"])
         self._losses = list(state["losses"])
 
