@@ -1,0 +1,189 @@
+"""DQN and Double DQN on CartPole-v1 (and Acrobot-v1), against stable-baselines3 in the same run.
+
+Measures, per seed, the first env step at which the mean of the last 20 *training* episodes
+reaches 475, and the wall time to that point; then throughput (env steps per second,
+training included) of rlcourse and SB3 with SB3's RL-Zoo CartPole settings (architecture,
+batch and update schedule identical), as a ratio. Both use one torch thread.
+
+    python -m benchmarks.dqn [--seeds 10] [--sb3-seeds 2] [--skip-acrobot]
+
+Needs the bench extra (``pip install -e '.[bench]'``) for the SB3 columns.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+
+import numpy as np
+
+from benchmarks.common import write_section
+
+THRESHOLD = 475.0
+WINDOW = 20
+
+# SB3 RL-Zoo's hyperparameters for DQN on CartPole-v1 (rl-baselines3-zoo, hyperparams/dqn.yml).
+ZOO_CARTPOLE = {
+    "learning_rate": 2.3e-3, "batch_size": 64, "buffer_size": 100_000, "learning_starts": 1000, "gamma": 0.99,
+    "target_update_interval": 10, "train_freq": 256, "gradient_steps": 128, "exploration_fraction": 0.16,
+    "exploration_final_eps": 0.04, "hidden": (256, 256),
+}
+
+
+def steps_to_threshold(steps, returns, wall, threshold=THRESHOLD, window=WINDOW):
+    """(env step, wall seconds) when the mean of the last ``window`` episodes first reaches
+    ``threshold``, or ``None``."""
+    returns = np.asarray(returns, dtype=float)
+    if returns.size < window:
+        return None
+    rolling = np.convolve(returns, np.ones(window) / window, "valid")
+    hit = np.flatnonzero(rolling >= threshold)
+    if not hit.size:
+        return None
+    i = hit[0] + window - 1
+    return int(steps[i]), float(wall[i])
+
+
+def run_rlcourse(algo, env_id, steps, seed, overrides=None):
+    import rlcourse
+
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        run = rlcourse.train(algo, env_id, steps, seed=seed, out=out,
+                             overrides={"eval_every": steps, "checkpoint_every": steps, **(overrides or {})},
+                             progress=False)
+        total = time.perf_counter() - start
+    m = run.metrics
+    return m["step"], m["episode_return"], m["wall_time"], total
+
+
+def run_sb3(env_id, steps, seed, hp):
+    """SB3 DQN with the same hyperparameters; returns (steps, returns, wall, total)."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.monitor import Monitor
+
+    torch.set_num_threads(1)
+
+    class Record(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.steps, self.returns, self.wall = [], [], []
+            self.start = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "episode" in info:
+                    self.steps.append(self.num_timesteps)
+                    self.returns.append(info["episode"]["r"])
+                    self.wall.append(time.perf_counter() - self.start)
+            return True
+
+    env = Monitor(gym.make(env_id))
+    model = DQN(
+        "MlpPolicy", env, learning_rate=hp["learning_rate"], batch_size=hp["batch_size"],
+        buffer_size=hp["buffer_size"], learning_starts=hp["learning_starts"], gamma=hp["gamma"],
+        target_update_interval=hp["target_update_interval"], train_freq=hp["train_freq"],
+        gradient_steps=hp["gradient_steps"], exploration_fraction=hp["exploration_fraction"],
+        exploration_final_eps=hp["exploration_final_eps"], policy_kwargs={"net_arch": list(hp["hidden"])},
+        seed=seed, device="cpu", verbose=0,
+    )
+    record = Record()
+    start = time.perf_counter()
+    model.learn(total_timesteps=steps, callback=record)
+    total = time.perf_counter() - start
+    return np.array(record.steps), np.array(record.returns), np.array(record.wall), total
+
+
+def fmt_solved(results):
+    solved = [r for r in results if r is not None]
+    if not solved:
+        return "—", "—"
+    return f"{statistics.median(s for s, _ in solved):,.0f}", f"{statistics.median(w for _, w in solved):.1f} s"
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--sb3-seeds", type=int, default=2)
+    parser.add_argument("--steps", type=int, default=50_000)
+    parser.add_argument("--throughput-steps", type=int, default=20_000)
+    parser.add_argument("--skip-acrobot", action="store_true")
+    args = parser.parse_args(argv)
+
+    from rlcourse.common.seeding import set_torch_threads
+
+    set_torch_threads(1)
+    rows = []
+    for algo in ("dqn", "ddqn"):
+        results = []
+        for seed in range(args.seeds):
+            steps, returns, wall, _ = run_rlcourse(algo, "CartPole-v1", args.steps, seed)
+            results.append(steps_to_threshold(steps, returns, wall))
+            print(algo, seed, results[-1], flush=True)
+        med_steps, med_wall = fmt_solved(results)
+        rows.append(f"| rlcourse `{algo}` (defaults) | {sum(r is not None for r in results)}/{args.seeds} | "
+                    f"{med_steps} | {med_wall} |")
+
+    sb3_note = ""
+    throughput = ""
+    try:
+        import stable_baselines3  # noqa: F401
+
+        have_sb3 = True
+    except ImportError:
+        have_sb3 = False
+        sb3_note = "\nstable-baselines3 is not installed (`pip install -e '.[bench]'`): SB3 rows skipped.\n"
+    if have_sb3:
+        sb3_results = []
+        for seed in range(args.sb3_seeds):
+            steps, returns, wall, _ = run_sb3("CartPole-v1", args.steps, seed, ZOO_CARTPOLE)
+            sb3_results.append(steps_to_threshold(steps, returns, wall))
+            print("sb3", seed, sb3_results[-1], flush=True)
+        med_steps, med_wall = fmt_solved(sb3_results)
+        rows.append(f"| stable-baselines3 DQN (RL-Zoo settings) | "
+                    f"{sum(r is not None for r in sb3_results)}/{args.sb3_seeds} | {med_steps} | {med_wall} |")
+        ours, theirs = [], []
+        for seed in range(3):
+            *_, t_ours = run_rlcourse("dqn", "CartPole-v1", args.throughput_steps, seed, ZOO_CARTPOLE)
+            *_, t_sb3 = run_sb3("CartPole-v1", args.throughput_steps, seed, ZOO_CARTPOLE)
+            ours.append(args.throughput_steps / t_ours)
+            theirs.append(args.throughput_steps / t_sb3)
+        ratio = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
+        throughput = (
+            f"\nThroughput with SB3's exact settings (RL-Zoo CartPole: 256×256 MLP, batch 64, 128 gradient "
+            f"steps every 256 env steps), {args.throughput_steps:,} steps, 3 paired runs: rlcourse "
+            f"{statistics.median(ours):,.0f} env steps/s, SB3 {statistics.median(theirs):,.0f} env steps/s: "
+            f"**{ratio:.2f}×** (median of paired ratios).\n"
+        )
+
+    acrobot = ""
+    if not args.skip_acrobot:
+        finals = []
+        for seed in range(3):
+            steps, returns, wall, total = run_rlcourse("dqn", "Acrobot-v1", 100_000, seed)
+            finals.append(float(np.mean(returns[-20:])))
+            print("acrobot", seed, finals[-1], flush=True)
+        acrobot = (f"\nAcrobot-v1, DQN defaults, 100k steps, 3 seeds: mean of the last 20 training episodes "
+                   f"{', '.join(f'{f:.0f}' for f in finals)} (target ≥ −100).\n")
+
+    body = f"""
+CartPole-v1: first env step at which the mean return of the last {WINDOW} training episodes reaches
+{THRESHOLD:.0f}, within {args.steps:,} steps; medians over the seeds that got there. One torch thread.
+
+| agent | seeds solved | median steps to threshold | median wall time to threshold |
+|---|---|---|---|
+{chr(10).join(rows)}
+{sb3_note}{throughput}{acrobot}
+Reproduce: `python -m benchmarks.dqn --seeds {args.seeds} --sb3-seeds {args.sb3_seeds}`.
+"""
+    write_section("DQN and Double DQN on CartPole-v1", body)
+    print(body)
+
+
+if __name__ == "__main__":
+    main()
