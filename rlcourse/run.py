@@ -23,6 +23,8 @@ from rlcourse.common.seeding import seed_everything, set_torch_threads
 ALGORITHMS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "dqn": ("rlcourse.dqn", "DQNConfig", {"double": False}),
     "ddqn": ("rlcourse.dqn", "DQNConfig", {"double": True}),
+    "reinforce": ("rlcourse.pg", "REINFORCEConfig", {}),
+    "a2c": ("rlcourse.pg", "A2CConfig", {}),
 }
 
 
@@ -100,10 +102,14 @@ def make_env(env) -> tuple[gym.Env, gym.Env, str]:
     return env, eval_env, env_id
 
 
-def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress, agent_kwargs=None) -> Run:
-    """Shared body of every off-policy ``train()``."""
+def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress, agent_kwargs=None,
+                loop=None) -> Run:
+    """Shared body of every ``train()``. ``loop`` is the training loop, called with the same
+    arguments as :func:`rlcourse.common.runner.run_off_policy` (the default); on-policy agents
+    pass :func:`rlcourse.common.onpolicy.run_on_policy`."""
     from rlcourse.common.runner import run_off_policy
 
+    loop = loop or run_off_policy
     if int(steps) != steps or steps < 1:
         raise TrainError(f"steps must be a positive integer, got {steps!r}")
     train_env, eval_env, env_id = make_env(env)
@@ -121,7 +127,7 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
     }
     run = RunDir(out, run_config, agent_cls.METRIC_COLUMNS, resume=resume)
     try:
-        run_off_policy(
+        loop(
             agent, train_env, eval_env, run, int(steps), int(seed), config.eval_every, config.eval_episodes,
             config.checkpoint_every, progress=progress, desc=f"{algo} {env_id} seed {seed}",
         )
@@ -136,7 +142,7 @@ def train(algo: str, env, steps: int, seed: int = 0, out=None, overrides=None, r
     """Train ``algo`` on ``env`` for ``steps`` env steps and return the :class:`Run`.
 
     Args:
-        algo: one of ``rlcourse.run.ALGORITHMS`` (``dqn``, ``ddqn``, ...).
+        algo: one of ``rlcourse.run.ALGORITHMS`` (``dqn``, ``ddqn``, ``reinforce``, ``a2c``, ...).
         env: a gymnasium env id or instance with spaces the algorithm supports.
         steps: env steps to train for.
         seed: seeds python, numpy, torch and the env; one seed gives identical metrics.

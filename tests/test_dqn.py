@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from _envs import Forever, TruncationAsTermination
 
 import rlcourse
 from rlcourse.dqn import DQNAgent, double_dqn_target, dqn_target, td_loss
@@ -106,26 +107,6 @@ def test_dqn_learns_q_star_on_a_tiny_mdp(algo, tmp_path):
     assert run.eval["eval_return"][-1] == 1.0
 
 
-class Forever(gym.Env):
-    """One state, one action, reward 1 per step, never terminates (only a time limit ends it)."""
-
-    observation_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
-    action_space = gym.spaces.Discrete(1)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(1, np.float32), {}
-
-    def step(self, action):
-        return np.zeros(1, np.float32), 1.0, False, False, {}
-
-
-class TruncationAsTermination(gym.Wrapper):
-    def step(self, action):
-        obs, r, term, trunc, info = self.env.step(action)
-        return obs, r, term or trunc, False, info
-
-
 # MSE, not Huber: with Huber the 5% of cut-off targets have bounded influence and the
 # fixed point moves from 1/(1 − 0.9·0.95) ≈ 6.9 to ≈ 9.5, too close to 10 to tell apart.
 INFINITE_HORIZON = {**SMALL, "learning_rate": 1e-2, "target_update_interval": 20, "loss": "mse"}
@@ -134,7 +115,8 @@ INFINITE_HORIZON = {**SMALL, "learning_rate": 1e-2, "target_update_interval": 20
 def learned_value(env, tmp_path):
     rlcourse.train("dqn", env, 3000, seed=0, out=tmp_path, overrides=INFINITE_HORIZON,
                    progress=False)
-    q = DQNAgent(Forever.observation_space, Forever.action_space, make_config("dqn", SMALL), 1, 0).q
+    env = Forever()
+    q = DQNAgent(env.observation_space, env.action_space, make_config("dqn", SMALL), 1, 0).q
     q.load_state_dict(torch.load(tmp_path / "checkpoint.pt", weights_only=False)["agent"]["q"])
     with torch.no_grad():
         return float(q(torch.zeros(1, 1))[0, 0])

@@ -16,17 +16,16 @@ crosses a reset; a truncated episode stores its real final observation as ``next
 from __future__ import annotations
 
 import pickle
-import random
 import signal
 from collections import deque
 from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
-import torch
 
 from rlcourse.common.evaluation import evaluate_policy
 from rlcourse.common.runs import RunDir
+from rlcourse.common.seeding import global_rng_states, restore_global_rng_states
 
 
 @contextmanager
@@ -85,9 +84,7 @@ def run_off_policy(
     state = run.resumed_state
     if state is not None:
         agent.load_state_dict(state["agent"])
-        torch.set_rng_state(state["torch_rng"])
-        random.setstate(state["python_rng"])
-        np.random.set_state(state["numpy_rng"])  # noqa: NPY002 - third-party code may use it
+        restore_global_rng_states(state)
         step, episode = state["step"], state["episode"]
         recent.extend(state["recent"])
         if state["env"] is not None:
@@ -105,8 +102,7 @@ def run_off_policy(
     def checkpoint() -> None:
         run.save_checkpoint({
             "step": step, "episode": episode, "recent": list(recent),
-            "agent": agent.state_dict(), "torch_rng": torch.get_rng_state(),
-            "python_rng": random.getstate(), "numpy_rng": np.random.get_state(),  # noqa: NPY002
+            "agent": agent.state_dict(), **global_rng_states(),
             "env": _env_state(env), "obs": obs, "ep_return": ep_return, "ep_length": ep_length,
         })
 

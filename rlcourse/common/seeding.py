@@ -40,3 +40,23 @@ def seed_everything(seed: int, env=None) -> np.random.Generator:
         env.action_space.seed(seed)
         env.observation_space.seed(seed)
     return np.random.default_rng(seed)
+
+
+def global_rng_states() -> dict:
+    """The global random states (python, numpy legacy, torch), for a checkpoint."""
+    import torch
+
+    return {
+        "torch_rng": torch.get_rng_state(),
+        "python_rng": random.getstate(),
+        "numpy_rng": np.random.get_state(),  # noqa: NPY002 - third-party code may draw globally
+    }
+
+
+def restore_global_rng_states(state: dict) -> None:
+    """Undo :func:`global_rng_states` (reads the same keys from a checkpoint)."""
+    import torch
+
+    torch.set_rng_state(state["torch_rng"])
+    random.setstate(state["python_rng"])
+    np.random.set_state(state["numpy_rng"])  # noqa: NPY002

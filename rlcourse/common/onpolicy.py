@@ -1,0 +1,280 @@
+"""The training loop shared by on-policy agents (REINFORCE and A2C now; PPO later).
+
+The loop is visible here once: step N copies of the environment in lock-step
+(``gymnasium.vector.SyncVectorEnv``), store what happened in a time-major :class:`Rollout`,
+let the agent learn from it when its schedule says so, log finished episodes, evaluate at
+intervals, checkpoint. Algorithm modules supply an agent with this interface:
+
+* ``num_envs``: how many sub-environments to run;
+* ``act(obs [N, ...]) -> actions [N]`` (sampled) and ``greedy(obs) -> action`` (evaluation);
+* ``ready(rollout) -> bool`` — whether to learn now (A2C: every n steps; REINFORCE: after
+  whole episodes); after ``update(rollout)`` the loop empties the rollout;
+* ``metrics() -> dict`` — algorithm columns for a metrics row (the latest update's losses);
+* ``state_dict()`` / ``load_state_dict()`` — everything needed to resume exactly.
+
+Next-step autoreset (gymnasium ≥ 1.0): after a step of sub-env i that returned
+``terminated or truncated``, the *next* ``step()`` of sub-env i ignores its action and returns
+the reset observation with reward 0 and both flags false. That slot is not a transition: the
+rollout stores it with ``valid = False`` and agents mask it out of every loss. It is not
+counted as an env step either. At the step that ended the episode, the observation returned
+*is* the real final observation, so ``next_obs`` of a truncated step is what to bootstrap
+V from (no ``info["final_obs"]`` is involved in this mode).
+"""
+
+from __future__ import annotations
+
+import copy
+import pickle
+from collections import deque
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from rlcourse.common.evaluation import evaluate_policy
+from rlcourse.common.runner import _deferred_interrupt, progress_bar
+from rlcourse.common.runs import RunDir
+from rlcourse.common.seeding import global_rng_states, restore_global_rng_states
+
+
+class Rollout:
+    """Time-major storage of transitions from N sub-environments.
+
+    ``arrays()`` gives ``obs`` and ``next_obs`` [T, N, *obs_shape], ``actions`` [T, N, ...],
+    ``rewards`` [T, N] (float64), ``terminated``, ``truncated`` and ``valid`` [T, N] (bool).
+    Row t holds what every sub-env did at vector step t; ``next_obs[t]`` is the observation the
+    step returned (the real next state, also for a terminated or truncated step). Slots with
+    ``valid = False`` are next-step-autoreset steps: not transitions; their flags are false.
+    """
+
+    FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated", "valid")
+
+    def __init__(self) -> None:
+        self._rows: dict[str, list[np.ndarray]] = {name: [] for name in self.FIELDS}
+        self.episodes_finished = 0  # episodes that ended (terminated or truncated) inside this rollout
+
+    def add(self, obs, actions, rewards, next_obs, terminated, truncated, valid) -> None:
+        valid = np.asarray(valid, dtype=bool)
+        row = {
+            "obs": obs, "actions": actions, "rewards": np.where(valid, rewards, 0.0), "next_obs": next_obs,
+            "terminated": np.asarray(terminated, dtype=bool) & valid,
+            "truncated": np.asarray(truncated, dtype=bool) & valid, "valid": valid,
+        }
+        for name, value in row.items():
+            self._rows[name].append(np.array(value, copy=True))
+        self.episodes_finished += int((row["terminated"] | row["truncated"]).sum())
+
+    def __len__(self) -> int:
+        return len(self._rows["obs"])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        if not len(self):
+            raise ValueError("the rollout is empty")
+        return {name: np.stack(rows) for name, rows in self._rows.items()}
+
+    def clear(self) -> None:
+        for rows in self._rows.values():
+            rows.clear()
+        self.episodes_finished = 0
+
+    def state_dict(self) -> dict:
+        return {**{name: list(rows) for name, rows in self._rows.items()}, "episodes_finished": self.episodes_finished}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._rows = {name: list(state[name]) for name in self.FIELDS}
+        self.episodes_finished = int(state["episodes_finished"])
+
+
+class NumpyMLP:
+    """A numpy mirror of an :func:`rlcourse.common.networks.mlp` for *acting* (no gradients).
+
+    On one CPU thread with a batch of a few observations, torch's per-operation overhead is
+    several times the arithmetic (about 170 µs against 25 µs for a 4-64-64-2 tanh net), and
+    acting is one forward pass per env step. The mirror re-reads the weights whenever any
+    parameter's version counter has moved (an optimizer step or ``load_state_dict``), so it
+    is never stale. Networks with other layers than Linear, Tanh and ReLU run in torch.
+    """
+
+    _ACTIVATIONS = {nn.Tanh: np.tanh, nn.ReLU: lambda x: np.maximum(x, 0.0)}
+
+    def __init__(self, net: nn.Module) -> None:
+        self.net = net
+        self.params = list(net.parameters())
+        supported = isinstance(net, nn.Sequential) and all(
+            isinstance(m, nn.Linear) or type(m) in self._ACTIVATIONS for m in net)
+        self._layers: list | None = [] if supported else None
+        self._versions: list[int] | None = None
+
+    def _refresh(self) -> None:
+        self._layers = [
+            (m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) if isinstance(m, nn.Linear)
+            else self._ACTIVATIONS[type(m)]
+            for m in self.net
+        ]
+        self._versions = [p._version for p in self.params]
+
+    def __call__(self, x) -> np.ndarray:
+        """``net(x)`` for ``x`` [B, in] → [B, out] float32 numpy."""
+        x = np.asarray(x, dtype=np.float32)
+        if self._layers is None:
+            with torch.no_grad():
+                return self.net(torch.from_numpy(x)).numpy()
+        if self._versions != [p._version for p in self.params]:
+            self._refresh()
+        for layer in self._layers:
+            x = x @ layer[0] + layer[1] if isinstance(layer, tuple) else layer(x)
+        return x
+
+
+class _Given:
+    """A picklable env factory that hands out an env built beforehand (lambdas do not pickle)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        self.env = env
+
+    def __call__(self) -> gym.Env:
+        return self.env
+
+
+def vectorize(env: gym.Env, num_envs: int) -> gym.vector.SyncVectorEnv:
+    """``env`` and ``num_envs − 1`` fresh copies of it as a next-step-autoreset SyncVectorEnv.
+
+    Copies are re-made from ``env.spec`` when it has one, else deep-copied (before any use).
+    """
+    copies = [env]
+    for _ in range(num_envs - 1):
+        copies.append(gym.make(env.spec) if env.spec is not None else copy.deepcopy(env))
+    return gym.vector.SyncVectorEnv([_Given(e) for e in copies], autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP)
+
+
+def _vector_env_state(envs: gym.vector.SyncVectorEnv) -> bytes | None:
+    """The vector env pickled mid-episode, if that restores it exactly (pure-Python envs do).
+
+    As in the off-policy runner, EzPickle envs (MuJoCo) re-create themselves from constructor
+    arguments when unpickled and lose their physics state; for them a resume starts fresh
+    episodes instead.
+    """
+    from gymnasium.utils import EzPickle
+
+    if any(isinstance(e.unwrapped, EzPickle) for e in envs.envs):
+        return None
+    try:
+        return pickle.dumps(envs)
+    except Exception:  # noqa: BLE001 - any unpicklable env falls back the same way
+        return None
+
+
+def _crossed(before: int, after: int, every: int) -> bool:
+    return after // every > before // every
+
+
+def run_on_policy(
+    agent,
+    env,
+    eval_env,
+    run: RunDir,
+    total_steps: int,
+    seed: int,
+    eval_every: int,
+    eval_episodes: int,
+    checkpoint_every: int,
+    progress: bool = True,
+    desc: str = "train",
+) -> dict[str, Any]:
+    """Train ``agent`` for ``total_steps`` env steps (transitions summed over the sub-envs),
+    logging into ``run``; returns a summary.
+
+    The loop stops after the first vector step that reaches ``total_steps``, so with N
+    sub-envs it may take up to N − 1 steps more. An evaluation (a checkpoint) is made each
+    time the step count crosses a multiple of ``eval_every`` (``checkpoint_every``), and at the end.
+    """
+    num_envs = int(getattr(agent, "num_envs", 1))
+    rollout = Rollout()
+    recent = deque(maxlen=20)
+    state = run.resumed_state
+    if state is not None:
+        agent.load_state_dict(state["agent"])
+        restore_global_rng_states(state)
+        step, episode = state["step"], state["episode"]
+        recent.extend(state["recent"])
+        if state["envs"] is not None:
+            env.close()  # replaced by the pickled copy, mid-episode
+            envs = pickle.loads(state["envs"])
+            obs, resetting = state["obs"], state["resetting"]
+            ep_return, ep_length = state["ep_return"], state["ep_length"]
+            rollout.load_state_dict(state["rollout"])
+        else:  # unpicklable env: fresh episodes, and the partial rollout is dropped with them
+            envs = vectorize(env, num_envs)
+            obs, _ = envs.reset(seed=seed + 7919 * (episode + 1))
+            resetting = np.zeros(num_envs, dtype=bool)
+            ep_return, ep_length = np.zeros(num_envs), np.zeros(num_envs, dtype=np.int64)
+    else:
+        step, episode = 0, 0
+        envs = vectorize(env, num_envs)
+        obs, _ = envs.reset(seed=seed)
+        resetting = np.zeros(num_envs, dtype=bool)  # sub-envs whose next step() is an autoreset
+        ep_return, ep_length = np.zeros(num_envs), np.zeros(num_envs, dtype=np.int64)
+
+    def checkpoint() -> None:
+        run.save_checkpoint({
+            "step": step, "episode": episode, "recent": list(recent),
+            "agent": agent.state_dict(), **global_rng_states(),
+            "envs": _vector_env_state(envs), "obs": obs, "resetting": resetting,
+            "ep_return": ep_return, "ep_length": ep_length, "rollout": rollout.state_dict(),
+        })
+
+    bar = progress_bar(total_steps, step, progress, desc)
+    interrupted = False
+    try:
+        with _deferred_interrupt() as interrupt:
+            while step < total_steps:
+                actions = agent.act(obs)
+                next_obs, rewards, terminated, truncated, _ = envs.step(actions)
+                valid = ~resetting
+                rollout.add(obs, actions, rewards, next_obs, terminated, truncated, valid)
+                before = step
+                step += int(valid.sum())
+                ep_return += np.where(valid, rewards, 0.0)
+                ep_length += valid
+                if agent.ready(rollout):
+                    agent.update(rollout)
+                    rollout.clear()
+                done = (terminated | truncated) & valid
+                for i in np.flatnonzero(done):
+                    episode += 1
+                    recent.append(float(ep_return[i]))
+                    run.metrics.write({
+                        "step": step, "episode_return": float(ep_return[i]), "episode_length": int(ep_length[i]),
+                        "wall_time": run.wall_time(), **agent.metrics(),
+                    })
+                    ep_return[i], ep_length[i] = 0.0, 0
+                resetting = done
+                obs = next_obs
+                if _crossed(before, step, eval_every) or step >= total_steps:
+                    returns = evaluate_policy(eval_env, agent.greedy, eval_episodes, seed)
+                    run.eval.write({"step": step, "eval_return": float(returns.mean()),
+                                    "wall_time": run.wall_time()})
+                if _crossed(before, step, checkpoint_every) or step >= total_steps:
+                    checkpoint()
+                if _crossed(before, step, 200) or step >= total_steps:
+                    bar.update(min(step, total_steps) - bar.n)
+                    if recent:
+                        bar.set_postfix(recent_return=f"{np.mean(recent):.1f}", refresh=False)
+                if interrupt["hit"]:
+                    checkpoint()
+                    interrupted = True
+                    break
+    finally:
+        bar.close()
+        envs.close()  # closes the given env too
+    summary = {
+        "steps": step, "episodes": episode, "interrupted": interrupted,
+        "mean_recent_return": float(np.mean(recent)) if recent else None,
+    }
+    if interrupted:
+        run.close()
+        raise KeyboardInterrupt(f"interrupted at step {step}; resume with --resume (checkpoint saved)")
+    run.finish(summary)
+    return summary

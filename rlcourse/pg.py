@@ -1,0 +1,501 @@
+"""Policy gradient: REINFORCE (Williams 1992) and synchronous advantage actor-critic, A2C
+(Mnih et al. 2016), for discrete actions.
+
+Reads top to bottom: the pure return, advantage and loss functions a lesson asks for, the
+configs, the agents, then ``train()``. The rollout loop is :mod:`rlcourse.common.onpolicy`.
+
+The policy gradient theorem (Sutton et al. 2000; Williams 1992) gives
+
+    ∇_θ J(θ) = E_π[ Σ_t ∇_θ log π_θ(a_t | s_t) · Ψ_t ],
+
+with Ψ_t any of: the return-to-go G_t (REINFORCE), G_t − b(s_t) with a state-value baseline
+(same expectation, lower variance), or an advantage estimate Â_t (actor-critic; here GAE,
+Schulman et al. 2016). The loss minimised is its negative sample mean,
+L_π = −mean_t log π_θ(a_t|s_t)·Ψ_t, with Ψ_t held constant (no gradient through it).
+
+Pitfalls this module handles, and its tests check:
+
+* Terminated vs truncated: a terminal state has value 0; a time-limit cut does not make the
+  state terminal, so the return is bootstrapped from V(real final observation).
+* Gymnasium ≥ 1.0 vector envs autoreset on the *next* step: that step is not a transition
+  and is masked out of every loss (see :mod:`rlcourse.common.onpolicy`).
+* Like nearly every implementation (Spinning Up, stable-baselines3), the γ^t factor of the
+  exact discounted-objective gradient is dropped (Nota & Thomas 2020 discuss the bias).
+
+Only ``Discrete`` action spaces are supported (a categorical policy); a ``Box`` action space
+is rejected with a ``ValueError`` pointing to ddpg, td3 and sac.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+from torch.distributions import Categorical
+
+from rlcourse.common.config import (
+    Config,
+    ConfigError,
+    hp,
+    non_negative,
+    one_of,
+    positive,
+    positive_int,
+    unit_interval,
+)
+from rlcourse.common.networks import mlp
+from rlcourse.common.onpolicy import NumpyMLP
+
+# --- pure functions ----------------------------------------------------------------------
+
+
+def _as_array(x, name: str) -> np.ndarray:
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim not in (1, 2):
+        raise ValueError(f"{name} must be 1-D [T] or time-major [T, N], got shape {x.shape}")
+    return x
+
+
+def _like(result: np.ndarray, reference):
+    """Return ``result`` as the caller's kind: a torch tensor (of the reference's float dtype)
+    for torch input, else a float64 numpy array."""
+    if isinstance(reference, torch.Tensor):
+        dtype = reference.dtype if reference.is_floating_point() else torch.float32
+        return torch.as_tensor(result, dtype=dtype, device=reference.device)
+    return result
+
+
+def _check_shapes(**arrays: np.ndarray) -> None:
+    shapes = {name: a.shape for name, a in arrays.items()}
+    if len(set(shapes.values())) != 1:
+        raise ValueError("expected equal shapes [T] or [T, N]; got " + ", ".join(f"{k} {v}" for k, v in shapes.items()))
+
+
+def _check_rate(name: str, value: float) -> None:
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} must be in [0, 1], got {value}")
+
+
+def discounted_returns(rewards, terminated, gamma: float, bootstrap_value=0.0):
+    """Returns-to-go G_t = r_t + γ(1 − d_t)·G_{t+1}, with G_T = ``bootstrap_value``.
+
+    So G_t = Σ_{k≥0} γ^k r_{t+k} summed up to and including the first terminal step at or
+    after t (d = ``terminated``): the sum resets at terminations, and a sequence that ends
+    without terminating is completed by γ·``bootstrap_value`` (e.g. V(s_T) of the observation
+    after a time-limit cut, or 0 for plain Monte-Carlo). This is the Ψ_t of REINFORCE
+    (Williams 1992; Sutton & Barto 2018, section 13.3).
+
+    A truncation inside the sequence is not an episode boundary here (there is no next value to
+    bootstrap from); split the sequence there, or use :func:`gae` with λ = 1, whose advantages
+    plus values are these returns with bootstrapping at every truncation.
+
+    Args:
+        rewards: [T] (or time-major [T, N]) rewards, numpy / torch / list.
+        terminated: same shape, bools or 0/1.
+        gamma: discount in [0, 1].
+        bootstrap_value: scalar, or [N] for [T, N] input: the value of the state after step T − 1.
+    Returns:
+        Same shape as ``rewards``: a torch tensor (no grad) for torch input, else float64 numpy.
+    """
+    r = _as_array(rewards, "rewards")
+    d = _as_array(terminated, "terminated")
+    _check_shapes(rewards=r, terminated=d)
+    _check_rate("gamma", gamma)
+    running = np.broadcast_to(_as_array_or_scalar(bootstrap_value), r.shape[1:]).astype(np.float64)
+    out = np.empty_like(r)
+    for t in range(r.shape[0] - 1, -1, -1):
+        running = r[t] + gamma * (1.0 - d[t]) * running
+        out[t] = running
+    return _like(out, rewards)
+
+
+def _as_array_or_scalar(x) -> np.ndarray:
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x, dtype=np.float64)
+
+
+def gae(rewards, values, next_values, terminated, truncated, gamma: float, lam: float):
+    """Generalised advantage estimates (Schulman et al. 2016, eq. 16):
+
+        δ_t = r_t + γ(1 − term_t)·V(s_{t+1}) − V(s_t)
+        Â_t = δ_t + γλ(1 − term_t)(1 − trunc_t)·Â_{t+1},    Â_T = 0,
+
+    i.e. Â_t = Σ_l (γλ)^l δ_{t+l}, summed within the episode. ``next_values[t]`` is V of the
+    real state that followed step t: for a truncated step, the real final observation, so a
+    time-limit cut bootstraps; for a terminated step it is ignored (a terminal state has value
+    0). Both terminations and truncations end the λ-sum (the next row is another episode).
+    λ = 0 gives the one-step TD error δ_t; λ = 1 gives G_t − V(s_t), the bootstrapped
+    Monte-Carlo advantage. The value targets are ``advantages + values`` (the λ-returns).
+
+    Args:
+        rewards, values, next_values: [T] or time-major [T, N] (numpy / torch / list).
+        terminated, truncated: same shape, bools or 0/1.
+        gamma, lam: discount γ and trace parameter λ, both in [0, 1].
+    Returns:
+        Advantages, same shape: a torch tensor (no grad) for torch input, else float64 numpy.
+    """
+    r = _as_array(rewards, "rewards")
+    v = _as_array(values, "values")
+    v_next = _as_array(next_values, "next_values")
+    term = _as_array(terminated, "terminated")
+    trunc = _as_array(truncated, "truncated")
+    _check_shapes(rewards=r, values=v, next_values=v_next, terminated=term, truncated=trunc)
+    _check_rate("gamma", gamma)
+    _check_rate("lam", lam)
+    delta = r + gamma * (1.0 - term) * v_next - v
+    carry = gamma * lam * (1.0 - term) * (1.0 - trunc)
+    out = np.empty_like(r)
+    running = np.zeros(r.shape[1:])
+    for t in range(r.shape[0] - 1, -1, -1):
+        running = delta[t] + carry[t] * running
+        out[t] = running
+    return _like(out, rewards)
+
+
+def normalize(x: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """(x − mean) / (std + eps); a single element is only centred (to 0)."""
+    if x.numel() < 2:
+        return x - x.mean()
+    return (x - x.mean()) / (x.std() + eps)
+
+
+def reinforce_loss(log_probs: torch.Tensor, returns, baseline=None, normalize_weights: bool = False) -> torch.Tensor:
+    """−mean_t log π(a_t|s_t)·(G_t − b(s_t)): the REINFORCE surrogate (Williams 1992).
+
+    Args:
+        log_probs: [B] log π_θ(a_t|s_t), with grad.
+        returns: [B] returns-to-go G_t.
+        baseline: optional [B] b(s_t); detached here, so the baseline is fitted by its own loss.
+        normalize_weights: standardise G_t − b(s_t) over the batch (a common variance reduction).
+    Returns:
+        Scalar loss whose gradient is the negative policy-gradient estimate.
+    """
+    weights = torch.as_tensor(returns, dtype=log_probs.dtype).detach()
+    if baseline is not None:
+        weights = weights - torch.as_tensor(baseline, dtype=log_probs.dtype).detach()
+    if weights.shape != log_probs.shape:
+        raise ValueError(f"log_probs {tuple(log_probs.shape)} and returns {tuple(weights.shape)} must match")
+    if normalize_weights:
+        weights = normalize(weights)
+    return -(log_probs * weights).mean()
+
+
+def a2c_loss(log_probs: torch.Tensor, entropy: torch.Tensor, values: torch.Tensor, advantages, returns,
+             value_coef: float, entropy_coef: float) -> tuple[torch.Tensor, dict[str, float]]:
+    """L = −mean(log π(a|s)·Â) + c_v·mean((V(s) − R)²) − c_H·mean(H[π(·|s)])  (Mnih et al. 2016).
+
+    Args:
+        log_probs, entropy, values: [B], with grad (the valid transitions only).
+        advantages: [B] Â_t (detached here; normalise beforehand if wanted).
+        returns: [B] value targets R_t = Â_t + V_old(s_t) (detached here).
+        value_coef, entropy_coef: c_v and c_H.
+    Returns:
+        ``(loss, {"policy_loss", "value_loss", "entropy"})``, the parts as floats.
+    """
+    advantages = torch.as_tensor(advantages, dtype=log_probs.dtype).detach()
+    returns = torch.as_tensor(returns, dtype=values.dtype).detach()
+    if not (log_probs.shape == entropy.shape == values.shape == advantages.shape == returns.shape):
+        raise ValueError("a2c_loss expects equal [B] shapes; got " + ", ".join(
+            str(tuple(x.shape)) for x in (log_probs, entropy, values, advantages, returns)))
+    policy_loss = -(log_probs * advantages).mean()
+    value_loss = (values - returns).pow(2).mean()
+    mean_entropy = entropy.mean()
+    loss = policy_loss + value_coef * value_loss - entropy_coef * mean_entropy
+    return loss, {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(),
+                  "entropy": mean_entropy.item()}
+
+
+# --- configuration -----------------------------------------------------------------------
+
+
+def _check_hidden(hidden) -> None:
+    if not hidden or any(int(h) < 1 for h in hidden):
+        raise ConfigError(f"hidden must be a non-empty list of positive widths, got {hidden!r}")
+
+
+@dataclass
+class REINFORCEConfig(Config):
+    """REINFORCE hyperparameters (one environment, updates after whole episodes). The
+    defaults first reach a 20-episode mean of 475 on CartPole-v1 after about 50k env steps
+    (see docs/benchmarks.md); like most REINFORCE agents it can dip again afterwards."""
+
+    learning_rate: float = hp(5e-3, "Adam step size of the policy.", positive)
+    gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
+    baseline: bool = hp(True, "Subtract a learned state-value baseline V(s_t) from the returns.")
+    value_learning_rate: float = hp(3e-3, "Adam step size of the baseline network.", positive)
+    episodes_per_update: int = hp(8, "Finished episodes per policy update (the batch of one gradient step).",
+                                  positive_int)
+    normalize_advantages: bool = hp(True, "Standardise G_t − b(s_t) over each update's batch.")
+    bootstrap_truncated: bool = hp(
+        True, "For an episode cut by a time limit, complete the returns with γ·V(final obs) (needs baseline).")
+    entropy_coef: float = hp(0.0, "Weight of the entropy bonus.", non_negative)
+    max_grad_norm: float = hp(0.0, "Clip each network's gradient norm to this (0 disables clipping).", non_negative)
+    hidden: tuple = hp((64, 64), "Hidden layer widths of the policy and baseline networks (tanh).")
+    eval_every: int = hp(10_000, "Env steps between evaluations of the greedy policy.", positive_int)
+    eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
+    checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
+
+    def validate(self) -> None:
+        _check_hidden(self.hidden)
+
+
+@dataclass
+class A2CConfig(Config):
+    """A2C hyperparameters: N synchronous envs, n-step rollouts, GAE, one update per rollout.
+    The defaults are stable-baselines3's (its zoo's CartPole-v1 settings, ent_coef = 0); they
+    reach a 20-episode mean of 475 on CartPole-v1 after about 120k env steps."""
+
+    num_envs: int = hp(8, "Environments stepped in lock-step (gymnasium SyncVectorEnv).", positive_int)
+    n_steps: int = hp(5, "Vector steps per rollout (an update sees n_steps × num_envs slots).", positive_int)
+    learning_rate: float = hp(7e-4, "Step size of the optimizer.", positive)
+    optimizer: str = hp("rmsprop", "'rmsprop' (α=0.99, ε=1e-5, as Mnih et al. 2016) or 'adam'.",
+                        one_of("rmsprop", "adam"))
+    gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
+    gae_lambda: float = hp(1.0, "GAE λ: 0 is one-step TD, 1 is the n-step return.", unit_interval)
+    value_coef: float = hp(0.5, "Weight c_v of the value loss.", non_negative)
+    entropy_coef: float = hp(0.0, "Weight c_H of the entropy bonus.", non_negative)
+    max_grad_norm: float = hp(0.5, "Clip the gradient norm to this (0 disables clipping).", non_negative)
+    normalize_advantages: bool = hp(False, "Standardise the advantages over each rollout.")
+    hidden: tuple = hp((64, 64), "Hidden layer widths of the separate policy and value networks (tanh).")
+    eval_every: int = hp(10_000, "Env steps between evaluations of the greedy policy.", positive_int)
+    eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
+    checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
+
+    def validate(self) -> None:
+        _check_hidden(self.hidden)
+
+
+# --- agents ------------------------------------------------------------------------------
+
+
+class _CategoricalAgent:
+    """What REINFORCE and A2C share: space checks, a categorical policy network, sampling from
+    a seeded generator, the greedy action, and the columns of a metrics row."""
+
+    NAME = "policy gradient"
+    METRIC_COLUMNS = ["policy_loss", "value_loss", "entropy", "grad_norm", "updates"]
+
+    def __init__(self, obs_space: gym.Space, action_space: gym.Space, hidden, seed: int) -> None:
+        if not isinstance(action_space, gym.spaces.Discrete):
+            raise ValueError(
+                f"{self.NAME} here needs a Discrete action space (a categorical policy), got "
+                f"{type(action_space).__name__}; for continuous actions use ddpg, td3 or sac"
+            )
+        if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+            raise ValueError(f"{self.NAME} here needs a flat Box observation space, got {obs_space}")
+        self.obs_dim = int(obs_space.shape[0])
+        self.n_actions = int(action_space.n)
+        self.hidden = [int(h) for h in hidden]
+        self.policy = mlp(self.obs_dim, self.n_actions, self.hidden, activation=nn.Tanh)
+        self.actor = NumpyMLP(self.policy)  # the same network, for acting
+        self.rng = np.random.default_rng(int(seed) + 1)
+        self.updates = 0
+        self.last: dict[str, float | str] = {}
+
+    def _value_net(self) -> nn.Module:
+        return mlp(self.obs_dim, 1, self.hidden, activation=nn.Tanh)
+
+    def act(self, obs) -> np.ndarray:
+        """Sample a ~ π(·|s) for each row of ``obs`` [N, obs_dim] → [N] ints, by inverse CDF
+        from the agent's own seeded generator (the policy runs as a numpy mirror: acting is
+        one tiny forward pass per env step, where torch's overhead dominates)."""
+        logits = self.actor(obs).astype(np.float64)
+        cdf = np.exp(logits - logits.max(axis=1, keepdims=True)).cumsum(axis=1)
+        u = self.rng.random(len(cdf)) * cdf[:, -1]
+        return np.minimum((cdf < u[:, None]).sum(axis=1), self.n_actions - 1)
+
+    def greedy(self, obs) -> int:
+        return int(self.actor(np.asarray(obs)[None]).argmax())
+
+    def _distribution(self, obs: torch.Tensor) -> Categorical:
+        return Categorical(logits=self.policy(obs))
+
+    def metrics(self) -> dict:
+        return {**{k: self.last.get(k, "") for k in ("policy_loss", "value_loss", "entropy", "grad_norm")},
+                "updates": self.updates}
+
+    def _base_state(self) -> dict:
+        return {"policy": self.policy.state_dict(), "rng": self.rng.bit_generator.state,
+                "updates": self.updates, "last": dict(self.last)}
+
+    def _load_base_state(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.rng.bit_generator.state = state["rng"]
+        self.updates, self.last = state["updates"], dict(state["last"])
+
+
+def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, params, max_grad_norm: float) -> float:
+    """One gradient step; returns the gradient norm before clipping."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    norm = torch.nn.utils.clip_grad_norm_(params, max_grad_norm if max_grad_norm > 0 else float("inf"))
+    optimizer.step()
+    return float(norm)
+
+
+def _tensors(rollout) -> dict[str, torch.Tensor]:
+    a = rollout.arrays()
+    return {
+        "obs": torch.as_tensor(a["obs"], dtype=torch.float32),
+        "next_obs": torch.as_tensor(a["next_obs"], dtype=torch.float32),
+        "actions": torch.as_tensor(a["actions"], dtype=torch.int64),
+        "rewards": torch.as_tensor(a["rewards"], dtype=torch.float32),
+        "terminated": torch.as_tensor(a["terminated"]),
+        "truncated": torch.as_tensor(a["truncated"]),
+        "valid": torch.as_tensor(a["valid"]),
+    }
+
+
+class REINFORCEAgent(_CategoricalAgent):
+    """REINFORCE with returns-to-go (Williams 1992; Sutton & Barto 2018, section 13.4 for the
+    baseline). After every ``episodes_per_update`` finished episodes:
+
+        G_t = Σ_k γ^k r_{t+k}  (+ γ^{T−t} V(s_T) if cut by a time limit)
+        θ ← θ + α ∇_θ mean_t log π_θ(a_t|s_t)(G_t − V_w(s_t))
+        w ← w − α_w ∇_w mean_t (V_w(s_t) − G_t)²
+    """
+
+    NAME = "REINFORCE"
+    num_envs = 1
+
+    def __init__(self, obs_space, action_space, config: REINFORCEConfig, total_steps: int, seed: int) -> None:
+        super().__init__(obs_space, action_space, config.hidden, seed)
+        self.config = config
+        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.learning_rate)
+        self.value = self._value_net() if config.baseline else None
+        self.value_optimizer = (torch.optim.Adam(self.value.parameters(), lr=config.value_learning_rate)
+                                if self.value is not None else None)
+
+    def ready(self, rollout) -> bool:
+        return rollout.episodes_finished >= self.config.episodes_per_update
+
+    def update(self, rollout) -> None:
+        c = self.config
+        b = _tensors(rollout)
+        valid = b["valid"][:, 0]
+        obs, next_obs, actions = b["obs"][valid, 0], b["next_obs"][valid, 0], b["actions"][valid, 0]
+        rewards, terminated, truncated = b["rewards"][valid, 0], b["terminated"][valid, 0], b["truncated"][valid, 0]
+        ends = torch.nonzero(terminated | truncated).flatten().tolist()
+        if not ends or ends[-1] != len(rewards) - 1:
+            raise ValueError("REINFORCE updates on whole episodes: the rollout must end with an episode's end")
+        returns, start = [], 0
+        for end in ends:  # returns-to-go per episode, bootstrapped where a time limit cut it
+            bootstrap = 0.0
+            if truncated[end] and self.value is not None and c.bootstrap_truncated:
+                with torch.no_grad():
+                    bootstrap = float(self.value(next_obs[end]))
+            returns.append(discounted_returns(rewards[start:end + 1], terminated[start:end + 1], c.gamma, bootstrap))
+            start = end + 1
+        returns = torch.cat(returns)
+        dist = self._distribution(obs)
+        baseline = self.value(obs).squeeze(-1) if self.value is not None else None
+        entropy = dist.entropy().mean()
+        policy_loss = reinforce_loss(dist.log_prob(actions), returns, baseline, c.normalize_advantages)
+        grad_norm = _step(self.optimizer, policy_loss - c.entropy_coef * entropy, self.policy.parameters(),
+                          c.max_grad_norm)
+        self.last = {"policy_loss": policy_loss.item(), "entropy": entropy.item(), "grad_norm": grad_norm}
+        if baseline is not None:
+            value_loss = (baseline - returns).pow(2).mean()
+            _step(self.value_optimizer, value_loss, self.value.parameters(), c.max_grad_norm)
+            self.last["value_loss"] = value_loss.item()
+        self.updates += 1
+
+    def state_dict(self) -> dict:
+        state = {**self._base_state(), "optimizer": self.optimizer.state_dict()}
+        if self.value is not None:
+            state |= {"value": self.value.state_dict(), "value_optimizer": self.value_optimizer.state_dict()}
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self._load_base_state(state)
+        self.optimizer.load_state_dict(state["optimizer"])
+        if self.value is not None:
+            self.value.load_state_dict(state["value"])
+            self.value_optimizer.load_state_dict(state["value_optimizer"])
+
+
+class A2CAgent(_CategoricalAgent):
+    """Synchronous advantage actor-critic (Mnih et al. 2016, algorithm S3, with GAE).
+
+    Every ``n_steps`` vector steps of ``num_envs`` envs, on the valid slots of the rollout:
+
+        Â = gae(r, V(s), V(s′), term, trunc, γ, λ),   R = Â + V(s)
+        L = −mean log π(a|s)·Â + c_v·mean (V(s) − R)² − c_H·mean H[π(·|s)]
+
+    one gradient step on L (policy and value networks, separate, one optimizer), gradient
+    norm clipped to ``max_grad_norm``.
+    """
+
+    NAME = "A2C"
+
+    def __init__(self, obs_space, action_space, config: A2CConfig, total_steps: int, seed: int) -> None:
+        super().__init__(obs_space, action_space, config.hidden, seed)
+        self.config = config
+        self.num_envs = config.num_envs
+        self.value = self._value_net()
+        self.params = [*self.policy.parameters(), *self.value.parameters()]
+        if config.optimizer == "rmsprop":
+            self.optimizer = torch.optim.RMSprop(self.params, lr=config.learning_rate, alpha=0.99, eps=1e-5)
+        else:
+            self.optimizer = torch.optim.Adam(self.params, lr=config.learning_rate)
+
+    def ready(self, rollout) -> bool:
+        return len(rollout) >= self.config.n_steps
+
+    def update(self, rollout) -> None:
+        c = self.config
+        b = _tensors(rollout)
+        values = self.value(b["obs"]).squeeze(-1)  # [T, N]
+        with torch.no_grad():
+            next_values = self.value(b["next_obs"]).squeeze(-1)
+        advantages = gae(b["rewards"], values.detach(), next_values, b["terminated"], b["truncated"],
+                         c.gamma, c.gae_lambda)
+        returns = advantages + values.detach()
+        valid = b["valid"]  # drop next-step-autoreset slots: they are not transitions
+        advantages, returns = advantages[valid], returns[valid]
+        if c.normalize_advantages:
+            advantages = normalize(advantages)
+        dist = self._distribution(b["obs"][valid])
+        loss, parts = a2c_loss(dist.log_prob(b["actions"][valid]), dist.entropy(), values[valid], advantages,
+                               returns, c.value_coef, c.entropy_coef)
+        grad_norm = _step(self.optimizer, loss, self.params, c.max_grad_norm)
+        self.last = {**parts, "grad_norm": grad_norm}
+        self.updates += 1
+
+    def state_dict(self) -> dict:
+        return {**self._base_state(), "value": self.value.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._load_base_state(state)
+        self.value.load_state_dict(state["value"])
+        self.optimizer.load_state_dict(state["optimizer"])
+
+
+# --- training ------------------------------------------------------------------------------
+
+AGENTS = {"reinforce": (REINFORCEConfig, REINFORCEAgent), "a2c": (A2CConfig, A2CAgent)}
+
+
+def train(env, steps: int, seed: int = 0, out=None, config: REINFORCEConfig | A2CConfig | None = None,
+          resume: bool = False, progress: bool = True, algo: str | None = None):
+    """Train REINFORCE or A2C (chosen by the config's type, else by ``algo``, default ``"a2c"``)
+    and return the :class:`rlcourse.run.Run`. See :func:`rlcourse.train` for the arguments."""
+    from rlcourse.common.onpolicy import run_on_policy
+    from rlcourse.run import TrainError, train_agent
+
+    if config is not None:
+        algo = next((name for name, (cls, _) in AGENTS.items() if isinstance(config, cls)), None)
+        if algo is None:
+            raise TrainError(f"config must be a REINFORCEConfig or A2CConfig, got {type(config).__name__}")
+    algo = algo or "a2c"
+    if algo not in AGENTS:
+        raise TrainError(f"unknown policy-gradient algorithm {algo!r}; choose one of: {', '.join(AGENTS)}")
+    config_cls, agent_cls = AGENTS[algo]
+    return train_agent(algo, agent_cls, env, steps, seed, out, config or config_cls(), resume, progress,
+                       loop=run_on_policy)
