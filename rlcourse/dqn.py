@@ -36,7 +36,7 @@ from rlcourse.common.config import (
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import mlp, soft_update
+from rlcourse.common.networks import NumpyMLP, mlp, soft_update
 from rlcourse.common.replay import ReplayBuffer
 
 # --- pure functions ----------------------------------------------------------------------
@@ -171,6 +171,7 @@ class DQNAgent:
         obs_dim = int(obs_space.shape[0])
         self.q = mlp(obs_dim, self.n_actions, [int(h) for h in config.hidden])
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
+        self.actor = NumpyMLP(self.q)  # the online net in numpy, for acting (no torch overhead)
         self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.learning_rate)
         self.buffer = ReplayBuffer(config.buffer_size, (obs_dim,), seed=seed)
         self.rng = np.random.default_rng(seed + 1)
@@ -183,9 +184,8 @@ class DQNAgent:
         self._episode_rewards: list[float] = []
         self._losses: list[float] = []
 
-    @torch.no_grad()
-    def _q_values(self, obs) -> torch.Tensor:
-        return self.q(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0]
+    def _q_values(self, obs) -> np.ndarray:
+        return self.actor(np.asarray(obs, dtype=np.float32)[None])[0]
 
     def act(self, obs, step: int) -> int:
         c = self.config

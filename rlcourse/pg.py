@@ -46,8 +46,7 @@ from rlcourse.common.config import (
     positive_int,
     unit_interval,
 )
-from rlcourse.common.networks import mlp
-from rlcourse.common.onpolicy import NumpyMLP
+from rlcourse.common.networks import NumpyMLP, mlp
 
 # --- pure functions ----------------------------------------------------------------------
 

@@ -12,8 +12,8 @@ from _envs import Forever, TruncationAsTermination
 
 import rlcourse
 from rlcourse.common.config import ConfigError
-from rlcourse.common.networks import mlp
-from rlcourse.common.onpolicy import NumpyMLP, Rollout, run_on_policy
+from rlcourse.common.networks import NumpyMLP, mlp
+from rlcourse.common.onpolicy import Rollout, run_on_policy
 from rlcourse.common.runs import RunDir
 from rlcourse.pg import (
     A2CAgent,

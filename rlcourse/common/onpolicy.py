@@ -30,8 +30,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch
-from torch import nn
 
 from rlcourse.common.evaluation import evaluate_policy
 from rlcourse.common.runner import _deferred_interrupt, progress_bar
@@ -85,47 +83,6 @@ class Rollout:
     def load_state_dict(self, state: dict) -> None:
         self._rows = {name: list(state[name]) for name in self.FIELDS}
         self.episodes_finished = int(state["episodes_finished"])
-
-
-class NumpyMLP:
-    """A numpy mirror of an :func:`rlcourse.common.networks.mlp` for *acting* (no gradients).
-
-    On one CPU thread with a batch of a few observations, torch's per-operation overhead is
-    several times the arithmetic (about 170 µs against 25 µs for a 4-64-64-2 tanh net), and
-    acting is one forward pass per env step. The mirror re-reads the weights whenever any
-    parameter's version counter has moved (an optimizer step or ``load_state_dict``), so it
-    is never stale. Networks with other layers than Linear, Tanh and ReLU run in torch.
-    """
-
-    _ACTIVATIONS = {nn.Tanh: np.tanh, nn.ReLU: lambda x: np.maximum(x, 0.0)}
-
-    def __init__(self, net: nn.Module) -> None:
-        self.net = net
-        self.params = list(net.parameters())
-        supported = isinstance(net, nn.Sequential) and all(
-            isinstance(m, nn.Linear) or type(m) in self._ACTIVATIONS for m in net)
-        self._layers: list | None = [] if supported else None
-        self._versions: list[int] | None = None
-
-    def _refresh(self) -> None:
-        self._layers = [
-            (m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) if isinstance(m, nn.Linear)
-            else self._ACTIVATIONS[type(m)]
-            for m in self.net
-        ]
-        self._versions = [p._version for p in self.params]
-
-    def __call__(self, x) -> np.ndarray:
-        """``net(x)`` for ``x`` [B, in] → [B, out] float32 numpy."""
-        x = np.asarray(x, dtype=np.float32)
-        if self._layers is None:
-            with torch.no_grad():
-                return self.net(torch.from_numpy(x)).numpy()
-        if self._versions != [p._version for p in self.params]:
-            self._refresh()
-        for layer in self._layers:
-            x = x @ layer[0] + layer[1] if isinstance(layer, tuple) else layer(x)
-        return x
 
 
 class _Given:
