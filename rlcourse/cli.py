@@ -207,7 +207,9 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
         "Ctrl-C saves a checkpoint; --resume continues from it.",
         epilog="Hyperparameters of an algorithm: rlcourse train ALGO --show-config",
     )
-    p.add_argument("algo", metavar="ALGO", help="dqn, ddqn (more algorithms as the course grows)")
+    from rlcourse.run import ALGORITHMS
+
+    p.add_argument("algo", metavar="ALGO", help=", ".join(ALGORITHMS))
     p.add_argument("--env", metavar="ENV", help="gymnasium env id, e.g. CartPole-v1")
     p.add_argument("--steps", type=_positive_int, metavar="N", help="environment steps to train for")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed for everything (default 0)")
@@ -250,12 +252,123 @@ def _run_train(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------- sweep
+
+
+def _register_sweep(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "sweep",
+        help="train one algorithm over many seeds; one run directory per seed",
+        description="Train ALGO on ENV once per seed, each run in DIR/seed_<seed>/ (the run directory of "
+        "`rlcourse train`). Resumable: rerunning the same command skips finished seeds, resumes interrupted "
+        "ones from their checkpoint and starts the missing ones. A seed that fails is reported with its error "
+        "and the others carry on. Ctrl-C asks the running seeds to save a checkpoint and stop.",
+        epilog="Exit status: 0 when every seed has a finished run, 1 when some seed failed, 2 for bad input, "
+        "130 when interrupted. Compare two sweeps with `rlcourse compare DIR_A DIR_B`.",
+    )
+    p.add_argument("algo", metavar="ALGO", help="an algorithm of `rlcourse train` (dqn, ddqn, ...)")
+    p.add_argument("--env", required=True, metavar="ENV", help="gymnasium env id, e.g. CartPole-v1")
+    p.add_argument("--seeds", required=True, metavar="SEEDS",
+                   help="0-9 (both ends included), 0,2,5, 3, or a mix such as 0-4,10")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="sweep folder (one subfolder per seed)")
+    p.add_argument("--steps", type=_positive_int, metavar="N",
+                   help="environment steps per seed (default: the budget of the runs already in DIR)")
+    p.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
+                   help="seeds trained at once: local default 1 (in this process), N > 1 a pool of N worker "
+                   "processes; ray default: as many as the cluster's CPUs allow")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local processes (default) or Ray (local, or the cluster in $RAY_ADDRESS; needs ray)")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override a hyperparameter for every seed; repeatable, e.g. --set learning_rate=1e-3",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar or per-seed status lines")
+    p.set_defaults(run=_run_sweep)
+
+
+def _print_sweep(result) -> None:
+    for seed_result in result.results:
+        print(f"  {seed_result.describe()}")
+    print(f"{result.counts()}; runs in {result.out}")
+
+
+def _run_sweep(args: argparse.Namespace) -> int:
+    from rlcourse.common.config import ConfigError
+    from rlcourse.common.runs import RunDirError
+    from rlcourse.run import TrainError
+    from rlcourse.sweep import SweepError, SweepInterrupted, sweep
+
+    try:
+        result = sweep(args.algo, args.env, args.seeds, args.out, steps=args.steps, jobs=args.jobs,
+                       backend=args.backend, overrides=args.overrides, progress=not args.no_progress)
+    except (SweepError, TrainError, ConfigError, RunDirError) as exc:
+        raise CommandError(str(exc), EXIT_USAGE) from None
+    except SweepInterrupted as exc:
+        _print_sweep(exc.result)
+        raise
+    _print_sweep(result)
+    return EXIT_OK if not result.failed else EXIT_FAILED
+
+
+# --------------------------------------------------------------------------- compare
+
+
+COMPARE_METRICS = ("final", "auc", "eval")  # rlcourse.compare.METRICS, kept here so --help stays instant
+
+
+def _register_compare(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "compare",
+        help="compare two groups of runs (two sweeps): table, Welch test, CIs, power, CI-band plot",
+        description="Compare the finished runs in DIR_A with those in DIR_B (folders of run directories, such "
+        "as the --out of `rlcourse sweep`), one score per run. Prints a markdown table (per group: n, mean, "
+        "std, 95% bootstrap CI; between: the difference and its CI, Welch t and p, P(A > B), power, seeds "
+        "needed for 80% power) and writes it to REPORT_DIR/report.md with REPORT_DIR/curves.png (both "
+        "groups' learning curves with CI bands). Warns when the groups differ in more than one setting.",
+        epilog="Metrics: final = mean training episode return over the last 10% of env steps; auc = average "
+        "of the training-return curve over the steps (normalised area under it); eval = the last evaluation "
+        "return of the deterministic policy. Exit status: 0 when compared, 2 for bad input (a group with "
+        "fewer than 2 finished runs, a missing folder).",
+    )
+    p.add_argument("dir_a", type=Path, metavar="DIR_A", help="folder of runs of group A")
+    p.add_argument("dir_b", type=Path, metavar="DIR_B", help="folder of runs of group B")
+    p.add_argument("--metric", choices=COMPARE_METRICS, default="final", help="per-run score (default final)")
+    p.add_argument("--out", type=Path, default=None, metavar="REPORT_DIR",
+                   help="where report.md and curves.png go (default: ./compare_<A>_vs_<B>)")
+    p.add_argument("--labels", nargs=2, default=None, metavar=("NAME_A", "NAME_B"),
+                   help="names of the groups in the report (default: the folder names)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the bootstrap (default 0)")
+    p.set_defaults(run=_run_compare)
+
+
+def _run_compare(args: argparse.Namespace) -> int:
+    import re
+
+    from rlcourse.compare import CompareError, _labels, compare
+
+    try:
+        names = _labels([args.dir_a, args.dir_b], args.labels)
+        out = args.out
+        if out is None:
+            out = Path("compare_" + "_vs_".join(re.sub(r"[^\w.-]+", "-", n).strip("-") or "group" for n in names))
+        result = compare(args.dir_a, args.dir_b, metric=args.metric, out=out, labels=names, seed=args.seed)
+    except CompareError as exc:
+        raise CommandError(str(exc), EXIT_USAGE) from None
+    for warning in result.warnings:
+        print(f"rlcourse compare: warning: {warning}", file=sys.stderr)
+    print(result.to_markdown(include_warnings=False), end="")
+    print(f"\nreport: {out / 'report.md'}\nplot:   {out / 'curves.png'}")
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- main
 
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_release,
     _register_grade,
     _register_train,
+    _register_sweep,
+    _register_compare,
 ]
 
 
