@@ -61,7 +61,8 @@ from autograder.course import (
     tree_digest,
 )
 from autograder.feedback import summary_page
-from autograder.runner import DEFAULT_RUNNER, StudentJob, StudentOutcome
+from autograder.runner import DEFAULT_RUNNER, SANDBOX_RUNNER, StudentJob, StudentOutcome
+from autograder.spec import find_spec
 from autograder.workers import GradingWorker
 
 GRADES_COLUMNS = ("student_id", "question", "score", "max_score", "status")
@@ -86,6 +87,8 @@ class StudentResult:
     timed_out_cells: list[str] = field(default_factory=list)
     seconds: float = 0.0
     """Wall time the grading worker spent on this student (0 when nothing ran)."""
+    statuses: dict[str, str] = field(default_factory=dict)
+    """Per-question statuses from the runner, overriding the gradebook-derived ones."""
 
 
 @dataclass
@@ -325,8 +328,12 @@ def _zero_grades(gb: Any, lesson: str, student_id: str) -> None:
     gb.db.commit()
 
 
-def _question_status(question: Question, grade: Any, timed_out: list[str]) -> tuple[float, str]:
+def _question_status(
+    question: Question, grade: Any, timed_out: list[str], statuses: dict[str, str] | None = None
+) -> tuple[float, str]:
     score = float(grade.score or 0.0)
+    if statuses and question.kind == "autograded" and question.grade_id in statuses:
+        return score, statuses[question.grade_id]
     if question.grade_id in timed_out:
         return score, "timeout"
     if grade.needs_manual_grade:
@@ -354,7 +361,9 @@ def _rows(
                     result = StudentResult(sid, "error", "no grades in the gradebook")
             for q in questions:
                 if result.status == "graded" and q.grade_id in grades:
-                    score, status = _question_status(q, grades[q.grade_id], result.timed_out_cells)
+                    score, status = _question_status(
+                        q, grades[q.grade_id], result.timed_out_cells, result.statuses
+                    )
                 else:
                     score, status = 0.0, result.status if result.status != "graded" else "error"
                 rows.append(
@@ -394,7 +403,8 @@ def grade_lesson(
     course_root: Path | str | None = None,
     force: bool = False,
     progress: bool = False,
-    runner: str = DEFAULT_RUNNER,
+    runner: str = "auto",
+    sandbox: str = "auto",
 ) -> GradeReport:
     """Grade every student folder in ``submissions_dir`` against ``solutions/<lesson>``.
 
@@ -402,6 +412,11 @@ def grade_lesson(
     ``out_dir/gradebook.db``. Submissions that cannot be graded get status rows with score
     0; they never stop the others. ``force`` regrades students whose submission did not
     change (and allows a changed lesson source, starting ``out_dir`` afresh).
+
+    ``runner="auto"`` grades with the hardened :class:`autograder.hardened.SandboxRunner`
+    when the lesson has a grading spec (autograder/lessons/<lesson>.py, or
+    ``<course_root>/grading/<lesson>.py``), else with plain nbgrader and a warning.
+    ``sandbox``: ``auto`` (bubblewrap when available), ``bwrap`` or ``none``.
 
     Raises UsageError for an unknown lesson or a missing submissions folder, SourceError
     when nbgrader refuses the lesson's source notebook.
@@ -419,7 +434,22 @@ def grade_lesson(
         raise UsageError(f"SUBMISSIONS must not lie inside {out / NBGRADER_DIR}")
     out.mkdir(parents=True, exist_ok=True)
 
+    spec_path = find_spec(lesson, root)
+    if runner == "auto":
+        runner = SANDBOX_RUNNER if spec_path is not None else DEFAULT_RUNNER
+        if spec_path is None:
+            warnings.warn(
+                f"no grading spec for {lesson}: grading with plain nbgrader, whose hidden tests "
+                "run in the student's kernel (not hardened against cheating)",
+                stacklevel=2,
+            )
+    if spec_path is not None:
+        source_digest_extra = hashlib.sha256(spec_path.read_bytes()).hexdigest()
+    else:
+        source_digest_extra = ""
     nb_root, source_digest = _prepare_course(root, lesson, out, force)
+    if source_digest_extra:  # a changed spec regrades everyone (the records are not reused)
+        source_digest = hashlib.sha256((source_digest + source_digest_extra + runner).encode()).hexdigest()
     db_path = out / "gradebook.db"
     questions = lesson_questions(nb_root / SOURCE_DIR / lesson / f"{lesson}.ipynb")
     (nb_root / "logs").mkdir(exist_ok=True)
@@ -508,6 +538,8 @@ def grade_lesson(
                 student_timeout,
                 runner,
                 finish,
+                sandbox,
+                str(spec_path or ""),
             )
     finally:
         bar.close()
@@ -528,6 +560,8 @@ def _grade_in_workers(
     student_timeout: float,
     runner: str,
     finish: Any,
+    sandbox: str = "auto",
+    spec_path: str = "",
 ) -> None:
     n_workers = min(jobs, len(todo))
     workers: Queue[GradingWorker] = Queue()
@@ -555,6 +589,10 @@ def _grade_in_workers(
             db_path=str(db_path),
             cell_timeout=cell_timeout,
             log_path=str(nb_root / "logs" / f"{sub.student_id}.log"),
+            files_dir=str(sub.notebook.parent),
+            sandbox=sandbox,
+            student_timeout=student_timeout,
+            spec_path=spec_path,
         )
         worker = workers.get()
         try:
@@ -575,6 +613,7 @@ def _grade_in_workers(
                 source_digest,
                 list(outcome.timed_out_cells),
                 outcome.seconds,
+                dict(outcome.statuses),
             )
             finish(result, outcome.feedback_html)
     except BaseException:

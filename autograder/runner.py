@@ -21,6 +21,7 @@ from typing import Literal, Protocol
 from autograder._nbgrader import make_api, nbgrader_error
 
 DEFAULT_RUNNER = "autograder.runner:NbgraderRunner"
+SANDBOX_RUNNER = "autograder.hardened:SandboxRunner"
 TIMEOUT_ENAME = "CellTimeoutError"  # nbgrader Execute.error_on_timeout's default ename
 
 
@@ -36,6 +37,13 @@ class StudentJob:
     db_path: str
     cell_timeout: int
     log_path: str
+    files_dir: str = ""
+    """The student's own folder (files shipped beside the notebook), for the sandbox runner."""
+    sandbox: str = "auto"
+    """``auto`` / ``bwrap`` / ``none`` (autograder.sandbox.resolve_mode)."""
+    student_timeout: float = 1800.0
+    spec_path: str = ""
+    """The lesson's grading spec (autograder.spec), for the sandbox runner."""
 
 
 @dataclass
@@ -50,6 +58,9 @@ class StudentOutcome:
     """nbgrader's feedback page for this student, if it was generated."""
     seconds: float = 0.0
     """Wall time of this student's grading."""
+    statuses: dict[str, str] = field(default_factory=dict)
+    """Per-question statuses decided by the runner (``flagged_reference``, ``crashed``...),
+    overriding those derived from the gradebook in grades.csv."""
 
 
 class Runner(Protocol):
@@ -117,6 +128,7 @@ def _timed_out_cells(autograded: Path) -> list[str]:
 
 __all__ = [
     "DEFAULT_RUNNER",
+    "SANDBOX_RUNNER",
     "NbgraderRunner",
     "Runner",
     "StudentJob",

@@ -1,0 +1,292 @@
+"""Grading specs: the instructor's hidden cases per question, and trusted comparisons.
+
+A lesson's spec is a Python file ``autograder/lessons/<lesson>.py`` (or
+``<course root>/grading/<lesson>.py`` for a course kept elsewhere), never copied into a
+release or the sandbox. It defines ``QUESTIONS``, a list of :class:`GradedQuestion`: for
+the test cell ``grade_id``, the student function to call, and a function returning the
+hidden :class:`Case` list. Each case carries its own ``check(case, output)``, run here in
+the grader with the reference implementation, on values decoded by :func:`decode` (which
+only ever yields exact ndarrays, ints, floats, bools, strings, None and lists).
+"""
+
+from __future__ import annotations
+
+import base64
+import importlib.util
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+SPEC_DIR = Path(__file__).with_name("lessons")
+_DTYPES = {"<f8": np.float64, "<i8": np.int64, "|b1": np.bool_}
+
+
+class Mismatch(Exception):
+    """A student's output failed a check; the message is shown to the student."""
+
+
+class Rejected:
+    """A value the harness refused to encode (a custom class, an ndarray subclass, ...)."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+
+    def __repr__(self) -> str:
+        return f"<a {self.what} object>"
+
+
+@dataclass
+class Output:
+    """What one hidden case produced, decoded. ``error`` is the exception type, if any."""
+
+    returns: list[Any]
+    after: list[Any]
+    error: str | None
+
+
+@dataclass
+class Case:
+    label: str
+    """Said in the feedback when the case fails (the kind of input, never its values)."""
+    args: tuple[Any, ...]
+    check: Callable[[Case, Output], None]
+    """Raises :class:`Mismatch` when the output is wrong."""
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    repeat: int = 1
+    report: tuple[int, ...] = ()
+    """Indices of arguments whose value after the call is sent back (in-place semantics)."""
+
+
+@dataclass
+class GradedQuestion:
+    grade_id: str
+    function: str
+    cases: Callable[[], list[Case]]
+    final: Callable[[list[Case], list[Output]], None] | None = None
+    """Optional check across all cases (e.g. "the same seed gives the same actions")."""
+    hint: str = ""
+
+
+def find_spec(lesson: str, course_root: Path | None = None) -> Path | None:
+    candidates = []
+    if course_root is not None:
+        candidates.append(Path(course_root) / "grading" / f"{lesson}.py")
+    candidates.append(SPEC_DIR / f"{lesson}.py")
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def load_spec(path: Path) -> list[GradedQuestion]:
+    # Lesson ids start with digits, so they are loaded by path rather than imported by name.
+    spec = importlib.util.spec_from_file_location(f"_rlcourse_spec_{path.stem}", path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot load grading spec {path}")
+    module: ModuleType = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return list(module.QUESTIONS)
+
+
+# --------------------------------------------------------------------------- encoding
+
+
+def encode(value: Any) -> Any:
+    """Trusted hidden inputs → the harness's JSON encoding."""
+    if isinstance(value, np.ndarray):
+        kind = value.dtype.kind
+        dtype = "<f8" if kind == "f" else "|b1" if kind == "b" else "<i8"
+        raw = np.ascontiguousarray(value.astype(dtype)).tobytes()
+        return {"__nd__": dtype, "shape": list(value.shape), "b64": base64.b64encode(raw).decode()}
+    if isinstance(value, Rng):
+        return {"__rng__": value.seed}
+    if isinstance(value, tuple):
+        return {"__tuple__": [encode(v) for v in value]}
+    if isinstance(value, list):
+        return [encode(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): encode(v) for k, v in value.items()}
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return {"__float__": repr(value)}
+    return value
+
+
+@dataclass(frozen=True)
+class Rng:
+    """Placeholder for a ``numpy.random.default_rng(seed)`` argument, built in the sandbox."""
+
+    seed: int
+
+
+def decode(value: Any, depth: int = 0) -> Any:
+    """Untrusted JSON from the harness → plain values; anything unexpected becomes Rejected."""
+    if depth > 10:
+        return Rejected("too deeply nested")
+    if value is None or type(value) in (bool, int, str):
+        return value
+    if type(value) is float:
+        return value
+    if type(value) is list:
+        return [decode(v, depth + 1) for v in value]
+    if type(value) is dict:
+        if set(value) == {"__float__"} and type(value["__float__"]) is str:
+            try:
+                return float(value["__float__"])
+            except ValueError:
+                return Rejected("number")
+        if set(value) == {"__reject__"}:
+            return Rejected(str(value["__reject__"])[:80])
+        if set(value) == {"__nd__", "shape", "b64"} and value["__nd__"] in _DTYPES:
+            shape = value["shape"]
+            if type(shape) is not list or not all(type(n) is int and n >= 0 for n in shape):
+                return Rejected("array with a bad shape")
+            try:
+                raw = base64.b64decode(str(value["b64"]), validate=True)
+                array = np.frombuffer(raw, dtype=_DTYPES[value["__nd__"]]).copy()
+                return array.reshape(shape)
+            except ValueError:
+                return Rejected("array whose data does not match its shape")
+    return Rejected("value")
+
+
+def decode_output(event: dict[str, Any] | None) -> Output:
+    if event is None:
+        return Output([], [], "no result (the process stopped)")
+    returns = event.get("returns")
+    after = event.get("after")
+    error = event.get("error")
+    if event.get("encode_error"):
+        error = "its result could not be read"
+    return Output(
+        decode(returns) if type(returns) is list else [],
+        decode(after) if type(after) is list else [],
+        str(error)[:100] if error is not None else None,
+    )
+
+
+# --------------------------------------------------------------------------- checks
+
+
+def describe(value: Any) -> str:
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape}"
+    if isinstance(value, Rejected):
+        return repr(value)
+    if isinstance(value, list):
+        return f"a sequence of length {len(value)}"
+    return f"a {type(value).__name__}"
+
+
+def single(output: Output) -> Any:
+    if output.error:
+        raise Mismatch(f"raised {output.error}")
+    if len(output.returns) != 1:
+        raise Mismatch("no value came back")
+    return output.returns[0]
+
+
+def as_array(value: Any, shape: tuple[int, ...], what: str, integer: bool = False) -> np.ndarray:
+    """An exact float64 (or int64) array of ``shape`` from plain decoded data, else Mismatch."""
+    if isinstance(value, Rejected):
+        raise Mismatch(f"{what}: returned {value!r}, expected numbers")
+    if isinstance(value, (int, float, bool)) and shape == ():
+        value = np.asarray(value)
+    if isinstance(value, list):
+        flat = _flatten(value)
+        if flat is None:
+            raise Mismatch(f"{what}: returned {describe(value)} that does not hold only numbers")
+        value = np.asarray(value, dtype=float)
+    if not isinstance(value, np.ndarray) or type(value) is not np.ndarray:
+        raise Mismatch(f"{what}: returned {describe(value)}, expected an array of shape {shape}")
+    if value.shape != shape:
+        raise Mismatch(f"{what}: shape {value.shape}, expected {shape}")
+    if value.dtype == np.bool_:
+        raise Mismatch(f"{what}: booleans, expected numbers")
+    out = value.astype(np.float64)
+    if not np.all(np.isfinite(out)):
+        raise Mismatch(f"{what}: contains NaN or infinity")
+    if integer:
+        if not np.array_equal(out, np.round(out)):
+            raise Mismatch(f"{what}: expected integers (action indices)")
+        return out.astype(np.int64)
+    return out
+
+
+def _flatten(value: list[Any]) -> list[float] | None:
+    out: list[float] = []
+    for v in value:
+        if isinstance(v, list):
+            inner = _flatten(v)
+            if inner is None:
+                return None
+            out += inner
+        elif type(v) in (int, float):
+            out.append(float(v))
+        else:
+            return None
+    return out
+
+
+def expect_close(got: np.ndarray, want: np.ndarray, what: str, atol: float = 1e-8, rtol: float = 1e-8) -> None:
+    want = np.asarray(want, dtype=np.float64)
+    if got.shape != want.shape or not np.allclose(got, want, atol=atol, rtol=rtol):
+        raise Mismatch(f"{what}: wrong values")
+
+
+def as_number(value: Any, what: str) -> float:
+    if type(value) in (int, float) and not isinstance(value, bool):
+        number = float(value)
+    elif type(value) is np.ndarray and value.shape == () and value.dtype != np.bool_:
+        number = float(value.item())
+    else:
+        raise Mismatch(f"{what}: returned {describe(value)}, expected one number")
+    if not math.isfinite(number):
+        raise Mismatch(f"{what}: NaN or infinity")
+    return number
+
+
+def as_int(value: Any, what: str) -> int:
+    if type(value) is not int:
+        raise Mismatch(f"{what}: returned {describe(value)}, expected an int")
+    return value
+
+
+def pair(output: Output, what: str) -> tuple[Any, Any]:
+    value = single(output)
+    if not isinstance(value, list) or len(value) != 2:
+        raise Mismatch(f"{what}: return (V, pi), got {describe(value)}")
+    return value[0], value[1]
+
+
+def unchanged(output: Output, originals: Sequence[np.ndarray], what: str) -> None:
+    if len(output.after) != len(originals):
+        raise Mismatch(f"{what}: the inputs could not be read back after the call")
+    for got, want in zip(output.after, originals, strict=True):
+        if not isinstance(got, np.ndarray) or got.shape != want.shape or not np.array_equal(got, want):
+            raise Mismatch(f"{what}: the input arrays were modified")
+
+
+__all__ = [
+    "Case",
+    "GradedQuestion",
+    "Mismatch",
+    "Output",
+    "Rejected",
+    "Rng",
+    "as_array",
+    "as_int",
+    "as_number",
+    "decode",
+    "decode_output",
+    "encode",
+    "expect_close",
+    "find_spec",
+    "load_spec",
+    "pair",
+    "single",
+    "unchanged",
+]
