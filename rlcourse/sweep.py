@@ -1,0 +1,698 @@
+"""Seed sweeps: one algorithm, one environment, many seeds, one run directory per seed.
+
+::
+
+    DIR/seed_0/   a run directory (config.json, metrics.csv, eval.csv, checkpoint.pt)
+    DIR/seed_1/
+    ...
+
+A sweep is resumable: rerunning the same command skips the seeds whose ``config.json`` says
+``finished``, resumes the interrupted ones from their last checkpoint (``train(...,
+resume=True)``) and starts the missing ones. A seed folder that holds a run with a different
+algorithm, environment, step budget or hyperparameters is never overwritten: that seed fails
+with a message saying what differs.
+
+Backends:
+
+* ``local`` (default): ``jobs=1`` trains the seeds one after another in this process (so
+  environments registered in a notebook work); ``jobs=N`` uses a pool of N worker processes
+  (``concurrent.futures.ProcessPoolExecutor``, forkserver start method where the platform has
+  it, else spawn), each with one torch thread. A seed that raises is reported with its error
+  and the others carry on; a worker that dies outright (out of memory, a native crash) breaks
+  the pool, so the unfinished seeds are rerun in a fresh one, the seeds that were running at
+  the time one at a time, until the one that kills its worker is found and reported.
+* ``ray``: the same work as Ray tasks (one CPU each), on a local Ray instance or the cluster
+  named by ``RAY_ADDRESS``. Needs ``pip install 'ray[default]'``; on a multi-node cluster
+  ``out`` must be on a filesystem every node sees, and rlcourse must be installed on the nodes.
+
+Ctrl-C asks every running seed to save a checkpoint and stop (a second Ctrl-C kills them at
+once); :class:`SweepInterrupted` then says what was saved, and rerunning the sweep resumes.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import multiprocessing as mp
+import os
+import re
+import signal
+import sys
+import time
+import traceback
+from collections.abc import Iterable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["SeedResult", "SweepError", "SweepInterrupted", "SweepResult", "parse_seeds", "seed_dir", "sweep"]
+
+BACKENDS = ("local", "ray")
+# Seconds to wait, after Ctrl-C, for running seeds to save a checkpoint before killing them.
+STOP_GRACE_SECONDS = 30.0
+_POLL_SECONDS = 1.0
+_NO_RAY = "--backend ray needs Ray, which is not installed: pip install 'ray[default]' (or use --backend local)"
+_FORKSERVER_PRELOAD = ["torch", "torch._dynamo", "rlcourse.run", "rlcourse.dqn"]
+
+
+class SweepError(ValueError):
+    """Bad input to :func:`sweep` (seeds, backend, jobs, a missing --steps, an unknown env)."""
+
+
+def seed_dir(out, seed: int) -> Path:
+    """The run directory of ``seed`` in the sweep folder ``out``: ``out/seed_<seed>``."""
+    return Path(out) / f"seed_{int(seed)}"
+
+
+def parse_seeds(seeds: str | int | Iterable[int]) -> list[int]:
+    """Seeds from ``"0-9"`` (both ends included), ``"0,2,5"``, ``"3"`` or a mix (``"0-4,10"``).
+
+    Ints and iterables of ints are accepted too. Duplicates are dropped, order is kept.
+    """
+    if isinstance(seeds, bool):
+        raise SweepError(f"seeds must be like 0-9, 0,2,5 or 3, got {seeds!r}")
+    if isinstance(seeds, int):
+        values = [seeds]
+    elif isinstance(seeds, str):
+        values = []
+        parts = [p.strip() for p in seeds.split(",")]
+        for part in parts:
+            match = re.fullmatch(r"(\d+)(?:\s*-\s*(\d+))?", part)
+            if not match:
+                raise SweepError(f"seeds must be like 0-9, 0,2,5 or 3 (non-negative integers), got {seeds!r}")
+            low, high = int(match[1]), int(match[2] if match[2] is not None else match[1])
+            if high < low:
+                raise SweepError(f"seed range {part!r} runs backwards; write {high}-{low}")
+            values.extend(range(low, high + 1))
+    else:
+        try:
+            values = list(seeds)
+        except TypeError:
+            raise SweepError(f"seeds must be like 0-9, 0,2,5 or 3, got {seeds!r}") from None
+        for s in values:
+            if isinstance(s, bool) or not isinstance(s, int):
+                raise SweepError(f"seeds must be integers, got {s!r}")
+    if not values:
+        raise SweepError("no seeds given; pass e.g. 0-9")
+    if any(s < 0 for s in values):
+        raise SweepError(f"seeds must be non-negative, got {min(values)}")
+    return list(dict.fromkeys(int(s) for s in values))
+
+
+@dataclass
+class SeedResult:
+    """What happened to one seed.
+
+    Attributes:
+        seed: the seed.
+        path: its run directory.
+        status: ``finished`` (trained to the end now), ``skipped`` (already finished),
+            ``failed`` (an error, see ``error``), ``interrupted`` (stopped by Ctrl-C; rerun to
+            resume) or ``pending`` (not started because the sweep was interrupted).
+        resumed: training continued from a checkpoint left by an earlier, interrupted sweep.
+        error: one line for ``failed`` and ``interrupted`` seeds.
+        traceback: the full traceback of a seed that raised.
+        summary: ``config.json``'s summary (steps, episodes, mean recent return) when finished.
+        seconds: wall time of this attempt.
+    """
+
+    seed: int
+    path: Path
+    status: str
+    resumed: bool = False
+    error: str | None = None
+    traceback: str | None = field(default=None, repr=False)
+    summary: dict[str, Any] | None = None
+    seconds: float | None = None
+
+    def describe(self) -> str:
+        """One line for the terminal: ``seed 3: finished in 12.1 s (...)``."""
+        if self.status == "finished":
+            recent = (self.summary or {}).get("mean_recent_return")
+            detail = f" (mean return of the last 20 episodes: {recent:.4g})" if isinstance(recent, float) else ""
+            resumed = " after resuming" if self.resumed else ""
+            return f"seed {self.seed}: finished{resumed} in {self.seconds or 0:.1f} s{detail}"
+        if self.status == "skipped":
+            return f"seed {self.seed}: already finished, skipped"
+        if self.status == "failed":
+            return f"seed {self.seed}: FAILED: {self.error}"
+        if self.status == "interrupted":
+            at = re.search(r"at step \d+", self.error or "")
+            where = f" {at[0]}, checkpoint saved" if at else ""
+            return f"seed {self.seed}: interrupted{where}; rerun the sweep to resume it"
+        return f"seed {self.seed}: not started"
+
+
+@dataclass
+class SweepResult:
+    """All seeds of a sweep, in the order asked for.
+
+    Attributes:
+        out: the sweep folder.
+        results: one :class:`SeedResult` per seed.
+    """
+
+    out: Path
+    results: list[SeedResult]
+
+    def with_status(self, *statuses: str) -> list[SeedResult]:
+        return [r for r in self.results if r.status in statuses]
+
+    @property
+    def failed(self) -> list[SeedResult]:
+        return self.with_status("failed")
+
+    @property
+    def ok(self) -> bool:
+        """Every seed has a finished run directory."""
+        return all(r.status in ("finished", "skipped") for r in self.results)
+
+    def counts(self) -> str:
+        order = ("finished", "skipped", "failed", "interrupted", "pending")
+        return ", ".join(f"{len(self.with_status(s))} {s}" for s in order if self.with_status(s))
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a sweep; ``result`` says which seeds were saved. Rerun the sweep to resume."""
+
+    def __init__(self, result: SweepResult) -> None:
+        self.result = result
+        super().__init__(f"sweep stopped: {result.counts()}; rerun the same command to resume")
+
+
+# --------------------------------------------------------------------------- planning
+
+
+def _canonical(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=str))
+
+
+def _mismatch(saved: dict[str, Any], expected: dict[str, Any]) -> list[str]:
+    out = []
+    for key, value in expected.items():
+        if key == "hyperparameters":
+            theirs = saved.get(key) or {}
+            diff = sorted(k for k in set(theirs) | set(value) if theirs.get(k, "<absent>") != value.get(k, "<absent>"))
+            out.extend(f"{k} ({theirs.get(k, '<absent>')!r} there, {value.get(k, '<absent>')!r} asked)" for k in diff)
+        elif saved.get(key) != value:
+            out.append(f"{key} ({saved.get(key)!r} there, {value!r} asked)")
+    return out
+
+
+def _read_config(path: Path) -> dict[str, Any] | None:
+    file = path / "config.json"
+    if not file.exists():
+        return None
+    return json.loads(file.read_text())
+
+
+def _resolve_steps(steps: int | None, out: Path) -> int:
+    if steps is not None:
+        if isinstance(steps, bool) or int(steps) != steps or steps < 1:
+            raise SweepError(f"steps must be a positive integer, got {steps!r}")
+        return int(steps)
+    found = set()
+    for config_file in sorted(out.glob("seed_*/config.json")):
+        try:
+            found.add(json.loads(config_file.read_text()).get("total_steps"))
+        except (OSError, ValueError):
+            continue
+    found.discard(None)
+    if len(found) == 1:
+        return int(found.pop())
+    if not found:
+        raise SweepError(f"--steps is required: {out} holds no runs to take the step budget from")
+    raise SweepError(f"--steps is required: the runs in {out} have different budgets ({sorted(found)})")
+
+
+def _check_env(env: str) -> None:
+    import gymnasium as gym
+
+    import rlcourse.envs  # noqa: F401  (registers the rlcourse/ ids)
+    from rlcourse.run import TrainError
+
+    try:
+        gym.make(env).close()
+    except (gym.error.Error, ModuleNotFoundError) as exc:
+        raise TrainError(f"unknown environment {env!r}: {exc}") from None
+
+
+# --------------------------------------------------------------------------- workers
+
+_STOP_REQUESTED = False
+_EVENTS = None  # a multiprocessing SimpleQueue in pool workers: ("start", seed, pid)
+
+
+def _note_stop(signum, frame) -> None:
+    global _STOP_REQUESTED
+    _STOP_REQUESTED = True
+
+
+def _limit_threads() -> None:
+    """One torch (and BLAS) thread per worker: N workers on N cores, no oversubscription."""
+    for name in ("RLCOURSE_TORCH_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[name] = "1"
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+def _init_worker(events, environ: dict[str, str], cwd: str, path: list[str]) -> None:
+    """Pool-worker initializer: the parent's environment, cwd and sys.path; Ctrl-C noted, not fatal.
+
+    A forkserver child inherits the state of the fork server (started once, maybe long ago),
+    so the parent's current ``os.environ``, working directory and ``sys.path`` are reapplied.
+    During training the loop's own SIGINT handler takes over (checkpoint, then stop).
+    """
+    global _EVENTS
+    _EVENTS = events
+    os.environ.clear()
+    os.environ.update(environ)
+    os.chdir(cwd)
+    sys.path[:] = path
+    _limit_threads()
+    signal.signal(signal.SIGINT, _note_stop)
+
+
+def _run_seed(task: dict[str, Any]) -> dict[str, Any]:
+    """Train one seed (resuming its run directory if there is one); never raises."""
+    global _STOP_REQUESTED
+    seed = task["seed"]
+    if _STOP_REQUESTED:
+        return {"seed": seed, "status": "pending"}
+    if _EVENTS is not None:
+        _EVENTS.put(("start", seed, os.getpid()))
+    start = time.perf_counter()
+    result: dict[str, Any] = {"seed": seed}
+    try:
+        from rlcourse.run import train
+
+        run = train(task["algo"], task["env"], task["steps"], seed=seed, out=task["path"],
+                    overrides=task["overrides"], resume=True, progress=task["progress"])
+        result.update(status="finished", summary=run.config.get("summary"))
+    except KeyboardInterrupt as exc:
+        if _EVENTS is not None:  # a pool worker (it ends with its pool): a seed queued on it must not start,
+            _STOP_REQUESTED = True  # though the run loop, not _note_stop, took the SIGINT
+        result.update(status="interrupted", error=str(exc) or "stopped before its first checkpoint")
+    except Exception as exc:  # noqa: BLE001 - a failing seed is reported, the others carry on
+        result.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+    result["seconds"] = time.perf_counter() - start
+    return result
+
+
+def _run_seed_ray(task: dict[str, Any]) -> dict[str, Any]:
+    _limit_threads()
+    return _run_seed(task)
+
+
+# --------------------------------------------------------------------------- progress
+
+
+def _last_logged_step(path: Path) -> int:
+    """Env step of the last row of ``path/metrics.csv`` (0 when none): progress of a running seed."""
+    file = path / "metrics.csv"
+    try:
+        with open(file, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            size = f.tell()
+            f.seek(max(0, size - 4096))
+            lines = f.read().decode(errors="replace").splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines[1:] if size <= 4096 else lines):
+        try:
+            return int(float(line.split(",", 1)[0]))
+        except ValueError:
+            continue
+    return 0
+
+
+class _Progress:
+    """A tqdm bar over seeds (done / total) and one status line per seed as it ends."""
+
+    def __init__(self, total: int, done: int, steps: int, mode: bool | str, desc: str) -> None:
+        from tqdm.auto import tqdm
+
+        self.enabled = mode is True  # the bar; "lines" keeps only the status lines
+        self.lines = bool(mode)
+        self.steps = steps
+        self.bar = tqdm(total=total, initial=done, unit="seed", desc=desc, disable=not self.enabled,
+                        dynamic_ncols=True, file=sys.stderr)
+
+    def line(self, text: str) -> None:
+        if self.lines:
+            self.bar.write(text, file=sys.stderr)
+
+    def done(self, result: SeedResult) -> None:
+        self.line(result.describe())
+        self.bar.update(1)
+
+    def running(self, paths: dict[int, Path]) -> None:
+        if not self.enabled:
+            return
+        parts = [f"{seed}:{min(100, 100 * _last_logged_step(p) // self.steps)}%" for seed, p in sorted(paths.items())]
+        self.bar.set_postfix_str(("running seeds " + " ".join(parts)) if parts else "", refresh=True)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+# --------------------------------------------------------------------------- backends
+
+
+def _drain(events, running: dict[int, int]) -> None:
+    while not events.empty():
+        kind, seed, pid = events.get()
+        if kind == "start":
+            running[seed] = pid
+
+
+def _signal_all(pids: Iterable[int], sig: int) -> None:
+    for pid in pids:
+        try:
+            os.kill(pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+class _Executor:
+    """Runs the planned seeds on one backend; ``results`` (seed -> outcome dict) fills as they end."""
+
+    def __init__(self, tasks: list[dict], results: dict[int, dict], progress: _Progress, record) -> None:
+        self.tasks = tasks
+        self.results = results
+        self.progress = progress
+        self.record = record
+        self.started: set[int] = set()
+
+    def show_running(self, seeds: Iterable[int]) -> None:
+        paths = {t["seed"]: Path(t["path"]) for t in self.tasks}
+        self.progress.running({s: paths[s] for s in seeds if s not in self.results})
+
+    # ---- local, jobs=1: one seed after another in this process (the run loop handles Ctrl-C)
+
+    def in_process(self) -> None:
+        for task in self.tasks:
+            self.started.add(task["seed"])
+            outcome = _run_seed(task)
+            self.record(outcome)
+            if outcome["status"] == "interrupted":
+                raise KeyboardInterrupt
+
+    # ---- local, jobs>1: a process pool
+
+    def local_pool(self, jobs: int) -> None:
+        methods = mp.get_all_start_methods()
+        ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+        if ctx.get_start_method() == "forkserver":
+            # Workers fork from a server that has imported torch already: fast starts. (torch._dynamo
+            # is what the first optimizer imports, ~2 s; the fork server skips a module that fails.)
+            ctx.set_forkserver_preload(_FORKSERVER_PRELOAD)
+        suspects: set[int] = set()  # seeds running when a worker died, not yet cleared
+        remaining = list(self.tasks)
+        while remaining:
+            isolated = [t for t in remaining if t["seed"] in suspects]
+            batch = isolated[:1] if isolated else remaining
+            workers = 1 if isolated else min(jobs, len(batch))
+            running_at_break = self._pool_pass(ctx, batch, workers)
+            if running_at_break is not None:
+                if workers == 1:
+                    culprit = next(t for t in batch if t["seed"] not in self.results)
+                    self.record({
+                        "seed": culprit["seed"], "status": "failed",
+                        "error": "its worker process died without a Python error (out of memory? a crash in "
+                                 "native code?); train this seed alone with `rlcourse train` to see why",
+                    })
+                else:
+                    stuck = running_at_break or [t["seed"] for t in batch if t["seed"] not in self.results]
+                    suspects.update(stuck)
+                    self.progress.line(
+                        f"a worker process died while seeds {', '.join(map(str, sorted(stuck)))} were running; "
+                        "rerunning them one at a time to find which one"
+                    )
+            suspects -= set(self.results)
+            remaining = [t for t in remaining if t["seed"] not in self.results]
+
+    def _pool_pass(self, ctx, tasks: list[dict], workers: int) -> list[int] | None:
+        """Run ``tasks`` in one pool. Returns None, or the seeds that were running when a worker died."""
+        events = ctx.SimpleQueue()
+        executor = ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=_init_worker,
+            initargs=(events, dict(os.environ), os.getcwd(), list(sys.path)),
+        )
+        futures = {executor.submit(_run_seed, task): task["seed"] for task in tasks}
+        running: dict[int, int] = {}  # seed -> worker pid, for the seeds started and not yet done
+        state = {"broken": False}
+
+        def drain() -> None:
+            _drain(events, running)
+            self.started.update(running)
+
+        handled: set = set()
+
+        def collect(done) -> None:
+            for future in done:
+                if future in handled or future.cancelled():
+                    continue
+                handled.add(future)
+                try:
+                    outcome = future.result()
+                except BrokenProcessPool:
+                    state["broken"] = True
+                    continue
+                running.pop(futures[future], None)
+                if outcome["status"] != "pending":
+                    self.record(outcome)
+
+        interrupted = False
+        try:
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=_POLL_SECONDS, return_when=FIRST_COMPLETED)
+                drain()
+                collect(done)
+                self.show_running(running)
+            if state["broken"]:
+                drain()
+                return [s for s in running if s not in self.results]
+            return None
+        except KeyboardInterrupt:
+            interrupted = True
+            self._stop_pool(futures, drain, running, collect)
+            raise
+        finally:
+            executor.shutdown(wait=not interrupted, cancel_futures=True)
+            if not interrupted:
+                events.close()
+            self.progress.running({})
+
+    def _stop_pool(self, futures, drain, running: dict[int, int], collect) -> None:
+        """Ctrl-C: cancel queued seeds, ask running ones to checkpoint (SIGINT), kill stragglers."""
+        for future in futures:
+            future.cancel()
+        self.progress.line(
+            f"stopping: asking the running seeds to save a checkpoint (up to {STOP_GRACE_SECONDS:.0f} s; "
+            "Ctrl-C again to kill them now)"
+        )
+        deadline = time.monotonic() + STOP_GRACE_SECONDS
+        not_done = {f for f in futures if not f.done()}
+        try:
+            while not_done and time.monotonic() < deadline:
+                drain()
+                # Repeated: a worker still setting up its run has not installed the loop's handler yet.
+                _signal_all(running.values(), signal.SIGINT)
+                done, not_done = wait(not_done, timeout=_POLL_SECONDS)
+                collect(done)
+        except KeyboardInterrupt:
+            pass
+        collect({f for f in futures if f.done()})
+        drain()
+        _signal_all(running.values(), signal.SIGKILL)
+
+    # ---- ray
+
+    def ray(self, jobs: int | None) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise SweepError(_NO_RAY) from None
+        if not ray.is_initialized():
+            ray.init(ignore_reinit_error=True)  # RAY_ADDRESS names an existing cluster; else a local one
+        remote = ray.remote(num_cpus=1, max_retries=1)(_run_seed_ray)
+        queue = list(self.tasks)
+        inflight: dict[Any, int] = {}  # object ref -> seed
+        limit = jobs or len(self.tasks)
+
+        def settle(ref) -> None:
+            seed = inflight.pop(ref)
+            try:
+                outcome = ray.get(ref)
+            except ray.exceptions.TaskCancelledError:
+                outcome = {"seed": seed, "status": "interrupted", "error": "cancelled by Ctrl-C"}
+            except ray.exceptions.RayError as exc:
+                text = str(exc).strip()
+                first = text.splitlines()[0] if text else ""
+                outcome = {"seed": seed, "status": "failed", "error": f"{type(exc).__name__}: {first}"}
+            if outcome["status"] != "pending":
+                self.record(outcome)
+
+        try:
+            while queue or inflight:
+                while queue and len(inflight) < limit:
+                    task = queue.pop(0)
+                    inflight[remote.remote(task)] = task["seed"]
+                    self.started.add(task["seed"])
+                ready, _ = ray.wait(list(inflight), num_returns=1, timeout=_POLL_SECONDS)
+                for ref in ready:
+                    settle(ref)
+                self.show_running(inflight.values())
+        except KeyboardInterrupt:
+            self.progress.line("stopping: cancelling the running Ray tasks (each saves a checkpoint first)")
+            for ref in inflight:
+                ray.cancel(ref)  # force=False raises KeyboardInterrupt in the task, whose loop checkpoints
+            try:
+                ready, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=STOP_GRACE_SECONDS)
+            except KeyboardInterrupt:
+                ready = []
+            for ref in ready:
+                settle(ref)
+            for ref in list(inflight):
+                ray.cancel(ref, force=True)
+            raise
+        finally:
+            self.progress.running({})
+
+
+# --------------------------------------------------------------------------- sweep
+
+
+def sweep(
+    algo: str,
+    env: str,
+    seeds: str | int | Iterable[int],
+    out,
+    steps: int | None = None,
+    jobs: int | None = None,
+    backend: str = "local",
+    overrides=None,
+    progress: bool | str = True,
+) -> SweepResult:
+    """Train ``algo`` on ``env`` once per seed, each run in ``out/seed_<seed>/``; resumable.
+
+    Args:
+        algo: one of ``rlcourse.run.ALGORITHMS``.
+        env: a gymnasium env id (workers build their own env from it; ``"module:Env-v0"``
+            imports ``module`` first, which is how a worker finds an env you registered).
+        seeds: ``"0-9"``, ``"0,2,5"``, ``3`` or an iterable of ints.
+        out: the sweep folder (created if needed).
+        steps: env steps per seed; may be left out when ``out`` already holds runs (their budget).
+        jobs: seeds trained at once. Local default 1 (in this process); Ray default: all, as the
+            cluster's CPUs allow.
+        backend: ``"local"`` or ``"ray"``.
+        overrides: hyperparameters, ``["key=value", ...]`` or a dict, the same for every seed.
+        progress: True: a progress bar over seeds (with each running seed's %) and a status line per
+            seed as it ends, on stderr (with ``jobs=1`` also the seed's own training bar);
+            ``"lines"``: only the status lines (for logs); False: quiet.
+
+    Returns:
+        :class:`SweepResult`, one :class:`SeedResult` per seed. A failed seed does not raise;
+        check ``result.failed`` (or ``result.ok``).
+
+    Raises:
+        SweepError, rlcourse.run.TrainError, rlcourse.common.config.ConfigError: bad input,
+            before any training.
+        SweepInterrupted: Ctrl-C; running seeds saved a checkpoint, rerun to resume.
+    """
+    from rlcourse.run import make_config
+
+    seeds = parse_seeds(seeds)
+    if not isinstance(env, str):
+        raise SweepError(f"env must be a gymnasium env id (a string) so that every worker can build it, got "
+                         f"{type(env).__name__}")
+    if backend not in BACKENDS:
+        raise SweepError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}")
+    if backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise SweepError(_NO_RAY)
+    if jobs is not None and (isinstance(jobs, bool) or int(jobs) != jobs or jobs < 1):
+        raise SweepError(f"jobs must be a positive integer, got {jobs!r}")
+    out = Path(out).absolute()
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"{out} is a file; --out must be a folder for the seeds' run directories")
+    if (out / "config.json").exists():
+        raise SweepError(f"{out} is a single run directory; give the sweep its own folder")
+    hyperparameters = _canonical(make_config(algo, overrides).to_dict())
+    steps = _resolve_steps(steps, out)
+    expected = {"algo": algo, "env_id": env, "total_steps": steps, "hyperparameters": hyperparameters}
+
+    results: dict[int, dict] = {}
+    tasks: list[dict] = []
+    resumed: set[int] = set()
+    for seed in seeds:
+        path = seed_dir(out, seed)
+        try:
+            saved = _read_config(path)
+        except (OSError, ValueError) as exc:
+            results[seed] = {"seed": seed, "status": "failed", "error": f"cannot read {path / 'config.json'}: {exc}"}
+            continue
+        if saved is not None:
+            differs = _mismatch(saved, expected)
+            if differs:
+                state = "finished" if saved.get("finished") else "interrupted"
+                results[seed] = {"seed": seed, "status": "failed",
+                                 "error": f"{path} holds a {state} run with a different {'; '.join(differs)}; "
+                                          "use another --out (or delete that folder)"}
+                continue
+            if saved.get("finished"):
+                results[seed] = {"seed": seed, "status": "skipped", "summary": saved.get("summary")}
+                continue
+            if (path / "checkpoint.pt").exists():
+                resumed.add(seed)
+        tasks.append({"algo": algo, "env": env, "steps": steps, "seed": seed, "path": str(path),
+                      "overrides": overrides, "progress": False})
+    if tasks:
+        _check_env(env)
+        out.mkdir(parents=True, exist_ok=True)
+
+    def as_result(outcome: dict) -> SeedResult:
+        seed = outcome["seed"]
+        return SeedResult(seed=seed, path=seed_dir(out, seed), status=outcome["status"], resumed=seed in resumed,
+                          error=outcome.get("error"), traceback=outcome.get("traceback"),
+                          summary=outcome.get("summary"), seconds=outcome.get("seconds"))
+
+    bar = _Progress(len(seeds), len(results), steps, progress,
+                    desc=f"{algo} {env} {len(seeds)} seed{'s' if len(seeds) > 1 else ''}")
+    skipped = [s for s, r in results.items() if r["status"] == "skipped"]
+    if skipped:
+        bar.line(f"skipping finished seeds: {', '.join(map(str, skipped))}")
+    for outcome in results.values():
+        if outcome["status"] == "failed":
+            bar.line(as_result(outcome).describe())
+
+    def record(outcome: dict) -> None:
+        results[outcome["seed"]] = outcome
+        bar.done(as_result(outcome))
+
+    def final() -> SweepResult:
+        ordered = [as_result(results.get(s, {"seed": s, "status": "pending"})) for s in seeds]
+        return SweepResult(out=out, results=ordered)
+
+    executor = _Executor(tasks, results, bar, record)
+    try:
+        if not tasks:
+            pass
+        elif backend == "ray":
+            executor.ray(jobs)
+        elif (jobs or 1) == 1:
+            for task in tasks:
+                task["progress"] = progress is True
+            executor.in_process()
+        else:
+            executor.local_pool(int(jobs))
+    except KeyboardInterrupt:
+        for seed in executor.started - set(results):  # killed after the grace period: last periodic checkpoint
+            results[seed] = {"seed": seed, "status": "interrupted", "error": "stopped"}
+        raise SweepInterrupted(final()) from None
+    finally:
+        bar.close()
+    return final()
