@@ -29,6 +29,8 @@ ZOO_CARTPOLE = {
     "learning_rate": 2.3e-3, "batch_size": 64, "buffer_size": 100_000, "learning_starts": 1000, "gamma": 0.99,
     "target_update_interval": 10, "train_freq": 256, "gradient_steps": 128, "exploration_fraction": 0.16,
     "exploration_final_eps": 0.04, "hidden": (256, 256),
+    # SB3's own defaults, spelled out because rlcourse's differ: hard target copy, Huber loss.
+    "tau": 1.0, "loss": "huber", "max_grad_norm": 10.0,
 }
 
 
@@ -85,7 +87,8 @@ def run_sb3(env_id, steps, seed, hp):
 
     env = Monitor(gym.make(env_id))
     model = DQN(
-        "MlpPolicy", env, learning_rate=hp["learning_rate"], batch_size=hp["batch_size"],
+        "MlpPolicy", env, tau=hp["tau"], max_grad_norm=hp["max_grad_norm"],
+        learning_rate=hp["learning_rate"], batch_size=hp["batch_size"],
         buffer_size=hp["buffer_size"], learning_starts=hp["learning_starts"], gamma=hp["gamma"],
         target_update_interval=hp["target_update_interval"], train_freq=hp["train_freq"],
         gradient_steps=hp["gradient_steps"], exploration_fraction=hp["exploration_fraction"],

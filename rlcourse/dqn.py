@@ -115,25 +115,30 @@ def _check_batch(reward: torch.Tensor, terminated: torch.Tensor, next_q: torch.T
 
 @dataclass
 class DQNConfig(Config):
-    """DQN hyperparameters. Defaults solve CartPole-v1 in about 50k steps on a CPU."""
+    """DQN hyperparameters.
+
+    Defaults were tuned here on CartPole-v1 (docs/benchmarks.md): one gradient step per env
+    step, Polyak-averaged target (τ = 0.005), MSE loss, ε decaying over the first 10% of the
+    run. stable-baselines3's RL-Zoo settings are ``benchmarks.dqn.ZOO_CARTPOLE``.
+    """
 
     double: bool = hp(False, "Double DQN targets (online net selects, target net evaluates).")
-    learning_rate: float = hp(2.3e-3, "Adam step size.", positive)
+    learning_rate: float = hp(1e-3, "Adam step size.", positive)
     gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
     buffer_size: int = hp(100_000, "Replay buffer capacity (transitions).", positive_int)
-    batch_size: int = hp(64, "Minibatch size.", positive_int)
+    batch_size: int = hp(128, "Minibatch size.", positive_int)
     learning_starts: int = hp(1_000, "Env steps of random actions before learning starts.", non_negative)
-    train_freq: int = hp(256, "Env steps between training phases.", positive_int)
-    gradient_steps: int = hp(128, "Gradient steps per training phase.", positive_int)
-    target_update_interval: int = hp(10, "Env steps between target-network updates.", positive_int)
-    tau: float = hp(1.0, "Target update rate: 1 copies the online net (hard update), < 1 is Polyak.",
+    train_freq: int = hp(1, "Env steps between training phases.", positive_int)
+    gradient_steps: int = hp(1, "Gradient steps per training phase.", positive_int)
+    target_update_interval: int = hp(1, "Env steps between target-network updates.", positive_int)
+    tau: float = hp(0.005, "Target update rate: 1 copies the online net (hard update), < 1 is Polyak.",
                     open_unit_interval)
     exploration_initial_eps: float = hp(1.0, "ε at the start.", unit_interval)
-    exploration_final_eps: float = hp(0.04, "ε after the decay.", unit_interval)
-    exploration_fraction: float = hp(0.16, "Fraction of the run over which ε decays linearly.", unit_interval)
-    loss: str = hp("huber", "TD loss: 'huber' or 'mse'.", one_of("huber", "mse"))
+    exploration_final_eps: float = hp(0.01, "ε after the decay.", unit_interval)
+    exploration_fraction: float = hp(0.1, "Fraction of the run over which ε decays linearly.", unit_interval)
+    loss: str = hp("mse", "TD loss: 'huber' or 'mse'.", one_of("huber", "mse"))
     max_grad_norm: float = hp(10.0, "Clip the gradient norm to this (0 disables clipping).", non_negative)
-    hidden: tuple = hp((256, 256), "Hidden layer widths of the Q-network.")
+    hidden: tuple = hp((128, 128), "Hidden layer widths of the Q-network.")
     eval_every: int = hp(5_000, "Env steps between evaluations of the greedy policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)

@@ -86,7 +86,7 @@ class Chain(gym.Env):
 SMALL = {
     "hidden": (32,), "learning_rate": 3e-3, "buffer_size": 5000, "batch_size": 32, "learning_starts": 200,
     "train_freq": 1, "gradient_steps": 1, "target_update_interval": 100, "exploration_fraction": 0.3,
-    "exploration_final_eps": 0.2, "gamma": 0.9, "eval_every": 1000, "eval_episodes": 2,
+    "exploration_final_eps": 0.2, "gamma": 0.9, "tau": 1.0, "loss": "huber", "eval_every": 1000, "eval_episodes": 2,
     "checkpoint_every": 500,
 }
 
