@@ -10,6 +10,7 @@ Layout of ``OUT`` (``OUT/nbgrader`` is an ordinary nbgrader course directory)::
     OUT/nbgrader/submitted|autograded|feedback/<student>/<lesson>/
     OUT/nbgrader/results/<student>.json   per-student outcome (the transaction record)
     OUT/nbgrader/logs/              nbgrader and kernel logs
+    OUT/submissions/                a zip given as SUBMISSIONS, extracted (autograder.archive)
 
 Grading is a transaction per student: the record is removed before a student is graded and
 written (atomically) after, together with the feedback page. A rerun with the same ``OUT``
@@ -42,6 +43,7 @@ import nbformat
 from tqdm import tqdm
 
 from autograder._nbgrader import create_gradebook, make_api, nbgrader_error
+from autograder.archive import EXTRACT_DIR, check_archive, extract_submissions, is_zip
 from autograder.config import (
     CONFIG_FILE,
     COURSE_ID,
@@ -62,6 +64,7 @@ from autograder.course import (
 )
 from autograder.feedback import summary_page
 from autograder.runner import DEFAULT_RUNNER, SANDBOX_RUNNER, StudentJob, StudentOutcome
+from autograder.sandbox import SANDBOX_MODES, bwrap_works
 from autograder.spec import find_spec
 from autograder.workers import GradingWorker
 
@@ -417,6 +420,8 @@ def grade_lesson(
     when the lesson has a grading spec (autograder/lessons/<lesson>.py, or
     ``<course_root>/grading/<lesson>.py``), else with plain nbgrader and a warning.
     ``sandbox``: ``auto`` (bubblewrap when available), ``bwrap`` or ``none``.
+    ``submissions_dir`` may also be a zip file (autograder.archive): it is extracted safely
+    into ``out_dir/submissions`` first.
 
     Raises UsageError for an unknown lesson or a missing submissions folder, SourceError
     when nbgrader refuses the lesson's source notebook.
@@ -424,11 +429,19 @@ def grade_lesson(
     root = Path(course_root) if course_root is not None else default_course_root()
     (lesson,) = resolve_lessons(root, lesson)
     submissions = Path(submissions_dir)
-    if not submissions.is_dir():
-        raise UsageError(f"submissions folder not found: {submissions}")
     if jobs < 1:
         raise UsageError("--jobs must be at least 1")
+    if sandbox not in SANDBOX_MODES:
+        raise UsageError(f"unknown sandbox {sandbox!r} (choose one of: {', '.join(SANDBOX_MODES)})")
     out = Path(out_dir).resolve()
+    archive = submissions if is_zip(submissions) else None
+    if archive is not None:
+        check_archive(archive)  # refuse an unsafe zip before OUT is touched
+        submissions = out / EXTRACT_DIR  # extracted below, once OUT is known to be ours
+    elif submissions.is_file():
+        raise UsageError(f"SUBMISSIONS must be a folder or a zip file: {submissions}")
+    elif not submissions.is_dir():
+        raise UsageError(f"submissions folder not found: {submissions}")
     if submissions.resolve().is_relative_to(out / NBGRADER_DIR):
         # grading rebuilds OUT/nbgrader/submitted/: it would delete what it is reading
         raise UsageError(f"SUBMISSIONS must not lie inside {out / NBGRADER_DIR}")
@@ -443,11 +456,15 @@ def grade_lesson(
                 "run in the student's kernel (not hardened against cheating)",
                 stacklevel=2,
             )
+    if sandbox == "bwrap" and runner == SANDBOX_RUNNER and not bwrap_works():
+        raise UsageError("--sandbox bwrap: bubblewrap (bwrap) is not installed or cannot create namespaces here")
     if spec_path is not None:
         source_digest_extra = hashlib.sha256(spec_path.read_bytes()).hexdigest()
     else:
         source_digest_extra = ""
     nb_root, source_digest = _prepare_course(root, lesson, out, force)
+    if archive is not None:
+        submissions = extract_submissions(archive, out, lesson)
     if source_digest_extra:  # a changed spec regrades everyone (the records are not reused)
         source_digest = hashlib.sha256((source_digest + source_digest_extra + runner).encode()).hexdigest()
     db_path = out / "gradebook.db"

@@ -58,6 +58,7 @@ UID_SLOTS = 256
 LOCK_DIR = Path(tempfile.gettempdir()) / "rlcourse-sandbox-uids"
 SYSTEM_DIRS = ("/usr", "/bin", "/sbin", "/lib", "/lib32", "/lib64", "/etc")
 CLONE_NEWUSER, CLONE_NEWNET = 0x10000000, 0x40000000
+SANDBOX_MODES = ("auto", "bwrap", "none")
 
 
 class SandboxWarning(UserWarning):
@@ -97,6 +98,8 @@ class HarnessResult:
     """grade_id → ``timeout`` / ``crashed`` for questions whose cases did not all come back."""
     attempts: int = 0
     notes: list[str] = field(default_factory=list)
+    ready: bool = False
+    """The harness got past the last cell (so a run with no questions is complete)."""
 
 
 # --------------------------------------------------------------------------- mode
@@ -126,7 +129,7 @@ def bwrap_works() -> bool:
 
 def resolve_mode(requested: str = "auto") -> str:
     """``bwrap`` or ``none``; ``auto`` picks bwrap when it works and warns otherwise."""
-    if requested not in ("auto", "bwrap", "none"):
+    if requested not in SANDBOX_MODES:
         raise ValueError(f"unknown sandbox {requested!r} (auto, bwrap, none)")
     if requested == "none":
         return "none"
@@ -405,7 +408,7 @@ def run_harness(
             env = _environment(str(work), str(work))
             workdir, sub_in, cwd = str(work), str(submission), str(work)
         with open(log_path, "ab") as log:
-            while pending and time.monotonic() - started < limits.total_seconds:
+            while (pending or not result.ready) and time.monotonic() - started < limits.total_seconds:
                 result.attempts += 1
                 setup = {
                     "cells": [dict(c, skip=i in skip) for i, c in enumerate(cells)],
@@ -470,6 +473,7 @@ def _drive(
             elif i not in result.cells:
                 result.cells[i] = {"error": event.get("error"), "out": event.get("out", "")}
         elif ev in ("ready", "qend"):
+            result.ready = result.ready or ev == "ready"
             if ev == "qend" and step[0] == "question" and event.get("q") == step[1]:
                 gid = step[1]
                 result.tripwire[gid] = [str(x) for x in event.get("tripwire", [])][:20]

@@ -14,6 +14,7 @@ date, a source notebook nbgrader refuses); 2 bad input (unknown lesson, missing 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -36,6 +37,13 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
+
+
+def _usable_cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # macOS, Windows
+        return max(1, os.cpu_count() or 1)
 
 
 def _course_root_argument(parser: argparse.ArgumentParser) -> None:
@@ -118,10 +126,13 @@ def _register_grade(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "grade",
         help="autograde a lesson's submissions; write grades.csv and feedback",
-        description="Grade every student of one lesson with nbgrader (autograde + "
-        "generate_feedback). SUBMISSIONS holds one folder per student, named by student id, "
-        "with LESSON.ipynb inside (nbgrader's submitted/<student>/<lesson>/ layout works "
-        "too). Writes OUT/grades.csv (student_id,question,score,max_score,status), "
+        description="Grade every student of one lesson: student code runs in a sandbox (--sandbox) and "
+        "is scored outside it against the lesson's grading spec (autograder/lessons/LESSON.py); lessons "
+        "without a spec are graded by plain nbgrader (autograde + generate_feedback). SUBMISSIONS holds "
+        "one folder per student, named by student id, with LESSON.ipynb inside (nbgrader's "
+        "submitted/<student>/<lesson>/ layout works too), or is a zip of such folders (an LMS download, "
+        "possibly under one top-level folder; extracted into OUT/submissions, refusing '..' and absolute "
+        "paths, capped in size and file count). Writes OUT/grades.csv (student_id,question,score,max_score,status), "
         "OUT/feedback/<student_id>.html and the nbgrader gradebook OUT/gradebook.db. "
         "Rerunning with the same OUT regrades only changed submissions.",
         epilog="Exit status is 0 once grading finished, even when some submissions could not "
@@ -129,11 +140,21 @@ def _register_grade(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("lesson", metavar="LESSON", help="lesson id, e.g. 01_value_iteration")
     p.add_argument(
-        "submissions", type=Path, metavar="SUBMISSIONS", help="folder of student folders"
+        "submissions", type=Path, metavar="SUBMISSIONS", help="folder of student folders, or a zip of them"
     )
     p.add_argument("--out", type=Path, required=True, metavar="OUT", help="results folder")
     p.add_argument(
-        "--jobs", type=_positive_int, default=1, metavar="N", help="students graded in parallel"
+        "--jobs", type=_positive_int, default=_usable_cores(), metavar="N",
+        help="students graded in parallel (default: the usable cores, here %(default)s)",
+    )
+    p.add_argument(
+        "--sandbox", choices=("auto", "bwrap", "none"), default="auto",
+        help="isolation of student code, for lessons with a grading spec (others run in plain nbgrader): "
+        "bwrap = bubblewrap namespaces (only a scratch folder writable; solutions/, the gradebook and other "
+        "submissions invisible; no network), an error if bwrap is missing; none = no namespaces, only "
+        "rlimits, a process group, another uid when run as root and no network where the kernel allows, "
+        "with course files readable to student code; auto (default) = bwrap when it works, else none "
+        "with a warning",
     )
     p.add_argument(
         "--timeout",
@@ -174,6 +195,7 @@ def _run_grade(args: argparse.Namespace) -> int:
             course_root=args.course_root,
             force=args.force,
             progress=not args.no_progress and sys.stderr.isatty(),
+            sandbox=args.sandbox,
         )
         graded = [r for r in report.results.values() if r.status == "graded"]
         print(
@@ -299,8 +321,9 @@ def _run_sweep(args: argparse.Namespace) -> int:
     from rlcourse.sweep import SweepError, SweepInterrupted, sweep
 
     try:
+        progress = False if args.no_progress else (True if sys.stderr.isatty() else "lines")
         result = sweep(args.algo, args.env, args.seeds, args.out, steps=args.steps, jobs=args.jobs,
-                       backend=args.backend, overrides=args.overrides, progress=not args.no_progress)
+                       backend=args.backend, overrides=args.overrides, progress=progress)
     except (SweepError, TrainError, ConfigError, RunDirError) as exc:
         raise CommandError(str(exc), EXIT_USAGE) from None
     except SweepInterrupted as exc:
@@ -361,6 +384,53 @@ def _run_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------- check
+
+
+def _register_check(subparsers: argparse._SubParsersAction) -> None:
+    from autograder.config import DEFAULT_CELL_TIMEOUT
+
+    p = subparsers.add_parser(
+        "check",
+        help="students: run a lesson notebook's visible checks the way the grader does",
+        description="Run the visible checks of NOTEBOOK (your lessons/<id>/<id>.ipynb, or a copy named "
+        "<id>.ipynb) the way `rlcourse grade` runs them: the lesson's setup and test cells with your answer "
+        "cells, in a fresh process with the grader's limits and small budgets (experiment cells are not "
+        "run). Prints per question its points, passed/FAILED and the check's message. Needs the released "
+        "lessons/ only, not solutions/.",
+        epilog="Exit status: 0 when the checks ran (even if some failed), 1 when the notebook could not be "
+        "run at all, 2 for bad input (missing file, not a notebook, unknown lesson). The hidden tests of "
+        "the grader use other inputs: passing the visible checks is necessary, not sufficient.",
+    )
+    p.add_argument("notebook", type=Path, metavar="NOTEBOOK",
+                   help="e.g. lessons/01_value_iteration/01_value_iteration.ipynb")
+    p.add_argument(
+        "--sandbox", choices=("auto", "bwrap", "none"), default="none",
+        help="isolation as in `rlcourse grade --sandbox` (default none: it is your own code)",
+    )
+    p.add_argument(
+        "--timeout", type=_positive_int, default=DEFAULT_CELL_TIMEOUT, metavar="SECONDS",
+        help=f"limit per cell, as the grader's (default {DEFAULT_CELL_TIMEOUT})",
+    )
+    _course_root_argument(p)
+    p.set_defaults(run=_run_check)
+
+
+def _run_check(args: argparse.Namespace) -> int:
+    from autograder.check import check_notebook
+
+    def action() -> int:
+        try:
+            report = check_notebook(args.notebook, course_root=args.course_root, sandbox=args.sandbox,
+                                    cell_timeout=args.timeout)
+        except RuntimeError as exc:  # the harness could not run the notebook at all
+            raise CommandError(str(exc), EXIT_FAILED) from None
+        print(report.summary())
+        return EXIT_OK
+
+    return _run_course_command(action)
+
+
 # --------------------------------------------------------------------------- main
 
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
@@ -369,6 +439,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_train,
     _register_sweep,
     _register_compare,
+    _register_check,
 ]
 
 

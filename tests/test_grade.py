@@ -348,7 +348,8 @@ def test_cli_bad_input_exits_2(
 def limits_run(
     course: Path, source_nb: dict[str, Any], tmp_path_factory: pytest.TempPathFactory
 ) -> GradeReport:
-    """Per-cell limit 3 s: one interruptible endless loop, one kernel that stops itself."""
+    """Per-cell limit 8 s (import cells must fit in it on a loaded 2-core machine): one
+    interruptible endless loop, one kernel that stops itself."""
     base = tmp_path_factory.mktemp("limits")
     subs = base / "submissions"
     # the per-cell timeout interrupts the loop; the rest of the notebook still runs
@@ -357,7 +358,7 @@ def limits_run(
     # a stopped kernel ignores the interrupt: nbclient gives up on the whole notebook
     frozen = set_source(source_nb, "add", "import os, signal\nos.kill(os.getpid(), signal.SIGSTOP)")
     write_nb(subs / "frozen" / f"{LESSON}.ipynb", frozen)
-    return grade_lesson(LESSON, subs, base / "out", jobs=2, cell_timeout=3, course_root=course)
+    return grade_lesson(LESSON, subs, base / "out", jobs=2, cell_timeout=8, course_root=course)
 
 
 def test_cell_timeout_marks_the_question_and_grading_goes_on(limits_run: GradeReport) -> None:

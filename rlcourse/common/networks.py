@@ -60,6 +60,11 @@ class NumpyMLP:
         ]
         self._versions = [p._version for p in self.params]
 
+    def invalidate(self) -> None:
+        """Re-read the weights on the next call. Needed after updates that do not bump the
+        version counters, such as ``torch.optim.Adam(..., fused=True)``."""
+        self._versions = None
+
     def __call__(self, x) -> np.ndarray:
         """``net(x)`` for ``x`` [B, in] → [B, out] float32 numpy."""
         x = np.asarray(x, dtype=np.float32)

@@ -1,0 +1,193 @@
+"""``rlcourse check``: a student runs a lesson notebook's visible checks, as the grader would.
+
+Needs only the released lesson (``lessons/<id>/<id>.ipynb``) and the student's notebook, no
+``solutions/``. The notebook is prepared exactly as for grading (autograder.hardened.sanitise:
+the lesson's setup and test cells, the student's answer cells; experiments are not run) and
+executed by the same harness, with the grader's limits and fast mode (autograder.sandbox),
+so "it works in my notebook but not in the grader" shows up here: a function that relies on
+a cell the grader does not run, a stale kernel variable, an edited test cell.
+
+When the student's notebook *is* the released copy (students edit lessons/ in place), the
+lesson's test cells are the student's own; nbgrader's checksums in their metadata tell
+whether they were edited, and the summary says so.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from autograder.config import DEFAULT_CELL_TIMEOUT, RELEASE_DIR, repo_root
+from autograder.course import UsageError
+from autograder.hardened import _meta, _source, sanitise
+from autograder.sandbox import Limits, run_harness
+
+MAX_MESSAGE_LINES = 25
+
+
+@dataclass
+class CheckRow:
+    question: str
+    points: float
+    kind: str
+    """``autograded`` (a test cell) or ``manual`` (a written answer graded by hand)."""
+    passed: bool | None
+    """None for manual questions."""
+    message: str
+
+
+@dataclass
+class CheckReport:
+    lesson: str
+    notebook: Path
+    rows: list[CheckRow]
+    notes: list[str] = field(default_factory=list)
+    mode: str = "none"
+
+    @property
+    def autograded(self) -> list[CheckRow]:
+        return [r for r in self.rows if r.kind == "autograded"]
+
+    def summary(self) -> str:
+        lines = [f"{self.lesson}: visible checks of {self.notebook}"]
+        width = max((len(r.question) for r in self.rows), default=0)
+        for row in self.rows:
+            verdict = {True: "passed", False: "FAILED", None: "by hand"}[row.passed]
+            lines.append(f"  {row.question:<{width}}  {row.points:>3g} pt  {verdict}")
+            message = row.message.strip().splitlines()
+            if len(message) > MAX_MESSAGE_LINES:
+                message = message[:MAX_MESSAGE_LINES] + ["…"]
+            lines += [f"      {line}" for line in message]
+        auto = self.autograded
+        passed = [r for r in auto if r.passed]
+        manual = sum(r.points for r in self.rows if r.kind == "manual")
+        lines.append(
+            f"visible checks passed: {len(passed)} of {len(auto)} "
+            f"({sum(r.points for r in passed):g} of {sum(r.points for r in auto):g} points)"
+            + (f"; written answers ({manual:g} points) are graded by hand" if manual else "")
+        )
+        lines += [f"note: {note}" for note in self.notes]
+        lines.append("The grader also calls your functions on hidden inputs: passing these checks is necessary, "
+                     "not sufficient.")
+        return "\n".join(lines)
+
+
+def _read_notebook(path: Path, what: str) -> dict[str, Any]:
+    from autograder.grade import _notebook_problem
+
+    if not path.is_file():
+        raise UsageError(f"{what} not found: {path}")
+    data = path.read_bytes()
+    problem = _notebook_problem(data)
+    if problem:
+        raise UsageError(f"{path} {problem}")
+    return json.loads(data.decode("utf-8"))
+
+
+def find_release(notebook: Path, course_root: Path | None = None) -> tuple[str, Path]:
+    """The lesson id (the notebook's file name) and the released copy to check against."""
+    lesson = notebook.stem
+    roots = [Path(course_root)] if course_root is not None else []
+    if course_root is None:
+        if os.environ.get("RLCOURSE_COURSE_ROOT"):
+            roots.append(Path(os.environ["RLCOURSE_COURSE_ROOT"]))
+        roots += [repo_root(), Path.cwd()]
+    for root in roots:
+        release = root / RELEASE_DIR / lesson / f"{lesson}.ipynb"
+        if release.is_file():
+            return lesson, release
+    root = roots[0]
+    available = sorted(
+        p.name for p in (root / RELEASE_DIR).glob("*") if (p / f"{p.name}.ipynb").is_file()
+    ) if (root / RELEASE_DIR).is_dir() else []
+    raise UsageError(
+        f"unknown lesson {lesson!r} (the notebook's name must be <lesson id>.ipynb); available lessons: "
+        + (", ".join(available) or f"none (no {root / RELEASE_DIR}/<id>/<id>.ipynb)")
+    )
+
+
+def _edited_locked_cells(nb: dict[str, Any]) -> list[str]:
+    """grade_ids of locked or test cells whose nbgrader checksum no longer matches."""
+    import nbformat
+    from nbgrader.utils import compute_checksum
+
+    edited = []
+    node = nbformat.reads(json.dumps(nb), as_version=4)  # joins list sources as nbgrader expects
+    for cell in node.cells:
+        meta = _meta(cell)
+        if not meta.get("checksum") or meta.get("solution") or not (meta.get("locked") or meta.get("grade")):
+            continue
+        try:
+            ok = compute_checksum(cell) == meta["checksum"]
+        except Exception:  # a cell too broken to checksum counts as edited
+            ok = False
+        if not ok:
+            edited.append(str(meta.get("grade_id")))
+    return edited
+
+
+def check_notebook(
+    notebook: Path | str,
+    *,
+    course_root: Path | str | None = None,
+    sandbox: str = "none",
+    cell_timeout: float = DEFAULT_CELL_TIMEOUT,
+    total_timeout: float = 900.0,
+) -> CheckReport:
+    """Run the visible checks of ``notebook`` the way the grader runs them."""
+    path = Path(notebook)
+    if path.suffix != ".ipynb":
+        raise UsageError(f"not a notebook (expected <lesson id>.ipynb): {path}")
+    submission = _read_notebook(path, "notebook")
+    lesson, release_path = find_release(path, Path(course_root) if course_root is not None else None)
+    same = release_path.resolve() == path.resolve()
+    release = submission if same else _read_notebook(release_path, "released lesson")
+    cells, notes = sanitise(release, submission)
+    if same:
+        edited = _edited_locked_cells(submission)
+        if edited:
+            notes.append(
+                "locked cells were edited (the grader uses the lesson's copies, so its results may differ): "
+                + ", ".join(edited[:5])
+            )
+    limits = Limits(step_seconds=float(cell_timeout), total_seconds=float(total_timeout),
+                    cpu_seconds=int(total_timeout))
+    with tempfile.TemporaryDirectory(prefix="rlcourse-check-") as tmp:
+        log = Path(tmp) / "notebook.log"
+        result = run_harness(cells, [], path.parent, [], log, limits, sandbox)
+        log_text = log.read_text(encoding="utf-8", errors="replace") if log.is_file() else ""
+    notes += result.notes
+    if not result.cells and cells:
+        tail = "\n".join(log_text.strip().splitlines()[-5:])
+        raise RuntimeError(f"the notebook could not be run{': ' + tail if tail else ''}")
+
+    position = {c["id"]: i for i, c in enumerate(cells) if c["kind"] == "check"}
+    stubs = {str(_meta(c).get("grade_id")): _source(c) for c in release["cells"]}
+    theirs = {str(_meta(c).get("grade_id")): _source(c) for c in submission.get("cells", []) if isinstance(c, dict)}
+    rows: list[CheckRow] = []
+    for cell in release["cells"]:
+        meta = _meta(cell)
+        if not meta.get("grade"):
+            continue
+        gid, points = str(meta["grade_id"]), float(meta.get("points", 0))
+        if gid not in position:  # a written answer (markdown) or a graded answer cell
+            text = (theirs.get(gid) or "").strip()
+            answered = bool(text) and "YOUR ANSWER HERE" not in text and (same or text != stubs[gid].strip())
+            rows.append(CheckRow(gid, points, "manual", None,
+                                 "answered; graded by the instructor" if answered else "not answered yet"))
+            continue
+        end = result.cells.get(position[gid])
+        if end is None:
+            rows.append(CheckRow(gid, points, "autograded", False, "did not run (the notebook ran out of time)"))
+            continue
+        out, error = (end.get("out") or "").strip(), end.get("error")
+        message = "\n".join(filter(None, [out, error]))
+        rows.append(CheckRow(gid, points, "autograded", error is None, message or "passed"))
+    return CheckReport(lesson, path, rows, notes, result.mode)
+
+
+__all__ = ["CheckReport", "CheckRow", "check_notebook", "find_release"]
