@@ -19,6 +19,7 @@ from rlcourse.compare import (
     load_group,
     run_score,
 )
+from rlcourse.dqn import DQNConfig
 from rlcourse.run import Run, make_config
 
 HYPER = make_config("dqn").to_dict()
@@ -210,7 +211,8 @@ def test_cli_exit_codes_and_output(tmp_path, capsys, monkeypatch):
     captured = capsys.readouterr()
     assert "| a − b |" in captured.out and "Metric `auc`" in captured.out
     assert "warning: the groups differ in 2 settings" in captured.err
-    assert "batch_size: a=64, b=32" in captured.err and "gamma: a=0.99, b=0.9" in captured.err
+    default_batch = DQNConfig().batch_size  # group a keeps the default
+    assert f"batch_size: a={default_batch}, b=32" in captured.err and "gamma: a=0.99, b=0.9" in captured.err
     report = tmp_path / "compare_a_vs_b"
     assert (report / "curves.png").exists() and "## Warnings" in (report / "report.md").read_text()
     assert cli.main(["compare", "a", "b", "--labels", "high", "low", "--out", "r2"]) == 0
