@@ -18,7 +18,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install $(TORCH)
-	$(PIP) install -c constraints.txt -e '.[dev]'
+	$(PIP) install -c constraints.txt -e '.[dev,distributed]'
 	touch $(STAMP)
 
 lab: venv
@@ -33,9 +33,11 @@ release: venv
 
 # Refresh the pinned set after changing dependencies (maintainers only).
 constraints: venv
-	$(PIP) freeze --exclude-editable | grep -v '^rlcourse' > constraints.txt
+	{ echo '# The tested set of versions (pip freeze after `make venv`); refresh with `make constraints`.'; \
+	  $(PIP) freeze --exclude-editable | grep -v '^rlcourse'; } > constraints.txt
 
 bench: venv
+	$(PIP) install -c constraints.txt -e '.[bench]'
 	$(PY) -m benchmarks.run
 
 lint: venv

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 
 
-def requirements(extras=("dev", "bench")):
+def requirements(extras=("dev", "bench", "distributed")):
     reqs = [Requirement(r) for r in PYPROJECT["project"]["dependencies"]]
     for extra in extras:
         reqs += [Requirement(r) for r in PYPROJECT["project"]["optional-dependencies"][extra]]
@@ -37,7 +37,7 @@ def test_every_dependency_has_lower_and_upper_bounds():
 
 def test_constraints_pin_every_runtime_and_dev_dependency_within_its_range():
     pinned = pins()
-    for req in requirements(extras=("dev",)):
+    for req in requirements(extras=("dev", "distributed")):
         name = canonicalize_name(req.name)
         assert name in pinned, f"{req.name} is missing from constraints.txt (run make constraints)"
         assert req.specifier.contains(pinned[name], prereleases=True), (req, pinned[name])
@@ -47,7 +47,7 @@ def test_cpu_torch_is_installed_first_and_satisfies_the_range():
     makefile = (ROOT / "Makefile").read_text()
     torch_pin = re.search(r"^TORCH := torch==([\d.]+)$", makefile, re.M).group(1)
     recipe = makefile[makefile.index("$(STAMP):") :]
-    assert recipe.index("$(TORCH)") < recipe.index("-e '.[dev]'")
+    assert recipe.index("$(TORCH)") < recipe.index("-e '.[dev,distributed]'")
     (torch_req,) = [r for r in requirements() if r.name == "torch"]
     assert torch_req.specifier.contains(torch_pin)
     # The pinned torch is the CPU build.

@@ -3,6 +3,7 @@
 import json
 import os
 import signal
+import sys
 import threading
 import time
 
@@ -188,13 +189,8 @@ def test_ctrl_c_during_a_pool_sweep_checkpoints_then_rerun_resumes(tmp_path, mon
                                                                ("finished", False)]
 
 
-def test_ray_backend_without_ray_is_a_clear_error(tmp_path):
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        pass
-    else:
-        pytest.skip("ray is installed; see test_ray_backend")
+def test_ray_backend_without_ray_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` fail, as when it is not installed
     with pytest.raises(SweepError, match="pip install"):
         sweep("dqn", "CartPole-v1", "0", tmp_path / "s", steps=10, backend="ray", progress=False)
     assert not (tmp_path / "s").exists()
