@@ -76,3 +76,17 @@ def nbgrader_error(result: dict[str, Any]) -> str:
         return errors[0].strip()
     lines = [ln for ln in text.splitlines() if ln.strip()]
     return lines[-1].strip() if lines else "nbgrader failed without a message"
+
+
+def submission_record(gb: Any, lesson: str, student_id: str) -> Any:
+    """The gradebook's submission of ``student_id`` for ``lesson``, created if needed."""
+    import warnings
+
+    import sqlalchemy.exc
+
+    gb.update_or_create_student(student_id)
+    with warnings.catch_warnings():
+        # nbgrader's add_submission builds ORM objects while autoflush is on, which makes
+        # SQLAlchemy 2 warn ("not in session"); harmless, and noise on the terminal.
+        warnings.simplefilter("ignore", sqlalchemy.exc.SAWarning)
+        return gb.update_or_create_submission(lesson, student_id)

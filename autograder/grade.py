@@ -25,7 +25,6 @@ import csv
 import hashlib
 import io
 import json
-import os
 import re
 import shutil
 import sys
@@ -42,7 +41,7 @@ from typing import Any
 import nbformat
 from tqdm import tqdm
 
-from autograder._nbgrader import create_gradebook, make_api, nbgrader_error
+from autograder._nbgrader import create_gradebook, make_api, nbgrader_error, submission_record
 from autograder.archive import EXTRACT_DIR, check_archive, extract_submissions, is_zip
 from autograder.config import (
     CONFIG_FILE,
@@ -61,6 +60,7 @@ from autograder.course import (
     locate_source_problem,
     resolve_lessons,
     tree_digest,
+    write_atomic,
 )
 from autograder.feedback import summary_page
 from autograder.runner import DEFAULT_RUNNER, SANDBOX_RUNNER, StudentJob, StudentOutcome
@@ -125,21 +125,6 @@ class _Submission:
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def _write_atomic(path: Path, data: str | bytes) -> None:
-    """Write via a temporary file and rename, so readers never see half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = data.encode("utf-8") if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(payload)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _rmtree(path: Path) -> None:
@@ -277,12 +262,12 @@ def _prepare_course(course_root: Path, lesson: str, out: Path, force: bool) -> t
         where = locate_source_problem(nb_root / SOURCE_DIR / lesson / f"{lesson}.ipynb", reason)
         raise SourceError(f"nbgrader refused {SOURCE_DIR}/{lesson}/{lesson}.ipynb: {reason}{where}")
     _write_nbgrader_config(out)
-    _write_atomic(state_file, json.dumps({"lesson": lesson, "source_sha256": digest}))
+    write_atomic(state_file, json.dumps({"lesson": lesson, "source_sha256": digest}))
     return nb_root, digest
 
 
 def _write_nbgrader_config(out: Path) -> None:
-    _write_atomic(
+    write_atomic(
         out / "nbgrader_config.py",
         "# Written by `rlcourse grade`: run `nbgrader formgrader` or `nbgrader export` here.\n"
         "import os\n\n"
@@ -314,14 +299,7 @@ def _load_result(nb_root: Path, student_id: str) -> StudentResult | None:
 def _zero_grades(gb: Any, lesson: str, student_id: str) -> None:
     """Record a submission that could not be graded as all zeros, as nbgrader does for a
     missing notebook, so `nbgrader export` agrees with grades.csv."""
-    import sqlalchemy.exc
-
-    gb.update_or_create_student(student_id)
-    with warnings.catch_warnings():
-        # nbgrader's add_submission builds ORM objects while autoflush is on, which makes
-        # SQLAlchemy 2 warn ("not in session"); harmless, and noise on the terminal.
-        warnings.simplefilter("ignore", sqlalchemy.exc.SAWarning)
-        submission = gb.update_or_create_submission(lesson, student_id)
+    submission = submission_record(gb, lesson, student_id)
     for notebook in submission.notebooks:
         for grade in notebook.grades:
             grade.auto_score = 0.0
@@ -389,7 +367,7 @@ def _write_grades_csv(path: Path, rows: list[dict[str, Any]]) -> None:
         writer.writerow(
             [r["student_id"], r["question"], _fmt(r["score"]), _fmt(r["max_score"]), r["status"]]
         )
-    _write_atomic(path, buf.getvalue())
+    write_atomic(path, buf.getvalue())
 
 
 # --------------------------------------------------------------------------- main entry
@@ -527,15 +505,15 @@ def grade_lesson(
                 result.message,
                 rows,
             )
-            _write_atomic(out / "feedback" / f"{sid}.html", page)
+            write_atomic(out / "feedback" / f"{sid}.html", page)
         elif nbgrader_html is not None:
-            _write_atomic(out / "feedback" / f"{sid}.html", Path(nbgrader_html).read_bytes())
+            write_atomic(out / "feedback" / f"{sid}.html", Path(nbgrader_html).read_bytes())
         else:
             fb_rows = _rows(db_path, lesson, questions, {sid: result})
             page = summary_page(lesson, sid, "Your submission was graded.", result.message, fb_rows)
-            _write_atomic(out / "feedback" / f"{sid}.html", page)
+            write_atomic(out / "feedback" / f"{sid}.html", page)
         # The record is written last: it is what makes the student count as done.
-        _write_atomic(_result_path(nb_root, sid), json.dumps(asdict(result), indent=1))
+        write_atomic(_result_path(nb_root, sid), json.dumps(asdict(result), indent=1))
         results[sid] = result
         bar.update(1)
 

@@ -291,8 +291,9 @@ def _record(
     course: Path, job: StudentJob, release: dict[str, Any], submission: dict[str, Any], scores: dict[str, float]
 ) -> None:
     """Write the gradebook grades and the autograded notebook the formgrader shows."""
-    import sqlalchemy.exc
     from nbgrader.api import Gradebook
+
+    from autograder._nbgrader import submission_record
 
     lesson, sid = job.lesson, job.student_id
     theirs = {str(_meta(c).get("grade_id")): c for c in submission.get("cells", []) if isinstance(c, dict)}
@@ -312,10 +313,7 @@ def _record(
     path.write_text(json.dumps(graded_nb, indent=1, ensure_ascii=False), encoding="utf-8")
 
     with Gradebook(f"sqlite:///{Path(job.db_path).resolve()}", COURSE_ID) as gb:
-        gb.update_or_create_student(sid)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", sqlalchemy.exc.SAWarning)
-            record = gb.update_or_create_submission(lesson, sid)
+        record = submission_record(gb, lesson, sid)
         for notebook in record.notebooks:
             for grade in notebook.grades:
                 if grade.name in scores:

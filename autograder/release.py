@@ -8,7 +8,6 @@ byte-identical output, which lets a test keep the committed ``lessons/`` honest.
 
 from __future__ import annotations
 
-import os
 import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -21,6 +20,7 @@ from autograder.course import (
     copy_lesson_source,
     locate_source_problem,
     resolve_lessons,
+    write_atomic,
 )
 
 
@@ -82,19 +82,6 @@ def _differs(dest: Path, files: dict[str, bytes]) -> bool:
     return False
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def release_lessons(
     course_root: Path | str | None = None,
     lesson: str | None = None,
@@ -127,7 +114,7 @@ def release_lessons(
             for rel, data in files.items():
                 target = dest / rel
                 if not target.is_file() or target.read_bytes() != data:
-                    _write_atomic(target, data)
+                    write_atomic(target, data)
             report.written.append(name)
     return report
 
