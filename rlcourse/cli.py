@@ -242,6 +242,8 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--resume", action="store_true", help="continue the interrupted run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--video", action="store_true",
+                   help="at the end, render one episode of the greedy policy to DIR/video.gif")
     p.add_argument("--show-config", action="store_true", help="print ALGO's hyperparameters and exit")
     p.set_defaults(run=_run_train)
 
@@ -264,13 +266,15 @@ def _run_train(args: argparse.Namespace) -> int:
     try:
         make_config(args.algo, args.overrides)  # fail on bad hyperparameters before any work
         run = train(args.algo, args.env, args.steps, seed=args.seed, out=args.out, overrides=args.overrides,
-                    resume=args.resume, progress=not args.no_progress)
+                    resume=args.resume, progress=not args.no_progress, video=args.video)
     except (TrainError, ConfigError, RunDirError) as exc:
         raise CommandError(str(exc), EXIT_USAGE) from None
     summary = run.config.get("summary", {})
     print(f"{args.algo} on {run.config['env_id']} seed {args.seed}: {summary.get('steps')} steps, "
           f"{summary.get('episodes')} episodes, mean return of the last 20: {summary.get('mean_recent_return')}")
     print(f"run directory: {run.path}")
+    if args.video:
+        print(f"video: {run.path / 'video.gif'}")
     return EXIT_OK
 
 

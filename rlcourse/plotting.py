@@ -29,6 +29,7 @@ __all__ = [
     "plot_iqm_bars",
     "plot_performance_profiles",
     "plot_power_curve",
+    "plot_value_estimates",
 ]
 
 Curve = tuple[Sequence[float], Sequence[float]]  # (steps, values) of one run
@@ -332,5 +333,54 @@ def plot_power_curve(
     ax.set_ylim(0, 1.02)
     ax.set_title(f"σ_A = {std_a:g}, σ_B = {std_b:g}")
     ax.legend(loc="lower right")
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def _value_columns(run, index: int) -> dict:
+    values = run if isinstance(run, Mapping) else getattr(run, "values", None)
+    try:
+        return {key: np.asarray(values[key], dtype=float) for key in ("step", "q_estimate", "mc_return")}
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"run {index} has no value measurements (step, q_estimate, mc_return); train it with "
+            "value_every > 0 (e.g. --set value_every=1000)"
+        ) from None
+
+
+def plot_value_estimates(
+    groups: Mapping[str, Sequence],
+    ax=None,
+    n_points: int = 100,
+    confidence: float = 0.95,
+    n_resamples: int = 2_000,
+    seed: int = 0,
+    xlabel: str = "env steps",
+    ylabel: str = "value",
+):
+    """The critic's estimate against the true value over training (Fujimoto et al. 2018, Fig. 1).
+
+    Per group: the mean critic estimate Q(s, π(s)) on the run's fixed states (solid) and the
+    Monte-Carlo discounted return of the policy from the same states (dashed, same colour),
+    each with a bootstrap CI band over the group's runs. A solid line above its dashed line is
+    overestimation.
+
+    Args:
+        groups: label -> list of runs, each a :class:`rlcourse.run.Run` (its ``values``) or a
+            mapping with arrays ``step``, ``q_estimate`` and ``mc_return``.
+        other arguments: as :func:`plot_curves`.
+    """
+    ax = _axes(ax)
+    for index, (label, runs) in enumerate(groups.items()):
+        columns = [_value_columns(run, i) for i, run in enumerate(runs)]
+        for key, style, name in (("q_estimate", "-", "estimate"), ("mc_return", "--", "true (Monte-Carlo)")):
+            band = aggregate_curves([(c["step"], c[key]) for c in columns], n_points=n_points,
+                                    confidence=confidence, n_resamples=n_resamples, seed=seed)
+            ax.plot(band.steps, band.mean, style, color=f"C{index}", linewidth=2,
+                    label=f"{label} {name} (n={len(runs)})")
+            ax.fill_between(band.steps, band.low, band.high, color=f"C{index}", alpha=0.2, linewidth=0)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(loc="best")
     ax.grid(alpha=0.3)
     return ax

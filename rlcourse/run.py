@@ -25,6 +25,16 @@ ALGORITHMS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "ddqn": ("rlcourse.dqn", "DQNConfig", {"double": True}),
     "reinforce": ("rlcourse.pg", "REINFORCEConfig", {}),
     "a2c": ("rlcourse.pg", "A2CConfig", {}),
+    "ddpg": ("rlcourse.ddpg", "DDPGConfig", {}),
+    "td3": ("rlcourse.td3", "TD3Config", {}),
+    "sac": ("rlcourse.sac", "SACConfig", {}),
+}
+
+# name -> "module:AgentClass", for rebuilding a trained agent from its run directory
+AGENTS: dict[str, str] = {
+    "dqn": "rlcourse.dqn:DQNAgent", "ddqn": "rlcourse.dqn:DQNAgent",
+    "reinforce": "rlcourse.pg:REINFORCEAgent", "a2c": "rlcourse.pg:A2CAgent",
+    "ddpg": "rlcourse.ddpg:DDPGAgent", "td3": "rlcourse.td3:TD3Agent", "sac": "rlcourse.sac:SACAgent",
 }
 
 
@@ -41,17 +51,22 @@ class Run:
         config: the content of config.json.
         metrics: column name -> numpy array, one entry per finished training episode.
         eval: column name -> numpy array, one entry per evaluation.
+        values: column name -> numpy array, one entry per value measurement (``step``,
+            ``q_estimate``, ``mc_return``; actor-critic agents with ``value_every`` > 0),
+            else empty.
     """
 
     path: Path
     config: dict[str, Any]
     metrics: dict[str, np.ndarray] = field(repr=False)
     eval: dict[str, np.ndarray] = field(repr=False)
+    values: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     @classmethod
     def load(cls, path) -> Run:
         data = load_run(path)
-        return cls(Path(path), data["config"], _columns(data["metrics"]), _columns(data["eval"]))
+        return cls(Path(path), data["config"], _columns(data["metrics"]), _columns(data["eval"]),
+                   _columns(data["values"]))
 
 
 def _columns(rows: list[dict[str, str]]) -> dict[str, np.ndarray]:
@@ -103,10 +118,12 @@ def make_env(env) -> tuple[gym.Env, gym.Env, str]:
 
 
 def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress, agent_kwargs=None,
-                loop=None) -> Run:
+                loop=None, video: bool = False) -> Run:
     """Shared body of every ``train()``. ``loop`` is the training loop, called with the same
     arguments as :func:`rlcourse.common.runner.run_off_policy` (the default); on-policy agents
-    pass :func:`rlcourse.common.onpolicy.run_on_policy`."""
+    pass :func:`rlcourse.common.onpolicy.run_on_policy`. With ``config.value_every`` > 0 the
+    loop also measures value estimates (:mod:`rlcourse.common.values`) into values.csv;
+    ``video`` renders the final greedy policy to ``out/video.gif``."""
     from rlcourse.common.runner import run_off_policy
 
     loop = loop or run_off_policy
@@ -125,12 +142,27 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
         "algo": algo, "env_id": env_id, "seed": int(seed), "total_steps": int(steps),
         "hyperparameters": config.to_dict(),
     }
-    run = RunDir(out, run_config, agent_cls.METRIC_COLUMNS, resume=resume)
+    value_every = int(getattr(config, "value_every", 0))
+    tracker = None
+    if value_every > 0:
+        from rlcourse.common.values import ValueTracker
+
+        value_env = make_env(env)[1]
+        tracker = ValueTracker(value_env, config.value_states, config.gamma, int(seed),
+                               rollouts=config.value_rollouts)
+    extra_logs = {"values": ["q_estimate", "mc_return"]} if tracker else None
+    run = RunDir(out, run_config, agent_cls.METRIC_COLUMNS, resume=resume, extra_logs=extra_logs)
     try:
+        kwargs = {"value_tracker": tracker, "value_every": value_every} if tracker else {}
         loop(
             agent, train_env, eval_env, run, int(steps), int(seed), config.eval_every, config.eval_episodes,
-            config.checkpoint_every, progress=progress, desc=f"{algo} {env_id} seed {seed}",
+            config.checkpoint_every, progress=progress, desc=f"{algo} {env_id} seed {seed}", **kwargs,
         )
+        if video:
+            from rlcourse.video import record_policy
+
+            record_policy(agent.greedy, env_id if isinstance(env, str) else env, out / "video.gif",
+                          seed=int(seed))
     finally:
         train_env.close()
         eval_env.close()
@@ -138,7 +170,7 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
 
 
 def train(algo: str, env, steps: int, seed: int = 0, out=None, overrides=None, resume: bool = False,
-          progress: bool = True) -> Run:
+          progress: bool = True, video: bool = False) -> Run:
     """Train ``algo`` on ``env`` for ``steps`` env steps and return the :class:`Run`.
 
     Args:
@@ -150,7 +182,34 @@ def train(algo: str, env, steps: int, seed: int = 0, out=None, overrides=None, r
         overrides: hyperparameters, as ``["key=value", ...]`` or a dict.
         resume: continue the interrupted run in ``out`` from its last checkpoint.
         progress: show a tqdm progress bar (terminal or notebook).
+        video: at the end, render one episode of the greedy policy to ``out/video.gif``.
     """
     config = make_config(algo, overrides)
     module = importlib.import_module(ALGORITHMS[algo][0])
-    return module.train(env, steps, seed=seed, out=out, config=config, resume=resume, progress=progress)
+    return module.train(env, steps, seed=seed, out=out, config=config, resume=resume, progress=progress,
+                        video=video)
+
+
+def load_agent(path, env=None):
+    """The agent of a run directory, rebuilt from config.json and its last checkpoint.
+
+    Use it to evaluate, inspect or render a trained policy (``agent.greedy(obs)``).
+    ``env`` (id or instance) supplies the spaces; default: the run's ``env_id``.
+    """
+    import torch
+
+    path = Path(path)
+    data = load_run(path)
+    config = data["config"]
+    algo = config["algo"]
+    checkpoint = path / RunDir.CHECKPOINT
+    if not checkpoint.exists():
+        raise TrainError(f"{path} has no checkpoint to load an agent from")
+    module, cls_name = AGENTS[algo].split(":")
+    agent_cls = getattr(importlib.import_module(module), cls_name)
+    hyperparameters = config_class(algo).from_dict(config["hyperparameters"])
+    made = make_env(env if env is not None else config["env_id"])[0]
+    agent = agent_cls(made.observation_space, made.action_space, hyperparameters, int(config["total_steps"]),
+                      int(config["seed"]))
+    agent.load_state_dict(torch.load(checkpoint, weights_only=False)["agent"])
+    return agent

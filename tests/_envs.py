@@ -29,3 +29,37 @@ class TruncationAsTermination(gym.Wrapper):
     def step(self, action):
         obs, r, term, trunc, info = self.env.step(action)
         return obs, r, term or trunc, False, info
+
+
+class ForeverContinuous(gym.Env):
+    """:class:`Forever` with a 1-D continuous action (ignored): V(s0) = 1/(1−γ) when a time
+    limit is bootstrapped through, for the actor-critic agents."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(1, np.float32), 1.0, False, False, {}
+
+
+class Bandit2D(gym.Env):
+    """One-step episodes with reward −Σ((a − a*)/h)²: the best action a* is known, inside
+    per-dimension bounds of different sizes, so a learner that mis-scales actions misses it."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    action_space = gym.spaces.Box(np.array([-2.0, 0.0], np.float32), np.array([2.0, 10.0], np.float32))
+    best_action = np.array([1.0, 7.5])
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._obs = self.np_random.uniform(-1, 1, 2).astype(np.float32)
+        return self._obs, {}
+
+    def step(self, action):
+        half_range = (self.action_space.high - self.action_space.low) / 2
+        reward = -float(np.sum(((np.asarray(action) - self.best_action) / half_range) ** 2))
+        return self._obs, reward, True, False, {}

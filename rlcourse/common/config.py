@@ -60,6 +60,13 @@ def one_of(*choices: str) -> Check:
     return check
 
 
+def _optional(cls, f: dataclasses.Field) -> bool:
+    """True for fields annotated ``X | None`` (None means "the default rule", e.g. −|A|)."""
+    t = typing.get_type_hints(cls).get(f.name, str)
+    union = isinstance(t, types.UnionType) or typing.get_origin(t) is typing.Union
+    return union and type(None) in typing.get_args(t)
+
+
 def _field_type(cls, f: dataclasses.Field) -> type:
     hints = typing.get_type_hints(cls)
     t = hints.get(f.name, str)
@@ -85,6 +92,8 @@ def _parse(value: str, target: type, name: str):
             raise ConfigError(f"{name}: expected an integer, got {value!r}")
         return int(number)
     if target is float:
+        if value.strip().lower() == "none":
+            return None
         try:
             return float(value)
         except ValueError:
@@ -101,6 +110,8 @@ class Config:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
+            if value is None and _optional(type(self), f):
+                continue
             target = _field_type(type(self), f)
             # Accept ints for float fields; reject bools pretending to be numbers.
             if target is float and isinstance(value, int) and not isinstance(value, bool):

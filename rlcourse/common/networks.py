@@ -76,3 +76,45 @@ class NumpyMLP:
         for layer in self._layers:
             x = x @ layer[0] + layer[1] if isinstance(layer, tuple) else layer(x)
         return x
+
+
+class EnsembleMLP(nn.Module):
+    """``n`` independent MLPs of one shape, evaluated together: one batched matmul per layer.
+
+    TD3 and SAC keep two critics that see the same inputs. Running them as two networks costs
+    twice the per-operation overhead, which on a CPU with 256-wide layers is a large part of
+    an update; stacking their weights as [n, in, out] and using ``torch.baddbmm`` halves the
+    number of operations (measured in docs/benchmarks.md). Each member is initialised as
+    ``nn.Linear`` would be, U(−1/√in, 1/√in), from the global torch generator.
+    """
+
+    def __init__(self, n: int, in_dim: int, out_dim: int, hidden: Sequence[int], activation=nn.ReLU) -> None:
+        super().__init__()
+        if n < 1:
+            raise ValueError(f"an ensemble needs at least one member, got {n}")
+        self.n = int(n)
+        sizes = [in_dim, *hidden, out_dim]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+            bound = 1.0 / float(np.sqrt(fan_in))
+            self.weights.append(nn.Parameter(torch.empty(self.n, fan_in, fan_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(self.n, 1, fan_out).uniform_(-bound, bound)))
+        self.activation = activation()
+
+    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        """``x`` [B, in] (shared by all members) → [n, B, out]; with ``member`` only that
+        member's output, [B, out]."""
+        last = len(self.weights) - 1
+        if member is not None:
+            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+                x = torch.addmm(b[member], x, w[member])
+                if i < last:
+                    x = self.activation(x)
+            return x
+        x = x.expand(self.n, *x.shape) if x.ndim == 2 else x
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = self.activation(x)
+        return x

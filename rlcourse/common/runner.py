@@ -1,4 +1,4 @@
-"""The training loop shared by off-policy agents (DQN now; DDPG, TD3, SAC later).
+"""The training loop shared by off-policy agents (DQN, DDPG, TD3, SAC).
 
 The loop is visible here once: act, step the env, store, update, log finished episodes,
 evaluate at intervals, checkpoint. Algorithm modules supply an agent with this interface:
@@ -7,7 +7,8 @@ evaluate at intervals, checkpoint. Algorithm modules supply an agent with this i
 * ``observe(obs, action, reward, next_obs, terminated, truncated)``;
 * ``update(step) -> None`` — learn, when its schedule says so;
 * ``end_episode() -> dict`` — algorithm columns for the metrics row;
-* ``state_dict()`` / ``load_state_dict()`` — everything needed to resume exactly.
+* ``state_dict()`` / ``load_state_dict()`` — everything needed to resume exactly;
+* optionally ``q_estimate(obs_batch) -> [n]`` (the critic at (s, π(s))), for value tracking.
 
 A single (non-vector) environment is stepped and reset explicitly, so no transition ever
 crosses a reset; a truncated episode stores its real final observation as ``next_obs``.
@@ -78,8 +79,15 @@ def run_off_policy(
     checkpoint_every: int,
     progress: bool = True,
     desc: str = "train",
+    value_tracker=None,
+    value_every: int = 0,
 ) -> dict[str, Any]:
-    """Train ``agent`` for ``total_steps`` env steps, logging into ``run``; returns a summary."""
+    """Train ``agent`` for ``total_steps`` env steps, logging into ``run``; returns a summary.
+
+    With a ``value_tracker`` (:class:`rlcourse.common.values.ValueTracker`), every
+    ``value_every`` steps the agent's ``q_estimate`` on the tracker's fixed states and the
+    Monte-Carlo return of its greedy policy from them go to ``run.values``.
+    """
     recent = deque(maxlen=20)
     state = run.resumed_state
     if state is not None:
@@ -131,6 +139,9 @@ def run_off_policy(
             if step % eval_every == 0 or step == total_steps:
                 returns = evaluate_policy(eval_env, agent.greedy, eval_episodes, seed)
                 run.eval.write({"step": step, "eval_return": float(returns.mean()), "wall_time": run.wall_time()})
+            if value_tracker is not None and (step % value_every == 0 or step == total_steps):
+                values = value_tracker.measure(agent.greedy, agent.q_estimate)
+                run.values.write({"step": step, **values, "wall_time": run.wall_time()})
             if step % checkpoint_every == 0 or step == total_steps:
                 checkpoint()
             if bar.n != step and (step % 200 == 0 or step == total_steps):

@@ -6,6 +6,8 @@
     DIR/metrics.csv      one row per finished training episode: step,episode_return,
                          episode_length,wall_time + algorithm columns (loss, epsilon, q_mean ...)
     DIR/eval.csv         step,eval_return,wall_time: the deterministic policy, at intervals
+    DIR/values.csv       step,q_estimate,mc_return,wall_time (actor-critic agents): the critic's
+                         estimate vs the Monte-Carlo return on fixed states (overestimation)
     DIR/checkpoint.pt    the latest checkpoint (written atomically), for --resume
 
 ``wall_time`` is seconds since the run started, summed over resumed segments.
@@ -104,12 +106,17 @@ class RunDir:
         config: everything that defines the run (algorithm, env, seed, steps, hyperparameters).
         metric_columns: columns of metrics.csv after the four standard ones.
         resume: continue an interrupted run; without it an existing run is an error.
+        extra_logs: more CSV files, name -> columns between ``step`` and ``wall_time``
+            (e.g. ``{"values": ["q_estimate", "mc_return"]}`` writes values.csv); each is an
+            attribute of the same name.
     """
 
     CHECKPOINT = "checkpoint.pt"
 
-    def __init__(self, path, config: dict[str, Any], metric_columns: list[str], resume: bool = False) -> None:
+    def __init__(self, path, config: dict[str, Any], metric_columns: list[str], resume: bool = False,
+                 extra_logs: dict[str, list[str]] | None = None) -> None:
         self.path = Path(path)
+        extra_logs = dict(extra_logs or {})
         self.config_path = self.path / "config.json"
         exists = self.config_path.exists()
         if exists and not resume:
@@ -146,16 +153,20 @@ class RunDir:
             self.resumed_state = torch.load(self.checkpoint_path, weights_only=False)
             step = int(self.resumed_state["step"])
             self.elapsed_before = float(self.resumed_state["wall_time"])
-            _truncate_csv_after(self.path / "metrics.csv", step)
-            _truncate_csv_after(self.path / "eval.csv", step)
+            for name in ("metrics", "eval", *extra_logs):
+                _truncate_csv_after(self.path / f"{name}.csv", step)
         elif resume:
             # Nothing to resume from: start over, keeping no partial logs.
-            for name in ("metrics.csv", "eval.csv"):
-                (self.path / name).unlink(missing_ok=True)
+            for name in ("metrics", "eval", *extra_logs):
+                (self.path / f"{name}.csv").unlink(missing_ok=True)
         self.metrics = CSVLog(
             self.path / "metrics.csv", ["step", "episode_return", "episode_length", "wall_time", *metric_columns]
         )
         self.eval = CSVLog(self.path / "eval.csv", ["step", "eval_return", "wall_time"])
+        self._extra = {name: CSVLog(self.path / f"{name}.csv", ["step", *columns, "wall_time"])
+                       for name, columns in extra_logs.items()}
+        for name, log in self._extra.items():
+            setattr(self, name, log)
         self._start = time.perf_counter()
 
     def _write_config(self) -> None:
@@ -182,8 +193,8 @@ class RunDir:
         self.close()
 
     def close(self) -> None:
-        self.metrics.close()
-        self.eval.close()
+        for log in (self.metrics, self.eval, *self._extra.values()):
+            log.close()
 
 
 def load_run(path) -> dict[str, Any]:
@@ -193,7 +204,7 @@ def load_run(path) -> dict[str, Any]:
     if not config_path.exists():
         raise RunDirError(f"{path} is not a run directory (no config.json)")
     out = {"config": json.loads(config_path.read_text()), "path": path}
-    for name in ("metrics", "eval"):
+    for name in ("metrics", "eval", "values"):
         file = path / f"{name}.csv"
         out[name] = read_csv(file) if file.exists() else []
     return out

@@ -1,0 +1,318 @@
+"""SAC: Soft Actor-Critic (Haarnoja et al. 2018a, "Soft Actor-Critic Algorithms and
+Applications", the version with twin critics and a learned temperature).
+
+Reads top to bottom: the pure log-density, sampling and target functions a lesson asks for,
+the config, the agent, then ``train()``.
+
+Maximum-entropy RL maximises E[Σ_t r_t + α H(π(·|s_t))]. The policy is a tanh-squashed
+Gaussian: u ~ N(μ_φ(s), σ_φ(s)²), a = tanh(u). By the change of variables (Haarnoja et
+al. 2018a, Appendix C),
+
+    log π(a|s) = log N(u; μ, σ²) − Σ_i log(1 − tanh(u_i)²),
+
+and log(1 − tanh(u)²) = 2·(log 2 − u − softplus(−2u)) is the stable form: it stays finite
+where tanh(u) rounds to ±1. Sampling is reparameterised, u = μ + σ·ε with ε ~ N(0, I), so
+the actor loss E[α log π(a|s) − min_i Q_i(s, a)] has a pathwise gradient. The critics
+regress on the soft target
+
+    y = r + γ(1 − d)·(min_{i=1,2} Q_{θ′_i}(s′, a′) − α log π(a′|s′)),  a′ ~ π(·|s′),
+
+and α is learned by minimising E[−α (log π(a|s) + H̄)] with target entropy H̄ = −|A|
+(Haarnoja et al. 2018a, eq. 18), parameterised as log α so that α stays positive.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from rlcourse.common.config import (
+    Config,
+    ConfigError,
+    hp,
+    non_negative,
+    open_unit_interval,
+    positive,
+    positive_int,
+    unit_interval,
+)
+from rlcourse.common.continuous import ActionScaler, check_flat_box_observations
+from rlcourse.common.evaluation import discounted_returns_to_go
+from rlcourse.common.networks import EnsembleMLP, NumpyMLP, mlp, soft_update
+from rlcourse.common.replay import ReplayBuffer
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as Haarnoja et al.'s code: keeps σ in a sane range
+_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+
+# --- pure functions ----------------------------------------------------------------------
+
+
+def squashed_gaussian_log_prob(u, mean, log_std) -> torch.Tensor:
+    """log π(a) of a = tanh(u), u ~ N(mean, exp(log_std)²), summed over the last dim → [B].
+
+    log N(u; μ, σ) − Σ log(1 − tanh(u)²), with log(1 − tanh(u)²) = 2(log 2 − u − softplus(−2u)),
+    exact and finite for any finite u (the naive form is −inf once tanh(u) rounds to ±1).
+    """
+    u, mean, log_std = (torch.as_tensor(x, dtype=torch.float32) for x in (u, mean, log_std))
+    normal = -0.5 * ((u - mean) / log_std.exp()) ** 2 - log_std - _HALF_LOG_2PI
+    log_det = 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
+    return (normal - log_det).sum(-1)
+
+
+def sample_squashed_gaussian(mean, log_std, generator: torch.Generator | None = None):
+    """``(a, log π(a))`` with a = tanh(μ + σ·ε), ε ~ N(0, I): reparameterised, so gradients
+    flow to ``mean`` and ``log_std``. a in (−1, 1) [B, A], log-prob [B]."""
+    mean, log_std = torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(log_std, dtype=torch.float32)
+    eps = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+    u = mean + log_std.exp() * eps
+    return torch.tanh(u), squashed_gaussian_log_prob(u, mean, log_std)
+
+
+def soft_q_target(reward, terminated, next_q1, next_q2, next_log_prob, alpha, gamma: float) -> torch.Tensor:
+    """y = r + γ(1 − terminated)·(min(Q′₁, Q′₂) − α·log π(a′|s′)), all [B] → [B], detached."""
+    reward, terminated = torch.as_tensor(reward, dtype=torch.float32), torch.as_tensor(terminated, dtype=torch.float32)
+    parts = [torch.as_tensor(x, dtype=torch.float32).reshape(reward.shape) for x in (next_q1, next_q2, next_log_prob)]
+    if reward.ndim != 1 or terminated.shape != reward.shape:
+        raise ValueError(f"expected reward and terminated [B], got {tuple(reward.shape)}, {tuple(terminated.shape)}")
+    alpha = torch.as_tensor(alpha, dtype=torch.float32)
+    with torch.no_grad():
+        return reward + gamma * (1.0 - terminated) * (torch.minimum(parts[0], parts[1]) - alpha * parts[2])
+
+
+def alpha_loss(log_alpha: torch.Tensor, log_prob, target_entropy: float) -> torch.Tensor:
+    """J(α) = E[−log α · (log π(a|s) + H̄)] (Haarnoja et al. 2018a, eq. 18, in log α; the
+    gradient sign is the same as for α). ``log_prob`` is treated as a constant."""
+    return -(log_alpha * (torch.as_tensor(log_prob).detach() + target_entropy)).mean()
+
+
+# --- configuration -----------------------------------------------------------------------
+
+
+@dataclass
+class SACConfig(Config):
+    """SAC hyperparameters; defaults follow Haarnoja et al. 2018a, Table 1 (256-256, Adam
+    3e-4, batch 256, τ = 0.005, one update per step, target entropy −|A|) except
+    ``learning_starts``, smaller so that CPU budgets leave room to learn."""
+
+    learning_rate: float = hp(3e-4, "Adam step size of actor, critics and temperature.", positive)
+    gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
+    tau: float = hp(0.005, "Polyak rate of the target critics.", open_unit_interval)
+    buffer_size: int = hp(1_000_000, "Replay buffer capacity (transitions).", positive_int)
+    batch_size: int = hp(256, "Minibatch size.", positive_int)
+    learning_starts: int = hp(1_000, "Env steps of uniformly random actions before learning.", non_negative)
+    train_freq: int = hp(1, "Env steps between training phases.", positive_int)
+    gradient_steps: int = hp(1, "Updates per training phase.", positive_int)
+    learn_alpha: bool = hp(True, "Learn the temperature α towards the target entropy (else fixed).")
+    alpha: float = hp(0.2, "Initial α when learned, the fixed α otherwise.", positive)
+    target_entropy: float | None = hp(None, "H̄ for learned α (default −|A|).")
+    hidden: tuple = hp((256, 256), "Hidden layer widths of actor and critics.")
+    eval_every: int = hp(5_000, "Env steps between evaluations of the deterministic policy tanh(μ(s)).",
+                         positive_int)
+    eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
+    checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
+    value_every: int = hp(0, "Env steps between value measurements (values.csv; 0 = off).", non_negative)
+    value_states: int = hp(10, "Fixed states for the value measurements.", positive_int)
+    value_rollouts: int = hp(1, "Monte-Carlo rollouts per state (1 for deterministic envs).", positive_int)
+
+    def validate(self) -> None:
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
+        if self.target_entropy is not None and not math.isfinite(self.target_entropy):
+            raise ConfigError(f"target_entropy must be finite, got {self.target_entropy!r}")
+
+
+# --- agent -------------------------------------------------------------------------------
+
+
+class SACAgent:
+    """Squashed-Gaussian actor (one net outputs μ and log σ), twin critics as one
+    :class:`EnsembleMLP`, their targets, learned log α.
+
+    ``target_fn`` replaces :func:`soft_q_target` and ``log_prob_fn``
+    :func:`squashed_gaussian_log_prob` (same signatures), e.g. with a student's.
+    """
+
+    ALGO = "sac"
+    METRIC_COLUMNS = ["critic_loss", "actor_loss", "alpha", "entropy", "q_mean", "return_mean", "updates"]
+
+    def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: SACConfig, total_steps: int,
+                 seed: int, target_fn=None, log_prob_fn=None) -> None:
+        self.config = c = config
+        self.scaler = ActionScaler(action_space, self.ALGO)
+        obs_dim = check_flat_box_observations(obs_space, self.ALGO)
+        self.act_dim = act_dim = self.scaler.dim
+        hidden = [int(h) for h in c.hidden]
+        self.actor = mlp(obs_dim, 2 * act_dim, hidden)
+        self.critic = EnsembleMLP(2, obs_dim + act_dim, 1, hidden)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(c.alpha), requires_grad=c.learn_alpha)
+        self.target_entropy = float(-act_dim if c.target_entropy is None else c.target_entropy)
+        self.actor_params = list(self.actor.parameters())
+        self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=c.learning_rate, fused=True)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.learning_rate, fused=True)
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=c.learning_rate) if c.learn_alpha else None
+        self.np_actor = NumpyMLP(self.actor)
+        self.buffer = ReplayBuffer(c.buffer_size, (obs_dim,), (act_dim,), action_dtype=np.float32, seed=seed)
+        self.rng = np.random.default_rng(seed + 1)
+        self.generator = torch.Generator().manual_seed(seed + 2)
+        self.target_fn = target_fn or soft_q_target
+        self.log_prob_fn = log_prob_fn or squashed_gaussian_log_prob
+        self.updates = 0
+        self._episode: dict[str, list] = {"obs": [], "actions": [], "rewards": [], "critic": [], "actor": [],
+                                          "entropy": []}
+
+    def _split(self, out: torch.Tensor):
+        mean, log_std = out[..., : self.act_dim], out[..., self.act_dim:]
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def _sample(self, obs: torch.Tensor):
+        mean, log_std = self._split(self.actor(obs))
+        u = mean + log_std.exp() * torch.randn(mean.shape, generator=self.generator)
+        return torch.tanh(u), self.log_prob_fn(u, mean, log_std)
+
+    # -- acting --------------------------------------------------------------------------
+    def _mean_log_std(self, obs) -> tuple[np.ndarray, np.ndarray]:
+        out = self.np_actor(np.asarray(obs, dtype=np.float32).reshape(1, -1))[0]
+        return out[: self.act_dim], np.clip(out[self.act_dim:], LOG_STD_MIN, LOG_STD_MAX)
+
+    def act(self, obs, step: int) -> np.ndarray:
+        if step < self.config.learning_starts:
+            action = self.rng.uniform(-1.0, 1.0, self.act_dim)
+        else:
+            mean, log_std = self._mean_log_std(obs)
+            action = np.tanh(mean + np.exp(log_std) * self.rng.standard_normal(self.act_dim))
+        self._episode["obs"].append(np.array(obs, dtype=np.float32))
+        self._episode["actions"].append(action.astype(np.float32))
+        return self.scaler.to_env(action)
+
+    def greedy(self, obs) -> np.ndarray:
+        """The deterministic policy tanh(μ(s)) (Haarnoja et al. 2018a evaluate with the mean)."""
+        return self.scaler.to_env(np.tanh(self._mean_log_std(obs)[0]))
+
+    def q_estimate(self, obs_batch) -> np.ndarray:
+        """Q₁(s, tanh(μ(s))) for a batch of observations."""
+        with torch.no_grad():
+            obs = torch.as_tensor(np.asarray(obs_batch), dtype=torch.float32)
+            action = torch.tanh(self._split(self.actor(obs))[0])
+            return self.critic(torch.cat([obs, action], 1), member=0).squeeze(1).numpy()
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+        self.buffer.add(obs, self.scaler.from_env(action), reward, next_obs, terminated, truncated)
+        self._episode["rewards"].append(float(reward))
+
+    # -- learning ------------------------------------------------------------------------
+    def update(self, step: int) -> None:
+        c = self.config
+        if step <= c.learning_starts or step % c.train_freq:
+            return
+        for _ in range(c.gradient_steps):
+            self._gradient_step()
+
+    def _gradient_step(self) -> None:
+        c = self.config
+        batch = self.buffer.sample(c.batch_size)
+        obs, next_obs = torch.from_numpy(batch.obs), torch.from_numpy(batch.next_obs)
+        actions, rewards = torch.from_numpy(batch.actions), torch.from_numpy(batch.rewards)
+        terminated = torch.from_numpy(batch.terminated.astype(np.float32))
+        alpha = self.log_alpha.detach().exp()
+        with torch.no_grad():
+            next_actions, next_log_prob = self._sample(next_obs)
+            next_q = self.critic_target(torch.cat([next_obs, next_actions], 1)).squeeze(2)
+            targets = torch.as_tensor(self.target_fn(rewards, terminated, next_q[0], next_q[1], next_log_prob,
+                                                     alpha, c.gamma))
+        q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
+        critic_loss = F.mse_loss(q, targets.expand_as(q), reduction="none").mean(1).sum()
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_optimizer.step()
+
+        new_actions, log_prob = self._sample(obs)
+        q_new = self.critic(torch.cat([obs, new_actions], 1)).squeeze(2).min(0).values
+        actor_loss = (alpha * log_prob - q_new).mean()
+        grads = torch.autograd.grad(actor_loss, self.actor_params)  # the critics need none from it
+        for p, g in zip(self.actor_params, grads, strict=True):
+            p.grad = g
+        self.actor_optimizer.step()
+        self.np_actor.invalidate()
+        if self.alpha_optimizer is not None:
+            loss = alpha_loss(self.log_alpha, log_prob, self.target_entropy)
+            self.alpha_optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.alpha_optimizer.step()
+        soft_update(self.critic_target, self.critic, c.tau)
+        self.updates += 1
+        self._episode["critic"].append(critic_loss.item())
+        self._episode["actor"].append(actor_loss.item())
+        self._episode["entropy"].append(-float(log_prob.detach().mean()))
+
+    # -- logging and checkpoints -----------------------------------------------------------
+    def end_episode(self) -> dict:
+        """Metrics columns: mean losses since the last episode, α, the policy's entropy
+        estimate −mean log π over the updates' batches, the mean critic estimate Q₁(s_t, a_t)
+        over the episode's steps and the mean discounted return realised from them."""
+        ep = self._episode
+        realised = discounted_returns_to_go(ep["rewards"], self.config.gamma)
+        q_mean = ""
+        if ep["obs"]:
+            with torch.no_grad():
+                x = torch.cat([torch.as_tensor(np.asarray(ep["obs"])), torch.as_tensor(np.asarray(ep["actions"]))], 1)
+                q_mean = float(self.critic(x, member=0).mean())
+        row = {
+            "critic_loss": float(np.mean(ep["critic"])) if ep["critic"] else "",
+            "actor_loss": float(np.mean(ep["actor"])) if ep["actor"] else "",
+            "alpha": float(self.log_alpha.detach().exp()),
+            "entropy": float(np.mean(ep["entropy"])) if ep["entropy"] else "",
+            "q_mean": q_mean,
+            "return_mean": float(realised.mean()) if realised.size else "",
+            "updates": self.updates,
+        }
+        self._episode = {key: [] for key in ep}
+        return row
+
+    _NETS = ("actor", "critic", "critic_target", "actor_optimizer", "critic_optimizer")
+
+    def state_dict(self) -> dict:
+        return {
+            **{name: getattr(self, name).state_dict() for name in self._NETS},
+            "log_alpha": self.log_alpha.detach().clone(),
+            "alpha_optimizer": self.alpha_optimizer.state_dict() if self.alpha_optimizer else None,
+            "buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
+            "generator": self.generator.get_state(), "updates": self.updates,
+            "episode": copy.deepcopy(self._episode),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in self._NETS:
+            getattr(self, name).load_state_dict(state[name])
+        self.np_actor.invalidate()
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        if self.alpha_optimizer is not None:
+            self.alpha_optimizer.load_state_dict(state["alpha_optimizer"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])
+        self.updates = state["updates"]
+        self._episode = copy.deepcopy(state["episode"])
+
+
+# --- training ------------------------------------------------------------------------------
+
+
+def train(env, steps: int, seed: int = 0, out=None, config: SACConfig | None = None, resume: bool = False,
+          progress: bool = True, target_fn=None, log_prob_fn=None, video: bool = False):
+    """Train SAC and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
+
+    ``target_fn`` and ``log_prob_fn`` plug in custom (e.g. a student's) pure functions."""
+    from rlcourse.run import train_agent
+
+    return train_agent("sac", SACAgent, env, steps, seed, out, config or SACConfig(), resume, progress,
+                       agent_kwargs={"target_fn": target_fn, "log_prob_fn": log_prob_fn}, video=video)

@@ -1,0 +1,328 @@
+"""TD3: Twin Delayed Deep Deterministic policy gradient (Fujimoto, van Hoof & Meger 2018).
+
+Reads top to bottom: the pure target, smoothing and loss functions a lesson asks for, the
+config, the agent, then ``train()``.
+
+TD3 is DDPG (Lillicrap et al. 2016) with three changes, each aimed at the overestimation
+that a deterministic actor maximising a learned critic produces (Fujimoto et al. 2018, §4–5):
+
+1. *Clipped double Q-learning* (§4.2): two critics; the target uses the smaller estimate,
+   y = r + γ(1 − d)·min_{i=1,2} Q_{θ′_i}(s′, ã).
+2. *Target policy smoothing* (§5.2): ã = clip(μ_{φ′}(s′) + ε, a_low, a_high) with
+   ε ~ clip(N(0, σ̃), −c, c), so the target averages Q over a small action neighbourhood.
+3. *Delayed policy updates* (§5.1): the actor and the target networks are updated once
+   every d critic updates.
+
+Each can be switched off in :class:`TD3Config`; with all three off this is DDPG
+(:mod:`rlcourse.ddpg`), so an ablation from DDPG to TD3 is one flag at a time.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from rlcourse.common.config import (
+    Config,
+    ConfigError,
+    hp,
+    non_negative,
+    open_unit_interval,
+    positive,
+    positive_int,
+    unit_interval,
+)
+from rlcourse.common.continuous import ActionScaler, check_flat_box_observations
+from rlcourse.common.evaluation import discounted_returns_to_go
+from rlcourse.common.networks import EnsembleMLP, NumpyMLP, mlp, soft_update
+from rlcourse.common.replay import ReplayBuffer
+
+# --- pure functions ----------------------------------------------------------------------
+
+
+def _as_float(x) -> torch.Tensor:
+    return torch.as_tensor(x, dtype=torch.float32)
+
+
+def clipped_double_q_target(reward, terminated, next_q1, next_q2, gamma: float) -> torch.Tensor:
+    """y = r + γ(1 − terminated)·min(Q′₁(s′, ã), Q′₂(s′, ã)) (Fujimoto et al. 2018, eq. 10).
+
+    Args:
+        reward, terminated: [B]; ``terminated`` bools or 0/1 floats (truncation is not
+            termination, so a time-limit cut still bootstraps).
+        next_q1, next_q2: [B] (or [B, 1]) target-critic values at (s′, ã).
+        gamma: discount.
+    Returns:
+        [B] targets, detached.
+    """
+    reward, terminated = _as_float(reward), _as_float(terminated)
+    next_q1, next_q2 = _as_float(next_q1), _as_float(next_q2)
+    next_q1 = next_q1.reshape(reward.shape) if next_q1.numel() == reward.numel() else next_q1
+    next_q2 = next_q2.reshape(reward.shape) if next_q2.numel() == reward.numel() else next_q2
+    if reward.ndim != 1 or not (terminated.shape == next_q1.shape == next_q2.shape == reward.shape):
+        raise ValueError(
+            "expected reward, terminated, next_q1 and next_q2 of one shape [B]; got "
+            f"{tuple(reward.shape)}, {tuple(terminated.shape)}, {tuple(next_q1.shape)}, {tuple(next_q2.shape)}"
+        )
+    with torch.no_grad():
+        return reward + gamma * (1.0 - terminated) * torch.minimum(next_q1, next_q2)
+
+
+def target_policy_smoothing(next_action, noise_std: float, noise_clip: float, low, high,
+                            generator: torch.Generator | None = None) -> torch.Tensor:
+    """ã = clip(a′ + clip(ε, −c, c), low, high), ε ~ N(0, σ̃²) drawn per sample and dimension.
+
+    Args:
+        next_action: [B, A] target-actor actions μ_{φ′}(s′), in the env's action units.
+        noise_std: σ̃, and ``noise_clip``: c, both in the same units as the actions (the
+            agent scales them by the half-range of each dimension).
+        low, high: scalars or [A] per-dimension bounds.
+        generator: optional ``torch.Generator`` for the noise.
+    Returns:
+        [B, A] smoothed actions, detached.
+    """
+    next_action = _as_float(next_action)
+    if noise_clip < 0 or noise_std < 0:
+        raise ValueError(f"noise_std and noise_clip must be >= 0, got {noise_std} and {noise_clip}")
+    low = torch.as_tensor(low, dtype=next_action.dtype).expand_as(next_action)
+    high = torch.as_tensor(high, dtype=next_action.dtype).expand_as(next_action)
+    with torch.no_grad():
+        noise = torch.randn(next_action.shape, generator=generator, dtype=next_action.dtype)
+        noise = (noise * noise_std).clamp(-noise_clip, noise_clip)
+        return torch.maximum(torch.minimum(next_action + noise, high), low)
+
+
+def td3_critic_loss(q1, q2, target) -> torch.Tensor:
+    """Sum of both critics' mean squared errors to the shared target y (Fujimoto et al. 2018,
+    Algorithm 1): L = mean (Q₁ − y)² + mean (Q₂ − y)²."""
+    target = _as_float(target).detach()
+    return F.mse_loss(q1.reshape(target.shape), target) + F.mse_loss(q2.reshape(target.shape), target)
+
+
+def deterministic_actor_loss(q1_of_policy) -> torch.Tensor:
+    """L_φ = −mean Q₁(s, μ_φ(s)): the deterministic policy gradient (Silver et al. 2014)
+    ascends the first critic (Fujimoto et al. 2018 use Q₁ only)."""
+    return -q1_of_policy.mean()
+
+
+# --- configuration -----------------------------------------------------------------------
+
+
+@dataclass
+class TD3Config(Config):
+    """TD3 hyperparameters; defaults follow Fujimoto et al. 2018 (the authors' updated code:
+    256-256 networks, Adam 3e-4, batch 256) except ``learning_starts``, smaller here so that
+    small CPU budgets (Pendulum-v1 in 20k steps) leave room to learn.
+
+    Noise scales are fractions of each action dimension's half-range.
+    """
+
+    twin_critics: bool = hp(True, "Clipped double-Q: two critics, the target uses their minimum.")
+    policy_delay: int = hp(2, "Critic updates per actor and target update (1 = no delay).", positive_int)
+    target_policy_noise: float = hp(0.2, "σ̃ of target policy smoothing (0 = off).", non_negative)
+    target_noise_clip: float = hp(0.5, "c: smoothing noise clipped to ±c.", non_negative)
+    exploration_noise: float = hp(0.1, "σ of the Gaussian exploration noise.", non_negative)
+    actor_lr: float = hp(3e-4, "Adam step size of the actor.", positive)
+    critic_lr: float = hp(3e-4, "Adam step size of the critics.", positive)
+    gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
+    tau: float = hp(0.005, "Polyak rate of the target networks.", open_unit_interval)
+    buffer_size: int = hp(1_000_000, "Replay buffer capacity (transitions).", positive_int)
+    batch_size: int = hp(256, "Minibatch size.", positive_int)
+    learning_starts: int = hp(1_000, "Env steps of uniformly random actions before learning.", non_negative)
+    train_freq: int = hp(1, "Env steps between training phases.", positive_int)
+    gradient_steps: int = hp(1, "Critic updates per training phase.", positive_int)
+    hidden: tuple = hp((256, 256), "Hidden layer widths of actor and critics.")
+    eval_every: int = hp(5_000, "Env steps between evaluations of the deterministic policy.", positive_int)
+    eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
+    checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
+    value_every: int = hp(0, "Env steps between value measurements (values.csv; 0 = off).", non_negative)
+    value_states: int = hp(10, "Fixed states for the value measurements.", positive_int)
+    value_rollouts: int = hp(1, "Monte-Carlo rollouts per state (1 for deterministic envs).", positive_int)
+
+    def validate(self) -> None:
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
+
+
+# --- agent -------------------------------------------------------------------------------
+
+
+class TD3Agent:
+    """Deterministic actor μ_φ, one or two critics Q_θ (an :class:`EnsembleMLP`), their
+    target copies, a replay buffer of normalised actions, Gaussian exploration.
+
+    ``target_fn`` replaces the critic target (signature of :func:`clipped_double_q_target`,
+    or of :func:`rlcourse.ddpg.ddpg_target` with one critic), ``smoothing_fn`` the target
+    policy smoothing (signature of :func:`target_policy_smoothing`), e.g. with a student's.
+    """
+
+    ALGO = "td3"
+    METRIC_COLUMNS = ["critic_loss", "actor_loss", "q_mean", "return_mean", "updates"]
+
+    def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: TD3Config, total_steps: int,
+                 seed: int, target_fn=None, smoothing_fn=None) -> None:
+        self.config = c = config
+        self.scaler = ActionScaler(action_space, self.ALGO)
+        obs_dim = check_flat_box_observations(obs_space, self.ALGO)
+        act_dim = self.scaler.dim
+        hidden = [int(h) for h in c.hidden]
+        self.actor = nn.Sequential(*mlp(obs_dim, act_dim, hidden), nn.Tanh())
+        self.critic = EnsembleMLP(2 if c.twin_critics else 1, obs_dim + act_dim, 1, hidden)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_params = list(self.actor.parameters())
+        # Fused Adam: one kernel per optimizer step (see rlcourse.dqn); it does not bump the
+        # version counters, so the numpy mirror of the actor is invalidated by hand.
+        self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=c.actor_lr, fused=True)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
+        self.np_actor = NumpyMLP(self.actor)
+        self.buffer = ReplayBuffer(c.buffer_size, (obs_dim,), (act_dim,), action_dtype=np.float32, seed=seed)
+        self.rng = np.random.default_rng(seed + 1)
+        self.generator = torch.Generator().manual_seed(seed + 2)
+        if target_fn is None:
+            target_fn = clipped_double_q_target if c.twin_critics else _single_critic_target
+        self.target_fn = target_fn
+        self.smoothing_fn = smoothing_fn or target_policy_smoothing
+        self.critic_updates = 0
+        self.actor_updates = 0
+        self._episode: dict[str, list] = {"obs": [], "actions": [], "rewards": [], "critic": [], "actor": []}
+
+    # -- acting --------------------------------------------------------------------------
+    def _policy(self, obs) -> np.ndarray:
+        return self.np_actor(np.asarray(obs, dtype=np.float32).reshape(1, -1))[0]
+
+    def act(self, obs, step: int) -> np.ndarray:
+        c = self.config
+        if step < c.learning_starts:
+            action = self.rng.uniform(-1.0, 1.0, self.scaler.dim)
+        else:
+            noise = c.exploration_noise * self.rng.standard_normal(self.scaler.dim)
+            action = np.clip(self._policy(obs) + noise, -1.0, 1.0)
+        self._episode["obs"].append(np.array(obs, dtype=np.float32))
+        self._episode["actions"].append(action.astype(np.float32))
+        return self.scaler.to_env(action)
+
+    def greedy(self, obs) -> np.ndarray:
+        return self.scaler.to_env(self._policy(obs))
+
+    def q_estimate(self, obs_batch) -> np.ndarray:
+        """Q₁(s, μ(s)) for a batch of observations (the value the actor believes in)."""
+        with torch.no_grad():
+            obs = torch.as_tensor(np.asarray(obs_batch), dtype=torch.float32)
+            return self.critic(torch.cat([obs, self.actor(obs)], 1), member=0).squeeze(1).numpy()
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+        self.buffer.add(obs, self.scaler.from_env(action), reward, next_obs, terminated, truncated)
+        self._episode["rewards"].append(float(reward))
+
+    # -- learning ------------------------------------------------------------------------
+    def update(self, step: int) -> None:
+        c = self.config
+        if step <= c.learning_starts or step % c.train_freq:
+            return
+        for _ in range(c.gradient_steps):
+            self._gradient_step()
+
+    def _gradient_step(self) -> None:
+        c = self.config
+        batch = self.buffer.sample(c.batch_size)
+        obs, next_obs = torch.from_numpy(batch.obs), torch.from_numpy(batch.next_obs)
+        actions, rewards = torch.from_numpy(batch.actions), torch.from_numpy(batch.rewards)
+        terminated = torch.from_numpy(batch.terminated.astype(np.float32))
+        with torch.no_grad():
+            next_actions = self.actor_target(next_obs)
+            if c.target_policy_noise > 0:
+                next_actions = self.smoothing_fn(next_actions, c.target_policy_noise, c.target_noise_clip,
+                                                 -1.0, 1.0, generator=self.generator)
+            next_q = self.critic_target(torch.cat([next_obs, next_actions], 1)).squeeze(2)  # [n, B]
+            targets = torch.as_tensor(self.target_fn(rewards, terminated, *next_q, c.gamma))
+        q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
+        critic_loss = F.mse_loss(q, targets.expand_as(q), reduction="none").mean(1).sum()
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_optimizer.step()
+        self.critic_updates += 1
+        self._episode["critic"].append(critic_loss.item())
+        if self.critic_updates % c.policy_delay == 0:
+            q1 = self.critic(torch.cat([obs, self.actor(obs)], 1), member=0)
+            actor_loss = deterministic_actor_loss(q1)
+            # Gradients for the actor only: the critic's weights need none from this loss.
+            grads = torch.autograd.grad(actor_loss, self.actor_params)
+            for p, g in zip(self.actor_params, grads, strict=True):
+                p.grad = g
+            self.actor_optimizer.step()
+            self.np_actor.invalidate()
+            self.actor_updates += 1
+            self._episode["actor"].append(actor_loss.item())
+            soft_update(self.critic_target, self.critic, c.tau)
+            soft_update(self.actor_target, self.actor, c.tau)
+
+    # -- logging and checkpoints -----------------------------------------------------------
+    def end_episode(self) -> dict:
+        """Metrics columns: mean losses since the last episode, the mean critic estimate
+        Q₁(s_t, a_t) over the episode's steps, the mean discounted return realised from them."""
+        ep = self._episode
+        realised = discounted_returns_to_go(ep["rewards"], self.config.gamma)
+        q_mean = ""
+        if ep["obs"]:
+            with torch.no_grad():
+                x = torch.cat([torch.as_tensor(np.asarray(ep["obs"])), torch.as_tensor(np.asarray(ep["actions"]))], 1)
+                q_mean = float(self.critic(x, member=0).mean())
+        row = {
+            "critic_loss": float(np.mean(ep["critic"])) if ep["critic"] else "",
+            "actor_loss": float(np.mean(ep["actor"])) if ep["actor"] else "",
+            "q_mean": q_mean,
+            "return_mean": float(realised.mean()) if realised.size else "",
+            "updates": self.critic_updates,
+        }
+        self._episode = {key: [] for key in ep}
+        return row
+
+    _NETS = ("actor", "critic", "actor_target", "critic_target", "actor_optimizer", "critic_optimizer")
+
+    def state_dict(self) -> dict:
+        return {
+            **{name: getattr(self, name).state_dict() for name in self._NETS},
+            "buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
+            "generator": self.generator.get_state(), "critic_updates": self.critic_updates,
+            "actor_updates": self.actor_updates, "episode": copy.deepcopy(self._episode),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in self._NETS:
+            getattr(self, name).load_state_dict(state[name])
+        self.np_actor.invalidate()
+        self.buffer.load_state_dict(state["buffer"])
+        self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])
+        self.critic_updates, self.actor_updates = state["critic_updates"], state["actor_updates"]
+        self._episode = copy.deepcopy(state["episode"])
+
+
+def _single_critic_target(reward, terminated, next_q, gamma: float) -> torch.Tensor:
+    from rlcourse.ddpg import ddpg_target
+
+    return ddpg_target(reward, terminated, next_q, gamma)
+
+
+# --- training ------------------------------------------------------------------------------
+
+
+def train(env, steps: int, seed: int = 0, out=None, config: TD3Config | None = None, resume: bool = False,
+          progress: bool = True, target_fn=None, smoothing_fn=None, video: bool = False):
+    """Train TD3 and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
+
+    ``target_fn`` and ``smoothing_fn`` plug in custom (e.g. a student's) pure functions.
+    """
+    from rlcourse.run import train_agent
+
+    return train_agent("td3", TD3Agent, env, steps, seed, out, config or TD3Config(), resume, progress,
+                       agent_kwargs={"target_fn": target_fn, "smoothing_fn": smoothing_fn}, video=video)
