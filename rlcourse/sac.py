@@ -136,15 +136,16 @@ class SACAgent:
     """Squashed-Gaussian actor (one net outputs μ and log σ), twin critics as one
     :class:`EnsembleMLP`, their targets, learned log α.
 
-    ``target_fn`` replaces :func:`soft_q_target` and ``log_prob_fn``
-    :func:`squashed_gaussian_log_prob` (same signatures), e.g. with a student's.
+    ``target_fn`` replaces :func:`soft_q_target`, ``log_prob_fn``
+    :func:`squashed_gaussian_log_prob` and ``alpha_loss_fn`` :func:`alpha_loss` (same
+    signatures), e.g. with a student's.
     """
 
     ALGO = "sac"
     METRIC_COLUMNS = ["critic_loss", "actor_loss", "alpha", "entropy", "q_mean", "return_mean", "updates"]
 
     def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: SACConfig, total_steps: int,
-                 seed: int, target_fn=None, log_prob_fn=None) -> None:
+                 seed: int, target_fn=None, log_prob_fn=None, alpha_loss_fn=None) -> None:
         self.config = c = config
         self.scaler = ActionScaler(action_space, self.ALGO)
         obs_dim = check_flat_box_observations(obs_space, self.ALGO)
@@ -165,6 +166,7 @@ class SACAgent:
         self.generator = torch.Generator().manual_seed(seed + 2)
         self.target_fn = target_fn or soft_q_target
         self.log_prob_fn = log_prob_fn or squashed_gaussian_log_prob
+        self.alpha_loss_fn = alpha_loss_fn or alpha_loss
         self.updates = 0
         self._episode: dict[str, list] = {"obs": [], "actions": [], "rewards": [], "critic": [], "actor": [],
                                           "entropy": []}
@@ -243,7 +245,7 @@ class SACAgent:
         self.actor_optimizer.step()
         self.np_actor.invalidate()
         if self.alpha_optimizer is not None:
-            loss = alpha_loss(self.log_alpha, log_prob, self.target_entropy)
+            loss = self.alpha_loss_fn(self.log_alpha, log_prob.detach(), self.target_entropy)
             self.alpha_optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.alpha_optimizer.step()
@@ -308,11 +310,13 @@ class SACAgent:
 
 
 def train(env, steps: int, seed: int = 0, out=None, config: SACConfig | None = None, resume: bool = False,
-          progress: bool = True, target_fn=None, log_prob_fn=None, video: bool = False):
+          progress: bool = True, target_fn=None, log_prob_fn=None, alpha_loss_fn=None, video: bool = False):
     """Train SAC and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
 
-    ``target_fn`` and ``log_prob_fn`` plug in custom (e.g. a student's) pure functions."""
+    ``target_fn``, ``log_prob_fn`` and ``alpha_loss_fn`` plug in custom (e.g. a student's)
+    pure functions."""
     from rlcourse.run import train_agent
 
     return train_agent("sac", SACAgent, env, steps, seed, out, config or SACConfig(), resume, progress,
-                       agent_kwargs={"target_fn": target_fn, "log_prob_fn": log_prob_fn}, video=video)
+                       agent_kwargs={"target_fn": target_fn, "log_prob_fn": log_prob_fn,
+                                     "alpha_loss_fn": alpha_loss_fn}, video=video)

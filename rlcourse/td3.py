@@ -161,14 +161,15 @@ class TD3Agent:
 
     ``target_fn`` replaces the critic target (signature of :func:`clipped_double_q_target`,
     or of :func:`rlcourse.ddpg.ddpg_target` with one critic), ``smoothing_fn`` the target
-    policy smoothing (signature of :func:`target_policy_smoothing`), e.g. with a student's.
+    policy smoothing (signature of :func:`target_policy_smoothing`), ``soft_update_fn`` the
+    Polyak update (signature of :func:`soft_update`), e.g. with a student's.
     """
 
     ALGO = "td3"
     METRIC_COLUMNS = ["critic_loss", "actor_loss", "q_mean", "return_mean", "updates"]
 
     def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: TD3Config, total_steps: int,
-                 seed: int, target_fn=None, smoothing_fn=None) -> None:
+                 seed: int, target_fn=None, smoothing_fn=None, soft_update_fn=None) -> None:
         self.config = c = config
         self.scaler = ActionScaler(action_space, self.ALGO)
         obs_dim = check_flat_box_observations(obs_space, self.ALGO)
@@ -191,6 +192,7 @@ class TD3Agent:
             target_fn = clipped_double_q_target if c.twin_critics else _single_critic_target
         self.target_fn = target_fn
         self.smoothing_fn = smoothing_fn or target_policy_smoothing
+        self.soft_update_fn = soft_update_fn or soft_update
         self.critic_updates = 0
         self.actor_updates = 0
         self._episode: dict[str, list] = {"obs": [], "actions": [], "rewards": [], "critic": [], "actor": []}
@@ -262,8 +264,8 @@ class TD3Agent:
             self.np_actor.invalidate()
             self.actor_updates += 1
             self._episode["actor"].append(actor_loss.item())
-            soft_update(self.critic_target, self.critic, c.tau)
-            soft_update(self.actor_target, self.actor, c.tau)
+            self.soft_update_fn(self.critic_target, self.critic, c.tau)
+            self.soft_update_fn(self.actor_target, self.actor, c.tau)
 
     # -- logging and checkpoints -----------------------------------------------------------
     def end_episode(self) -> dict:
@@ -317,12 +319,14 @@ def _single_critic_target(reward, terminated, next_q, gamma: float) -> torch.Ten
 
 
 def train(env, steps: int, seed: int = 0, out=None, config: TD3Config | None = None, resume: bool = False,
-          progress: bool = True, target_fn=None, smoothing_fn=None, video: bool = False):
+          progress: bool = True, target_fn=None, smoothing_fn=None, soft_update_fn=None, video: bool = False):
     """Train TD3 and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
 
-    ``target_fn`` and ``smoothing_fn`` plug in custom (e.g. a student's) pure functions.
+    ``target_fn``, ``smoothing_fn`` and ``soft_update_fn`` plug in custom (e.g. a student's)
+    functions.
     """
     from rlcourse.run import train_agent
 
     return train_agent("td3", TD3Agent, env, steps, seed, out, config or TD3Config(), resume, progress,
-                       agent_kwargs={"target_fn": target_fn, "smoothing_fn": smoothing_fn}, video=video)
+                       agent_kwargs={"target_fn": target_fn, "smoothing_fn": smoothing_fn,
+                                     "soft_update_fn": soft_update_fn}, video=video)

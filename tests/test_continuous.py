@@ -337,3 +337,31 @@ def test_train_video_and_cli_errors(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["rlcourse train: error: sac cannot train on CartPole-v1: sac needs a continuous (Box) action "
                    "space, got Discrete; for discrete actions use dqn, ddqn, reinforce or a2c"]
+
+
+def test_students_functions_plug_into_training(tmp_path):
+    """Lessons train with a student's pure functions: each is called, and a correct one
+    gives the same run as the reference."""
+    from rlcourse import sac, td3
+
+    calls = {}
+
+    def counted(fn):
+        def wrapper(*args, **kwargs):
+            calls[fn.__name__] = calls.get(fn.__name__, 0) + 1
+            return fn(*args, **kwargs)
+        return wrapper
+
+    over = td3.TD3Config(**{**FAST_PENDULUM, "hidden": (16, 16)})
+    plain = td3.train("Pendulum-v1", 300, seed=0, out=tmp_path / "a", config=over, progress=False)
+    plugged = td3.train("Pendulum-v1", 300, seed=0, out=tmp_path / "b", config=over, progress=False,
+                        target_fn=counted(td3.clipped_double_q_target),
+                        smoothing_fn=counted(td3.target_policy_smoothing), soft_update_fn=counted(td3.soft_update))
+    assert calls == {"clipped_double_q_target": 200, "target_policy_smoothing": 200, "soft_update": 200}
+    assert np.array_equal(plain.metrics["critic_loss"], plugged.metrics["critic_loss"])
+    calls.clear()
+    config = sac.SACConfig(**{**FAST_PENDULUM, "hidden": (16, 16)})
+    sac.train("Pendulum-v1", 300, seed=0, out=tmp_path / "c", config=config, progress=False,
+              target_fn=counted(sac.soft_q_target), log_prob_fn=counted(sac.squashed_gaussian_log_prob),
+              alpha_loss_fn=counted(sac.alpha_loss))
+    assert calls == {"soft_q_target": 200, "squashed_gaussian_log_prob": 400, "alpha_loss": 200}

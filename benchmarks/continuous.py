@@ -1,0 +1,381 @@
+"""DDPG, TD3 and SAC: learning on Pendulum-v1 and MuJoCo, throughput against stable-baselines3
+and against a bare update loop, and overestimation (DDPG vs TD3 value estimates).
+
+    python -m benchmarks.continuous pendulum [--seeds 5] [--sb3-seeds 1]
+    python -m benchmarks.continuous throughput [--steps 3000] [--repeats 3]
+    python -m benchmarks.continuous overestimation [--seeds 5]
+    python -m benchmarks.continuous mujoco [--seeds 5] [--tasks InvertedPendulum-v5 HalfCheetah-v5 Hopper-v5]
+
+Each part rewrites its own section of docs/benchmarks.md. One torch thread everywhere (SB3
+included), as in every benchmark here. SB3 columns need the bench extra
+(``pip install -e '.[bench]'``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.common import write_section
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+PENDULUM_THRESHOLD = -200.0
+
+# Pendulum-v1 settings of rlcourse, chosen here (64-64 networks learn Pendulum as fast per
+# step as 256-256 and cost a fraction per update); everything else is the default config.
+PENDULUM = {
+    "td3": {"hidden": (64, 64), "actor_lr": 1e-3, "critic_lr": 1e-3},
+    "sac": {"hidden": (64, 64), "learning_rate": 1e-3},
+}
+# stable-baselines3 RL-Zoo settings for Pendulum-v1 (rl-baselines3-zoo, hyperparams/td3.yml
+# and sac.yml): TD3 trains once per episode with as many gradient steps as env steps.
+ZOO_PENDULUM = {
+    "td3": {"buffer_size": 200_000, "gamma": 0.98, "learning_starts": 10_000, "learning_rate": 1e-3,
+            "train_freq": (1, "episode"), "gradient_steps": -1, "noise_std": 0.1, "net_arch": [400, 300]},
+    "sac": {"learning_rate": 1e-3},
+}
+
+
+def first_crossing(steps, values, wall, threshold):
+    """(step, wall seconds) of the first evaluation ≥ threshold, or None."""
+    hit = np.flatnonzero(np.asarray(values) >= threshold)
+    return (int(steps[hit[0]]), float(wall[hit[0]])) if hit.size else None
+
+
+def run_rlcourse(algo, env_id, steps, seed, overrides):
+    import rlcourse
+
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        run = rlcourse.train(algo, env_id, steps, seed=seed, out=out,
+                             overrides={"checkpoint_every": steps, **overrides}, progress=False)
+        total = time.perf_counter() - start
+    return run, total
+
+
+def sb3_model(algo, env_id, seed, hp):
+    import gymnasium as gym
+    from stable_baselines3 import SAC, TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    env = gym.make(env_id)
+    kwargs = dict(hp)
+    if "net_arch" in kwargs:
+        kwargs["policy_kwargs"] = {"net_arch": kwargs.pop("net_arch")}
+    if "noise_std" in kwargs:
+        dim = env.action_space.shape[0]
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), kwargs.pop("noise_std") * np.ones(dim))
+    cls = {"td3": TD3, "sac": SAC}[algo]
+    return cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
+
+
+def run_sb3(algo, env_id, steps, seed, hp, eval_every=None, eval_episodes=5):
+    """SB3 with ``hp``; evaluates its deterministic policy every ``eval_every`` steps with
+    rlcourse's evaluate_policy (same seeds as ours). Returns (eval steps, returns, wall, total)."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from rlcourse.common.evaluation import evaluate_policy
+
+    torch.set_num_threads(1)
+    model = sb3_model(algo, env_id, seed, hp)
+    eval_env = gym.make(env_id)
+    record = {"step": [], "return": [], "wall": []}
+    start = time.perf_counter()
+
+    class Evaluate(BaseCallback):
+        def _on_step(self) -> bool:
+            if eval_every and self.num_timesteps % eval_every == 0:
+                returns = evaluate_policy(eval_env, lambda o: self.model.predict(o, deterministic=True)[0],
+                                          eval_episodes, seed)
+                record["step"].append(self.num_timesteps)
+                record["return"].append(float(returns.mean()))
+                record["wall"].append(time.perf_counter() - start)
+            return True
+
+    model.learn(total_timesteps=steps, callback=Evaluate())
+    total = time.perf_counter() - start
+    return np.array(record["step"]), np.array(record["return"]), np.array(record["wall"]), total
+
+
+def have_sb3() -> bool:
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _median_crossing(results):
+    solved = [r for r in results if r is not None]
+    if not solved:
+        return "—", "—"
+    return f"{statistics.median(s for s, _ in solved):,.0f}", f"{statistics.median(w for _, w in solved):.1f} s"
+
+
+# --- Pendulum learning --------------------------------------------------------------------
+
+
+def pendulum(args) -> None:
+    rows, details = [], []
+    for algo in ("td3", "sac"):
+        crossings, finals = [], []
+        for seed in range(args.seeds):
+            run, total = run_rlcourse(algo, "Pendulum-v1", args.steps, seed,
+                                      {**PENDULUM[algo], "eval_every": 1000, "eval_episodes": 5})
+            e = run.eval
+            crossings.append(first_crossing(e["step"], e["eval_return"], e["wall_time"], PENDULUM_THRESHOLD))
+            finals.append(e["eval_return"][-1])
+            print(algo, seed, crossings[-1], f"final {finals[-1]:.0f}", f"{total:.0f}s", flush=True)
+        med_steps, med_wall = _median_crossing(crossings)
+        rows.append(f"| rlcourse `{algo}` (`benchmarks.continuous.PENDULUM`) | "
+                    f"{sum(c is not None for c in crossings)}/{args.seeds} | {med_steps} | {med_wall} | "
+                    f"{np.median(finals):.0f} |")
+        details.append(f"{algo}: " + ", ".join("—" if c is None else f"{c[0]:,} ({c[1]:.0f} s)" for c in crossings))
+    note = ""
+    if have_sb3():
+        for algo in ("td3", "sac"):
+            crossings, finals, totals = [], [], []
+            for seed in range(args.sb3_seeds):
+                steps, returns, wall, total = run_sb3(algo, "Pendulum-v1", args.steps, seed, ZOO_PENDULUM[algo],
+                                                      eval_every=1000)
+                crossings.append(first_crossing(steps, returns, wall, PENDULUM_THRESHOLD))
+                finals.append(returns[-1])
+                totals.append(total)
+                print("sb3", algo, seed, crossings[-1], f"{total:.0f}s", flush=True)
+            med_steps, med_wall = _median_crossing(crossings)
+            rows.append(f"| stable-baselines3 {algo.upper()} (RL-Zoo settings) | "
+                        f"{sum(c is not None for c in crossings)}/{args.sb3_seeds} | {med_steps} | {med_wall} | "
+                        f"{np.median(finals):.0f} |")
+            details.append(f"SB3 {algo}: {args.steps:,} steps took {statistics.median(totals):.0f} s (median)")
+    else:
+        note = "\nstable-baselines3 is not installed (`pip install -e '.[bench]'`): SB3 rows skipped.\n"
+    body = f"""
+Pendulum-v1: deterministic evaluation (5 episodes, every 1,000 steps); first step at which the
+mean evaluation return reaches {PENDULUM_THRESHOLD:.0f}, within {args.steps:,} steps, and the wall time
+to that point (training and evaluations). Medians over the seeds that got there. One torch thread.
+
+| agent | seeds reaching −200 | median steps | median wall time | median final eval return |
+|---|---|---|---|---|
+{chr(10).join(rows)}
+{note}
+Per seed (step, wall time): {"; ".join(details)}.
+
+Reproduce: `python -m benchmarks.continuous pendulum --seeds {args.seeds} --sb3-seeds {args.sb3_seeds}`.
+"""
+    write_section("TD3 and SAC on Pendulum-v1", body)
+    print(body)
+
+
+# --- throughput ---------------------------------------------------------------------------
+
+SB3_ARCH = {"hidden": (256, 256), "batch_size": 256}
+
+
+def bare_update_loop(algo, obs_dim, act_dim, n_updates):
+    """Updates per second of the same networks and optimisers on one fixed, preallocated
+    batch: no env, no replay sampling, no logging. The ceiling an agent can approach."""
+    import gymnasium as gym
+    import torch
+
+    space_obs = gym.spaces.Box(-1, 1, (obs_dim,), np.float32)
+    space_act = gym.spaces.Box(-1, 1, (act_dim,), np.float32)
+    if algo == "td3":
+        from rlcourse.td3 import TD3Agent, TD3Config
+
+        agent = TD3Agent(space_obs, space_act, TD3Config(**SB3_ARCH), 10**6, 0)
+    else:
+        from rlcourse.sac import SACAgent, SACConfig
+
+        agent = SACAgent(space_obs, space_act, SACConfig(**SB3_ARCH), 10**6, 0)
+    rng = np.random.default_rng(0)
+    for _ in range(SB3_ARCH["batch_size"]):
+        agent.buffer.add(rng.standard_normal(obs_dim), rng.uniform(-1, 1, act_dim), 0.0,
+                         rng.standard_normal(obs_dim), False, False)
+    batch = agent.buffer.sample(SB3_ARCH["batch_size"])
+    agent.buffer.sample = lambda n: batch  # the fixed batch: no sampling cost
+    for _ in range(20):
+        agent._gradient_step()
+    torch.set_num_threads(1)
+    start = time.perf_counter()
+    for _ in range(n_updates):
+        agent._gradient_step()
+    return n_updates / (time.perf_counter() - start)
+
+
+def throughput(args) -> None:
+    from rlcourse.common.seeding import set_torch_threads
+
+    set_torch_threads(1)
+    lines = []
+    for algo in ("td3", "sac"):
+        ours, theirs, bare = [], [], []
+        learning_starts = 1000
+        for rep in range(args.repeats):
+            over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9}
+            _, t_ours = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
+            ours.append(args.steps / t_ours)
+            bare.append(bare_update_loop(algo, 3, 1, args.steps - learning_starts))
+            if have_sb3():
+                hp = {"learning_starts": learning_starts, "batch_size": 256, "net_arch": [256, 256],
+                      "train_freq": 1, "gradient_steps": 1}
+                if algo == "td3":
+                    hp["noise_std"] = 0.1
+                *_, t_sb3 = run_sb3(algo, "Pendulum-v1", args.steps, rep, hp)
+                theirs.append(args.steps / t_sb3)
+            print(algo, rep, ours[-1], bare[-1], theirs[-1] if theirs else None, flush=True)
+        # env steps/s with one update per step after learning_starts, against the bare loop's
+        # updates/s over the same number of updates: the share of time spent outside updates.
+        bare_steps = [args.steps / ((args.steps - learning_starts) / b) for b in bare]
+        line = (f"| {algo.upper()} | {statistics.median(ours):.0f} | "
+                f"{statistics.median(theirs):.0f} | {statistics.median(o / t for o, t in zip(ours, theirs, strict=True)):.2f}× | "
+                if theirs else f"| {algo.upper()} | {statistics.median(ours):.0f} | — | — | ")
+        line += (f"{statistics.median(bare):.0f} | "
+                 f"{statistics.median(o / b for o, b in zip(ours, bare_steps, strict=True)):.0%} |")
+        lines.append(line)
+    body = f"""
+Pendulum-v1, SB3's architecture and batch (256-256 actor and critics, batch 256), one gradient
+step per env step after {1000:,} random steps, {args.steps:,} env steps per run, {args.repeats} runs each,
+medians. The bare loop runs the same agent's update on one fixed preallocated batch (no env,
+replay sampling or logging); "of ceiling" is our env steps/s over the bare loop's rate for the
+same number of updates (plus free random steps).
+
+| algorithm | rlcourse env steps/s | SB3 env steps/s | ratio | bare loop updates/s | of ceiling |
+|---|---|---|---|---|---|
+{chr(10).join(lines)}
+
+Reproduce: `python -m benchmarks.continuous throughput --steps {args.steps} --repeats {args.repeats}`.
+"""
+    write_section("TD3 and SAC throughput", body)
+    print(body)
+
+
+# --- overestimation -----------------------------------------------------------------------
+
+
+def overestimation(args) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rlcourse.plotting import plot_value_estimates
+
+    groups, gaps = {}, {}
+    base = {**PENDULUM["td3"], "eval_every": 2000, "value_every": 1000, "value_states": 10}
+    for algo in ("ddpg", "td3"):
+        runs = []
+        for seed in range(args.seeds):
+            run, total = run_rlcourse(algo, args.env, args.steps, seed, {**base, **dict(args.set)})
+            runs.append(run)
+            v = run.values
+            print(algo, seed, f"{total:.0f}s", np.round(v["q_estimate"] - v["mc_return"], 1), flush=True)
+        groups[algo.upper()] = runs
+        # the mean gap over the second half of training, per seed
+        gaps[algo] = [float(np.mean((r.values["q_estimate"] - r.values["mc_return"])[len(r.values["step"]) // 2:]))
+                      for r in runs]
+    fig, ax = plt.subplots(figsize=(7.5, 4.5), layout="constrained")
+    plot_value_estimates(groups, ax=ax)
+    ax.set_title(f"{args.env}: critic estimate Q(s, π(s)) vs Monte-Carlo value, {args.seeds} seeds, 95% CI")
+    path = DOCS / "overestimation_td3.png"
+    fig.savefig(path, dpi=110)
+    from rlcourse import stats
+
+    rows = []
+    for algo, g in gaps.items():
+        low, high = stats.bootstrap_ci(np.array(g), n_resamples=5000, seed=0)
+        rows.append(f"| {algo.upper()} | {np.mean(g):+.1f} | [{low:+.1f}, {high:+.1f}] | "
+                    f"{', '.join(f'{x:+.1f}' for x in g)} |")
+    body = f"""
+Fujimoto et al. (2018), Figure 1, at a CPU budget: {args.env}, {args.steps:,} steps, {args.seeds} seeds each,
+the same networks and settings (`benchmarks.continuous.PENDULUM`, DDPG = TD3 with its three
+changes off). Every 1,000 steps, on 10 fixed states: the critic's estimate Q₁(s, π(s)) and the
+discounted Monte-Carlo return of the deterministic policy from the same restored states
+(γ = 0.99, {'horizon 528'} steps, time limit ignored: `rlcourse.common.values`).
+
+Gap = estimate − Monte-Carlo value, averaged over the second half of training:
+
+| agent | mean gap | 95% bootstrap CI | per seed |
+|---|---|---|---|
+{chr(10).join(rows)}
+
+![value estimates](overestimation_td3.png)
+
+Reproduce: `python -m benchmarks.continuous overestimation --seeds {args.seeds}`.
+"""
+    write_section("Overestimation: DDPG vs TD3 value estimates", body)
+    print(body)
+
+
+# --- MuJoCo -------------------------------------------------------------------------------
+
+MUJOCO_TARGETS = {  # task -> (algorithm, steps, threshold, overrides)
+    "InvertedPendulum-v5": ("td3", 30_000, 1000.0, {}),
+    "HalfCheetah-v5": ("td3", 100_000, 5000.0, {}),
+    "Hopper-v5": ("sac", 100_000, 1500.0, {}),
+}
+
+
+def mujoco(args) -> None:
+    rows = []
+    for task in args.tasks:
+        algo, steps, threshold, over = MUJOCO_TARGETS[task]
+        finals, crossings, totals = [], [], []
+        for seed in range(args.seeds):
+            run, total = run_rlcourse(algo, task, steps, seed, {"eval_every": 5000, "eval_episodes": 5, **over})
+            e = run.eval
+            finals.append(e["eval_return"][-1])
+            crossings.append(first_crossing(e["step"], e["eval_return"], e["wall_time"], threshold))
+            totals.append(total)
+            print(task, seed, finals[-1], crossings[-1], f"{total:.0f}s", flush=True)
+        rows.append(f"| {task} | {algo.upper()} | {steps:,} | {threshold:.0f} | "
+                    f"{sum(c is not None for c in crossings)}/{args.seeds} | {np.mean(finals):.0f} | "
+                    f"{', '.join(f'{f:.0f}' for f in finals)} | {statistics.median(totals) / 60:.1f} min |")
+    body = f"""
+MuJoCo v5, rlcourse defaults (256-256, Adam 3e-4, batch 256, 1,000 random steps), deterministic
+evaluation every 5,000 steps (5 episodes).
+
+| task | agent | steps | target | seeds reaching it | mean final eval | per seed | median wall per seed |
+|---|---|---|---|---|---|---|---|
+{chr(10).join(rows)}
+
+Reproduce: `python -m benchmarks.continuous mujoco --seeds {args.seeds} --tasks {' '.join(args.tasks)}`.
+"""
+    write_section("TD3 and SAC on MuJoCo", body)
+    print(body)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="part", required=True)
+    p = sub.add_parser("pendulum")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--sb3-seeds", type=int, default=1)
+    p.add_argument("--steps", type=int, default=20_000)
+    p.set_defaults(fn=pendulum)
+    p = sub.add_parser("throughput")
+    p.add_argument("--steps", type=int, default=3_000)
+    p.add_argument("--repeats", type=int, default=3)
+    p.set_defaults(fn=throughput)
+    p = sub.add_parser("overestimation")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--env", default="Pendulum-v1")
+    p.add_argument("--set", nargs="*", default=[], type=lambda kv: tuple(kv.split("=", 1)))
+    p.set_defaults(fn=overestimation)
+    p = sub.add_parser("mujoco")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--tasks", nargs="+", default=list(MUJOCO_TARGETS), choices=list(MUJOCO_TARGETS))
+    p.set_defaults(fn=mujoco)
+    args = parser.parse_args(argv)
+    args.fn(args)
+
+
+if __name__ == "__main__":
+    main()
