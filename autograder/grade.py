@@ -66,7 +66,9 @@ from autograder.feedback import summary_page
 from autograder.runner import DEFAULT_RUNNER, SANDBOX_RUNNER, StudentJob, StudentOutcome
 from autograder.sandbox import SANDBOX_MODES, bwrap_works
 from autograder.spec import find_spec
-from autograder.workers import GradingWorker
+from autograder.workers import GradingWorker, RayGradingWorker, ensure_ray
+
+BACKENDS = ("local", "ray")
 
 GRADES_COLUMNS = ("student_id", "question", "score", "max_score", "status")
 NBGRADER_DIR = "nbgrader"
@@ -386,6 +388,7 @@ def grade_lesson(
     progress: bool = False,
     runner: str = "auto",
     sandbox: str = "auto",
+    backend: str = "local",
 ) -> GradeReport:
     """Grade every student folder in ``submissions_dir`` against ``solutions/<lesson>``.
 
@@ -398,6 +401,9 @@ def grade_lesson(
     when the lesson has a grading spec (autograder/lessons/<lesson>.py, or
     ``<course_root>/grading/<lesson>.py``), else with plain nbgrader and a warning.
     ``sandbox``: ``auto`` (bubblewrap when available), ``bwrap`` or ``none``.
+    ``backend``: ``local`` (worker processes here) or ``ray`` (the same workers as Ray
+    actors, on the cluster named by ``RAY_ADDRESS`` or a local Ray; see
+    :class:`autograder.workers.RayGradingWorker` for what a cluster needs).
     ``submissions_dir`` may also be a zip file (autograder.archive): it is extracted safely
     into ``out_dir/submissions`` first.
 
@@ -409,6 +415,13 @@ def grade_lesson(
     submissions = Path(submissions_dir)
     if jobs < 1:
         raise UsageError("--jobs must be at least 1")
+    if backend not in BACKENDS:
+        raise UsageError(f"unknown backend {backend!r} (choose one of: {', '.join(BACKENDS)})")
+    if backend == "ray":
+        try:
+            ensure_ray()
+        except RuntimeError as exc:
+            raise UsageError(str(exc)) from None
     if sandbox not in SANDBOX_MODES:
         raise UsageError(f"unknown sandbox {sandbox!r} (choose one of: {', '.join(SANDBOX_MODES)})")
     out = Path(out_dir).resolve()
@@ -535,6 +548,7 @@ def grade_lesson(
                 finish,
                 sandbox,
                 str(spec_path or ""),
+                backend,
             )
     finally:
         bar.close()
@@ -557,12 +571,12 @@ def _grade_in_workers(
     finish: Any,
     sandbox: str = "auto",
     spec_path: str = "",
+    backend: str = "local",
 ) -> None:
     n_workers = min(jobs, len(todo))
-    workers: Queue[GradingWorker] = Queue()
-    all_workers = [
-        GradingWorker(runner, nb_root / "logs" / f"worker-{i}.log") for i in range(n_workers)
-    ]
+    worker_cls = RayGradingWorker if backend == "ray" else GradingWorker
+    workers: Queue[GradingWorker | RayGradingWorker] = Queue()
+    all_workers = [worker_cls(runner, nb_root / "logs" / f"worker-{i}.log") for i in range(n_workers)]
     for worker in all_workers:
         worker.start()  # start them all now: the imports overlap
         workers.put(worker)

@@ -153,3 +153,83 @@ def _kill_tree(pid: int) -> None:
         with contextlib.suppress(psutil.NoSuchProcess):
             proc.kill()
     psutil.wait_procs(procs, timeout=5)
+
+
+# --------------------------------------------------------------------------- Ray
+
+
+class RayGradingWorker:
+    """A :class:`GradingWorker` hosted by a Ray actor, for ``rlcourse grade --backend ray``.
+
+    Same semantics as a local worker (one student at a time, a process per worker, killed
+    on overrun); the actor runs on whichever node Ray places it. Jobs carry file paths, so
+    on a multi-node cluster the course folder and OUT must be visible at the same paths on
+    every node (a shared filesystem, as nbgrader's exchange already assumes). A local Ray
+    instance (no cluster) needs nothing more.
+    """
+
+    _actor_class = None
+
+    def __init__(self, runner_spec: str, log_path: Path) -> None:
+        import ray
+
+        if RayGradingWorker._actor_class is None:
+            RayGradingWorker._actor_class = ray.remote(num_cpus=1, max_restarts=0)(_RayWorkerActor)
+        self._ray = ray
+        self._args = (runner_spec, str(log_path))
+        self._actor = None
+
+    def start(self) -> None:
+        self._actor = self._actor_class.remote(*self._args)
+
+    def run(self, job: StudentJob, timeout: float) -> StudentOutcome:
+        if self._actor is None:
+            self.start()
+        try:
+            # the actor enforces `timeout` itself; the margin covers its start and transfer
+            return self._ray.get(self._actor.run.remote(job, timeout), timeout=timeout + STARTUP_TIMEOUT)
+        except self._ray.exceptions.GetTimeoutError:
+            self.kill()
+            return StudentOutcome("timeout", f"grading took longer than {timeout:g} s and was stopped")
+        except self._ray.exceptions.RayError as exc:
+            self.kill()
+            return StudentOutcome("error", f"the Ray grading worker failed: {type(exc).__name__}")
+
+    def kill(self) -> None:
+        actor, self._actor = self._actor, None
+        if actor is not None:
+            with contextlib.suppress(Exception):
+                self._ray.get(actor.close.remote(), timeout=15)  # kills its grading process tree
+            with contextlib.suppress(Exception):
+                self._ray.kill(actor)
+
+    def close(self) -> None:
+        self.kill()
+
+
+class _RayWorkerActor:
+    """The Ray actor: a local :class:`GradingWorker` on the actor's node."""
+
+    def __init__(self, runner_spec: str, log_path: str) -> None:
+        Path(log_path).parent.mkdir(parents=True, exist_ok=True)
+        self.worker = GradingWorker(runner_spec, Path(log_path))
+        self.worker.start()
+
+    def run(self, job: StudentJob, timeout: float) -> StudentOutcome:
+        return self.worker.run(job, timeout)
+
+    def close(self) -> None:
+        self.worker.close()
+
+
+def ensure_ray() -> None:
+    """Connect to Ray: the cluster named by ``RAY_ADDRESS`` (e.g. ``auto``), else a local one."""
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError(
+            "--backend ray needs Ray, which is not installed: pip install -e '.[distributed]' "
+            "(or use --backend local)"
+        ) from None
+    if not ray.is_initialized():
+        ray.init(ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)

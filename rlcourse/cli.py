@@ -176,6 +176,12 @@ def _register_grade(subparsers: argparse._SubParsersAction) -> None:
         help="regrade unchanged submissions too; if the lesson source changed since OUT was "
         "graded, start OUT afresh (discards manual grades stored there)",
     )
+    p.add_argument(
+        "--backend", choices=("local", "ray"), default="local",
+        help="local (default): worker processes on this machine; ray: the same workers as Ray actors on "
+        "the cluster named by RAY_ADDRESS (e.g. auto), else a local Ray. On a multi-node cluster the "
+        "course folder and OUT must be on a filesystem shared by all nodes, at the same paths",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _course_root_argument(p)
     p.set_defaults(run=_run_grade)
@@ -196,6 +202,7 @@ def _run_grade(args: argparse.Namespace) -> int:
             force=args.force,
             progress=not args.no_progress and sys.stderr.isatty(),
             sandbox=args.sandbox,
+            backend=args.backend,
         )
         graded = [r for r in report.results.values() if r.status == "graded"]
         print(
