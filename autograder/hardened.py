@@ -127,8 +127,9 @@ def sanitise(
 def calls_reference(sources: list[str], function: str) -> bool:
     """Static check: does the student's code reach a same-named function in rlcourse?
 
-    Flags ``from rlcourse... import <function>``, and inside ``def <function>`` any
-    attribute ``x.<function>`` or the string ``"<function>"`` (getattr tricks).
+    Flags ``from rlcourse... import <function>``, ``<function> = x.<function>`` (an alias
+    bound at module level), and inside ``def <function>`` any attribute ``x.<function>`` or
+    the string ``"<function>"`` (getattr tricks).
     """
     for source in sources:
         try:
@@ -138,6 +139,10 @@ def calls_reference(sources: list[str], function: str) -> bool:
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("rlcourse"):
                 if any(alias.name in (function, "*") for alias in node.names):
+                    return True
+            if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == function
+                                                    for t in node.targets):
+                if any(isinstance(inner, ast.Attribute) and inner.attr == function for inner in ast.walk(node.value)):
                     return True
             if isinstance(node, ast.FunctionDef) and node.name == function:
                 for inner in ast.walk(node):

@@ -113,31 +113,72 @@ def _error_text(exc: BaseException, with_message: bool) -> str:
 
 def _install_tripwire(names: list[str], calls: set[str], armed: list[bool]) -> None:
     """Wrap the reference implementations so that calls made while a student function runs
-    on hidden inputs are recorded (installed before any student code imports them)."""
-    import functools
-    import importlib
+    on hidden inputs are recorded.
 
-    modules = []
-    for module_name in ("rlcourse.tabular", "rlcourse.tabular.dp", "rlcourse.tabular.td"):
-        try:
-            modules.append(importlib.import_module(module_name))
-        except Exception:
-            continue
-    originals: dict[int, Any] = {}
-    for module in modules:
+    Every ``rlcourse`` module is covered, whenever it is imported: the ones already loaded
+    now, and any later one through an import hook (installed before student code runs, so
+    ``f = rlcourse.td3.f`` or ``from rlcourse.dqn import f`` bind the wrapper). Modules are
+    not imported eagerly: torch alone would add seconds to every submission.
+    """
+    import functools
+    import importlib.abc
+
+    wrapped: dict[int, Any] = {}
+
+    def wrap_module(module: Any) -> None:
         for name in names:
             fn = getattr(module, name, None)
-            if not callable(fn):
+            if not callable(fn) or getattr(fn, "__rlcourse_tripwire__", False):
                 continue
-            if id(fn) not in originals:
+            if id(fn) not in wrapped:
 
                 def wrapper(*args: Any, __fn: Any = fn, __name: str = name, **kwargs: Any) -> Any:
                     if armed[0]:
                         calls.add(__name)
                     return __fn(*args, **kwargs)
 
-                originals[id(fn)] = functools.wraps(fn)(wrapper)
-            setattr(module, name, originals[id(fn)])
+                wrapper = functools.wraps(fn)(wrapper)
+                wrapper.__rlcourse_tripwire__ = True  # type: ignore[attr-defined]
+                wrapped[id(fn)] = wrapper
+            setattr(module, name, wrapped[id(fn)])
+
+    def ours(name: str) -> bool:
+        return name == "rlcourse" or name.startswith("rlcourse.")
+
+    for module_name, module in list(sys.modules.items()):
+        if ours(module_name) and module is not None:
+            wrap_module(module)
+
+    class _Loader(importlib.abc.Loader):
+        def __init__(self, inner: Any) -> None:
+            self.inner = inner
+
+        def create_module(self, spec: Any) -> Any:
+            return self.inner.create_module(spec)
+
+        def exec_module(self, module: Any) -> None:
+            self.inner.exec_module(module)
+            wrap_module(module)
+            # a package re-exports names imported from submodules wrapped before it finished
+            for module_name, loaded in list(sys.modules.items()):
+                if ours(module_name) and loaded is not None:
+                    wrap_module(loaded)
+
+    class _Finder(importlib.abc.MetaPathFinder):
+        def find_spec(self, fullname: str, path: Any, target: Any = None) -> Any:
+            if not ours(fullname):
+                return None
+            for finder in sys.meta_path:
+                if finder is self or not hasattr(finder, "find_spec"):
+                    continue
+                spec = finder.find_spec(fullname, path, target)
+                if spec is not None:
+                    if spec.loader is not None:
+                        spec.loader = _Loader(spec.loader)
+                    return spec
+            return None
+
+    sys.meta_path.insert(0, _Finder())
 
 
 class Encoder:

@@ -348,6 +348,30 @@ def test_static_reference_detection() -> None:
     assert calls_reference(["def value_iteration(P, R, g):\n    return ref.value_iteration(P, R, g)\n"],
                            "value_iteration")
     assert not calls_reference([solution_of(load(SOLUTION), "value_iteration")], "value_iteration")
+    assert calls_reference(["import rlcourse.dqn\ndouble_dqn_target = rlcourse.dqn.double_dqn_target\n"],
+                           "double_dqn_target")
+
+
+def test_tripwire_covers_rlcourse_modules_imported_later() -> None:
+    """The harness wraps references in modules imported after it starts (torch-based ones
+    are not imported eagerly), so a module-level alias still reports its calls."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.path.insert(0, 'autograder'); import harness\n"
+        "calls, armed = set(), [False]\n"
+        "harness._install_tripwire(['dqn_target', 'clipped_double_q_target'], calls, armed)\n"
+        "import rlcourse.dqn\n"
+        "from rlcourse.td3 import clipped_double_q_target as alias\n"
+        "f = getattr(sys.modules['rlcourse.dqn'], 'dqn_' + 'target')\n"
+        "armed[0] = True\n"
+        "f([1.0], [0.0], [[1.0, 2.0]], 0.9); alias([1.0], [0.0], [1.0], [2.0], 0.9)\n"
+        "print(sorted(calls))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "['clipped_double_q_target', 'dqn_target']"
 
 
 def test_harness_is_standalone() -> None:
