@@ -213,7 +213,7 @@ class SandboxRunner:
         submission = json.loads(submitted.read_text(encoding="utf-8"))
         cells, notes = sanitise(release, submission, source)
 
-        functions = [q.function for q in prepared.questions]
+        functions = [q.reference_name for q in prepared.questions]  # the tripwire: rlcourse names to watch
         limits = Limits(
             step_seconds=float(job.cell_timeout),
             total_seconds=max(30.0, job.student_timeout - 30.0),
@@ -259,13 +259,13 @@ class SandboxRunner:
             else:
                 scores[q.grade_id], statuses[q.grade_id] = max_score, "ok"
                 messages[q.grade_id] = "passed the grader's tests"
-            static = calls_reference(list(solution_sources.values()), q.function)
-            dynamic = q.function in result.tripwire.get(q.grade_id, [])
+            static = calls_reference(list(solution_sources.values()), q.reference_name)
+            dynamic = q.reference_name in result.tripwire.get(q.grade_id, [])
             if static or dynamic:
                 statuses[q.grade_id] = FLAGGED
                 how = " and ".join(w for w, on in (("in its code", static), ("while it ran", dynamic)) if on)
                 messages[q.grade_id] += (
-                    f"; flagged: {q.function} calls rlcourse's reference {q.function} ({how}); "
+                    f"; flagged: {q.function} calls rlcourse's reference {q.reference_name} ({how}); "
                     "the instructor will review it"
                 )
 

@@ -185,6 +185,16 @@ def uid_slot() -> Iterator[int | None]:
     raise RuntimeError("no free sandbox uid")
 
 
+def _become_subreaper() -> None:
+    """Make this process adopt orphaned descendants (Linux ``PR_SET_CHILD_SUBREAPER``), so a
+    student's background process that escapes the sandbox's process group without bubblewrap
+    is still ours to kill. Elsewhere a no-op."""
+    if not sys.platform.startswith("linux"):
+        return
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0)  # PR_SET_CHILD_SUBREAPER
+
+
 def _kill_uid(uid: int) -> None:
     procs = [p for p in psutil.process_iter(["uids"]) if p.info["uids"] and p.info["uids"].real == uid]
     for proc in procs:
@@ -301,6 +311,8 @@ class _Session:
     """One harness process; yields its events with per-step deadlines."""
 
     def __init__(self, cmd: list[str], env: dict[str, str], cwd: str, log: Any, preexec: Any) -> None:
+        _become_subreaper()
+        self.started = time.time()
         read_fd, write_fd = os.pipe()
         self.proc = subprocess.Popen(
             [*cmd, str(write_fd)],  # the harness's result channel (inherited through bwrap)
@@ -349,14 +361,26 @@ class _Session:
         return event if isinstance(event, dict) else {"ev": "garbage"}
 
     def close(self) -> None:
+        try:  # before the kill: a process that left the group (setsid) is still a descendant
+            descendants = psutil.Process(self.proc.pid).children(recursive=True)
+        except psutil.Error:
+            descendants = []
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(self.proc.pid, signal.SIGKILL)
-        with contextlib.suppress(Exception):
-            for child in psutil.Process(self.proc.pid).children(recursive=True):
+        for child in descendants:
+            with contextlib.suppress(psutil.Error):
                 child.kill()
         with contextlib.suppress(ProcessLookupError):
             self.proc.kill()
         self.proc.wait()
+        # Orphans of the session (double forks, or setsid children whose parent died first)
+        # were re-parented to us, the subreaper: kill every descendant started since the
+        # session began. Under bubblewrap the PID namespace already took them.
+        with contextlib.suppress(psutil.Error):
+            for child in psutil.Process().children(recursive=True):
+                with contextlib.suppress(psutil.Error):
+                    if child.create_time() >= self.started - 1:
+                        child.kill()
         if self.proc.stdin is not None:
             with contextlib.suppress(OSError):
                 self.proc.stdin.close()

@@ -70,6 +70,14 @@ class GradedQuestion:
     final: Callable[[list[Case], list[Output]], None] | None = None
     """Optional check across all cases (e.g. "the same seed gives the same actions")."""
     hint: str = ""
+    reference: str = ""
+    """The rlcourse function a submission must not call (default: ``function``). Set it when
+    the graded name is a notebook wrapper around the student's function, e.g. one that turns
+    a result object into plain data."""
+
+    @property
+    def reference_name(self) -> str:
+        return self.reference or self.function
 
 
 def find_spec(lesson: str, course_root: Path | None = None) -> Path | None:
