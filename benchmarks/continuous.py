@@ -233,9 +233,12 @@ def throughput(args) -> None:
         # env steps/s with one update per step after learning_starts, against the bare loop's
         # updates/s over the same number of updates: the share of time spent outside updates.
         bare_steps = [args.steps / ((args.steps - learning_starts) / b) for b in bare]
-        line = (f"| {algo.upper()} | {statistics.median(ours):.0f} | "
-                f"{statistics.median(theirs):.0f} | {statistics.median(o / t for o, t in zip(ours, theirs, strict=True)):.2f}× | "
-                if theirs else f"| {algo.upper()} | {statistics.median(ours):.0f} | — | — | ")
+        if theirs:
+            ratio = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
+            line = (f"| {algo.upper()} | {statistics.median(ours):.0f} | {statistics.median(theirs):.0f} | "
+                    f"{ratio:.2f}× | ")
+        else:
+            line = f"| {algo.upper()} | {statistics.median(ours):.0f} | — | — | "
         line += (f"{statistics.median(bare):.0f} | "
                  f"{statistics.median(o / b for o, b in zip(ours, bare_steps, strict=True)):.0%} |")
         lines.append(line)
@@ -268,7 +271,7 @@ def overestimation(args) -> None:
     from rlcourse.plotting import plot_value_estimates
 
     groups, gaps = {}, {}
-    base = {**PENDULUM["td3"], "eval_every": 2000, "value_every": 1000, "value_states": 10}
+    base = {**PENDULUM["td3"], "gamma": args.gamma, "eval_every": 2000, "value_every": 1000, "value_states": 10}
     for algo in ("ddpg", "td3"):
         runs = []
         for seed in range(args.seeds):
@@ -292,12 +295,22 @@ def overestimation(args) -> None:
         low, high = stats.bootstrap_ci(np.array(g), n_resamples=5000, seed=0)
         rows.append(f"| {algo.upper()} | {np.mean(g):+.1f} | [{low:+.1f}, {high:+.1f}] | "
                     f"{', '.join(f'{x:+.1f}' for x in g)} |")
+    from rlcourse.common.values import default_horizon
+
     body = f"""
 Fujimoto et al. (2018), Figure 1, at a CPU budget: {args.env}, {args.steps:,} steps, {args.seeds} seeds each,
-the same networks and settings (`benchmarks.continuous.PENDULUM`, DDPG = TD3 with its three
-changes off). Every 1,000 steps, on 10 fixed states: the critic's estimate Q₁(s, π(s)) and the
-discounted Monte-Carlo return of the deterministic policy from the same restored states
-(γ = 0.99, {'horizon 528'} steps, time limit ignored: `rlcourse.common.values`).
+the same networks and settings (`benchmarks.continuous.PENDULUM`, γ = {args.gamma}; DDPG = TD3 with its
+three changes off). Every 1,000 steps, on 10 fixed states: the critic's estimate Q₁(s, π(s)) and the
+discounted Monte-Carlo return of the deterministic policy from the same restored MuJoCo states
+({default_horizon(args.gamma)} steps, time limit ignored: `rlcourse.common.values`).
+
+Why this task and γ: InvertedPendulum pays +1 per step, so every true value lies in
+[0, 1/(1 − γ)] = [0, {1 / (1 - args.gamma):.0f}] and a critic that still lags behind a rising value errs *low*; an
+estimate above the Monte-Carlo value is overestimation, not lag. With γ = 0.99 (the paper's)
+neither critic converged within 20k steps here (both estimates stayed below the truth, DDPG's
+less so); γ = {args.gamma} shortens the horizon enough for the critics to settle within the budget.
+Pendulum-v1 was rejected: its rewards are negative, so a lagging critic (initialised near 0)
+errs high and would look like overestimation.
 
 Gap = estimate − Monte-Carlo value, averaged over the second half of training:
 
@@ -366,7 +379,8 @@ def main(argv=None) -> None:
     p = sub.add_parser("overestimation")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--steps", type=int, default=20_000)
-    p.add_argument("--env", default="Pendulum-v1")
+    p.add_argument("--env", default="InvertedPendulum-v5")
+    p.add_argument("--gamma", type=float, default=0.95)
     p.add_argument("--set", nargs="*", default=[], type=lambda kv: tuple(kv.split("=", 1)))
     p.set_defaults(fn=overestimation)
     p = sub.add_parser("mujoco")
