@@ -27,6 +27,7 @@ lab: venv
 test: venv
 	MPLBACKEND=Agg $(PY) -m pytest $(PYTEST_ARGS)
 
+# Benchmarks: `make bench` runs all (hours); `make bench BENCH="tabular pg"` runs those (benchmarks/run.py).
 # Regenerate lessons/ from solutions/ (instructors, after editing a source notebook).
 release: venv
 	$(VENV)/bin/rlcourse release
@@ -38,7 +39,7 @@ constraints: venv
 
 bench: venv
 	$(PIP) install -c constraints.txt -e '.[bench]'
-	$(PY) -m benchmarks.run
+	$(PY) -m benchmarks.run $(BENCH)
 
 lint: venv
 	$(VENV)/bin/ruff check rlcourse tests autograder benchmarks
