@@ -1,0 +1,98 @@
+"""V-trace against a slow loop written from the double sum of Espeholt et al. (2018), eq. 1."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from rlcourse.impala import importance_weights, vtrace
+
+
+def slow_vtrace(log_mu, log_pi, rewards, discounts, values, bootstrap, clip_rho, clip_pg_rho, lam, clip_c=1.0):
+    """v_s = V(x_s) + Σ_{t≥s} (Π_{k=s}^{t−1} γ_k) (Π_{i=s}^{t−1} c_i) δ_t, one sum per s, in float64."""
+    T, B = values.shape
+    ratio = np.exp(log_pi - log_mu)
+    rho = np.minimum(clip_rho, ratio)
+    c = lam * np.minimum(clip_c, ratio)
+    v_ext = np.concatenate([values, bootstrap[None]], 0)
+    vs = np.zeros((T, B))
+    for b in range(B):
+        for s in range(T):
+            total = 0.0
+            for t in range(s, T):
+                weight = 1.0
+                for i in range(s, t):
+                    weight *= discounts[i, b] * c[i, b]
+                delta = rho[t, b] * (rewards[t, b] + discounts[t, b] * v_ext[t + 1, b] - v_ext[t, b])
+                total += weight * delta
+            vs[s, b] = values[s, b] + total
+    vs_ext = np.concatenate([vs, bootstrap[None]], 0)
+    adv = np.minimum(clip_pg_rho, ratio) * (rewards + discounts * vs_ext[1:] - values)
+    return vs, adv
+
+
+def random_trace(seed, T=9, B=4, terminations=True):
+    rng = np.random.default_rng(seed)
+    log_mu = rng.normal(size=(T, B))
+    log_pi = log_mu + rng.uniform(-2.5, 2.5, size=(T, B))  # ratios from e^-2.5 to e^2.5: both clips bite
+    rewards = rng.normal(size=(T, B))
+    done = rng.random((T, B)) < 0.2 if terminations else np.zeros((T, B), bool)
+    discounts = 0.9 * (1.0 - done)
+    values = rng.normal(size=(T, B))
+    bootstrap = rng.normal(size=B)
+    return log_mu, log_pi, rewards, discounts, values, bootstrap
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("clip_rho,clip_pg_rho,lam", [(1.0, 1.0, 1.0), (1.0, 2.0, 0.9), (0.5, 1.5, 0.6),
+                                                      (3.0, 1.0, 1.0)])
+def test_matches_the_double_sum(seed, clip_rho, clip_pg_rho, lam):
+    log_mu, log_pi, rewards, discounts, values, bootstrap = random_trace(seed)
+    ratio = np.exp(log_pi - log_mu)
+    assert (ratio > max(clip_rho, clip_pg_rho)).any() and (ratio < min(clip_rho, clip_pg_rho)).any()
+    assert (discounts == 0).any()  # terminations inside the trace
+    vs, adv = vtrace(log_mu, log_pi, rewards, discounts, values, bootstrap, clip_rho, clip_pg_rho, lam)
+    want_vs, want_adv = slow_vtrace(log_mu, log_pi, rewards, discounts, values, bootstrap, clip_rho,
+                                    clip_pg_rho, lam)
+    assert vs.shape == adv.shape == (9, 4)
+    np.testing.assert_allclose(vs.numpy(), want_vs, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(adv.numpy(), want_adv, rtol=1e-5, atol=1e-5)
+
+
+def test_on_policy_is_the_n_step_bootstrapped_return():
+    log_mu, _, rewards, discounts, values, bootstrap = random_trace(7)
+    vs, adv = vtrace(log_mu, log_mu, rewards, discounts, values, bootstrap)
+    T = rewards.shape[0]
+    returns = np.zeros_like(rewards)
+    acc = bootstrap.copy()
+    for t in range(T - 1, -1, -1):
+        acc = rewards[t] + discounts[t] * acc  # Σ discounted rewards, then γ^n V(x_T), cut at terminations
+        returns[t] = acc
+    np.testing.assert_allclose(vs.numpy(), returns, rtol=1e-5, atol=1e-5)
+    next_returns = np.concatenate([returns[1:], bootstrap[None]])
+    np.testing.assert_allclose(adv.numpy(), rewards + discounts * next_returns - values, rtol=1e-5, atol=1e-5)
+
+
+def test_a_trace_holding_two_episodes_equals_the_two_computed_apart():
+    log_mu, log_pi, rewards, discounts, values, _ = random_trace(3, T=10, B=1, terminations=False)
+    discounts[5] = 0.0  # episode 1 ends at step 5 (terminal); episode 2 is steps 6-9
+    bootstrap = np.array([0.7])
+    vs, adv = vtrace(log_mu, log_pi, rewards, discounts, values, bootstrap, 1.0, 1.0, 0.95)
+    first = vtrace(log_mu[:6], log_pi[:6], rewards[:6], discounts[:6], values[:6], np.array([123.0]), 1.0, 1.0, 0.95)
+    second = vtrace(log_mu[6:], log_pi[6:], rewards[6:], discounts[6:], values[6:], bootstrap, 1.0, 1.0, 0.95)
+    np.testing.assert_allclose(vs.numpy(), np.concatenate([first[0], second[0]]), rtol=1e-6)
+    np.testing.assert_allclose(adv.numpy(), np.concatenate([first[1], second[1]]), rtol=1e-6)
+
+
+def test_no_gradient_and_clear_errors():
+    values = torch.zeros(3, 2, requires_grad=True)
+    vs, adv = vtrace(torch.zeros(3, 2), torch.zeros(3, 2), torch.ones(3, 2), torch.full((3, 2), 0.9), values,
+                     torch.zeros(2))
+    assert not vs.requires_grad and not adv.requires_grad
+    with pytest.raises(ValueError, match=r"time-major \[T, B\]"):
+        vtrace(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)), np.zeros(3))
+    with pytest.raises(ValueError, match="lambda_"):
+        vtrace(*random_trace(0), lambda_=1.5)
+    w = importance_weights(np.log([0.5, 0.5]), np.log([0.25, 1.0]), clip=1.0)
+    np.testing.assert_allclose(w.numpy(), [0.5, 1.0])
