@@ -223,7 +223,8 @@ class SandboxRunner:
             warnings.simplefilter("always")
             result = run_harness(
                 cells,
-                [Question(q.grade_id, q.function, prepared.encoded[q.grade_id]) for q in prepared.questions],
+                [Question(q.grade_id, q.function, prepared.encoded[q.grade_id], list(q.helpers))
+                 for q in prepared.questions],
                 Path(job.files_dir) if job.files_dir else None,
                 functions,
                 Path(job.log_path),

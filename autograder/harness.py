@@ -181,6 +181,27 @@ def _install_tripwire(names: list[str], calls: set[str], armed: list[bool]) -> N
     sys.meta_path.insert(0, _Finder())
 
 
+def _use_reference_helpers(namespace: dict[str, Any], helpers: list[str]) -> dict[str, Any]:
+    """Point the notebook's ``name`` at ``module.attr`` for each ``"name=module:attr"`` (or
+    ``"module:name"``); returns what to put back. A helper that cannot be imported is left as
+    the student wrote it."""
+    import importlib
+
+    saved: dict[str, Any] = {}
+    for item in helpers:
+        name, _, target = str(item).rpartition("=")
+        module_name, _, attr = target.partition(":")
+        name = name or attr
+        try:
+            reference = getattr(importlib.import_module(module_name), attr)
+        except Exception:
+            continue
+        if name in namespace:
+            saved[name] = namespace[name]
+            namespace[name] = reference
+    return saved
+
+
 class Encoder:
     """Student values → plain JSON data. Only exact builtin/numpy types cross; anything else
     (subclasses, objects with lying ``__eq__``/``__float__``) becomes a rejection note."""
@@ -307,6 +328,7 @@ def main() -> None:
         qid, fn_name = request["q"], request["fn"]
         fn = namespace.get(fn_name)
         calls.clear()
+        saved = _use_reference_helpers(namespace, request.get("helpers", []))
         for k, case in enumerate(request["cases"]):
             if not callable(fn):
                 channel.send(ev="case", q=qid, k=k, error=f"NameError: {fn_name} is not defined")
@@ -333,6 +355,7 @@ def main() -> None:
             except BaseException as exc:
                 payload = {"returns": [], "after": [], "encode_error": type(exc).__name__}
             channel.send(ev="case", q=qid, k=k, error=error, **payload)
+        namespace.update(saved)
         channel.send(ev="qend", q=qid, tripwire=sorted(calls))
     channel.send(ev="bye")
     sys.stdout.flush()

@@ -85,6 +85,7 @@ class Question:
     grade_id: str
     function: str
     cases: list[dict[str, Any]]
+    helpers: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -508,7 +509,7 @@ def _drive(
             q = by_id[pending[0]]
             result.cases[q.grade_id] = {}
             step, until = ("question", q.grade_id), deadline()
-            if not session.send({"q": q.grade_id, "fn": q.function, "cases": q.cases}):
+            if not session.send({"q": q.grade_id, "fn": q.function, "cases": q.cases, "helpers": q.helpers}):
                 continue  # the read that follows sees eof
         elif ev == "case" and step[0] == "question" and event.get("q") == step[1]:
             k = event.get("k")

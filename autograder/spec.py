@@ -75,6 +75,12 @@ class GradedQuestion:
     the graded name is a notebook wrapper around the student's function, e.g. one that turns
     a result object into plain data."""
 
+    helpers: tuple[str, ...] = ()
+    """Earlier graded functions this one may call, as ``"name=module:attr"`` (or
+    ``"module:name"``): while it runs on the hidden inputs, ``name`` in the notebook points to
+    that rlcourse function, so one wrong helper costs only its own question (e.g. value
+    iteration graded with a correct Bellman backup)."""
+
     @property
     def reference_name(self) -> str:
         return self.reference or self.function

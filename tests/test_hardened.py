@@ -235,10 +235,11 @@ def test_sandbox_is_the_namespace_one_in_ci(run: tuple[GradeReport, Path]) -> No
 
 def test_fake_values_score_nothing(run: tuple[GradeReport, Path]) -> None:
     report, _ = run
-    # bellman_backup is used by the other solvers of the notebook, so they fail as well
-    assert auto_scores(report, "fake_eq")["bellman_backup_tests"] == 0.0
-    assert auto_scores(report, "fake_inputs")["bellman_backup_tests"] == 0.0
-    assert_only_lost(report, "fake_subclass", "greedy_policy_tests", "value_iteration_tests")
+    # the solvers that call bellman_backup are graded with the reference one (spec helpers),
+    # so a wrong helper costs its own question only
+    assert_only_lost(report, "fake_eq", "bellman_backup_tests")
+    assert_only_lost(report, "fake_inputs", "bellman_backup_tests")
+    assert_only_lost(report, "fake_subclass", "greedy_policy_tests")
     assert auto_scores(report, "fake_nan")["policy_evaluation_tests"] == 0.0
 
 
@@ -259,7 +260,7 @@ def test_skipped_execution_costs_only_that_question(run: tuple[GradeReport, Path
 
 def test_resource_abuse_is_bounded(run: tuple[GradeReport, Path]) -> None:
     report, base = run
-    assert_only_lost(report, "loop", "greedy_policy_tests", "value_iteration_tests")
+    assert_only_lost(report, "loop", "greedy_policy_tests")
     assert report.statuses("loop")["greedy_policy_tests"] == "timeout"
     assert auto_scores(report, "memory")["policy_evaluation_tests"] == 0.0
     assert auto_scores(report, "memory")["bellman_backup_tests"] == 2.0

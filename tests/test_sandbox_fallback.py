@@ -46,10 +46,9 @@ def test_grading_without_namespaces_still_scores_honestly(tmp_path):
 
     assert auto("honest") == FULL
     assert auto("background") == FULL
-    # bellman_backup is used by the later questions of lesson 01, so a wrong one costs them too
-    assert auto("fake_eq")["bellman_backup_tests"] == 0
+    assert auto("fake_eq") == {**FULL, "bellman_backup_tests": 0.0}
     assert auto("tamper")["bellman_backup_tests"] == 0
-    assert auto("loop") == {**FULL, "greedy_policy_tests": 0.0, "value_iteration_tests": 0.0}  # VI calls it
+    assert auto("loop") == {**FULL, "greedy_policy_tests": 0.0}
     assert report.statuses("loop")["greedy_policy_tests"] == "timeout"
     import psutil
 

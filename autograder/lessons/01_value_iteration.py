@@ -179,10 +179,18 @@ def policy_iteration_cases() -> list[Case]:
     return cases
 
 
+# Each solver is graded with the reference versions of the earlier functions it may call,
+# so a wrong bellman_backup costs its own question only.
+_HELPERS = (
+    "bellman_backup=rlcourse.checks.lesson01:standin_bellman_backup",
+    "greedy_policy=rlcourse.checks.lesson01:standin_greedy_policy",
+    "policy_evaluation=rlcourse.tabular:policy_evaluation",
+)
+
 QUESTIONS = [
     GradedQuestion("bellman_backup_tests", "bellman_backup", bellman_cases),
-    GradedQuestion("greedy_policy_tests", "greedy_policy", greedy_cases),
-    GradedQuestion("policy_evaluation_tests", "policy_evaluation", evaluation_cases),
-    GradedQuestion("value_iteration_tests", "value_iteration", value_iteration_cases),
-    GradedQuestion("policy_iteration_tests", "policy_iteration", policy_iteration_cases),
+    GradedQuestion("greedy_policy_tests", "greedy_policy", greedy_cases, helpers=_HELPERS[:1]),
+    GradedQuestion("policy_evaluation_tests", "policy_evaluation", evaluation_cases, helpers=_HELPERS[:1]),
+    GradedQuestion("value_iteration_tests", "value_iteration", value_iteration_cases, helpers=_HELPERS[:2]),
+    GradedQuestion("policy_iteration_tests", "policy_iteration", policy_iteration_cases, helpers=_HELPERS),
 ]
