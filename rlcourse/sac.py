@@ -1,5 +1,5 @@
-"""SAC: Soft Actor-Critic (Haarnoja et al. 2018a, "Soft Actor-Critic Algorithms and
-Applications", the version with twin critics and a learned temperature).
+"""SAC: Soft Actor-Critic (Haarnoja et al. 2018a, ICML), with the twin critics and learned
+temperature of Haarnoja et al. 2018b ("Soft Actor-Critic Algorithms and Applications").
 
 Reads top to bottom: the pure log-density, sampling and target functions a lesson asks for,
 the config, the agent, then ``train()``.
@@ -18,7 +18,7 @@ regress on the soft target
     y = r + γ(1 − d)·(min_{i=1,2} Q_{θ′_i}(s′, a′) − α log π(a′|s′)),  a′ ~ π(·|s′),
 
 and α is learned by minimising E[−α (log π(a|s) + H̄)] with target entropy H̄ = −|A|
-(Haarnoja et al. 2018a, eq. 18), parameterised as log α so that α stays positive.
+(Haarnoja et al. 2018b, eq. 18), parameterised as log α so that α stays positive.
 """
 
 from __future__ import annotations
@@ -32,20 +32,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rlcourse.common.config import (
-    Config,
-    ConfigError,
-    hp,
-    non_negative,
-    open_unit_interval,
-    positive,
-    positive_int,
-    unit_interval,
-)
-from rlcourse.common.continuous import ActionScaler, check_flat_box_observations
-from rlcourse.common.evaluation import discounted_returns_to_go
+from rlcourse.common.config import ConfigError, hp, positive
+from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
 from rlcourse.common.networks import EnsembleMLP, NumpyMLP, mlp, soft_update
-from rlcourse.common.replay import ReplayBuffer
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as Haarnoja et al.'s code: keeps σ in a sane range
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
@@ -86,7 +75,7 @@ def soft_q_target(reward, terminated, next_q1, next_q2, next_log_prob, alpha, ga
 
 
 def alpha_loss(log_alpha: torch.Tensor, log_prob, target_entropy: float) -> torch.Tensor:
-    """J(α) = E[−log α · (log π(a|s) + H̄)] (Haarnoja et al. 2018a, eq. 18, in log α; the
+    """J(α) = E[−log α · (log π(a|s) + H̄)] (Haarnoja et al. 2018b, eq. 18, in log α; the
     gradient sign is the same as for α). ``log_prob`` is treated as a constant."""
     return -(log_alpha * (torch.as_tensor(log_prob).detach() + target_entropy)).mean()
 
@@ -95,36 +84,19 @@ def alpha_loss(log_alpha: torch.Tensor, log_prob, target_entropy: float) -> torc
 
 
 @dataclass
-class SACConfig(Config):
-    """SAC hyperparameters; defaults follow Haarnoja et al. 2018a, Table 1 (256-256, Adam
+class SACConfig(ActorCriticConfig):
+    """SAC hyperparameters; defaults follow Haarnoja et al. 2018b, Table 1 (256-256, Adam
     3e-4, batch 256, τ = 0.005, one update per step, target entropy −|A|) except
-    ``learning_starts``, smaller so that CPU budgets leave room to learn."""
+    ``learning_starts``, smaller so that CPU budgets leave room to learn. The shared ones
+    are :class:`ActorCriticConfig`'s; evaluation uses the deterministic policy tanh(μ(s))."""
 
     learning_rate: float = hp(3e-4, "Adam step size of actor, critics and temperature.", positive)
-    gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
-    tau: float = hp(0.005, "Polyak rate of the target critics.", open_unit_interval)
-    buffer_size: int = hp(1_000_000, "Replay buffer capacity (transitions).", positive_int)
-    batch_size: int = hp(256, "Minibatch size.", positive_int)
-    learning_starts: int = hp(1_000, "Env steps of uniformly random actions before learning.", non_negative)
-    train_freq: int = hp(1, "Env steps between training phases.", positive_int)
-    gradient_steps: int = hp(1, "Updates per training phase.", positive_int)
     learn_alpha: bool = hp(True, "Learn the temperature α towards the target entropy (else fixed).")
     alpha: float = hp(0.2, "Initial α when learned, the fixed α otherwise.", positive)
     target_entropy: float | None = hp(None, "H̄ for learned α (default −|A|).")
-    hidden: tuple = hp((256, 256), "Hidden layer widths of actor and critics.")
-    eval_every: int = hp(5_000, "Env steps between evaluations of the deterministic policy tanh(μ(s)).",
-                         positive_int)
-    eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
-    checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
-    value_every: int = hp(0, "Env steps between value measurements (values.csv; 0 = off).", non_negative)
-    value_states: int = hp(10, "Fixed states for the value measurements.", positive_int)
-    value_rollouts: int = hp(1, "Monte-Carlo rollouts per state (1 for deterministic envs).", positive_int)
 
     def validate(self) -> None:
-        if self.batch_size > self.buffer_size:
-            raise ConfigError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
+        super().validate()
         if self.target_entropy is not None and not math.isfinite(self.target_entropy):
             raise ConfigError(f"target_entropy must be finite, got {self.target_entropy!r}")
 
@@ -132,9 +104,10 @@ class SACConfig(Config):
 # --- agent -------------------------------------------------------------------------------
 
 
-class SACAgent:
+class SACAgent(ActorCriticAgent):
     """Squashed-Gaussian actor (one net outputs μ and log σ), twin critics as one
-    :class:`EnsembleMLP`, their targets, learned log α.
+    :class:`EnsembleMLP`, their targets, learned log α. Replay, schedule, logging and
+    checkpoints: :class:`ActorCriticAgent`.
 
     ``target_fn`` replaces :func:`soft_q_target`, ``log_prob_fn``
     :func:`squashed_gaussian_log_prob` and ``alpha_loss_fn`` :func:`alpha_loss` (same
@@ -143,14 +116,15 @@ class SACAgent:
 
     ALGO = "sac"
     METRIC_COLUMNS = ["critic_loss", "actor_loss", "alpha", "entropy", "q_mean", "return_mean", "updates"]
+    _NETS = ("actor", "critic", "critic_target", "actor_optimizer", "critic_optimizer")
+    _COUNTERS = ("updates",)
+    _LOSSES = ("critic_loss", "actor_loss", "entropy")
 
     def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: SACConfig, total_steps: int,
                  seed: int, target_fn=None, log_prob_fn=None, alpha_loss_fn=None) -> None:
-        self.config = c = config
-        self.scaler = ActionScaler(action_space, self.ALGO)
-        obs_dim = check_flat_box_observations(obs_space, self.ALGO)
-        self.act_dim = act_dim = self.scaler.dim
-        hidden = [int(h) for h in c.hidden]
+        obs_dim, act_dim, hidden = self._setup(obs_space, action_space, config, seed)
+        c = config
+        self.act_dim = act_dim
         self.actor = mlp(obs_dim, 2 * act_dim, hidden)
         self.critic = EnsembleMLP(2, obs_dim + act_dim, 1, hidden)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
@@ -161,15 +135,9 @@ class SACAgent:
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.learning_rate, fused=True)
         self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=c.learning_rate) if c.learn_alpha else None
         self.np_actor = NumpyMLP(self.actor)
-        self.buffer = ReplayBuffer(c.buffer_size, (obs_dim,), (act_dim,), action_dtype=np.float32, seed=seed)
-        self.rng = np.random.default_rng(seed + 1)
-        self.generator = torch.Generator().manual_seed(seed + 2)
         self.target_fn = target_fn or soft_q_target
         self.log_prob_fn = log_prob_fn or squashed_gaussian_log_prob
         self.alpha_loss_fn = alpha_loss_fn or alpha_loss
-        self.updates = 0
-        self._episode: dict[str, list] = {"obs": [], "actions": [], "rewards": [], "critic": [], "actor": [],
-                                          "entropy": []}
 
     def _split(self, out: torch.Tensor):
         mean, log_std = out[..., : self.act_dim], out[..., self.act_dim:]
@@ -191,9 +159,7 @@ class SACAgent:
         else:
             mean, log_std = self._mean_log_std(obs)
             action = np.tanh(mean + np.exp(log_std) * self.rng.standard_normal(self.act_dim))
-        self._episode["obs"].append(np.array(obs, dtype=np.float32))
-        self._episode["actions"].append(action.astype(np.float32))
-        return self.scaler.to_env(action)
+        return self._record(obs, action)
 
     def greedy(self, obs) -> np.ndarray:
         """The deterministic policy tanh(μ(s)) (Haarnoja et al. 2018a evaluate with the mean)."""
@@ -206,24 +172,10 @@ class SACAgent:
             action = torch.tanh(self._split(self.actor(obs))[0])
             return self.critic(torch.cat([obs, action], 1), member=0).squeeze(1).numpy()
 
-    def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
-        self.buffer.add(obs, self.scaler.from_env(action), reward, next_obs, terminated, truncated)
-        self._episode["rewards"].append(float(reward))
-
     # -- learning ------------------------------------------------------------------------
-    def update(self, step: int) -> None:
-        c = self.config
-        if step <= c.learning_starts or step % c.train_freq:
-            return
-        for _ in range(c.gradient_steps):
-            self._gradient_step()
-
     def _gradient_step(self) -> None:
         c = self.config
-        batch = self.buffer.sample(c.batch_size)
-        obs, next_obs = torch.from_numpy(batch.obs), torch.from_numpy(batch.next_obs)
-        actions, rewards = torch.from_numpy(batch.actions), torch.from_numpy(batch.rewards)
-        terminated = torch.from_numpy(batch.terminated.astype(np.float32))
+        obs, actions, rewards, next_obs, terminated = self._batch()
         alpha = self.log_alpha.detach().exp()
         with torch.no_grad():
             next_actions, next_log_prob = self._sample(next_obs)
@@ -251,59 +203,26 @@ class SACAgent:
             self.alpha_optimizer.step()
         soft_update(self.critic_target, self.critic, c.tau)
         self.updates += 1
-        self._episode["critic"].append(critic_loss.item())
-        self._episode["actor"].append(actor_loss.item())
-        self._episode["entropy"].append(-float(log_prob.detach().mean()))
+        self._log(critic_loss=critic_loss.item(), actor_loss=actor_loss.item(),
+                  entropy=-float(log_prob.detach().mean()))
 
     # -- logging and checkpoints -----------------------------------------------------------
     def end_episode(self) -> dict:
         """Metrics columns: mean losses since the last episode, α, the policy's entropy
         estimate −mean log π over the updates' batches, the mean critic estimate Q₁(s_t, a_t)
         over the episode's steps and the mean discounted return realised from them."""
-        ep = self._episode
-        realised = discounted_returns_to_go(ep["rewards"], self.config.gamma)
-        q_mean = ""
-        if ep["obs"]:
-            with torch.no_grad():
-                x = torch.cat([torch.as_tensor(np.asarray(ep["obs"])), torch.as_tensor(np.asarray(ep["actions"]))], 1)
-                q_mean = float(self.critic(x, member=0).mean())
-        row = {
-            "critic_loss": float(np.mean(ep["critic"])) if ep["critic"] else "",
-            "actor_loss": float(np.mean(ep["actor"])) if ep["actor"] else "",
-            "alpha": float(self.log_alpha.detach().exp()),
-            "entropy": float(np.mean(ep["entropy"])) if ep["entropy"] else "",
-            "q_mean": q_mean,
-            "return_mean": float(realised.mean()) if realised.size else "",
-            "updates": self.updates,
-        }
-        self._episode = {key: [] for key in ep}
-        return row
-
-    _NETS = ("actor", "critic", "critic_target", "actor_optimizer", "critic_optimizer")
+        return {**self._episode_row(), "alpha": float(self.log_alpha.detach().exp()), "updates": self.updates}
 
     def state_dict(self) -> dict:
-        return {
-            **{name: getattr(self, name).state_dict() for name in self._NETS},
-            "log_alpha": self.log_alpha.detach().clone(),
-            "alpha_optimizer": self.alpha_optimizer.state_dict() if self.alpha_optimizer else None,
-            "buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
-            "generator": self.generator.get_state(), "updates": self.updates,
-            "episode": copy.deepcopy(self._episode),
-        }
+        return {**super().state_dict(), "log_alpha": self.log_alpha.detach().clone(),
+                "alpha_optimizer": self.alpha_optimizer.state_dict() if self.alpha_optimizer else None}
 
     def load_state_dict(self, state: dict) -> None:
-        for name in self._NETS:
-            getattr(self, name).load_state_dict(state[name])
-        self.np_actor.invalidate()
+        super().load_state_dict(state)
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
         if self.alpha_optimizer is not None:
             self.alpha_optimizer.load_state_dict(state["alpha_optimizer"])
-        self.buffer.load_state_dict(state["buffer"])
-        self.rng.bit_generator.state = state["rng"]
-        self.generator.set_state(state["generator"])
-        self.updates = state["updates"]
-        self._episode = copy.deepcopy(state["episode"])
 
 
 # --- training ------------------------------------------------------------------------------

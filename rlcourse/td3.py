@@ -28,20 +28,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from rlcourse.common.config import (
-    Config,
-    ConfigError,
-    hp,
-    non_negative,
-    open_unit_interval,
-    positive,
-    positive_int,
-    unit_interval,
-)
-from rlcourse.common.continuous import ActionScaler, check_flat_box_observations
-from rlcourse.common.evaluation import discounted_returns_to_go
+from rlcourse.common.config import hp, non_negative, positive, positive_int
+from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
 from rlcourse.common.networks import EnsembleMLP, NumpyMLP, mlp, soft_update
-from rlcourse.common.replay import ReplayBuffer
 
 # --- pure functions ----------------------------------------------------------------------
 
@@ -115,10 +104,11 @@ def deterministic_actor_loss(q1_of_policy) -> torch.Tensor:
 
 
 @dataclass
-class TD3Config(Config):
+class TD3Config(ActorCriticConfig):
     """TD3 hyperparameters; defaults follow Fujimoto et al. 2018 (the authors' updated code:
     256-256 networks, Adam 3e-4, batch 256) except ``learning_starts``, smaller here so that
-    small CPU budgets (Pendulum-v1 in 20k steps) leave room to learn.
+    small CPU budgets (Pendulum-v1 in 20k steps) leave room to learn. The shared ones (γ, τ,
+    buffer, batch, schedule, evaluation, value tracking) are :class:`ActorCriticConfig`'s.
 
     Noise scales are fractions of each action dimension's half-range.
     """
@@ -130,34 +120,15 @@ class TD3Config(Config):
     exploration_noise: float = hp(0.1, "σ of the Gaussian exploration noise.", non_negative)
     actor_lr: float = hp(3e-4, "Adam step size of the actor.", positive)
     critic_lr: float = hp(3e-4, "Adam step size of the critics.", positive)
-    gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
-    tau: float = hp(0.005, "Polyak rate of the target networks.", open_unit_interval)
-    buffer_size: int = hp(1_000_000, "Replay buffer capacity (transitions).", positive_int)
-    batch_size: int = hp(256, "Minibatch size.", positive_int)
-    learning_starts: int = hp(1_000, "Env steps of uniformly random actions before learning.", non_negative)
-    train_freq: int = hp(1, "Env steps between training phases.", positive_int)
-    gradient_steps: int = hp(1, "Critic updates per training phase.", positive_int)
-    hidden: tuple = hp((256, 256), "Hidden layer widths of actor and critics.")
-    eval_every: int = hp(5_000, "Env steps between evaluations of the deterministic policy.", positive_int)
-    eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
-    checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
-    value_every: int = hp(0, "Env steps between value measurements (values.csv; 0 = off).", non_negative)
-    value_states: int = hp(10, "Fixed states for the value measurements.", positive_int)
-    value_rollouts: int = hp(1, "Monte-Carlo rollouts per state (1 for deterministic envs).", positive_int)
-
-    def validate(self) -> None:
-        if self.batch_size > self.buffer_size:
-            raise ConfigError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
 
 
 # --- agent -------------------------------------------------------------------------------
 
 
-class TD3Agent:
+class TD3Agent(ActorCriticAgent):
     """Deterministic actor μ_φ, one or two critics Q_θ (an :class:`EnsembleMLP`), their
-    target copies, a replay buffer of normalised actions, Gaussian exploration.
+    target copies, a replay buffer of normalised actions, Gaussian exploration. Replay,
+    schedule, logging and checkpoints: :class:`ActorCriticAgent`.
 
     ``target_fn`` replaces the critic target (signature of :func:`clipped_double_q_target`,
     or of :func:`rlcourse.ddpg.ddpg_target` with one critic), ``smoothing_fn`` the target
@@ -167,14 +138,14 @@ class TD3Agent:
 
     ALGO = "td3"
     METRIC_COLUMNS = ["critic_loss", "actor_loss", "q_mean", "return_mean", "updates"]
+    _NETS = ("actor", "critic", "actor_target", "critic_target", "actor_optimizer", "critic_optimizer")
+    _COUNTERS = ("critic_updates", "actor_updates")
+    _LOSSES = ("critic_loss", "actor_loss")
 
     def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: TD3Config, total_steps: int,
                  seed: int, target_fn=None, smoothing_fn=None, soft_update_fn=None) -> None:
-        self.config = c = config
-        self.scaler = ActionScaler(action_space, self.ALGO)
-        obs_dim = check_flat_box_observations(obs_space, self.ALGO)
-        act_dim = self.scaler.dim
-        hidden = [int(h) for h in c.hidden]
+        obs_dim, act_dim, hidden = self._setup(obs_space, action_space, config, seed)
+        c = config
         self.actor = nn.Sequential(*mlp(obs_dim, act_dim, hidden), nn.Tanh())
         self.critic = EnsembleMLP(2 if c.twin_critics else 1, obs_dim + act_dim, 1, hidden)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
@@ -185,17 +156,11 @@ class TD3Agent:
         self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=c.actor_lr, fused=True)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
         self.np_actor = NumpyMLP(self.actor)
-        self.buffer = ReplayBuffer(c.buffer_size, (obs_dim,), (act_dim,), action_dtype=np.float32, seed=seed)
-        self.rng = np.random.default_rng(seed + 1)
-        self.generator = torch.Generator().manual_seed(seed + 2)
         if target_fn is None:
             target_fn = clipped_double_q_target if c.twin_critics else _single_critic_target
         self.target_fn = target_fn
         self.smoothing_fn = smoothing_fn or target_policy_smoothing
         self.soft_update_fn = soft_update_fn or soft_update
-        self.critic_updates = 0
-        self.actor_updates = 0
-        self._episode: dict[str, list] = {"obs": [], "actions": [], "rewards": [], "critic": [], "actor": []}
 
     # -- acting --------------------------------------------------------------------------
     def _policy(self, obs) -> np.ndarray:
@@ -208,9 +173,7 @@ class TD3Agent:
         else:
             noise = c.exploration_noise * self.rng.standard_normal(self.scaler.dim)
             action = np.clip(self._policy(obs) + noise, -1.0, 1.0)
-        self._episode["obs"].append(np.array(obs, dtype=np.float32))
-        self._episode["actions"].append(action.astype(np.float32))
-        return self.scaler.to_env(action)
+        return self._record(obs, action)
 
     def greedy(self, obs) -> np.ndarray:
         return self.scaler.to_env(self._policy(obs))
@@ -221,24 +184,10 @@ class TD3Agent:
             obs = torch.as_tensor(np.asarray(obs_batch), dtype=torch.float32)
             return self.critic(torch.cat([obs, self.actor(obs)], 1), member=0).squeeze(1).numpy()
 
-    def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
-        self.buffer.add(obs, self.scaler.from_env(action), reward, next_obs, terminated, truncated)
-        self._episode["rewards"].append(float(reward))
-
     # -- learning ------------------------------------------------------------------------
-    def update(self, step: int) -> None:
-        c = self.config
-        if step <= c.learning_starts or step % c.train_freq:
-            return
-        for _ in range(c.gradient_steps):
-            self._gradient_step()
-
     def _gradient_step(self) -> None:
         c = self.config
-        batch = self.buffer.sample(c.batch_size)
-        obs, next_obs = torch.from_numpy(batch.obs), torch.from_numpy(batch.next_obs)
-        actions, rewards = torch.from_numpy(batch.actions), torch.from_numpy(batch.rewards)
-        terminated = torch.from_numpy(batch.terminated.astype(np.float32))
+        obs, actions, rewards, next_obs, terminated = self._batch()
         with torch.no_grad():
             next_actions = self.actor_target(next_obs)
             if c.target_policy_noise > 0:
@@ -252,7 +201,7 @@ class TD3Agent:
         critic_loss.backward()
         self.critic_optimizer.step()
         self.critic_updates += 1
-        self._episode["critic"].append(critic_loss.item())
+        self._log(critic_loss=critic_loss.item())
         if self.critic_updates % c.policy_delay == 0:
             q1 = self.critic(torch.cat([obs, self.actor(obs)], 1), member=0)
             actor_loss = deterministic_actor_loss(q1)
@@ -263,50 +212,15 @@ class TD3Agent:
             self.actor_optimizer.step()
             self.np_actor.invalidate()
             self.actor_updates += 1
-            self._episode["actor"].append(actor_loss.item())
+            self._log(actor_loss=actor_loss.item())
             self.soft_update_fn(self.critic_target, self.critic, c.tau)
             self.soft_update_fn(self.actor_target, self.actor, c.tau)
 
-    # -- logging and checkpoints -----------------------------------------------------------
     def end_episode(self) -> dict:
         """Metrics columns: mean losses since the last episode, the mean critic estimate
-        Q₁(s_t, a_t) over the episode's steps, the mean discounted return realised from them."""
-        ep = self._episode
-        realised = discounted_returns_to_go(ep["rewards"], self.config.gamma)
-        q_mean = ""
-        if ep["obs"]:
-            with torch.no_grad():
-                x = torch.cat([torch.as_tensor(np.asarray(ep["obs"])), torch.as_tensor(np.asarray(ep["actions"]))], 1)
-                q_mean = float(self.critic(x, member=0).mean())
-        row = {
-            "critic_loss": float(np.mean(ep["critic"])) if ep["critic"] else "",
-            "actor_loss": float(np.mean(ep["actor"])) if ep["actor"] else "",
-            "q_mean": q_mean,
-            "return_mean": float(realised.mean()) if realised.size else "",
-            "updates": self.critic_updates,
-        }
-        self._episode = {key: [] for key in ep}
-        return row
-
-    _NETS = ("actor", "critic", "actor_target", "critic_target", "actor_optimizer", "critic_optimizer")
-
-    def state_dict(self) -> dict:
-        return {
-            **{name: getattr(self, name).state_dict() for name in self._NETS},
-            "buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
-            "generator": self.generator.get_state(), "critic_updates": self.critic_updates,
-            "actor_updates": self.actor_updates, "episode": copy.deepcopy(self._episode),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        for name in self._NETS:
-            getattr(self, name).load_state_dict(state[name])
-        self.np_actor.invalidate()
-        self.buffer.load_state_dict(state["buffer"])
-        self.rng.bit_generator.state = state["rng"]
-        self.generator.set_state(state["generator"])
-        self.critic_updates, self.actor_updates = state["critic_updates"], state["actor_updates"]
-        self._episode = copy.deepcopy(state["episode"])
+        Q₁(s_t, a_t) over the episode's steps, the mean discounted return realised from them,
+        and the number of critic updates so far."""
+        return {**self._episode_row(), "updates": self.critic_updates}
 
 
 def _single_critic_target(reward, terminated, next_q, gamma: float) -> torch.Tensor:

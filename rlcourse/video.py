@@ -9,6 +9,7 @@ when nothing else chose a backend.
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -45,6 +46,8 @@ def record_policy(policy: Callable, env, path, seed: int = 0, max_steps: int = 1
     from PIL import Image
 
     os.environ.setdefault("MUJOCO_GL", "egl")
+    if not os.environ.get("XDG_RUNTIME_DIR"):  # else SDL (pygame rendering) warns on stderr
+        os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="rlcourse-xdg-")
     spec = env if isinstance(env, str) else env.spec
     if spec is None:
         raise ValueError("record_policy needs an env id or an env made with gymnasium.make (it has a spec)")

@@ -1,4 +1,5 @@
-"""Pieces shared by the continuous-control agents (DDPG, TD3, SAC): action bounds and scaling.
+"""Pieces shared by the continuous-control agents (DDPG, TD3, SAC): action bounds and scaling,
+the common hyperparameters, and the replay/logging/checkpoint half of the agents.
 
 Actors work in normalised units: every action dimension in [−1, 1] (a tanh output). The
 env's ``Box`` may have any finite per-dimension bounds [low, high]; actions are mapped by
@@ -8,8 +9,24 @@ scales (exploration σ, target smoothing σ̃ and c) are fractions of each dimen
 
 from __future__ import annotations
 
+import copy
+from dataclasses import dataclass
+
 import gymnasium as gym
 import numpy as np
+import torch
+
+from rlcourse.common.config import (
+    Config,
+    ConfigError,
+    hp,
+    non_negative,
+    open_unit_interval,
+    positive_int,
+    unit_interval,
+)
+from rlcourse.common.evaluation import discounted_returns_to_go
+from rlcourse.common.replay import ReplayBuffer
 
 
 class ActionScaler:
@@ -60,3 +77,126 @@ def check_flat_box_observations(obs_space: gym.Space, algo: str) -> int:
             "flatten it with gymnasium.wrappers.FlattenObservation"
         )
     return int(obs_space.shape[0])
+
+
+# --- the parts of DDPG, TD3 and SAC that are the same --------------------------------------
+
+
+@dataclass
+class ActorCriticConfig(Config):
+    """Hyperparameters every off-policy actor-critic here shares (TD3Config and SACConfig
+    add their own)."""
+
+    gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
+    tau: float = hp(0.005, "Polyak rate of the target networks.", open_unit_interval)
+    buffer_size: int = hp(1_000_000, "Replay buffer capacity (transitions).", positive_int)
+    batch_size: int = hp(256, "Minibatch size.", positive_int)
+    learning_starts: int = hp(1_000, "Env steps of uniformly random actions before learning.", non_negative)
+    train_freq: int = hp(1, "Env steps between training phases.", positive_int)
+    gradient_steps: int = hp(1, "Critic updates per training phase.", positive_int)
+    hidden: tuple = hp((256, 256), "Hidden layer widths of actor and critics.")
+    eval_every: int = hp(5_000, "Env steps between evaluations of the deterministic policy.", positive_int)
+    eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
+    checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
+    value_every: int = hp(0, "Env steps between value measurements (values.csv; 0 = off).", non_negative)
+    value_states: int = hp(10, "Fixed states for the value measurements.", positive_int)
+    value_rollouts: int = hp(1, "Monte-Carlo rollouts per state (1 for deterministic envs).", positive_int)
+
+    def validate(self) -> None:
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
+
+
+class ActorCriticAgent:
+    """Replay, the update schedule, episode logging and checkpoints of an off-policy
+    actor-critic with an :class:`~rlcourse.common.networks.EnsembleMLP` critic ``self.critic``.
+
+    Subclasses build their networks after :meth:`_setup` and define ``_gradient_step``,
+    ``act``, ``greedy``, ``q_estimate``, ``_NETS`` (attributes checkpointed by their
+    ``state_dict``), ``_COUNTERS`` (int attributes checkpointed) and ``_LOSSES`` (per-update
+    values averaged into the metrics row by :meth:`_episode_row`).
+    """
+
+    ALGO = ""
+    _NETS: tuple[str, ...] = ()
+    _COUNTERS: tuple[str, ...] = ()
+    _LOSSES: tuple[str, ...] = ()
+
+    def _setup(self, obs_space: gym.Space, action_space: gym.Space, config: ActorCriticConfig,
+               seed: int) -> tuple[int, int, list[int]]:
+        """Spaces, replay buffer, generators; returns (obs_dim, act_dim, hidden widths)."""
+        self.config = config
+        self.scaler = ActionScaler(action_space, self.ALGO)
+        obs_dim = check_flat_box_observations(obs_space, self.ALGO)
+        act_dim = self.scaler.dim
+        self.buffer = ReplayBuffer(config.buffer_size, (obs_dim,), (act_dim,), action_dtype=np.float32, seed=seed)
+        self.rng = np.random.default_rng(seed + 1)  # exploration
+        self.generator = torch.Generator().manual_seed(seed + 2)  # noise inside updates
+        for name in self._COUNTERS:
+            setattr(self, name, 0)
+        self._episode: dict[str, list] = {key: [] for key in ("obs", "actions", "rewards", *self._LOSSES)}
+        return obs_dim, act_dim, [int(h) for h in config.hidden]
+
+    def _record(self, obs, normalised_action: np.ndarray) -> np.ndarray:
+        """Remember (s_t, a_t) for the episode's q_mean; returns the action in env units."""
+        self._episode["obs"].append(np.array(obs, dtype=np.float32))  # envs may reuse obs buffers
+        self._episode["actions"].append(normalised_action.astype(np.float32))
+        return self.scaler.to_env(normalised_action)
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+        self.buffer.add(obs, self.scaler.from_env(action), reward, next_obs, terminated, truncated)
+        self._episode["rewards"].append(float(reward))
+
+    def update(self, step: int) -> None:
+        c = self.config
+        if step <= c.learning_starts or step % c.train_freq:
+            return
+        for _ in range(c.gradient_steps):
+            self._gradient_step()
+
+    def _batch(self) -> tuple[torch.Tensor, ...]:
+        """A minibatch as tensors: (obs, actions, rewards, next_obs, terminated as 0/1)."""
+        b = self.buffer.sample(self.config.batch_size)
+        return (torch.from_numpy(b.obs), torch.from_numpy(b.actions), torch.from_numpy(b.rewards),
+                torch.from_numpy(b.next_obs), torch.from_numpy(b.terminated.astype(np.float32)))
+
+    def _log(self, **values: float) -> None:
+        for key, value in values.items():
+            self._episode[key].append(value)
+
+    def _episode_row(self) -> dict:
+        """Mean of each logged loss since the last episode, the mean critic estimate
+        Q₁(s_t, a_t) over the episode's steps (by the current critic, in one batch) and the
+        mean discounted return realised from those steps; then starts a new episode."""
+        ep = self._episode
+        realised = discounted_returns_to_go(ep["rewards"], self.config.gamma)
+        q_mean = ""
+        if ep["obs"]:
+            with torch.no_grad():
+                x = torch.cat([torch.as_tensor(np.asarray(ep["obs"])), torch.as_tensor(np.asarray(ep["actions"]))], 1)
+                q_mean = float(self.critic(x, member=0).mean())
+        row = {key: float(np.mean(ep[key])) if ep[key] else "" for key in self._LOSSES}
+        row.update(q_mean=q_mean, return_mean=float(realised.mean()) if realised.size else "")
+        self._episode = {key: [] for key in ep}
+        return row
+
+    def state_dict(self) -> dict:
+        return {
+            **{name: getattr(self, name).state_dict() for name in self._NETS},
+            **{name: getattr(self, name) for name in self._COUNTERS},
+            "buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
+            "generator": self.generator.get_state(), "episode": copy.deepcopy(self._episode),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in self._NETS:
+            getattr(self, name).load_state_dict(state[name])
+        for name in self._COUNTERS:
+            setattr(self, name, state[name])
+        self.np_actor.invalidate()
+        self.buffer.load_state_dict(state["buffer"])
+        self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])
+        self._episode = copy.deepcopy(state["episode"])
