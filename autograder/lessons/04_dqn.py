@@ -1,0 +1,279 @@
+"""Hidden grading of lesson 04 (the inputs of the source notebook's hidden tests, and more).
+
+* ``sample_batch`` has no same-named function in rlcourse; its reference is written here:
+  every returned row must be one whole stored transition (found by its unique observation),
+  from the filled rows ``0 … size − 1`` only; over one large batch the row counts must be
+  within six binomial standard errors of uniform; one seed twice must give one batch and
+  another seed another. It is reached through ``grader_sample_batch`` (the notebook wrapper
+  of ``rlcourse.checks.lesson04.expose_to_grader``: a dict does not cross), and a call of
+  ``rlcourse.common.replay.ReplayBuffer`` from it is flagged as using the reference.
+* ``dqn_target`` against rlcourse.dqn, through lesson 03's ``numpy_bridge`` (float32
+  tensors in, numpy out), as lesson 03 grades ``double_dqn_target``.
+* ``td_loss`` against rlcourse.dqn, value *and* gradient with respect to ``q_values``
+  (``grader_td_loss``), so a loss that does not backpropagate earns nothing.
+* ``soft_update`` against rlcourse.common.networks on two modules built from plain arrays
+  (``grader_soft_update``); the target after the update and the untouched online net are
+  read back.
+* ``linear_schedule`` against rlcourse.dqn.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autograder.spec import (
+    Case,
+    GradedQuestion,
+    Mismatch,
+    Output,
+    Rejected,
+    Rng,
+    as_array,
+    as_number,
+    describe,
+    expect_close,
+    single,
+)
+from rlcourse.checks.lesson04 import FIELDS, params_module
+
+# --------------------------------------------------------------------------- sample_batch
+
+
+def _storage(rng: np.random.Generator, capacity: int, obs_dim: int) -> dict[str, np.ndarray]:
+    # Observations are random reals, so each row is identified by its observation. Every float
+    # is a float32 value, so a sampler that stores or returns float32 (as the agent does) is exact.
+    def reals(shape):
+        return rng.normal(size=shape).astype(np.float32).astype(np.float64)
+
+    return {
+        "obs": reals((capacity, obs_dim)),
+        "actions": rng.integers(0, 4, size=capacity),
+        "rewards": reals(capacity),
+        "next_obs": reals((capacity, obs_dim)),
+        "terminated": rng.random(capacity) < 0.3,
+        "truncated": rng.random(capacity) < 0.2,
+    }
+
+
+def _field(value: object, stored: np.ndarray, batch: int, what: str) -> np.ndarray:
+    shape = (batch, *stored.shape[1:])
+    if stored.dtype == np.bool_:
+        if isinstance(value, np.ndarray) and type(value) is np.ndarray and value.dtype == np.bool_:
+            if value.shape != shape:
+                raise Mismatch(f"{what}: shape {value.shape}, expected {shape}")
+            return value.astype(np.float64)
+        if isinstance(value, Rejected) or not isinstance(value, (np.ndarray, list)):
+            raise Mismatch(f"{what}: returned {describe(value)}, expected an array of shape {shape}")
+    return as_array(value, shape, what)
+
+
+def _rows(out: Output, storage: dict[str, np.ndarray], size: int, batch: int, label: str) -> np.ndarray:
+    """The stored row of every sampled transition; Mismatch unless each is whole and filled."""
+    values = single(out)
+    if not isinstance(values, list) or len(values) != len(FIELDS):
+        raise Mismatch(f"{label}: return a dict with the fields {', '.join(FIELDS)}")
+    got = {key: _field(v, storage[key], batch, f"{label}: batch[{key!r}]") for key, v in zip(FIELDS, values,
+                                                                                               strict=True)}
+    index = {row.tobytes(): i for i, row in enumerate(storage["obs"])}
+    rows = np.array([index.get(row.tobytes(), -1) for row in got["obs"]], dtype=np.int64)
+    if np.any(rows < 0):
+        raise Mismatch(f"{label}: some sampled observations are not stored observations")
+    if np.any(rows >= size):
+        raise Mismatch(f"{label}: sampled rows that hold no transition yet (draw from the first `size` rows)")
+    for key in FIELDS[1:]:
+        if not np.array_equal(got[key], storage[key][rows].astype(np.float64)):
+            raise Mismatch(f"{label}: batch[{key!r}] belongs to other transitions than batch['obs'] "
+                           "(use one index array for every field)")
+    return rows
+
+
+def sample_cases() -> list[Case]:
+    rng = np.random.default_rng(20240804)
+    settings = [("a full buffer", 16, 16, 8), ("a buffer with 1 transition", 10, 1, 5),
+                ("a batch larger than the buffer", 20, 3, 12), ("a nearly empty buffer", 50, 2, 4)]
+    for _ in range(16):
+        capacity = int(rng.integers(4, 200))
+        size = int(rng.integers(1, capacity + 1))
+        settings.append((f"a random buffer ({'full' if size == capacity else 'partly filled'})", capacity, size,
+                         int(rng.integers(1, 65))))
+    cases = []
+    for k, (label, capacity, size, batch) in enumerate(settings):
+        storage = _storage(rng, capacity, int(rng.choice([1, 4])))
+
+        def check(case: Case, out: Output, storage=storage, size=size, batch=batch, label=label) -> None:
+            _rows(out, storage, size, batch, label)
+
+        cases.append(Case(label, (storage, size, batch, Rng(4000 + k)), check))
+    # Uniformity (checked in _sample_final): one large batch from 7 of 12 rows.
+    big = _storage(rng, 12, 2)
+
+    def big_check(case: Case, out: Output) -> None:
+        _rows(out, big, 7, 35_000, "a large batch")
+
+    cases.append(Case("a large batch", (big, 7, 35_000, Rng(4100)), big_check))
+    # Reproducibility: the same seed twice, then another seed.
+    repro = _storage(rng, 30, 3)
+    for seed in (4200, 4200, 4201):
+        def repro_check(case: Case, out: Output) -> None:
+            _rows(out, repro, 25, 40, "reproducibility")
+
+        cases.append(Case("reproducibility", (repro, 25, 40, Rng(seed)), repro_check))
+    return cases
+
+
+def _sample_final(cases: list[Case], outputs: list[Output]) -> None:
+    big_case, big_out = cases[-4], outputs[-4]
+    storage, size, batch = big_case.args[0], big_case.args[1], big_case.args[2]
+    counts = np.bincount(_rows(big_out, storage, size, batch, "a large batch"), minlength=size)
+    p = 1.0 / size
+    if np.any(np.abs(counts - batch * p) > 6 * math.sqrt(batch * p * (1 - p))):
+        raise Mismatch("the rows are not drawn uniformly (each filled row with probability 1/size)")
+    a, b, c = (single(o)[0] for o in outputs[-3:])
+    if not np.array_equal(np.asarray(a), np.asarray(b)):
+        raise Mismatch("the same seed must give the same batch (draw the indices from rng)")
+    if np.array_equal(np.asarray(a), np.asarray(c)):
+        raise Mismatch("different seeds should give different batches (draw the indices from rng)")
+
+
+# --------------------------------------------------------------------------- dqn_target
+
+
+def dqn_target_cases() -> list[Case]:
+    from rlcourse.dqn import dqn_target as reference
+
+    rng = np.random.default_rng(20240805)
+    cases = []
+    for _ in range(60):
+        B, A = int(rng.choice([1, 2, 5, 32])), int(rng.choice([1, 2, 3, 6]))
+        reward = rng.normal(scale=2.0, size=B)
+        terminated = (rng.random(B) < 0.3).astype(float)
+        next_q = 5.0 * rng.normal(size=(B, A))
+        gamma = float(rng.choice([0.0, 0.5, 0.9, 0.99, 1.0]))
+        want = reference(reward, terminated, next_q, gamma).numpy().astype(np.float64)
+        label = f"a random batch (B={B}, A={A}, {int(terminated.sum())} terminal)"
+
+        def check(case: Case, out: Output, want=want, label=label) -> None:
+            got = as_array(single(out), want.shape, label)
+            expect_close(got, want, label, atol=1e-4, rtol=1e-5)
+
+        cases.append(Case(label, (reward, terminated, next_q, gamma), check))
+    return cases
+
+
+# --------------------------------------------------------------------------- td_loss
+
+
+def td_loss_cases() -> list[Case]:
+    import torch
+
+    from rlcourse.dqn import td_loss as reference
+
+    rng = np.random.default_rng(20240806)
+    cases = []
+    for k in range(60):
+        B, A = int(rng.choice([1, 2, 7, 32])), int(rng.choice([1, 2, 3, 6]))
+        scale = float(rng.choice([0.3, 1.0, 4.0]))   # TD errors inside, across and outside Huber's |δ| ≤ 1
+        q_values = scale * rng.normal(size=(B, A))
+        actions = rng.integers(0, A, size=B)
+        targets = q_values[np.arange(B), actions] + scale * rng.normal(size=B)
+        loss = "huber" if k % 2 == 0 else "mse"
+        q = torch.tensor(q_values, dtype=torch.float32, requires_grad=True)
+        value = reference(q, torch.as_tensor(actions), torch.tensor(targets, dtype=torch.float32), loss)
+        (grad,) = torch.autograd.grad(value, q)
+        want, want_grad = float(value.detach()), grad.double().numpy()
+        label = f"a random batch (B={B}, A={A}, loss={loss!r})"
+
+        def check(case: Case, out: Output, want=want, want_grad=want_grad, label=label) -> None:
+            values = single(out)
+            if not isinstance(values, list) or len(values) != 2:
+                raise Mismatch(f"{label}: no loss came back")
+            got = as_number(values[0], f"{label}: the loss (a scalar tensor)")
+            if not math.isclose(got, want, rel_tol=1e-5, abs_tol=1e-6):
+                raise Mismatch(f"{label}: the loss value is wrong")
+            if values[1] is None:
+                raise Mismatch(f"{label}: no gradient reaches q_values (compute the loss with torch operations)")
+            expect_close(as_array(values[1], want_grad.shape, f"{label}: the gradient"), want_grad,
+                         f"{label}: the gradient with respect to q_values", atol=1e-6, rtol=1e-4)
+
+        cases.append(Case(label, (q_values, actions, targets, loss), check))
+    return cases
+
+
+# --------------------------------------------------------------------------- soft_update
+
+
+def soft_update_cases() -> list[Case]:
+    import torch
+
+    from rlcourse.common.networks import soft_update as reference
+
+    rng = np.random.default_rng(20240807)
+    cases = []
+    taus = [0.0, 1.0, 0.005, 0.1, 0.5, 0.9]
+    for k in range(40):
+        shapes = [tuple(int(n) for n in rng.integers(1, 6, size=int(rng.integers(1, 3))))
+                  for _ in range(int(rng.integers(1, 5)))]
+        target = [rng.normal(size=s) for s in shapes]
+        online = [rng.normal(size=s) for s in shapes]
+        tau = taus[k] if k < len(taus) else float(rng.uniform(0.0, 1.0))
+        nets = params_module(target, False), params_module(online, True)
+        with torch.no_grad():
+            reference(*nets, tau)
+        want_target, want_online = ([p.detach().double().numpy() for p in net.parameters()] for net in nets)
+        label = f"{len(shapes)} parameter tensors, tau={tau:g}" if k < len(taus) else \
+            f"{len(shapes)} parameter tensors, a random tau"
+
+        def check(case: Case, out: Output, want_target=want_target, want_online=want_online, label=label) -> None:
+            values = single(out)
+            if not isinstance(values, list) or len(values) != 2 or not all(
+                    isinstance(v, list) and len(v) == len(want_target) for v in values):
+                raise Mismatch(f"{label}: the parameters could not be read back")
+            for got, want in zip(values[1], want_online, strict=True):
+                if not np.array_equal(as_array(got, want.shape, f"{label}: the online net"), want):
+                    raise Mismatch(f"{label}: the online network was changed")
+            for got, want in zip(values[0], want_target, strict=True):
+                expect_close(as_array(got, want.shape, f"{label}: the target net"), want,
+                             f"{label}: the target network after the update", atol=1e-6, rtol=1e-5)
+
+        cases.append(Case(label, (target, online, tau), check))
+    return cases
+
+
+# --------------------------------------------------------------------------- linear_schedule
+
+
+def schedule_cases() -> list[Case]:
+    from rlcourse.dqn import linear_schedule as reference
+
+    rng = np.random.default_rng(20240808)
+    grid = [(1.0, 0.05, 1000, s) for s in (0, 1, 499, 500, 999, 1000, 1001, 50_000)]
+    grid += [(0.1, 0.9, 10, 3), (0.5, 0.5, 100, 20), (0.3, 0.01, 0, 0), (0.3, 0.01, 0, 12), (1.0, 0.0, 1, 1)]
+    for _ in range(30):
+        duration = int(rng.choice([1, 7, 100, 10_000]))
+        grid.append((float(rng.uniform(0, 1)), float(rng.uniform(0, 1)), duration,
+                     int(rng.integers(0, 2 * duration + 1))))
+    cases = []
+    for start, end, duration, step in grid:
+        want = reference(start, end, duration, step)
+        part = "after the decay" if step >= duration else "during the decay"
+        label = f"{part}{' (duration 0)' if duration == 0 else ''}"
+
+        def check(case: Case, out: Output, want=want, label=label) -> None:
+            got = as_number(single(out), f"{label}: epsilon")
+            if not math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-12):
+                raise Mismatch(f"{label}: wrong epsilon (start + (end − start)·min(1, step/duration))")
+
+        cases.append(Case(label, (start, end, duration, step), check))
+    return cases
+
+
+QUESTIONS = [
+    GradedQuestion("test_sample_batch", "grader_sample_batch", sample_cases, final=_sample_final,
+                   reference="ReplayBuffer"),
+    GradedQuestion("test_dqn_target", "dqn_target", dqn_target_cases),
+    GradedQuestion("test_td_loss", "grader_td_loss", td_loss_cases, reference="td_loss"),
+    GradedQuestion("test_soft_update", "grader_soft_update", soft_update_cases, reference="soft_update"),
+    GradedQuestion("test_linear_schedule", "linear_schedule", schedule_cases),
+]
