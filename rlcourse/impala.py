@@ -1,8 +1,8 @@
 """IMPALA (Espeholt et al. 2018): V-trace, the off-policy correction of its learner.
 
-Reads top to bottom: the pure functions a lesson asks for (importance weights, V-trace).
-The distributed agent (actor processes, an asynchronous learner, the Ray backend) is not
-written yet; see the project's issue list.
+Reads top to bottom: the pure functions a lesson asks for (importance weights, V-trace),
+the config, the actor process, the learner, then ``train()``. Backend: local processes
+(``torch.multiprocessing``); the Ray backend of the design is not written yet.
 
 Actors run a behaviour policy μ (a lagging copy of the learner's policy π) and send
 unrolls x_s, a_s, r_s of length n. With truncated importance weights
@@ -23,9 +23,25 @@ target v_{s+1} of the next state, not V(x_{s+1}) (section 4.2).
 
 from __future__ import annotations
 
-import torch
+import contextlib
+import queue as queue_module
+import time
+from collections import deque
+from dataclasses import dataclass
 
-__all__ = ["importance_weights", "vtrace"]
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from rlcourse.common.config import Config, ConfigError, hp, non_negative, positive, positive_int, unit_interval
+from rlcourse.common.evaluation import evaluate_policy
+from rlcourse.common.networks import NumpyMLP, mlp
+from rlcourse.common.runner import _deferred_interrupt, progress_bar
+from rlcourse.common.runs import RunDir
+from rlcourse.pg import _CategoricalAgent
+
+__all__ = ["IMPALAConfig", "IMPALALearner", "importance_weights", "train", "vtrace"]
 
 
 def importance_weights(behaviour_log_probs, target_log_probs, clip: float | None = 1.0) -> torch.Tensor:
@@ -84,3 +100,321 @@ def vtrace(behaviour_log_probs, target_log_probs, rewards, discounts, values, bo
         next_vs = torch.cat([vs[1:], bootstrap_value[None]], 0)
         pg_advantages = torch.clamp(ratio, max=clip_pg_rho) * (rewards + discounts * next_vs - values)
         return vs, pg_advantages
+
+
+# --- configuration -----------------------------------------------------------------------
+
+
+@dataclass
+class IMPALAConfig(Config):
+    """IMPALA hyperparameters (Espeholt et al. 2018, scaled down to CartPole on a laptop).
+
+    The knobs against the reward collapse the seed report found are all here: learning-rate
+    decay, gradient-norm clipping, entropy regularisation, advantage normalisation, V-trace
+    clipping (ρ̄, ρ̄_pg, λ) and a bound on the policy lag.
+    """
+
+    num_actors: int = hp(2, "Actor processes, each with its own env and policy copy.", positive_int)
+    unroll_length: int = hp(32, "Env steps per unroll (the trace length n).", positive_int)
+    batch_size: int = hp(4, "Unrolls per learner update, taken in arrival order.", positive_int)
+    queue_size: int = hp(8, "Unrolls buffered between actors and learner (actors wait when full).",
+                         positive_int)
+    learning_rate: float = hp(1e-3, "Adam step size.", positive)
+    lr_decay: bool = hp(True, "Decay the learning rate linearly to 0 over the run.")
+    gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
+    entropy_coef: float = hp(0.01, "Weight of the entropy bonus.", non_negative)
+    value_coef: float = hp(0.5, "Weight of the value (baseline) loss.", non_negative)
+    max_grad_norm: float = hp(1.0, "Clip the gradient norm to this (0 = off).", non_negative)
+    clip_rho: float = hp(1.0, "ρ̄: truncation of the importance weights in the V-trace target.", positive)
+    clip_pg_rho: float = hp(1.0, "ρ̄_pg: truncation in the policy-gradient advantage.", positive)
+    vtrace_lambda: float = hp(1.0, "λ of the traces c_i = λ·min(1, π/μ).", unit_interval)
+    normalize_advantages: bool = hp(False, "Standardise the advantages of each batch.")
+    max_policy_lag: int = hp(0, "Drop unrolls from policies more than this many updates old (0 = keep all).",
+                             non_negative)
+    hidden: tuple = hp((64, 64), "Hidden layer widths of the policy and value networks.")
+    eval_every: int = hp(20_000, "Env frames between evaluations of the greedy policy.", positive_int)
+    eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
+    checkpoint_every: int = hp(50_000, "Env frames between learner checkpoints.", positive_int)
+
+    def validate(self) -> None:
+        if self.batch_size > self.queue_size:
+            raise ConfigError(
+                f"batch_size ({self.batch_size}) must not exceed queue_size ({self.queue_size}): a batch "
+                "is taken from the unrolls waiting in the queue"
+            )
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
+
+
+# --- the actor process ---------------------------------------------------------------------
+
+
+def _networks(obs_dim: int, n_actions: int, hidden) -> tuple[nn.Module, nn.Module]:
+    hidden = [int(h) for h in hidden]
+    return (mlp(obs_dim, n_actions, hidden, activation=nn.Tanh), mlp(obs_dim, 1, hidden, activation=nn.Tanh))
+
+
+def _name_process(name: bytes) -> None:
+    """Name this process for ps/top (Linux PR_SET_NAME; 15 bytes), so actors can be told apart."""
+    import ctypes
+    import sys
+
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None).prctl(15, name[:15], 0, 0, 0)
+
+
+def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, seed: int, shared: dict,
+                version, lock, unrolls, stop) -> None:
+    """One actor: steps its env with a copy of the policy (refreshed whenever the learner
+    published a new version), sends unrolls of ``unroll_length`` steps with the behaviour
+    log-probabilities and the version that produced them."""
+    torch.set_num_threads(1)
+    _name_process(b"rlcourse-impala")
+    with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C reaches the whole group: the learner stops us
+        env = gym.make(env_spec)
+        n_actions = int(env.action_space.n)
+        obs_dim = int(env.observation_space.shape[0])
+        policy, _ = _networks(obs_dim, n_actions, hidden)
+        policy.requires_grad_(False)
+        actor = NumpyMLP(policy)
+        rng = np.random.default_rng(seed)
+        local_version = -1
+        obs, _ = env.reset(seed=seed)
+        ep_return, ep_length = 0.0, 0
+        while not stop.is_set():
+            if version.value != local_version:
+                with lock:
+                    policy.load_state_dict(shared)
+                    local_version = version.value
+                actor.invalidate()
+            T = unroll_length
+            u = {"obs": np.zeros((T + 1, obs_dim), np.float32), "actions": np.zeros(T, np.int64),
+                 "rewards": np.zeros(T, np.float32), "terminated": np.zeros(T, bool),
+                 "truncated": np.zeros(T, bool), "final_obs": np.zeros((T, obs_dim), np.float32),
+                 "log_probs": np.zeros(T, np.float32)}
+            episodes = []
+            for t in range(T):
+                logits = actor(np.asarray(obs, np.float32)[None])[0].astype(np.float64)
+                logp = logits - logits.max()
+                logp -= np.log(np.exp(logp).sum())
+                action = int(min(np.searchsorted(np.exp(logp).cumsum(), rng.random()), n_actions - 1))
+                next_obs, reward, terminated, truncated, _ = env.step(action)
+                u["obs"][t], u["actions"][t], u["rewards"][t] = obs, action, reward
+                u["terminated"][t], u["truncated"][t], u["log_probs"][t] = terminated, truncated, logp[action]
+                ep_return += float(reward)
+                ep_length += 1
+                if terminated or truncated:
+                    if truncated and not terminated:
+                        u["final_obs"][t] = next_obs  # the real last state, to bootstrap from
+                    episodes.append((ep_return, ep_length))
+                    next_obs, _ = env.reset()
+                    ep_return, ep_length = 0.0, 0
+                obs = next_obs
+            u["obs"][T] = obs
+            item = {**u, "version": local_version, "actor": actor_id, "episodes": episodes}
+            while not stop.is_set():
+                try:
+                    unrolls.put(item, timeout=0.5)
+                    break
+                except queue_module.Full:
+                    continue
+        env.close()
+
+
+# --- the learner ---------------------------------------------------------------------------
+
+
+class IMPALALearner(_CategoricalAgent):
+    """The learner's policy and value networks, its optimiser, and the V-trace update."""
+
+    NAME = "impala"
+    METRIC_COLUMNS = ["policy_loss", "value_loss", "entropy", "grad_norm", "updates", "policy_lag",
+                      "frames_per_s", "actor_restarts"]
+
+    def __init__(self, obs_space, action_space, config: IMPALAConfig, total_steps: int, seed: int) -> None:
+        super().__init__(obs_space, action_space, config.hidden, seed)
+        self.config = config
+        self.value = self._value_net()
+        self.params = list(self.policy.parameters()) + list(self.value.parameters())
+        self.optimizer = torch.optim.Adam(self.params, lr=config.learning_rate)
+        self.total_steps = int(total_steps)
+
+    def update(self, batch: list[dict], frames: int) -> None:
+        """One V-trace update from ``batch`` (unrolls stacked time-major [T, B])."""
+        c = self.config
+        if c.lr_decay:
+            for group in self.optimizer.param_groups:
+                group["lr"] = c.learning_rate * max(0.0, 1.0 - frames / self.total_steps)
+        stack = {k: torch.as_tensor(np.stack([u[k] for u in batch], axis=1)) for k in
+                 ("obs", "actions", "rewards", "terminated", "truncated", "final_obs", "log_probs")}
+        T, B = stack["actions"].shape
+        obs = stack["obs"]  # [T+1, B, obs_dim]
+        logits = self.policy(obs[:-1])
+        dist = torch.distributions.Categorical(logits=logits)
+        target_log_probs = dist.log_prob(stack["actions"])
+        values = self.value(obs).squeeze(-1)  # [T+1, B]
+        ended = (stack["terminated"] | stack["truncated"]).float()
+        rewards = stack["rewards"].float()
+        with torch.no_grad():
+            # A truncation cuts the trace (the next state in the unroll is a reset) but is not
+            # terminal: its bootstrap value γ·V(real last state) moves into the reward.
+            truncated = (stack["truncated"] & ~stack["terminated"]).float()
+            rewards = rewards + c.gamma * truncated * self.value(stack["final_obs"]).squeeze(-1)
+        discounts = c.gamma * (1.0 - ended)
+        vs, pg_adv = vtrace(stack["log_probs"], target_log_probs.detach(), rewards, discounts, values[:-1].detach(),
+                            values[-1].detach(), c.clip_rho, c.clip_pg_rho, c.vtrace_lambda)
+        if c.normalize_advantages:
+            pg_adv = (pg_adv - pg_adv.mean()) / (pg_adv.std() + 1e-8)
+        policy_loss = -(target_log_probs * pg_adv).mean()
+        value_loss = 0.5 * ((vs - values[:-1]) ** 2).mean()
+        entropy = dist.entropy().mean()
+        loss = policy_loss + c.value_coef * value_loss - c.entropy_coef * entropy
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, c.max_grad_norm if c.max_grad_norm > 0 else 1e12)
+        self.optimizer.step()
+        self.actor.invalidate()
+        self.updates += 1
+        self.last = {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(), "entropy": entropy.item(),
+                     "grad_norm": grad_norm.item()}
+
+    def state_dict(self) -> dict:
+        return {**self._base_state(), "value": self.value.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._load_base_state(state)
+        self.actor.invalidate()
+        self.value.load_state_dict(state["value"])
+        self.optimizer.load_state_dict(state["optimizer"])
+
+
+def _spec_of(env):
+    spec = env.spec
+    if spec is None:
+        raise ValueError("impala needs an env id or an env made by gymnasium.make (actors re-make it by its spec)")
+    return spec
+
+
+def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: int, seed: int, eval_every: int,
+               eval_episodes: int, checkpoint_every: int, progress: bool = True, desc: str = "impala") -> dict:
+    """The learner loop: start the actors, consume unrolls as they arrive (no waiting for a
+    slow actor), update, publish weights, log, evaluate, checkpoint; restart crashed actors;
+    stop every actor on the way out (normal end, Ctrl-C or error). ``total_steps`` counts
+    env frames produced by all actors."""
+    import torch.multiprocessing as mp
+
+    c = learner.config
+    spec = _spec_of(env)
+    ctx = mp.get_context("spawn")
+    shared = {k: v.clone().share_memory_() for k, v in learner.policy.state_dict().items()}
+    version, lock, stop = ctx.Value("l", 0), ctx.Lock(), ctx.Event()
+    unrolls = ctx.Queue(maxsize=c.queue_size)
+    frames, restarts = 0, 0
+    state = run.resumed_state
+    if state is not None:
+        learner.load_state_dict(state["agent"])
+        frames, restarts = state["step"], state.get("restarts", 0)
+    with lock:
+        for k, v in learner.policy.state_dict().items():
+            shared[k].copy_(v)
+        version.value = learner.updates
+
+    def start(actor_id: int) -> mp.Process:
+        actor_seed = seed * 1000 + actor_id + 100 * restarts + 7919 * learner.updates
+        p = ctx.Process(target=_actor_main, name=f"rlcourse-impala-actor-{actor_id}", daemon=True,
+                        args=(actor_id, spec, c.hidden, c.unroll_length, actor_seed, shared, version, lock,
+                              unrolls, stop))
+        p.start()
+        return p
+
+    def checkpoint() -> None:
+        run.save_checkpoint({"step": frames, "agent": learner.state_dict(), "restarts": restarts})
+
+    actors = [start(i) for i in range(c.num_actors)]
+    recent, lags = deque(maxlen=20), deque(maxlen=100)
+    bar = progress_bar(total_steps, frames, progress, desc)
+    started, frames_at_start = time.perf_counter(), frames
+    interrupted = False
+    try:
+        with _deferred_interrupt() as interrupt:
+            batch: list[dict] = []
+            while frames < total_steps and not interrupt["hit"]:
+                try:
+                    item = unrolls.get(timeout=1.0)
+                except queue_module.Empty:
+                    item = None
+                for i, p in enumerate(actors):  # faults: a dead actor is replaced, the learner goes on
+                    if not p.is_alive() and not stop.is_set():
+                        restarts += 1
+                        print(f"impala: actor {i} died (exit code {p.exitcode}); restarted", flush=True)
+                        actors[i] = start(i)
+                if item is None:
+                    continue
+                before = frames
+                frames += c.unroll_length
+                lag = learner.updates - item["version"]
+                fps = (frames - frames_at_start) / max(time.perf_counter() - started, 1e-9)
+                for ep_return, ep_length in item["episodes"]:
+                    recent.append(ep_return)
+                    run.metrics.write({"step": frames, "episode_return": ep_return, "episode_length": ep_length,
+                                       "wall_time": run.wall_time(), **learner.metrics(), "policy_lag": lag,
+                                       "frames_per_s": fps, "actor_restarts": restarts})
+                if c.max_policy_lag and lag > c.max_policy_lag:
+                    continue  # too stale: its frames are spent, its data not used
+                lags.append(lag)
+                batch.append(item)
+                if len(batch) == c.batch_size:
+                    learner.update(batch, frames)
+                    batch = []
+                    with lock:
+                        for k, v in learner.policy.state_dict().items():
+                            shared[k].copy_(v)
+                        version.value = learner.updates
+                if before // eval_every != frames // eval_every or frames >= total_steps:
+                    returns = evaluate_policy(eval_env, learner.greedy, eval_episodes, seed)
+                    run.eval.write({"step": frames, "eval_return": float(returns.mean()),
+                                    "wall_time": run.wall_time()})
+                if before // checkpoint_every != frames // checkpoint_every or frames >= total_steps:
+                    checkpoint()
+                bar.update(frames - bar.n)
+                if recent:
+                    bar.set_postfix(recent_return=f"{np.mean(recent):.1f}", lag=f"{np.mean(lags or [0]):.1f}",
+                                    refresh=False)
+            if interrupt["hit"]:
+                checkpoint()
+                interrupted = True
+    finally:
+        stop.set()
+        for p in actors:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+                p.join(timeout=5)
+        with contextlib.suppress(Exception):
+            while True:
+                unrolls.get_nowait()
+        unrolls.close()
+        unrolls.join_thread()
+        bar.close()
+    summary = {"steps": frames, "updates": learner.updates, "actor_restarts": restarts, "interrupted": interrupted,
+               "mean_recent_return": float(np.mean(recent)) if recent else None,
+               "mean_policy_lag": float(np.mean(lags)) if lags else None}
+    if interrupted:
+        run.close()
+        raise KeyboardInterrupt(f"interrupted at frame {frames}; resume with --resume (checkpoint saved)")
+    run.finish(summary)
+    return summary
+
+
+# --- training ------------------------------------------------------------------------------
+
+
+def train(env, steps: int, seed: int = 0, out=None, config: IMPALAConfig | None = None, resume: bool = False,
+          progress: bool = True, video: bool = False):
+    """Train IMPALA for ``steps`` env frames (all actors together) and return the
+    :class:`rlcourse.run.Run`. Asynchronous: one seed does not give identical metrics."""
+    from rlcourse.run import train_agent
+
+    return train_agent("impala", IMPALALearner, env, steps, seed, out, config or IMPALAConfig(), resume, progress,
+                       loop=run_impala, video=video)

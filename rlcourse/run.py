@@ -28,6 +28,7 @@ ALGORITHMS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "ddpg": ("rlcourse.ddpg", "DDPGConfig", {}),
     "td3": ("rlcourse.td3", "TD3Config", {}),
     "sac": ("rlcourse.sac", "SACConfig", {}),
+    "impala": ("rlcourse.impala", "IMPALAConfig", {}),
 }
 
 # name -> "module:AgentClass", for rebuilding a trained agent from its run directory
@@ -35,6 +36,7 @@ AGENTS: dict[str, str] = {
     "dqn": "rlcourse.dqn:DQNAgent", "ddqn": "rlcourse.dqn:DQNAgent",
     "reinforce": "rlcourse.pg:REINFORCEAgent", "a2c": "rlcourse.pg:A2CAgent",
     "ddpg": "rlcourse.ddpg:DDPGAgent", "td3": "rlcourse.td3:TD3Agent", "sac": "rlcourse.sac:SACAgent",
+    "impala": "rlcourse.impala:IMPALALearner",
 }
 
 

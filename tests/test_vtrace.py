@@ -96,3 +96,88 @@ def test_no_gradient_and_clear_errors():
         vtrace(*random_trace(0), lambda_=1.5)
     w = importance_weights(np.log([0.5, 0.5]), np.log([0.25, 1.0]), clip=1.0)
     np.testing.assert_allclose(w.numpy(), [0.5, 1.0])
+
+
+# --- the IMPALA agent (local processes) ----------------------------------------------------
+
+
+def _actor_processes():
+    import psutil
+
+    return [p for p in psutil.Process().children(recursive=True) if p.name() == "rlcourse-impala"]
+
+
+def test_impala_learns_cartpole_with_two_local_actors(tmp_path):
+    """Asynchronous, so not bitwise reproducible: a threshold. Observed here: greedy
+    evaluation ≈ 380–400 from 20k frames on."""
+    import rlcourse
+
+    run = rlcourse.train("impala", "CartPole-v1", 40_000, seed=0, out=tmp_path, progress=False,
+                         overrides={"eval_every": 10_000})
+    assert run.eval["eval_return"].max() >= 250, run.eval["eval_return"]
+    lag = run.metrics["policy_lag"]
+    assert np.all(lag >= 0) and lag.max() <= 20  # actors lag behind the learner, boundedly (queue of 8)
+    assert run.config["summary"]["updates"] == 40_000 // (32 * 4)
+    assert not _actor_processes()  # no orphans
+
+
+def test_actor_processes_are_visible_by_name(tmp_path):
+    """What the two tests around it rely on to find actors (so their checks can fail)."""
+    import threading
+    import time
+
+    import rlcourse
+
+    seen = []
+
+    def look():
+        deadline = time.time() + 60
+        while time.time() < deadline and not seen:
+            seen.extend(_actor_processes())
+            time.sleep(0.2)
+
+    watcher = threading.Thread(target=look, daemon=True)
+    watcher.start()
+    rlcourse.train("impala", "CartPole-v1", 4_000, seed=2, out=tmp_path, progress=False)
+    watcher.join(timeout=5)
+    assert seen
+    assert not _actor_processes()
+
+
+def test_a_crashed_actor_is_restarted_and_the_learner_goes_on(tmp_path):
+    import os
+    import signal
+    import threading
+    import time
+
+    import rlcourse
+
+    def kill_one():
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            for proc in _actor_processes():
+                time.sleep(1.0)
+                os.kill(proc.pid, signal.SIGKILL)
+                return
+            time.sleep(0.2)
+
+    killer = threading.Thread(target=kill_one, daemon=True)
+    killer.start()
+    run = rlcourse.train("impala", "CartPole-v1", 20_000, seed=1, out=tmp_path, progress=False)
+    killer.join(timeout=5)
+    assert run.config["summary"]["actor_restarts"] >= 1
+    assert run.config["summary"]["steps"] >= 20_000
+    assert run.metrics["actor_restarts"].max() >= 1
+
+
+def test_impala_bad_configuration_is_one_clear_error(tmp_path):
+    import rlcourse
+    from rlcourse.common.config import ConfigError
+    from rlcourse.run import TrainError
+
+    with pytest.raises(ConfigError, match="num_actors must be an integer >= 1"):
+        rlcourse.train("impala", "CartPole-v1", 100, out=tmp_path / "a", overrides=["num_actors=0"], progress=False)
+    with pytest.raises(ConfigError, match="batch_size .* must not exceed queue_size"):
+        rlcourse.train("impala", "CartPole-v1", 100, out=tmp_path / "b", overrides=["batch_size=9"], progress=False)
+    with pytest.raises(TrainError, match="needs a Discrete action space"):
+        rlcourse.train("impala", "Pendulum-v1", 100, out=tmp_path / "c", progress=False)
