@@ -22,6 +22,8 @@ BENCHMARKS = {
     "throughput": ("benchmarks.continuous", ["throughput"]),
     "overestimation": ("benchmarks.continuous", ["overestimation"]),
     "mujoco": ("benchmarks.continuous", ["mujoco"]),
+    "impala_throughput": ("benchmarks.impala", ["throughput"]),
+    "impala_collapse": ("benchmarks.impala", ["collapse"]),
 }
 
 
