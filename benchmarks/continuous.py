@@ -320,7 +320,10 @@ Gap = estimate − Monte-Carlo value, averaged over the second half of training:
 
 ![value estimates](overestimation_td3.png)
 
-Reproduce: `python -m benchmarks.continuous overestimation --seeds {args.seeds}`.
+DDPG's estimate ends above 1/(1 − γ) = {1 / (1 - args.gamma):.0f}, a value no state can have; TD3's stays below
+the truth (clipped double Q errs low, as in the paper's figure).
+
+Reproduce: `python -m benchmarks.continuous overestimation --seeds {args.seeds} --steps {args.steps} --gamma {args.gamma}`.
 """
     write_section("Overestimation: DDPG vs TD3 value estimates", body)
     print(body)
