@@ -297,6 +297,7 @@ def overestimation(args) -> None:
                     f"{', '.join(f'{x:+.1f}' for x in g)} |")
     from rlcourse.common.values import default_horizon
 
+    reproduce = f"--seeds {args.seeds} --steps {args.steps} --gamma {args.gamma}"
     body = f"""
 Fujimoto et al. (2018), Figure 1, at a CPU budget: {args.env}, {args.steps:,} steps, {args.seeds} seeds each,
 the same networks and settings (`benchmarks.continuous.PENDULUM`, γ = {args.gamma}; DDPG = TD3 with its
@@ -323,7 +324,7 @@ Gap = estimate − Monte-Carlo value, averaged over the second half of training:
 DDPG's estimate ends above 1/(1 − γ) = {1 / (1 - args.gamma):.0f}, a value no state can have; TD3's stays below
 the truth (clipped double Q errs low, as in the paper's figure).
 
-Reproduce: `python -m benchmarks.continuous overestimation --seeds {args.seeds} --steps {args.steps} --gamma {args.gamma}`.
+Reproduce: `python -m benchmarks.continuous overestimation {reproduce}`.
 """
     write_section("Overestimation: DDPG vs TD3 value estimates", body)
     print(body)
