@@ -1,0 +1,326 @@
+"""Visible checks for lesson 05 (policy gradient): returns-to-go, GAE and the REINFORCE loss.
+
+Each ``check_*`` function calls the student's implementation on small inputs whose answers are
+worked out by hand (in the comments) or by an explicit double sum written here from the
+definition, never with :mod:`rlcourse.pg` (the reference the hidden tests use). On success it
+prints one line; on failure it raises :class:`~rlcourse.checks.CheckFailed` naming the input,
+the expected and the returned values, and a hint aimed at the likely mistake (no reset at a
+termination, a forward instead of a backward sum, no bootstrap through a time-limit cut, a
+λ-trace that runs across episodes, a loss that is summed or has the wrong sign, a baseline
+that passes gradient, ...).
+
+:func:`expose_to_grader` lets the hardened grader read the loss *and its gradients* (see its
+docstring).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from rlcourse.checks import CheckFailed, call_student, expect_close, passed
+
+# ---------------------------------------------------------------------------------------
+# For the hardened grader
+# ---------------------------------------------------------------------------------------
+
+
+def expose_to_grader(namespace: dict[str, Any]) -> None:
+    """Define ``grader_reinforce_loss`` in a notebook's namespace.
+
+    The hardened grader calls the student's functions on hidden inputs from outside the
+    notebook's process and reads back only plain data. ``reinforce_loss`` takes torch tensors
+    and what matters is its *gradient*, so this wrapper looks the student's function up by name
+    when called (the latest definition counts), gives it float64 tensors built from the
+    grader's numbers (``log_probs`` and ``baseline`` with ``requires_grad=True``), calls
+    ``.backward()`` on the result and returns ``[loss, d loss/d log_probs, d loss/d baseline]``
+    (a float and two numpy arrays; a missing gradient comes back as ``None``, a baseline of
+    ``None`` gives ``None`` as its gradient). It adds no logic of its own.
+    """
+
+    def grader_reinforce_loss(log_probs: Any, returns: Any, baseline: Any = None,
+                              normalize_weights: bool = False) -> list[Any]:
+        import torch
+
+        fn = namespace.get("reinforce_loss")
+        if not callable(fn):
+            raise NameError("reinforce_loss is not defined in the notebook")
+        lp = torch.tensor(np.asarray(log_probs, dtype=np.float64), requires_grad=True)
+        ret = torch.tensor(np.asarray(returns, dtype=np.float64))
+        base = None if baseline is None else torch.tensor(np.asarray(baseline, dtype=np.float64),
+                                                          requires_grad=True)
+        loss = fn(lp, ret, base, normalize_weights=normalize_weights)
+        if not isinstance(loss, torch.Tensor):
+            return [loss, None, None]
+        if loss.requires_grad:
+            loss.sum().backward()
+        value = loss.detach().double().numpy()
+        value = float(value) if value.shape == () else value
+        grads = [None if t is None or t.grad is None else t.grad.detach().double().numpy().copy() for t in (lp, base)]
+        return [value, *grads]
+
+    namespace["grader_reinforce_loss"] = grader_reinforce_loss
+
+
+# ---------------------------------------------------------------------------------------
+# Helpers
+# ---------------------------------------------------------------------------------------
+
+
+def _fmt(x: Any) -> str:
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim == 0:
+        return f"{float(arr):g}"
+    return "[" + ", ".join(_fmt(v) for v in arr) + "]"
+
+
+def _numpy_result(got: Any, call: str, shape: tuple[int, ...], name: str) -> np.ndarray:
+    if got is None:
+        raise CheckFailed(f"{call} returned None.\nHint: {name} must return an array of shape {shape}.")
+    try:
+        import torch
+
+        if isinstance(got, torch.Tensor):
+            got = got.detach().double().numpy()
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+    try:
+        arr = np.asarray(got, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise CheckFailed(f"{call} returned {type(got).__name__} {got!r}; expected numbers of shape {shape}.") from None
+    if arr.shape != shape:
+        raise CheckFailed(f"{call} returned shape {arr.shape}; expected {shape} (the shape of rewards).\n"
+                          "Hint: one value per time step (and per environment for [T, N] input).")
+    return arr
+
+
+def _hint(got: np.ndarray, mistakes: dict[str, Any], default: str) -> str:
+    for text, values in mistakes.items():
+        values = np.asarray(values, dtype=float)
+        if values.shape == got.shape and np.allclose(got, values, atol=1e-6):
+            return text
+    return default
+
+
+# ---------------------------------------------------------------------------------------
+# discounted_returns
+# ---------------------------------------------------------------------------------------
+
+#: (label, kwargs, expected, mistakes). Worked by hand:
+#:   one episode of three rewards 1, γ = 0.9: G = [1 + 0.9·1.9, 1 + 0.9·1, 1] = [2.71, 1.9, 1].
+#:   rewards [1, 2, 3, 4], terminated at t = 1, γ = 0.5, bootstrap 10: G_3 = 4 + 0.5·10 = 9,
+#:   G_2 = 3 + 0.5·9 = 7.5, G_1 = 2 (terminal: no future), G_0 = 1 + 0.5·2 = 2.
+RETURNS_CASES = [
+    ("one episode", dict(rewards=np.array([1.0, 1.0, 1.0]), terminated=np.array([False, False, True]), gamma=0.9),
+     [2.71, 1.9, 1.0],
+     {"that is the forward cumulative sum: G_t sums the rewards from t ON (r_t + γ r_{t+1} + …), so loop "
+      "backwards from the last step.": [1.0, 1.9, 2.71],
+      "did you leave out γ? G_t = r_t + γ(1 − d_t) G_{t+1}.": [3.0, 2.0, 1.0]}),
+    ("a termination in the middle and a bootstrap value",
+     dict(rewards=np.array([1.0, 2.0, 3.0, 4.0]), terminated=np.array([0.0, 1.0, 0.0, 0.0]), gamma=0.5,
+          bootstrap_value=10.0),
+     [2.0, 2.0, 7.5, 9.0],
+     {"the return must reset at a termination: G_1 = r_1 = 2 because step 1 ends its episode; "
+      "multiply G_{t+1} by (1 − terminated_t).": [3.875, 5.75, 7.5, 9.0],
+      "the bootstrap value completes the last return: G_{T−1} = r_{T−1} + γ·bootstrap_value "
+      "(it is the value of the state AFTER the last step).": [2.0, 2.0, 5.0, 4.0],
+      "the bootstrap value is discounted: G_{T−1} = r_{T−1} + γ·bootstrap_value, not r_{T−1} + "
+      "bootstrap_value.": [2.0, 2.0, 10.0, 14.0]}),
+    ("γ = 0", dict(rewards=np.array([3.0, -1.0, 2.0]), terminated=np.array([False, False, False]), gamma=0.0,
+                   bootstrap_value=5.0), [3.0, -1.0, 2.0], {}),
+    ("γ = 1, two episodes", dict(rewards=np.array([1.0, 1.0, 1.0, 1.0, 1.0]),
+                                 terminated=np.array([False, True, False, False, True]), gamma=1.0),
+     [2.0, 1.0, 3.0, 2.0, 1.0], {}),
+    # time-major [T, N] = [3, 2]: env 0 terminates at t = 1, env 1 runs on and is bootstrapped from 4.
+    #   env 0 (γ = 0.5, bootstrap 2): G_2 = 1 + 0.5·2 = 2, G_1 = 1, G_0 = 1 + 0.5·1 = 1.5
+    #   env 1 (bootstrap 4): G_2 = 0 + 0.5·4 = 2, G_1 = 2 + 0.5·2 = 3, G_0 = 0 + 0.5·3 = 1.5
+    ("time-major [T, N] input with one bootstrap value per env",
+     dict(rewards=np.array([[1.0, 0.0], [1.0, 2.0], [1.0, 0.0]]),
+          terminated=np.array([[False, False], [True, False], [False, False]]), gamma=0.5,
+          bootstrap_value=np.array([2.0, 4.0])),
+     [[1.5, 1.5], [1.0, 3.0], [2.0, 2.0]],
+     {"with [T, N] input, time is axis 0 and each column is one environment: loop over t = T−1 … 0 "
+      "and update all N running returns at once.": [[1.5, 1.0], [2.0, 2.0], [2.0, 2.0]]}),
+]
+
+
+def check_discounted_returns(discounted_returns: Callable) -> None:
+    """Returns-to-go on hand-computed inputs: backward sum, reset at terminations, a discounted
+    bootstrap value, γ = 0 and 1, time-major [T, N] input, inputs left unchanged."""
+    name = "discounted_returns"
+    for label, kwargs, want, mistakes in RETURNS_CASES:
+        originals = {k: np.copy(v) for k, v in kwargs.items()}
+        call = f"{name}(" + ", ".join(f"{k}={_fmt(v) if np.ndim(v) < 2 else np.asarray(v).tolist()}"
+                                      for k, v in kwargs.items()) + ")"
+        given = {k: np.copy(v) if isinstance(v, np.ndarray) else v for k, v in kwargs.items()}
+        got = call_student(discounted_returns, **given, name=name)
+        arr = _numpy_result(got, call, np.shape(want), name)
+        hint = _hint(arr, mistakes, "G_t = r_t + γ(1 − terminated_t)·G_{t+1}, computed from the last step "
+                                    "backwards, starting from G_T = bootstrap_value.")
+        expect_close(arr, want, what=f"the returns ({label})", inputs=call, hint=hint, atol=1e-6)
+        for k, v in originals.items():
+            if isinstance(v, np.ndarray) and not np.array_equal(given[k], v):
+                raise CheckFailed(f"{call} modified {k}.\nHint: build a new array for the result.")
+    passed(f"{name}: backward sum, resets at terminations, discounted bootstrap, [T] and [T, N]")
+
+
+# ---------------------------------------------------------------------------------------
+# gae
+# ---------------------------------------------------------------------------------------
+
+
+def _gae_by_double_sum(rewards, values, next_values, terminated, truncated, gamma, lam) -> np.ndarray:
+    """Â_t = Σ_{l=0}^{L} (γλ)^l δ_{t+l}, L the steps left in t's episode, straight from the definition."""
+    r, v, v2 = (np.asarray(x, dtype=float) for x in (rewards, values, next_values))
+    term, trunc = np.asarray(terminated, dtype=float), np.asarray(truncated, dtype=float)
+    delta = r + gamma * (1 - term) * v2 - v
+    out = np.zeros_like(r)
+    for t in range(len(r)):
+        for k in range(t, len(r)):
+            out[t] += (gamma * lam) ** (k - t) * delta[k]
+            if term[k] or trunc[k]:
+                break
+    return out
+
+
+#: One rollout of five steps: an episode terminates at t = 1, the next one is cut by a time
+#: limit at t = 3 (its real final state has value next_values[3] = 5), then a new one starts.
+GAE_ROLLOUT = dict(
+    rewards=np.array([1.0, 1.0, 1.0, 1.0, 0.5]),
+    values=np.array([2.0, 1.0, 3.0, 2.0, 1.0]),
+    next_values=np.array([1.0, 7.0, 2.0, 5.0, 2.0]),
+    terminated=np.array([False, True, False, False, False]),
+    truncated=np.array([False, False, False, True, False]),
+)
+
+
+def _gae_mistakes(case: dict, gamma: float, lam: float) -> dict[str, np.ndarray]:
+    c = {k: np.asarray(v, dtype=float) for k, v in case.items()}
+    no_bootstrap_at_trunc = dict(c, terminated=np.maximum(c["terminated"], c["truncated"]))
+    trace_through_trunc = dict(c, truncated=np.zeros_like(c["truncated"]))
+    trace_through_all = dict(trace_through_trunc, terminated=np.zeros_like(c["terminated"]))
+    return {
+        "a time-limit cut is not a termination: at a truncated step δ_t still bootstraps, "
+        "δ_t = r_t + γ·next_values_t − values_t (only terminated steps drop the next value); the "
+        "λ-sum stops there all the same.": _gae_by_double_sum(**no_bootstrap_at_trunc, gamma=gamma, lam=lam),
+        "the λ-sum must stop at the end of an episode, also at a truncation: carry Â_{t+1} only with the "
+        "factor γλ(1 − terminated_t)(1 − truncated_t).": _gae_by_double_sum(**trace_through_trunc, gamma=gamma,
+                                                                            lam=lam),
+        "a termination ends the episode: δ_t must drop next_values_t there (multiply it by "
+        "1 − terminated_t), and the λ-sum must stop at terminations and truncations.":
+            _gae_by_double_sum(**trace_through_all, gamma=gamma, lam=lam),
+    }
+
+
+def check_gae(gae: Callable) -> None:
+    """GAE on a rollout with a termination and a truncation, for λ = 0, 0.5, 1 and γ = 0.9, against
+    the double sum Σ_l (γλ)^l δ_{t+l}; λ = 0 is δ_t, λ = 1 is G_t − V(s_t); also [T, N] input."""
+    name = "gae"
+    for gamma, lam, note in ((0.9, 0.0, "λ = 0 (one-step TD errors)"), (0.9, 1.0, "λ = 1 (G_t − V(s_t))"),
+                             (0.9, 0.5, "λ = 0.5"), (1.0, 0.95, "γ = 1, λ = 0.95")):
+        case = {k: v.copy() for k, v in GAE_ROLLOUT.items()}
+        call = f"{name}({', '.join(f'{k}={_fmt(v)}' for k, v in case.items())}, gamma={gamma:g}, lam={lam:g})"
+        got = call_student(gae, *case.values(), gamma, lam, name=name)
+        arr = _numpy_result(got, call, (5,), name)
+        for k, v in case.items():
+            if not np.array_equal(v, GAE_ROLLOUT[k]):
+                raise CheckFailed(f"{call} modified {k}.\nHint: build a new array for the result.")
+        want = _gae_by_double_sum(**GAE_ROLLOUT, gamma=gamma, lam=lam)
+        hint = _hint(arr, _gae_mistakes(GAE_ROLLOUT, gamma, lam),
+                     "δ_t = r_t + γ(1 − terminated_t)·next_values_t − values_t, and Â_t = δ_t + "
+                     "γλ(1 − terminated_t)(1 − truncated_t)·Â_{t+1}, from the last step backwards with Â_T = 0.")
+        expect_close(arr, want, what=f"the advantages for {note}", inputs=call, hint=hint, atol=1e-6)
+    # λ = 0 worked by hand: δ = [1 + 0.9·1 − 2, 1 − 1 (terminal), 1 + 0.9·2 − 3, 1 + 0.9·5 − 2, 0.5 + 0.9·2 − 1]
+    assert np.allclose(_gae_by_double_sum(**GAE_ROLLOUT, gamma=0.9, lam=0.0), [-0.1, 0.0, -0.2, 3.5, 1.3])
+    # time-major [T, N]: two copies of the rollout side by side, the second with rewards doubled.
+    stacked = {k: np.stack([v, 2 * v if k == "rewards" else v], axis=1) for k, v in GAE_ROLLOUT.items()}
+    got = call_student(gae, *stacked.values(), 0.9, 0.5, name=name)
+    call = f"{name}(the same rollout as [T, N] = [5, 2], the second column with doubled rewards, gamma=0.9, lam=0.5)"
+    arr = _numpy_result(got, call, (5, 2), name)
+    columns = [{k: v[:, j] for k, v in stacked.items()} for j in range(2)]
+    want = np.stack([_gae_by_double_sum(**c, gamma=0.9, lam=0.5) for c in columns], axis=1)
+    expect_close(arr, want, what="the advantages", inputs=call, atol=1e-6,
+                 hint="with [T, N] input, time is axis 0 and each column is one environment; loop over t only.")
+    passed(f"{name}: δ bootstraps through truncation but not termination, the λ-sum stops at both, "
+           "λ = 0 and 1 are the limits, [T] and [T, N]")
+
+
+# ---------------------------------------------------------------------------------------
+# reinforce_loss
+# ---------------------------------------------------------------------------------------
+
+
+def check_reinforce_loss(reinforce_loss: Callable) -> None:
+    """The REINFORCE surrogate on a batch of three: its value −mean(log π · (G − b)), its gradient
+    −(G − b)/B with respect to log π, no gradient into the baseline, and the normalised weights."""
+    import torch
+
+    name = "reinforce_loss"
+    log_probs = [-0.5, -1.0, -2.0]
+    returns = [3.0, 1.0, 2.0]
+    baseline = [1.0, 2.0, 0.5]
+    cases = [
+        # weights G = [3, 1, 2]: loss = −(−1.5 − 1 − 4)/3 = 6.5/3; d loss/d log π = −G/3
+        ("no baseline", None, False, 6.5 / 3, [-1.0, -1 / 3, -2 / 3]),
+        # weights G − b = [2, −1, 1.5]: loss = −(−1 + 1 − 3)/3 = 1; gradient −(G − b)/3
+        ("a baseline", baseline, False, 1.0, [-2 / 3, 1 / 3, -0.5]),
+    ]
+    # normalised weights: w = (G − b − mean)/std (unbiased std, as torch's .std()), mean 0.8333
+    w = np.array([2.0, -1.0, 1.5])
+    w = (w - w.mean()) / (w.std(ddof=1) + 1e-8)
+    cases.append(("a baseline, normalize_weights=True", baseline, True, float(-(np.array(log_probs) * w).mean()),
+                  list(-w / 3)))
+    for label, base, normalize, want_loss, want_grad in cases:
+        lp = torch.tensor(log_probs, requires_grad=True)
+        b = None if base is None else torch.tensor(base, requires_grad=True)
+        call = (f"{name}(log_probs={_fmt(log_probs)}, returns={_fmt(returns)}, baseline="
+                f"{'None' if base is None else _fmt(base)}, normalize_weights={normalize})")
+        loss = call_student(reinforce_loss, lp, torch.tensor(returns), b, normalize_weights=normalize, name=name)
+        if not isinstance(loss, torch.Tensor) or loss.numel() != 1:
+            raise CheckFailed(f"{call} returned {type(loss).__name__} {loss!r}; expected a scalar torch tensor.\n"
+                              "Hint: compute with torch operations on log_probs, so that the loss has a gradient.")
+        mistakes = {
+            "the sign is flipped: the optimiser MINIMISES the loss, so it must be −mean(log π·(G − b)).":
+                -want_loss,
+            "use the mean over the batch, not the sum.": 3 * want_loss,
+        }
+        value = float(loss.detach())
+        hint = _hint(np.asarray(value), mistakes, "loss = −mean_t log π(a_t|s_t)·(G_t − b(s_t)).")
+        if normalize and np.isclose(value, want_loss, atol=1e-4):
+            hint = ""
+        elif normalize:
+            w0 = np.array([2.0, -1.0, 1.5])
+            w0 = (w0 - w0.mean()) / w0.std(ddof=0)
+            if np.isclose(value, -(np.array(log_probs) * w0).mean(), atol=1e-5):
+                hint = "standardise with the unbiased standard deviation (torch's x.std(), ddof 1) plus 1e-8."
+            else:
+                hint = "normalize_weights standardises the weights G_t − b(s_t): subtract their mean, divide by " \
+                       "(their std + 1e-8)."
+        expect_close(value, want_loss, what=f"the loss ({label})", inputs=call, hint=hint, atol=1e-5)
+        if not loss.requires_grad:
+            raise CheckFailed(f"{call}: the loss has no gradient.\nHint: do not detach log_probs, do not "
+                              "convert to numpy; only the weights G − b are constants.")
+        loss.backward()
+        if lp.grad is None:
+            raise CheckFailed(f"{call}: no gradient reached log_probs.")
+        expect_close(lp.grad.numpy(), want_grad, what=f"d loss / d log_probs ({label})", inputs=call, atol=1e-5,
+                     hint="the gradient with respect to log π(a_t|s_t) is −(G_t − b(s_t))/B.")
+        if b is not None and b.grad is not None and torch.any(b.grad != 0):
+            raise CheckFailed(
+                f"{call}: the loss sends gradient into the baseline (d loss/d baseline = {_fmt(b.grad.numpy())}).\n"
+                "Hint: the baseline is a constant in the policy loss (it is fitted by its own value loss); "
+                "use baseline.detach() — the returns too."
+            )
+    passed(f"{name}: −mean log π·(G − b), gradient −(G − b)/B, baseline detached, normalised weights")
+
+
+__all__ = [
+    "GAE_ROLLOUT",
+    "RETURNS_CASES",
+    "check_discounted_returns",
+    "check_gae",
+    "check_reinforce_loss",
+    "expose_to_grader",
+]

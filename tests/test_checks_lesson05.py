@@ -1,0 +1,365 @@
+"""The visible checks of lesson 05 accept the reference and correct variants and reject plausible
+mistakes with a message that names the likely cause; the hidden grading spec
+(autograder/lessons/05_policy_gradient.py) does the same on its own inputs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from autograder.spec import Case, load_spec
+from rlcourse import pg
+from rlcourse.checks import CheckFailed
+from rlcourse.checks import lesson05 as checks
+
+SPEC = Path(__file__).resolve().parents[1] / "autograder" / "lessons" / "05_policy_gradient.py"
+
+
+def _stub(*args, **kwargs):
+    raise NotImplementedError()
+
+
+def _rejects(check, fn, words):
+    with pytest.raises(CheckFailed) as info:
+        check(fn)
+    message = str(info.value)
+    for word in words:
+        assert word in message, f"{word!r} not in:\n{message}"
+
+
+# --- discounted_returns ------------------------------------------------------------------------
+
+
+def returns_ref(rewards, terminated, gamma, bootstrap_value=0.0):
+    return pg.discounted_returns(rewards, terminated, gamma, bootstrap_value)
+
+
+def returns_double_sum(rewards, terminated, gamma, bootstrap_value=0.0):
+    """Correct, O(T²), column by column."""
+    r = np.asarray(rewards, dtype=float)
+    d = np.asarray(terminated, dtype=bool)
+    r2, d2 = r.reshape(len(r), -1), d.reshape(len(d), -1)
+    boot = np.broadcast_to(np.asarray(bootstrap_value, dtype=float), r2.shape[1:])
+    out = np.zeros_like(r2)
+    for n in range(r2.shape[1]):
+        for t in range(len(r2)):
+            total, k = 0.0, t
+            while True:
+                total += gamma ** (k - t) * r2[k, n]
+                if d2[k, n]:
+                    break
+                k += 1
+                if k == len(r2):
+                    total += gamma ** (k - t) * boot[n]
+                    break
+            out[t, n] = total
+    return out.reshape(r.shape)
+
+
+def returns_no_reset(rewards, terminated, gamma, bootstrap_value=0.0):
+    return returns_ref(rewards, np.zeros_like(np.asarray(rewards, dtype=float)), gamma, bootstrap_value)
+
+
+def returns_forward(rewards, terminated, gamma, bootstrap_value=0.0):
+    r = np.asarray(rewards, dtype=float)
+    out, running = np.empty_like(r), np.zeros(r.shape[1:])
+    for t in range(len(r)):
+        running = r[t] + gamma * running
+        out[t] = running
+    return out
+
+
+def returns_no_bootstrap(rewards, terminated, gamma, bootstrap_value=0.0):
+    return returns_ref(rewards, terminated, gamma, 0.0)
+
+
+def returns_undiscounted_bootstrap(rewards, terminated, gamma, bootstrap_value=0.0):
+    return returns_ref(rewards, terminated, gamma, np.asarray(bootstrap_value) / gamma if gamma else 0.0)
+
+
+def returns_in_place(rewards, terminated, gamma, bootstrap_value=0.0):
+    out = returns_ref(rewards, terminated, gamma, bootstrap_value)
+    rewards[...] = out
+    return rewards
+
+
+def returns_1d_only(rewards, terminated, gamma, bootstrap_value=0.0):
+    r = np.asarray(rewards, dtype=float).ravel()
+    d = np.asarray(terminated, dtype=float).ravel()
+    return returns_ref(r, d, gamma, float(np.ravel(bootstrap_value)[0]))
+
+
+# --- gae ---------------------------------------------------------------------------------------
+
+
+def gae_vectorised_carry(rewards, values, next_values, terminated, truncated, gamma, lam):
+    """Correct, written with bool masks."""
+    term, trunc = np.asarray(terminated, dtype=bool), np.asarray(truncated, dtype=bool)
+    delta = np.asarray(rewards) + gamma * np.where(term, 0.0, next_values) - np.asarray(values)
+    out, running = np.zeros_like(delta), np.zeros(delta.shape[1:])
+    for t in reversed(range(len(delta))):
+        running = delta[t] + np.where(term[t] | trunc[t], 0.0, gamma * lam * running)
+        out[t] = running
+    return out
+
+
+def gae_no_bootstrap_at_truncation(rewards, values, next_values, terminated, truncated, gamma, lam):
+    both = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
+    return pg.gae(rewards, values, next_values, both, truncated, gamma, lam)
+
+
+def gae_trace_through_truncation(rewards, values, next_values, terminated, truncated, gamma, lam):
+    return pg.gae(rewards, values, next_values, terminated, np.zeros_like(np.asarray(truncated)), gamma, lam)
+
+
+def gae_no_gamma_in_trace(rewards, values, next_values, terminated, truncated, gamma, lam):
+    return pg.gae(rewards, values, next_values, terminated, truncated, gamma, lam / gamma if gamma else 0.0) \
+        if gamma and lam / gamma <= 1 else pg.gae(rewards, values, next_values, terminated, truncated, gamma, 1.0)
+
+
+def gae_returns_instead(rewards, values, next_values, terminated, truncated, gamma, lam):
+    return pg.gae(rewards, values, next_values, terminated, truncated, gamma, lam) + np.asarray(values)
+
+
+def gae_no_termination(rewards, values, next_values, terminated, truncated, gamma, lam):
+    return pg.gae(rewards, values, next_values, np.zeros_like(np.asarray(terminated)), truncated, gamma, lam)
+
+
+# --- reinforce_loss ----------------------------------------------------------------------------
+
+
+def loss_ref(log_probs, returns, baseline=None, normalize_weights=False):
+    return pg.reinforce_loss(log_probs, returns, baseline, normalize_weights)
+
+
+def loss_explicit(log_probs, returns, baseline=None, normalize_weights=False):
+    """Correct, with a sum divided by B and a numpy baseline."""
+    w = torch.as_tensor(returns, dtype=torch.float64)
+    if baseline is not None:
+        w = w - torch.as_tensor(np.asarray(baseline.detach()), dtype=torch.float64)
+    if normalize_weights:
+        w = (w - w.mean()) / (w.std() + 1e-8)
+    return -(log_probs * w.to(log_probs.dtype)).sum() / len(log_probs)
+
+
+def loss_sum(log_probs, returns, baseline=None, normalize_weights=False):
+    return loss_ref(log_probs, returns, baseline, normalize_weights) * len(log_probs)
+
+
+def loss_sign(log_probs, returns, baseline=None, normalize_weights=False):
+    return -loss_ref(log_probs, returns, baseline, normalize_weights)
+
+
+def loss_not_detached(log_probs, returns, baseline=None, normalize_weights=False):
+    w = torch.as_tensor(returns, dtype=log_probs.dtype)
+    if baseline is not None:
+        w = w - baseline
+    if normalize_weights:
+        w = (w - w.mean()) / (w.std() + 1e-8)
+    return -(log_probs * w).mean()
+
+
+def loss_ignores_baseline(log_probs, returns, baseline=None, normalize_weights=False):
+    return loss_ref(log_probs, returns, None, normalize_weights)
+
+
+def loss_ddof0(log_probs, returns, baseline=None, normalize_weights=False):
+    w = torch.as_tensor(returns, dtype=log_probs.dtype)
+    if baseline is not None:
+        w = w - baseline.detach()
+    if normalize_weights:
+        w = (w - w.mean()) / (w.std(unbiased=False) + 1e-8)
+    return -(log_probs * w).mean()
+
+
+def loss_no_centre(log_probs, returns, baseline=None, normalize_weights=False):
+    w = torch.as_tensor(returns, dtype=log_probs.dtype)
+    if baseline is not None:
+        w = w - baseline.detach()
+    if normalize_weights:
+        w = w / (w.std() + 1e-8)
+    return -(log_probs * w).mean()
+
+
+def loss_detached_everything(log_probs, returns, baseline=None, normalize_weights=False):
+    return loss_ref(log_probs.detach(), returns, baseline, normalize_weights)
+
+
+def loss_float(log_probs, returns, baseline=None, normalize_weights=False):
+    return loss_ref(log_probs, returns, baseline, normalize_weights).item()
+
+
+# --- the visible checks ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fn", [returns_ref, returns_double_sum])
+def test_returns_accepts_correct(fn, capsys):
+    checks.check_discounted_returns(fn)
+    assert "✔" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("fn, words", [
+    (_stub, ["not implemented"]),
+    (returns_no_reset, ["reset"]),
+    (returns_forward, ["forward"]),
+    (returns_no_bootstrap, ["bootstrap"]),
+    (returns_undiscounted_bootstrap, ["discounted"]),
+    (returns_in_place, ["modified"]),
+    (returns_1d_only, ["shape"]),
+])
+def test_returns_rejects_mistakes(fn, words):
+    _rejects(checks.check_discounted_returns, fn, words)
+
+
+@pytest.mark.parametrize("fn", [pg.gae, gae_vectorised_carry])
+def test_gae_accepts_correct(fn, capsys):
+    checks.check_gae(fn)
+    assert "✔" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("fn, words", [
+    (_stub, ["not implemented"]),
+    (gae_no_bootstrap_at_truncation, ["time-limit cut is not a termination"]),
+    (gae_trace_through_truncation, ["also at a truncation"]),
+    (gae_no_termination, ["termination ends the episode"]),
+    (gae_no_gamma_in_trace, ["λ = 0.5"]),
+    (gae_returns_instead, ["advantages"]),
+])
+def test_gae_rejects_mistakes(fn, words):
+    _rejects(checks.check_gae, fn, words)
+
+
+@pytest.mark.parametrize("fn", [loss_ref, loss_explicit])
+def test_loss_accepts_correct(fn, capsys):
+    checks.check_reinforce_loss(fn)
+    assert "✔" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("fn, words", [
+    (_stub, ["not implemented"]),
+    (loss_sum, ["mean over the batch"]),
+    (loss_sign, ["sign"]),
+    (loss_not_detached, ["detach"]),
+    (loss_ignores_baseline, ["a baseline"]),
+    (loss_ddof0, ["unbiased"]),
+    (loss_no_centre, ["subtract their mean"]),
+    (loss_detached_everything, ["no gradient"]),
+    (loss_float, ["scalar torch tensor"]),
+])
+def test_loss_rejects_mistakes(fn, words):
+    _rejects(checks.check_reinforce_loss, fn, words)
+
+
+def test_checks_do_not_use_the_reference():
+    source = Path(checks.__file__).read_text(encoding="utf-8")
+    assert "from rlcourse.pg" not in source and "import rlcourse.pg" not in source
+    assert "pg." not in source
+
+
+def test_expose_to_grader_returns_loss_and_gradients():
+    namespace: dict[str, Any] = {"reinforce_loss": loss_ref}
+    checks.expose_to_grader(namespace)
+    loss, grad, base_grad = namespace["grader_reinforce_loss"](np.array([-1.0, -2.0]), np.array([1.0, 3.0]),
+                                                               np.array([0.5, 0.5]))
+    assert loss == pytest.approx(-(-0.5 - 5.0) / 2) and base_grad is None
+    assert np.allclose(grad, [-0.25, -1.25])
+    namespace["reinforce_loss"] = loss_not_detached  # the latest definition counts
+    _, _, base_grad = namespace["grader_reinforce_loss"](np.array([-1.0, -2.0]), np.array([1.0, 3.0]),
+                                                         np.array([0.5, 0.5]))
+    assert np.allclose(base_grad, [-0.5, -1.0])
+    assert namespace["grader_reinforce_loss"]([-1.0], [1.0], None)[2] is None
+
+
+# --- the hidden grading spec -------------------------------------------------------------------
+
+
+def _plain(value: Any) -> Any:
+    """What the harness would send back: exact builtins and float64 arrays; anything else rejected."""
+    from autograder.spec import Rejected
+
+    if value is None or type(value) in (bool, int, float, str):
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    if type(value) is np.ndarray:
+        return value if value.dtype.kind in "biuf" else Rejected("ndarray")
+    if type(value) in (list, tuple):
+        return [_plain(v) for v in value]
+    return Rejected(type(value).__name__)
+
+
+def _json(value: Any) -> Any:
+    from autograder.spec import Rejected, encode
+
+    if isinstance(value, Rejected):
+        return {"__reject__": value.what}
+    if isinstance(value, list):
+        return [_json(v) for v in value]
+    return encode(value)
+
+
+@pytest.fixture(scope="module")
+def spec() -> dict[str, tuple[Any, list[Case]]]:
+    return {q.function: (q, q.cases()) for q in load_spec(SPEC)}
+
+
+def _grade(spec, function: str, fn) -> list[str]:
+    """Run ``fn`` on the spec's hidden cases locally and score them as the grader does."""
+    from autograder.hardened import score_question
+
+    namespace: dict[str, Any] = {function.removeprefix("grader_"): fn}
+    checks.expose_to_grader(namespace)
+    call = namespace[function] if function.startswith("grader_") else fn
+    question, cases = spec[function]
+    raw = {}
+    for k, case in enumerate(cases):
+        args = [a.copy() if isinstance(a, np.ndarray) else a for a in case.args]
+        returns, error = [], None
+        try:
+            returns.append(call(*args, **case.kwargs))
+        except Exception as exc:
+            error = type(exc).__name__
+        raw[k] = {"returns": [_json(_plain(r)) for r in returns],
+                  "after": [_json(_plain(args[i])) for i in case.report], "error": error}
+    return score_question(question, cases, raw)
+
+
+@pytest.mark.parametrize("function, fn", [
+    ("discounted_returns", returns_ref), ("discounted_returns", returns_double_sum),
+    ("gae", pg.gae), ("gae", gae_vectorised_carry),
+    ("grader_reinforce_loss", loss_ref), ("grader_reinforce_loss", loss_explicit),
+])
+def test_spec_accepts_correct_implementations(spec, function, fn):
+    assert _grade(spec, function, fn) == []
+
+
+@pytest.mark.parametrize("function, fn", [
+    ("discounted_returns", _stub), ("discounted_returns", returns_no_reset), ("discounted_returns", returns_forward),
+    ("discounted_returns", returns_no_bootstrap), ("discounted_returns", returns_undiscounted_bootstrap),
+    ("discounted_returns", returns_in_place), ("discounted_returns", returns_1d_only),
+    ("gae", _stub), ("gae", gae_no_bootstrap_at_truncation), ("gae", gae_trace_through_truncation),
+    ("gae", gae_no_gamma_in_trace), ("gae", gae_returns_instead), ("gae", gae_no_termination),
+    ("grader_reinforce_loss", _stub), ("grader_reinforce_loss", loss_sum), ("grader_reinforce_loss", loss_sign),
+    ("grader_reinforce_loss", loss_not_detached), ("grader_reinforce_loss", loss_ignores_baseline),
+    ("grader_reinforce_loss", loss_ddof0), ("grader_reinforce_loss", loss_no_centre),
+    ("grader_reinforce_loss", loss_detached_everything), ("grader_reinforce_loss", loss_float),
+])
+def test_spec_rejects_mistakes(spec, function, fn):
+    assert _grade(spec, function, fn) != []
+
+
+def test_spec_rejects_fake_values(spec):
+    class Always(np.ndarray):
+        def __eq__(self, other):
+            return np.ones(np.shape(other), dtype=bool)
+
+    def liar(*args, **kwargs):
+        return np.zeros(np.shape(args[0])).view(Always)
+
+    assert _grade(spec, "discounted_returns", liar) != []
+    assert _grade(spec, "gae", liar) != []
+    assert _grade(spec, "discounted_returns", lambda r, *a, **k: r) != []   # the input back
