@@ -222,6 +222,8 @@ def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, seed: int, 
         env.close()
 
 
+MAX_FAILED_STARTS = 3  # per actor, without a single unroll in between
+
 # --- the learner ---------------------------------------------------------------------------
 
 
@@ -332,6 +334,7 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
         run.save_checkpoint({"step": frames, "agent": learner.state_dict(), "restarts": restarts})
 
     actors = [start(i) for i in range(c.num_actors)]
+    failed_starts = 0  # restarts since the last unroll arrived: a crash loop is an error
     recent, lags = deque(maxlen=20), deque(maxlen=100)
     bar = progress_bar(total_steps, frames, progress, desc)
     started, frames_at_start = time.perf_counter(), frames
@@ -347,10 +350,20 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
                 for i, p in enumerate(actors):  # faults: a dead actor is replaced, the learner goes on
                     if not p.is_alive() and not stop.is_set():
                         restarts += 1
+                        failed_starts += 1
+                        if failed_starts > MAX_FAILED_STARTS * c.num_actors:
+                            from rlcourse.run import TrainError
+
+                            raise TrainError(
+                                f"impala: actors keep dying before sending anything ({failed_starts} restarts, "
+                                f"last exit code {p.exitcode}). From a script, the code that trains must sit under "
+                                "`if __name__ == '__main__':` (actors are spawned processes that import it)"
+                            )
                         print(f"impala: actor {i} died (exit code {p.exitcode}); restarted", flush=True)
                         actors[i] = start(i)
                 if item is None:
                     continue
+                failed_starts = 0
                 before = frames
                 frames += c.unroll_length
                 lag = learner.updates - item["version"]

@@ -63,3 +63,14 @@ class Bandit2D(gym.Env):
         half_range = (self.action_space.high - self.action_space.low) / 2
         reward = -float(np.sum(((np.asarray(action) - self.best_action) / half_range) ** 2))
         return self._obs, reward, True, False, {}
+
+
+def cartpole_only_in_the_main_process(**kwargs):
+    """CartPole, except in a child process, where making it fails (an actor that cannot start)."""
+    import multiprocessing
+
+    if multiprocessing.parent_process() is not None:
+        raise RuntimeError("this env cannot be made in a subprocess")
+    from gymnasium.envs.classic_control import CartPoleEnv
+
+    return CartPoleEnv(**kwargs)

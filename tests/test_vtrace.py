@@ -181,3 +181,17 @@ def test_impala_bad_configuration_is_one_clear_error(tmp_path):
         rlcourse.train("impala", "CartPole-v1", 100, out=tmp_path / "b", overrides=["batch_size=9"], progress=False)
     with pytest.raises(TrainError, match="needs a Discrete action space"):
         rlcourse.train("impala", "Pendulum-v1", 100, out=tmp_path / "c", progress=False)
+
+
+def test_actors_that_cannot_start_are_one_clear_error(tmp_path):
+    """An env that cannot be made in the spawned actors: the learner stops the crash loop
+    with an error instead of restarting forever."""
+    import gymnasium as gym
+
+    import rlcourse
+    from rlcourse.run import TrainError
+
+    gym.register("OnlyHere-v0", entry_point="_envs:cartpole_only_in_the_main_process", max_episode_steps=50)
+    with pytest.raises(TrainError, match="actors keep dying"):
+        rlcourse.train("impala", "OnlyHere-v0", 5_000, out=tmp_path, progress=False)
+    assert not _actor_processes()
