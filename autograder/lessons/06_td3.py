@@ -1,0 +1,273 @@
+"""Hidden grading of lesson 06 (the inputs of the source notebook's hidden tests, and more).
+
+* ``td3_critic_loss`` and ``soft_update`` against rlcourse.td3 and rlcourse.common.networks
+  on random batches and parameter sets (float32 tolerances).
+* ``target_policy_smoothing`` is random: without noise it must return the clipped action
+  exactly; with noise, on large batches far from the bounds, the noise ã − a′ must stay within
+  ±c and match the clipped normal's mean, standard deviation and share at ±c (closed forms in
+  rlcourse.checks.lesson06, six standard errors), with uncorrelated dimensions and a spread over
+  the batch; where the bounds bind, every result must lie within them and the share at each
+  bound must match P(a′ + ε beyond it). Repeated seeds must repeat, another seed must differ.
+* ``policy_update_due`` on a grid of (critic_updates, policy_delay).
+
+The grader sends numpy arrays; the lesson's test cells wrap the student's functions with
+``rlcourse.checks.lesson06.numpy_bridge`` (float32 tensors in, numpy out; a seeded numpy
+generator becomes a seeded ``torch.Generator``) and ``module_bridge`` (soft_update on two lists
+of parameter arrays, returning both lists after the call), so what comes back is plain data.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autograder.spec import Case, GradedQuestion, Mismatch, Output, Rng, as_array, as_number, expect_close, single
+from rlcourse.checks.lesson06 import clipped_normal_moments
+
+# --------------------------------------------------------------------------- critic loss
+
+
+def critic_loss_cases() -> list[Case]:
+    import torch
+
+    from rlcourse.td3 import td3_critic_loss as reference
+
+    rng = np.random.default_rng(20240706)
+    cases = []
+    for k in range(60):
+        B = int(rng.choice([1, 2, 7, 64, 256]))
+        column = k % 3 == 0  # critics' [B, 1] outputs, as networks give them
+        shape = (B, 1) if column else (B,)
+        scale = float(rng.choice([0.1, 1.0, 30.0]))
+        q1, q2 = scale * rng.normal(size=shape), scale * rng.normal(size=shape)
+        target = scale * rng.normal(size=B)
+        want = float(reference(*(torch.as_tensor(x, dtype=torch.float32) for x in (q1, q2, target))))
+        label = f"a random batch (B={B}, critics {'[B, 1]' if column else '[B]'})"
+
+        def check(case: Case, out: Output, want=want, label=label) -> None:
+            got = as_number(single(out), label)
+            if not math.isclose(got, want, rel_tol=1e-4, abs_tol=1e-5):
+                raise Mismatch(f"{label}: wrong loss")
+
+        cases.append(Case(label, (q1, q2, target), check))
+    return cases
+
+
+# --------------------------------------------------------------------------- target policy smoothing
+
+BIG = 20_000
+
+
+def _smoothing_settings() -> list[dict]:
+    """Statistical cases: actions far inside the bounds, so only the noise shapes the result."""
+    rng = np.random.default_rng(20240707)
+    settings = []
+    for noise_std, noise_clip, A in [(0.2, 0.5, 1), (0.2, 0.5, 3), (0.1, 0.3, 2), (0.5, 0.25, 2), (1.0, 1.0, 2),
+                                     (0.3, 2.0, 2), (0.05, 0.05, 4)]:
+        action = rng.uniform(-0.5, 0.5, size=(BIG // A, A))
+        settings.append({"label": f"a large batch, noise_std={noise_std:g}, noise_clip={noise_clip:g}, A={A}",
+                         "action": action, "noise_std": noise_std, "noise_clip": noise_clip,
+                         "low": -5.0, "high": 5.0})
+    return settings
+
+
+def _noise_check(action: np.ndarray, noise_std: float, noise_clip: float, label: str):
+    std_want, at_clip_want = clipped_normal_moments(noise_std, noise_clip)
+
+    def check(case: Case, out: Output) -> None:
+        got = as_array(single(out), action.shape, label)
+        noise = got - action
+        n = noise.size
+        if np.abs(noise).max() > noise_clip + 1e-5:
+            raise Mismatch(f"{label}: the noise exceeds ±noise_clip")
+        if abs(noise.mean()) > 6 * std_want / math.sqrt(n) + 1e-6:
+            raise Mismatch(f"{label}: the noise does not have mean 0")
+        if abs(noise.std() - std_want) > 6 * 0.87 * std_want / math.sqrt(n) + 1e-6:
+            raise Mismatch(f"{label}: the noise has the wrong standard deviation")
+        at_clip = float(np.mean(np.abs(np.abs(noise) - noise_clip) < 1e-5))
+        if abs(at_clip - at_clip_want) > 6 * math.sqrt(max(at_clip_want * (1 - at_clip_want), 1e-4) / n):
+            raise Mismatch(f"{label}: the wrong share of the noise is clipped to ±noise_clip")
+        if np.any(noise.std(axis=0) < 0.5 * std_want):
+            raise Mismatch(f"{label}: the noise does not vary over the batch (one draw per sample)")
+        if action.shape[1] > 1:
+            corr = np.corrcoef(noise, rowvar=False)
+            off = np.abs(corr[~np.eye(len(corr), dtype=bool)])
+            if off.max() > 6 / math.sqrt(noise.shape[0]):
+                raise Mismatch(f"{label}: the action dimensions share their noise (one draw per dimension)")
+
+    return check
+
+
+def _exact_check(want: np.ndarray, label: str):
+    def check(case: Case, out: Output) -> None:
+        got = as_array(single(out), want.shape, label)
+        expect_close(got, want, label, atol=1e-6, rtol=1e-6)
+
+    return check
+
+
+def _bounds_check(action: np.ndarray, noise_std: float, noise_clip: float, low: np.ndarray, high: np.ndarray,
+                  label: str):
+    # P(result = high_j) = P(ε ≥ high_j − a_j) for a clipped normal ε (0 if that exceeds c).
+    def tail(x: float) -> float:
+        if x > noise_clip:
+            return 0.0
+        return 0.5 * math.erfc(x / (noise_std * math.sqrt(2)))
+
+    a = action[0]
+    want_high = np.array([tail(h - x) for h, x in zip(high, a, strict=True)])
+    want_low = np.array([tail(x - lo) for lo, x in zip(low, a, strict=True)])
+
+    def check(case: Case, out: Output) -> None:
+        got = as_array(single(out), action.shape, label)
+        if np.any(got < low - 1e-6) or np.any(got > high + 1e-6):
+            raise Mismatch(f"{label}: results outside [low, high]")
+        inside = (got > low + 1e-6) & (got < high - 1e-6)
+        if np.any(np.abs(got - action)[inside] > noise_clip + 1e-5):
+            raise Mismatch(f"{label}: the noise exceeds ±noise_clip")
+        n = got.shape[0]
+        for share, want in ((np.isclose(got, high, atol=1e-6).mean(0), want_high),
+                            (np.isclose(got, low, atol=1e-6).mean(0), want_low)):
+            if np.any(np.abs(share - want) > 6 * np.sqrt(np.maximum(want * (1 - want), 1e-4) / n)):
+                raise Mismatch(f"{label}: the wrong share of results is clipped to the bounds")
+
+    return check
+
+
+def smoothing_cases() -> list[Case]:
+    rng = np.random.default_rng(20240708)
+    cases: list[Case] = []
+    seed = 0
+
+    def next_seed() -> Rng:
+        nonlocal seed
+        seed += 1
+        return Rng(20240708 + seed)
+
+    # 1. no noise: the action clipped to the bounds, exactly (scalar and per-dimension bounds)
+    for k in range(12):
+        B, A = int(rng.choice([1, 4, 32])), int(rng.choice([1, 2, 6]))
+        if k % 2:
+            low, high = -rng.uniform(0.5, 3.0, size=A), rng.uniform(0.5, 3.0, size=A)
+        else:
+            low, high = -1.0, 1.0
+        action = 1.3 * rng.uniform(np.broadcast_to(low, (A,)), np.broadcast_to(high, (A,)), size=(B, A))
+        want = np.clip(action, low, high).astype(np.float32).astype(np.float64)
+        label = f"noise_std=0 (B={B}, A={A}, {'per-dimension' if k % 2 else 'scalar'} bounds)"
+        cases.append(Case(label, (action, 0.0, float(rng.choice([0.0, 0.5])), low, high),
+                          _exact_check(want, label), kwargs={"generator": next_seed()}))
+    # 2. noise statistics far from the bounds
+    for s in _smoothing_settings():
+        cases.append(Case(s["label"], (s["action"], s["noise_std"], s["noise_clip"], s["low"], s["high"]),
+                          _noise_check(s["action"], s["noise_std"], s["noise_clip"], s["label"]),
+                          kwargs={"generator": next_seed()}))
+    # 3. bounds that bind, per dimension
+    for a, low, high, noise_std, noise_clip in [
+        ([0.95, -0.9], [-1.0, -1.0], [1.0, 1.0], 0.2, 0.5),
+        ([1.9, -0.45, 0.0], [-2.0, -0.5, -0.1], [2.0, 0.5, 0.1], 0.2, 0.5),
+        ([0.0, 0.3], [-0.2, -1.0], [0.2, 0.4], 0.3, 0.25),
+    ]:
+        A = len(a)
+        action = np.tile(np.array(a), (BIG // A, 1))
+        low_arr, high_arr = np.array(low), np.array(high)
+        label = f"per-dimension bounds that bind (A={A}, noise_std={noise_std:g}, noise_clip={noise_clip:g})"
+        cases.append(Case(label, (action, noise_std, noise_clip, low_arr, high_arr),
+                          _bounds_check(action, noise_std, noise_clip, low_arr, high_arr, label),
+                          kwargs={"generator": next_seed()}))
+    # 4. without a generator (torch's global one): still a valid smoothed action
+    action = rng.uniform(-0.5, 0.5, size=(BIG // 2, 2))
+    label = "no generator given"
+    cases.append(Case(label, (action, 0.2, 0.5, -5.0, 5.0), _noise_check(action, 0.2, 0.5, label)))
+    # 5. reproducibility: the same seed twice, then another (checked in smoothing_final)
+    action = rng.uniform(-0.5, 0.5, size=(256, 3))
+    for label, rng_seed in (("reproducibility", 5), ("reproducibility", 5), ("another seed", 6)):
+        def check(case: Case, out: Output, label=label) -> None:
+            as_array(single(out), (256, 3), label)
+
+        cases.append(Case(label, (action, 0.2, 0.5, -1.0, 1.0), check, kwargs={"generator": Rng(rng_seed)}))
+    return cases
+
+
+def smoothing_final(cases: list[Case], outputs: list[Output]) -> None:
+    a, b, c = (single(o) for o in outputs[-3:])
+    if not np.array_equal(a, b):
+        raise Mismatch("the same generator seed must give the same noise (draw it from the generator argument)")
+    if np.array_equal(a, c):
+        raise Mismatch("different generator seeds must give different noise (draw it from the generator argument)")
+
+
+# --------------------------------------------------------------------------- soft update
+
+
+def soft_update_cases() -> list[Case]:
+    import torch
+
+    from rlcourse.checks.lesson06 import parameter_module
+    from rlcourse.common.networks import soft_update as reference
+
+    rng = np.random.default_rng(20240709)
+    cases = []
+    for _ in range(40):
+        n = int(rng.integers(1, 5))
+        shapes = [tuple(int(d) for d in rng.integers(1, 6, size=int(rng.integers(1, 4)))) for _ in range(n)]
+        target = [3.0 * rng.normal(size=s) for s in shapes]
+        online = [3.0 * rng.normal(size=s) for s in shapes]
+        tau = float(rng.choice([0.0, 0.005, 0.05, 0.3, 0.5, 1.0, float(rng.uniform(0.001, 0.999))]))
+        ref_target = parameter_module(target, requires_grad=False)
+        ref_online = parameter_module(online, requires_grad=True)
+        reference(ref_target, ref_online, tau)
+        want = [p.detach().numpy().astype(np.float64) for p in ref_target.params]
+        online32 = [np.asarray(torch.as_tensor(o, dtype=torch.float32)).astype(np.float64) for o in online]
+        label = f"{n} random parameter tensors, tau={tau:.3g}"
+
+        def check(case: Case, out: Output, want=want, online32=online32, label=label) -> None:
+            value = single(out)
+            if not isinstance(value, list) or len(value) != 2:
+                raise Mismatch(f"{label}: the parameters could not be read back")
+            after_target, after_online = value
+            if not isinstance(after_target, list) or len(after_target) != len(want):
+                raise Mismatch(f"{label}: the target parameters could not be read back")
+            for got, w in zip(after_target, want, strict=True):
+                expect_close(as_array(got, w.shape, label), w, f"{label}: target", atol=1e-5, rtol=1e-5)
+            for got, w in zip(after_online, online32, strict=True):
+                if not np.array_equal(as_array(got, w.shape, label), w):
+                    raise Mismatch(f"{label}: the online parameters were changed")
+
+        cases.append(Case(label, (target, online, tau), check))
+    return cases
+
+
+# --------------------------------------------------------------------------- delayed updates
+
+
+def delay_cases() -> list[Case]:
+    cases = []
+    for delay in (1, 2, 3, 4, 7):
+        for n in range(1, 36):
+            label = f"policy_delay={delay}"
+
+            def check(case: Case, out: Output, want=(n % delay == 0), label=label) -> None:
+                got = single(out)
+                if type(got) is not bool:
+                    raise Mismatch(f"{label}: expected True or False")
+                if got != want:
+                    raise Mismatch(f"{label}: wrong decision for some critic update counts")
+
+            cases.append(Case(label, (n, delay), check))
+    for n, delay in ((1000, 2), (1001, 2), (999_999, 3), (10**6, 1)):
+        def check(case: Case, out: Output, want=(n % delay == 0)) -> None:
+            if single(out) is not want:
+                raise Mismatch("large update counts: wrong decision")
+
+        cases.append(Case("large update counts", (n, delay), check))
+    return cases
+
+
+QUESTIONS = [
+    GradedQuestion("test_td3_critic_loss", "td3_critic_loss", critic_loss_cases),
+    GradedQuestion("test_target_policy_smoothing", "target_policy_smoothing", smoothing_cases,
+                   final=smoothing_final),
+    GradedQuestion("test_soft_update", "soft_update", soft_update_cases),
+    GradedQuestion("test_policy_update_due", "policy_update_due", delay_cases),
+]

@@ -1,0 +1,454 @@
+"""The visible checks of lesson 06 accept the reference and correct variants, and reject
+plausible mistakes with a message that names the input and the likely cause; the bridges
+let the numpy-only grader call the torch functions."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from autograder.spec import Rng, encode, find_spec, load_spec
+from rlcourse.checks import CheckFailed
+from rlcourse.checks import lesson06 as checks
+from rlcourse.common.networks import soft_update
+from rlcourse.td3 import target_policy_smoothing, td3_critic_loss
+
+
+def _stub(*args, **kwargs):
+    raise NotImplementedError()
+
+
+def _rejects(check, fn, words):
+    with pytest.raises(CheckFailed) as info:
+        check(fn)
+    message = str(info.value)
+    for word in words:
+        assert word in message, f"{word!r} not in:\n{message}"
+
+
+# --- td3_critic_loss ---------------------------------------------------------------------------
+
+
+def loss_by_hand(q1, q2, target):
+    """Correct: squeeze the critics, detach the target, two explicit means."""
+    y = target.detach()
+    return ((q1.reshape(-1) - y) ** 2).mean() + ((q2.reshape(-1) - y) ** 2).mean()
+
+
+def loss_stacked(q1, q2, target):
+    """Correct: both critics as one [2, B] tensor."""
+    q = torch.stack([q1.reshape(target.shape), q2.reshape(target.shape)])
+    return F.mse_loss(q, target.detach().expand_as(q), reduction="none").mean(1).sum()
+
+
+def loss_sum(q1, q2, target):
+    return ((q1 - target.detach()) ** 2).sum() + ((q2 - target.detach()) ** 2).sum()
+
+
+def loss_average(q1, q2, target):
+    return (F.mse_loss(q1, target.detach()) + F.mse_loss(q2, target.detach())) / 2
+
+
+def loss_only_q1(q1, q2, target):
+    return F.mse_loss(q1.reshape(-1), target.detach())
+
+
+def loss_min(q1, q2, target):
+    return F.mse_loss(torch.minimum(q1, q2).reshape(-1), target.detach())
+
+
+def loss_item(q1, q2, target):
+    return float(td3_critic_loss(q1, q2, target).detach())
+
+
+def loss_no_detach(q1, q2, target):
+    return F.mse_loss(q1.reshape(-1), target) + F.mse_loss(q2.reshape(-1), target)
+
+
+def loss_broadcasts(q1, q2, target):
+    return ((q1 - target.detach()) ** 2).mean() + ((q2 - target.detach()) ** 2).mean()
+
+
+def loss_per_sample(q1, q2, target):
+    return (q1.reshape(-1) - target.detach()) ** 2 + (q2.reshape(-1) - target.detach()) ** 2
+
+
+@pytest.mark.parametrize("fn", [td3_critic_loss, loss_by_hand, loss_stacked])
+def test_critic_loss_check_accepts_correct_implementations(fn, capsys):
+    checks.check_td3_critic_loss(fn)
+    assert capsys.readouterr().out.startswith("✔ td3_critic_loss")
+
+
+@pytest.mark.parametrize(
+    "fn, words",
+    [
+        (_stub, ["td3_critic_loss is not implemented"]),
+        (loss_sum, ["summed the squared errors"]),
+        (loss_average, ["averaged the two critics' losses"]),
+        (loss_only_q1, ["only q1"]),
+        (loss_min, ["min(Q₁, Q₂)", "belongs in the target"]),
+        (loss_item, ["float", "not loss.item()"]),
+        (loss_no_detach, ["reached the target", "detach"]),
+        (loss_broadcasts, ["[3, 3] matrix", "reshape"]),
+        (loss_per_sample, ["shape (3,)", "average"]),
+    ],
+)
+def test_critic_loss_check_rejects_mistakes(fn, words):
+    _rejects(checks.check_td3_critic_loss, fn, words)
+
+
+# --- target_policy_smoothing -------------------------------------------------------------------
+
+
+def smoothing_clamp(next_action, noise_std, noise_clip, low, high, generator=None):
+    """Correct: torch.normal, and torch.clamp with tensor or float bounds."""
+    noise = torch.normal(0.0, noise_std, size=next_action.shape, generator=generator).clamp(-noise_clip, noise_clip)
+    low = torch.as_tensor(low, dtype=next_action.dtype)
+    high = torch.as_tensor(high, dtype=next_action.dtype)
+    return torch.clamp(next_action + noise, low, high)
+
+
+def smoothing_float64(next_action, noise_std, noise_clip, low, high, generator=None):
+    """Correct: draws in float64, returns float64."""
+    noise = torch.randn(next_action.shape, generator=generator, dtype=torch.float64) * noise_std
+    noisy = next_action.double() + noise.clamp(-noise_clip, noise_clip)
+    return torch.maximum(torch.minimum(noisy, torch.as_tensor(high).double()), torch.as_tensor(low).double())
+
+
+def _smooth(next_action, noise, low, high):
+    return torch.maximum(torch.minimum(next_action + noise, torch.as_tensor(high)), torch.as_tensor(low))
+
+
+def smoothing_no_noise_clip(next_action, noise_std, noise_clip, low, high, generator=None):
+    return _smooth(next_action, noise_std * torch.randn(next_action.shape, generator=generator), low, high)
+
+
+def smoothing_clip_at_std(next_action, noise_std, noise_clip, low, high, generator=None):
+    noise = (noise_std * torch.randn(next_action.shape, generator=generator)).clamp(-noise_std, noise_std)
+    return _smooth(next_action, noise, low, high)
+
+
+def smoothing_swapped(next_action, noise_std, noise_clip, low, high, generator=None):
+    return target_policy_smoothing(next_action, noise_clip, noise_std, low, high, generator=generator)
+
+
+def smoothing_shared_over_batch(next_action, noise_std, noise_clip, low, high, generator=None):
+    noise = (noise_std * torch.randn(next_action.shape[1:], generator=generator)).clamp(-noise_clip, noise_clip)
+    return _smooth(next_action, noise, low, high)
+
+
+def smoothing_shared_over_dims(next_action, noise_std, noise_clip, low, high, generator=None):
+    noise = (noise_std * torch.randn(next_action.shape[0], 1, generator=generator)).clamp(-noise_clip, noise_clip)
+    return _smooth(next_action, noise, low, high)
+
+
+def smoothing_uniform(next_action, noise_std, noise_clip, low, high, generator=None):
+    noise = (noise_std * torch.rand(next_action.shape, generator=generator)).clamp(-noise_clip, noise_clip)
+    return _smooth(next_action, noise, low, high)
+
+
+def smoothing_no_bounds(next_action, noise_std, noise_clip, low, high, generator=None):
+    noise = (noise_std * torch.randn(next_action.shape, generator=generator)).clamp(-noise_clip, noise_clip)
+    return next_action + noise
+
+
+def smoothing_unit_bounds(next_action, noise_std, noise_clip, low, high, generator=None):
+    return target_policy_smoothing(next_action, noise_std, noise_clip, -1.0, 1.0, generator=generator)
+
+
+def smoothing_global_rng(next_action, noise_std, noise_clip, low, high, generator=None):
+    return target_policy_smoothing(next_action, noise_std, noise_clip, low, high)
+
+
+def smoothing_reseeds(next_action, noise_std, noise_clip, low, high, generator=None):
+    return target_policy_smoothing(next_action, noise_std, noise_clip, low, high,
+                                   generator=torch.Generator().manual_seed(0))
+
+
+def smoothing_in_place(next_action, noise_std, noise_clip, low, high, generator=None):
+    noise = (noise_std * torch.randn(next_action.shape, generator=generator)).clamp(-noise_clip, noise_clip)
+    next_action += noise
+    return _smooth(next_action, torch.zeros_like(next_action), low, high)
+
+
+@pytest.mark.parametrize("fn", [target_policy_smoothing, smoothing_clamp, smoothing_float64])
+def test_smoothing_check_accepts_correct_implementations(fn, capsys):
+    checks.check_target_policy_smoothing(fn)
+    assert capsys.readouterr().out.startswith("✔ target_policy_smoothing")
+
+
+@pytest.mark.parametrize(
+    "fn, words",
+    [
+        (_stub, ["target_policy_smoothing is not implemented"]),
+        (smoothing_no_noise_clip, ["within ±noise_clip", "clip the noise"]),
+        (smoothing_clip_at_std, ["sits at ±noise_std", "clip it at ±noise_clip"]),
+        (smoothing_swapped, ["sits at ±noise_std", "not swapped"]),
+        (smoothing_shared_over_batch, ["same noise", "per sample"]),
+        (smoothing_shared_over_dims, ["correlated", "own noise"]),
+        (smoothing_uniform, ["mean", "torch.randn"]),
+        (smoothing_no_bounds, ["clipped to [low, high]"]),
+        (smoothing_unit_bounds, ["outside [low, high]", "per-dimension bounds"]),
+        (smoothing_global_rng, ["generator argument"]),
+        (smoothing_reseeds, ["seeded differently gave the same"]),
+        (smoothing_in_place, ["modified next_action"]),
+    ],
+)
+def test_smoothing_check_rejects_mistakes(fn, words):
+    _rejects(checks.check_target_policy_smoothing, fn, words)
+
+
+def test_clipped_normal_moments_match_simulation():
+    rng = np.random.default_rng(0)
+    for std, clip in [(0.2, 0.5), (0.5, 0.3), (1.0, 1.0)]:
+        x = np.clip(rng.normal(0.0, std, 400_000), -clip, clip)
+        sd, at_clip = checks.clipped_normal_moments(std, clip)
+        assert sd == pytest.approx(x.std(), abs=3e-3)
+        assert at_clip == pytest.approx(np.mean(np.abs(x) == clip), abs=3e-3)
+    assert checks.clipped_normal_moments(0.0, 0.5) == (0.0, 0.0)
+
+
+# --- soft_update ---------------------------------------------------------------------------------
+
+
+def soft_update_loop(target_net, online_net, tau):
+    """Correct: mul_/add_ under no_grad."""
+    with torch.no_grad():
+        for t, o in zip(target_net.parameters(), online_net.parameters(), strict=True):
+            t.mul_(1.0 - tau).add_(tau * o)
+
+
+def soft_update_state_dict(target_net, online_net, tau):
+    """Correct: via state dicts (load_state_dict copies in place)."""
+    online, target = online_net.state_dict(), target_net.state_dict()
+    target_net.load_state_dict({k: tau * online[k] + (1 - tau) * v for k, v in target.items()})
+
+
+def soft_update_data(target_net, online_net, tau):
+    """Correct: through .data (no autograd)."""
+    for t, o in zip(target_net.parameters(), online_net.parameters(), strict=True):
+        t.data.copy_(tau * o.data + (1.0 - tau) * t.data)
+
+
+def soft_update_swapped(target_net, online_net, tau):
+    soft_update(target_net, online_net, 1.0 - tau)
+
+
+def soft_update_hard(target_net, online_net, tau):
+    soft_update(target_net, online_net, 1.0)
+
+
+def soft_update_rebinds(target_net, online_net, tau):
+    for t, o in zip(target_net.parameters(), online_net.parameters(), strict=True):
+        t = tau * o + (1 - tau) * t  # noqa: F841  (rebinding: the caller's tensor is unchanged)
+
+
+def soft_update_new_parameters(target_net, online_net, tau):
+    for (name, t), o in zip(list(target_net.named_parameters()), online_net.parameters(), strict=True):
+        module, _, attr = name.rpartition(".")
+        owner = target_net.get_submodule(module) if module else target_net
+        setattr(owner, attr, nn.Parameter((tau * o + (1 - tau) * t).detach(), requires_grad=False))
+
+
+def soft_update_tracks_grad(target_net, online_net, tau):
+    for t, o in zip(target_net.parameters(), online_net.parameters(), strict=True):
+        t.mul_(1.0 - tau)
+        t.add_(tau * o)
+
+
+def soft_update_moves_online(target_net, online_net, tau):
+    soft_update(target_net, online_net, tau)
+    soft_update(online_net, target_net, tau)
+
+
+@pytest.mark.parametrize("fn", [soft_update, soft_update_loop, soft_update_state_dict, soft_update_data])
+def test_soft_update_check_accepts_correct_implementations(fn, capsys):
+    checks.check_soft_update(fn)
+    assert capsys.readouterr().out.startswith("✔ soft_update")
+
+
+@pytest.mark.parametrize(
+    "fn, words",
+    [
+        (_stub, ["soft_update is not implemented"]),
+        (soft_update_swapped, ["swapped", "τ weights the ONLINE"]),
+        (soft_update_hard, ["hard copy"]),
+        (soft_update_rebinds, ["did not change", "in place"]),
+        (soft_update_new_parameters, ["replaced the target's parameter tensors"]),
+        (soft_update_tracks_grad, ["autograd history", "torch.no_grad()"]),
+        (soft_update_moves_online, ["changed the ONLINE net"]),
+    ],
+)
+def test_soft_update_check_rejects_mistakes(fn, words):
+    _rejects(checks.check_soft_update, fn, words)
+
+
+def test_soft_update_check_explains_a_leaf_error():
+    def no_guard(target_net, online_net, tau):
+        for t, o in zip(target_net.parameters(), online_net.parameters(), strict=True):
+            t.copy_(tau * o + (1 - tau) * t)
+
+    # frozen targets pass the first cases but carry history; a target that requires grad raises
+    _rejects(checks.check_soft_update, no_guard, ["torch.no_grad()"])
+
+
+# --- policy_update_due ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fn", [lambda n, d: n % d == 0, lambda n, d: np.bool_(n % d == 0),
+                                lambda n, d: (n // d) * d == n])
+def test_delay_check_accepts_correct_implementations(fn, capsys):
+    checks.check_policy_update_due(fn)
+    assert capsys.readouterr().out.startswith("✔ policy_update_due")
+
+
+@pytest.mark.parametrize(
+    "fn, words",
+    [
+        (_stub, ["policy_update_due is not implemented"]),
+        (lambda n, d: (n - 1) % d == 0, ["1, 1 + d", "after the d-th"]),
+        (lambda n, d: True, ["one in d"]),
+        (lambda n, d: n % d, ["expected True or False"]),
+        (lambda n, d: n % (d + 1) == 0, ["critic_updates % d == 0", "U = update"]),
+    ],
+)
+def test_delay_check_rejects_mistakes(fn, words):
+    _rejects(checks.check_policy_update_due, fn, words)
+
+
+# --- bridges -------------------------------------------------------------------------------------
+
+
+def test_numpy_bridge_converts_arrays_and_generators_and_passes_tensors_through():
+    seen = []
+
+    def smoothing(next_action, noise_std, noise_clip, low, high, generator=None):
+        seen.append((type(next_action), type(low), type(generator)))
+        return target_policy_smoothing(next_action, noise_std, noise_clip, low, high, generator=generator)
+
+    bridged = checks.numpy_bridge(smoothing)
+    assert bridged.__name__ == "smoothing" and checks.numpy_bridge(bridged) is bridged
+    action = np.zeros((5, 2))
+    out = bridged(action, 0.2, 0.5, np.array([-1.0, -1.0]), 1.0, generator=np.random.default_rng(3))
+    assert type(out) is np.ndarray and out.shape == (5, 2) and np.abs(out).max() <= 0.5
+    assert seen[-1] == (torch.Tensor, torch.Tensor, torch.Generator)
+    again = bridged(action, 0.2, 0.5, np.array([-1.0, -1.0]), 1.0, generator=np.random.default_rng(3))
+    other = bridged(action, 0.2, 0.5, np.array([-1.0, -1.0]), 1.0, generator=np.random.default_rng(4))
+    assert np.array_equal(out, again) and not np.array_equal(out, other)
+    tensor_out = bridged(torch.zeros(5, 2), 0.2, 0.5, -1.0, 1.0, generator=torch.Generator().manual_seed(0))
+    assert isinstance(tensor_out, torch.Tensor) and seen[-1][2] is torch.Generator
+    loss = checks.numpy_bridge(td3_critic_loss)(np.array([1.0, 2.0]), np.array([0.0, 2.0]), np.array([1.0, 1.0]))
+    assert type(loss) is np.ndarray and loss.shape == () and math.isclose(float(loss), 1.5, rel_tol=1e-6)
+
+
+def test_module_bridge_runs_soft_update_on_parameter_lists():
+    bridged = checks.module_bridge(soft_update)
+    assert bridged.__name__ == "soft_update" and checks.module_bridge(bridged) is bridged
+    target = [np.zeros((2, 3)), np.ones(3)]
+    online = [np.full((2, 3), 2.0), np.full(3, 3.0)]
+    after_target, after_online = bridged(target, online, 0.25)
+    assert np.allclose(after_target[0], 0.5) and np.allclose(after_target[1], 1.5)
+    assert np.array_equal(after_online[0], online[0]) and np.array_equal(target[0], np.zeros((2, 3)))
+    # modules pass through
+    a, b = nn.Linear(2, 2), nn.Linear(2, 2)
+    frozen = copy.deepcopy(a).requires_grad_(False)
+    assert bridged(frozen, b, 1.0) is None
+    assert torch.equal(frozen.weight, b.weight)
+
+
+# --- the hidden grading spec (autograder/lessons/06_td3.py), in-process -------------------------
+
+SPEC = {q.grade_id: q for q in load_spec(find_spec("06_td3"))}
+
+
+def _inputs(value):
+    """Hidden inputs as the sandbox sees them: fresh float64 copies, generators built from Rng."""
+    if isinstance(value, Rng):
+        return np.random.default_rng(value.seed)
+    if isinstance(value, np.ndarray):
+        return value.astype(np.float64 if value.dtype.kind == "f" else value.dtype).copy()
+    if isinstance(value, (list, tuple)):
+        return type(value)(_inputs(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _inputs(v) for k, v in value.items()}
+    return value
+
+
+def _plain(value):
+    """Returns as the harness sends them (tuples become lists, float32 arrays float64)."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return encode(value.astype(np.float64) if value.dtype.kind == "f" else value)
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _failures(grade_id, fn):
+    from autograder.hardened import score_question
+
+    question = SPEC[grade_id]
+    cases = question.cases()
+    raw = {}
+    for k, case in enumerate(cases):
+        try:
+            returns = [fn(*_inputs(case.args), **_inputs(case.kwargs))]
+            raw[k] = {"returns": [_plain(r) for r in returns], "after": []}
+        except Exception as exc:
+            raw[k] = {"returns": [], "after": [], "error": type(exc).__name__}
+    return score_question(question, cases, raw)
+
+
+BRIDGED = {
+    "test_td3_critic_loss": checks.numpy_bridge(td3_critic_loss),
+    "test_target_policy_smoothing": checks.numpy_bridge(target_policy_smoothing),
+    "test_soft_update": checks.module_bridge(soft_update),
+    "test_policy_update_due": lambda n, d: n % d == 0,
+}
+
+
+@pytest.mark.parametrize("grade_id", sorted(SPEC))
+def test_spec_accepts_the_references(grade_id):
+    assert _failures(grade_id, BRIDGED[grade_id]) == []
+
+
+@pytest.mark.parametrize("grade_id, fn", [
+    ("test_td3_critic_loss", checks.numpy_bridge(loss_stacked)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_float64)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_clamp)),
+    ("test_soft_update", checks.module_bridge(soft_update_state_dict)),
+])
+def test_spec_accepts_correct_variants(grade_id, fn):
+    assert _failures(grade_id, fn) == []
+
+
+@pytest.mark.parametrize("grade_id, fn", [
+    ("test_td3_critic_loss", checks.numpy_bridge(loss_broadcasts)),
+    ("test_td3_critic_loss", checks.numpy_bridge(loss_average)),
+    ("test_td3_critic_loss", checks.numpy_bridge(loss_min)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_no_noise_clip)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_clip_at_std)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_swapped)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_shared_over_batch)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_shared_over_dims)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_uniform)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_no_bounds)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_unit_bounds)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_global_rng)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_reseeds)),
+    ("test_target_policy_smoothing", checks.numpy_bridge(lambda a, s, c, low, high, generator=None: a)),
+    ("test_soft_update", checks.module_bridge(soft_update_swapped)),
+    ("test_soft_update", checks.module_bridge(soft_update_rebinds)),
+    ("test_soft_update", checks.module_bridge(soft_update_moves_online)),
+    ("test_policy_update_due", lambda n, d: (n - 1) % d == 0),
+    ("test_policy_update_due", lambda n, d: int(n % d == 0)),
+])
+def test_spec_rejects_mistakes(grade_id, fn):
+    assert _failures(grade_id, fn) != []
