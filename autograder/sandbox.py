@@ -186,14 +186,19 @@ def uid_slot() -> Iterator[int | None]:
     raise RuntimeError("no free sandbox uid")
 
 
-def _become_subreaper() -> None:
+_SUBREAPER = False
+
+
+def become_subreaper() -> None:
     """Make this process adopt orphaned descendants (Linux ``PR_SET_CHILD_SUBREAPER``), so a
     student's background process that escapes the sandbox's process group without bubblewrap
-    is still ours to kill. Elsewhere a no-op."""
+    is still ours to kill. Only for a process that runs nothing but sandboxes (the grading
+    worker): every descendant it has after a session is then the session's. Elsewhere a no-op."""
+    global _SUBREAPER
     if not sys.platform.startswith("linux"):
         return
     with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0)  # PR_SET_CHILD_SUBREAPER
+        _SUBREAPER = ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0) == 0  # PR_SET_CHILD_SUBREAPER
 
 
 def _kill_uid(uid: int) -> None:
@@ -312,7 +317,6 @@ class _Session:
     """One harness process; yields its events with per-step deadlines."""
 
     def __init__(self, cmd: list[str], env: dict[str, str], cwd: str, log: Any, preexec: Any) -> None:
-        _become_subreaper()
         self.started = time.time()
         read_fd, write_fd = os.pipe()
         self.proc = subprocess.Popen(
@@ -375,13 +379,15 @@ class _Session:
             self.proc.kill()
         self.proc.wait()
         # Orphans of the session (double forks, or setsid children whose parent died first)
-        # were re-parented to us, the subreaper: kill every descendant started since the
-        # session began. Under bubblewrap the PID namespace already took them.
-        with contextlib.suppress(psutil.Error):
-            for child in psutil.Process().children(recursive=True):
-                with contextlib.suppress(psutil.Error):
-                    if child.create_time() >= self.started - 1:
-                        child.kill()
+        # were re-parented to us if we are a grading worker (a subreaper that runs nothing
+        # else): kill every descendant started since the session began. Under bubblewrap the
+        # PID namespace already took them.
+        if _SUBREAPER:
+            with contextlib.suppress(psutil.Error):
+                for child in psutil.Process().children(recursive=True):
+                    with contextlib.suppress(psutil.Error):
+                        if child.create_time() >= self.started - 1:
+                            child.kill()
         if self.proc.stdin is not None:
             with contextlib.suppress(OSError):
                 self.proc.stdin.close()

@@ -37,6 +37,9 @@ def worker_main(conn: Connection, runner_spec: str, log_path: str) -> None:
     os.close(fd)
     os.environ.update(KERNEL_ENV)
     ensure_nbgrader_tools_on_path()
+    from autograder.sandbox import become_subreaper
+
+    become_subreaper()  # orphans of student code come back to us, to be killed
     runner = load_runner(runner_spec)
     import nbgrader.apps  # noqa: F401  (the slow import, done before the clock starts)
 
