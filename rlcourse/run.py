@@ -145,7 +145,7 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
         "hyperparameters": config.to_dict(),
     }
     value_every = int(getattr(config, "value_every", 0))
-    tracker = None
+    tracker = value_env = None
     if value_every > 0:
         from rlcourse.common.values import ValueTracker
 
@@ -166,8 +166,9 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
             record_policy(agent.greedy, env_id if isinstance(env, str) else env, out / "video.gif",
                           seed=int(seed))
     finally:
-        train_env.close()
-        eval_env.close()
+        for made in (train_env, eval_env, value_env):
+            if made is not None:
+                made.close()
     return Run.load(out)
 
 

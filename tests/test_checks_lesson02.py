@@ -5,15 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _lesson_checks import _stub
 
 from rlcourse.checks import CheckFailed
 from rlcourse.checks import lesson02 as checks
 from rlcourse.tabular import epsilon_greedy, q_learning_update, sarsa_update
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError()
-
 
 # --- ε-greedy: correct variants that draw differently from the reference ------------------
 

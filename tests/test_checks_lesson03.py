@@ -9,25 +9,12 @@ import math
 import numpy as np
 import pytest
 import torch
+from _lesson_checks import _rejects, _stub
 
-from rlcourse.checks import CheckFailed
 from rlcourse.checks import lesson03 as checks
 from rlcourse.dqn import double_dqn_target, dqn_target
 from rlcourse.tabular import double_q_learning_update, q_learning_update
 from rlcourse.td3 import clipped_double_q_target
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError()
-
-
-def _rejects(check, fn, words):
-    with pytest.raises(CheckFailed) as info:
-        check(fn)
-    message = str(info.value)
-    for word in words:
-        assert word in message, f"{word!r} not in:\n{message}"
-
 
 # --- the estimators: correct implementations -------------------------------------------------
 

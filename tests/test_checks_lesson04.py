@@ -10,26 +10,13 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from _lesson_checks import _rejects, _stub
 
 from autograder.spec import Rng, decode, encode, find_spec, load_spec
-from rlcourse.checks import CheckFailed
 from rlcourse.checks import lesson04 as checks
 from rlcourse.common.networks import soft_update
 from rlcourse.common.replay import ReplayBuffer
 from rlcourse.dqn import dqn_target, linear_schedule, td_loss
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError()
-
-
-def _rejects(check, fn, words):
-    with pytest.raises(CheckFailed) as info:
-        check(fn)
-    message = str(info.value)
-    for word in words:
-        assert word in message, f"{word!r} not in:\n{message}"
-
 
 # --- sample_batch ---------------------------------------------------------------------------
 

@@ -10,25 +10,13 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from _lesson_checks import _rejects, _stub
 
 from autograder.spec import Case, load_spec
 from rlcourse import pg
-from rlcourse.checks import CheckFailed
 from rlcourse.checks import lesson05 as checks
 
 SPEC = Path(__file__).resolve().parents[1] / "autograder" / "lessons" / "05_policy_gradient.py"
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError()
-
-
-def _rejects(check, fn, words):
-    with pytest.raises(CheckFailed) as info:
-        check(fn)
-    message = str(info.value)
-    for word in words:
-        assert word in message, f"{word!r} not in:\n{message}"
 
 
 # --- discounted_returns ------------------------------------------------------------------------

@@ -11,26 +11,13 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from _lesson_checks import _rejects, _stub
 from torch import nn
 
 from autograder.spec import Rng, encode, find_spec, load_spec
-from rlcourse.checks import CheckFailed
 from rlcourse.checks import lesson06 as checks
 from rlcourse.common.networks import soft_update
 from rlcourse.td3 import target_policy_smoothing, td3_critic_loss
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError()
-
-
-def _rejects(check, fn, words):
-    with pytest.raises(CheckFailed) as info:
-        check(fn)
-    message = str(info.value)
-    for word in words:
-        assert word in message, f"{word!r} not in:\n{message}"
-
 
 # --- td3_critic_loss ---------------------------------------------------------------------------
 

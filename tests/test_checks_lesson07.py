@@ -12,26 +12,14 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from _lesson_checks import _rejects, _stub
 
 from autograder.spec import Output, encode
-from rlcourse.checks import CheckFailed
 from rlcourse.checks import lesson07 as checks
 from rlcourse.sac import alpha_loss, sample_squashed_gaussian, soft_q_target, squashed_gaussian_log_prob
 
 SPEC = Path(__file__).resolve().parents[1] / "autograder" / "lessons" / "07_sac.py"
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError()
-
-
-def _rejects(check, fn, words):
-    with pytest.raises(CheckFailed) as info:
-        check(fn)
-    message = str(info.value)
-    for word in words:
-        assert word in message, f"{word!r} not in:\n{message}"
 
 
 def _spec():

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 import scipy.stats
+from _lesson_checks import _stub
 
 from autograder.spec import Case, Mismatch, Output, load_spec
 from rlcourse import stats
@@ -22,10 +23,6 @@ from rlcourse.stats import TTestResult
 SPEC = Path(__file__).resolve().parents[1] / "autograder" / "lessons" / "08_seed_variance.py"
 # Deliberate mistakes (an empty slice's mean) and scipy on a constant group warn; that is expected here.
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError()
 
 
 # --- the notebook's solutions (kept in step with solutions/08_seed_variance) ----------------
