@@ -26,6 +26,7 @@ BENCHMARKS = {
     "impala_collapse": ("benchmarks.impala", ["collapse"]),
     "impala_scaling": ("benchmarks.impala", ["scaling"]),
     "bcq": ("benchmarks.bcq", []),
+    "profile": ("benchmarks.profile", []),
 }
 
 

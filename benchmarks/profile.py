@@ -1,0 +1,234 @@
+"""Where an update's time goes: DQN, TD3 and SAC, phase by phase.
+
+Each agent is built as ``rlcourse.train`` builds it, its buffer is filled with transitions
+from its env (random actions), and then ``agent.update(step)`` runs as in the training
+loop. The parts of an update are timed by wrapping, on this agent only, the callables each
+phase goes through, with ``time.perf_counter`` around each call:
+
+- replay sampling: ``buffer.sample`` (numpy indexing and copies);
+- forward passes: the ``forward`` of each network the agent owns (online, target, actor);
+- backward: ``torch.Tensor.backward`` and ``torch.autograd.grad``;
+- gradient clipping: ``torch.nn.utils.clip_grad_norm_``;
+- optimizer steps: each optimizer's ``step`` (fused Adam: one kernel, plus its Python);
+- target update: the Polyak ``soft_update``;
+- the rest ("other"): what is left of ``update``: targets, losses, tensor conversions,
+  ``.item()`` and logging, and Python glue between the phases.
+
+One env step's cost apart from updates (``agent.act`` plus ``env.step`` plus
+``agent.observe``) is timed in the same run, so the table shows what an env step costs
+with its updates. One torch thread, as in training.
+
+    python -m benchmarks.profile [--updates 3000] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections import defaultdict
+from contextlib import contextmanager
+
+import numpy as np
+
+from benchmarks.common import write_section
+
+PHASES = ["replay sampling", "forward passes", "backward", "gradient clipping", "optimizer steps",
+          "target update", "other"]
+
+# (label, algo, env id, hyperparameter overrides)
+CASES = [
+    ("dqn defaults", "dqn", "CartPole-v1", {}),
+    ("dqn, SB3 RL-Zoo net and batch (256-256, batch 64)", "dqn", "CartPole-v1",
+     {"hidden": (256, 256), "batch_size": 64}),
+    ("td3, SB3 net and batch (256-256, batch 256)", "td3", "Pendulum-v1", {"hidden": (256, 256), "batch_size": 256}),
+    ("sac, SB3 net and batch (256-256, batch 256)", "sac", "Pendulum-v1", {"hidden": (256, 256), "batch_size": 256}),
+]
+
+
+class PhaseTimer:
+    """Accumulates wall time per phase. Wrapped calls never nest here (a network's forward
+    is not inside another phase), so the phases add up without double counting."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = defaultdict(float)
+        self.calls: dict[str, int] = defaultdict(int)
+
+    def wrap(self, phase: str, fn):
+        seconds, calls = self.seconds, self.calls
+
+        def timed(*args, **kwargs):
+            calls[phase] += 1
+            start = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                seconds[phase] += time.perf_counter() - start
+
+        return timed
+
+
+def _networks(agent):
+    import torch
+
+    return {name: net for name, net in vars(agent).items() if isinstance(net, torch.nn.Module)}
+
+
+def _optimizers(agent):
+    import torch
+
+    return [opt for opt in vars(agent).values() if isinstance(opt, torch.optim.Optimizer)]
+
+
+@contextmanager
+def instrumented(agent, timer: PhaseTimer):
+    """Wrap the phases' callables for ``agent`` (and the global torch functions) for the
+    duration of the block, then put everything back."""
+    import importlib
+
+    import torch
+
+    patches = []  # (object, attribute, original)
+
+    def patch(obj, attr, phase):
+        original = getattr(obj, attr)
+        patches.append((obj, attr, original, attr in vars(obj)))
+        setattr(obj, attr, timer.wrap(phase, original))
+
+    patch(agent, "_gradient_step", "gradient steps")  # counts the updates; not a phase
+    patch(agent.buffer, "sample", "replay sampling")
+    for net in _networks(agent).values():
+        patch(net, "forward", "forward passes")
+    for opt in _optimizers(agent):
+        patch(opt, "step", "optimizer steps")
+    patch(torch.Tensor, "backward", "backward")
+    patch(torch.autograd, "grad", "backward")
+    patch(torch.nn.utils, "clip_grad_norm_", "gradient clipping")
+    module = importlib.import_module(type(agent).__module__)
+    if hasattr(module, "soft_update"):
+        patch(module, "soft_update", "target update")
+    if hasattr(agent, "soft_update_fn"):
+        patch(agent, "soft_update_fn", "target update")
+    try:
+        yield
+    finally:
+        for obj, attr, original, own in reversed(patches):
+            if own:
+                setattr(obj, attr, original)
+            else:
+                delattr(obj, attr)
+
+
+def build(algo: str, env_id: str, overrides: dict, fill: int, seed: int = 0):
+    """The agent ``rlcourse.train`` would build, its buffer filled by random actions."""
+    import importlib
+
+    import gymnasium as gym
+
+    from rlcourse.run import AGENTS, make_config
+
+    config = make_config(algo, {**overrides, "learning_starts": 0})
+    env = gym.make(env_id)
+    module, cls = AGENTS[algo].split(":")
+    agent = getattr(importlib.import_module(module), cls)(env.observation_space, env.action_space, config,
+                                                          10**7, seed)
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    for _ in range(fill):
+        action = env.action_space.sample()
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        agent.buffer.add(obs, action, reward, next_obs, terminated, truncated)
+        obs = next_obs if not (terminated or truncated) else env.reset()[0]
+    return agent, env
+
+
+def env_step_cost(agent, env, n: int) -> float:
+    """Seconds per env step of act + env.step + observe (no updates)."""
+    obs, _ = env.reset(seed=1)
+    start = time.perf_counter()
+    for _ in range(n):
+        action = agent.act(obs, 10**6)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        agent.observe(obs, action, reward, next_obs, terminated, truncated)
+        if terminated or truncated:
+            agent.end_episode()
+            obs, _ = env.reset()
+        else:
+            obs = next_obs
+    return (time.perf_counter() - start) / n
+
+
+def profile_case(algo: str, env_id: str, overrides: dict, updates: int) -> dict[str, float]:
+    """Milliseconds per update by phase (and 'total'), plus 'env step' in ms."""
+    agent, env = build(algo, env_id, overrides, fill=2000)
+    first = 10**6
+    for step in range(first, first + 100):  # warm-up: allocator, optimizer state
+        agent.update(step)
+    timer = PhaseTimer()
+    with instrumented(agent, timer):
+        step = first + 100
+        start = time.perf_counter()
+        while timer.calls["gradient steps"] < updates:
+            agent.update(step)
+            step += 1
+        total = time.perf_counter() - start
+    n_updates = timer.calls["gradient steps"]
+    ms = {phase: 1e3 * timer.seconds.get(phase, 0.0) / n_updates for phase in PHASES[:-1]}
+    ms["total"] = 1e3 * total / n_updates
+    ms["other"] = ms["total"] - sum(ms[p] for p in PHASES[:-1])
+    ms["env step"] = 1e3 * env_step_cost(agent, env, 2000)
+    ms["updates per env step"] = _updates_per_env_step(agent)
+    env.close()
+    return ms
+
+
+def _updates_per_env_step(agent) -> float:
+    c = agent.config
+    return float(getattr(c, "gradient_steps", 1)) / float(getattr(c, "train_freq", 1))
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--updates", type=int, default=3000, help="timed updates per case and repeat")
+    parser.add_argument("--repeats", type=int, default=3, help="repeats per case (medians reported)")
+    parser.add_argument("--no-write", action="store_true", help="print the section, do not update docs/")
+    args = parser.parse_args(argv)
+
+    import os
+
+    from rlcourse.common.seeding import set_torch_threads
+
+    set_torch_threads(1)
+    rows = []
+    for label, algo, env_id, overrides in CASES:
+        runs = [profile_case(algo, env_id, overrides, args.updates) for _ in range(args.repeats)]
+        med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
+        print(label, {k: round(v, 4) for k, v in med.items()}, flush=True)
+        shares = " | ".join(f"{med[p]:.3f} ({100 * med[p] / med['total']:.0f}%)" for p in PHASES)
+        per_step = med["env step"] + med["updates per env step"] * med["total"]
+        rows.append(f"| {label} | {med['total']:.3f} | {shares} | {1e3 * med['env step']:.0f} µs | "
+                    f"{1e3 / per_step:,.0f} |")
+    load = os.getloadavg()[0]
+    body = f"""
+Milliseconds per gradient update by phase (share of the update in brackets), medians of
+{args.repeats} runs of {args.updates:,} updates each, one torch thread; "env step" is one call each of
+`agent.act`, `env.step` and `agent.observe` without updates; the last column is the env
+steps/s these imply with the agent's updates per env step (training loop overheads such
+as logging excluded). How: each phase's callables are wrapped with a timer on the agent
+only (`benchmarks/profile.py` says which), "other" is the rest of `update`: targets,
+losses, tensor conversions and Python glue. Load average at the end: {load:.1f}.
+
+| agent | ms per update | {" | ".join(PHASES)} | env step | env steps/s |
+|---|---|{"---|" * len(PHASES)}---|---|
+{chr(10).join(rows)}
+
+Reproduce: `python -m benchmarks.profile --updates {args.updates} --repeats {args.repeats}`.
+"""
+    if not args.no_write:
+        write_section("Where an update's time goes", body)
+    print(body)
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    main()
