@@ -5,7 +5,10 @@ reaches 475, and the wall time to that point; then throughput (env steps per sec
 training included) of rlcourse and SB3 with SB3's RL-Zoo CartPole settings (architecture,
 batch and update schedule identical), as a ratio. Both use one torch thread.
 
-    python -m benchmarks.dqn [--seeds 10] [--sb3-seeds 2] [--skip-acrobot]
+    python -m benchmarks.dqn [--seeds 10] [--sb3-seeds 2] [--jobs 1] [--skip-acrobot]
+
+``--jobs 2`` runs the rlcourse learning runs two at a time (one per core of a 2-core machine);
+SB3's runs and the paired throughput runs always run alone.
 
 Needs the bench extra (``pip install -e '.[bench]'``) for the SB3 columns.
 """
@@ -16,6 +19,8 @@ import argparse
 import statistics
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 
 import numpy as np
 
@@ -59,6 +64,23 @@ def run_rlcourse(algo, env_id, steps, seed, overrides=None):
         total = time.perf_counter() - start
     m = run.metrics
     return m["step"], m["episode_return"], m["wall_time"], total
+
+
+def learning_job(algo, env_id, steps, seed):
+    """One rlcourse learning run: (steps to threshold or None, mean of the last 20 returns)."""
+    from rlcourse.common.seeding import set_torch_threads
+
+    set_torch_threads(1)
+    steps_, returns, wall, _ = run_rlcourse(algo, env_id, steps, seed)
+    return steps_to_threshold(steps_, returns, wall), float(np.mean(returns[-WINDOW:]))
+
+
+def run_jobs(jobs, n_parallel):
+    """``learning_job`` for each (algo, env_id, steps, seed), in order."""
+    if n_parallel == 1:
+        return [learning_job(*job) for job in jobs]
+    with ProcessPoolExecutor(n_parallel, mp_context=get_context("spawn")) as pool:
+        return list(pool.map(learning_job, *zip(*jobs, strict=True)))
 
 
 def run_sb3(env_id, steps, seed, hp):
@@ -115,22 +137,27 @@ def main(argv=None) -> None:
     parser.add_argument("--sb3-seeds", type=int, default=2)
     parser.add_argument("--steps", type=int, default=50_000)
     parser.add_argument("--throughput-steps", type=int, default=20_000)
+    parser.add_argument("--acrobot-seeds", type=int, default=3)
+    parser.add_argument("--jobs", type=int, default=1, help="rlcourse learning runs in parallel")
     parser.add_argument("--skip-acrobot", action="store_true")
     args = parser.parse_args(argv)
 
     from rlcourse.common.seeding import set_torch_threads
 
     set_torch_threads(1)
-    rows = []
+    rows, per_seed = [], []
+    jobs = [(algo, "CartPole-v1", args.steps, seed) for algo in ("dqn", "ddqn") for seed in range(args.seeds)]
+    if not args.skip_acrobot:
+        jobs += [("dqn", "Acrobot-v1", 100_000, seed) for seed in range(args.acrobot_seeds)]
+    outcomes = dict(zip(jobs, run_jobs(jobs, args.jobs), strict=True))
     for algo in ("dqn", "ddqn"):
-        results = []
-        for seed in range(args.seeds):
-            steps, returns, wall, _ = run_rlcourse(algo, "CartPole-v1", args.steps, seed)
-            results.append(steps_to_threshold(steps, returns, wall))
-            print(algo, seed, results[-1], flush=True)
+        results = [outcomes[(algo, "CartPole-v1", args.steps, seed)][0] for seed in range(args.seeds)]
+        print(algo, results, flush=True)
         med_steps, med_wall = fmt_solved(results)
         rows.append(f"| rlcourse `{algo}` (defaults) | {sum(r is not None for r in results)}/{args.seeds} | "
                     f"{med_steps} | {med_wall} |")
+        per_seed.append(f"- {algo}: " + "; ".join(
+            f"{seed}: {r[0]:,} ({r[1]:.0f} s)" if r else f"{seed}: not solved" for seed, r in enumerate(results)))
 
     sb3_note = ""
     throughput = ""
@@ -166,23 +193,27 @@ def main(argv=None) -> None:
 
     acrobot = ""
     if not args.skip_acrobot:
-        finals = []
-        for seed in range(3):
-            steps, returns, wall, total = run_rlcourse("dqn", "Acrobot-v1", 100_000, seed)
-            finals.append(float(np.mean(returns[-20:])))
-            print("acrobot", seed, finals[-1], flush=True)
-        acrobot = (f"\nAcrobot-v1, DQN defaults, 100k steps, 3 seeds: mean of the last 20 training episodes "
-                   f"{', '.join(f'{f:.0f}' for f in finals)} (target ≥ −100).\n")
+        finals = [outcomes[("dqn", "Acrobot-v1", 100_000, seed)][1] for seed in range(args.acrobot_seeds)]
+        print("acrobot", finals, flush=True)
+        acrobot = (f"\nAcrobot-v1, DQN defaults, 100k steps, {args.acrobot_seeds} seeds: mean of the last 20 training "
+                   f"episodes {', '.join(f'{f:.0f}' for f in finals)} (target ≥ −100: "
+                   f"{sum(f >= -100 for f in finals)}/{args.acrobot_seeds}).\n")
+    parallel = (f" Learning runs {args.jobs} at a time (one per core), so their wall times include some "
+                "contention." if args.jobs > 1 else "")
 
     body = f"""
 CartPole-v1: first env step at which the mean return of the last {WINDOW} training episodes reaches
-{THRESHOLD:.0f}, within {args.steps:,} steps; medians over the seeds that got there. One torch thread.
+{THRESHOLD:.0f}, within {args.steps:,} steps; medians over the seeds that got there. One torch thread.{parallel}
 
 | agent | seeds solved | median steps to threshold | median wall time to threshold |
 |---|---|---|---|
 {chr(10).join(rows)}
+
+Per seed (steps and wall time to threshold):
+
+{chr(10).join(per_seed)}
 {sb3_note}{throughput}{acrobot}
-Reproduce: `python -m benchmarks.dqn --seeds {args.seeds} --sb3-seeds {args.sb3_seeds}`.
+Reproduce: `python -m benchmarks.dqn --seeds {args.seeds} --sb3-seeds {args.sb3_seeds} --jobs {args.jobs}`.
 """
     write_section("DQN and Double DQN on CartPole-v1", body)
     print(body)

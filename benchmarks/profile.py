@@ -173,13 +173,43 @@ def profile_case(algo: str, env_id: str, overrides: dict, updates: int) -> dict[
             step += 1
         total = time.perf_counter() - start
     n_updates = timer.calls["gradient steps"]
+    flops = flops_per_update(agent, step)
     ms = {phase: 1e3 * timer.seconds.get(phase, 0.0) / n_updates for phase in PHASES[:-1]}
     ms["total"] = 1e3 * total / n_updates
     ms["other"] = ms["total"] - sum(ms[p] for p in PHASES[:-1])
     ms["env step"] = 1e3 * env_step_cost(agent, env, 2000)
     ms["updates per env step"] = _updates_per_env_step(agent)
+    ms["flops"] = flops
     env.close()
     return ms
+
+
+def flops_per_update(agent, step: int, updates: int = 6) -> float:
+    """Floating-point operations of one update's matrix products, forward and backward
+    (torch's FlopCounterMode), averaged over a few updates (TD3's actor runs every other)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    timer, counter = PhaseTimer(), FlopCounterMode(display=False)
+    with instrumented(agent, timer), counter:
+        while timer.calls["gradient steps"] < updates:
+            agent.update(step)
+            step += 1
+    return counter.get_total_flops() / timer.calls["gradient steps"]
+
+
+def gemm_flops_per_s(n: int = 256, repeats: int = 200) -> float:
+    """This machine's fp32 matrix-product rate on one thread (n×n by n×n, the largest layer
+    here). Smaller products run slower per FLOP, so FLOPs / this rate is a lower bound on
+    the time an update's matrix products need."""
+    import torch
+
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    for _ in range(10):
+        a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * n**3 * repeats / (time.perf_counter() - start)
 
 
 def _updates_per_env_step(agent) -> float:
@@ -199,7 +229,8 @@ def main(argv=None) -> None:
     from rlcourse.common.seeding import set_torch_threads
 
     set_torch_threads(1)
-    rows = []
+    gemm = statistics.median(gemm_flops_per_s() for _ in range(5))
+    rows, floors = [], []
     for label, algo, env_id, overrides in CASES:
         runs = [profile_case(algo, env_id, overrides, args.updates) for _ in range(args.repeats)]
         med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
@@ -208,6 +239,9 @@ def main(argv=None) -> None:
         per_step = med["env step"] + med["updates per env step"] * med["total"]
         rows.append(f"| {label} | {med['total']:.3f} | {shares} | {1e3 * med['env step']:.0f} µs | "
                     f"{1e3 / per_step:,.0f} |")
+        floor_ms = 1e3 * med["flops"] / gemm
+        floors.append(f"| {label} | {med['flops'] / 1e6:.1f} | {floor_ms:.3f} | {med['total']:.3f} | "
+                      f"{med['total'] / floor_ms:.1f}× |")
     load = os.getloadavg()[0]
     body = f"""
 Milliseconds per gradient update by phase (share of the update in brackets), medians of
@@ -221,6 +255,16 @@ losses, tensor conversions and Python glue. Load average at the end: {load:.1f}.
 | agent | ms per update | {" | ".join(PHASES)} | env step | env steps/s |
 |---|---|{"---|" * len(PHASES)}---|---|
 {chr(10).join(rows)}
+
+The floor: the matrix products' FLOPs per update (forward and backward, torch's
+`FlopCounterMode`) over this machine's single-thread fp32 matrix-product rate, measured in
+the same run on 256×256 matrices: {gemm / 1e9:.1f} GFLOP/s. No implementation of the same
+update on this CPU can be faster than the floor; "update / floor" is how far from it the
+update is, so it bounds what removing overhead could still gain.
+
+| agent | MFLOP per update | floor (ms) | update (ms) | update / floor |
+|---|---|---|---|---|
+{chr(10).join(floors)}
 
 Reproduce: `python -m benchmarks.profile --updates {args.updates} --repeats {args.repeats}`.
 """
