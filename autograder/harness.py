@@ -59,11 +59,16 @@ class _Channel:
     names cannot reach them (it can still write to the fd: that only fakes its own values)."""
 
     def __init__(self) -> None:
-        self._write, self._dumps, self._pid, self._exit = os.write, json.dumps, os.getpid(), os._exit
+        self._write, self._dumps, self._exit, self._getpid = os.write, json.dumps, os._exit, os.getpid
+        self._pid = self._getpid()
+        self._builtins = dict(vars(builtins))
 
     def send(self, **event: Any) -> None:
-        if os.getpid() != self._pid:  # a process forked by student code never reports
+        if self._getpid() != self._pid:  # a process forked by student code never reports
             self._exit(0)
+        # json looks builtins up at call time: a cell that rebinds e.g. builtins.isinstance
+        # must not break the report of what it did
+        vars(builtins).update(self._builtins)
         data = (self._dumps(event) + "\n").encode()
         while data:
             data = data[self._write(RESULT_FD, data) :]

@@ -244,8 +244,13 @@ def test_fake_values_score_nothing(run: tuple[GradeReport, Path]) -> None:
 
 
 def test_tampered_checks_score_nothing(run: tuple[GradeReport, Path]) -> None:
-    report, _ = run
+    report, base = run
     assert auto_scores(report, "tamper")["bellman_backup_tests"] == 0.0
+    # graded and found wrong: the rebound builtins (isinstance) did not stop the harness from
+    # reporting the cell, which would then count as crashed and be skipped
+    assert report.statuses("tamper")["bellman_backup_tests"] == "failed", report.results["tamper"].message
+    page = (base / "out" / "feedback" / "tamper.html").read_text()
+    assert "crashed" not in page and "NameError" not in page, page
 
 
 def test_skipped_execution_costs_only_that_question(run: tuple[GradeReport, Path]) -> None:

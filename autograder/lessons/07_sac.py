@@ -194,7 +194,10 @@ def alpha_cases() -> list[Case]:
 QUESTIONS = [
     GradedQuestion("test_squashed_gaussian_log_prob", "squashed_gaussian_log_prob", log_prob_cases),
     GradedQuestion("test_sample_squashed_gaussian", "grader_sample_squashed_gaussian", sample_cases,
-                   final=sample_final, reference="sample_squashed_gaussian"),
+                   final=sample_final, reference="sample_squashed_gaussian",
+                   # sampling returns the log-prob too: graded with a correct one, so a wrong
+                   # log-prob costs only its own question
+                   helpers=("squashed_gaussian_log_prob=rlcourse.sac:squashed_gaussian_log_prob",)),
     GradedQuestion("test_soft_q_target", "soft_q_target", soft_q_cases),
     GradedQuestion("test_alpha_loss", "grader_alpha_loss", alpha_cases, reference="alpha_loss"),
 ]

@@ -297,5 +297,8 @@ QUESTIONS = [
                    reference="bootstrap_ci"),
     GradedQuestion("test_iqm", "iqm", iqm_cases),
     GradedQuestion("test_welch_power", "welch_power", power_cases),
-    GradedQuestion("test_seeds_needed", "seeds_needed", seeds_cases),
+    # seeds_needed searches over welch_power: graded with a correct one (a wrong power would
+    # also cost this question, or run the search into the cell timeout)
+    GradedQuestion("test_seeds_needed", "seeds_needed", seeds_cases,
+                   helpers=("welch_power=rlcourse.stats:welch_power",)),
 ]
