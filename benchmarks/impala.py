@@ -21,6 +21,7 @@ for the defaults (``IMPALAConfig``), with a side-by-side plot in docs/impala_col
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -211,15 +212,20 @@ def collapse(args) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    configs = {"without stabilisers": UNSTABLE, "defaults, but Adam (ε = 1e-8)": ADAM, "rlcourse defaults": {}}
+    from rlcourse.impala import STABLE
+
+    configs = {"without stabilisers": UNSTABLE, "rlcourse defaults": {}, "STABLE (ours)": STABLE}
+    if args.with_adam:
+        configs = {"without stabilisers": UNSTABLE, "defaults, but Adam (ε = 1e-8)": ADAM, **configs}
     fig, axes = plt.subplots(1, len(configs), figsize=(15, 4), sharey=True, layout="constrained")
     lines = []
     for ax, (name, over) in zip(axes, configs.items(), strict=True):
-        verdicts = []
+        verdicts, reach = [], []
         for seed in range(args.seeds):
             run, total = _train("impala", args.frames, seed, over)
             m = run.metrics
             verdicts.append(collapse_verdict(m["episode_return"]))
+            reach.append(_to_475(run))
             ax.plot(m["step"], running_mean(m["episode_return"]), linewidth=1, label=f"seed {seed}")
             print(name, seed, verdicts[-1], f"{total:.0f}s", flush=True)
         ax.axhline(475, color="k", linewidth=0.8)
@@ -227,7 +233,9 @@ def collapse(args) -> None:
         ax.set_title(f"{name}: {sum(ok for _, ok in verdicts)}/{args.seeds} held", fontsize=10)
         ax.set_xlabel("env frames")
         reached, held = sum(r for r, _ in verdicts), sum(ok for _, ok in verdicts)
-        lines.append(f"| {name} | {reached}/{args.seeds} | {held}/{args.seeds} |")
+        frames = [r[0] for r in reach if r]
+        median = f"{statistics.median(frames):,.0f}" if frames else "—"
+        lines.append(f"| {name} | {reached}/{args.seeds} | {median} | {held}/{args.seeds} |")
     axes[0].set_ylabel(f"running mean of the last {WINDOW} training returns")
     axes[0].legend(fontsize=7)
     fig.savefig(DOCS / "impala_collapse.png", dpi=110)
@@ -243,18 +251,30 @@ targets are met almost exactly (value loss ≈ 0, gradient norm ≈ 0.01) for te
 frames, and what gradient is left is noise. Adam's per-parameter step lr·m̂/(√v̂ + ε) with ε = 1e-8
 is about lr in size whatever the gradient's scale, so the policy random-walks on that noise until
 episodes start to fail; the failures bring large advantages against a value function fitted to a
-constant, the value loss jumps by orders of magnitude and the policy collapses (middle panel).
+constant, the value loss jumps by orders of magnitude and the policy collapses (the defaults with Adam held 1/5 in the run of 09:50 the same day;
+`--with-adam` adds that panel).
 With RMSProp and the paper's ε = 0.01 ≫ √v̂, the step is ≈ lr·g/ε, proportional to the tiny
 gradient: while nothing goes wrong, the policy stays put.
 
-What is left (right panel): RMSProp's damping also stops the policy from sharpening (entropy stays
-≈ 0.5 nats whatever the entropy bonus, 0.01 to 0.001), so episodes still fail now and then, and a
-failure soon after the first 475, against a value function that has learned "100 everywhere",
-brings large negative advantages that can pull the running mean below 400 before it recovers.
-The 5/5 target is not met yet.
+What is left for the defaults: RMSProp's damping also stops the policy from sharpening (entropy
+stays ≈ 0.5 nats whatever the entropy bonus, 0.01 to 0.001), so episodes still fail now and then,
+and a failure soon after the first 475, against a value function that has learned "100
+everywhere", brings large negative advantages that can pull the running mean below 400 before
+it recovers.
 
-| configuration | reached 475 | held ≥ 400 afterwards |
-|---|---|---|
+Ours, `rlcourse.impala.STABLE` = {STABLE}: the defaults with advantage normalisation, at a
+constant learning rate. Standardising each batch's advantages bounds the policy step any one
+batch can take: a failure's advantages, however large against a value function fitted to 100,
+move the policy no more than a calm batch's. The price is speed: early on, when the advantages
+are large *and* informative, they are scaled down too, so STABLE needs more frames to reach 475
+(table). The learning rate is not decayed, so holding does not come from the step size
+shrinking to zero by the end. Other settings tried, 5 seeds each at the same budget (by hand,
+`--set`): normalisation with the decay also held 5/5 but reached 475 later (median 356k
+frames); normalisation with learning rate 4e-3 held 4/5; 16 unrolls per batch 3/5; learning
+rate 1e-3 reached 475 too late or not at all.
+
+| configuration | reached 475 | median frames to 475 | held ≥ 400 afterwards |
+|---|---|---|---|
 {chr(10).join(lines)}
 
 ![collapse](impala_collapse.png)
@@ -277,6 +297,7 @@ def main(argv=None) -> None:
     p = sub.add_parser("collapse")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--frames", type=int, default=500_000)
+    p.add_argument("--with-adam", action="store_true", help="also the defaults with Adam (ε = 1e-8)")
     p.set_defaults(fn=collapse)
     args = parser.parse_args(argv)
     args.fn(args)

@@ -197,13 +197,13 @@ def flops_per_update(agent, step: int, updates: int = 6) -> float:
     return counter.get_total_flops() / timer.calls["gradient steps"]
 
 
-def gemm_flops_per_s(n: int = 256, repeats: int = 200) -> float:
+def gemm_flops_per_s(n: int = 256, repeats: int = 200, dtype=None) -> float:
     """This machine's fp32 matrix-product rate on one thread (n×n by n×n, the largest layer
     here). Smaller products run slower per FLOP, so FLOPs / this rate is a lower bound on
     the time an update's matrix products need."""
     import torch
 
-    a, b = torch.randn(n, n), torch.randn(n, n)
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     for _ in range(10):
         a @ b
     start = time.perf_counter()
@@ -229,8 +229,11 @@ def main(argv=None) -> None:
     from rlcourse.common.seeding import set_torch_threads
 
     set_torch_threads(1)
+    import torch
+
     gemm = statistics.median(gemm_flops_per_s() for _ in range(5))
-    rows, floors = [], []
+    bf16_slower = gemm / gemm_flops_per_s(repeats=20, dtype=torch.bfloat16)
+    rows, floors, over_floor, passes = [], [], {}, {}
     for label, algo, env_id, overrides in CASES:
         runs = [profile_case(algo, env_id, overrides, args.updates) for _ in range(args.repeats)]
         med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
@@ -240,6 +243,8 @@ def main(argv=None) -> None:
         rows.append(f"| {label} | {med['total']:.3f} | {shares} | {1e3 * med['env step']:.0f} µs | "
                     f"{1e3 / per_step:,.0f} |")
         floor_ms = 1e3 * med["flops"] / gemm
+        over_floor[algo] = med["total"] / floor_ms  # the last case of an algorithm: SB3's size
+        passes[algo] = (med["forward passes"] + med["backward"]) / med["total"]
         floors.append(f"| {label} | {med['flops'] / 1e6:.1f} | {floor_ms:.3f} | {med['total']:.3f} | "
                       f"{med['total'] / floor_ms:.1f}× |")
     load = os.getloadavg()[0]
@@ -265,6 +270,17 @@ update is, so it bounds what removing overhead could still gain.
 | agent | MFLOP per update | floor (ms) | update (ms) | update / floor |
 |---|---|---|---|---|
 {chr(10).join(floors)}
+
+What this says. At SB3's size, TD3 and SAC spend {100 * passes["td3"]:.0f}% and {100 * passes["sac"]:.0f}% of an update
+in forward and backward passes and are {over_floor["td3"]:.1f}× and {over_floor["sac"]:.1f}× their floor: the matrix
+products themselves are most of the time, and removing every other cost could make an update
+at most that much faster. Since SB3 runs the same products, a throughput ratio to SB3 is
+bounded by (our ratio) × (update / floor) on this CPU, before env steps are counted. This CPU
+has no fast bf16 path: a 256×256 bf16 product ran {bf16_slower:.0f}× slower than fp32 in this run,
+so bf16 autocast is no way out here. DQN's small network is the other regime: {over_floor["dqn"]:.1f}× its floor
+at SB3's size, so per-operation overhead (about 10 to 50 µs per torch call on this machine),
+not arithmetic, dominates; the optimizer step, gradient clipping and the Polyak update are
+each a tenth of the update or so.
 
 Reproduce: `python -m benchmarks.profile --updates {args.updates} --repeats {args.repeats}`.
 """

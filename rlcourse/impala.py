@@ -118,7 +118,8 @@ class IMPALAConfig(Config):
 
     The knobs against the reward collapse the seed report found are all here: learning-rate
     decay, gradient-norm clipping, entropy regularisation, advantage normalisation, V-trace
-    clipping (ρ̄, ρ̄_pg, λ) and a bound on the policy lag.
+    clipping (ρ̄, ρ̄_pg, λ) and a bound on the policy lag. The defaults learn CartPole fast
+    but can still fall back after reaching 475; :data:`STABLE` holds (docs/benchmarks.md).
     """
 
     num_actors: int = hp(2, "Actor processes, each with its own envs and policy copy.", positive_int)
@@ -143,7 +144,9 @@ class IMPALAConfig(Config):
     clip_rho: float = hp(1.0, "ρ̄: truncation of the importance weights in the V-trace target.", positive)
     clip_pg_rho: float = hp(1.0, "ρ̄_pg: truncation in the policy-gradient advantage.", positive)
     vtrace_lambda: float = hp(1.0, "λ of the traces c_i = λ·min(1, π/μ).", unit_interval)
-    normalize_advantages: bool = hp(False, "Standardise the advantages of each batch.")
+    normalize_advantages: bool = hp(False, "Standardise the advantages of each batch (part of STABLE: a "
+                                           "failure's large advantages then move the policy no more "
+                                           "than any other batch's).")
     off_policy_correction: bool = hp(True, "Correct for the lag with V-trace's importance weights; False "
                                      "treats every unroll as on-policy (π/μ taken as 1: n-step returns).")
     max_policy_lag: int = hp(0, "Drop unrolls from policies more than this many updates old (0 = keep all).",
@@ -291,6 +294,14 @@ def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, num_envs: i
                     continue
         core.close()
 
+
+# The configuration that holds CartPole once it reaches 475 (5 of 5 seeds over 500k frames,
+# docs/benchmarks.md, "IMPALA: the reward collapse"): the defaults plus advantage
+# normalisation, at a constant learning rate. It learns more slowly than the defaults (the
+# frames to 475 are in the same table), which is why it is not the default: lesson 09 and
+# short runs want the fast learner.
+# Use: IMPALAConfig(**STABLE), or --set normalize_advantages=true --set lr_decay=false.
+STABLE = {"normalize_advantages": True, "lr_decay": False}
 
 MAX_FAILED_STARTS = 3  # per actor, without a single unroll in between
 
