@@ -251,8 +251,8 @@ targets are met almost exactly (value loss ≈ 0, gradient norm ≈ 0.01) for te
 frames, and what gradient is left is noise. Adam's per-parameter step lr·m̂/(√v̂ + ε) with ε = 1e-8
 is about lr in size whatever the gradient's scale, so the policy random-walks on that noise until
 episodes start to fail; the failures bring large advantages against a value function fitted to a
-constant, the value loss jumps by orders of magnitude and the policy collapses (the defaults with Adam held 1/5 in the run of 09:50 the same day;
-`--with-adam` adds that panel).
+constant, the value loss jumps by orders of magnitude and the policy collapses (the defaults
+with Adam held 1/5 in the run of 09:50 the same day; `--with-adam` adds that panel).
 With RMSProp and the paper's ε = 0.01 ≫ √v̂, the step is ≈ lr·g/ε, proportional to the tiny
 gradient: while nothing goes wrong, the policy stays put.
 
