@@ -206,6 +206,15 @@ Reproduce: `python -m benchmarks.impala scaling`.
     print(body)
 
 
+def held_window(reach: float | None, frames: int) -> str:
+    """What "held" covered for the median STABLE seed."""
+    if reach is None:
+        return ""
+    left = frames - reach
+    return (f"\nSTABLE's median seed reached 475 at {reach:,.0f} frames, so its \"held\" covers the last "
+            f"{left:,.0f} frames ({100 * left / frames:.0f}% of the run).\n")
+
+
 def collapse(args) -> None:
     import matplotlib
 
@@ -218,7 +227,7 @@ def collapse(args) -> None:
     if args.with_adam:
         configs = {"without stabilisers": UNSTABLE, "defaults, but Adam (ε = 1e-8)": ADAM, **configs}
     fig, axes = plt.subplots(1, len(configs), figsize=(15, 4), sharey=True, layout="constrained")
-    lines = []
+    lines, median_reach = [], {}
     for ax, (name, over) in zip(axes, configs.items(), strict=True):
         verdicts, reach = [], []
         for seed in range(args.seeds):
@@ -235,6 +244,7 @@ def collapse(args) -> None:
         reached, held = sum(r for r, _ in verdicts), sum(ok for _, ok in verdicts)
         frames = [r[0] for r in reach if r]
         median = f"{statistics.median(frames):,.0f}" if frames else "—"
+        median_reach[name] = statistics.median(frames) if frames else None
         lines.append(f"| {name} | {reached}/{args.seeds} | {median} | {held}/{args.seeds} |")
     axes[0].set_ylabel(f"running mean of the last {WINDOW} training returns")
     axes[0].legend(fontsize=7)
@@ -262,21 +272,24 @@ and a failure soon after the first 475, against a value function that has learne
 everywhere", brings large negative advantages that can pull the running mean below 400 before
 it recovers.
 
-Ours, `rlcourse.impala.STABLE` = {STABLE}: the defaults with advantage normalisation, at a
-constant learning rate. Standardising each batch's advantages bounds the policy step any one
-batch can take: a failure's advantages, however large against a value function fitted to 100,
-move the policy no more than a calm batch's. The price is speed: early on, when the advantages
-are large *and* informative, they are scaled down too, so STABLE needs more frames to reach 475
-(table). The learning rate is not decayed, so holding does not come from the step size
-shrinking to zero by the end. Other settings tried, 5 seeds each at the same budget (by hand,
-`--set`): normalisation with the decay also held 5/5 but reached 475 later (median 356k
-frames); normalisation with learning rate 4e-3 held 4/5; 16 unrolls per batch 3/5; learning
-rate 1e-3 reached 475 too late or not at all.
+Ours, `rlcourse.impala.STABLE` = {STABLE}: the defaults with advantage normalisation (and
+their learning-rate decay). Standardising each batch's advantages bounds the policy step any
+one batch can take: a failure's advantages, however large against a value function fitted to
+100, move the policy no more than a calm batch's. The price is speed: early on, when the
+advantages are large *and* informative, they are scaled down too, so STABLE needs more frames
+to reach 475 (table), and by then the decayed learning rate is about a third of its start.
+A first run of STABLE by hand (the same seeds; asynchronous, so not the same numbers) also held
+5/5.
+Other settings tried, 5 seeds each at the same budget (`--set`): normalisation at a constant
+learning rate reached 475 sooner (median 264k frames) and held 5/5 in one run and 4/5 in
+another (the earlier version of this section); normalisation with learning rate 4e-3 held 4/5;
+16 unrolls per batch 3/5; learning rate 1e-3 reached 475 too late or not at all.
 
 | configuration | reached 475 | median frames to 475 | held ≥ 400 afterwards |
 |---|---|---|---|
 {chr(10).join(lines)}
 
+{held_window(median_reach.get("STABLE (ours)"), args.frames)}
 ![collapse](impala_collapse.png)
 
 Reproduce: `python -m benchmarks.impala collapse --seeds {args.seeds} --frames {args.frames}`.
