@@ -295,13 +295,12 @@ def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, num_envs: i
         core.close()
 
 
-# The configuration that holds CartPole once it reaches 475 (5 of 5 seeds over 500k frames,
-# docs/benchmarks.md, "IMPALA: the reward collapse"): the defaults plus advantage
-# normalisation, at a constant learning rate. It learns more slowly than the defaults (the
-# frames to 475 are in the same table), which is why it is not the default: lesson 09 and
-# short runs want the fast learner.
-# Use: IMPALAConfig(**STABLE), or --set normalize_advantages=true --set lr_decay=false.
-STABLE = {"normalize_advantages": True, "lr_decay": False}
+# The configuration against the collapse (docs/benchmarks.md, "IMPALA: the reward collapse":
+# seeds that held 475 over 500k frames): the defaults plus advantage normalisation, with
+# their learning-rate decay. It learns more slowly than the defaults (the frames to 475 are
+# in the same table), which is why it is not the default: lesson 09 and short runs want the
+# fast learner. Use: IMPALAConfig(**STABLE), or --set normalize_advantages=true.
+STABLE = {"normalize_advantages": True}
 
 MAX_FAILED_STARTS = 3  # per actor, without a single unroll in between
 
