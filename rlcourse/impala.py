@@ -176,6 +176,14 @@ class IMPALAConfig(Config):
             raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
 
 
+# The configuration against the collapse (docs/benchmarks.md, "IMPALA: the reward collapse":
+# seeds that held 475 over 500k frames): the defaults plus advantage normalisation, with
+# their learning-rate decay. It learns more slowly than the defaults (the frames to 475 are
+# in the same table), which is why it is not the default: lesson 09 and short runs want the
+# fast learner. Use: IMPALAConfig(**STABLE), or --set normalize_advantages=true.
+STABLE = {"normalize_advantages": True}
+
+
 # --- the actor process ---------------------------------------------------------------------
 
 
@@ -294,13 +302,6 @@ def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, num_envs: i
                     continue
         core.close()
 
-
-# The configuration against the collapse (docs/benchmarks.md, "IMPALA: the reward collapse":
-# seeds that held 475 over 500k frames): the defaults plus advantage normalisation, with
-# their learning-rate decay. It learns more slowly than the defaults (the frames to 475 are
-# in the same table), which is why it is not the default: lesson 09 and short runs want the
-# fast learner. Use: IMPALAConfig(**STABLE), or --set normalize_advantages=true.
-STABLE = {"normalize_advantages": True}
 
 MAX_FAILED_STARTS = 3  # per actor, without a single unroll in between
 
