@@ -47,8 +47,9 @@ CASES = [
 
 
 class PhaseTimer:
-    """Accumulates wall time per phase. Wrapped calls never nest here (a network's forward
-    is not inside another phase), so the phases add up without double counting."""
+    """Accumulates wall time and calls per phase. The phases never nest (a network's forward
+    is not inside another phase), so they add up without double counting; "gradient steps"
+    wraps them all and is used only to count updates."""
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
