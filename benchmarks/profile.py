@@ -89,7 +89,7 @@ def instrumented(agent, timer: PhaseTimer):
 
     import torch
 
-    patches = []  # (object, attribute, original)
+    patches = []  # (object, attribute, original, whether obj itself held it)
 
     def patch(obj, attr, phase):
         original = getattr(obj, attr)
@@ -122,17 +122,13 @@ def instrumented(agent, timer: PhaseTimer):
 
 def build(algo: str, env_id: str, overrides: dict, fill: int, seed: int = 0):
     """The agent ``rlcourse.train`` would build, its buffer filled by random actions."""
-    import importlib
-
     import gymnasium as gym
 
-    from rlcourse.run import AGENTS, make_config
+    from rlcourse.run import agent_class, make_config
 
     config = make_config(algo, {**overrides, "learning_starts": 0})
     env = gym.make(env_id)
-    module, cls = AGENTS[algo].split(":")
-    agent = getattr(importlib.import_module(module), cls)(env.observation_space, env.action_space, config,
-                                                          10**7, seed)
+    agent = agent_class(algo)(env.observation_space, env.action_space, config, 10**7, seed)
     obs, _ = env.reset(seed=seed)
     env.action_space.seed(seed)
     for _ in range(fill):

@@ -252,6 +252,12 @@ def train(algo: str, env, steps: int, seed: int = 0, out=None, overrides=None, r
                         video=video, **kwargs)
 
 
+def agent_class(algo: str):
+    """The agent class of ``algo`` (imported on first use)."""
+    module, cls_name = AGENTS[algo].split(":")
+    return getattr(importlib.import_module(module), cls_name)
+
+
 def load_agent(path, env=None):
     """The agent of a run directory, rebuilt from config.json and its last checkpoint.
 
@@ -267,8 +273,7 @@ def load_agent(path, env=None):
     checkpoint = path / RunDir.CHECKPOINT
     if not checkpoint.exists():
         raise TrainError(f"{path} has no checkpoint to load an agent from")
-    module, cls_name = AGENTS[algo].split(":")
-    agent_cls = getattr(importlib.import_module(module), cls_name)
+    agent_cls = agent_class(algo)
     hyperparameters = config_class(algo).from_dict(config["hyperparameters"])
     made = make_env(env if env is not None else config["env_id"])[0]
     agent = agent_cls(made.observation_space, made.action_space, hyperparameters, int(config["total_steps"]),
