@@ -76,7 +76,8 @@ def _to_475(run):
 
 def steady_frames_per_s(run) -> float:
     """Frames/s over the last two thirds of the episode rows: without the actors' start-up
-    (spawned processes import torch and gymnasium, ≈ 2 s here) and the final evaluation."""
+    (near zero when forked; spawned processes import torch and gymnasium, ≈ 2 s here) and
+    the final evaluation."""
     step, wall = run.metrics["step"], run.metrics["wall_time"]
     a, b = len(step) // 3, len(step) - 1
     return float((step[b] - step[a]) / (wall[b] - wall[a]))
@@ -86,10 +87,15 @@ A2C_SAME_BATCH = {"num_envs": 8, "n_steps": 16, "optimizer": "adam", "learning_r
 
 
 def throughput(args) -> None:
+    from rlcourse.impala import STABLE
+
     configs = [(f"IMPALA, {n} actor{'s' if n > 1 else ''}", "impala", {"num_actors": n}) for n in (1, 2, 4)]
     configs.append(("IMPALA, 2 actors, Adam ε = 1e-8 (learns faster, collapses later)", "impala", ADAM))
+    configs.append(("IMPALA, 2 actors, without stabilisers (fastest, collapses)", "impala", UNSTABLE))
+    configs.append(("IMPALA, 2 actors, STABLE (holds 475)", "impala", STABLE))
+    configs.append(("IMPALA, 2 actors, spawned instead of forked", "impala", {"start_method": "spawn"}))
     configs.append(("A2C (SyncVectorEnv 8 envs × 16 steps, Adam 1e-3)", "a2c", A2C_SAME_BATCH))
-    lines = []
+    lines, results = [], {}
     for name, algo, over in configs:
         steady, total_fps, ups, hits, lags = [], [], [], [], []
         for seed in range(args.seeds):
@@ -102,6 +108,7 @@ def throughput(args) -> None:
             lags.append(run.config["summary"].get("mean_policy_lag") or 0.0)
             print(name, seed, round(steady[-1]), hits[-1], flush=True)
         reached = [h for h in hits if h is not None]
+        results[name] = (np.median(steady), len(reached), np.median([h[1] for h in reached]) if reached else None)
         to_475 = (f"{len(reached)}/{args.seeds}; median {np.median([h[0] for h in reached]):,.0f} / "
                   f"{np.median([h[1] for h in reached]):.1f} s" if reached else f"0/{args.seeds}")
         lines.append(f"| {name} | {np.median(steady):,.0f} | {np.median(total_fps):,.0f} | {np.median(ups):.0f} | "
@@ -109,18 +116,34 @@ def throughput(args) -> None:
     body = f"""
 CartPole-v1, {args.frames:,} frames per run, {args.seeds} seeds per configuration, medians. Same networks
 (64-64 tanh policy and value) and 128 frames per update (IMPALA: 8 unrolls of 16 steps, from actors
-stepping 8 envs each; A2C: 8 envs × 16 steps). "Steady" frames/s leave out the start-up (spawned
-actors import torch and gymnasium) and the final evaluation; "end to end" divides by the whole run.
-Wall time to 475 is from the start of the run, start-up included.
+stepping 8 envs each; A2C: 8 envs × 16 steps). "Steady" frames/s leave out the start-up and the
+final evaluation; "end to end" divides by the whole run. Wall time to 475 (the mean of the last 20
+training episodes) is from the start of the run, start-up included. Actors are forked
+(`start_method="auto"` in a script) unless the row says otherwise; spawned actors first import
+torch and gymnasium, about 2 s here.
 
 | configuration | env frames/s, steady | end to end | learner updates/s | reached 475: frames / wall | mean lag |
 |---|---|---|---|---|---|
 {chr(10).join(lines)}
 
+{throughput_verdict(results)}
+
 Reproduce: `python -m benchmarks.impala throughput --frames {args.frames} --seeds {args.seeds}`.
 """
     write_section("IMPALA throughput", body)
     print(body)
+
+
+def throughput_verdict(results: dict) -> str:
+    """Issue 5's two throughput targets, from the table's medians."""
+    a2c_fps, a2c_hits, a2c_wall = next(v for k, v in results.items() if k.startswith("A2C"))
+    fps = results["IMPALA, 2 actors"][0]
+    lines = [f"Frames/s with 2 actors (defaults) over A2C's, steady: {fps / a2c_fps:.2f}× (target ≥ 1.5×)."]
+    for name, (_, hits, wall) in results.items():
+        if name.startswith("IMPALA, 2 actors") and hits and a2c_wall is not None:
+            lines.append(f"Median wall time to 475, {name}: {wall:.1f} s against A2C's {a2c_wall:.1f} s "
+                         f"({'lower' if wall < a2c_wall else 'not lower'}; reached on {hits} seeds).")
+    return "\n".join(f"- {line}" for line in lines)
 
 
 def scaling(args) -> None:

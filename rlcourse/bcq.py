@@ -178,25 +178,21 @@ class NumpyMember:
 
     BCQ's policy scores n candidate actions with Q₁ at every env step; like
     :class:`rlcourse.common.networks.NumpyMLP`, numpy on a batch of n rows costs a fraction of
-    torch's per-operation overhead. Weights are re-read after :meth:`invalidate` (call it
-    after each optimizer step: fused Adam leaves the version counters alone) or when a
-    version counter moved (``load_state_dict``)."""
+    torch's per-operation overhead, and like it this holds views of the parameters' storage,
+    so optimizer steps and ``load_state_dict`` show through without a copy."""
 
     def __init__(self, net: EnsembleMLP, member: int = 0) -> None:
         self.net, self.member = net, int(member)
         self.params = list(net.parameters())
         self._layers: list[tuple[np.ndarray, np.ndarray]] = []
-        self._versions: list[int] | None = None
-
-    def invalidate(self) -> None:
-        self._versions = None
+        self._storage: list[int] | None = None
 
     def __call__(self, x) -> np.ndarray:
         """Member ``member``'s output for ``x`` [B, in] → [B, out] float32."""
-        if self._versions != [p._version for p in self.params]:
-            self._layers = [(w[self.member].detach().numpy().copy(), b[self.member].detach().numpy().copy())
+        if self._storage != [p.data_ptr() for p in self.params]:
+            self._layers = [(w[self.member].detach().numpy(), b[self.member].detach().numpy())
                             for w, b in zip(self.net.weights, self.net.biases, strict=True)]
-            self._versions = [p._version for p in self.params]
+            self._storage = [p.data_ptr() for p in self.params]
         x = np.asarray(x, dtype=np.float32)
         for i, (w, b) in enumerate(self._layers):
             x = x @ w + b
@@ -280,7 +276,7 @@ class BCQAgent(ActorCriticAgent):
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_params = list(self.actor.parameters())
-        # Fused Adam as in rlcourse.td3; the numpy mirrors are invalidated by hand after steps.
+        # Fused Adam as in rlcourse.td3.
         self.vae_optimizer = torch.optim.Adam(self.vae.parameters(), lr=c.vae_lr, fused=True)
         self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=c.actor_lr, fused=True)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
@@ -334,7 +330,6 @@ class BCQAgent(ActorCriticAgent):
         self.vae_optimizer.zero_grad(set_to_none=True)
         loss_vae.backward()
         self.vae_optimizer.step()
-        self.np_decoder.invalidate()
 
         # 2. The critics, on the soft clipped double-Q target over n perturbed samples of s′.
         batch, n = next_obs.shape[0], c.n_action_samples
@@ -349,7 +344,6 @@ class BCQAgent(ActorCriticAgent):
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_optimizer.step()
-        self.np_critic.invalidate()
 
         # 3. The perturbation network: ascend Q₁(s, a + ξ_φ(s, a, Φ)) at VAE samples a ~ G_ω(s).
         with torch.no_grad():
@@ -361,7 +355,6 @@ class BCQAgent(ActorCriticAgent):
         for p, g in zip(self.actor_params, grads, strict=True):
             p.grad = g
         self.actor_optimizer.step()
-        self.np_actor.invalidate()
 
         # 4. Targets track every update (no delay in Algorithm 1).
         soft_update(self.critic_target, self.critic, c.tau)
@@ -377,11 +370,6 @@ class BCQAgent(ActorCriticAgent):
         over the monitoring episode's steps, the mean discounted return realised from them, and
         the number of updates so far."""
         return {**self._episode_row(), "updates": self.updates}
-
-    def load_state_dict(self, state: dict) -> None:
-        super().load_state_dict(state)
-        self.np_decoder.invalidate()
-        self.np_critic.invalidate()
 
 
 # --- training ------------------------------------------------------------------------------

@@ -177,8 +177,7 @@ class DQNAgent:
         self.q = mlp(obs_dim, self.n_actions, [int(h) for h in config.hidden])
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
         self.actor = NumpyMLP(self.q)  # the online net in numpy, for acting (no torch overhead)
-        # fused: one kernel for all parameters, ~3x faster than the default loop on a CPU. It
-        # does not bump the parameters' version counters, so the numpy actor is invalidated.
+        # fused: one kernel for all parameters, ~3x faster than the default loop on a CPU.
         self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.learning_rate, fused=True)
         self.buffer = ReplayBuffer(config.buffer_size, (obs_dim,), seed=seed)
         self.rng = np.random.default_rng(seed + 1)
@@ -247,7 +246,6 @@ class DQNAgent:
         if c.max_grad_norm > 0:
             torch.nn.utils.clip_grad_norm_(self.q.parameters(), c.max_grad_norm, foreach=True)
         self.optimizer.step()
-        self.actor.invalidate()
         self.updates += 1
         self._losses.append(loss.item())
 
@@ -286,7 +284,6 @@ class DQNAgent:
 
     def load_state_dict(self, state: dict) -> None:
         self.q.load_state_dict(state["q"])
-        self.actor.invalidate()
         self.q_target.load_state_dict(state["q_target"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.buffer.load_state_dict(state["buffer"])

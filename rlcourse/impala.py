@@ -2,7 +2,7 @@
 
 Reads top to bottom: the pure functions a lesson asks for (importance weights, V-trace),
 the config, the actor process, the learner, then ``train()``. Backend: local processes
-(``torch.multiprocessing``, spawned; :class:`LocalActors`) or Ray actors (``backend="ray"``;
+(``torch.multiprocessing``, forked or spawned; :class:`LocalActors`) or Ray actors (``backend="ray"``;
 :class:`RayActors`), one learner loop for both.
 Each actor steps several envs in lock-step (one batched forward pass per step: acting with
 a small MLP costs about as much as a CartPole step, so batching it is what makes actors
@@ -30,6 +30,8 @@ from __future__ import annotations
 import contextlib
 import functools
 import queue as queue_module
+import signal
+import sys
 import time
 from collections import deque
 from collections.abc import Callable
@@ -151,7 +153,12 @@ class IMPALAConfig(Config):
                                      "treats every unroll as on-policy (π/μ taken as 1: n-step returns).")
     max_policy_lag: int = hp(0, "Drop unrolls from policies more than this many updates old (0 = keep all).",
                              non_negative)
-    backend: str = hp("local", "Where actors run: 'local' (spawned processes) or 'ray' (Ray actors).")
+    backend: str = hp("local", "Where actors run: 'local' (processes on this machine) or 'ray' (Ray actors).")
+    start_method: str = hp("auto", "backend=local: how actor processes start. 'fork' is instant; 'spawn' "
+                           "makes each actor import torch first (about 2 s here); 'auto' forks where "
+                           "the OS can (Linux) and this process runs no other thread (forking a "
+                           "threaded process, e.g. a notebook kernel, can deadlock), else spawns.",
+                           one_of("auto", "fork", "spawn", "forkserver"))
     ray_address: str = hp("", "backend=ray: '' uses the running Ray or starts a local one; 'auto' joins the "
                           "cluster of this machine; or a cluster address.")
     hidden: tuple = hp((64, 64), "Hidden layer widths of the policy and value networks.")
@@ -245,7 +252,6 @@ class ActorCore:
     def set_weights(self, state: dict, version: int) -> None:
         self.policy.load_state_dict(state)
         self.version = int(version)
-        self.acting.invalidate()
 
     def unroll(self) -> dict:
         T, E, obs_dim = self.T, self.E, self.obs_dim
@@ -286,6 +292,9 @@ def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, num_envs: i
     """A local actor process: an :class:`ActorCore` that reloads the shared weights whenever
     the learner published a new version and puts its unrolls on the queue."""
     _name_process(b"rlcourse-impala")
+    # A forked actor inherits the learner's SIGINT handler (which defers Ctrl-C); the default
+    # one makes Ctrl-C end the actor's loop below, as in a spawned actor.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     learner_gone = _die_with_parent()
     with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C reaches the whole group: the learner stops us
         core = ActorCore(actor_id, env_spec, hidden, unroll_length, num_envs, seed)
@@ -368,7 +377,6 @@ class IMPALALearner(_CategoricalAgent):
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.params, c.max_grad_norm if c.max_grad_norm > 0 else 1e12)
         self.optimizer.step()
-        self.actor.invalidate()
         self.updates += 1
         self.last = {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(), "entropy": entropy.item(),
                      "grad_norm": grad_norm.item()}
@@ -378,7 +386,6 @@ class IMPALALearner(_CategoricalAgent):
 
     def load_state_dict(self, state: dict) -> None:
         self._load_base_state(state)
-        self.actor.invalidate()
         self.value.load_state_dict(state["value"])
         self.optimizer.load_state_dict(state["optimizer"])
 
@@ -390,15 +397,29 @@ def _spec_of(env):
     return spec
 
 
+def resolve_start_method(requested: str) -> str:
+    """The multiprocessing start method for ``start_method`` (see :class:`IMPALAConfig`)."""
+    import multiprocessing
+    import threading
+
+    if requested != "auto":
+        return requested
+    if "fork" in multiprocessing.get_all_start_methods() and sys.platform.startswith("linux") \
+            and threading.active_count() == 1:
+        return "fork"
+    return "spawn"
+
+
 class LocalActors:
-    """Actors as spawned processes (the default backend): weights in shared memory with a
+    """Actors as local processes (the default backend): weights in shared memory with a
     version counter (an actor reloads them between unrolls, the learner never waits for it),
     unrolls through a bounded queue (``queue_size`` sends; a full queue makes actors wait)."""
 
     def __init__(self, spec, config: IMPALAConfig, seed_of) -> None:
         import torch.multiprocessing as mp
 
-        self.ctx, self.spec, self.config, self.seed_of = mp.get_context("spawn"), spec, config, seed_of
+        self.start_method = resolve_start_method(config.start_method)
+        self.ctx, self.spec, self.config, self.seed_of = mp.get_context(self.start_method), spec, config, seed_of
         self.shared: dict | None = None
         self.version, self.lock, self.stop = self.ctx.Value("l", 0), self.ctx.Lock(), self.ctx.Event()
         self.queue = self.ctx.Queue(maxsize=config.queue_size)
@@ -592,7 +613,7 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
                         raise TrainError(
                             f"impala: actors keep dying before sending anything ({failed_starts} restarts, "
                             f"last: {why}). From a script, the code that trains must sit under "
-                            "`if __name__ == '__main__':` (actors are spawned processes that import it)"
+                            "`if __name__ == '__main__':` (spawned actors import it)"
                         )
                     print(f"impala: actor {i} died ({why}); restarted", flush=True)
                     pool.restart(i)
@@ -634,7 +655,8 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
         bar.close()
     summary = {"steps": frames, "updates": learner.updates, "actor_restarts": restarts, "interrupted": interrupted,
                "mean_recent_return": float(np.mean(recent)) if recent else None,
-               "mean_policy_lag": float(np.mean(lags)) if lags else None}
+               "mean_policy_lag": float(np.mean(lags)) if lags else None,
+               "start_method": getattr(pool, "start_method", None)}
     if interrupted:
         run.close()
         raise KeyboardInterrupt(f"interrupted at frame {frames}; resume with --resume (checkpoint saved)")

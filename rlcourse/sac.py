@@ -195,7 +195,6 @@ class SACAgent(ActorCriticAgent):
         for p, g in zip(self.actor_params, grads, strict=True):
             p.grad = g
         self.actor_optimizer.step()
-        self.np_actor.invalidate()
         if self.alpha_optimizer is not None:
             loss = self.alpha_loss_fn(self.log_alpha, log_prob.detach(), self.target_entropy)
             self.alpha_optimizer.zero_grad(set_to_none=True)

@@ -151,8 +151,7 @@ class TD3Agent(ActorCriticAgent):
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_params = list(self.actor.parameters())
-        # Fused Adam: one kernel per optimizer step (see rlcourse.dqn); it does not bump the
-        # version counters, so the numpy mirror of the actor is invalidated by hand.
+        # Fused Adam: one kernel per optimizer step (see rlcourse.dqn).
         self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=c.actor_lr, fused=True)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
         self.np_actor = NumpyMLP(self.actor)
@@ -210,7 +209,6 @@ class TD3Agent(ActorCriticAgent):
             for p, g in zip(self.actor_params, grads, strict=True):
                 p.grad = g
             self.actor_optimizer.step()
-            self.np_actor.invalidate()
             self.actor_updates += 1
             self._log(actor_loss=actor_loss.item())
             self.soft_update_fn(self.critic_target, self.critic, c.tau)

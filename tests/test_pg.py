@@ -428,14 +428,17 @@ def test_numpy_mirror_matches_torch_and_follows_parameter_updates():
 
     def check():
         with torch.no_grad():
-            np.testing.assert_allclose(mirror(x), net(torch.from_numpy(x)).numpy(), atol=1e-6)
+            np.testing.assert_allclose(mirror(x), net(torch.from_numpy(x)).numpy(), rtol=1e-6, atol=1e-6)
 
     check()
-    optimizer = torch.optim.Adam(net.parameters(), lr=0.5)
-    net(torch.from_numpy(x)).sum().backward()
-    optimizer.step()
-    check()
+    for fused in (False, True):  # fused Adam leaves the version counters alone
+        optimizer = torch.optim.Adam(net.parameters(), lr=0.5, fused=fused)
+        net(torch.from_numpy(x)).sum().backward()
+        optimizer.step()
+        check()
     net.load_state_dict(mlp(4, 3, [8, 8], torch.nn.Tanh).state_dict())
+    check()
+    net[0].weight.data = torch.randn(8, 4)  # new storage: the mirror rebinds
     check()
 
 

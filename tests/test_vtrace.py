@@ -193,13 +193,15 @@ def _actor_processes():
     return [p for p in psutil.Process().children(recursive=True) if p.name() == "rlcourse-impala"]
 
 
-def test_impala_learns_cartpole_with_two_local_actors(tmp_path):
+@pytest.mark.parametrize("start_method", ["fork", "spawn"])
+def test_impala_learns_cartpole_with_two_local_actors(tmp_path, start_method):
     """Asynchronous, so not bitwise reproducible: a threshold. Observed here: greedy
     evaluation ≈ 380–400 from 20k frames on."""
     import rlcourse
 
     run = rlcourse.train("impala", "CartPole-v1", 40_000, seed=0, out=tmp_path, progress=False,
-                         overrides={"eval_every": 10_000})
+                         overrides={"eval_every": 10_000, "start_method": start_method})
+    assert run.config["summary"]["start_method"] == start_method
     assert run.eval["eval_return"].max() >= 250, run.eval["eval_return"]
     lag = run.metrics["policy_lag"]
     assert np.all(lag >= 0) and lag.max() <= 20  # actors lag behind the learner, boundedly (a queue of 2 sends)
@@ -274,8 +276,9 @@ def test_impala_bad_configuration_is_one_clear_error(tmp_path):
 
 
 def test_actors_that_cannot_start_are_one_clear_error(tmp_path):
-    """An env that cannot be made in the spawned actors: the learner stops the crash loop
-    with an error instead of restarting forever."""
+    """An env that cannot be made in spawned actors (registered in this process only; forked
+    actors would inherit it): the learner stops the crash loop with an error instead of
+    restarting forever."""
     import gymnasium as gym
 
     import rlcourse
@@ -283,8 +286,24 @@ def test_actors_that_cannot_start_are_one_clear_error(tmp_path):
 
     gym.register("OnlyHere-v0", entry_point="_envs:cartpole_only_in_the_main_process", max_episode_steps=50)
     with pytest.raises(TrainError, match="actors keep dying"):
-        rlcourse.train("impala", "OnlyHere-v0", 5_000, out=tmp_path, progress=False)
+        rlcourse.train("impala", "OnlyHere-v0", 5_000, out=tmp_path, progress=False,
+                       overrides={"start_method": "spawn"})
     assert not _actor_processes()
+
+
+def test_auto_start_method_forks_only_where_it_is_safe():
+    """'auto' forks (instant start) in a single-threaded process on Linux, and spawns once
+    another thread runs (forking a threaded process, e.g. a notebook kernel, can deadlock)."""
+    import subprocess
+    import sys
+
+    code = ("import threading, rlcourse.impala as m\n"
+            "print(m.resolve_start_method('auto'))\n"
+            "e = threading.Event(); t = threading.Thread(target=e.wait); t.start()\n"
+            "print(m.resolve_start_method('auto')); e.set(); t.join()\n"
+            "print(m.resolve_start_method('spawn'))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["fork" if sys.platform.startswith("linux") else "spawn", "spawn", "spawn"]
 
 
 def test_ray_backend_learns_the_same_short_job_and_restarts_a_killed_actor(tmp_path):

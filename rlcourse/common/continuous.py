@@ -227,7 +227,6 @@ class ActorCriticAgent:
             getattr(self, name).load_state_dict(state[name])
         for name in self._COUNTERS:
             setattr(self, name, state[name])
-        self.np_actor.invalidate()
         # An offline run checkpoints only its sampling generator (the data is the dataset
         # file); an agent rebuilt from it to act (rlcourse.run.load_agent) has no data to load.
         if not state["buffer"].get("offline") or getattr(self.buffer, "offline", False):

@@ -37,9 +37,11 @@ class NumpyMLP:
 
     On one CPU thread with a batch of a few observations, torch's per-operation overhead is
     several times the arithmetic (about 170 µs against 25 µs for a 4-64-64-2 tanh net), and
-    acting is one forward pass per env step. The mirror re-reads the weights whenever any
-    parameter's version counter has moved (an optimizer step or ``load_state_dict``), so it
-    is never stale. Networks with other layers than Linear, Tanh and ReLU run in torch.
+    acting is one forward pass per env step. The mirror holds numpy *views* of the
+    parameters' storage, not copies, so every in-place change (an optimizer step, fused or
+    not, or ``load_state_dict``) shows through at once, and an update costs the mirror
+    nothing; it rebinds only if a parameter's storage moves (``p.data = ...``). Networks
+    with other layers than Linear, Tanh and ReLU run in torch.
     """
 
     _ACTIVATIONS = {nn.Tanh: np.tanh, nn.ReLU: lambda x: np.maximum(x, 0.0)}
@@ -50,20 +52,15 @@ class NumpyMLP:
         supported = isinstance(net, nn.Sequential) and all(
             isinstance(m, nn.Linear) or type(m) in self._ACTIVATIONS for m in net)
         self._layers: list | None = [] if supported else None
-        self._versions: list[int] | None = None
+        self._storage: list[int] | None = None
 
-    def _refresh(self) -> None:
+    def _bind(self) -> None:
         self._layers = [
-            (m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) if isinstance(m, nn.Linear)
+            (m.weight.detach().numpy().T, m.bias.detach().numpy()) if isinstance(m, nn.Linear)
             else self._ACTIVATIONS[type(m)]
             for m in self.net
         ]
-        self._versions = [p._version for p in self.params]
-
-    def invalidate(self) -> None:
-        """Re-read the weights on the next call. Needed after updates that do not bump the
-        version counters, such as ``torch.optim.Adam(..., fused=True)``."""
-        self._versions = None
+        self._storage = [p.data_ptr() for p in self.params]
 
     def __call__(self, x) -> np.ndarray:
         """``net(x)`` for ``x`` [B, in] → [B, out] float32 numpy."""
@@ -71,8 +68,8 @@ class NumpyMLP:
         if self._layers is None:
             with torch.no_grad():
                 return self.net(torch.from_numpy(x)).numpy()
-        if self._versions != [p._version for p in self.params]:
-            self._refresh()
+        if self._storage != [p.data_ptr() for p in self.params]:
+            self._bind()
         for layer in self._layers:
             x = x @ layer[0] + layer[1] if isinstance(layer, tuple) else layer(x)
         return x
