@@ -333,10 +333,17 @@ Reproduce: `python -m benchmarks.continuous overestimation {reproduce}`.
 # --- MuJoCo -------------------------------------------------------------------------------
 
 MUJOCO_TARGETS = {  # task -> (algorithm, steps, threshold, overrides)
-    "InvertedPendulum-v5": ("td3", 30_000, 1000.0, {}),
+    # InvertedPendulum's 4-d state needs no 256-256 networks: the Pendulum-v1 settings reach
+    # 1000 in about 20k steps at a quarter of the cost per update.
+    "InvertedPendulum-v5": ("td3", 30_000, 1000.0, PENDULUM["td3"]),
     "HalfCheetah-v5": ("td3", 100_000, 5000.0, {}),
     "Hopper-v5": ("sac", 100_000, 1500.0, {}),
 }
+
+
+def median_step(crossings) -> str:
+    reached = [c[0] for c in crossings if c is not None]
+    return f"{statistics.median(reached):,.0f}" if reached else "—"
 
 
 def mujoco(args) -> None:
@@ -351,17 +358,22 @@ def mujoco(args) -> None:
             crossings.append(first_crossing(e["step"], e["eval_return"], e["wall_time"], threshold))
             totals.append(total)
             print(task, seed, finals[-1], crossings[-1], f"{total:.0f}s", flush=True)
-        rows.append(f"| {task} | {algo.upper()} | {steps:,} | {threshold:.0f} | "
-                    f"{sum(c is not None for c in crossings)}/{args.seeds} | {np.mean(finals):.0f} | "
-                    f"{', '.join(f'{f:.0f}' for f in finals)} | {statistics.median(totals) / 60:.1f} min |")
+        rows.append(f"| {task} | {algo.upper()} | {over or 'none'} | {steps:,} | {threshold:.0f} | "
+                    f"{sum(c is not None for c in crossings)}/{args.seeds} | {median_step(crossings)} | {np.mean(finals):.0f} | "
+                    f"{', '.join(f'{f:.0f}' + (f' (first at {c[0]:,})' if c else '') for f, c in zip(finals, crossings, strict=True))} | "
+                    f"{statistics.median(totals) / 60:.1f} min |")
+    skipped = [f"{task} ({algo.upper()}, ≥ {threshold:.0f} at {steps:,} steps)"
+               for task, (algo, steps, threshold, _) in MUJOCO_TARGETS.items() if task not in args.tasks]
+    not_run = f"\nNot in this run: {'; '.join(skipped)}.\n" if skipped else ""
     body = f"""
-MuJoCo v5, rlcourse defaults (256-256, Adam 3e-4, batch 256, 1,000 random steps), deterministic
-evaluation every 5,000 steps (5 episodes).
+MuJoCo v5, rlcourse defaults (256-256, Adam 3e-4, batch 256, 1,000 random steps) with the
+overrides in the table, deterministic evaluation every 5,000 steps (5 episodes). "Reaching it" =
+an evaluation at or above the target by the step budget. One torch thread, seeds one after another.
 
-| task | agent | steps | target | seeds reaching it | mean final eval | per seed | median wall per seed |
-|---|---|---|---|---|---|---|---|
+| task | agent | overrides | steps | target | seeds reaching it | median first step there | mean final eval | per seed: final eval (first step at target) | median wall per seed |
+|---|---|---|---|---|---|---|---|---|---|
 {chr(10).join(rows)}
-
+{not_run}
 Reproduce: `python -m benchmarks.continuous mujoco --seeds {args.seeds} --tasks {' '.join(args.tasks)}`.
 """
     write_section("TD3 and SAC on MuJoCo", body)

@@ -66,17 +66,17 @@ def run_rlcourse(algo, env_id, steps, seed, overrides=None):
     return m["step"], m["episode_return"], m["wall_time"], total
 
 
-def learning_job(algo, env_id, steps, seed):
+def learning_job(algo, env_id, steps, seed, overrides=None):
     """One rlcourse learning run: (steps to threshold or None, mean of the last 20 returns)."""
     from rlcourse.common.seeding import set_torch_threads
 
     set_torch_threads(1)
-    steps_, returns, wall, _ = run_rlcourse(algo, env_id, steps, seed)
+    steps_, returns, wall, _ = run_rlcourse(algo, env_id, steps, seed, overrides)
     return steps_to_threshold(steps_, returns, wall), float(np.mean(returns[-WINDOW:]))
 
 
 def run_jobs(jobs, n_parallel):
-    """``learning_job`` for each (algo, env_id, steps, seed), in order."""
+    """``learning_job`` for each (algo, env_id, steps, seed, overrides), in order."""
     if n_parallel == 1:
         return [learning_job(*job) for job in jobs]
     with ProcessPoolExecutor(n_parallel, mp_context=get_context("spawn")) as pool:
@@ -140,7 +140,11 @@ def main(argv=None) -> None:
     parser.add_argument("--acrobot-seeds", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=1, help="rlcourse learning runs in parallel")
     parser.add_argument("--skip-acrobot", action="store_true")
+    parser.add_argument("--fast", action="store_true",
+                        help="only the learning runs, with rlcourse.dqn.FAST (own section of the doc)")
     args = parser.parse_args(argv)
+    if args.fast:
+        return fast_preset(args)
 
     from rlcourse.common.seeding import set_torch_threads
 
@@ -216,6 +220,53 @@ Per seed (steps and wall time to threshold):
 Reproduce: `python -m benchmarks.dqn --seeds {args.seeds} --sb3-seeds {args.sb3_seeds} --jobs {args.jobs}`.
 """
     write_section("DQN and Double DQN on CartPole-v1", body)
+    print(body)
+
+
+def fast_preset(args) -> None:
+    """DQN and Double DQN with :data:`rlcourse.dqn.FAST`: the issue's 9-of-10 and wall-time
+    targets for a configuration built for the wall clock."""
+    from rlcourse.common.seeding import set_torch_threads
+    from rlcourse.dqn import FAST
+
+    set_torch_threads(1)
+    jobs = [(algo, "CartPole-v1", args.steps, seed, FAST) for algo in ("dqn", "ddqn") for seed in range(args.seeds)]
+    outcomes = dict(zip([j[:4] for j in jobs], run_jobs(jobs, args.jobs), strict=True))
+    rows, per_seed, walls = [], [], []
+    for algo in ("dqn", "ddqn"):
+        results = [outcomes[(algo, "CartPole-v1", args.steps, seed)][0] for seed in range(args.seeds)]
+        print(algo, results, flush=True)
+        med_steps, med_wall = fmt_solved(results)
+        solved = [r for r in results if r is not None]
+        walls.append((algo, len(solved), statistics.median(w for _, w in solved) if solved else None))
+        rows.append(f"| rlcourse `{algo}` with `FAST` | {len(solved)}/{args.seeds} | {med_steps} | {med_wall} |")
+        per_seed.append(f"- {algo}: " + "; ".join(
+            f"{seed}: {r[0]:,} ({r[1]:.1f} s)" if r else f"{seed}: not solved" for seed, r in enumerate(results)))
+    verdicts = "\n".join(
+        f"- {algo}: {n}/{args.seeds} seeds solved (target ≥ 9/10), median wall time "
+        + (f"{w:.1f} s (target ≤ 15 s: {'met' if w <= 15 else 'not met'})" if w is not None else "—")
+        for algo, n, w in walls)
+    parallel = (f" Learning runs {args.jobs} at a time (one per core), so their wall times include some "
+                "contention." if args.jobs > 1 else " Runs one after another.")
+    body = f"""
+`rlcourse.dqn.FAST` = {FAST}: one gradient step every 4 env steps on a small network, so an env
+step costs a fraction of the defaults' (whose numbers, and SB3's, are in the section above).
+CartPole-v1, the same criterion: first env step at which the mean return of the last {WINDOW}
+training episodes reaches {THRESHOLD:.0f}, within {args.steps:,} steps. One torch thread.{parallel}
+
+| agent | seeds solved | median steps to threshold | median wall time to threshold |
+|---|---|---|---|
+{chr(10).join(rows)}
+
+Per seed (steps and wall time to threshold):
+
+{chr(10).join(per_seed)}
+
+{verdicts}
+
+Reproduce: `python -m benchmarks.dqn --fast --seeds {args.seeds} --jobs {args.jobs}`.
+"""
+    write_section("DQN with FAST on CartPole-v1", body)
     print(body)
 
 

@@ -91,8 +91,8 @@ def throughput(args) -> None:
 
     configs = [(f"IMPALA, {n} actor{'s' if n > 1 else ''}", "impala", {"num_actors": n}) for n in (1, 2, 4)]
     configs.append(("IMPALA, 2 actors, Adam ε = 1e-8 (learns faster, collapses later)", "impala", ADAM))
-    configs.append(("IMPALA, 2 actors, without stabilisers (fastest, collapses)", "impala", UNSTABLE))
-    configs.append(("IMPALA, 2 actors, STABLE (holds 475)", "impala", STABLE))
+    configs.append(("IMPALA, 2 actors, without stabilisers (collapses)", "impala", UNSTABLE))
+    configs.append(("IMPALA, 2 actors, STABLE (slower; holds 475 once there)", "impala", STABLE))
     configs.append(("IMPALA, 2 actors, spawned instead of forked", "impala", {"start_method": "spawn"}))
     configs.append(("A2C (SyncVectorEnv 8 envs × 16 steps, Adam 1e-3)", "a2c", A2C_SAME_BATCH))
     lines, results = [], {}
@@ -140,9 +140,13 @@ def throughput_verdict(results: dict) -> str:
     fps = results["IMPALA, 2 actors"][0]
     lines = [f"Frames/s with 2 actors (defaults) over A2C's, steady: {fps / a2c_fps:.2f}× (target ≥ 1.5×)."]
     for name, (_, hits, wall) in results.items():
-        if name.startswith("IMPALA, 2 actors") and hits and a2c_wall is not None:
+        if not name.startswith("IMPALA, 2 actors") or a2c_wall is None:
+            continue
+        if hits:
             lines.append(f"Median wall time to 475, {name}: {wall:.1f} s against A2C's {a2c_wall:.1f} s "
                          f"({'lower' if wall < a2c_wall else 'not lower'}; reached on {hits} seeds).")
+        else:
+            lines.append(f"{name}: did not reach 475 within the run.")
     return "\n".join(f"- {line}" for line in lines)
 
 

@@ -119,7 +119,8 @@ class DQNConfig(Config):
 
     Defaults were tuned here on CartPole-v1 (docs/benchmarks.md): one gradient step per env
     step, Polyak-averaged target (τ = 0.005), MSE loss, ε decaying over the first 10% of the
-    run. stable-baselines3's RL-Zoo settings are ``benchmarks.dqn.ZOO_CARTPOLE``.
+    run. :data:`FAST` trades env steps for seconds. stable-baselines3's RL-Zoo settings are
+    ``benchmarks.dqn.ZOO_CARTPOLE``.
     """
 
     double: bool = hp(False, "Double DQN targets (online net selects, target net evaluates).")
@@ -152,6 +153,15 @@ class DQNConfig(Config):
             raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
 
 
+# Fewer, cheaper updates for a shorter wall clock on a CPU, where a gradient step costs about
+# ten env steps: one step every 4 env steps on a 64-64 network with batch 64, a larger step
+# size, and the target moved every 4 steps by τ = 0.05 (faster than the defaults' 0.005 per
+# step). On CartPole it needs more env steps than the defaults but far fewer seconds
+# (docs/benchmarks.md, "DQN with FAST"). Use: DQNConfig(**FAST), or the same as --set.
+FAST = {"hidden": (64, 64), "batch_size": 64, "train_freq": 4, "learning_rate": 2.5e-3,
+        "target_update_interval": 4, "tau": 0.05}
+
+
 # --- agent -------------------------------------------------------------------------------
 
 
@@ -176,6 +186,10 @@ class DQNAgent:
         obs_dim = int(obs_space.shape[0])
         self.q = mlp(obs_dim, self.n_actions, [int(h) for h in config.hidden])
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
+        # Parameter lists kept once: collecting them from the module costs more per call than
+        # the Polyak update or the clipping they feed.
+        self._params = list(self.q.parameters())
+        self._target_pairs = (list(self.q_target.parameters()), self._params)
         self.actor = NumpyMLP(self.q)  # the online net in numpy, for acting (no torch overhead)
         # fused: one kernel for all parameters, ~3x faster than the default loop on a CPU.
         self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.learning_rate, fused=True)
@@ -219,7 +233,7 @@ class DQNAgent:
             for _ in range(c.gradient_steps):
                 self._gradient_step()
         if step % c.target_update_interval == 0:
-            soft_update(self.q_target, self.q, c.tau)
+            soft_update(*self._target_pairs, c.tau)
 
     def _gradient_step(self) -> None:
         c = self.config
@@ -241,10 +255,11 @@ class DQNAgent:
             else:
                 targets = self.target_fn(rewards, terminated, next_q_target, c.gamma)
         loss = td_loss(q_values, torch.from_numpy(batch.actions), torch.as_tensor(targets), c.loss)
-        self.optimizer.zero_grad(set_to_none=True)
+        for p in self._params:  # = optimizer.zero_grad(set_to_none=True), without its profiler hooks
+            p.grad = None
         loss.backward()
         if c.max_grad_norm > 0:
-            torch.nn.utils.clip_grad_norm_(self.q.parameters(), c.max_grad_norm, foreach=True)
+            torch.nn.utils.clip_grad_norm_(self._params, c.max_grad_norm, foreach=True)
         self.optimizer.step()
         self.updates += 1
         self._losses.append(loss.item())

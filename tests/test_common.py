@@ -99,6 +99,14 @@ def test_soft_update_polyak_and_copy():
     soft_update(target, online, 1.0)
     for t, o in zip(target.parameters(), online.parameters(), strict=True):
         torch.testing.assert_close(t, o)
+    # The same on parameter lists (what DQN passes), and mismatched networks are an error.
+    target = mlp(2, 1, [3])
+    before = [p.clone() for p in target.parameters()]
+    soft_update(list(target.parameters()), list(online.parameters()), 0.5)
+    for t, b, o in zip(target.parameters(), before, online.parameters(), strict=True):
+        torch.testing.assert_close(t, 0.5 * o + 0.5 * b)
+    with pytest.raises(ValueError, match="target_net has 4 parameters, online_net 6"):
+        soft_update(target, mlp(2, 1, [3, 3]), 0.5)
 
 
 def test_run_dir_refuses_to_overwrite_and_records_versions(tmp_path):

@@ -22,14 +22,25 @@ def mlp(in_dim: int, out_dim: int, hidden: Sequence[int], activation=nn.ReLU) ->
 
 @torch.no_grad()
 def soft_update(target_net: nn.Module, online_net: nn.Module, tau: float) -> None:
-    """Polyak averaging θ′ ← τθ + (1−τ)θ′, in place (τ = 1 copies)."""
+    """Polyak averaging θ′ ← τθ + (1−τ)θ′, in place (τ = 1 copies).
+
+    Either network may also be given as the list of its parameters: collecting them from a
+    module costs more than the update itself for small networks, so an agent that updates
+    every env step keeps the lists."""
     if not 0.0 <= tau <= 1.0:
         raise ValueError(f"tau must be in [0, 1], got {tau}")
-    for target, online in zip(target_net.parameters(), online_net.parameters(), strict=True):
-        if tau == 1.0:
-            target.copy_(online)
-        else:
-            target.lerp_(online, tau)
+    targets, onlines = _parameter_list(target_net), _parameter_list(online_net)
+    if len(targets) != len(onlines):
+        raise ValueError(f"target_net has {len(targets)} parameters, online_net {len(onlines)}")
+    # One foreach call for all parameters instead of a Python loop of one call per parameter.
+    if tau == 1.0:
+        torch._foreach_copy_(targets, onlines)
+    else:
+        torch._foreach_lerp_(targets, onlines, tau)
+
+
+def _parameter_list(net) -> list[torch.Tensor]:
+    return list(net.parameters()) if isinstance(net, nn.Module) else list(net)
 
 
 class NumpyMLP:
