@@ -250,7 +250,7 @@ def fast_preset(args) -> None:
                 "contention." if args.jobs > 1 else " Runs one after another.")
     body = f"""
 `rlcourse.dqn.FAST` = {FAST}: one gradient step every 4 env steps on a small network, so an env
-step costs a fraction of the defaults' (whose numbers, and SB3's, are in the section above).
+step costs a fraction of the defaults' (their numbers, and SB3's, are in "DQN and Double DQN on CartPole-v1").
 CartPole-v1, the same criterion: first env step at which the mean return of the last {WINDOW}
 training episodes reaches {THRESHOLD:.0f}, within {args.steps:,} steps. One torch thread.{parallel}
 

@@ -32,6 +32,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from benchmarks.common import write_section
+from rlcourse.dqn import FAST as DQN_FAST
 
 PHASES = ["replay sampling", "forward passes", "backward", "gradient clipping", "optimizer steps",
           "target update", "other"]
@@ -39,6 +40,7 @@ PHASES = ["replay sampling", "forward passes", "backward", "gradient clipping", 
 # (label, algo, env id, hyperparameter overrides)
 CASES = [
     ("dqn defaults", "dqn", "CartPole-v1", {}),
+    ("dqn FAST (64-64, batch 64, an update every 4 env steps)", "dqn", "CartPole-v1", DQN_FAST),
     ("dqn, SB3 RL-Zoo net and batch (256-256, batch 64)", "dqn", "CartPole-v1",
      {"hidden": (256, 256), "batch_size": 64}),
     ("td3, SB3 net and batch (256-256, batch 256)", "td3", "Pendulum-v1", {"hidden": (256, 256), "batch_size": 256}),
@@ -230,7 +232,7 @@ def main(argv=None) -> None:
 
     gemm = statistics.median(gemm_flops_per_s() for _ in range(5))
     bf16_slower = gemm / gemm_flops_per_s(repeats=20, dtype=torch.bfloat16)
-    rows, floors, over_floor, passes = [], [], {}, {}
+    rows, floors, over_floor, passes, first_share = [], [], {}, {}, {}
     for label, algo, env_id, overrides in CASES:
         runs = [profile_case(algo, env_id, overrides, args.updates) for _ in range(args.repeats)]
         med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
@@ -242,6 +244,7 @@ def main(argv=None) -> None:
         floor_ms = 1e3 * med["flops"] / gemm
         over_floor[algo] = med["total"] / floor_ms  # the last case of an algorithm: SB3's size
         passes[algo] = (med["forward passes"] + med["backward"]) / med["total"]
+        first_share.setdefault(algo, {p: 100 * med[p] / med["total"] for p in PHASES})
         floors.append(f"| {label} | {med['flops'] / 1e6:.1f} | {floor_ms:.3f} | {med['total']:.3f} | "
                       f"{med['total'] / floor_ms:.1f}× |")
     load = os.getloadavg()[0]
@@ -276,8 +279,9 @@ bounded by (our ratio) × (update / floor) on this CPU, before env steps are cou
 has no fast bf16 path: a 256×256 bf16 product ran {bf16_slower:.0f}× slower than fp32 in this run,
 so bf16 autocast is no way out here. DQN's small network is the other regime: {over_floor["dqn"]:.1f}× its floor
 at SB3's size, so per-operation overhead (about 10 to 50 µs per torch call on this machine),
-not arithmetic, dominates; the optimizer step, gradient clipping and the Polyak update are
-each a tenth of the update or so.
+not arithmetic, dominates: in its first row the optimizer step takes {first_share["dqn"]["optimizer steps"]:.0f}%
+of the update, gradient clipping {first_share["dqn"]["gradient clipping"]:.0f}% and the Polyak update
+{first_share["dqn"]["target update"]:.0f}%, each a handful of torch calls.
 
 Reproduce: `python -m benchmarks.profile --updates {args.updates} --repeats {args.repeats}`.
 """

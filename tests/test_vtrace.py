@@ -292,18 +292,24 @@ def test_actors_that_cannot_start_are_one_clear_error(tmp_path):
 
 
 def test_auto_start_method_forks_only_where_it_is_safe():
-    """'auto' forks (instant start) in a single-threaded process on Linux, and spawns once
-    another thread runs (forking a threaded process, e.g. a notebook kernel, can deadlock)."""
+    """'auto' forks (instant start) in a single-threaded process on Linux, tqdm's monitor
+    thread aside, and spawns once another thread runs (forking a threaded process, e.g. a
+    notebook kernel, can deadlock)."""
     import subprocess
     import sys
 
-    code = ("import threading, rlcourse.impala as m\n"
+    code = ("import threading, tqdm, rlcourse.impala as m\n"
+            "print(m.resolve_start_method('auto'))\n"
+            "bar = tqdm.tqdm(total=1, disable=True); tqdm.tqdm(total=1).close()  # tqdm's monitor thread\n"
+            "from tqdm._monitor import TMonitor\n"
+            "assert any(isinstance(t, TMonitor) for t in threading.enumerate())\n"
             "print(m.resolve_start_method('auto'))\n"
             "e = threading.Event(); t = threading.Thread(target=e.wait); t.start()\n"
             "print(m.resolve_start_method('auto')); e.set(); t.join()\n"
             "print(m.resolve_start_method('spawn'))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out == ["fork" if sys.platform.startswith("linux") else "spawn", "spawn", "spawn"]
+    fork = "fork" if sys.platform.startswith("linux") else "spawn"
+    assert out == [fork, fork, "spawn", "spawn"]
 
 
 def test_ray_backend_learns_the_same_short_job_and_restarts_a_killed_actor(tmp_path):
