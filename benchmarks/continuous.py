@@ -341,6 +341,11 @@ MUJOCO_TARGETS = {  # task -> (algorithm, steps, threshold, overrides)
 }
 
 
+MUJOCO_HEADER = ("| task | agent | overrides | steps | target | seeds reaching it | median first step there | "
+                 "mean final eval | per seed: final eval (first step at target) | median wall per seed |\n"
+                 "|---|---|---|---|---|---|---|---|---|---|")
+
+
 def median_step(crossings) -> str:
     reached = [c[0] for c in crossings if c is not None]
     return f"{statistics.median(reached):,.0f}" if reached else "—"
@@ -358,10 +363,11 @@ def mujoco(args) -> None:
             crossings.append(first_crossing(e["step"], e["eval_return"], e["wall_time"], threshold))
             totals.append(total)
             print(task, seed, finals[-1], crossings[-1], f"{total:.0f}s", flush=True)
+        per_seed = ", ".join(f"{f:.0f}" + (f" (first at {c[0]:,})" if c else "")
+                             for f, c in zip(finals, crossings, strict=True))
         rows.append(f"| {task} | {algo.upper()} | {over or 'none'} | {steps:,} | {threshold:.0f} | "
-                    f"{sum(c is not None for c in crossings)}/{args.seeds} | {median_step(crossings)} | {np.mean(finals):.0f} | "
-                    f"{', '.join(f'{f:.0f}' + (f' (first at {c[0]:,})' if c else '') for f, c in zip(finals, crossings, strict=True))} | "
-                    f"{statistics.median(totals) / 60:.1f} min |")
+                    f"{sum(c is not None for c in crossings)}/{args.seeds} | {median_step(crossings)} | "
+                    f"{np.mean(finals):.0f} | {per_seed} | {statistics.median(totals) / 60:.1f} min |")
     skipped = [f"{task} ({algo.upper()}, ≥ {threshold:.0f} at {steps:,} steps)"
                for task, (algo, steps, threshold, _) in MUJOCO_TARGETS.items() if task not in args.tasks]
     not_run = f"\nNot in this run: {'; '.join(skipped)}.\n" if skipped else ""
@@ -370,8 +376,7 @@ MuJoCo v5, rlcourse defaults (256-256, Adam 3e-4, batch 256, 1,000 random steps)
 overrides in the table, deterministic evaluation every 5,000 steps (5 episodes). "Reaching it" =
 an evaluation at or above the target by the step budget. One torch thread, seeds one after another.
 
-| task | agent | overrides | steps | target | seeds reaching it | median first step there | mean final eval | per seed: final eval (first step at target) | median wall per seed |
-|---|---|---|---|---|---|---|---|---|---|
+{MUJOCO_HEADER}
 {chr(10).join(rows)}
 {not_run}
 Reproduce: `python -m benchmarks.continuous mujoco --seeds {args.seeds} --tasks {' '.join(args.tasks)}`.

@@ -136,7 +136,7 @@ Reproduce: `python -m benchmarks.impala throughput --frames {args.frames} --seed
 
 def throughput_verdict(results: dict) -> str:
     """Issue 5's two throughput targets, from the table's medians."""
-    a2c_fps, a2c_hits, a2c_wall = next(v for k, v in results.items() if k.startswith("A2C"))
+    a2c_fps, _, a2c_wall = next(v for k, v in results.items() if k.startswith("A2C"))
     fps = results["IMPALA, 2 actors"][0]
     lines = [f"Frames/s with 2 actors (defaults) over A2C's, steady: {fps / a2c_fps:.2f}× (target ≥ 1.5×)."]
     for name, (_, hits, wall) in results.items():
