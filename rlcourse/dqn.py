@@ -192,7 +192,7 @@ class DQNAgent:
         self._target_pairs = (list(self.q_target.parameters()), self._params)
         self.actor = NumpyMLP(self.q)  # the online net in numpy, for acting (no torch overhead)
         # fused: one kernel for all parameters, ~3x faster than the default loop on a CPU.
-        self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.learning_rate, fused=True)
+        self.optimizer = torch.optim.Adam(self._params, lr=config.learning_rate, fused=True)
         self.buffer = ReplayBuffer(config.buffer_size, (obs_dim,), seed=seed)
         self.rng = np.random.default_rng(seed + 1)
         self.target_fn = target_fn or (double_dqn_target if config.double else dqn_target)

@@ -406,7 +406,7 @@ def resolve_start_method(requested: str) -> str:
         return requested
     # tqdm's monitor thread (started by any progress bar, even a disabled one) does not count:
     # it sleeps between checks of tqdm's own bars, which an actor never touches.
-    from tqdm._monitor import TMonitor
+    from tqdm import TMonitor
 
     others = [t for t in threading.enumerate() if t is not threading.current_thread() and not isinstance(t, TMonitor)]
     if "fork" in multiprocessing.get_all_start_methods() and sys.platform.startswith("linux") and not others:

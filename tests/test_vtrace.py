@@ -301,7 +301,7 @@ def test_auto_start_method_forks_only_where_it_is_safe():
     code = ("import threading, tqdm, rlcourse.impala as m\n"
             "print(m.resolve_start_method('auto'))\n"
             "bar = tqdm.tqdm(total=1, disable=True); tqdm.tqdm(total=1).close()  # tqdm's monitor thread\n"
-            "from tqdm._monitor import TMonitor\n"
+            "from tqdm import TMonitor\n"
             "assert any(isinstance(t, TMonitor) for t in threading.enumerate())\n"
             "print(m.resolve_start_method('auto'))\n"
             "e = threading.Event(); t = threading.Thread(target=e.wait); t.start()\n"
