@@ -336,10 +336,15 @@ MUJOCO_TARGETS = {  # task -> (algorithm, steps, threshold, overrides)
     # InvertedPendulum's 4-d state needs no 256-256 networks: the Pendulum-v1 settings reach
     # 1000 in about 20k steps at a quarter of the cost per update.
     "InvertedPendulum-v5": ("td3", 30_000, 1000.0, PENDULUM["td3"]),
-    "HalfCheetah-v5": ("td3", 100_000, 5000.0, {}),
-    "Hopper-v5": ("sac", 100_000, 1500.0, {}),
+    # At 256-256 and batch 256 two torch threads run an update 1.7x faster than one on a
+    # 2-core machine (the products are large enough to split); see "TD3 and SAC throughput".
+    "HalfCheetah-v5": ("td3", 100_000, 5000.0, {"torch_threads": 2}),
+    "Hopper-v5": ("sac", 100_000, 1500.0, {"torch_threads": 2}),
 }
 
+
+# Issue 4's wall-time limit per seed, minutes (HalfCheetah only).
+MUJOCO_WALL_LIMIT = {"HalfCheetah-v5": 15}
 
 MUJOCO_HEADER = ("| task | agent | overrides | steps | target | seeds reaching it | median first step there | "
                  "mean final eval | per seed: final eval (first step at target) | median wall per seed |\n"
@@ -351,8 +356,29 @@ def median_step(crossings) -> str:
     return f"{statistics.median(reached):,.0f}" if reached else "—"
 
 
-def mujoco(args) -> None:
+def earlier_rows(section: str, header: str, skip) -> list[str]:
+    """Table rows of the section ``## section`` of docs/benchmarks.md under ``header`` whose
+    first cell is not in ``skip``: a run of some tasks keeps the others' earlier results."""
+    from benchmarks.common import RESULTS
+
+    text = RESULTS.read_text() if RESULTS.exists() else ""
+    start = text.find(f"## {section}\n")
+    if start == -1 or header not in text[start:]:
+        return []
+    table = text[text.index(header, start) + len(header):].lstrip("\n")
     rows = []
+    for line in table.splitlines():
+        if not line.startswith("|"):
+            break
+        if line.split("|")[1].strip() not in skip:
+            rows.append(line)
+    return rows
+
+
+def mujoco(args) -> None:
+    import os
+
+    rows, verdicts = [], []
     for task in args.tasks:
         algo, steps, threshold, over = MUJOCO_TARGETS[task]
         finals, crossings, totals = [], [], []
@@ -368,17 +394,32 @@ def mujoco(args) -> None:
         rows.append(f"| {task} | {algo.upper()} | {over or 'none'} | {steps:,} | {threshold:.0f} | "
                     f"{sum(c is not None for c in crossings)}/{args.seeds} | {median_step(crossings)} | "
                     f"{np.mean(finals):.0f} | {per_seed} | {statistics.median(totals) / 60:.1f} min |")
-    skipped = [f"{task} ({algo.upper()}, ≥ {threshold:.0f} at {steps:,} steps)"
-               for task, (algo, steps, threshold, _) in MUJOCO_TARGETS.items() if task not in args.tasks]
-    not_run = f"\nNot in this run: {'; '.join(skipped)}.\n" if skipped else ""
+        verdict = (f"- {task} ({algo.upper()}): mean final evaluation {np.mean(finals):.0f} at {steps:,} steps "
+                   f"(target ≥ {threshold:.0f}: {'met' if np.mean(finals) >= threshold else 'not met'})")
+        if task in MUJOCO_WALL_LIMIT:
+            limit = MUJOCO_WALL_LIMIT[task]
+            verdict += (f"; median wall time per seed {statistics.median(totals) / 60:.1f} min (target ≤ {limit} "
+                        f"min: {'met' if statistics.median(totals) <= 60 * limit else 'not met'})")
+        verdicts.append(verdict + ".")
+    kept = earlier_rows("TD3 and SAC on MuJoCo", MUJOCO_HEADER, set(args.tasks))
+    missing = [f"{task} ({algo.upper()}, ≥ {threshold:.0f} at {steps:,} steps)"
+               for task, (algo, steps, threshold, _) in MUJOCO_TARGETS.items()
+               if task not in args.tasks and not any(r.startswith(f"| {task} |") for r in kept)]
+    not_run = f"\nNot run yet: {'; '.join(missing)}.\n" if missing else ""
+    earlier = (f"\nRows for {', '.join(r.split('|')[1].strip() for r in kept)} are from an earlier run of this "
+               "benchmark (kept when a run covers other tasks).\n" if kept else "")
     body = f"""
 MuJoCo v5, rlcourse defaults (256-256, Adam 3e-4, batch 256, 1,000 random steps) with the
-overrides in the table, deterministic evaluation every 5,000 steps (5 episodes). "Reaching it" =
-an evaluation at or above the target by the step budget. One torch thread, seeds one after another.
+overrides in the table (torch threads: 1 unless `torch_threads` says otherwise), deterministic
+evaluation every 5,000 steps (5 episodes). "Reaching it" = an evaluation at or above the target
+by the step budget. Seeds one after another; load average at the end of this run
+{os.getloadavg()[0]:.1f}.
 
 {MUJOCO_HEADER}
-{chr(10).join(rows)}
-{not_run}
+{chr(10).join(rows + kept)}
+{not_run}{earlier}
+{chr(10).join(verdicts)}
+
 Reproduce: `python -m benchmarks.continuous mujoco --seeds {args.seeds} --tasks {' '.join(args.tasks)}`.
 """
     write_section("TD3 and SAC on MuJoCo", body)

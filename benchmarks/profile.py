@@ -8,8 +8,9 @@ phase goes through, with ``time.perf_counter`` around each call:
 - replay sampling: ``buffer.sample`` (numpy indexing and copies);
 - forward passes: the ``forward`` of each network the agent owns (online, target, actor);
 - backward: ``torch.Tensor.backward`` and ``torch.autograd.grad``;
-- gradient clipping: ``torch.nn.utils.clip_grad_norm_``;
-- optimizer steps: each optimizer's ``step`` (fused Adam: one kernel, plus its Python);
+- gradient clipping: ``torch.nn.utils.clip_grad_norm_`` and ``FlatParameters.clip_grad_norm_``;
+- optimizer steps: each optimizer's ``step`` (fused Adam: one kernel, plus its Python) and
+  ``rlcourse.common.networks.adam_step``;
 - target update: the Polyak ``soft_update``;
 - the rest ("other"): what is left of ``update``: targets, losses, tensor conversions,
   ``.item()`` and logging, and Python glue between the phases.
@@ -91,6 +92,8 @@ def instrumented(agent, timer: PhaseTimer):
 
     import torch
 
+    from rlcourse.common.networks import FlatParameters
+
     patches = []  # (object, attribute, original, whether obj itself held it)
 
     def patch(obj, attr, phase):
@@ -107,7 +110,12 @@ def instrumented(agent, timer: PhaseTimer):
     patch(torch.Tensor, "backward", "backward")
     patch(torch.autograd, "grad", "backward")
     patch(torch.nn.utils, "clip_grad_norm_", "gradient clipping")
+    for flat in vars(agent).values():
+        if isinstance(flat, FlatParameters):
+            patch(flat, "clip_grad_norm_", "gradient clipping")
     module = importlib.import_module(type(agent).__module__)
+    if hasattr(module, "adam_step"):
+        patch(module, "adam_step", "optimizer steps")
     if hasattr(module, "soft_update"):
         patch(module, "soft_update", "target update")
     if hasattr(agent, "soft_update_fn"):

@@ -36,7 +36,7 @@ from rlcourse.common.config import (
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import NumpyMLP, mlp, soft_update
+from rlcourse.common.networks import FlatParameters, NumpyMLP, adam_step, mlp, soft_update
 from rlcourse.common.replay import ReplayBuffer
 
 # --- pure functions ----------------------------------------------------------------------
@@ -186,13 +186,12 @@ class DQNAgent:
         obs_dim = int(obs_space.shape[0])
         self.q = mlp(obs_dim, self.n_actions, [int(h) for h in config.hidden])
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
-        # Parameter lists kept once: collecting them from the module costs more per call than
-        # the Polyak update or the clipping they feed.
-        self._params = list(self.q.parameters())
-        self._target_pairs = (list(self.q_target.parameters()), self._params)
+        # Each network's parameters in one flat tensor: zeroing, clipping, the Adam step and
+        # the Polyak update are then one operation each (small networks are overhead-bound).
+        self.flat = FlatParameters(self.q)
+        self.flat_target = FlatParameters(self.q_target, requires_grad=False)
         self.actor = NumpyMLP(self.q)  # the online net in numpy, for acting (no torch overhead)
-        # fused: one kernel for all parameters, ~3x faster than the default loop on a CPU.
-        self.optimizer = torch.optim.Adam(self._params, lr=config.learning_rate, fused=True)
+        self.optimizer = torch.optim.Adam([self.flat.data], lr=config.learning_rate, fused=True)
         self.buffer = ReplayBuffer(config.buffer_size, (obs_dim,), seed=seed)
         self.rng = np.random.default_rng(seed + 1)
         self.target_fn = target_fn or (double_dqn_target if config.double else dqn_target)
@@ -233,7 +232,7 @@ class DQNAgent:
             for _ in range(c.gradient_steps):
                 self._gradient_step()
         if step % c.target_update_interval == 0:
-            soft_update(*self._target_pairs, c.tau)
+            soft_update([self.flat_target.data], [self.flat.data], c.tau)
 
     def _gradient_step(self) -> None:
         c = self.config
@@ -255,12 +254,11 @@ class DQNAgent:
             else:
                 targets = self.target_fn(rewards, terminated, next_q_target, c.gamma)
         loss = td_loss(q_values, torch.from_numpy(batch.actions), torch.as_tensor(targets), c.loss)
-        for p in self._params:  # = optimizer.zero_grad(set_to_none=True), without its profiler hooks
-            p.grad = None
+        self.flat.zero_grad()
         loss.backward()
         if c.max_grad_norm > 0:
-            torch.nn.utils.clip_grad_norm_(self._params, c.max_grad_norm, foreach=True)
-        self.optimizer.step()
+            self.flat.clip_grad_norm_(c.max_grad_norm)
+        adam_step(self.optimizer)
         self.updates += 1
         self._losses.append(loss.item())
 

@@ -149,7 +149,7 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
         except DatasetError as exc:
             raise TrainError(str(exc)) from None
     train_env, eval_env, env_id = make_env(env)
-    set_torch_threads()
+    threads = set_torch_threads(getattr(config, "torch_threads", None))
     seed_everything(seed, train_env)
     try:
         if data is not None:
@@ -165,7 +165,7 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
     out = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix=f"rlcourse-{algo}-"))
     run_config = {
         "algo": algo, "env_id": env_id, "seed": int(seed), "total_steps": int(steps),
-        "hyperparameters": config.to_dict(),
+        "hyperparameters": config.to_dict(), "torch_threads": threads,
     }
     if data is not None:
         from functools import partial

@@ -15,6 +15,11 @@ def test_instrumentation_is_undone() -> None:
         assert "sample" in vars(agent.buffer)
     assert (torch.Tensor.backward, torch.autograd.grad, torch.nn.utils.clip_grad_norm_) == originals
     assert "sample" not in vars(agent.buffer) and "forward" not in vars(agent.q)
+    import rlcourse.common.networks
+    import rlcourse.dqn
+
+    assert rlcourse.dqn.adam_step is rlcourse.common.networks.adam_step
+    assert "clip_grad_norm_" not in vars(agent.flat)
     env.close()
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from rlcourse.common.config import Config, ConfigError, hp, positive, positive_int
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import mlp, soft_update
+from rlcourse.common.networks import FlatParameters, NumpyMLP, adam_step, mlp, soft_update
 from rlcourse.common.replay import ReplayBuffer
 from rlcourse.common.runs import RunDir, RunDirError, load_run
 from rlcourse.dqn import DQNConfig
@@ -107,6 +107,84 @@ def test_soft_update_polyak_and_copy():
         torch.testing.assert_close(t, 0.5 * o + 0.5 * b)
     with pytest.raises(ValueError, match="target_net has 4 parameters, online_net 6"):
         soft_update(target, mlp(2, 1, [3, 3]), 0.5)
+
+
+def _loss(net, x, y):
+    import torch.nn.functional as F
+
+    return F.mse_loss(net(x), y)
+
+
+def test_flat_parameters_keep_the_network_and_gather_its_gradients():
+    import copy
+
+    import torch
+
+    torch.manual_seed(0)
+    plain = mlp(3, 2, [5, 4])
+    net = copy.deepcopy(plain)
+    flat = FlatParameters(net)
+    # Same names, shapes and values; every parameter is a view into the one flat tensor.
+    assert list(net.state_dict()) == list(plain.state_dict())
+    for p, q in zip(net.parameters(), plain.parameters(), strict=True):
+        assert torch.equal(p, q) and p.untyped_storage().data_ptr() == flat.data.untyped_storage().data_ptr()
+    assert flat.data.numel() == sum(p.numel() for p in plain.parameters()) == 3 * 5 + 5 + 5 * 4 + 4 + 4 * 2 + 2
+    x, y = torch.randn(7, 3), torch.randn(7, 2)
+    _loss(plain, x, y).backward()
+    for _ in range(2):  # zero_grad really zeroes: the second backward gives the same gradient
+        flat.zero_grad()
+        _loss(net, x, y).backward()
+        torch.testing.assert_close(flat.data.grad, torch.cat([p.grad.flatten() for p in plain.parameters()]))
+    # Clipping: the arithmetic of torch's clip_grad_norm_, below and above the limit.
+    for max_norm in (1e-3, 1e3):
+        flat.zero_grad()
+        _loss(net, x, y).backward()
+        reference = [torch.nn.Parameter(p.detach().clone()) for p in plain.parameters()]
+        for r, p in zip(reference, plain.parameters(), strict=True):
+            r.grad = p.grad.clone()
+        want_norm = torch.nn.utils.clip_grad_norm_(reference, max_norm)
+        assert (want_norm > max_norm) == (max_norm < 1)
+        torch.testing.assert_close(flat.clip_grad_norm_(max_norm), want_norm)
+        torch.testing.assert_close(flat.data.grad, torch.cat([r.grad.flatten() for r in reference]))
+    # In-place changes of the flat tensor are the network's; load_state_dict writes into it.
+    mirror = NumpyMLP(net)
+    with torch.no_grad():
+        flat.data.mul_(0.5)
+    torch.testing.assert_close(net[0].weight, 0.5 * plain[0].weight)
+    np.testing.assert_allclose(mirror(x.numpy()), net(x).detach().numpy(), rtol=1e-5, atol=1e-6)
+    net.load_state_dict(plain.state_dict())
+    torch.testing.assert_close(flat.data, torch.cat([p.detach().flatten() for p in plain.parameters()]))
+    # A gradient-free copy (a target network) has no gradient buffer.
+    target = FlatParameters(copy.deepcopy(plain).requires_grad_(False), requires_grad=False)
+    assert target.data.grad is None and not target.data.requires_grad
+
+
+def test_adam_step_matches_optimizer_step_bitwise():
+    import copy
+
+    import torch
+
+    torch.manual_seed(1)
+    x, y = torch.randn(16, 3), torch.randn(16, 2)
+    net = mlp(3, 2, [8])
+    nets = [net, copy.deepcopy(net)]
+    flats = [FlatParameters(n) for n in nets]
+    # The first setting takes the functional path (step() may run once, to create the state);
+    # the others fall back to step().
+    for kwargs, functional in (({"lr": 1e-2, "fused": True}, True),
+                               ({"lr": 1e-2, "fused": True, "weight_decay": 0.1}, False), ({"lr": 1e-2}, False)):
+        opts = [torch.optim.Adam([f.data], **kwargs) for f in flats]
+        calls = []  # step() runs its post hooks; the functional path does not
+        opts[1].register_step_post_hook(lambda *_, calls=calls: calls.append(1))
+        for step in range(5):
+            for i, (net, flat, opt) in enumerate(zip(nets, flats, opts, strict=True)):
+                flat.zero_grad()
+                _loss(net, x, y).backward()
+                opt.step() if i == 0 else adam_step(opt)
+            assert len(calls) == (1 if functional else step + 1), (kwargs, step)
+            assert torch.equal(flats[0].data, flats[1].data), kwargs
+        assert torch.equal(opts[0].state[flats[0].data]["exp_avg_sq"], opts[1].state[flats[1].data]["exp_avg_sq"])
+        assert float(opts[1].state[flats[1].data]["step"]) == 5
 
 
 def test_run_dir_refuses_to_overwrite_and_records_versions(tmp_path):

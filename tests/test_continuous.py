@@ -218,6 +218,32 @@ def test_same_seed_gives_identical_metrics_and_values(algo, tmp_path):
     assert metric_rows(tmp_path / "a") != metric_rows(tmp_path / "c")
 
 
+def test_torch_threads_is_set_recorded_and_repeatable(tmp_path, monkeypatch):
+    import json
+
+    from rlcourse.common.config import ConfigError
+    from rlcourse.td3 import TD3Config
+
+    # Two threads where the batch is large enough to split, and the same numbers twice over.
+    over = {**FAST_PENDULUM, "hidden": (64, 64), "batch_size": 128, "torch_threads": 2}
+    try:
+        for name in ("a", "b"):
+            rlcourse.train("td3", "Pendulum-v1", 500, seed=2, out=tmp_path / name, overrides=over, progress=False)
+            assert torch.get_num_threads() == 2
+        config = json.loads((tmp_path / "a" / "config.json").read_text())
+        assert config["torch_threads"] == 2 and config["hyperparameters"]["torch_threads"] == 2
+        assert metric_rows(tmp_path / "a") == metric_rows(tmp_path / "b")
+        # Unset, the environment variable decides (else 1), and the count used is recorded.
+        monkeypatch.setenv("RLCOURSE_TORCH_THREADS", "1")
+        rlcourse.train("td3", "Pendulum-v1", 300, seed=2, out=tmp_path / "c", overrides=FAST_PENDULUM, progress=False)
+        config = json.loads((tmp_path / "c" / "config.json").read_text())
+        assert config["torch_threads"] == 1 and config["hyperparameters"]["torch_threads"] is None
+    finally:
+        torch.set_num_threads(1)
+    with pytest.raises(ConfigError, match="torch_threads must be an integer >= 1, got 0"):
+        TD3Config(torch_threads=0)
+
+
 @pytest.mark.parametrize("agent_cls,algo", [(TD3Agent, "td3"), (SACAgent, "sac")])
 def test_resume_after_ctrl_c_matches_an_uninterrupted_run(agent_cls, algo, tmp_path, monkeypatch):
     over = {**FAST_PENDULUM, "value_every": 250, "value_states": 2}

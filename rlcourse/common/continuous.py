@@ -103,6 +103,10 @@ class ActorCriticConfig(Config):
     value_rollouts: int = hp(1, "Monte-Carlo rollouts per state (1 for deterministic envs).", positive_int)
     log_every: int = hp(1_000, "Offline runs (a dataset): gradient updates per metrics row, each with one "
                         "monitoring episode of the current policy.", positive_int)
+    torch_threads: int | None = hp(None, "Torch intra-op threads (None: $RLCOURSE_TORCH_THREADS, else 1). At "
+                                   "256-256 with batch 256, 2 threads made an update 1.7x faster on a 2-core "
+                                   "CPU (docs/benchmarks.md); small networks are fastest on 1. A run repeats "
+                                   "exactly at the same count.", positive_int)
 
     def validate(self) -> None:
         if self.batch_size > self.buffer_size:

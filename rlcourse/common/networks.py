@@ -43,6 +43,79 @@ def _parameter_list(net) -> list[torch.Tensor]:
     return list(net.parameters()) if isinstance(net, nn.Module) else list(net)
 
 
+class FlatParameters:
+    """Every parameter of ``net`` re-homed as a view into one contiguous tensor, ``self.data``
+    (a leaf ``nn.Parameter``), with the gradients likewise in one tensor, ``self.data.grad``.
+
+    Why: a small network on a CPU spends more time in per-tensor calls than in arithmetic.
+    Zeroing the gradients, clipping their norm, an Adam step and a Polyak update each become
+    one operation on one tensor instead of one per parameter (docs/benchmarks.md, "Where an
+    update's time goes"). The network is unchanged to its users: its parameters keep their
+    names, shapes and values, ``state_dict``/``load_state_dict`` work, and backward
+    accumulates into the flat gradient (autograd adds in place into an existing ``.grad``).
+    Build it before any optimizer or :class:`NumpyMLP` that should see the new parameters.
+    """
+
+    def __init__(self, net: nn.Module, requires_grad: bool = True) -> None:
+        params = [p for m in net.modules() for p in m._parameters.values() if p is not None]
+        flat = torch.empty(sum(p.numel() for p in params))
+        grad = torch.zeros_like(flat) if requires_grad else None
+        offset = 0
+        for module in net.modules():
+            for name, old in list(module._parameters.items()):
+                if old is None:
+                    continue
+                span = slice(offset, offset + old.numel())
+                view = flat[span].view_as(old)
+                view.copy_(old.detach())
+                new = nn.Parameter(view, requires_grad=requires_grad)  # shares flat's storage
+                if grad is not None:
+                    new.grad = grad[span].view_as(old)
+                module._parameters[name] = new
+                offset += old.numel()
+        self.data = nn.Parameter(flat, requires_grad=requires_grad)
+        self.data.grad = grad
+
+    def zero_grad(self) -> None:
+        self.data.grad.zero_()
+
+    @torch.no_grad()
+    def clip_grad_norm_(self, max_norm: float) -> torch.Tensor:
+        """Scale the gradient to norm ≤ ``max_norm``; returns the norm before. The arithmetic of
+        ``torch.nn.utils.clip_grad_norm_`` (coefficient max_norm / (norm + 1e-6), at most 1),
+        written out because that function's per-call grouping of tensors by device and dtype
+        costs about ten times these three operations on one tensor."""
+        grad = self.data.grad
+        norm = torch.linalg.vector_norm(grad)
+        grad.mul_((max_norm / (norm + 1e-6)).clamp_(max=1.0))
+        return norm
+
+
+def adam_step(optimizer: torch.optim.Adam) -> None:
+    """``optimizer.step()`` for a fused ``torch.optim.Adam`` without weight decay, through
+    torch's functional ``torch.optim.adam.adam``: the same kernel and numbers, without
+    ``step()``'s per-call bookkeeping (hooks, profiler records, building the state lists),
+    which on one small flat tensor (:class:`FlatParameters`) costs about ten times the kernel.
+    Any other optimizer, or the first step (which creates the state), goes through ``step()``.
+    """
+    from torch.optim.adam import adam
+
+    group = optimizer.param_groups[0] if len(optimizer.param_groups) == 1 else None
+    plain = (isinstance(optimizer, torch.optim.Adam) and group is not None and group.get("fused")
+             and not group["amsgrad"] and not group["maximize"] and group["weight_decay"] == 0
+             and not group.get("capturable") and not group.get("differentiable"))
+    params = [p for p in group["params"] if p.grad is not None] if plain else []
+    if not plain or not params or any(p not in optimizer.state for p in params):
+        optimizer.step()
+        return
+    states = [optimizer.state[p] for p in params]
+    beta1, beta2 = group["betas"]
+    adam(params, [p.grad for p in params], [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
+         [s["step"] for s in states], fused=True, amsgrad=False, beta1=beta1, beta2=beta2, lr=group["lr"],
+         weight_decay=0.0, eps=group["eps"], maximize=False, has_complex=False,
+         decoupled_weight_decay=group.get("decoupled_weight_decay", False))
+
+
 class NumpyMLP:
     """A numpy mirror of an :func:`rlcourse.common.networks.mlp` for *acting* (no gradients).
 
