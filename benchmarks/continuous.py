@@ -14,6 +14,7 @@ included), as in every benchmark here. SB3 columns need the bench extra
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -74,16 +75,17 @@ def sb3_model(algo, env_id, seed, hp):
     return cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
 
 
-def run_sb3(algo, env_id, steps, seed, hp, eval_every=None, eval_episodes=5):
-    """SB3 with ``hp``; evaluates its deterministic policy every ``eval_every`` steps with
-    rlcourse's evaluate_policy (same seeds as ours). Returns (eval steps, returns, wall, total)."""
+def run_sb3(algo, env_id, steps, seed, hp, eval_every=None, eval_episodes=5, threads=1):
+    """SB3 with ``hp`` on ``threads`` torch threads; evaluates its deterministic policy every
+    ``eval_every`` steps with rlcourse's evaluate_policy (same seeds as ours). Returns (eval
+    steps, returns, wall, total)."""
     import gymnasium as gym
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
     from rlcourse.common.evaluation import evaluate_policy
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     model = sb3_model(algo, env_id, seed, hp)
     eval_env = gym.make(env_id)
     record = {"step": [], "return": [], "wall": []}
@@ -178,9 +180,10 @@ Reproduce: `python -m benchmarks.continuous pendulum --seeds {args.seeds} --sb3-
 SB3_ARCH = {"hidden": (256, 256), "batch_size": 256}
 
 
-def bare_update_loop(algo, obs_dim, act_dim, n_updates):
+def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1):
     """Updates per second of the same networks and optimisers on one fixed, preallocated
-    batch: no env, no replay sampling, no logging. The ceiling an agent can approach."""
+    batch, on ``threads`` torch threads: no env, no replay sampling, no logging. The ceiling
+    an agent can approach."""
     import gymnasium as gym
     import torch
 
@@ -200,9 +203,9 @@ def bare_update_loop(algo, obs_dim, act_dim, n_updates):
                          rng.standard_normal(obs_dim), False, False)
     batch = agent.buffer.sample(SB3_ARCH["batch_size"])
     agent.buffer.sample = lambda n: batch  # the fixed batch: no sampling cost
+    torch.set_num_threads(threads)
     for _ in range(20):
         agent._gradient_step()
-    torch.set_num_threads(1)
     start = time.perf_counter()
     for _ in range(n_updates):
         agent._gradient_step()
@@ -213,47 +216,57 @@ def throughput(args) -> None:
     from rlcourse.common.seeding import set_torch_threads
 
     set_torch_threads(1)
-    lines = []
-    for algo in ("td3", "sac"):
+    lines, verdicts = [], []
+    for algo, threads in ((a, t) for a in ("td3", "sac") for t in args.threads):
         ours, theirs, bare = [], [], []
         learning_starts = 1000
         for rep in range(args.repeats):
-            over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9}
+            over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9, "torch_threads": threads}
             _, t_ours = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
             ours.append(args.steps / t_ours)
-            bare.append(bare_update_loop(algo, 3, 1, args.steps - learning_starts))
+            bare.append(bare_update_loop(algo, 3, 1, args.steps - learning_starts, threads))
             if have_sb3():
                 hp = {"learning_starts": learning_starts, "batch_size": 256, "net_arch": [256, 256],
                       "train_freq": 1, "gradient_steps": 1}
                 if algo == "td3":
                     hp["noise_std"] = 0.1
-                *_, t_sb3 = run_sb3(algo, "Pendulum-v1", args.steps, rep, hp)
+                *_, t_sb3 = run_sb3(algo, "Pendulum-v1", args.steps, rep, hp, threads=threads)
                 theirs.append(args.steps / t_sb3)
-            print(algo, rep, ours[-1], bare[-1], theirs[-1] if theirs else None, flush=True)
+            print(algo, threads, rep, ours[-1], bare[-1], theirs[-1] if theirs else None, flush=True)
         # env steps/s with one update per step after learning_starts, against the bare loop's
         # updates/s over the same number of updates: the share of time spent outside updates.
         bare_steps = [args.steps / ((args.steps - learning_starts) / b) for b in bare]
         if theirs:
             ratio = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
-            line = (f"| {algo.upper()} | {statistics.median(ours):.0f} | {statistics.median(theirs):.0f} | "
-                    f"{ratio:.2f}× | ")
+            line = (f"| {algo.upper()} | {threads} | {statistics.median(ours):.0f} | "
+                    f"{statistics.median(theirs):.0f} | {ratio:.2f}× | ")
         else:
-            line = f"| {algo.upper()} | {statistics.median(ours):.0f} | — | — | "
-        line += (f"{statistics.median(bare):.0f} | "
-                 f"{statistics.median(o / b for o, b in zip(ours, bare_steps, strict=True)):.0%} |")
+            line = f"| {algo.upper()} | {threads} | {statistics.median(ours):.0f} | — | — | "
+        of_ceiling = statistics.median(o / b for o, b in zip(ours, bare_steps, strict=True))
+        line += f"{statistics.median(bare):.0f} | {of_ceiling:.0%} |"
         lines.append(line)
+        verdict = f"- {algo.upper()} on {threads} thread{'s' * (threads > 1)}: "
+        if theirs:
+            verdict += f"{ratio:.2f}× SB3 (target ≥ 1.5×: {'met' if ratio >= 1.5 else 'not met'}), "
+        verdicts.append(verdict + f"{of_ceiling:.0%} of the bare loop (target ≥ 85%: "
+                        f"{'met' if of_ceiling >= 0.85 else 'not met'}).")
+    command = (f"python -m benchmarks.continuous throughput --steps {args.steps} --repeats {args.repeats} "
+               f"--threads {' '.join(map(str, args.threads))}")
     body = f"""
 Pendulum-v1, SB3's architecture and batch (256-256 actor and critics, batch 256), one gradient
 step per env step after {1000:,} random steps, {args.steps:,} env steps per run, {args.repeats} runs each,
-medians. The bare loop runs the same agent's update on one fixed preallocated batch (no env,
+medians. Both libraries run on the same number of torch threads in a row (ours through
+`torch_threads`). The bare loop runs the same agent's update on one fixed preallocated batch (no env,
 replay sampling or logging); "of ceiling" is our env steps/s over the bare loop's rate for the
-same number of updates (plus free random steps).
+same number of updates (plus free random steps). Load average at the end: {os.getloadavg()[0]:.1f}.
 
-| algorithm | rlcourse env steps/s | SB3 env steps/s | ratio | bare loop updates/s | of ceiling |
-|---|---|---|---|---|---|
+| algorithm | torch threads | rlcourse env steps/s | SB3 env steps/s | ratio | bare loop updates/s | of ceiling |
+|---|---|---|---|---|---|---|
 {chr(10).join(lines)}
 
-Reproduce: `python -m benchmarks.continuous throughput --steps {args.steps} --repeats {args.repeats}`.
+{chr(10).join(verdicts)}
+
+Reproduce: `{command}`.
 """
     write_section("TD3 and SAC throughput", body)
     print(body)
@@ -376,12 +389,11 @@ def earlier_rows(section: str, header: str, skip) -> list[str]:
 
 
 def mujoco(args) -> None:
-    import os
-
-    rows, verdicts = [], []
+    kept = earlier_rows("TD3 and SAC on MuJoCo", MUJOCO_HEADER, set(args.tasks))
+    done: dict[str, tuple[list, list, list]] = {}  # task -> (final evals, crossings, wall seconds)
     for task in args.tasks:
         algo, steps, threshold, over = MUJOCO_TARGETS[task]
-        finals, crossings, totals = [], [], []
+        finals, crossings, totals = done.setdefault(task, ([], [], []))
         for seed in range(args.seeds):
             run, total = run_rlcourse(algo, task, steps, seed, {"eval_every": 5000, "eval_episodes": 5, **over})
             e = run.eval
@@ -389,30 +401,43 @@ def mujoco(args) -> None:
             crossings.append(first_crossing(e["step"], e["eval_return"], e["wall_time"], threshold))
             totals.append(total)
             print(task, seed, finals[-1], crossings[-1], f"{total:.0f}s", flush=True)
+            # After every seed: a run stopped part way (a seed takes up to half an hour) keeps
+            # the seeds it finished, marked as such.
+            body = mujoco_body(args, done, kept)
+            write_section("TD3 and SAC on MuJoCo", body)
+    print(body)
+
+
+def mujoco_body(args, done, kept) -> str:
+    """The section "TD3 and SAC on MuJoCo" for the seeds in ``done`` (written at once)."""
+    rows, verdicts = [], []
+    for task, (finals, crossings, totals) in done.items():
+        algo, steps, threshold, over = MUJOCO_TARGETS[task]
+        partial = f" (of {args.seeds} planned; the run stopped)" if len(finals) < args.seeds else ""
         per_seed = ", ".join(f"{f:.0f}" + (f" (first at {c[0]:,})" if c else "")
                              for f, c in zip(finals, crossings, strict=True))
         rows.append(f"| {task} | {algo.upper()} | {over or 'none'} | {steps:,} | {threshold:.0f} | "
-                    f"{sum(c is not None for c in crossings)}/{args.seeds} | {median_step(crossings)} | "
+                    f"{sum(c is not None for c in crossings)}/{len(finals)}{partial} | {median_step(crossings)} | "
                     f"{np.mean(finals):.0f} | {per_seed} | {statistics.median(totals) / 60:.1f} min |")
         verdict = (f"- {task} ({algo.upper()}): mean final evaluation {np.mean(finals):.0f} at {steps:,} steps "
-                   f"(target ≥ {threshold:.0f}: {'met' if np.mean(finals) >= threshold else 'not met'})")
+                   f"over {len(finals)} seeds (target ≥ {threshold:.0f}: "
+                   f"{'met' if np.mean(finals) >= threshold else 'not met'})")
         if task in MUJOCO_WALL_LIMIT:
             limit = MUJOCO_WALL_LIMIT[task]
             verdict += (f"; median wall time per seed {statistics.median(totals) / 60:.1f} min (target ≤ {limit} "
                         f"min: {'met' if statistics.median(totals) <= 60 * limit else 'not met'})")
         verdicts.append(verdict + ".")
-    kept = earlier_rows("TD3 and SAC on MuJoCo", MUJOCO_HEADER, set(args.tasks))
     missing = [f"{task} ({algo.upper()}, ≥ {threshold:.0f} at {steps:,} steps)"
                for task, (algo, steps, threshold, _) in MUJOCO_TARGETS.items()
-               if task not in args.tasks and not any(r.startswith(f"| {task} |") for r in kept)]
+               if task not in done and not any(r.startswith(f"| {task} |") for r in kept)]
     not_run = f"\nNot run yet: {'; '.join(missing)}.\n" if missing else ""
     earlier = (f"\nRows for {', '.join(r.split('|')[1].strip() for r in kept)} are from an earlier run of this "
                "benchmark (kept when a run covers other tasks).\n" if kept else "")
-    body = f"""
+    return f"""
 MuJoCo v5, rlcourse defaults (256-256, Adam 3e-4, batch 256, 1,000 random steps) with the
 overrides in the table (torch threads: 1 unless `torch_threads` says otherwise), deterministic
 evaluation every 5,000 steps (5 episodes). "Reaching it" = an evaluation at or above the target
-by the step budget. Seeds one after another; load average at the end of this run
+by the step budget. Seeds one after another; load average when this was written
 {os.getloadavg()[0]:.1f}.
 
 {MUJOCO_HEADER}
@@ -422,8 +447,6 @@ by the step budget. Seeds one after another; load average at the end of this run
 
 Reproduce: `python -m benchmarks.continuous mujoco --seeds {args.seeds} --tasks {' '.join(args.tasks)}`.
 """
-    write_section("TD3 and SAC on MuJoCo", body)
-    print(body)
 
 
 def main(argv=None) -> None:
@@ -437,6 +460,7 @@ def main(argv=None) -> None:
     p = sub.add_parser("throughput")
     p.add_argument("--steps", type=int, default=3_000)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to compare at")
     p.set_defaults(fn=throughput)
     p = sub.add_parser("overestimation")
     p.add_argument("--seeds", type=int, default=5)

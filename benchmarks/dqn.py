@@ -264,6 +264,14 @@ Per seed (steps and wall time to threshold):
 
 {verdicts}
 
+How much to read into the seed counts: a run of this preset on 2026-12-13 at commit 580b76a,
+whose code differed from the next commit's only in floating-point rounding (most likely its
+clipping, which combined per-tensor norms; the first metric to differ did so in the 8th digit,
+near step 1,900 of seed 0),
+solved 9/10 and 8/10 seeds; the same seeds on the next commit solved 6/10 and 5/10. A seed's
+outcome at this budget is chaotic, so 10 seeds estimate a success rate (about two in three
+over both runs), not a property of each seed.
+
 Reproduce: `python -m benchmarks.dqn --fast --seeds {args.seeds} --jobs {args.jobs}`.
 """
     write_section("DQN with FAST on CartPole-v1", body)

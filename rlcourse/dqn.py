@@ -156,8 +156,9 @@ class DQNConfig(Config):
 # Fewer, cheaper updates for a shorter wall clock on a CPU, where a gradient step costs about
 # ten env steps: one step every 4 env steps on a 64-64 network with batch 64, a larger step
 # size, and the target moved every 4 steps by τ = 0.05 (faster than the defaults' 0.005 per
-# step). On CartPole it needs more env steps than the defaults but far fewer seconds
-# (docs/benchmarks.md, "DQN with FAST"). Use: DQNConfig(**FAST), or the same as --set.
+# step). On CartPole it needs more env steps than the defaults but far fewer seconds, and
+# fewer of its seeds reach 475 within 50k steps (about two in three here, against 10/10;
+# docs/benchmarks.md, "DQN with FAST"). Use: DQNConfig(**FAST), or the same as --set.
 FAST = {"hidden": (64, 64), "batch_size": 64, "train_freq": 4, "learning_rate": 2.5e-3,
         "target_update_interval": 4, "tau": 0.05}
 

@@ -110,10 +110,11 @@ def adam_step(optimizer: torch.optim.Adam) -> None:
         return
     states = [optimizer.state[p] for p in params]
     beta1, beta2 = group["betas"]
+    # Older torch has no decoupled_weight_decay argument (and without weight decay it is moot).
+    extra = {"decoupled_weight_decay": False} if "decoupled_weight_decay" in group else {}
     adam(params, [p.grad for p in params], [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
          [s["step"] for s in states], fused=True, amsgrad=False, beta1=beta1, beta2=beta2, lr=group["lr"],
-         weight_decay=0.0, eps=group["eps"], maximize=False, has_complex=False,
-         decoupled_weight_decay=group.get("decoupled_weight_decay", False))
+         weight_decay=0.0, eps=group["eps"], maximize=False, has_complex=False, **extra)
 
 
 class NumpyMLP:

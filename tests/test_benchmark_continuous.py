@@ -1,0 +1,59 @@
+"""The MuJoCo benchmark's section: written after every seed, other tasks' rows kept, verdicts
+from the numbers. Training is replaced by a stand-in that returns evaluations made up here."""
+
+from __future__ import annotations
+
+import argparse
+import types
+
+import numpy as np
+
+import benchmarks.common
+import benchmarks.continuous as bc
+
+EARLIER = """# Benchmarks
+
+## TD3 and SAC on MuJoCo
+
+{header}
+| InvertedPendulum-v5 | TD3 | {{}} | 30,000 | 1000 | 5/5 | 25,000 | 1000 | 1000 | 1.9 min |
+
+_Measured earlier._
+
+## Another section
+
+Kept as it was.
+"""
+
+
+def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(tmp_path, monkeypatch):
+    results = tmp_path / "benchmarks.md"
+    results.write_text(EARLIER.format(header=bc.MUJOCO_HEADER))
+    monkeypatch.setattr(benchmarks.common, "RESULTS", results)
+    finals = iter([5200.0, 4300.0])
+
+    def fake_run(algo, task, steps, seed, overrides):
+        assert (algo, task, steps, overrides["torch_threads"]) == ("td3", "HalfCheetah-v5", 100_000, 2)
+        final = next(finals, None)
+        if final is None:
+            raise KeyboardInterrupt  # the run is stopped during the third seed
+        evals = {"step": np.array([50_000, 100_000]), "eval_return": np.array([final / 2, final]),
+                 "wall_time": np.array([300.0, 600.0 + seed])}
+        return types.SimpleNamespace(eval=evals), 60.0 * (16 + seed)
+
+    monkeypatch.setattr(bc, "run_rlcourse", fake_run)
+    args = argparse.Namespace(tasks=["HalfCheetah-v5"], seeds=5)
+    try:
+        bc.mujoco(args)
+    except KeyboardInterrupt:
+        pass
+    text = results.read_text()
+    assert "## Another section\n\nKept as it was." in text
+    section = text[text.index("## TD3 and SAC on MuJoCo"):text.index("## Another section")]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    assert rows[0].startswith("| HalfCheetah-v5 | TD3 | {'torch_threads': 2} | 100,000 | 5000 | 1/2 (of 5 planned")
+    assert "| 4750 | 5200 (first at 100,000), 4300 | 16.5 min |" in rows[0]
+    assert rows[1].startswith("| InvertedPendulum-v5 | TD3 |")  # the earlier run's row
+    assert ("- HalfCheetah-v5 (TD3): mean final evaluation 4750 at 100,000 steps over 2 seeds (target ≥ 5000: "
+            "not met); median wall time per seed 16.5 min (target ≤ 15 min: not met).") in section
+    assert "Not run yet: Hopper-v5 (SAC, ≥ 1500 at 100,000 steps)." in section
