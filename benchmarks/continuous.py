@@ -420,7 +420,7 @@ def mujoco_body(args, done, kept) -> str:
                     f"{sum(c is not None for c in crossings)}/{len(finals)}{partial} | {median_step(crossings)} | "
                     f"{np.mean(finals):.0f} | {per_seed} | {statistics.median(totals) / 60:.1f} min |")
         verdict = (f"- {task} ({algo.upper()}): mean final evaluation {np.mean(finals):.0f} at {steps:,} steps "
-                   f"over {len(finals)} seeds (target ≥ {threshold:.0f}: "
+                   f"over {len(finals)} seed{'s' * (len(finals) > 1)} (target ≥ {threshold:.0f}: "
                    f"{'met' if np.mean(finals) >= threshold else 'not met'})")
         if task in MUJOCO_WALL_LIMIT:
             limit = MUJOCO_WALL_LIMIT[task]
