@@ -403,9 +403,8 @@ def mujoco(args) -> None:
             print(task, seed, finals[-1], crossings[-1], f"{total:.0f}s", flush=True)
             # After every seed: a run stopped part way (a seed takes up to half an hour) keeps
             # the seeds it finished, marked as such.
-            body = mujoco_body(args, done, kept)
-            write_section("TD3 and SAC on MuJoCo", body)
-    print(body)
+            write_section("TD3 and SAC on MuJoCo", mujoco_body(args, done, kept))
+    print(mujoco_body(args, done, kept))
 
 
 def mujoco_body(args, done, kept) -> str:
