@@ -34,7 +34,7 @@ import torch.nn.functional as F
 
 from rlcourse.common.config import ConfigError, hp, positive
 from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
-from rlcourse.common.networks import EnsembleMLP, NumpyMLP, mlp, soft_update
+from rlcourse.common.networks import EnsembleMLP, FlatParameters, NumpyMLP, adam_step, mlp, soft_update
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as Haarnoja et al.'s code: keeps σ in a sane range
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
@@ -127,13 +127,15 @@ class SACAgent(ActorCriticAgent):
         self.act_dim = act_dim
         self.actor = mlp(obs_dim, 2 * act_dim, hidden)
         self.critic = EnsembleMLP(2, obs_dim + act_dim, 1, hidden)
-        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic)
+        self.actor_flat, self.actor_optimizer = self._flat_adam(self.actor, c.learning_rate)
+        self.critic_flat, self.critic_optimizer = self._flat_adam(self.critic, c.learning_rate)
+        self.critic_target_flat = FlatParameters(self.critic_target, requires_grad=False)
         self.log_alpha = torch.tensor(math.log(c.alpha), requires_grad=c.learn_alpha)
         self.target_entropy = float(-act_dim if c.target_entropy is None else c.target_entropy)
         self.actor_params = list(self.actor.parameters())
-        self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=c.learning_rate, fused=True)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.learning_rate, fused=True)
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=c.learning_rate) if c.learn_alpha else None
+        self.alpha_optimizer = (torch.optim.Adam([self.log_alpha], lr=c.learning_rate, fused=True)
+                                if c.learn_alpha else None)
         self.np_actor = NumpyMLP(self.actor)
         self.target_fn = target_fn or soft_q_target
         self.log_prob_fn = log_prob_fn or squashed_gaussian_log_prob
@@ -184,23 +186,19 @@ class SACAgent(ActorCriticAgent):
                                                      alpha, c.gamma))
         q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
         critic_loss = F.mse_loss(q, targets.expand_as(q), reduction="none").mean(1).sum()
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_optimizer.step()
+        self._descend(critic_loss, self.critic_flat, self.critic_optimizer)
 
         new_actions, log_prob = self._sample(obs)
         q_new = self.critic(torch.cat([obs, new_actions], 1)).squeeze(2).min(0).values
         actor_loss = (alpha * log_prob - q_new).mean()
-        grads = torch.autograd.grad(actor_loss, self.actor_params)  # the critics need none from it
-        for p, g in zip(self.actor_params, grads, strict=True):
-            p.grad = g
-        self.actor_optimizer.step()
+        # the critics need no gradients from the actor's loss
+        self._descend(actor_loss, self.actor_flat, self.actor_optimizer, self.actor_params)
         if self.alpha_optimizer is not None:
             loss = self.alpha_loss_fn(self.log_alpha, log_prob.detach(), self.target_entropy)
-            self.alpha_optimizer.zero_grad(set_to_none=True)
+            self.log_alpha.grad = None
             loss.backward()
-            self.alpha_optimizer.step()
-        soft_update(self.critic_target, self.critic, c.tau)
+            adam_step(self.alpha_optimizer)
+        soft_update([self.critic_target_flat.data], [self.critic_flat.data], c.tau)
         self.updates += 1
         self._log(critic_loss=critic_loss.item(), actor_loss=actor_loss.item(),
                   entropy=-float(log_prob.detach().mean()))

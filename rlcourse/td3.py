@@ -30,7 +30,7 @@ from torch import nn
 
 from rlcourse.common.config import hp, non_negative, positive, positive_int
 from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
-from rlcourse.common.networks import EnsembleMLP, NumpyMLP, mlp, soft_update
+from rlcourse.common.networks import EnsembleMLP, FlatParameters, NumpyMLP, mlp, soft_update
 
 # --- pure functions ----------------------------------------------------------------------
 
@@ -148,12 +148,13 @@ class TD3Agent(ActorCriticAgent):
         c = config
         self.actor = nn.Sequential(*mlp(obs_dim, act_dim, hidden), nn.Tanh())
         self.critic = EnsembleMLP(2 if c.twin_critics else 1, obs_dim + act_dim, 1, hidden)
-        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
-        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_target = copy.deepcopy(self.actor)
+        self.critic_target = copy.deepcopy(self.critic)
+        self.actor_flat, self.actor_optimizer = self._flat_adam(self.actor, c.actor_lr)
+        self.critic_flat, self.critic_optimizer = self._flat_adam(self.critic, c.critic_lr)
+        self.actor_target_flat = FlatParameters(self.actor_target, requires_grad=False)
+        self.critic_target_flat = FlatParameters(self.critic_target, requires_grad=False)
         self.actor_params = list(self.actor.parameters())
-        # Fused Adam: one kernel per optimizer step (see rlcourse.dqn).
-        self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=c.actor_lr, fused=True)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
         self.np_actor = NumpyMLP(self.actor)
         if target_fn is None:
             target_fn = clipped_double_q_target if c.twin_critics else _single_critic_target
@@ -196,23 +197,22 @@ class TD3Agent(ActorCriticAgent):
             targets = torch.as_tensor(self.target_fn(rewards, terminated, *next_q, c.gamma))
         q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
         critic_loss = F.mse_loss(q, targets.expand_as(q), reduction="none").mean(1).sum()
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_optimizer.step()
+        self._descend(critic_loss, self.critic_flat, self.critic_optimizer)
         self.critic_updates += 1
         self._log(critic_loss=critic_loss.item())
         if self.critic_updates % c.policy_delay == 0:
             q1 = self.critic(torch.cat([obs, self.actor(obs)], 1), member=0)
             actor_loss = deterministic_actor_loss(q1)
             # Gradients for the actor only: the critic's weights need none from this loss.
-            grads = torch.autograd.grad(actor_loss, self.actor_params)
-            for p, g in zip(self.actor_params, grads, strict=True):
-                p.grad = g
-            self.actor_optimizer.step()
+            self._descend(actor_loss, self.actor_flat, self.actor_optimizer, self.actor_params)
             self.actor_updates += 1
             self._log(actor_loss=actor_loss.item())
-            self.soft_update_fn(self.critic_target, self.critic, c.tau)
-            self.soft_update_fn(self.actor_target, self.actor, c.tau)
+            if self.soft_update_fn is soft_update:  # both pairs of flat tensors in one call
+                soft_update([self.critic_target_flat.data, self.actor_target_flat.data],
+                            [self.critic_flat.data, self.actor_flat.data], c.tau)
+            else:  # a custom function gets the networks, as its signature says
+                self.soft_update_fn(self.critic_target, self.critic, c.tau)
+                self.soft_update_fn(self.actor_target, self.actor, c.tau)
 
     def end_episode(self) -> dict:
         """Metrics columns: mean losses since the last episode, the mean critic estimate

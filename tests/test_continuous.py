@@ -93,6 +93,56 @@ def test_ensemble_members_are_independent_mlps():
     assert not torch.allclose(out[0], out[1])
 
 
+@pytest.mark.parametrize("out_dim", [1, 3])  # a scalar output takes another path (multiply and sum)
+def test_ensemble_gradients_match_each_member_computed_alone(out_dim):
+    torch.manual_seed(3)
+    net = EnsembleMLP(2, 5, out_dim, [8, 8])
+    x = torch.randn(7, 5)
+    weights = torch.randn(2, 7, out_dim)
+    (net(x) * weights).sum().backward()
+    for m in range(2):
+        ws = [w[m].detach().clone().requires_grad_() for w in net.weights]
+        bs = [b[m].detach().clone().requires_grad_() for b in net.biases]
+        h = x
+        for i, (w, b) in enumerate(zip(ws, bs, strict=True)):
+            h = h @ w + b
+            if i < 2:
+                h = torch.relu(h)
+        (h * weights[m]).sum().backward()
+        for alone, together in zip(ws + bs, [*net.weights, *net.biases], strict=True):
+            assert torch.allclose(together.grad[m], alone.grad, atol=1e-5)
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_updates_act_on_the_flat_parameters_and_move_targets_by_polyak(algo):
+    """The agents keep each network's parameters in one flat tensor (optimizer and Polyak
+    update act on it); the networks must see every step, and the targets move by τ."""
+    obs_space, act_space = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-2, 2, (2,), np.float32)
+    if algo == "td3":
+        agent = TD3Agent(obs_space, act_space, rlcourse.td3.TD3Config(hidden=(16, 16), batch_size=8,
+                                                                       policy_delay=1, tau=0.1), 1000, 0)
+        pairs = [(agent.critic_target, agent.critic), (agent.actor_target, agent.actor)]
+    else:
+        agent = SACAgent(obs_space, act_space, rlcourse.sac.SACConfig(hidden=(16, 16), batch_size=8, tau=0.1),
+                         1000, 0)
+        pairs = [(agent.critic_target, agent.critic)]
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        agent.buffer.add(rng.normal(size=3), rng.uniform(-1, 1, 2), rng.normal(), rng.normal(size=3), False, False)
+    obs = torch.from_numpy(rng.normal(size=(4, 3)).astype(np.float32))
+    for _ in range(3):
+        actor_before = agent.actor(obs).detach()
+        targets_before = [[p.detach().clone() for p in target.parameters()] for target, _ in pairs]
+        agent._gradient_step()
+        assert not torch.allclose(agent.actor(obs), actor_before)  # the actor module sees its steps
+        for (target, online), before in zip(pairs, targets_before, strict=True):
+            for b, t, o in zip(before, target.parameters(), online.parameters(), strict=True):
+                assert torch.allclose(t, 0.9 * b + 0.1 * o, atol=1e-6)
+    flat = agent.critic_flat.data
+    for p in agent.critic.parameters():  # still views of one tensor
+        assert p.untyped_storage().data_ptr() == flat.untyped_storage().data_ptr()
+
+
 @pytest.mark.parametrize("scale", [0.3, 1.0, 2.0])
 def test_squashed_gaussian_log_prob_matches_torch_transformed_distribution(scale):
     torch.manual_seed(2)

@@ -26,6 +26,7 @@ from rlcourse.common.config import (
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
+from rlcourse.common.networks import FlatParameters, adam_step
 from rlcourse.common.replay import ReplayBuffer
 
 
@@ -149,6 +150,24 @@ class ActorCriticAgent:
             setattr(self, name, 0)
         self._episode: dict[str, list] = {key: [] for key in ("obs", "actions", "rewards", *self._LOSSES)}
         return obs_dim, act_dim, [int(h) for h in config.hidden]
+
+    @staticmethod
+    def _flat_adam(net: torch.nn.Module, lr: float) -> tuple[FlatParameters, torch.optim.Adam]:
+        """``net``'s parameters re-homed in one flat tensor and a fused Adam over it: zeroing,
+        the Adam step and the Polyak update are then one operation each, not one per
+        parameter (as in :mod:`rlcourse.dqn`; docs/benchmarks.md, "TD3 and SAC throughput")."""
+        flat = FlatParameters(net)
+        return flat, torch.optim.Adam([flat.data], lr=lr, fused=True)
+
+    @staticmethod
+    def _descend(loss: torch.Tensor, flat: FlatParameters, optimizer: torch.optim.Adam, params=None) -> None:
+        """One Adam step on ``loss`` for the parameters of ``flat``. ``params`` (that
+        network's parameters) limits backward to them, so that a loss that passes through
+        another network (the actor's, through a critic) leaves that network's gradients alone
+        and costs no gradients for its weights."""
+        flat.zero_grad()
+        loss.backward(inputs=params)
+        adam_step(optimizer)
 
     def _record(self, obs, normalised_action: np.ndarray) -> np.ndarray:
         """Remember (s_t, a_t) for the episode's q_mean; returns the action in env units."""

@@ -196,7 +196,13 @@ class EnsembleMLP(nn.Module):
             return x
         x = x.expand(self.n, *x.shape) if x.ndim == 2 else x
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
+            if w.shape[2] == 1:
+                # A critic's scalar output: baddbmm runs [B, in] × [in, 1] per member as a
+                # slow matrix-vector product (~190 µs against ~50 µs for this broadcast
+                # multiply and sum at B = 256, in = 256, on this project's CPU).
+                x = (x * w.transpose(1, 2)).sum(2, keepdim=True) + b
+            else:
+                x = torch.baddbmm(b, x, w)
             if i < last:
                 x = self.activation(x)
         return x
