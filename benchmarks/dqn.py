@@ -16,11 +16,13 @@ Needs the bench extra (``pip install -e '.[bench]'``) for the SB3 columns.
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
+from pathlib import Path
 
 import numpy as np
 
@@ -142,9 +144,15 @@ def main(argv=None) -> None:
     parser.add_argument("--skip-acrobot", action="store_true")
     parser.add_argument("--fast", action="store_true",
                         help="only the learning runs, with rlcourse.dqn.FAST (own section of the doc)")
+    parser.add_argument("--fast-variants", action="store_true",
+                        help="FAST and one-change variants of it on held-out seeds (own section of the doc)")
+    parser.add_argument("--seed-offset", type=int, default=100,
+                        help="with --fast-variants: first seed (held out from the other sections' 0..9)")
     args = parser.parse_args(argv)
     if args.fast:
         return fast_preset(args)
+    if args.fast_variants:
+        return fast_variants(args)
 
     from rlcourse.common.seeding import set_torch_threads
 
@@ -275,6 +283,81 @@ over both runs), not a property of each seed.
 Reproduce: `python -m benchmarks.dqn --fast --seeds {args.seeds} --jobs {args.jobs}`.
 """
     write_section("DQN with FAST on CartPole-v1", body)
+    print(body)
+
+
+
+# One change each to FAST, chosen for what could steady a run that learns from few updates:
+# a larger batch (less gradient noise), a shorter horizon, a loss less sensitive to large
+# TD errors, a faster ε decay, a slower-moving target, and a combination.
+FAST_VARIANTS = {
+    "FAST": {},
+    "batch 128": {"batch_size": 128},
+    "γ = 0.98": {"gamma": 0.98},
+    "Huber loss": {"loss": "huber"},
+    "ε decay over 5%": {"exploration_fraction": 0.05},
+    "target every 8 steps, τ = 0.1": {"target_update_interval": 8, "tau": 0.1},
+    "lr 2e-3, batch 128, γ = 0.98": {"learning_rate": 2e-3, "batch_size": 128, "gamma": 0.98},
+}
+VARIANTS_LOG = Path(__file__).parent / "_out" / "dqn_fast_variants.jsonl"
+
+
+def fast_variants(args) -> None:
+    """Whether some one-change variant of FAST solves CartPole in more seeds: steps to
+    threshold only (wall time follows from steps at FAST's cost per step), on seeds held out
+    from the other sections. Each (variant, algo) result is appended to ``VARIANTS_LOG`` as
+    it finishes and reused by a later run with the same steps and seeds, so a stopped sweep
+    loses nothing."""
+    from rlcourse.dqn import FAST
+
+    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
+    VARIANTS_LOG.parent.mkdir(exist_ok=True)
+    done = {}
+    if VARIANTS_LOG.exists():
+        for line in VARIANTS_LOG.read_text().splitlines():
+            entry = json.loads(line)
+            if entry["steps"] == args.steps and entry["seeds"] == seeds:
+                done[(entry["variant"], entry["algo"])] = entry["per_seed"]
+    rows, counts = [], {}
+    for name, change in FAST_VARIANTS.items():
+        cells = []
+        for algo in ("dqn", "ddqn"):
+            if (name, algo) not in done:
+                jobs = [(algo, "CartPole-v1", args.steps, seed, {**FAST, **change}) for seed in seeds]
+                per_seed = [hit[0] if hit else None for hit, _ in run_jobs(jobs, args.jobs)]
+                with VARIANTS_LOG.open("a") as log:
+                    log.write(json.dumps({"variant": name, "algo": algo, "steps": args.steps, "seeds": seeds,
+                                          "per_seed": per_seed}) + "\n")
+                done[(name, algo)] = per_seed
+            solved = [r for r in done[(name, algo)] if r is not None]
+            print(name, algo, done[(name, algo)], flush=True)
+            median = f"{statistics.median(solved):,.0f}" if solved else "—"
+            cells.append(f"{len(solved)}/{len(seeds)} | {median}")
+            counts.setdefault(name, []).append(len(solved))
+        rows.append(f"| {name} | {change or '—'} | {' | '.join(cells)} |")
+    target = int(np.ceil(0.9 * len(seeds)))
+    good = [name for name, (a, b) in counts.items() if min(a, b) >= target]
+    every = [n for pair in counts.values() for n in pair]
+    verdict = (f"Variants solving at least {target}/{len(seeds)} seeds with both agents: {', '.join(good)}."
+               if good else f"No variant solves {target}/{len(seeds)} seeds with both agents; the counts range "
+               f"from {min(every)}/{len(seeds)} to {max(every)}/{len(seeds)}.")
+    body = f"""
+`rlcourse.dqn.FAST` and variants of it that change one thing (the last row, three), on seeds
+{seeds[0]}..{seeds[-1]} (held out from the other sections), CartPole-v1, the same criterion
+(mean of the last {WINDOW} training episodes ≥ {THRESHOLD:.0f} within {args.steps:,} steps). Steps only: every
+variant keeps FAST's update schedule, so its wall time per env step is FAST's (about 0.37 ms
+here, "DQN with FAST on CartPole-v1"), except batch 128 (slightly more per update).
+
+| variant | change | dqn solved | dqn median steps | ddqn solved | ddqn median steps |
+|---|---|---|---|---|---|
+{chr(10).join(rows)}
+
+{verdict}
+
+Reproduce: `python -m benchmarks.dqn --fast-variants --seeds {args.seeds} --seed-offset {args.seed_offset}`
+(results are kept in `benchmarks/_out/{VARIANTS_LOG.name}`; delete it to rerun from scratch).
+"""
+    write_section("DQN: variants of FAST on held-out seeds", body)
     print(body)
 
 

@@ -113,12 +113,21 @@ def instrumented(agent, timer: PhaseTimer):
     for flat in vars(agent).values():
         if isinstance(flat, FlatParameters):
             patch(flat, "clip_grad_norm_", "gradient clipping")
-    module = importlib.import_module(type(agent).__module__)
-    if hasattr(module, "adam_step"):
-        patch(module, "adam_step", "optimizer steps")
-    if hasattr(module, "soft_update"):
-        patch(module, "soft_update", "target update")
-    if hasattr(agent, "soft_update_fn"):
+    # The agent's module and those of its base classes (rlcourse.common.continuous takes
+    # the Adam steps of TD3 and SAC), each wrapped once.
+    modules = {cls.__module__ for cls in type(agent).__mro__ if cls.__module__.startswith("rlcourse")}
+    for module in map(importlib.import_module, sorted(modules)):
+        if hasattr(module, "adam_step"):
+            patch(module, "adam_step", "optimizer steps")
+        if hasattr(module, "soft_update"):
+            original = module.soft_update
+            patch(module, "soft_update", "target update")
+            # TD3 takes its one-call flat update only when its function *is* soft_update;
+            # give it the same wrapper so that the profiled run takes the path training takes.
+            if getattr(agent, "soft_update_fn", None) is original:
+                patches.append((agent, "soft_update_fn", original, True))
+                agent.soft_update_fn = module.soft_update
+    if hasattr(agent, "soft_update_fn") and not any(p[:2] == (agent, "soft_update_fn") for p in patches):
         patch(agent, "soft_update_fn", "target update")
     try:
         yield

@@ -30,3 +30,23 @@ def test_phases_add_up_to_the_update() -> None:
     assert ms["total"] >= sum(timed) > 0.5 * ms["total"]
     assert abs(sum(ms[p] for p in PHASES) - ms["total"]) < 1e-9
     assert ms["env step"] > 0 and ms["updates per env step"] == 1.0
+
+
+def test_td3_profile_times_its_adam_steps_and_keeps_the_flat_polyak_path() -> None:
+    import rlcourse.common.continuous
+    import rlcourse.td3
+
+    agent, env = build("td3", "Pendulum-v1", {"hidden": (16, 16), "batch_size": 8, "policy_delay": 1}, fill=50)
+    agent._gradient_step()  # the first Adam steps create their state through optimizer.step()
+    timer = PhaseTimer()
+    with instrumented(agent, timer):
+        # the agent's function is still the module's, so the update takes training's path
+        assert agent.soft_update_fn is rlcourse.td3.soft_update
+        for _ in range(3):
+            agent._gradient_step()
+    assert timer.calls["optimizer steps"] == 6  # critic and actor, through continuous.adam_step
+    assert timer.calls["target update"] == 3  # one flat call per update, not two per network
+    assert rlcourse.td3.soft_update is rlcourse.common.networks.soft_update
+    assert agent.soft_update_fn is rlcourse.td3.soft_update
+    assert rlcourse.common.continuous.adam_step is rlcourse.common.networks.adam_step
+    env.close()

@@ -1,0 +1,48 @@
+"""The FAST-variants sweep: results kept as they finish and reused by the next run; the
+verdict follows the numbers. Training is replaced by a stand-in with made-up outcomes."""
+
+from __future__ import annotations
+
+import json
+
+import benchmarks.common
+import benchmarks.dqn as bd
+
+
+def test_fast_variants_reuses_finished_results_and_counts_solved_seeds(tmp_path, monkeypatch):
+    monkeypatch.setattr(benchmarks.common, "RESULTS", tmp_path / "benchmarks.md")
+    monkeypatch.setattr(bd, "VARIANTS_LOG", tmp_path / "variants.jsonl")
+    monkeypatch.setattr(bd, "FAST_VARIANTS", {"FAST": {}, "batch 128": {"batch_size": 128}})
+    calls = []
+
+    def fake_jobs(jobs, n_parallel):
+        algo, env_id, steps, _, overrides = jobs[0]
+        calls.append((algo, overrides.get("batch_size")))
+        assert [j[3] for j in jobs] == [100, 101, 102]  # the held-out seeds
+        if overrides["batch_size"] == 128 and algo == "ddqn":
+            raise KeyboardInterrupt  # stopped during the last (variant, algo)
+        solved = 3 if overrides["batch_size"] == 128 else 2
+        return [((30_000 + seed, 10.0), 480.0) if i < solved else (None, 200.0)
+                for i, (*_, seed, _) in enumerate(jobs)]
+
+    monkeypatch.setattr(bd, "run_jobs", fake_jobs)
+    argv = ["--fast-variants", "--seeds", "3", "--seed-offset", "100"]
+    try:
+        bd.main(argv)
+    except KeyboardInterrupt:
+        pass
+    assert len((tmp_path / "variants.jsonl").read_text().splitlines()) == 3  # three finished, kept
+
+    def finish(jobs, n_parallel):
+        calls.append(("again", jobs[0][0]))
+        return [((31_000, 10.0), 480.0)] * len(jobs)
+
+    monkeypatch.setattr(bd, "run_jobs", finish)
+    bd.main(argv)
+    assert calls[-1] == ("again", "ddqn") and calls.count(("again", "dqn")) == 0  # only the missing one ran
+    entries = [json.loads(line) for line in (tmp_path / "variants.jsonl").read_text().splitlines()]
+    assert [(e["variant"], e["algo"]) for e in entries][-1] == ("batch 128", "ddqn")
+    text = (tmp_path / "benchmarks.md").read_text()
+    assert "| FAST | — | 2/3 | 30,100 | 2/3 | 30,100 |" in text
+    assert "| batch 128 | {'batch_size': 128} | 3/3 | 30,101 | 3/3 | 31,000 |" in text
+    assert "Variants solving at least 3/3 seeds with both agents: batch 128." in text
