@@ -166,7 +166,9 @@ def test_ctrl_c_during_a_pool_sweep_checkpoints_then_rerun_resumes(tmp_path, mon
     out = tmp_path / "s"
 
     def interrupt_once_training():
-        deadline = time.monotonic() + 60
+        # Generous: on a loaded 2-core CI machine the workers can be slow to start, and a
+        # watcher that gave up would let the sweep finish (one CI run failed so, unexplained).
+        deadline = time.monotonic() + 300
         while time.monotonic() < deadline:
             if all(_last_logged_step(seed_dir(out, s)) > 0 for s in (0, 3)):
                 os.kill(os.getpid(), signal.SIGINT)  # to this process only: the sweep forwards it
