@@ -6,6 +6,7 @@ import signal
 import sys
 import threading
 import time
+import types
 
 import gymnasium as gym
 import pytest
@@ -175,11 +176,23 @@ def test_ctrl_c_during_a_pool_sweep_checkpoints_then_rerun_resumes(tmp_path, mon
                 return
             time.sleep(0.05)
 
+    # Ctrl-C reaches this process as it would a user's shell: through the default handler,
+    # whatever an earlier test in this pytest worker left installed.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     thread = threading.Thread(target=interrupt_once_training, daemon=True)
     thread.start()
-    with pytest.raises(SweepInterrupted) as info:
-        sweep("dqn", TEST_ENV, "0,3,4", out, steps=1500, jobs=2, overrides=TINY, progress=False)
+    try:
+        result = sweep("dqn", TEST_ENV, "0,3,4", out, steps=1500, jobs=2, overrides=TINY, progress=False)
+    except SweepInterrupted as exc:
+        interrupted = exc
+    else:
+        logged = [_last_logged_step(seed_dir(out, s)) for s in (0, 3, 4)]
+        pytest.fail(f"the sweep finished without the Ctrl-C: {[r.status for r in result.results]}, "
+                    f"watcher alive {thread.is_alive()}, logged steps {logged}")
+    finally:
+        signal.signal(signal.SIGINT, previous)
     thread.join()
+    info = types.SimpleNamespace(value=interrupted)
     # Seed 4 was queued (a worker may have prefetched it): it must not start after Ctrl-C.
     assert [r.status for r in info.value.result.results] == ["interrupted", "interrupted", "pending"]
     for seed in (0, 3):
