@@ -6,7 +6,6 @@ import signal
 import sys
 import threading
 import time
-import types
 
 import gymnasium as gym
 import pytest
@@ -167,8 +166,7 @@ def test_ctrl_c_during_a_pool_sweep_checkpoints_then_rerun_resumes(tmp_path, mon
     out = tmp_path / "s"
 
     def interrupt_once_training():
-        # Generous: on a loaded 2-core CI machine the workers can be slow to start, and a
-        # watcher that gave up would let the sweep finish (one CI run failed so, unexplained).
+        # Generous: on a loaded 2-core CI machine the workers can be slow to start.
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline:
             if all(_last_logged_step(seed_dir(out, s)) > 0 for s in (0, 3)):
@@ -192,9 +190,8 @@ def test_ctrl_c_during_a_pool_sweep_checkpoints_then_rerun_resumes(tmp_path, mon
     finally:
         signal.signal(signal.SIGINT, previous)
     thread.join()
-    info = types.SimpleNamespace(value=interrupted)
     # Seed 4 was queued (a worker may have prefetched it): it must not start after Ctrl-C.
-    assert [r.status for r in info.value.result.results] == ["interrupted", "interrupted", "pending"]
+    assert [r.status for r in interrupted.result.results] == ["interrupted", "interrupted", "pending"]
     for seed in (0, 3):
         assert (seed_dir(out, seed) / "checkpoint.pt").exists() and not finished(seed_dir(out, seed))
     assert not seed_dir(out, 4).exists()
