@@ -174,8 +174,11 @@ def test_ctrl_c_during_a_pool_sweep_checkpoints_then_rerun_resumes(tmp_path, mon
                 return
             time.sleep(0.05)
 
-    # Ctrl-C reaches this process as it would a user's shell: through the default handler,
-    # whatever an earlier test in this pytest worker left installed.
+    # Ctrl-C reaches this process as it would from a user's terminal: through the default
+    # handler. Without this the test depends on how pytest was started: a shell without job
+    # control starts a background command (`make test &`) with SIGINT ignored, Python keeps
+    # SIG_IGN, and the sweep never sees the interrupt, unless an earlier nbclient test in the
+    # same worker happened to reset it (asyncio's remove_signal_handler installs the default).
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     thread = threading.Thread(target=interrupt_once_training, daemon=True)
     thread.start()
