@@ -6,8 +6,9 @@ loop. The parts of an update are timed by wrapping, on this agent only, the call
 phase goes through, with ``time.perf_counter`` around each call:
 
 - replay sampling: ``buffer.sample`` (numpy indexing and copies);
-- forward passes: the ``forward`` of each network the agent owns (online, target, actor);
-- backward: ``torch.Tensor.backward`` and ``torch.autograd.grad``;
+- forward passes: the ``forward`` of each network the agent owns (online, target, actor),
+  and of each ``MLPBackprop`` (DQN's ``backward="manual"``);
+- backward: ``torch.Tensor.backward``, ``torch.autograd.grad`` and ``MLPBackprop.backward``;
 - gradient clipping: ``torch.nn.utils.clip_grad_norm_`` and ``FlatParameters.clip_grad_norm_``;
 - optimizer steps: each optimizer's ``step`` (fused Adam: one kernel, plus its Python) and
   ``rlcourse.common.networks.adam_step``;
@@ -42,6 +43,7 @@ PHASES = ["replay sampling", "forward passes", "backward", "gradient clipping", 
 CASES = [
     ("dqn defaults", "dqn", "CartPole-v1", {}),
     ("dqn FAST (64-64, batch 64, an update every 4 env steps)", "dqn", "CartPole-v1", DQN_FAST),
+    ("dqn FAST with backward=autograd", "dqn", "CartPole-v1", {**DQN_FAST, "backward": "autograd"}),
     ("dqn, SB3 RL-Zoo net and batch (256-256, batch 64)", "dqn", "CartPole-v1",
      {"hidden": (256, 256), "batch_size": 64}),
     ("td3, SB3 net and batch (256-256, batch 256)", "td3", "Pendulum-v1", {"hidden": (256, 256), "batch_size": 256}),
@@ -92,7 +94,7 @@ def instrumented(agent, timer: PhaseTimer):
 
     import torch
 
-    from rlcourse.common.networks import FlatParameters
+    from rlcourse.common.networks import FlatParameters, MLPBackprop
 
     patches = []  # (object, attribute, original, whether obj itself held it)
 
@@ -105,6 +107,10 @@ def instrumented(agent, timer: PhaseTimer):
     patch(agent.buffer, "sample", "replay sampling")
     for net in _networks(agent).values():
         patch(net, "forward", "forward passes")
+    for backprop in vars(agent).values():
+        if isinstance(backprop, MLPBackprop):
+            patch(backprop, "forward", "forward passes")
+            patch(backprop, "backward", "backward")
     for opt in _optimizers(agent):
         patch(opt, "step", "optimizer steps")
     patch(torch.Tensor, "backward", "backward")

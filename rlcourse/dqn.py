@@ -36,7 +36,7 @@ from rlcourse.common.config import (
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import FlatParameters, NumpyMLP, adam_step, mlp, soft_update
+from rlcourse.common.networks import FlatParameters, MLPBackprop, NumpyMLP, adam_step, mlp, soft_update
 from rlcourse.common.replay import ReplayBuffer
 
 # --- pure functions ----------------------------------------------------------------------
@@ -140,6 +140,10 @@ class DQNConfig(Config):
     loss: str = hp("mse", "TD loss: 'huber' or 'mse'.", one_of("huber", "mse"))
     max_grad_norm: float = hp(10.0, "Clip the gradient norm to this (0 disables clipping).", non_negative)
     hidden: tuple = hp((128, 128), "Hidden layer widths of the Q-network.")
+    backward: str = hp("manual", "How the TD loss's gradient is computed: 'manual', the chain rule written out "
+                       "(rlcourse.common.networks.MLPBackprop), or 'autograd' (torch). The same numbers (the same "
+                       "kernels); 'manual' makes a small network's update about 1.4x cheaper on a CPU.",
+                       one_of("autograd", "manual"))
     eval_every: int = hp(5_000, "Env steps between evaluations of the greedy policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
@@ -193,6 +197,9 @@ class DQNAgent:
         self.flat_target = FlatParameters(self.q_target, requires_grad=False)
         self.actor = NumpyMLP(self.q)  # the online net in numpy, for acting (no torch overhead)
         self.optimizer = torch.optim.Adam([self.flat.data], lr=config.learning_rate, fused=True)
+        self.backprop = self.target_forward = None
+        if config.backward == "manual":
+            self.backprop, self.target_forward = MLPBackprop(self.q), MLPBackprop(self.q_target)
         self.buffer = ReplayBuffer(config.buffer_size, (obs_dim,), seed=seed)
         self.rng = np.random.default_rng(seed + 1)
         self.target_fn = target_fn or (double_dqn_target if config.double else dqn_target)
@@ -242,26 +249,52 @@ class DQNAgent:
         next_obs = torch.from_numpy(batch.next_obs)
         rewards = torch.from_numpy(batch.rewards)
         terminated = torch.from_numpy(batch.terminated.astype(np.float32))
-        if c.double:
-            # One forward pass of the online net over s and s′ (half the per-call overhead).
-            q_both = self.q(torch.cat([obs, next_obs]))
-            q_values, next_q_online = q_both[: len(obs)], q_both[len(obs):].detach()
+        actions = torch.from_numpy(batch.actions)
+        if self.backprop is not None:
+            loss = self._manual_loss_backward(obs, actions, rewards, terminated, next_obs)
         else:
-            q_values = self.q(obs)
-        with torch.no_grad():
-            next_q_target = self.q_target(next_obs)
             if c.double:
-                targets = self.target_fn(rewards, terminated, next_q_online, next_q_target, c.gamma)
+                # One forward pass of the online net over s and s′ (half the per-call overhead).
+                q_both = self.q(torch.cat([obs, next_obs]))
+                q_values, next_q_online = q_both[: len(obs)], q_both[len(obs):].detach()
             else:
-                targets = self.target_fn(rewards, terminated, next_q_target, c.gamma)
-        loss = td_loss(q_values, torch.from_numpy(batch.actions), torch.as_tensor(targets), c.loss)
-        self.flat.zero_grad()
-        loss.backward()
+                q_values, next_q_online = self.q(obs), None
+            with torch.no_grad():
+                next_q_target = self.q_target(next_obs)
+            loss = td_loss(q_values, actions, self._targets(rewards, terminated, next_q_online, next_q_target), c.loss)
+            self.flat.zero_grad()
+            loss.backward()
         if c.max_grad_norm > 0:
             self.flat.clip_grad_norm_(c.max_grad_norm)
         adam_step(self.optimizer)
         self.updates += 1
         self._losses.append(loss.item())
+
+    @torch.no_grad()
+    def _targets(self, rewards, terminated, next_q_online, next_q_target) -> torch.Tensor:
+        c = self.config
+        if c.double:
+            return torch.as_tensor(self.target_fn(rewards, terminated, next_q_online, next_q_target, c.gamma))
+        return torch.as_tensor(self.target_fn(rewards, terminated, next_q_target, c.gamma))
+
+    @torch.no_grad()
+    def _manual_loss_backward(self, obs, actions, rewards, terminated, next_obs) -> torch.Tensor:
+        """The TD loss, with its gradient written into ``self.flat`` by :class:`MLPBackprop`
+        (``backward="manual"``). ∂L/∂Q(s, a) for the taken action is 2(Q − y)/B for the MSE
+        and clip(Q − y, −1, 1)/B for the Huber loss (δ = 1); 0 for the other actions."""
+        outputs = self.backprop.forward(obs)
+        q_values = outputs[-1]
+        next_q_online = self.backprop.forward(next_obs)[-1] if self.config.double else None
+        targets = self._targets(rewards, terminated, next_q_online, self.target_forward.forward(next_obs)[-1])
+        taken = actions.view(-1, 1)
+        q_taken = q_values.gather(1, taken).squeeze(1)
+        error = q_taken - targets
+        if self.config.loss == "mse":
+            loss, grad_taken = F.mse_loss(q_taken, targets), error * (2.0 / len(error))
+        else:
+            loss, grad_taken = F.smooth_l1_loss(q_taken, targets), error.clamp(-1.0, 1.0) / len(error)
+        self.backprop.backward(outputs, torch.zeros_like(q_values).scatter_(1, taken, grad_taken.view(-1, 1)))
+        return loss
 
     def end_episode(self) -> dict:
         """Metrics columns: ε, mean loss since the last episode, the mean estimate

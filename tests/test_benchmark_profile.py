@@ -12,7 +12,7 @@ def test_instrumentation_is_undone() -> None:
     originals = (torch.Tensor.backward, torch.autograd.grad, torch.nn.utils.clip_grad_norm_)
     with instrumented(agent, PhaseTimer()):
         assert torch.Tensor.backward is not originals[0]
-        assert "sample" in vars(agent.buffer)
+        assert "sample" in vars(agent.buffer) and "backward" in vars(agent.backprop)
     assert (torch.Tensor.backward, torch.autograd.grad, torch.nn.utils.clip_grad_norm_) == originals
     assert "sample" not in vars(agent.buffer) and "forward" not in vars(agent.q)
     import rlcourse.common.networks
@@ -20,6 +20,7 @@ def test_instrumentation_is_undone() -> None:
 
     assert rlcourse.dqn.adam_step is rlcourse.common.networks.adam_step
     assert "clip_grad_norm_" not in vars(agent.flat)
+    assert "forward" not in vars(agent.backprop) and "backward" not in vars(agent.target_forward)
     env.close()
 
 
@@ -27,7 +28,9 @@ def test_phases_add_up_to_the_update() -> None:
     ms = profile_case("dqn", "CartPole-v1", {"hidden": (16,), "batch_size": 8}, updates=40)
     timed = [ms[p] for p in PHASES if p != "other"]
     assert all(t > 0 for t in timed)  # DQN goes through every phase (Polyak target every step)
-    assert ms["total"] >= sum(timed) > 0.5 * ms["total"]
+    # The timed phases are a large part of the update; the rest (targets, the loss and its
+    # gradient, conversions) is "other", a bigger share with backward="manual" and on a busy machine.
+    assert ms["total"] >= sum(timed) > 0.25 * ms["total"]
     assert abs(sum(ms[p] for p in PHASES) - ms["total"]) < 1e-9
     assert ms["env step"] > 0 and ms["updates per env step"] == 1.0
 

@@ -8,7 +8,7 @@ import pytest
 
 from rlcourse.common.config import Config, ConfigError, hp, positive, positive_int
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import FlatParameters, NumpyMLP, adam_step, mlp, soft_update
+from rlcourse.common.networks import FlatParameters, MLPBackprop, NumpyMLP, adam_step, mlp, soft_update
 from rlcourse.common.replay import ReplayBuffer
 from rlcourse.common.runs import RunDir, RunDirError, load_run
 from rlcourse.dqn import DQNConfig
@@ -135,17 +135,17 @@ def test_flat_parameters_keep_the_network_and_gather_its_gradients():
         flat.zero_grad()
         _loss(net, x, y).backward()
         torch.testing.assert_close(flat.data.grad, torch.cat([p.grad.flatten() for p in plain.parameters()]))
-    # Clipping: the arithmetic of torch's clip_grad_norm_, below and above the limit.
-    for max_norm in (1e-3, 1e3):
+    # Clipping: torch's clip_grad_norm_ to the bit, below and above the limit, at many scales.
+    for max_norm in (1e-3, 1e3, *np.geomspace(1e-2, 1e2, 40)):
         flat.zero_grad()
         _loss(net, x, y).backward()
         reference = [torch.nn.Parameter(p.detach().clone()) for p in plain.parameters()]
         for r, p in zip(reference, plain.parameters(), strict=True):
             r.grad = p.grad.clone()
-        want_norm = torch.nn.utils.clip_grad_norm_(reference, max_norm)
-        assert (want_norm > max_norm) == (max_norm < 1)
-        torch.testing.assert_close(flat.clip_grad_norm_(max_norm), want_norm)
-        torch.testing.assert_close(flat.data.grad, torch.cat([r.grad.flatten() for r in reference]))
+        want_norm = torch.nn.utils.clip_grad_norm_(reference, float(max_norm))
+        assert flat.clip_grad_norm_(float(max_norm)) == float(want_norm)
+        assert torch.equal(flat.data.grad, torch.cat([r.grad.flatten() for r in reference])), max_norm
+    assert want_norm > 1e-2 and want_norm < 1e2  # the scales above do cover clipping and not clipping
     # In-place changes of the flat tensor are the network's; load_state_dict writes into it.
     mirror = NumpyMLP(net)
     with torch.no_grad():
@@ -185,6 +185,47 @@ def test_adam_step_matches_optimizer_step_bitwise():
             assert torch.equal(flats[0].data, flats[1].data), kwargs
         assert torch.equal(opts[0].state[flats[0].data]["exp_avg_sq"], opts[1].state[flats[1].data]["exp_avg_sq"])
         assert float(opts[1].state[flats[1].data]["step"]) == 5
+
+
+@pytest.mark.parametrize("activation", ["ReLU", "Tanh"])
+def test_mlp_backprop_gives_autograds_gradients(activation):
+    import copy
+
+    import torch
+
+    torch.manual_seed(2)
+    plain = mlp(5, 3, [16, 8], activation=getattr(torch.nn, activation))
+    net = copy.deepcopy(plain)
+    flat = FlatParameters(net)
+    backprop = MLPBackprop(net)
+    x = torch.randn(32, 5)
+    grad_output = torch.randn(32, 3)
+    out = plain(x)
+    out.backward(grad_output)  # autograd: ∂(Σ out · grad_output)/∂θ
+    flat.data.grad.fill_(123.0)  # backward overwrites, it does not accumulate
+    outputs = backprop.forward(x)
+    torch.testing.assert_close(outputs[-1], out.detach(), rtol=0, atol=1e-6)
+    assert [o.shape[1] for o in outputs] == [5, 16, 8, 3]
+    backprop.backward(outputs, grad_output)
+    for (name, p), q in zip(net.named_parameters(), plain.parameters(), strict=True):
+        torch.testing.assert_close(p.grad, q.grad, rtol=1e-5, atol=1e-6, msg=name)
+    # A second call on other data gives that data's gradient, not a sum.
+    plain.zero_grad()
+    plain(2 * x).backward(grad_output)
+    backprop.backward(backprop.forward(2 * x), grad_output)
+    torch.testing.assert_close(flat.data.grad, torch.cat([q.grad.flatten() for q in plain.parameters()]),
+                               rtol=1e-5, atol=1e-6)
+
+
+def test_mlp_backprop_refuses_what_it_cannot_differentiate():
+    import torch
+
+    with pytest.raises(ValueError, match="Linear layers with ReLU or Tanh"):
+        MLPBackprop(torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ELU(), torch.nn.Linear(4, 1)))
+    with pytest.raises(ValueError, match="Linear layers with ReLU or Tanh"):
+        MLPBackprop(torch.nn.Linear(3, 4))
+    with pytest.raises(ValueError, match="allocate them first"):
+        MLPBackprop(mlp(3, 1, [4]))
 
 
 def test_run_dir_refuses_to_overwrite_and_records_versions(tmp_path):

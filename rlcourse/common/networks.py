@@ -80,41 +80,113 @@ class FlatParameters:
         self.data.grad.zero_()
 
     @torch.no_grad()
-    def clip_grad_norm_(self, max_norm: float) -> torch.Tensor:
+    def clip_grad_norm_(self, max_norm: float) -> float:
         """Scale the gradient to norm ≤ ``max_norm``; returns the norm before. The arithmetic of
         ``torch.nn.utils.clip_grad_norm_`` (coefficient max_norm / (norm + 1e-6), at most 1),
-        written out because that function's per-call grouping of tensors by device and dtype
-        costs about ten times these three operations on one tensor."""
+        to the bit, written out because that function's grouping of tensors by device and dtype
+        costs about ten times the work on one tensor. The coefficient is computed in float32
+        numpy scalars, as torch computes it (``x / t`` is ``t.reciprocal() * x``), since
+        arithmetic on 0-d tensors costs several µs per operation."""
         grad = self.data.grad
-        norm = torch.linalg.vector_norm(grad)
-        grad.mul_((max_norm / (norm + 1e-6)).clamp_(max=1.0))
-        return norm
+        norm = np.float32(torch.linalg.vector_norm(grad).item())
+        coefficient = np.float32(max_norm) * (np.float32(1.0) / (norm + np.float32(1e-6)))
+        if coefficient < 1.0:  # torch multiplies by min(coefficient, 1); × 1 changes nothing
+            grad.mul_(float(coefficient))
+        return float(norm)
 
 
 def adam_step(optimizer: torch.optim.Adam) -> None:
-    """``optimizer.step()`` for a fused ``torch.optim.Adam`` without weight decay, through
-    torch's functional ``torch.optim.adam.adam``: the same kernel and numbers, without
-    ``step()``'s per-call bookkeeping (hooks, profiler records, building the state lists),
-    which on one small flat tensor (:class:`FlatParameters`) costs about ten times the kernel.
-    Any other optimizer, or the first step (which creates the state), goes through ``step()``.
+    """``optimizer.step()`` for a fused ``torch.optim.Adam`` without weight decay on tensors of
+    one device and dtype: the two kernels ``step()`` ends in (count the step, then
+    ``torch._fused_adam_``), so the same numbers, without the bookkeeping around them (hooks,
+    profiler records, state lists, grouping by device), which on one small flat tensor
+    (:class:`FlatParameters`) costs about ten times the kernels. Any other optimizer, or the
+    first step (which creates the state), goes through ``step()``.
     """
-    from torch.optim.adam import adam
-
     group = optimizer.param_groups[0] if len(optimizer.param_groups) == 1 else None
     plain = (isinstance(optimizer, torch.optim.Adam) and group is not None and group.get("fused")
              and not group["amsgrad"] and not group["maximize"] and group["weight_decay"] == 0
-             and not group.get("capturable") and not group.get("differentiable"))
+             and not group.get("capturable") and not group.get("differentiable")
+             and not group.get("decoupled_weight_decay") and not torch.is_tensor(group["lr"]))
     params = [p for p in group["params"] if p.grad is not None] if plain else []
-    if not plain or not params or any(p not in optimizer.state for p in params):
+    if (not plain or not params or any(p not in optimizer.state for p in params)
+            or len({(p.device, p.dtype) for p in params}) != 1):
         optimizer.step()
         return
     states = [optimizer.state[p] for p in params]
+    steps = [s["step"] for s in states]
     beta1, beta2 = group["betas"]
-    # Older torch has no decoupled_weight_decay argument (and without weight decay it is moot).
-    extra = {"decoupled_weight_decay": False} if "decoupled_weight_decay" in group else {}
-    adam(params, [p.grad for p in params], [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
-         [s["step"] for s in states], fused=True, amsgrad=False, beta1=beta1, beta2=beta2, lr=group["lr"],
-         weight_decay=0.0, eps=group["eps"], maximize=False, has_complex=False, **extra)
+    torch._foreach_add_(steps, 1)
+    torch._fused_adam_(params, [p.grad for p in params], [s["exp_avg"] for s in states],
+                       [s["exp_avg_sq"] for s in states], [], steps, amsgrad=False, lr=group["lr"],
+                       beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"], maximize=False,
+                       grad_scale=None, found_inf=None)
+
+
+class MLPBackprop:
+    """The forward pass of an :func:`mlp` (Linear layers with ReLU or Tanh between them) that
+    keeps each layer's output, and its backward pass written out: for a layer
+    z = h Wᵀ + b, ∂L/∂W = (∂L/∂z)ᵀ h, ∂L/∂b = Σ_batch ∂L/∂z, ∂L/∂h = (∂L/∂z) W, and through
+    the activation ∂L/∂z = ∂L/∂a · 1[a > 0] (ReLU) or · (1 − a²) (Tanh).
+
+    Why by hand: for a network this small, autograd's per-operation bookkeeping (recording
+    the graph, running its engine) costs several times the arithmetic on a CPU (a DQN update
+    on a 64-64 net: docs/benchmarks.md, "Where an update's time goes"). The kernels are the
+    ones autograd calls, so the gradients equal autograd's (tests/test_common.py). The
+    parameters and their ``.grad`` are used in place, so an optimizer, :class:`FlatParameters`
+    or ``load_state_dict`` sees the same tensors; ``backward`` *overwrites* each ``.grad``
+    (it does not accumulate) and needs every ``.grad`` allocated (FlatParameters does).
+    """
+
+    def __init__(self, net: nn.Module) -> None:
+        layers = list(net) if isinstance(net, nn.Sequential) else []
+        linear, activations = layers[0::2], [type(m) for m in layers[1::2]]
+        if (not layers or not all(isinstance(m, nn.Linear) for m in linear) or len(linear) != len(activations) + 1
+                or not all(a in (nn.ReLU, nn.Tanh) for a in activations)):
+            raise ValueError("MLPBackprop needs an nn.Sequential of Linear layers with ReLU or Tanh between "
+                             f"them (as rlcourse.common.networks.mlp builds), got {net}")
+        self.trainable = any(p.requires_grad for p in net.parameters())
+        if self.trainable and any(p.grad is None for p in net.parameters()):
+            raise ValueError("MLPBackprop writes into each parameter's .grad: allocate them first "
+                             "(e.g. with FlatParameters(net))")
+        # The tensors themselves, looked up once (a module attribute costs more than a small
+        # kernel); in-place changes show through, so build this after FlatParameters.
+        self.weights = [m.weight.detach() for m in linear]
+        self.weights_t = [w.t() for w in self.weights]
+        self.biases = [m.bias.detach() for m in linear]
+        self.grads = [(m.weight.grad, m.bias.grad) for m in linear] if self.trainable else None
+        self.relu = [a is nn.ReLU for a in activations]
+
+    @torch.no_grad()
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """[x, a₁, …, output]: the input and every layer's output after its activation."""
+        outputs = [x]
+        last = len(self.weights) - 1
+        for i, (weight_t, bias) in enumerate(zip(self.weights_t, self.biases, strict=True)):
+            x = torch.addmm(bias, x, weight_t)
+            if i < last:
+                x = x.relu_() if self.relu[i] else x.tanh_()
+            outputs.append(x)
+        return outputs
+
+    @torch.no_grad()
+    def backward(self, outputs: list[torch.Tensor], grad_output: torch.Tensor) -> None:
+        """Set every parameter's ``.grad`` to ∂L/∂θ, given ``outputs`` from :meth:`forward` and
+        ``grad_output`` = ∂L/∂(network output), of the output's shape."""
+        if self.grads is None:
+            raise ValueError("MLPBackprop.backward needs a network whose parameters require gradients")
+        grad = grad_output
+        for i in range(len(self.weights) - 1, -1, -1):
+            weight_grad, bias_grad = self.grads[i]
+            torch.mm(grad.t(), outputs[i], out=weight_grad)
+            torch.sum(grad, 0, out=bias_grad)
+            if i:
+                grad = torch.mm(grad, self.weights[i])
+                # The kernels autograd's ReLU and Tanh backward use, on the layer's output.
+                if self.relu[i - 1]:
+                    grad = torch.ops.aten.threshold_backward(grad, outputs[i], 0.0)
+                else:
+                    grad = torch.ops.aten.tanh_backward(grad, outputs[i])
 
 
 class NumpyMLP:
