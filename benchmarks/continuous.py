@@ -124,8 +124,37 @@ def _median_crossing(results):
 # --- Pendulum learning --------------------------------------------------------------------
 
 
+def pendulum_verdict(ours: dict, sb3: dict, steps: int, busy: bool) -> str:
+    """The paragraph judging the Pendulum runs against issue 4, from their numbers: ``ours``
+    and ``sb3`` map an algo to its per-seed crossings ((step, wall seconds) or None); the
+    targets are ≥ 4/5 of the seeds at −200 by ``steps`` (scaled to the seeds run) and a
+    median wall time ≤ 60 s."""
+    parts, ratios = [], []
+    for algo, crossings in ours.items():
+        hit = [c for c in crossings if c is not None]
+        need = int(np.ceil(0.8 * len(crossings)))
+        wall = statistics.median(c[1] for c in hit) if hit else None
+        met = len(hit) >= need and wall is not None and wall <= 60
+        parts.append(f"{algo.upper()} reaches −200 by {steps // 1000}k steps in {len(hit)}/{len(crossings)} seeds "
+                     f"(target ≥ {need}/{len(crossings)}), median wall time "
+                     + (f"{wall:.1f} s" if wall is not None else "—") + f" (target ≤ 60 s): "
+                     + ("met" if met else "**not met**"))
+        theirs = [c[1] for c in sb3.get(algo, []) if c is not None]
+        if wall is not None and theirs:
+            ratios.append(f"{statistics.median(theirs) / wall:.1f}× ({algo.upper()})")
+        elif sb3.get(algo):
+            ratios.append(f"— ({algo.upper()}: no SB3 seed reached −200)")
+    text = "Verdicts against issue 4: " + "; ".join(parts) + "."
+    if ratios:
+        text += f" SB3, in the same run, needs {' and '.join(ratios)} our median wall time to −200."
+    text += (" Other work shared the machine, so the wall times are upper bounds." if busy
+             else " The run had the machine to itself.")
+    return text
+
+
 def pendulum(args) -> None:
-    rows, details = [], []
+    load_start = os.getloadavg()[0]
+    rows, details, ours, sb3 = [], [], {}, {}
     for algo in ("td3", "sac"):
         crossings, finals = [], []
         for seed in range(args.seeds):
@@ -140,6 +169,7 @@ def pendulum(args) -> None:
                     f"{sum(c is not None for c in crossings)}/{args.seeds} | {med_steps} | {med_wall} | "
                     f"{np.median(finals):.0f} |")
         details.append(f"{algo}: " + ", ".join("—" if c is None else f"{c[0]:,} ({c[1]:.0f} s)" for c in crossings))
+        ours[algo] = crossings
     note = ""
     if have_sb3():
         for algo in ("td3", "sac"):
@@ -156,6 +186,7 @@ def pendulum(args) -> None:
                         f"{sum(c is not None for c in crossings)}/{args.sb3_seeds} | {med_steps} | {med_wall} | "
                         f"{np.median(finals):.0f} |")
             details.append(f"SB3 {algo}: {args.steps:,} steps took {statistics.median(totals):.0f} s (median)")
+            sb3[algo] = crossings
     else:
         note = "\nstable-baselines3 is not installed (`pip install -e '.[bench]'`): SB3 rows skipped.\n"
     body = f"""
@@ -168,6 +199,8 @@ to that point (training and evaluations). Medians over the seeds that got there.
 {chr(10).join(rows)}
 {note}
 Per seed (step, wall time): {"; ".join(details)}.
+
+{pendulum_verdict(ours, sb3, args.steps, busy=max(load_start, os.getloadavg()[0]) > 1.5)}
 
 Reproduce: `python -m benchmarks.continuous pendulum --seeds {args.seeds} --sb3-seeds {args.sb3_seeds}`.
 """

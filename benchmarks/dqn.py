@@ -257,8 +257,10 @@ def fast_preset(args) -> None:
     parallel = (f" Learning runs {args.jobs} at a time (one per core), so their wall times include some "
                 "contention." if args.jobs > 1 else " Runs one after another.")
     body = f"""
-`rlcourse.dqn.FAST` = {FAST}: one gradient step every 4 env steps on a small network, so an env
-step costs a fraction of the defaults' (their numbers, and SB3's, are in "DQN and Double DQN on CartPole-v1").
+`rlcourse.dqn.FAST` = {FAST}: one gradient step every 4 env steps (the defaults take one per env
+step), with a larger step size and a faster-moving target, so an env step costs a fraction of the defaults'
+(their numbers, and SB3's, are in "DQN and Double DQN on CartPole-v1"); chosen on seeds 100..109
+("DQN: variants of FAST on held-out seeds"), so the seeds below played no part in choosing it.
 CartPole-v1, the same criterion: first env step at which the mean return of the last {WINDOW}
 training episodes reaches {THRESHOLD:.0f}, within {args.steps:,} steps. One torch thread.{parallel}
 
@@ -272,13 +274,11 @@ Per seed (steps and wall time to threshold):
 
 {verdicts}
 
-How much to read into the seed counts: a run of this preset on 2026-12-13 at commit 580b76a,
-whose code differed from the next commit's only in floating-point rounding (most likely its
-clipping, which combined per-tensor norms; the first metric to differ did so in the 8th digit,
-near step 1,900 of seed 0),
-solved 9/10 and 8/10 seeds; the same seeds on the next commit solved 6/10 and 5/10. A seed's
-outcome at this budget is chaotic, so 10 seeds estimate a success rate (about two in three
-over both runs), not a property of each seed.
+How much to read into the seed counts: a seed's outcome at these budgets is chaotic. The
+previous FAST (64-64, batch 64) solved 9/10 and 8/10 of these seeds at commit 580b76a and 6/10
+and 5/10 at the next commit, whose code differed only in floating-point rounding (the first
+metric to differ did so in the 8th digit, near step 1,900 of seed 0). Ten seeds estimate a
+success rate, not a property of each seed.
 
 Reproduce: `python -m benchmarks.dqn --fast --seeds {args.seeds} --jobs {args.jobs}`.
 """
@@ -287,29 +287,36 @@ Reproduce: `python -m benchmarks.dqn --fast --seeds {args.seeds} --jobs {args.jo
 
 
 
-# One change each to FAST, chosen for what could steady a run that learns from few updates:
-# a larger batch (less gradient noise), a shorter horizon, a loss less sensitive to large
-# TD errors, a faster ε decay, a slower-moving target, and a combination.
+# rlcourse.dqn.FAST until 2026-12-14, the base of the variants below.
+FAST_BEFORE = {"hidden": (64, 64), "batch_size": 64, "train_freq": 4, "learning_rate": 2.5e-3,
+               "target_update_interval": 4, "tau": 0.05}
+# One change each to FAST_BEFORE, chosen for what could steady a run that learns from few
+# updates: a larger batch (less gradient noise), a shorter horizon, a loss less sensitive to
+# large TD errors, a faster ε decay, a slower-moving target, a combination; then more updates,
+# and the defaults' network and batch (adopted as the new FAST), also with the defaults'
+# smaller step size and a slower target. The names key the results log: keep them.
 FAST_VARIANTS = {
-    "FAST": {},
+    "previous FAST": {},
     "batch 128": {"batch_size": 128},
     "γ = 0.98": {"gamma": 0.98},
     "Huber loss": {"loss": "huber"},
     "ε decay over 5%": {"exploration_fraction": 0.05},
     "target every 8 steps, τ = 0.1": {"target_update_interval": 8, "tau": 0.1},
     "lr 2e-3, batch 128, γ = 0.98": {"learning_rate": 2e-3, "batch_size": 128, "gamma": 0.98},
+    "an update every 2 env steps": {"train_freq": 2},
+    "128-128, batch 128 (the new FAST)": {"hidden": (128, 128), "batch_size": 128},
+    "128-128, batch 128, lr 1e-3, τ = 0.02": {"hidden": (128, 128), "batch_size": 128, "learning_rate": 1e-3,
+                                              "tau": 0.02},
 }
 VARIANTS_LOG = Path(__file__).parent / "_out" / "dqn_fast_variants.jsonl"
 
 
 def fast_variants(args) -> None:
-    """Whether some one-change variant of FAST solves CartPole in more seeds: steps to
-    threshold only (wall time follows from steps at FAST's cost per step), on seeds held out
+    """Whether some one-change variant of FAST_BEFORE solves CartPole in more seeds: steps to
+    threshold only (wall time depends on each variant's cost per step), on seeds held out
     from the other sections. Each (variant, algo) result is appended to ``VARIANTS_LOG`` as
     it finishes and reused by a later run with the same steps and seeds, so a stopped sweep
     loses nothing."""
-    from rlcourse.dqn import FAST
-
     seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
     VARIANTS_LOG.parent.mkdir(exist_ok=True)
     done = {}
@@ -323,7 +330,7 @@ def fast_variants(args) -> None:
         cells = []
         for algo in ("dqn", "ddqn"):
             if (name, algo) not in done:
-                jobs = [(algo, "CartPole-v1", args.steps, seed, {**FAST, **change}) for seed in seeds]
+                jobs = [(algo, "CartPole-v1", args.steps, seed, {**FAST_BEFORE, **change}) for seed in seeds]
                 per_seed = [hit[0] if hit else None for hit, _ in run_jobs(jobs, args.jobs)]
                 with VARIANTS_LOG.open("a") as log:
                     log.write(json.dumps({"variant": name, "algo": algo, "steps": args.steps, "seeds": seeds,
@@ -342,11 +349,12 @@ def fast_variants(args) -> None:
                if good else f"No variant solves {target}/{len(seeds)} seeds with both agents; the counts range "
                f"from {min(every)}/{len(seeds)} to {max(every)}/{len(seeds)}.")
     body = f"""
-`rlcourse.dqn.FAST` and variants of it that change one thing (the last row, three), on seeds
-{seeds[0]}..{seeds[-1]} (held out from the other sections), CartPole-v1, the same criterion
-(mean of the last {WINDOW} training episodes ≥ {THRESHOLD:.0f} within {args.steps:,} steps). Steps only: every
-variant keeps FAST's update schedule, so its wall time per env step is FAST's (about 0.37 ms
-here, "DQN with FAST on CartPole-v1"), except batch 128 (slightly more per update).
+`FAST` as it was until 2026-12-14 ({FAST_BEFORE}) and variants of it that change one thing
+(or, where the change lists several, a few), on seeds {seeds[0]}..{seeds[-1]} (held out from the other sections), CartPole-v1, the
+same criterion (mean of the last {WINDOW} training episodes ≥ {THRESHOLD:.0f} within {args.steps:,} steps).
+Steps only: the wall time per env step depends on the network, the batch and the number of
+updates ("Where an update's time goes"). The row marked "the new FAST" became
+`rlcourse.dqn.FAST`; its seeds 0..9 are in "DQN with FAST on CartPole-v1".
 
 | variant | change | dqn solved | dqn median steps | ddqn solved | ddqn median steps |
 |---|---|---|---|---|---|

@@ -157,13 +157,15 @@ class DQNConfig(Config):
             raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
 
 
-# Fewer, cheaper updates for a shorter wall clock on a CPU, where a gradient step costs about
-# ten env steps: one step every 4 env steps on a 64-64 network with batch 64, a larger step
-# size, and the target moved every 4 steps by τ = 0.05 (faster than the defaults' 0.005 per
-# step). On CartPole it needs more env steps than the defaults but far fewer seconds, and
-# fewer of its seeds reach 475 within 50k steps (about two in three here, against 10/10;
-# docs/benchmarks.md, "DQN with FAST"). Use: DQNConfig(**FAST), or the same as --set.
-FAST = {"hidden": (64, 64), "batch_size": 64, "train_freq": 4, "learning_rate": 2.5e-3,
+# Fewer updates for a shorter wall clock on a CPU, where a gradient step costs about fifteen
+# env steps: one step every 4 env steps (the defaults take one per env step) on the defaults'
+# network and batch, with a larger step size and the target moved every 4 steps by τ = 0.05
+# (faster than the defaults' 0.005 per step). Chosen on held-out seeds 100-109 among variants
+# of an earlier 64-64, batch-64 preset that solved only about two in three seeds; on CartPole
+# it reaches 475 in fewer env steps than the defaults and in a fraction of their seconds
+# (docs/benchmarks.md, "DQN with FAST" and "DQN: variants of FAST"). Use: DQNConfig(**FAST),
+# or the same as --set.
+FAST = {"hidden": (128, 128), "batch_size": 128, "train_freq": 4, "learning_rate": 2.5e-3,
         "target_update_interval": 4, "tau": 0.05}
 
 

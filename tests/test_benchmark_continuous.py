@@ -57,3 +57,19 @@ def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(tmp_path, 
     assert ("- HalfCheetah-v5 (TD3): mean final evaluation 4750 at 100,000 steps over 2 seeds (target ≥ 5000: "
             "not met); median wall time per seed 16.5 min (target ≤ 15 min: not met).") in section
     assert "Not run yet: Hopper-v5 (SAC, ≥ 1500 at 100,000 steps)." in section
+
+
+def test_pendulum_verdict_follows_the_numbers():
+    td3 = [(9000, 27.0), (6000, 17.0), (8000, 23.0), (6000, 17.0), (7000, 19.9)]
+    sac = [(5000, 22.1), None, None, (4000, 70.0), None]  # 2/5, and too slow
+    text = bc.pendulum_verdict({"td3": td3, "sac": sac}, {"td3": [(17000, 194.4)], "sac": [None]}, 20_000, busy=False)
+    assert "TD3 reaches −200 by 20k steps in 5/5 seeds (target ≥ 4/5), median wall time 19.9 s (target ≤ 60 s): met" \
+        in text
+    assert "SAC reaches −200 by 20k steps in 2/5 seeds (target ≥ 4/5), median wall time 46.0 s" in text
+    assert "SAC" in text and text.count("**not met**") == 1
+    assert "9.8× (TD3)" in text and "no SB3 seed reached −200" in text
+    assert text.endswith("The run had the machine to itself.")
+    busy = bc.pendulum_verdict({"td3": td3}, {}, 20_000, busy=True)
+    assert "SB3" not in busy and busy.endswith("upper bounds.")
+    # The seed target scales with the seeds run: 3 seeds need 3 (⌈0.8·3⌉).
+    assert "in 2/3 seeds (target ≥ 3/3)" in bc.pendulum_verdict({"td3": td3[:2] + [None]}, {}, 20_000, busy=False)
