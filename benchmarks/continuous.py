@@ -137,7 +137,7 @@ def pendulum_verdict(ours: dict, sb3: dict, steps: int, busy: bool) -> str:
         met = len(hit) >= need and wall is not None and wall <= 60
         parts.append(f"{algo.upper()} reaches −200 by {steps // 1000}k steps in {len(hit)}/{len(crossings)} seeds "
                      f"(target ≥ {need}/{len(crossings)}), median wall time "
-                     + (f"{wall:.1f} s" if wall is not None else "—") + f" (target ≤ 60 s): "
+                     + (f"{wall:.1f} s" if wall is not None else "—") + " (target ≤ 60 s): "
                      + ("met" if met else "**not met**"))
         theirs = [c[1] for c in sb3.get(algo, []) if c is not None]
         if wall is not None and theirs:
