@@ -351,7 +351,8 @@ def fast_variants(args) -> None:
     body = f"""
 `FAST` as it was until 2026-12-14 ({FAST_BEFORE}) and variants of it that change one thing
 (or, where the change lists several, a few), on seeds {seeds[0]}..{seeds[-1]} (held out from the
-other sections), CartPole-v1, the same criterion (mean of the last {WINDOW} training episodes ≥ {THRESHOLD:.0f} within {args.steps:,} steps).
+other sections), CartPole-v1, the same criterion (mean of the last {WINDOW} training episodes
+≥ {THRESHOLD:.0f} within {args.steps:,} steps).
 Steps only: the wall time per env step depends on the network, the batch and the number of
 updates ("Where an update's time goes"). The row marked "the new FAST" became
 `rlcourse.dqn.FAST`; its seeds 0..9 are in "DQN with FAST on CartPole-v1".
