@@ -144,6 +144,8 @@ def main(argv=None) -> None:
     parser.add_argument("--skip-acrobot", action="store_true")
     parser.add_argument("--fast", action="store_true",
                         help="only the learning runs, with rlcourse.dqn.FAST (own section of the doc)")
+    parser.add_argument("--throughput", action="store_true",
+                        help="only the paired env-steps/s runs against SB3 at its settings (own section of the doc)")
     parser.add_argument("--fast-variants", action="store_true",
                         help="FAST and one-change variants of it on held-out seeds (own section of the doc)")
     parser.add_argument("--seed-offset", type=int, default=100,
@@ -151,6 +153,8 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     if args.fast:
         return fast_preset(args)
+    if args.throughput:
+        return throughput_only(args)
     if args.fast_variants:
         return fast_variants(args)
 
@@ -189,19 +193,7 @@ def main(argv=None) -> None:
         med_steps, med_wall = fmt_solved(sb3_results)
         rows.append(f"| stable-baselines3 DQN (RL-Zoo settings) | "
                     f"{sum(r is not None for r in sb3_results)}/{args.sb3_seeds} | {med_steps} | {med_wall} |")
-        ours, theirs = [], []
-        for seed in range(3):
-            *_, t_ours = run_rlcourse("dqn", "CartPole-v1", args.throughput_steps, seed, ZOO_CARTPOLE)
-            *_, t_sb3 = run_sb3("CartPole-v1", args.throughput_steps, seed, ZOO_CARTPOLE)
-            ours.append(args.throughput_steps / t_ours)
-            theirs.append(args.throughput_steps / t_sb3)
-        ratio = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
-        throughput = (
-            f"\nThroughput with SB3's exact settings (RL-Zoo CartPole: 256×256 MLP, batch 64, 128 gradient "
-            f"steps every 256 env steps), {args.throughput_steps:,} steps, 3 paired runs: rlcourse "
-            f"{statistics.median(ours):,.0f} env steps/s, SB3 {statistics.median(theirs):,.0f} env steps/s: "
-            f"**{ratio:.2f}×** (median of paired ratios).\n"
-        )
+        throughput = "\n" + paired_throughput(args.throughput_steps) + "\n"
 
     acrobot = ""
     if not args.skip_acrobot:
@@ -228,6 +220,43 @@ Per seed (steps and wall time to threshold):
 Reproduce: `python -m benchmarks.dqn --seeds {args.seeds} --sb3-seeds {args.sb3_seeds} --jobs {args.jobs}`.
 """
     write_section("DQN and Double DQN on CartPole-v1", body)
+    print(body)
+
+
+def paired_throughput(steps: int, pairs: int = 3) -> str:
+    """rlcourse and SB3 DQN at SB3's RL-Zoo CartPole settings, run alternately ``pairs``
+    times for ``steps`` env steps each: the sentence reporting env steps/s and their ratio."""
+    ours, theirs = [], []
+    for seed in range(pairs):
+        *_, t_ours = run_rlcourse("dqn", "CartPole-v1", steps, seed, ZOO_CARTPOLE)
+        *_, t_sb3 = run_sb3("CartPole-v1", steps, seed, ZOO_CARTPOLE)
+        ours.append(steps / t_ours)
+        theirs.append(steps / t_sb3)
+        print("throughput", seed, f"rlcourse {ours[-1]:.0f}/s", f"sb3 {theirs[-1]:.0f}/s", flush=True)
+    ratio = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
+    return (f"Throughput with SB3's exact settings (RL-Zoo CartPole: 256×256 MLP, batch 64, 128 gradient "
+            f"steps every 256 env steps), {steps:,} steps, {pairs} paired runs: rlcourse "
+            f"{statistics.median(ours):,.0f} env steps/s, SB3 {statistics.median(theirs):,.0f} env steps/s: "
+            f"**{ratio:.2f}×** (median of paired ratios; target 1.5×: {'met' if ratio >= 1.5 else 'not met'}).")
+
+
+def throughput_only(args) -> None:
+    """The paired throughput alone, in its own section (the full run puts it in the main one)."""
+    from rlcourse.common.seeding import set_torch_threads
+
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        raise SystemExit("--throughput compares with stable-baselines3, which is not installed: "
+                         "pip install -e '.[bench]'") from None
+    set_torch_threads(1)
+    body = f"""
+{paired_throughput(args.throughput_steps)} One torch thread, as in training.
+Where an update's time goes at this size: "Where an update's time goes".
+
+Reproduce: `python -m benchmarks.dqn --throughput --throughput-steps {args.throughput_steps}`.
+"""
+    write_section("DQN throughput at SB3's settings", body)
     print(body)
 
 

@@ -4,6 +4,8 @@ verdict follows the numbers. Training is replaced by a stand-in with made-up out
 from __future__ import annotations
 
 import json
+import sys
+import types
 
 import benchmarks.common
 import benchmarks.dqn as bd
@@ -46,3 +48,17 @@ def test_fast_variants_reuses_finished_results_and_counts_solved_seeds(tmp_path,
     assert "| FAST | — | 2/3 | 30,100 | 2/3 | 30,100 |" in text
     assert "| batch 128 | {'batch_size': 128} | 3/3 | 30,101 | 3/3 | 31,000 |" in text
     assert "Variants solving at least 3/3 seeds with both agents: batch 128." in text
+
+
+def test_paired_throughput_reports_the_median_paired_ratio(tmp_path, monkeypatch):
+    monkeypatch.setattr(benchmarks.common, "RESULTS", tmp_path / "benchmarks.md")
+    # Runs are stand-ins; SB3 itself (a benchmark-only extra) need not be installed.
+    monkeypatch.setitem(sys.modules, "stable_baselines3", types.ModuleType("stable_baselines3"))
+    ours = iter([10.0, 8.0, 12.0])  # seconds for 1,000 steps: 100, 125, 83 steps/s
+    sb3 = iter([20.0, 10.0, 30.0])  # 50, 100, 33 steps/s; paired ratios 2.0, 1.25, 2.5
+    monkeypatch.setattr(bd, "run_rlcourse", lambda *a: (None, None, None, next(ours)))
+    monkeypatch.setattr(bd, "run_sb3", lambda *a: (None, None, None, next(sb3)))
+    bd.main(["--throughput", "--throughput-steps", "1000"])
+    text = (tmp_path / "benchmarks.md").read_text()
+    assert "## DQN throughput at SB3's settings" in text
+    assert "rlcourse 100 env steps/s, SB3 50 env steps/s: **2.00×**" in text and "target 1.5×: met" in text
