@@ -119,8 +119,8 @@ class DQNConfig(Config):
 
     Defaults were tuned here on CartPole-v1 (docs/benchmarks.md): one gradient step per env
     step, Polyak-averaged target (τ = 0.005), MSE loss, ε decaying over the first 10% of the
-    run. :data:`FAST` trades env steps for seconds. stable-baselines3's RL-Zoo settings are
-    ``benchmarks.dqn.ZOO_CARTPOLE``.
+    run. :data:`FAST` takes a quarter of the updates, for a shorter wall clock.
+    stable-baselines3's RL-Zoo settings are ``benchmarks.dqn.ZOO_CARTPOLE``.
     """
 
     double: bool = hp(False, "Double DQN targets (online net selects, target net evaluates).")
@@ -141,8 +141,9 @@ class DQNConfig(Config):
     max_grad_norm: float = hp(10.0, "Clip the gradient norm to this (0 disables clipping).", non_negative)
     hidden: tuple = hp((128, 128), "Hidden layer widths of the Q-network.")
     backward: str = hp("manual", "How the TD loss's gradient is computed: 'manual', the chain rule written out "
-                       "(rlcourse.common.networks.MLPBackprop), or 'autograd' (torch). The same numbers (the same "
-                       "kernels); 'manual' makes a small network's update about 1.4x cheaper on a CPU.",
+                       "(rlcourse.common.networks.MLPBackprop), or 'autograd' (torch). The same kernels, so the same "
+                       "numbers (to the bit on this project's CPU); 'manual' makes a small network's update "
+                       "about 1.4x cheaper on a CPU.",
                        one_of("autograd", "manual"))
     eval_every: int = hp(5_000, "Env steps between evaluations of the greedy policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
