@@ -42,7 +42,7 @@ PHASES = ["replay sampling", "forward passes", "backward", "gradient clipping", 
 # (label, algo, env id, hyperparameter overrides)
 CASES = [
     ("dqn defaults", "dqn", "CartPole-v1", {}),
-    ("dqn FAST (64-64, batch 64, an update every 4 env steps)", "dqn", "CartPole-v1", DQN_FAST),
+    ("dqn FAST (128-128, batch 128, an update every 4 env steps)", "dqn", "CartPole-v1", DQN_FAST),
     ("dqn FAST with backward=autograd", "dqn", "CartPole-v1", {**DQN_FAST, "backward": "autograd"}),
     ("dqn, SB3 RL-Zoo net and batch (256-256, batch 64)", "dqn", "CartPole-v1",
      {"hidden": (256, 256), "batch_size": 64}),
@@ -239,6 +239,17 @@ def _updates_per_env_step(agent) -> float:
     return float(getattr(c, "gradient_steps", 1)) / float(getattr(c, "train_freq", 1))
 
 
+def manual_vs_autograd(totals: dict[str, float]) -> str:
+    """The sentence comparing FAST's update with ``backward="manual"`` and through autograd."""
+    manual, autograd = totals.get(CASES[1][0]), totals.get(CASES[2][0])
+    if manual is None or autograd is None:
+        return ""
+    return (f" DQN's default `backward=\"manual\"` (`MLPBackprop`: the chain rule written out, the same"
+            f" kernels and numbers) takes FAST's update from {autograd:.3f} ms through autograd to"
+            f" {manual:.3f} ms, {autograd / manual:.2f}× cheaper: autograd's graph bookkeeping is a large"
+            " part of an update this small.")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--updates", type=int, default=3000, help="timed updates per case and repeat")
@@ -255,7 +266,7 @@ def main(argv=None) -> None:
 
     gemm = statistics.median(gemm_flops_per_s() for _ in range(5))
     bf16_slower = gemm / gemm_flops_per_s(repeats=20, dtype=torch.bfloat16)
-    rows, floors, over_floor, passes, first_share = [], [], {}, {}, {}
+    rows, floors, over_floor, passes, first_share, totals = [], [], {}, {}, {}, {}
     for label, algo, env_id, overrides in CASES:
         runs = [profile_case(algo, env_id, overrides, args.updates) for _ in range(args.repeats)]
         med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
@@ -268,6 +279,7 @@ def main(argv=None) -> None:
         over_floor[algo] = med["total"] / floor_ms  # the last case of an algorithm: SB3's size
         passes[algo] = (med["forward passes"] + med["backward"]) / med["total"]
         first_share.setdefault(algo, {p: 100 * med[p] / med["total"] for p in PHASES})
+        totals[label] = med["total"]
         floors.append(f"| {label} | {med['flops'] / 1e6:.1f} | {floor_ms:.3f} | {med['total']:.3f} | "
                       f"{med['total'] / floor_ms:.1f}× |")
     load = os.getloadavg()[0]
@@ -304,7 +316,7 @@ so bf16 autocast is no way out here. DQN's small network is the other regime: {o
 at SB3's size, so per-operation overhead (about 10 to 50 µs per torch call on this machine),
 not arithmetic, dominates: in its first row the optimizer step takes {first_share["dqn"]["optimizer steps"]:.0f}%
 of the update, gradient clipping {first_share["dqn"]["gradient clipping"]:.0f}% and the Polyak update
-{first_share["dqn"]["target update"]:.0f}%, each a handful of torch calls.
+{first_share["dqn"]["target update"]:.0f}%, each a handful of torch calls.{manual_vs_autograd(totals)}
 
 Reproduce: `python -m benchmarks.profile --updates {args.updates} --repeats {args.repeats}`.
 """

@@ -53,3 +53,13 @@ def test_td3_profile_times_its_adam_steps_and_keeps_the_flat_polyak_path() -> No
     assert agent.soft_update_fn is rlcourse.td3.soft_update
     assert rlcourse.common.continuous.adam_step is rlcourse.common.networks.adam_step
     env.close()
+
+
+def test_manual_vs_autograd_sentence_uses_the_two_fast_rows() -> None:
+    from benchmarks.profile import CASES, manual_vs_autograd
+
+    assert CASES[1][3].get("backward", "manual") == "manual" and CASES[2][3]["backward"] == "autograd"
+    assert CASES[1][3]["hidden"] == CASES[2][3]["hidden"]  # the same FAST otherwise
+    text = manual_vs_autograd({CASES[1][0]: 0.8, CASES[2][0]: 1.2})
+    assert "from 1.200 ms through autograd to 0.800 ms, 1.50× cheaper" in text
+    assert manual_vs_autograd({CASES[1][0]: 0.8}) == ""
