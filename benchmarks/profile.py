@@ -314,7 +314,8 @@ bounded by (our ratio) × (update / floor) on this CPU, before env steps are cou
 has no fast bf16 path: a 256×256 bf16 product ran {bf16_slower:.0f}× slower than fp32 in this run,
 so bf16 autocast is no way out here. DQN's small network is the other regime: {over_floor["dqn"]:.1f}× its floor
 at SB3's size, so per-operation overhead (about 10 to 50 µs per torch call on this machine),
-not arithmetic, is much of its time: in its first row the optimizer step takes {first_share["dqn"]["optimizer steps"]:.0f}%
+not arithmetic, is much of its time: in its first row
+the optimizer step takes {first_share["dqn"]["optimizer steps"]:.0f}%
 of the update, gradient clipping {first_share["dqn"]["gradient clipping"]:.0f}% and the Polyak update
 {first_share["dqn"]["target update"]:.0f}%, each a handful of torch calls.{manual_vs_autograd(totals)}
 

@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rlcourse.common.runs import RunDir, load_run
+from rlcourse.common.runs import RunDir, RunDirError, load_run
 from rlcourse.common.seeding import seed_everything, set_torch_threads
 
 # name -> (module, config class name, keyword overrides of the config)
@@ -190,7 +190,14 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
         tracker = ValueTracker(value_env, config.value_states, config.gamma, int(seed),
                                rollouts=config.value_rollouts)
     extra_logs = {"values": ["q_estimate", "mc_return"]} if tracker else None
-    run = RunDir(out, run_config, agent_cls.METRIC_COLUMNS, resume=resume, extra_logs=extra_logs)
+    try:
+        run = RunDir(out, run_config, agent_cls.METRIC_COLUMNS, resume=resume, extra_logs=extra_logs,
+                     check_state=agent.load_state_dict)
+    except RunDirError:
+        for made in (train_env, eval_env, value_env):
+            if made is not None:
+                made.close()
+        raise
     try:
         kwargs = {"value_tracker": tracker, "value_every": value_every} if tracker else {}
         loop(

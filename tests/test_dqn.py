@@ -232,3 +232,29 @@ def test_wrong_spaces_and_unknown_names_are_clear_errors(tmp_path):
         rlcourse.train("dqnn", "CartPole-v1", 10, out=tmp_path / "c", progress=False)
     with pytest.raises(TrainError, match="ddqn fixes double=True"):
         rlcourse.train("ddqn", "CartPole-v1", 10, out=tmp_path / "d", overrides=["double=false"], progress=False)
+
+
+def test_resume_refuses_a_checkpoint_or_config_from_another_version_and_keeps_the_logs(tmp_path):
+    import json
+
+    from rlcourse.common.runs import RunDirError
+
+    out = tmp_path / "run"
+    rlcourse.train("dqn", "CartPole-v1", 1500, seed=0, out=out, overrides=FAST_CARTPOLE, progress=False)
+    logs = {name: (out / name).read_bytes() for name in ("metrics.csv", "eval.csv")}
+    # A checkpoint whose optimizer state has another layout (as an older version wrote it).
+    checkpoint = torch.load(out / "checkpoint.pt", weights_only=False)
+    checkpoint["step"] = 600  # mid-run, so that a resume would cut the logs back
+    checkpoint["agent"]["optimizer"]["param_groups"][0]["params"] = [0, 1, 2]
+    torch.save(checkpoint, out / "checkpoint.pt")
+    with pytest.raises(RunDirError, match="checkpoint does not fit this agent.*another rlcourse version"):
+        rlcourse.train("dqn", "CartPole-v1", 1500, seed=0, out=out, overrides=FAST_CARTPOLE, resume=True,
+                       progress=False)
+    assert {name: (out / name).read_bytes() for name in logs} == logs  # nothing cut back
+    # A config.json without a hyperparameter this version has: the message names it.
+    config = json.loads((out / "config.json").read_text())
+    del config["hyperparameters"]["backward"]
+    (out / "config.json").write_text(json.dumps(config))
+    with pytest.raises(RunDirError, match=r"hyperparameters differ .*\(backward: saved '\(none\)', now 'manual'\)"):
+        rlcourse.train("dqn", "CartPole-v1", 1500, seed=0, out=out, overrides=FAST_CARTPOLE, resume=True,
+                       progress=False)

@@ -114,7 +114,7 @@ class RunDir:
     CHECKPOINT = "checkpoint.pt"
 
     def __init__(self, path, config: dict[str, Any], metric_columns: list[str], resume: bool = False,
-                 extra_logs: dict[str, list[str]] | None = None) -> None:
+                 extra_logs: dict[str, list[str]] | None = None, check_state=None) -> None:
         self.path = Path(path)
         extra_logs = dict(extra_logs or {})
         self.config_path = self.path / "config.json"
@@ -130,8 +130,17 @@ class RunDir:
                 if k in config and saved.get(k) != json.loads(json.dumps(config[k]))
             ]
             if mismatched:
+                detail = ""
+                if "hyperparameters" in mismatched:
+                    before = saved.get("hyperparameters") or {}
+                    now = json.loads(json.dumps(config["hyperparameters"]))
+                    changed = [f"{key}: saved {before.get(key, '(none)')!r}, now {now.get(key, '(none)')!r}"
+                               for key in sorted(set(before) | set(now)) if before.get(key) != now.get(key)]
+                    detail = f" ({'; '.join(changed)})"
                 raise RunDirError(
                     f"cannot resume {self.path}: {', '.join(mismatched)} differ from the saved config.json"
+                    f"{detail}; a run started by another rlcourse version must be resumed with that version, "
+                    "or start a new run in another --out"
                 )
             self.config = saved
             self.config["total_steps"] = config.get("total_steps", saved.get("total_steps"))
@@ -151,6 +160,18 @@ class RunDir:
             import torch
 
             self.resumed_state = torch.load(self.checkpoint_path, weights_only=False)
+            if check_state is not None:
+                # Before the logs are cut back to the checkpoint: a checkpoint the agent cannot
+                # load must leave the run directory as it was.
+                try:
+                    check_state(self.resumed_state["agent"])
+                except (KeyError, ValueError, RuntimeError, TypeError) as exc:
+                    reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                    raise RunDirError(
+                        f"cannot resume {self.path}: its checkpoint does not fit this agent ({reason[:200]}); "
+                        "it was probably written by another rlcourse version: resume it with that version, "
+                        "or start a new run in another --out"
+                    ) from None
             step = int(self.resumed_state["step"])
             self.elapsed_before = float(self.resumed_state["wall_time"])
             for name in ("metrics", "eval", *extra_logs):
