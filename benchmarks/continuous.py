@@ -254,7 +254,10 @@ def throughput(args) -> None:
         ours, theirs, bare = [], [], []
         learning_starts = 1000
         for rep in range(args.repeats):
-            over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9, "torch_threads": threads}
+            # The runner always evaluates once at the end; one episode (SB3's run has none) keeps
+            # that extra work to 200 env steps.
+            over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9, "eval_episodes": 1,
+                    "torch_threads": threads}
             _, t_ours = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
             ours.append(args.steps / t_ours)
             bare.append(bare_update_loop(algo, 3, 1, args.steps - learning_starts, threads))
@@ -291,7 +294,8 @@ step per env step after {1000:,} random steps, {args.steps:,} env steps per run,
 medians. Both libraries run on the same number of torch threads in a row (ours through
 `torch_threads`). The bare loop runs the same agent's update on one fixed preallocated batch (no env,
 replay sampling or logging); "of ceiling" is our env steps/s over the bare loop's rate for the
-same number of updates (plus free random steps). Load average at the end: {os.getloadavg()[0]:.1f}.
+same number of updates (plus free random steps). Our runs end with the runner's one evaluation
+episode (200 env steps), which SB3's runs do not have. Load average at the end: {os.getloadavg()[0]:.1f}.
 
 | algorithm | torch threads | rlcourse env steps/s | SB3 env steps/s | ratio | bare loop updates/s | of ceiling |
 |---|---|---|---|---|---|---|
