@@ -241,15 +241,15 @@ def test_resume_refuses_a_checkpoint_or_config_from_another_version_and_keeps_th
 
     out = tmp_path / "run"
     rlcourse.train("dqn", "CartPole-v1", 1500, seed=0, out=out, overrides=FAST_CARTPOLE, progress=False)
-    logs = {name: (out / name).read_bytes() for name in ("metrics.csv", "eval.csv")}
+    logs = {name: (out / name).read_bytes() for name in ("metrics.csv", "eval.csv", "config.json")}
     # A checkpoint whose optimizer state has another layout (as an older version wrote it).
     checkpoint = torch.load(out / "checkpoint.pt", weights_only=False)
     checkpoint["step"] = 600  # mid-run, so that a resume would cut the logs back
     checkpoint["agent"]["optimizer"]["param_groups"][0]["params"] = [0, 1, 2]
     torch.save(checkpoint, out / "checkpoint.pt")
     with pytest.raises(RunDirError, match="checkpoint does not fit this agent.*another rlcourse version"):
-        rlcourse.train("dqn", "CartPole-v1", 1500, seed=0, out=out, overrides=FAST_CARTPOLE, resume=True,
-                       progress=False)
+        rlcourse.train("dqn", "CartPole-v1", 3000, seed=0, out=out, overrides=FAST_CARTPOLE, resume=True,
+                       progress=False)  # 3000: a longer run, which would rewrite total_steps
     assert {name: (out / name).read_bytes() for name in logs} == logs  # nothing cut back
     # A config.json without a hyperparameter this version has: the message names it.
     config = json.loads((out / "config.json").read_text())

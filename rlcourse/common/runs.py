@@ -152,7 +152,6 @@ class RunDir:
                 "created": _dt.datetime.now().isoformat(timespec="seconds"),
                 "command": " ".join(sys.argv),
             }
-        self._write_config()
         self.checkpoint_path = self.path / self.CHECKPOINT
         self.resumed_state = None
         self.elapsed_before = 0.0
@@ -180,6 +179,7 @@ class RunDir:
             # Nothing to resume from: start over, keeping no partial logs.
             for name in ("metrics", "eval", *extra_logs):
                 (self.path / f"{name}.csv").unlink(missing_ok=True)
+        self._write_config()  # after the checkpoint check: a refused resume leaves config.json as it was
         self.metrics = CSVLog(
             self.path / "metrics.csv", ["step", "episode_return", "episode_length", "wall_time", *metric_columns]
         )
