@@ -357,9 +357,15 @@ def test_ray_backend_learns_the_same_short_job_and_restarts_a_killed_actor(tmp_p
         ray.shutdown()
     assert killed and run.config["summary"]["actor_restarts"] >= 1
     assert run.eval["eval_return"].max() >= 250, run.eval["eval_return"]
-    # Bounded lag, also for the replaced actor: it gets unrolls only once it is up.
+    # Bounded lag. The replaced actor gets unrolls only once it is up, so after the restart no
+    # unroll is far behind (one built on the weights of before the kill would lag by the
+    # updates since). Before it, an actor starved of CPU (two test workers and Ray share two
+    # cores) can deliver an unroll some 60 updates old (seen in CI: 61 of 121), so there
+    # only the median is bounded.
     lag = run.metrics["policy_lag"]
-    assert np.all(lag >= 0) and np.median(lag) <= 10 and lag.max() < 60, np.percentile(lag, [50, 90, 100])
+    replaced = run.metrics["actor_restarts"] >= 1
+    assert np.all(lag >= 0) and np.median(lag) <= 10, np.percentile(lag, [50, 90, 100])
+    assert replaced.sum() > 20 and lag[replaced].max() < 60, lag[replaced]
     assert run.config["hyperparameters"]["backend"] == "ray"
 
 
