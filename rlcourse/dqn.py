@@ -143,7 +143,7 @@ class DQNConfig(Config):
     backward: str = hp("manual", "How the TD loss's gradient is computed: 'manual', the chain rule written out "
                        "(rlcourse.common.networks.MLPBackprop), or 'autograd' (torch). The same kernels, so the same "
                        "numbers (to the bit on this project's CPU); 'manual' makes a small network's update "
-                       "about 1.4x cheaper on a CPU.",
+                       "about 1.3x cheaper on a CPU.",
                        one_of("autograd", "manual"))
     eval_every: int = hp(5_000, "Env steps between evaluations of the greedy policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
