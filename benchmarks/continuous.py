@@ -388,7 +388,10 @@ MUJOCO_TARGETS = {  # task -> (algorithm, steps, threshold, overrides)
     "InvertedPendulum-v5": ("td3", 30_000, 1000.0, PENDULUM["td3"]),
     # At 256-256 and batch 256 two torch threads run an update 1.7x faster than one on a
     # 2-core machine (the products are large enough to split); see "TD3 and SAC throughput".
-    "HalfCheetah-v5": ("td3", 100_000, 5000.0, {"torch_threads": 2}),
+    # The TD3 paper starts HalfCheetah with 10,000 steps of uniformly random actions (1,000 on
+    # the other tasks; Fujimoto et al. 2018, Sec. 6.1); with our default 1,000 a seed could stall
+    # below 1000 (2026-12-13 run: one of two seeds ended at 899).
+    "HalfCheetah-v5": ("td3", 100_000, 5000.0, {"torch_threads": 2, "learning_starts": 10_000}),
     "Hopper-v5": ("sac", 100_000, 1500.0, {"torch_threads": 2}),
 }
 

@@ -185,14 +185,7 @@ def main(argv=None) -> None:
         have_sb3 = False
         sb3_note = "\nstable-baselines3 is not installed (`pip install -e '.[bench]'`): SB3 rows skipped.\n"
     if have_sb3:
-        sb3_results = []
-        for seed in range(args.sb3_seeds):
-            steps, returns, wall, _ = run_sb3("CartPole-v1", args.steps, seed, ZOO_CARTPOLE)
-            sb3_results.append(steps_to_threshold(steps, returns, wall))
-            print("sb3", seed, sb3_results[-1], flush=True)
-        med_steps, med_wall = fmt_solved(sb3_results)
-        rows.append(f"| stable-baselines3 DQN (RL-Zoo settings) | "
-                    f"{sum(r is not None for r in sb3_results)}/{args.sb3_seeds} | {med_steps} | {med_wall} |")
+        rows.append(sb3_learning_row(sb3_learning_runs(args.steps, args.sb3_seeds)))
         throughput = "\n" + paired_throughput(args.throughput_steps) + "\n"
 
     acrobot = ""
@@ -223,6 +216,23 @@ Reproduce: `python -m benchmarks.dqn --seeds {args.seeds} --sb3-seeds {args.sb3_
     print(body)
 
 
+def sb3_learning_runs(steps: int, seeds: int) -> list:
+    """SB3 DQN with its RL-Zoo CartPole settings on seeds 0..seeds-1, one after another:
+    (env step, wall seconds) at the threshold, or None, per seed."""
+    results = []
+    for seed in range(seeds):
+        steps_, returns, wall, _ = run_sb3("CartPole-v1", steps, seed, ZOO_CARTPOLE)
+        results.append(steps_to_threshold(steps_, returns, wall))
+        print("sb3", seed, results[-1], flush=True)
+    return results
+
+
+def sb3_learning_row(results) -> str:
+    med_steps, med_wall = fmt_solved(results)
+    return (f"| stable-baselines3 DQN (RL-Zoo settings) | {sum(r is not None for r in results)}/{len(results)} | "
+            f"{med_steps} | {med_wall} |")
+
+
 def paired_throughput(steps: int, pairs: int = 3) -> str:
     """rlcourse and SB3 DQN at SB3's RL-Zoo CartPole settings, run alternately ``pairs``
     times for ``steps`` env steps each: the sentence reporting env steps/s and their ratio."""
@@ -238,6 +248,19 @@ def paired_throughput(steps: int, pairs: int = 3) -> str:
             f"steps every 256 env steps), {steps:,} steps, {pairs} paired runs: rlcourse "
             f"{statistics.median(ours):,.0f} env steps/s, SB3 {statistics.median(theirs):,.0f} env steps/s: "
             f"**{ratio:.2f}×** (median of paired ratios; target 1.5×: {'met' if ratio >= 1.5 else 'not met'}).")
+
+
+def fast_vs_sb3(walls, sb3_results) -> str:
+    """The sentence comparing FAST's median wall time to threshold with SB3's, measured in the
+    same run. ``walls``: (algo, seeds solved, median wall or None) per rlcourse agent."""
+    solved = [w for _, w in filter(None, sb3_results)]
+    if not solved:
+        return (f"SB3 (RL-Zoo settings, same run) solved none of its {len(sb3_results)} seeds within the "
+                "budget, so there is no wall-time ratio.")
+    sb3_wall = statistics.median(solved)
+    ratios = ", ".join(f"`{algo}` {sb3_wall / w:.1f}×" for algo, _, w in walls if w is not None)
+    return (f"SB3 (RL-Zoo settings, same run): {len(solved)}/{len(sb3_results)} seeds solved, median "
+            f"{sb3_wall:.1f} s to threshold. Median wall time to threshold, SB3's over FAST's: {ratios}.")
 
 
 def throughput_only(args) -> None:
@@ -283,12 +306,22 @@ def fast_preset(args) -> None:
         f"- {algo}: {n}/{args.seeds} seeds solved (target ≥ 9/10), median wall time "
         + (f"{w:.1f} s (target ≤ 15 s: {'met' if w <= 15 else 'not met'})" if w is not None else "—")
         for algo, n, w in walls)
+    sb3 = ""
+    if args.sb3_seeds:
+        try:
+            import stable_baselines3  # noqa: F401
+        except ImportError:
+            sb3 = "\nstable-baselines3 is not installed (`pip install -e '.[bench]'`): no SB3 row.\n"
+        else:
+            sb3_results = sb3_learning_runs(args.steps, args.sb3_seeds)
+            rows.append(sb3_learning_row(sb3_results))
+            sb3 = "\n" + fast_vs_sb3(walls, sb3_results) + "\n"
     parallel = (f" Learning runs {args.jobs} at a time (one per core), so their wall times include some "
                 "contention." if args.jobs > 1 else " Runs one after another.")
     body = f"""
 `rlcourse.dqn.FAST` = {FAST}: one gradient step every 4 env steps (the defaults take one per env
 step), with a larger step size and a faster-moving target, so an env step costs a fraction of the defaults'
-(their numbers, and SB3's, are in "DQN and Double DQN on CartPole-v1"); chosen on seeds 100..109
+(the defaults' numbers are in "DQN and Double DQN on CartPole-v1"); chosen on seeds 100..109
 ("DQN: variants of FAST on held-out seeds"), so the seeds below played no part in choosing it.
 CartPole-v1, the same criterion: first env step at which the mean return of the last {WINDOW}
 training episodes reaches {THRESHOLD:.0f}, within {args.steps:,} steps. One torch thread.{parallel}
@@ -302,14 +335,16 @@ Per seed (steps and wall time to threshold):
 {chr(10).join(per_seed)}
 
 {verdicts}
-
+{sb3}
 How much to read into the seed counts: a seed's outcome at these budgets is chaotic. The
 previous FAST (64-64, batch 64) solved 9/10 and 8/10 of these seeds at commit 580b76a and 6/10
 and 5/10 at the next commit, whose code differed only in floating-point rounding (the first
-metric to differ did so in the 8th digit, near step 1,900 of seed 0). Ten seeds estimate a
-success rate, not a property of each seed.
+metric to differ did so in the 8th digit, near step 1,900 of seed 0). Machines differ the same
+way: the matrix kernels differ between CPUs, and so does their rounding. The current FAST, with
+the same code and package versions, solved 7/10 (dqn) and 10/10 (ddqn) of these seeds on an AMD
+EPYC machine on 2026-12-14. Ten seeds estimate a success rate, not a property of each seed.
 
-Reproduce: `python -m benchmarks.dqn --fast --seeds {args.seeds} --jobs {args.jobs}`.
+Reproduce: `python -m benchmarks.dqn --fast --seeds {args.seeds} --sb3-seeds {args.sb3_seeds} --jobs {args.jobs}`.
 """
     write_section("DQN with FAST on CartPole-v1", body)
     print(body)

@@ -51,7 +51,8 @@ def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(tmp_path, 
     assert "## Another section\n\nKept as it was." in text
     section = text[text.index("## TD3 and SAC on MuJoCo"):text.index("## Another section")]
     rows = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:]
-    assert rows[0].startswith("| HalfCheetah-v5 | TD3 | {'torch_threads': 2} | 100,000 | 5000 | 1/2 (of 5 planned")
+    assert rows[0].startswith(
+        "| HalfCheetah-v5 | TD3 | {'torch_threads': 2, 'learning_starts': 10000} | 100,000 | 5000 | 1/2 (of 5 planned")
     assert "| 4750 | 5200 (first at 100,000), 4300 | 16.5 min |" in rows[0]
     assert rows[1].startswith("| InvertedPendulum-v5 | TD3 |")  # the earlier run's row
     assert ("- HalfCheetah-v5 (TD3): mean final evaluation 4750 at 100,000 steps over 2 seeds (target ≥ 5000: "

@@ -62,3 +62,31 @@ def test_paired_throughput_reports_the_median_paired_ratio(tmp_path, monkeypatch
     text = (tmp_path / "benchmarks.md").read_text()
     assert "## DQN throughput at SB3's settings" in text
     assert "rlcourse 100 env steps/s, SB3 50 env steps/s: **2.00×**" in text and "target 1.5×: met" in text
+
+
+def test_fast_section_reports_sb3_from_the_same_run_as_a_ratio(tmp_path, monkeypatch):
+    monkeypatch.setattr(benchmarks.common, "RESULTS", tmp_path / "benchmarks.md")
+    monkeypatch.setitem(sys.modules, "stable_baselines3", types.ModuleType("stable_baselines3"))
+    # rlcourse: dqn solves seeds 0 and 1 (10 s, 14 s), ddqn seed 0 only (20 s).
+    outcome = {("dqn", 0): (25_000, 10.0), ("dqn", 1): (27_000, 14.0), ("ddqn", 0): (30_000, 20.0)}
+
+    def fake_jobs(jobs, n_parallel):
+        return [(outcome.get((algo, seed)), 400.0) for algo, _, _, seed, _ in jobs]
+
+    # SB3: seed 0 solves at 60 s, seed 1 does not (the threshold is never reached).
+    sb3_returns = iter([[500.0] * 20, [100.0] * 20])
+    monkeypatch.setattr(bd, "run_jobs", fake_jobs)
+    monkeypatch.setattr(bd, "run_sb3", lambda *a: (list(range(1000, 21_000, 1000)), next(sb3_returns),
+                                                  [3.0 * i for i in range(1, 21)], 70.0))
+    bd.main(["--fast", "--seeds", "2", "--sb3-seeds", "2"])
+    text = (tmp_path / "benchmarks.md").read_text()
+    assert "| rlcourse `dqn` with `FAST` | 2/2 | 26,000 | 12.0 s |" in text
+    assert "| rlcourse `ddqn` with `FAST` | 1/2 | 30,000 | 20.0 s |" in text
+    assert "| stable-baselines3 DQN (RL-Zoo settings) | 1/2 | 20,000 | 60.0 s |" in text
+    assert "SB3's over FAST's: `dqn` 5.0×, `ddqn` 3.0×." in text
+    assert "--fast --seeds 2 --sb3-seeds 2" in text
+
+
+def test_fast_vs_sb3_says_when_sb3_solved_nothing():
+    text = bd.fast_vs_sb3([("dqn", 9, 10.0)], [None, None])
+    assert "solved none of its 2 seeds" in text and "×" not in text
