@@ -217,17 +217,18 @@ Reproduce: `python -m benchmarks.dqn --seeds {args.seeds} --sb3-seeds {args.sb3_
 
 
 def sb3_learning_runs(steps: int, seeds: int) -> list:
-    """SB3 DQN with its RL-Zoo CartPole settings on seeds 0..seeds-1, one after another:
-    (env step, wall seconds) at the threshold, or None, per seed."""
+    """SB3 DQN with its RL-Zoo CartPole settings on seeds 0..seeds-1, one after another: per
+    seed, ((env step, wall seconds) at the threshold or None, wall seconds for the whole run)."""
     results = []
     for seed in range(seeds):
-        steps_, returns, wall, _ = run_sb3("CartPole-v1", steps, seed, ZOO_CARTPOLE)
-        results.append(steps_to_threshold(steps_, returns, wall))
+        steps_, returns, wall, total = run_sb3("CartPole-v1", steps, seed, ZOO_CARTPOLE)
+        results.append((steps_to_threshold(steps_, returns, wall), total))
         print("sb3", seed, results[-1], flush=True)
     return results
 
 
-def sb3_learning_row(results) -> str:
+def sb3_learning_row(runs) -> str:
+    results = [hit for hit, _ in runs]
     med_steps, med_wall = fmt_solved(results)
     return (f"| stable-baselines3 DQN (RL-Zoo settings) | {sum(r is not None for r in results)}/{len(results)} | "
             f"{med_steps} | {med_wall} |")
@@ -250,17 +251,22 @@ def paired_throughput(steps: int, pairs: int = 3) -> str:
             f"**{ratio:.2f}×** (median of paired ratios; target 1.5×: {'met' if ratio >= 1.5 else 'not met'}).")
 
 
-def fast_vs_sb3(walls, sb3_results) -> str:
+def fast_vs_sb3(walls, sb3_runs) -> str:
     """The sentence comparing FAST's median wall time to threshold with SB3's, measured in the
-    same run. ``walls``: (algo, seeds solved, median wall or None) per rlcourse agent."""
-    solved = [w for _, w in filter(None, sb3_results)]
-    if not solved:
-        return (f"SB3 (RL-Zoo settings, same run) solved none of its {len(sb3_results)} seeds within the "
-                "budget, so there is no wall-time ratio.")
-    sb3_wall = statistics.median(solved)
-    ratios = ", ".join(f"`{algo}` {sb3_wall / w:.1f}×" for algo, _, w in walls if w is not None)
-    return (f"SB3 (RL-Zoo settings, same run): {len(solved)}/{len(sb3_results)} seeds solved, median "
-            f"{sb3_wall:.1f} s to threshold. Median wall time to threshold, SB3's over FAST's: {ratios}.")
+    same run. ``walls``: (algo, seeds solved, median wall or None) per rlcourse agent;
+    ``sb3_runs``: as :func:`sb3_learning_runs` returns them."""
+    solved = [hit[1] for hit, _ in sb3_runs if hit is not None]
+    if solved:
+        sb3_wall = statistics.median(solved)
+        ratios = ", ".join(f"`{algo}` {sb3_wall / w:.1f}×" for algo, _, w in walls if w is not None)
+        return (f"SB3 (RL-Zoo settings, same run): {len(solved)}/{len(sb3_runs)} seeds solved, median "
+                f"{sb3_wall:.1f} s to threshold. Median wall time to threshold, SB3's over FAST's: {ratios}.")
+    # SB3 would have reached the threshold after its whole budget if at all: a lower bound.
+    budget = statistics.median(total for _, total in sb3_runs)
+    ratios = ", ".join(f"`{algo}` ≥ {budget / w:.1f}×" for algo, _, w in walls if w is not None)
+    return (f"SB3 (RL-Zoo settings, same run) solved none of its {len(sb3_runs)} seeds within the budget; "
+            f"it ran the whole budget in a median {budget:.1f} s, more than its time to threshold could be. "
+            f"SB3's time to threshold over FAST's is therefore at least: {ratios}.")
 
 
 def throughput_only(args) -> None:

@@ -87,6 +87,7 @@ def test_fast_section_reports_sb3_from_the_same_run_as_a_ratio(tmp_path, monkeyp
     assert "--fast --seeds 2 --sb3-seeds 2" in text
 
 
-def test_fast_vs_sb3_says_when_sb3_solved_nothing():
-    text = bd.fast_vs_sb3([("dqn", 9, 10.0)], [None, None])
-    assert "solved none of its 2 seeds" in text and "×" not in text
+def test_fast_vs_sb3_gives_a_lower_bound_when_sb3_solved_nothing():
+    text = bd.fast_vs_sb3([("dqn", 9, 10.0), ("ddqn", 0, None)], [(None, 40.0), (None, 44.0)])
+    assert "solved none of its 2 seeds" in text and "median 42.0 s" in text
+    assert text.endswith("at least: `dqn` ≥ 4.2×.")
