@@ -265,7 +265,8 @@ def fast_vs_sb3(walls, sb3_runs) -> str:
     budget = statistics.median(total for _, total in sb3_runs)
     ratios = ", ".join(f"`{algo}` ≥ {budget / w:.1f}×" for algo, _, w in walls if w is not None)
     return (f"SB3 (RL-Zoo settings, same run) solved none of its {len(sb3_runs)} seeds within the budget; "
-            f"it ran the whole budget in a median {budget:.1f} s, more than its time to threshold could be. "
+            f"it ran the whole budget in a median {budget:.1f} s without reaching the threshold, so its time to "
+            f"threshold is longer than that. "
             f"SB3's time to threshold over FAST's is therefore at least: {ratios}.")
 
 
