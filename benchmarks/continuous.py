@@ -382,7 +382,9 @@ Reproduce: `python -m benchmarks.continuous overestimation {reproduce}`.
 
 # --- MuJoCo -------------------------------------------------------------------------------
 
-MUJOCO_TARGETS = {  # task -> (algorithm, steps, threshold, overrides)
+# task -> (algorithm, steps, threshold, overrides). A task is an env id, or an env id and a
+# ":label" for a second set of settings on the same env (its own table row).
+MUJOCO_TARGETS = {
     # InvertedPendulum's 4-d state needs no 256-256 networks: the Pendulum-v1 settings reach
     # 1000 in about 20k steps at a quarter of the cost per update.
     "InvertedPendulum-v5": ("td3", 30_000, 1000.0, PENDULUM["td3"]),
@@ -392,12 +394,22 @@ MUJOCO_TARGETS = {  # task -> (algorithm, steps, threshold, overrides)
     # the other tasks; Fujimoto et al. 2018, Sec. 6.1); with our default 1,000 a seed could stall
     # below 1000 (2026-12-13 run: one of two seeds ended at 899).
     "HalfCheetah-v5": ("td3", 100_000, 5000.0, {"torch_threads": 2, "learning_starts": 10_000}),
+    # The paper's own settings (Sec. 6.1 and its Table 3: 400-300 networks, Adam 1e-3 for both,
+    # batch 100), which gave its curve's 5514 at 100k steps on HalfCheetah-v1.
+    "HalfCheetah-v5:paper": ("td3", 100_000, 5000.0, {"torch_threads": 2, "learning_starts": 10_000,
+                                                      "hidden": (400, 300), "actor_lr": 1e-3, "critic_lr": 1e-3,
+                                                      "batch_size": 100}),
     "Hopper-v5": ("sac", 100_000, 1500.0, {"torch_threads": 2}),
 }
 
 
-# Issue 4's wall-time limit per seed, minutes (HalfCheetah only).
+# Issue 4's wall-time limit per seed, minutes (HalfCheetah only), by env id.
 MUJOCO_WALL_LIMIT = {"HalfCheetah-v5": 15}
+
+
+def env_of(task: str) -> str:
+    """The env id of a MUJOCO_TARGETS key ("HalfCheetah-v5:paper" -> "HalfCheetah-v5")."""
+    return task.split(":")[0]
 
 MUJOCO_HEADER = ("| task | agent | overrides | steps | target | seeds reaching it | median first step there | "
                  "mean final eval | per seed: final eval (first step at target) | median wall per seed |\n"
@@ -435,7 +447,8 @@ def mujoco(args) -> None:
         algo, steps, threshold, over = MUJOCO_TARGETS[task]
         finals, crossings, totals = done.setdefault(task, ([], [], []))
         for seed in range(args.seeds):
-            run, total = run_rlcourse(algo, task, steps, seed, {"eval_every": 5000, "eval_episodes": 5, **over})
+            run, total = run_rlcourse(algo, env_of(task), steps, seed,
+                                      {"eval_every": 5000, "eval_episodes": 5, **over})
             e = run.eval
             finals.append(e["eval_return"][-1])
             crossings.append(first_crossing(e["step"], e["eval_return"], e["wall_time"], threshold))
@@ -461,8 +474,8 @@ def mujoco_body(args, done, kept) -> str:
         verdict = (f"- {task} ({algo.upper()}): mean final evaluation {np.mean(finals):.0f} at {steps:,} steps "
                    f"over {len(finals)} seed{'s' * (len(finals) > 1)} (target ≥ {threshold:.0f}: "
                    f"{'met' if np.mean(finals) >= threshold else 'not met'})")
-        if task in MUJOCO_WALL_LIMIT:
-            limit = MUJOCO_WALL_LIMIT[task]
+        if env_of(task) in MUJOCO_WALL_LIMIT:
+            limit = MUJOCO_WALL_LIMIT[env_of(task)]
             verdict += (f"; median wall time per seed {statistics.median(totals) / 60:.1f} min (target ≤ {limit} "
                         f"min: {'met' if statistics.median(totals) <= 60 * limit else 'not met'})")
         verdicts.append(verdict + ".")

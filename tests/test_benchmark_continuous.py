@@ -57,7 +57,30 @@ def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(tmp_path, 
     assert rows[1].startswith("| InvertedPendulum-v5 | TD3 |")  # the earlier run's row
     assert ("- HalfCheetah-v5 (TD3): mean final evaluation 4750 at 100,000 steps over 2 seeds (target ≥ 5000: "
             "not met); median wall time per seed 16.5 min (target ≤ 15 min: not met).") in section
-    assert "Not run yet: Hopper-v5 (SAC, ≥ 1500 at 100,000 steps)." in section
+    assert ("Not run yet: HalfCheetah-v5:paper (TD3, ≥ 5000 at 100,000 steps); Hopper-v5 (SAC, ≥ 1500 at 100,000 "
+            "steps).") in section
+
+
+def test_a_labelled_task_runs_its_env_with_its_own_settings_in_its_own_row(tmp_path, monkeypatch):
+    results = tmp_path / "benchmarks.md"
+    results.write_text(EARLIER.format(header=bc.MUJOCO_HEADER))
+    monkeypatch.setattr(benchmarks.common, "RESULTS", results)
+    seen = []
+
+    def fake_run(algo, env_id, steps, seed, overrides):
+        seen.append((env_id, overrides["hidden"], overrides["batch_size"]))
+        evals = {"step": np.array([100_000]), "eval_return": np.array([5100.0]), "wall_time": np.array([500.0])}
+        return types.SimpleNamespace(eval=evals), 600.0
+
+    monkeypatch.setattr(bc, "run_rlcourse", fake_run)
+    bc.mujoco(argparse.Namespace(tasks=["HalfCheetah-v5:paper"], seeds=2))
+    assert seen == [("HalfCheetah-v5", (400, 300), 100)] * 2
+    section = results.read_text().split("## TD3 and SAC on MuJoCo")[1]
+    assert "\n| HalfCheetah-v5:paper | TD3 | {" in section
+    assert ("- HalfCheetah-v5:paper (TD3): mean final evaluation 5100 at 100,000 steps over 2 seeds (target ≥ 5000: "
+            "met); median wall time per seed 10.0 min (target ≤ 15 min: met).") in section
+    # The plain HalfCheetah-v5 row is another task: not run yet here.
+    assert "Not run yet: HalfCheetah-v5 (TD3" in section
 
 
 def test_pendulum_verdict_follows_the_numbers():
