@@ -394,8 +394,8 @@ MUJOCO_TARGETS = {
     # the other tasks; Fujimoto et al. 2018, Sec. 6.1); with our default 1,000 a seed could stall
     # below 1000 (2026-12-13 run: one of two seeds ended at 899).
     "HalfCheetah-v5": ("td3", 100_000, 5000.0, {"torch_threads": 2, "learning_starts": 10_000}),
-    # The paper's own settings (Sec. 6.1 and its Table 3: 400-300 networks, Adam 1e-3 for both,
-    # batch 100), which gave its curve's 5514 at 100k steps on HalfCheetah-v1.
+    # The paper's own settings (Sec. 6.1 and its appendix: 400-300 networks, Adam 1e-3 for both,
+    # batch 100), which gave its curve's 5514 at 100k steps on HalfCheetah-v1 (issue 4).
     "HalfCheetah-v5:paper": ("td3", 100_000, 5000.0, {"torch_threads": 2, "learning_starts": 10_000,
                                                       "hidden": (400, 300), "actor_lr": 1e-3, "critic_lr": 1e-3,
                                                       "batch_size": 100}),
@@ -410,6 +410,7 @@ MUJOCO_WALL_LIMIT = {"HalfCheetah-v5": 15}
 def env_of(task: str) -> str:
     """The env id of a MUJOCO_TARGETS key ("HalfCheetah-v5:paper" -> "HalfCheetah-v5")."""
     return task.split(":")[0]
+
 
 MUJOCO_HEADER = ("| task | agent | overrides | steps | target | seeds reaching it | median first step there | "
                  "mean final eval | per seed: final eval (first step at target) | median wall per seed |\n"
