@@ -360,11 +360,21 @@ def test_policy_iteration_mistakes(short_time_limit):
                   lambda P, R, g: pi_loop(P, R, g, stop_after=1))
     assert "V from policy_iteration" in msg and "Expected" in msg
 
-    # no tie guard: on the 5×5 grid (many ties), with exact evaluation, the argmax flips
-    # between equally good actions forever
+    # no tie guard: on the 5×5 grid (many ties) the argmax flips between equally good actions
+    # forever, as rounding noise in V breaks each tie anew. Whether a machine's own rounding
+    # does that differs between CPUs (it did on an AMD EPYC, not on an Intel Xeon), so the
+    # noise is made here: exact evaluation plus a seeded perturbation of 1e-12.
+    rng = np.random.default_rng(0)
+
+    def noisy_evaluation(P, R, gamma, policy):
+        V = ref.policy_evaluation(P, R, gamma, policy)
+        return V + 1e-12 * rng.standard_normal(V.shape)
+
     msg = failure(checks.check_policy_iteration, lambda P, R, g: pi_loop(
-        P, R, g, margin=None, evaluate=ref.policy_evaluation))
+        P, R, g, margin=None, evaluate=noisy_evaluation))
     assert "did not return within" in msg and "ties" in msg and "5×5 gridworld" in msg
+    # the same noise with the tie guard passes: the failure above is the missing guard's
+    checks.check_policy_iteration(lambda P, R, g: pi_loop(P, R, g, evaluate=noisy_evaluation))
 
 
 def test_other_exceptions_are_explained():
