@@ -4,7 +4,7 @@ and against a bare update loop, and overestimation (DDPG vs TD3 value estimates)
     python -m benchmarks.continuous pendulum [--seeds 5] [--sb3-seeds 1]
     python -m benchmarks.continuous throughput [--steps 3000] [--repeats 3]
     python -m benchmarks.continuous overestimation [--seeds 5]
-    python -m benchmarks.continuous mujoco [--seeds 5] [--tasks InvertedPendulum-v5 HalfCheetah-v5 Hopper-v5]
+    python -m benchmarks.continuous mujoco [--seeds 5] [--jobs 1] [--tasks InvertedPendulum-v5 HalfCheetah-v5 Hopper-v5]
 
 Each part rewrites its own section of docs/benchmarks.md. One torch thread everywhere (SB3
 included), as in every benchmark here. SB3 columns need the bench extra
@@ -18,6 +18,8 @@ import os
 import statistics
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -441,31 +443,56 @@ def earlier_rows(section: str, header: str, skip) -> list[str]:
     return rows
 
 
+def task_overrides(task: str, jobs: int) -> dict:
+    """The config overrides a seed of ``task`` runs with. Seeds run side by side (``jobs`` > 1)
+    get one torch thread each, so that two of them do not oversubscribe a 2-core machine."""
+    over = MUJOCO_TARGETS[task][3]
+    return {**over, "torch_threads": 1} if jobs > 1 else over
+
+
+def mujoco_job(task: str, seed: int, jobs: int) -> tuple:
+    """One seed of a MUJOCO_TARGETS task: (final evaluation, first step and wall at the
+    target or None, wall seconds of the whole run)."""
+    algo, steps, threshold, _ = MUJOCO_TARGETS[task]
+    run, total = run_rlcourse(algo, env_of(task), steps, seed,
+                              {"eval_every": 5000, "eval_episodes": 5, **task_overrides(task, jobs)})
+    e = run.eval
+    return float(e["eval_return"][-1]), first_crossing(e["step"], e["eval_return"], e["wall_time"], threshold), total
+
+
 def mujoco(args) -> None:
     kept = earlier_rows("TD3 and SAC on MuJoCo", MUJOCO_HEADER, set(args.tasks))
-    done: dict[str, tuple[list, list, list]] = {}  # task -> (final evals, crossings, wall seconds)
+    done: dict[str, dict[int, tuple]] = {}  # task -> seed -> (final eval, crossing, wall seconds)
+
+    def finished(task, seed, result):
+        done[task][seed] = result
+        print(task, seed, result[0], result[1], f"{result[2]:.0f}s", flush=True)
+        # After every seed: a run stopped part way (a seed takes up to half an hour) keeps
+        # the seeds it finished, marked as such.
+        write_section("TD3 and SAC on MuJoCo", mujoco_body(args, done, kept))
+
     for task in args.tasks:
-        algo, steps, threshold, over = MUJOCO_TARGETS[task]
-        finals, crossings, totals = done.setdefault(task, ([], [], []))
-        for seed in range(args.seeds):
-            run, total = run_rlcourse(algo, env_of(task), steps, seed,
-                                      {"eval_every": 5000, "eval_episodes": 5, **over})
-            e = run.eval
-            finals.append(e["eval_return"][-1])
-            crossings.append(first_crossing(e["step"], e["eval_return"], e["wall_time"], threshold))
-            totals.append(total)
-            print(task, seed, finals[-1], crossings[-1], f"{total:.0f}s", flush=True)
-            # After every seed: a run stopped part way (a seed takes up to half an hour) keeps
-            # the seeds it finished, marked as such.
-            write_section("TD3 and SAC on MuJoCo", mujoco_body(args, done, kept))
+        done[task] = {}
+        if args.jobs == 1:
+            for seed in range(args.seeds):
+                finished(task, seed, mujoco_job(task, seed, 1))
+            continue
+        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(mujoco_job, task, seed, args.jobs): seed for seed in range(args.seeds)}
+            for future in as_completed(futures):
+                finished(task, futures[future], future.result())
     print(mujoco_body(args, done, kept))
 
 
 def mujoco_body(args, done, kept) -> str:
     """The section "TD3 and SAC on MuJoCo" for the seeds in ``done`` (written at once)."""
     rows, verdicts = [], []
-    for task, (finals, crossings, totals) in done.items():
-        algo, steps, threshold, over = MUJOCO_TARGETS[task]
+    for task, by_seed in done.items():
+        if not by_seed:
+            continue
+        algo, steps, threshold, _ = MUJOCO_TARGETS[task]
+        finals, crossings, totals = zip(*(by_seed[seed] for seed in sorted(by_seed)), strict=True)
+        over = task_overrides(task, args.jobs)
         partial = f" (of {args.seeds} planned; the run stopped)" if len(finals) < args.seeds else ""
         per_seed = ", ".join(f"{f:.0f}" + (f" (first at {c[0]:,})" if c else "")
                              for f, c in zip(finals, crossings, strict=True))
@@ -482,15 +509,20 @@ def mujoco_body(args, done, kept) -> str:
         verdicts.append(verdict + ".")
     missing = [f"{task} ({algo.upper()}, ≥ {threshold:.0f} at {steps:,} steps)"
                for task, (algo, steps, threshold, _) in MUJOCO_TARGETS.items()
-               if task not in done and not any(r.startswith(f"| {task} |") for r in kept)]
+               if not done.get(task) and not any(r.startswith(f"| {task} |") for r in kept)]
     not_run = f"\nNot run yet: {'; '.join(missing)}.\n" if missing else ""
     earlier = (f"\nRows for {', '.join(r.split('|')[1].strip() for r in kept)} are from an earlier run of this "
                "benchmark (kept when a run covers other tasks).\n" if kept else "")
+    seeds_how = ("Seeds one after another" if args.jobs == 1 else
+                 f"Seeds {args.jobs} at a time, one torch thread and one core each, so their wall times include "
+                 "some contention")
+    command = (f"python -m benchmarks.continuous mujoco --seeds {args.seeds} --jobs {args.jobs} "
+               f"--tasks {' '.join(args.tasks)}")
     return f"""
 MuJoCo v5, rlcourse defaults (256-256, Adam 3e-4, batch 256, 1,000 random steps) with the
 overrides in the table (torch threads: 1 unless `torch_threads` says otherwise), deterministic
 evaluation every 5,000 steps (5 episodes). "Reaching it" = an evaluation at or above the target
-by the step budget. Seeds one after another; load average when this was written
+by the step budget. {seeds_how}; load average when this was written
 {os.getloadavg()[0]:.1f}.
 
 {MUJOCO_HEADER}
@@ -498,7 +530,7 @@ by the step budget. Seeds one after another; load average when this was written
 {not_run}{earlier}
 {chr(10).join(verdicts)}
 
-Reproduce: `python -m benchmarks.continuous mujoco --seeds {args.seeds} --tasks {' '.join(args.tasks)}`.
+Reproduce: `{command}`.
 """
 
 
@@ -525,6 +557,7 @@ def main(argv=None) -> None:
     p = sub.add_parser("mujoco")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--tasks", nargs="+", default=list(MUJOCO_TARGETS), choices=list(MUJOCO_TARGETS))
+    p.add_argument("--jobs", type=int, default=1, help="seeds in parallel, one torch thread each")
     p.set_defaults(fn=mujoco)
     args = parser.parse_args(argv)
     args.fn(args)

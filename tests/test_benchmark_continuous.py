@@ -4,6 +4,7 @@ from the numbers. Training is replaced by a stand-in that returns evaluations ma
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import types
 
 import numpy as np
@@ -42,7 +43,7 @@ def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(tmp_path, 
         return types.SimpleNamespace(eval=evals), 60.0 * (16 + seed)
 
     monkeypatch.setattr(bc, "run_rlcourse", fake_run)
-    args = argparse.Namespace(tasks=["HalfCheetah-v5"], seeds=5)
+    args = argparse.Namespace(tasks=["HalfCheetah-v5"], seeds=5, jobs=1)
     try:
         bc.mujoco(args)
     except KeyboardInterrupt:
@@ -73,7 +74,7 @@ def test_a_labelled_task_runs_its_env_with_its_own_settings_in_its_own_row(tmp_p
         return types.SimpleNamespace(eval=evals), 600.0
 
     monkeypatch.setattr(bc, "run_rlcourse", fake_run)
-    bc.mujoco(argparse.Namespace(tasks=["HalfCheetah-v5:paper"], seeds=2))
+    bc.mujoco(argparse.Namespace(tasks=["HalfCheetah-v5:paper"], seeds=2, jobs=1))
     assert seen == [("HalfCheetah-v5", (400, 300), 100)] * 2
     section = results.read_text().split("## TD3 and SAC on MuJoCo")[1]
     assert "\n| HalfCheetah-v5:paper | TD3 | {" in section
@@ -81,6 +82,33 @@ def test_a_labelled_task_runs_its_env_with_its_own_settings_in_its_own_row(tmp_p
             "met); median wall time per seed 10.0 min (target ≤ 15 min: met).") in section
     # The plain HalfCheetah-v5 row is another task: not run yet here.
     assert "Not run yet: HalfCheetah-v5 (TD3" in section
+
+
+def test_seeds_in_parallel_get_one_thread_each_and_keep_their_order(tmp_path, monkeypatch):
+    results = tmp_path / "benchmarks.md"
+    results.write_text(EARLIER.format(header=bc.MUJOCO_HEADER))
+    monkeypatch.setattr(benchmarks.common, "RESULTS", results)
+    seen = []
+
+    def fake_run(algo, env_id, steps, seed, overrides):
+        seen.append((algo, env_id, seed, overrides["torch_threads"]))
+        final = {0: 1000.0, 1: 2000.0, 2: 1800.0}[seed]
+        evals = {"step": np.array([50_000, 100_000]), "eval_return": np.array([final / 2, final]),
+                 "wall_time": np.array([300.0, 600.0])}
+        return types.SimpleNamespace(eval=evals), 60.0 * (10 + seed)
+
+    monkeypatch.setattr(bc, "run_rlcourse", fake_run)
+    # Threads instead of processes, so that the stand-in above is the one that runs.
+    monkeypatch.setattr(bc, "ProcessPoolExecutor",
+                        lambda n, mp_context: concurrent.futures.ThreadPoolExecutor(n))
+    bc.mujoco(argparse.Namespace(tasks=["Hopper-v5"], seeds=3, jobs=2))
+    assert sorted(seen) == [("sac", "Hopper-v5", seed, 1) for seed in range(3)]
+    section = results.read_text().split("## TD3 and SAC on MuJoCo")[1]
+    # Per-seed results in seed order, whatever order the seeds finished in; mean (1000+2000+1800)/3.
+    assert ("| Hopper-v5 | SAC | {'torch_threads': 1} | 100,000 | 1500 | 2/3 | 100,000 | 1600 | "
+            "1000, 2000 (first at 100,000), 1800 (first at 100,000) | 11.0 min |") in section
+    assert "Seeds 2 at a time, one torch thread and one core each" in section
+    assert "--seeds 3 --jobs 2 --tasks Hopper-v5" in section
 
 
 def test_pendulum_verdict_follows_the_numbers():
