@@ -2,7 +2,8 @@
 and against a bare update loop, and overestimation (DDPG vs TD3 value estimates).
 
     python -m benchmarks.continuous pendulum [--seeds 5] [--sb3-seeds 1]
-    python -m benchmarks.continuous throughput [--steps 3000] [--repeats 3]
+    python -m benchmarks.continuous throughput [--steps 3000] [--repeats 3] [--precision float32 bfloat16]
+    python -m benchmarks.continuous precision [--seeds 5] [--jobs 1]
     python -m benchmarks.continuous overestimation [--seeds 5]
     python -m benchmarks.continuous mujoco [--seeds 5] [--jobs 1] [--tasks InvertedPendulum-v5 HalfCheetah-v5 Hopper-v5]
 
@@ -215,10 +216,10 @@ Reproduce: `python -m benchmarks.continuous pendulum --seeds {args.seeds} --sb3-
 SB3_ARCH = {"hidden": (256, 256), "batch_size": 256}
 
 
-def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1):
+def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1, precision="float32"):
     """Updates per second of the same networks and optimisers on one fixed, preallocated
-    batch, on ``threads`` torch threads: no env, no replay sampling, no logging. The ceiling
-    an agent can approach."""
+    batch, on ``threads`` torch threads, at ``precision``: no env, no replay sampling, no
+    logging. The ceiling an agent can approach."""
     import gymnasium as gym
     import torch
 
@@ -227,11 +228,11 @@ def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1):
     if algo == "td3":
         from rlcourse.td3 import TD3Agent, TD3Config
 
-        agent = TD3Agent(space_obs, space_act, TD3Config(**SB3_ARCH), 10**6, 0)
+        agent = TD3Agent(space_obs, space_act, TD3Config(**SB3_ARCH, precision=precision), 10**6, 0)
     else:
         from rlcourse.sac import SACAgent, SACConfig
 
-        agent = SACAgent(space_obs, space_act, SACConfig(**SB3_ARCH), 10**6, 0)
+        agent = SACAgent(space_obs, space_act, SACConfig(**SB3_ARCH, precision=precision), 10**6, 0)
     rng = np.random.default_rng(0)
     for _ in range(SB3_ARCH["batch_size"]):
         agent.buffer.add(rng.standard_normal(obs_dim), rng.uniform(-1, 1, act_dim), 0.0,
@@ -240,10 +241,10 @@ def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1):
     agent.buffer.sample = lambda n: batch  # the fixed batch: no sampling cost
     torch.set_num_threads(threads)
     for _ in range(20):
-        agent._gradient_step()
+        agent.gradient_step()
     start = time.perf_counter()
     for _ in range(n_updates):
-        agent._gradient_step()
+        agent.gradient_step()
     return n_updates / (time.perf_counter() - start)
 
 
@@ -252,17 +253,20 @@ def throughput(args) -> None:
 
     set_torch_threads(1)
     lines, verdicts = [], []
+    learning_starts = 1000
     for algo, threads in ((a, t) for a in ("td3", "sac") for t in args.threads):
-        ours, theirs, bare = [], [], []
-        learning_starts = 1000
+        ours = {p: [] for p in args.precision}
+        bare = {p: [] for p in args.precision}
+        theirs = []
         for rep in range(args.repeats):
-            # The runner always evaluates once at the end; one episode (SB3's run has none) keeps
-            # that extra work to 200 env steps.
-            over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9, "eval_episodes": 1,
-                    "torch_threads": threads}
-            _, t_ours = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
-            ours.append(args.steps / t_ours)
-            bare.append(bare_update_loop(algo, 3, 1, args.steps - learning_starts, threads))
+            for precision in args.precision:
+                # The runner always evaluates once at the end; one episode (SB3's run has none)
+                # keeps that extra work to 200 env steps.
+                over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9, "eval_episodes": 1,
+                        "torch_threads": threads, "precision": precision}
+                _, t_ours = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
+                ours[precision].append(args.steps / t_ours)
+                bare[precision].append(bare_update_loop(algo, 3, 1, args.steps - learning_starts, threads, precision))
             if have_sb3():
                 hp = {"learning_starts": learning_starts, "batch_size": 256, "net_arch": [256, 256],
                       "train_freq": 1, "gradient_steps": 1}
@@ -270,37 +274,28 @@ def throughput(args) -> None:
                     hp["noise_std"] = 0.1
                 *_, t_sb3 = run_sb3(algo, "Pendulum-v1", args.steps, rep, hp, threads=threads)
                 theirs.append(args.steps / t_sb3)
-            print(algo, threads, rep, ours[-1], bare[-1], theirs[-1] if theirs else None, flush=True)
-        # env steps/s with one update per step after learning_starts, against the bare loop's
-        # updates/s over the same number of updates: the share of time spent outside updates.
-        bare_steps = [args.steps / ((args.steps - learning_starts) / b) for b in bare]
-        if theirs:
-            ratio = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
-            line = (f"| {algo.upper()} | {threads} | {statistics.median(ours):.0f} | "
-                    f"{statistics.median(theirs):.0f} | {ratio:.2f}× | ")
-        else:
-            line = f"| {algo.upper()} | {threads} | {statistics.median(ours):.0f} | — | — | "
-        of_ceiling = statistics.median(o / b for o, b in zip(ours, bare_steps, strict=True))
-        line += f"{statistics.median(bare):.0f} | {of_ceiling:.0%} |"
-        lines.append(line)
-        verdict = f"- {algo.upper()} on {threads} thread{'s' * (threads > 1)}: "
-        if theirs:
-            verdict += f"{ratio:.2f}× SB3 (target ≥ 1.5×: {'met' if ratio >= 1.5 else 'not met'}), "
-        verdicts.append(verdict + f"{of_ceiling:.0%} of the bare loop (target ≥ 85%: "
-                        f"{'met' if of_ceiling >= 0.85 else 'not met'}).")
+            print(algo, threads, rep, {p: (round(ours[p][-1]), round(bare[p][-1])) for p in args.precision},
+                  round(theirs[-1]) if theirs else None, flush=True)
+        for precision in args.precision:
+            line, verdict = throughput_row(algo, threads, precision, ours[precision], bare[precision], theirs,
+                                           args.steps, learning_starts)
+            lines.append(line)
+            verdicts.append(verdict)
     command = (f"python -m benchmarks.continuous throughput --steps {args.steps} --repeats {args.repeats} "
-               f"--threads {' '.join(map(str, args.threads))}")
+               f"--threads {' '.join(map(str, args.threads))} --precision {' '.join(args.precision)}")
     body = f"""
 Pendulum-v1, SB3's architecture and batch (256-256 actor and critics, batch 256), one gradient
-step per env step after {1000:,} random steps, {args.steps:,} env steps per run, {args.repeats} runs each,
+step per env step after {learning_starts:,} random steps, {args.steps:,} env steps per run, {args.repeats} runs each,
 medians. Both libraries run on the same number of torch threads in a row (ours through
-`torch_threads`). The bare loop runs the same agent's update on one fixed preallocated batch (no env,
+`torch_threads`). SB3 runs in float32; "precision" is ours (`precision`: bfloat16 runs the
+updates' matrix products under `torch.autocast`, everything else in float32). The bare loop runs
+the same agent's update, at the same precision, on one fixed preallocated batch (no env,
 replay sampling or logging); "of ceiling" is our env steps/s over the bare loop's rate for the
 same number of updates (plus free random steps). Our runs end with the runner's one evaluation
 episode (200 env steps), which SB3's runs do not have. Load average at the end: {os.getloadavg()[0]:.1f}.
 
-| algorithm | torch threads | rlcourse env steps/s | SB3 env steps/s | ratio | bare loop updates/s | of ceiling |
-|---|---|---|---|---|---|---|
+| algorithm | threads | precision | rlcourse env steps/s | SB3 env steps/s | ratio | bare loop updates/s | of ceiling |
+|---|---|---|---|---|---|---|---|
 {chr(10).join(lines)}
 
 {chr(10).join(verdicts)}
@@ -309,6 +304,109 @@ Reproduce: `{command}`.
 """
     write_section("TD3 and SAC throughput", body)
     print(body)
+
+
+def throughput_row(algo, threads, precision, ours, bare, theirs, steps, learning_starts) -> tuple[str, str]:
+    """The table row and the verdict line of one (algorithm, threads, precision) from its runs'
+    env steps/s (ours, and SB3's paired by repeat) and the bare loop's updates/s."""
+    # env steps/s with one update per step after learning_starts, against the bare loop's
+    # updates/s over the same number of updates: the share of time spent outside updates.
+    bare_steps = [steps / ((steps - learning_starts) / b) for b in bare]
+    of_ceiling = statistics.median(o / b for o, b in zip(ours, bare_steps, strict=True))
+    head = f"| {algo.upper()} | {threads} | {precision} | {statistics.median(ours):.0f} | "
+    verdict = f"- {algo.upper()} on {threads} thread{'s' * (threads > 1)}, {precision}: "
+    if theirs:
+        ratio = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
+        line = head + f"{statistics.median(theirs):.0f} | {ratio:.2f}× | "
+        verdict += f"{ratio:.2f}× SB3 (target ≥ 1.5×: {'met' if ratio >= 1.5 else 'not met'}), "
+    else:
+        line = head + "— | — | "
+    line += f"{statistics.median(bare):.0f} | {of_ceiling:.0%} |"
+    verdict += f"{of_ceiling:.0%} of the bare loop (target ≥ 85%: {'met' if of_ceiling >= 0.85 else 'not met'})."
+    return line, verdict
+
+
+# --- bfloat16 against float32 ------------------------------------------------------------
+
+PRECISIONS = ("float32", "bfloat16")
+
+
+def precision_job(algo: str, precision: str, seed: int, steps: int) -> tuple:
+    """One Pendulum-v1 run at SB3's architecture and batch, one torch thread, evaluated every
+    1,000 steps: (evaluation steps, evaluation returns, wall seconds)."""
+    run, total = run_rlcourse(algo, "Pendulum-v1", steps, seed,
+                              {**SB3_ARCH, "precision": precision, "torch_threads": 1, "eval_every": 1000,
+                               "eval_episodes": 5})
+    return np.asarray(run.eval["step"]), np.asarray(run.eval["eval_return"]), total
+
+
+def precision(args) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rlcourse import stats
+    from rlcourse.plotting import plot_curves
+
+    jobs = [(algo, p, seed, args.steps) for algo in ("td3", "sac") for p in PRECISIONS for seed in range(args.seeds)]
+    if args.jobs == 1:
+        results = [precision_job(*job) for job in jobs]
+    else:
+        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+            results = list(pool.map(precision_job, *zip(*jobs, strict=True)))
+    runs = dict(zip([job[:3] for job in jobs], results, strict=True))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    rows, verdicts = [], []
+    for ax, algo in zip(axes, ("td3", "sac"), strict=True):
+        late = {}  # precision -> per-seed mean of the last 5 evaluations
+        for p in PRECISIONS:
+            seeds = [runs[(algo, p, seed)] for seed in range(args.seeds)]
+            crossings = [first_crossing(st, ret, np.zeros(len(st)), PENDULUM_THRESHOLD) for st, ret, _ in seeds]
+            late[p] = np.array([ret[-5:].mean() for _, ret, _ in seeds])
+            reached = [c[0] for c in crossings if c is not None]
+            rows.append(f"| {algo.upper()} | {p} | {len(reached)}/{args.seeds} | "
+                        f"{f'{statistics.median(reached):,.0f}' if reached else '—'} | {late[p].mean():.0f} | "
+                        f"{', '.join(f'{x:.0f}' for x in late[p])} | {statistics.median(t for *_, t in seeds):.0f} s |")
+        plot_curves({p: [(st, ret) for st, ret, _ in (runs[(algo, p, s)] for s in range(args.seeds))]
+                     for p in PRECISIONS}, ax=ax, ylabel="evaluation return")
+        ax.set_title(f"{algo.upper()}, Pendulum-v1, 256-256, batch 256")
+        verdicts.append(precision_verdict(algo, late["float32"], late["bfloat16"], stats))
+    fig.tight_layout()
+    figure = DOCS / "precision_pendulum.png"
+    fig.savefig(figure, dpi=110)
+    body = f"""
+Does `precision=bfloat16` learn like float32? TD3 and SAC on Pendulum-v1 at SB3's architecture
+and batch (256-256, batch 256; the settings of "TD3 and SAC throughput"), otherwise rlcourse
+defaults, {args.seeds} seeds each (the same seeds for both precisions), {args.steps:,} steps,
+deterministic evaluation every 1,000 steps (5 episodes), one torch thread. "Late" = the mean of
+a seed's last 5 evaluations. Runs {args.jobs} at a time, so the wall times include contention
+and are not a speed measurement (that is the throughput section's).
+
+| algorithm | precision | seeds reaching −200 | median first step there | mean late eval | late eval per seed | wall |
+|---|---|---|---|---|---|---|
+{chr(10).join(rows)}
+
+{chr(10).join(verdicts)}
+
+![Evaluation return, float32 vs bfloat16, mean and 95% bootstrap band over seeds]({figure.name})
+
+Reproduce: `python -m benchmarks.continuous precision --seeds {args.seeds} --steps {args.steps} --jobs {args.jobs}`.
+"""
+    write_section("bfloat16 against float32: learning", body)
+    print(body)
+
+
+def precision_verdict(algo: str, float32, bfloat16, stats) -> str:
+    """A sentence on the late evaluations of both precisions: Welch's test and a bootstrap
+    CI of the difference of means (bfloat16 − float32). Few seeds detect only large
+    differences, so "no difference found" is all that a large p-value says."""
+    test = stats.welch_ttest(bfloat16, float32)
+    low, high = stats.bootstrap_diff_ci(bfloat16, float32, seed=0)
+    found = "a difference" if test.pvalue < 0.05 else "no difference"
+    return (f"- {algo.upper()}: mean late evaluation {bfloat16.mean():.0f} (bfloat16) vs {float32.mean():.0f} "
+            f"(float32); Welch's t-test p = {test.pvalue:.2f}, 95% bootstrap CI of the difference "
+            f"[{low:.0f}, {high:.0f}]: {found} at the 5% level, over {len(float32)} seeds each.")
 
 
 # --- overestimation -----------------------------------------------------------------------
@@ -546,7 +644,14 @@ def main(argv=None) -> None:
     p.add_argument("--steps", type=int, default=3_000)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to compare at")
+    p.add_argument("--precision", nargs="+", default=["float32"], choices=PRECISIONS,
+                   help="precisions of our updates to measure (SB3 runs in float32)")
     p.set_defaults(fn=throughput)
+    p = sub.add_parser("precision")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--jobs", type=int, default=1, help="runs in parallel, one torch thread each")
+    p.set_defaults(fn=precision)
     p = sub.add_parser("overestimation")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--steps", type=int, default=20_000)

@@ -142,6 +142,7 @@ class SACAgent(ActorCriticAgent):
         self.alpha_loss_fn = alpha_loss_fn or alpha_loss
 
     def _split(self, out: torch.Tensor):
+        out = out.float()  # under bfloat16 autocast the head is bf16; the log-density needs float32
         mean, log_std = out[..., : self.act_dim], out[..., self.act_dim:]
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 

@@ -125,3 +125,31 @@ def test_pendulum_verdict_follows_the_numbers():
     assert "SB3" not in busy and busy.endswith("upper bounds.")
     # The seed target scales with the seeds run: 3 seeds need 3 (⌈0.8·3⌉).
     assert "in 2/3 seeds (target ≥ 3/3)" in bc.pendulum_verdict({"td3": td3[:2] + [None]}, {}, 20_000, busy=False)
+
+
+def test_throughput_row_pairs_ratios_by_repeat_and_scales_the_bare_loop_to_env_steps():
+    # Ratios 1.5, 1.65, 1.5 (median 1.5); the bare loop's 200 updates/s over 1,000 updates plus
+    # 1,000 free random steps is 400 env steps/s, so 300, 330, 360 are 75%, 82.5%, 90% of it.
+    line, verdict = bc.throughput_row("td3", 1, "bfloat16", [300, 330, 360], [200, 200, 200], [200, 200, 240],
+                                      2000, 1000)
+    assert line == "| TD3 | 1 | bfloat16 | 330 | 200 | 1.50× | 200 | 82% |"
+    assert verdict == ("- TD3 on 1 thread, bfloat16: 1.50× SB3 (target ≥ 1.5×: met), 82% of the bare loop "
+                       "(target ≥ 85%: not met).")
+    line, verdict = bc.throughput_row("sac", 2, "float32", [400], [300], [], 2000, 1000)
+    assert line == "| SAC | 2 | float32 | 400 | — | — | 300 | 67% |" and "SB3" not in verdict
+
+
+def test_precision_verdict_reports_welch_and_the_bootstrap_interval():
+    from scipy.stats import t as t_distribution
+
+    from rlcourse import stats
+
+    float32, bfloat16 = np.array([-150.0, -160.0, -170.0]), np.array([-155.0, -165.0, -175.0])
+    # Both variances 100, n = 3: t = −5 / √(100/3 + 100/3), df = 4 (equal variances and sizes).
+    p = 2 * t_distribution.sf(5 / np.sqrt(200 / 3), 4)
+    text = bc.precision_verdict("sac", float32, bfloat16, stats)
+    assert text.startswith(f"- SAC: mean late evaluation -165 (bfloat16) vs -160 (float32); Welch's t-test "
+                           f"p = {p:.2f}, 95% bootstrap CI of the difference [")
+    low, high = (float(x) for x in text.split("[")[1].split("]")[0].split(", "))
+    assert low <= -5 <= high
+    assert text.endswith("no difference at the 5% level, over 3 seeds each.")

@@ -294,6 +294,51 @@ def test_torch_threads_is_set_recorded_and_repeatable(tmp_path, monkeypatch):
         TD3Config(torch_threads=0)
 
 
+def _agent_after_one_update(algo, precision):
+    """A TD3 or SAC agent (torch seeded, 20 made-up transitions) after one gradient step."""
+    obs_space, act_space = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-2, 2, (2,), np.float32)
+    torch.manual_seed(0)
+    if algo == "td3":
+        config = rlcourse.td3.TD3Config(hidden=(64, 64), batch_size=16, policy_delay=1, precision=precision)
+        agent = TD3Agent(obs_space, act_space, config, 1000, 0)
+    else:
+        agent = SACAgent(obs_space, act_space, rlcourse.sac.SACConfig(hidden=(64, 64), batch_size=16,
+                                                                      precision=precision), 1000, 0)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        agent.buffer.add(rng.normal(size=3), rng.uniform(-1, 1, 2), rng.normal(), rng.normal(size=3), False, False)
+    agent.gradient_step()
+    return agent
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_bfloat16_updates_round_the_products_but_keep_float32_weights_and_gradients(algo):
+    full, low = _agent_after_one_update(algo, "float32"), _agent_after_one_update(algo, "bfloat16")
+    for name in ("critic_flat", "actor_flat"):
+        g32, g16 = getattr(full, name).data.grad, getattr(low, name).data.grad
+        assert g16.dtype == torch.float32 and getattr(low, name).data.dtype == torch.float32
+        # The same update from the same state and batch: bf16 products change the gradient (so
+        # autocast did run) by a rounding's worth, not its direction.
+        assert not torch.equal(g16, g32)
+        assert float(torch.nn.functional.cosine_similarity(g16, g32, dim=0)) > 0.99
+    # Losses of order 1 agree to 0.01 (SAC's actor loss, α·log π − Q ≈ −0.15, is a difference
+    # of two larger terms, so its relative error is the larger one).
+    for loss in ("critic_loss", "actor_loss"):
+        assert low._episode[loss][0] == pytest.approx(full._episode[loss][0], abs=0.01)
+    with pytest.raises(Exception, match="precision must be one of 'float32', 'bfloat16'"):
+        rlcourse.td3.TD3Config(precision="float16")
+
+
+def test_bfloat16_training_repeats_exactly(tmp_path):
+    over = {**FAST_PENDULUM, "precision": "bfloat16"}
+    for name in ("a", "b"):
+        rlcourse.train("sac", "Pendulum-v1", 400, seed=3, out=tmp_path / name, overrides=over, progress=False)
+    assert metric_rows(tmp_path / "a") == metric_rows(tmp_path / "b")
+    assert metric_rows(tmp_path / "a", "eval.csv") == metric_rows(tmp_path / "b", "eval.csv")
+    rlcourse.train("sac", "Pendulum-v1", 400, seed=3, out=tmp_path / "c", overrides=FAST_PENDULUM, progress=False)
+    assert metric_rows(tmp_path / "a") != metric_rows(tmp_path / "c")  # float32 rounds otherwise
+
+
 @pytest.mark.parametrize("agent_cls,algo", [(TD3Agent, "td3"), (SACAgent, "sac")])
 def test_resume_after_ctrl_c_matches_an_uninterrupted_run(agent_cls, algo, tmp_path, monkeypatch):
     over = {**FAST_PENDULUM, "value_every": 250, "value_states": 2}

@@ -21,6 +21,7 @@ from rlcourse.common.config import (
     ConfigError,
     hp,
     non_negative,
+    one_of,
     open_unit_interval,
     positive_int,
     unit_interval,
@@ -108,6 +109,10 @@ class ActorCriticConfig(Config):
                                    "256-256 with batch 256, 2 threads made an update 1.7x faster on a 2-core "
                                    "CPU (docs/benchmarks.md); small networks are fastest on 1. A run repeats "
                                    "exactly at the same count.", positive_int)
+    precision: str = hp("float32", "Matrix products of the updates: float32, or bfloat16 (torch.autocast; weights, "
+                        "gradients, optimizer and losses stay float32). bfloat16 made a 256-256 TD3 update ~1.3x "
+                        "faster on a CPU with AMX (docs/benchmarks.md); CPUs without bf16 units run it slower.",
+                        one_of("float32", "bfloat16"))
 
     def validate(self) -> None:
         if self.batch_size > self.buffer_size:
@@ -146,6 +151,7 @@ class ActorCriticAgent:
         self.buffer = ReplayBuffer(config.buffer_size, (obs_dim,), (act_dim,), action_dtype=np.float32, seed=seed)
         self.rng = np.random.default_rng(seed + 1)  # exploration
         self.generator = torch.Generator().manual_seed(seed + 2)  # noise inside updates
+        self._autocast = config.precision == "bfloat16"
         for name in self._COUNTERS:
             setattr(self, name, 0)
         self._episode: dict[str, list] = {key: [] for key in ("obs", "actions", "rewards", *self._LOSSES)}
@@ -184,7 +190,7 @@ class ActorCriticAgent:
         if step <= c.learning_starts or step % c.train_freq:
             return
         for _ in range(c.gradient_steps):
-            self._gradient_step()
+            self.gradient_step()
 
     def _batch(self) -> tuple[torch.Tensor, ...]:
         """A minibatch as tensors: (obs, actions, rewards, next_obs, terminated as 0/1)."""
@@ -222,8 +228,15 @@ class ActorCriticAgent:
         self.buffer = DatasetBuffer(dataset, self.scaler, rng=self.buffer.rng)
 
     def gradient_step(self) -> None:
-        """One update from a minibatch of the buffer; an offline run calls it once per step."""
-        self._gradient_step()
+        """One update from a minibatch of the buffer, at the configured ``precision``; an
+        offline run calls it once per step."""
+        if not self._autocast:
+            self._gradient_step()
+            return
+        # Matrix products in bfloat16, the rest as torch's CPU autocast lists say (losses,
+        # reductions and the optimizer in float32); gradients reach the float32 weights.
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            self._gradient_step()
 
     def monitor_act(self, obs) -> np.ndarray:
         """The policy's own action (:meth:`greedy`) at ``obs``, remembered for the metrics row

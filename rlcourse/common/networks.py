@@ -271,8 +271,10 @@ class EnsembleMLP(nn.Module):
             if w.shape[2] == 1:
                 # A critic's scalar output: baddbmm runs [B, in] × [in, 1] per member as a
                 # slow matrix-vector product (~190 µs against ~50 µs for this broadcast
-                # multiply and sum at B = 256, in = 256, on this project's CPU).
-                x = (x * w.transpose(1, 2)).sum(2, keepdim=True) + b
+                # multiply and sum at B = 256, in = 256, on this project's CPU). In float32
+                # even under bfloat16 autocast, whose hidden layers arrive here in bf16: a
+                # Q-value of ~100 would have a bf16 resolution of 0.5.
+                x = (x.float() * w.transpose(1, 2)).sum(2, keepdim=True) + b
             else:
                 x = torch.baddbmm(b, x, w)
             if i < last:
