@@ -398,15 +398,21 @@ Reproduce: `python -m benchmarks.continuous precision --seeds {args.seeds} --ste
 
 
 def precision_verdict(algo: str, float32, bfloat16, stats) -> str:
-    """A sentence on the late evaluations of both precisions: Welch's test and a bootstrap
-    CI of the difference of means (bfloat16 − float32). Few seeds detect only large
+    """A sentence on the late evaluations of both precisions (per seed, in seed order):
+    Welch's test and a bootstrap CI of the difference of means (bfloat16 − float32), then the
+    same seeds paired, since seed s of both precisions starts from the same weights, env and
+    noise: the mean per-seed difference and its bootstrap CI. Few seeds detect only large
     differences, so "no difference found" is all that a large p-value says."""
     test = stats.welch_ttest(bfloat16, float32)
     low, high = stats.bootstrap_diff_ci(bfloat16, float32, seed=0)
+    paired = np.asarray(bfloat16) - np.asarray(float32)
+    paired_low, paired_high = stats.bootstrap_ci(paired, np.mean, seed=0)
     found = "a difference" if test.pvalue < 0.05 else "no difference"
     return (f"- {algo.upper()}: mean late evaluation {bfloat16.mean():.0f} (bfloat16) vs {float32.mean():.0f} "
             f"(float32); Welch's t-test p = {test.pvalue:.2f}, 95% bootstrap CI of the difference "
-            f"[{low:.0f}, {high:.0f}]: {found} at the 5% level, over {len(float32)} seeds each.")
+            f"[{low:.0f}, {high:.0f}]: {found} at the 5% level, over {len(float32)} seeds each. Paired by seed, "
+            f"the differences are {', '.join(f'{d:+.0f}' for d in paired)} (mean {paired.mean():+.1f}, 95% "
+            f"bootstrap CI [{paired_low:+.1f}, {paired_high:+.1f}]).")
 
 
 # --- overestimation -----------------------------------------------------------------------

@@ -152,4 +152,6 @@ def test_precision_verdict_reports_welch_and_the_bootstrap_interval():
                            f"p = {p:.2f}, 95% bootstrap CI of the difference [")
     low, high = (float(x) for x in text.split("[")[1].split("]")[0].split(", "))
     assert low <= -5 <= high
-    assert text.endswith("no difference at the 5% level, over 3 seeds each.")
+    # Paired by seed: every bfloat16 seed is 5 lower, so the mean difference and its interval are −5.
+    assert text.endswith("no difference at the 5% level, over 3 seeds each. Paired by seed, the differences are "
+                         "-5, -5, -5 (mean -5.0, 95% bootstrap CI [-5.0, -5.0]).")
