@@ -110,8 +110,9 @@ class ActorCriticConfig(Config):
                                    "CPU (docs/benchmarks.md); small networks are fastest on 1. A run repeats "
                                    "exactly at the same count.", positive_int)
     precision: str = hp("float32", "Matrix products of the updates: float32, or bfloat16 (torch.autocast; weights, "
-                        "gradients, optimizer and losses stay float32). bfloat16 made a 256-256 TD3 update ~1.3x "
-                        "faster on a CPU with AMX (docs/benchmarks.md); CPUs without bf16 units run it slower.",
+                        "gradients, optimizer and losses stay float32). On one thread it made 256-256 TD3 and SAC "
+                        "updates 1.3x faster on a CPU with AMX, learning as float32 does (docs/benchmarks.md); on "
+                        "2 threads it gained nothing, and CPUs without bf16 units are likely slower.",
                         one_of("float32", "bfloat16"))
 
     def validate(self) -> None:
