@@ -340,7 +340,7 @@ def precision_job(algo: str, precision: str, seed: int, steps: int) -> tuple:
     return np.asarray(run.eval["step"]), np.asarray(run.eval["eval_return"]), total
 
 
-def precision(args) -> None:
+def precision_learning(args) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -657,7 +657,7 @@ def main(argv=None) -> None:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--steps", type=int, default=20_000)
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel, one torch thread each")
-    p.set_defaults(fn=precision)
+    p.set_defaults(fn=precision_learning)
     p = sub.add_parser("overestimation")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--steps", type=int, default=20_000)
