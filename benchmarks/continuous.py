@@ -506,6 +506,9 @@ MUJOCO_TARGETS = {
                                                       "hidden": (400, 300), "actor_lr": 1e-3, "critic_lr": 1e-3,
                                                       "batch_size": 100}),
     "Hopper-v5": ("sac", 100_000, 1500.0, {"torch_threads": 2}),
+    # RL-Zoo's SAC settings for Hopper (rl-baselines3-zoo, hyperparams/sac.yml: 10,000 random
+    # steps) with SB3's initial temperature (ent_coef "auto" starts at 1); the rest is the same.
+    "Hopper-v5:zoo": ("sac", 100_000, 1500.0, {"torch_threads": 2, "learning_starts": 10_000, "alpha": 1.0}),
 }
 
 

@@ -59,7 +59,7 @@ def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(tmp_path, 
     assert ("- HalfCheetah-v5 (TD3): mean final evaluation 4750 at 100,000 steps over 2 seeds (target ≥ 5000: "
             "not met); median wall time per seed 16.5 min (target ≤ 15 min: not met).") in section
     assert ("Not run yet: HalfCheetah-v5:paper (TD3, ≥ 5000 at 100,000 steps); Hopper-v5 (SAC, ≥ 1500 at 100,000 "
-            "steps).") in section
+            "steps); Hopper-v5:zoo (SAC, ≥ 1500 at 100,000 steps).") in section
 
 
 def test_a_labelled_task_runs_its_env_with_its_own_settings_in_its_own_row(tmp_path, monkeypatch):
