@@ -369,3 +369,16 @@ def test_numpy_member_mirror_follows_fused_adam_and_load_state_dict():
     check()
     net.load_state_dict(EnsembleMLP(2, 5, 1, [8, 8]).state_dict())
     check()
+
+
+def test_bcq_offline_at_bfloat16_repeats_exactly_and_differs_from_float32(pendulum_dataset, tmp_path):
+    over = {**TINY_BCQ, "precision": "bfloat16"}
+    for name in ("a", "b"):
+        rlcourse.train("bcq", "Pendulum-v1", 100, seed=3, out=tmp_path / name, overrides=over,
+                       dataset=pendulum_dataset, progress=False)
+    assert metric_rows(tmp_path / "a") == metric_rows(tmp_path / "b")
+    rlcourse.train("bcq", "Pendulum-v1", 100, seed=3, out=tmp_path / "c", overrides=TINY_BCQ,
+                   dataset=pendulum_dataset, progress=False)
+    assert metric_rows(tmp_path / "a") != metric_rows(tmp_path / "c")  # the bf16 products round otherwise
+    metrics = rlcourse.Run.load(tmp_path / "a").metrics
+    assert np.all(np.isfinite(metrics["critic_loss"])) and np.all(np.isfinite(metrics["vae_loss"]))
