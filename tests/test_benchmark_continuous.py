@@ -8,6 +8,7 @@ import concurrent.futures
 import types
 
 import numpy as np
+import pytest
 
 import benchmarks.common
 import benchmarks.continuous as bc
@@ -27,10 +28,16 @@ Kept as it was.
 """
 
 
-def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(tmp_path, monkeypatch):
-    results = tmp_path / "benchmarks.md"
-    results.write_text(EARLIER.format(header=bc.MUJOCO_HEADER))
-    monkeypatch.setattr(benchmarks.common, "RESULTS", results)
+@pytest.fixture
+def results(tmp_path, monkeypatch):
+    """A docs/benchmarks.md stand-in with an earlier MuJoCo section and another section."""
+    path = tmp_path / "benchmarks.md"
+    path.write_text(EARLIER.format(header=bc.MUJOCO_HEADER))
+    monkeypatch.setattr(benchmarks.common, "RESULTS", path)
+    return path
+
+
+def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(results, monkeypatch):
     finals = iter([5200.0, 4300.0])
 
     def fake_run(algo, task, steps, seed, overrides):
@@ -62,10 +69,7 @@ def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(tmp_path, 
             "steps); Hopper-v5:zoo (SAC, ≥ 1500 at 100,000 steps).") in section
 
 
-def test_a_labelled_task_runs_its_env_with_its_own_settings_in_its_own_row(tmp_path, monkeypatch):
-    results = tmp_path / "benchmarks.md"
-    results.write_text(EARLIER.format(header=bc.MUJOCO_HEADER))
-    monkeypatch.setattr(benchmarks.common, "RESULTS", results)
+def test_a_labelled_task_runs_its_env_with_its_own_settings_in_its_own_row(results, monkeypatch):
     seen = []
 
     def fake_run(algo, env_id, steps, seed, overrides):
@@ -84,10 +88,7 @@ def test_a_labelled_task_runs_its_env_with_its_own_settings_in_its_own_row(tmp_p
     assert "Not run yet: HalfCheetah-v5 (TD3" in section
 
 
-def test_seeds_in_parallel_get_one_thread_each_and_keep_their_order(tmp_path, monkeypatch):
-    results = tmp_path / "benchmarks.md"
-    results.write_text(EARLIER.format(header=bc.MUJOCO_HEADER))
-    monkeypatch.setattr(benchmarks.common, "RESULTS", results)
+def test_seeds_in_parallel_get_one_thread_each_and_keep_their_order(results, monkeypatch):
     seen = []
 
     def fake_run(algo, env_id, steps, seed, overrides):
