@@ -7,10 +7,22 @@ import os
 import platform
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent.parent / "docs" / "benchmarks.md"
+
+
+def map_jobs(fn: Callable, jobs: Iterable[tuple], n_parallel: int) -> list:
+    """``[fn(*job) for job in jobs]``, in order; with ``n_parallel`` > 1 in that many spawned
+    processes (fresh interpreters: no torch thread pool or env state inherited from this one)."""
+    jobs = list(jobs)
+    if n_parallel == 1:
+        return [fn(*job) for job in jobs]
+    with ProcessPoolExecutor(n_parallel, mp_context=get_context("spawn")) as pool:
+        return list(pool.map(fn, *zip(*jobs, strict=True)))
 
 
 def pin_to_one_core() -> str:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import write_section
+from benchmarks.common import map_jobs, write_section
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 PENDULUM_THRESHOLD = -200.0
@@ -350,12 +350,7 @@ def precision_learning(args) -> None:
     from rlcourse.plotting import plot_curves
 
     jobs = [(algo, p, seed, args.steps) for algo in ("td3", "sac") for p in PRECISIONS for seed in range(args.seeds)]
-    if args.jobs == 1:
-        results = [precision_job(*job) for job in jobs]
-    else:
-        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-            results = list(pool.map(precision_job, *zip(*jobs, strict=True)))
-    runs = dict(zip([job[:3] for job in jobs], results, strict=True))
+    runs = dict(zip([job[:3] for job in jobs], map_jobs(precision_job, jobs, args.jobs), strict=True))
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     rows, verdicts = [], []
     for ax, algo in zip(axes, ("td3", "sac"), strict=True):

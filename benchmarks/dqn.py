@@ -20,13 +20,11 @@ import json
 import statistics
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import write_section
+from benchmarks.common import map_jobs, write_section
 
 THRESHOLD = 475.0
 WINDOW = 20
@@ -79,10 +77,7 @@ def learning_job(algo, env_id, steps, seed, overrides=None):
 
 def run_jobs(jobs, n_parallel):
     """``learning_job`` for each (algo, env_id, steps, seed, overrides), in order."""
-    if n_parallel == 1:
-        return [learning_job(*job) for job in jobs]
-    with ProcessPoolExecutor(n_parallel, mp_context=get_context("spawn")) as pool:
-        return list(pool.map(learning_job, *zip(*jobs, strict=True)))
+    return map_jobs(learning_job, jobs, n_parallel)
 
 
 def run_sb3(env_id, steps, seed, hp):
