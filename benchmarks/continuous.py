@@ -504,6 +504,11 @@ MUJOCO_TARGETS = {
     # RL-Zoo's SAC settings for Hopper (rl-baselines3-zoo, hyperparams/sac.yml: 10,000 random
     # steps) with SB3's initial temperature (ent_coef "auto" starts at 1); the rest is the same.
     "Hopper-v5:zoo": ("sac", 100_000, 1500.0, {"torch_threads": 2, "learning_starts": 10_000, "alpha": 1.0}),
+    # The peer at the same settings: stable-baselines3's SAC with RL-Zoo's Hopper settings (10,000
+    # random steps; SB3's defaults otherwise: 256-256, Adam 3e-4, batch 256, initial temperature 1),
+    # evaluated like ours, to tell whether 100k steps is too few for 1500 or our SAC falls short.
+    # A ":sb3" task's overrides are SB3 keyword arguments (plus torch_threads).
+    "Hopper-v5:sb3": ("sac", 100_000, 1500.0, {"torch_threads": 2, "learning_starts": 10_000}),
 }
 
 
@@ -545,17 +550,33 @@ def earlier_rows(section: str, header: str, skip) -> list[str]:
     return rows
 
 
+def runs_sb3(task: str) -> bool:
+    """Whether a MUJOCO_TARGETS task is the stable-baselines3 peer rather than rlcourse."""
+    return task.endswith(":sb3")
+
+
+def agent_name(task: str) -> str:
+    algo = MUJOCO_TARGETS[task][0].upper()
+    return f"SB3 {algo}" if runs_sb3(task) else algo
+
+
 def task_overrides(task: str, jobs: int) -> dict:
     """The config overrides a seed of ``task`` runs with. Seeds run side by side (``jobs`` > 1)
     get one torch thread each, so that two of them do not oversubscribe a 2-core machine."""
     over = MUJOCO_TARGETS[task][3]
-    return {**over, "torch_threads": 1} if jobs > 1 else over
+    return {**over, "torch_threads": 1} if jobs > 1 else dict(over)
 
 
 def mujoco_job(task: str, seed: int, jobs: int) -> tuple:
     """One seed of a MUJOCO_TARGETS task: (final evaluation, first step and wall at the
     target or None, wall seconds of the whole run)."""
     algo, steps, threshold, _ = MUJOCO_TARGETS[task]
+    if runs_sb3(task):
+        hp = task_overrides(task, jobs)
+        threads = hp.pop("torch_threads", 1)
+        at, returns, wall, total = run_sb3(algo, env_of(task), steps, seed, hp, eval_every=5000, eval_episodes=5,
+                                           threads=threads)
+        return float(returns[-1]), first_crossing(at, returns, wall, threshold), total
     run, total = run_rlcourse(algo, env_of(task), steps, seed,
                               {"eval_every": 5000, "eval_episodes": 5, **task_overrides(task, jobs)})
     e = run.eval
@@ -592,16 +613,16 @@ def mujoco_body(args, done, kept) -> str:
     for task, by_seed in done.items():
         if not by_seed:
             continue
-        algo, steps, threshold, _ = MUJOCO_TARGETS[task]
+        _, steps, threshold, _ = MUJOCO_TARGETS[task]
         finals, crossings, totals = zip(*(by_seed[seed] for seed in sorted(by_seed)), strict=True)
         over = task_overrides(task, args.jobs)
         partial = f" (of {args.seeds} planned; the run stopped)" if len(finals) < args.seeds else ""
         per_seed = ", ".join(f"{f:.0f}" + (f" (first at {c[0]:,})" if c else "")
                              for f, c in zip(finals, crossings, strict=True))
-        rows.append(f"| {task} | {algo.upper()} | {over or 'none'} | {steps:,} | {threshold:.0f} | "
+        rows.append(f"| {task} | {agent_name(task)} | {over or 'none'} | {steps:,} | {threshold:.0f} | "
                     f"{sum(c is not None for c in crossings)}/{len(finals)}{partial} | {median_step(crossings)} | "
                     f"{np.mean(finals):.0f} | {per_seed} | {statistics.median(totals) / 60:.1f} min |")
-        verdict = (f"- {task} ({algo.upper()}): mean final evaluation {np.mean(finals):.0f} at {steps:,} steps "
+        verdict = (f"- {task} ({agent_name(task)}): mean final evaluation {np.mean(finals):.0f} at {steps:,} steps "
                    f"over {len(finals)} seed{'s' * (len(finals) > 1)} (target ≥ {threshold:.0f}: "
                    f"{'met' if np.mean(finals) >= threshold else 'not met'})")
         if env_of(task) in MUJOCO_WALL_LIMIT:
@@ -609,8 +630,8 @@ def mujoco_body(args, done, kept) -> str:
             verdict += (f"; median wall time per seed {statistics.median(totals) / 60:.1f} min (target ≤ {limit} "
                         f"min: {'met' if statistics.median(totals) <= 60 * limit else 'not met'})")
         verdicts.append(verdict + ".")
-    missing = [f"{task} ({algo.upper()}, ≥ {threshold:.0f} at {steps:,} steps)"
-               for task, (algo, steps, threshold, _) in MUJOCO_TARGETS.items()
+    missing = [f"{task} ({agent_name(task)}, ≥ {threshold:.0f} at {steps:,} steps)"
+               for task, (_, steps, threshold, _) in MUJOCO_TARGETS.items()
                if not done.get(task) and not any(r.startswith(f"| {task} |") for r in kept)]
     not_run = f"\nNot run yet: {'; '.join(missing)}.\n" if missing else ""
     earlier = (f"\nRows for {', '.join(r.split('|')[1].strip() for r in kept)} are from an earlier run of this "
@@ -624,7 +645,8 @@ def mujoco_body(args, done, kept) -> str:
 MuJoCo v5, rlcourse defaults (256-256, Adam 3e-4, batch 256, 1,000 random steps) with the
 overrides in the table (torch threads: 1 unless `torch_threads` says otherwise), deterministic
 evaluation every 5,000 steps (5 episodes). "Reaching it" = an evaluation at or above the target
-by the step budget. {seeds_how}; load average when this was written
+by the step budget. A task labelled `:sb3` is stable-baselines3 with the overrides as its keyword
+arguments, evaluated the same way. {seeds_how}; load average when this was written
 {os.getloadavg()[0]:.1f}.
 
 {MUJOCO_HEADER}

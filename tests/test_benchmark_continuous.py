@@ -66,7 +66,8 @@ def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(results, m
     assert ("- HalfCheetah-v5 (TD3): mean final evaluation 4750 at 100,000 steps over 2 seeds (target ≥ 5000: "
             "not met); median wall time per seed 16.5 min (target ≤ 15 min: not met).") in section
     assert ("Not run yet: HalfCheetah-v5:paper (TD3, ≥ 5000 at 100,000 steps); Hopper-v5 (SAC, ≥ 1500 at 100,000 "
-            "steps); Hopper-v5:zoo (SAC, ≥ 1500 at 100,000 steps).") in section
+            "steps); Hopper-v5:zoo (SAC, ≥ 1500 at 100,000 steps); Hopper-v5:sb3 (SB3 SAC, ≥ 1500 at 100,000 "
+            "steps).") in section
 
 
 def test_a_labelled_task_runs_its_env_with_its_own_settings_in_its_own_row(results, monkeypatch):
@@ -110,6 +111,29 @@ def test_seeds_in_parallel_get_one_thread_each_and_keep_their_order(results, mon
             "1000, 2000 (first at 100,000), 1800 (first at 100,000) | 11.0 min |") in section
     assert "Seeds 2 at a time, one torch thread and one core each" in section
     assert "--seeds 3 --jobs 2 --tasks Hopper-v5" in section
+
+
+def test_the_sb3_task_runs_the_peer_with_its_keyword_arguments_and_evaluations(results, monkeypatch):
+    seen = []
+
+    def fake_sb3(algo, env_id, steps, seed, hp, eval_every, eval_episodes, threads):
+        seen.append((algo, env_id, steps, seed, hp, eval_every, eval_episodes, threads))
+        return np.array([5000, 100_000]), np.array([1600.0, 1400.0 + 200 * seed]), np.array([60.0, 1500.0]), 1500.0
+
+    def not_ours(*args):
+        raise AssertionError("an :sb3 task must not train rlcourse")
+
+    monkeypatch.setattr(bc, "run_sb3", fake_sb3)
+    monkeypatch.setattr(bc, "run_rlcourse", not_ours)
+    bc.mujoco(argparse.Namespace(tasks=["Hopper-v5:sb3"], seeds=2, jobs=1))
+    # torch_threads is ours to set, not an SB3 keyword.
+    assert seen == [("sac", "Hopper-v5", 100_000, seed, {"learning_starts": 10_000}, 5000, 5, 2) for seed in (0, 1)]
+    section = results.read_text().split("## TD3 and SAC on MuJoCo")[1]
+    # Seed 0 crossed 1500 at its first evaluation and ended at 1400; seed 1 ended at 1600.
+    assert ("| Hopper-v5:sb3 | SB3 SAC | {'torch_threads': 2, 'learning_starts': 10000} | 100,000 | 1500 | 2/2 | "
+            "5,000 | 1500 | 1400 (first at 5,000), 1600 (first at 5,000) | 25.0 min |") in section
+    assert ("- Hopper-v5:sb3 (SB3 SAC): mean final evaluation 1500 at 100,000 steps over 2 seeds (target ≥ 1500: "
+            "met).") in section
 
 
 def test_pendulum_verdict_follows_the_numbers():
