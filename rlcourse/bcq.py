@@ -50,7 +50,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from rlcourse.common.config import ConfigError, hp, non_negative, positive, positive_int, unit_interval
+from rlcourse.common.config import ConfigError, hp, non_negative, one_of, positive, positive_int, unit_interval
 from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
 from rlcourse.common.networks import EnsembleMLP, NumpyMLP, mlp, soft_update
 from rlcourse.td3 import deterministic_actor_loss
@@ -225,6 +225,8 @@ class BCQConfig(ActorCriticConfig):
     learning_starts: int = hp(1_000, f"{_UNUSED}.", non_negative)
     train_freq: int = hp(1, f"{_UNUSED}.", positive_int)
     gradient_steps: int = hp(1, f"{_UNUSED}.", positive_int)
+    backward: str = hp("autograd", "BCQ's gradients come from autograd ('manual' is TD3's and SAC's).",
+                       one_of("autograd"))
     eval_every: int = hp(5_000, "Gradient updates between evaluations of the policy.", positive_int)
     checkpoint_every: int = hp(10_000, "Gradient updates between checkpoints.", positive_int)
     value_every: int = hp(0, "Gradient updates between value measurements (values.csv; 0 = off).", non_negative)

@@ -131,6 +131,7 @@ class SACAgent(ActorCriticAgent):
         self.actor_flat, self.actor_optimizer = self._flat_adam(self.actor, c.learning_rate)
         self.critic_flat, self.critic_optimizer = self._flat_adam(self.critic, c.learning_rate)
         self.critic_target_flat = FlatParameters(self.critic_target, requires_grad=False)
+        self._critic_backprop()
         self.log_alpha = torch.tensor(math.log(c.alpha), requires_grad=c.learn_alpha)
         self.target_entropy = float(-act_dim if c.target_entropy is None else c.target_entropy)
         self.actor_params = list(self.actor.parameters())
@@ -185,12 +186,10 @@ class SACAgent(ActorCriticAgent):
             next_q = self.critic_target(torch.cat([next_obs, next_actions], 1)).squeeze(2)
             targets = torch.as_tensor(self.target_fn(rewards, terminated, next_q[0], next_q[1], next_log_prob,
                                                      alpha, c.gamma))
-        q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
-        critic_loss = F.mse_loss(q, targets.expand_as(q), reduction="none").mean(1).sum()
-        self._descend(critic_loss, self.critic_flat, self.critic_optimizer)
+        critic_loss = self._critic_step(torch.cat([obs, actions], 1), targets)
 
         new_actions, log_prob = self._sample(obs)
-        q_new = self.critic(torch.cat([obs, new_actions], 1)).squeeze(2).min(0).values
+        q_new = self._critic_for_actor(torch.cat([obs, new_actions], 1)).squeeze(2).min(0).values
         actor_loss = (alpha * log_prob - q_new).mean()
         # the critics need no gradients from the actor's loss
         self._descend(actor_loss, self.actor_flat, self.actor_optimizer, self.actor_params)

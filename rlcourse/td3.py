@@ -154,6 +154,7 @@ class TD3Agent(ActorCriticAgent):
         self.critic_flat, self.critic_optimizer = self._flat_adam(self.critic, c.critic_lr)
         self.actor_target_flat = FlatParameters(self.actor_target, requires_grad=False)
         self.critic_target_flat = FlatParameters(self.critic_target, requires_grad=False)
+        self._critic_backprop()
         self.actor_params = list(self.actor.parameters())
         self.np_actor = NumpyMLP(self.actor)
         if target_fn is None:
@@ -195,13 +196,11 @@ class TD3Agent(ActorCriticAgent):
                                                  -1.0, 1.0, generator=self.generator)
             next_q = self.critic_target(torch.cat([next_obs, next_actions], 1)).squeeze(2)  # [n, B]
             targets = torch.as_tensor(self.target_fn(rewards, terminated, *next_q, c.gamma))
-        q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
-        critic_loss = F.mse_loss(q, targets.expand_as(q), reduction="none").mean(1).sum()
-        self._descend(critic_loss, self.critic_flat, self.critic_optimizer)
+        critic_loss = self._critic_step(torch.cat([obs, actions], 1), targets)
         self.critic_updates += 1
         self._log(critic_loss=critic_loss.item())
         if self.critic_updates % c.policy_delay == 0:
-            q1 = self.critic(torch.cat([obs, self.actor(obs)], 1), member=0)
+            q1 = self._critic_for_actor(torch.cat([obs, self.actor(obs)], 1), member=0)
             actor_loss = deterministic_actor_loss(q1)
             # Gradients for the actor only: the critic's weights need none from this loss.
             self._descend(actor_loss, self.actor_flat, self.actor_optimizer, self.actor_params)

@@ -8,7 +8,16 @@ import pytest
 
 from rlcourse.common.config import Config, ConfigError, hp, positive, positive_int
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import FlatParameters, MLPBackprop, NumpyMLP, adam_step, mlp, soft_update
+from rlcourse.common.networks import (
+    EnsembleBackprop,
+    EnsembleMLP,
+    FlatParameters,
+    MLPBackprop,
+    NumpyMLP,
+    adam_step,
+    mlp,
+    soft_update,
+)
 from rlcourse.common.replay import ReplayBuffer
 from rlcourse.common.runs import RunDir, RunDirError, load_run
 from rlcourse.dqn import DQNConfig
@@ -226,6 +235,71 @@ def test_mlp_backprop_refuses_what_it_cannot_differentiate():
         MLPBackprop(torch.nn.Linear(3, 4))
     with pytest.raises(ValueError, match="allocate them first"):
         MLPBackprop(mlp(3, 1, [4]))
+
+
+@pytest.mark.parametrize("activation", ["ReLU", "Tanh"])
+def test_ensemble_backprop_gives_autograds_gradients_to_the_bit(activation):
+    import copy
+
+    import torch
+
+    torch.manual_seed(3)
+    plain = EnsembleMLP(2, 5, 1, [16, 8], activation=getattr(torch.nn, activation))
+    net = copy.deepcopy(plain)
+    flat = FlatParameters(net)  # built after the EnsembleBackprop below would be too: it sees the Parameters
+    backprop = EnsembleBackprop(net)
+    x = torch.randn(32, 5)
+    grad_output = torch.randn(2, 32, 1)
+    out = plain(x)
+    out.backward(grad_output)  # autograd: ∂(Σ out · grad_output)/∂θ for both members
+    flat.data.grad.fill_(123.0)  # backward overwrites, it does not accumulate
+    outputs = backprop.forward(x)
+    assert torch.equal(outputs[-1], out.detach())
+    assert [tuple(o.shape) for o in outputs] == [(32, 5), (2, 32, 16), (2, 32, 8), (2, 32, 1)]
+    backprop.backward(outputs, grad_output)
+    for (name, p), q in zip(net.named_parameters(), plain.parameters(), strict=True):
+        assert torch.equal(p.grad, q.grad), name
+    # ∂L/∂x through every member (their shared input) and through member 1 alone.
+    for member, grad in ((None, grad_output), (1, grad_output[1])):
+        x_leaf = x.clone().requires_grad_(True)
+        plain(x_leaf, member=member).backward(grad)
+        member_outputs = backprop.forward(x, member=member)
+        assert torch.equal(member_outputs[-1], plain(x, member=member).detach())
+        assert torch.equal(backprop.input_grad(member_outputs, grad, member=member), x_leaf.grad), member
+
+
+def test_ensemble_backprop_as_one_autograd_node_passes_gradients_to_its_input_only():
+    import copy
+
+    import torch
+
+    torch.manual_seed(4)
+    actor, critic = mlp(3, 2, [8]), EnsembleMLP(2, 5, 1, [16, 16])
+    critic_copy = copy.deepcopy(critic)
+    FlatParameters(critic_copy)
+    backprop = EnsembleBackprop(critic_copy)
+    obs = torch.randn(20, 3)
+    for member in (None, 0):
+        # An actor's loss through the critics: −mean min_i Q_i(s, μ(s)), or −mean Q₁(s, μ(s)).
+        losses = []
+        for fn in (critic, backprop.differentiable):
+            actor.zero_grad()
+            q = fn(torch.cat([obs, torch.tanh(actor(obs))], 1), member=member)
+            loss = -(q.min(0).values if member is None else q).mean()
+            loss.backward(inputs=list(actor.parameters()))
+            losses.append((loss.detach(), [p.grad.clone() for p in actor.parameters()]))
+        assert torch.equal(losses[0][0], losses[1][0])
+        assert all(torch.equal(a, b) for a, b in zip(losses[0][1], losses[1][1], strict=True)), member
+    assert all(p.grad is None or not p.grad.any() for p in critic_copy.parameters())  # the critic got none
+
+
+def test_ensemble_backprop_refuses_what_it_cannot_differentiate():
+    import torch
+
+    with pytest.raises(ValueError, match="EnsembleMLP with ReLU or Tanh"):
+        EnsembleBackprop(mlp(3, 1, [4]))
+    with pytest.raises(ValueError, match="EnsembleMLP with ReLU or Tanh"):
+        EnsembleBackprop(EnsembleMLP(2, 3, 1, [4], activation=torch.nn.ELU))
 
 
 def test_run_dir_refuses_to_overwrite_and_records_versions(tmp_path):

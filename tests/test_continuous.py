@@ -15,6 +15,7 @@ from _envs import Bandit2D, ForeverContinuous, TruncationAsTermination
 from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
 import rlcourse
+from rlcourse.bcq import BCQConfig
 from rlcourse.common.continuous import ActionScaler
 from rlcourse.common.networks import EnsembleMLP, soft_update
 from rlcourse.common.values import ValueTracker, default_horizon
@@ -294,16 +295,16 @@ def test_torch_threads_is_set_recorded_and_repeatable(tmp_path, monkeypatch):
         TD3Config(torch_threads=0)
 
 
-def _agent_after_one_update(algo, precision):
-    """A TD3 or SAC agent (torch seeded, 20 made-up transitions) after one gradient step."""
+def _agent_after_one_update(algo, precision, backward="manual", batch_size=16):
+    """A TD3, DDPG or SAC agent (torch seeded, 20 made-up transitions) after one gradient step."""
     obs_space, act_space = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-2, 2, (2,), np.float32)
     torch.manual_seed(0)
-    if algo == "td3":
-        config = rlcourse.td3.TD3Config(hidden=(64, 64), batch_size=16, policy_delay=1, precision=precision)
-        agent = TD3Agent(obs_space, act_space, config, 1000, 0)
+    common = {"hidden": (64, 64), "batch_size": batch_size, "precision": precision, "backward": backward}
+    if algo in ("td3", "ddpg"):
+        config_cls = rlcourse.td3.TD3Config if algo == "td3" else rlcourse.ddpg.DDPGConfig
+        agent = TD3Agent(obs_space, act_space, config_cls(**common, policy_delay=1), 1000, 0)
     else:
-        agent = SACAgent(obs_space, act_space, rlcourse.sac.SACConfig(hidden=(64, 64), batch_size=16,
-                                                                      precision=precision), 1000, 0)
+        agent = SACAgent(obs_space, act_space, rlcourse.sac.SACConfig(**common), 1000, 0)
     rng = np.random.default_rng(0)
     for _ in range(20):
         agent.buffer.add(rng.normal(size=3), rng.uniform(-1, 1, 2), rng.normal(), rng.normal(size=3), False, False)
@@ -327,6 +328,32 @@ def test_bfloat16_updates_round_the_products_but_keep_float32_weights_and_gradie
         assert low._episode[loss][0] == pytest.approx(full._episode[loss][0], abs=0.01)
     with pytest.raises(Exception, match="precision must be one of 'float32', 'bfloat16'"):
         rlcourse.td3.TD3Config(precision="float16")
+
+
+@pytest.mark.parametrize("algo", ["td3", "ddpg", "sac"])
+def test_manual_critic_gradients_are_autograds_to_the_bit(algo):
+    # Batch 12: 1/B is inexact in binary, so the loss gradient's order of operations shows.
+    manual, auto = (_agent_after_one_update(algo, "float32", backward, batch_size=12)
+                    for backward in ("manual", "autograd"))
+    assert manual.backprop is not None and auto.backprop is None
+    for name in ("critic_flat", "actor_flat"):
+        assert torch.equal(getattr(manual, name).data.grad, getattr(auto, name).data.grad), name
+        assert torch.equal(getattr(manual, name).data, getattr(auto, name).data), name  # after the Adam step
+    for loss in ("critic_loss", "actor_loss"):
+        assert manual._episode[loss] == auto._episode[loss]
+    # bfloat16 updates go through autograd whatever `backward` says; BCQ has autograd only.
+    assert _agent_after_one_update(algo, "bfloat16", "manual").backprop is None
+    with pytest.raises(Exception, match="backward must be one of 'autograd'"):
+        BCQConfig(backward="manual")
+
+
+def test_manual_and_autograd_training_give_the_same_run(tmp_path):
+    for algo in ("td3", "sac"):
+        for backward in ("manual", "autograd"):
+            rlcourse.train(algo, "Pendulum-v1", 400, seed=3, out=tmp_path / algo / backward,
+                           overrides={**FAST_PENDULUM, "backward": backward}, progress=False)
+        for file in ("metrics.csv", "eval.csv"):
+            assert metric_rows(tmp_path / algo / "manual", file) == metric_rows(tmp_path / algo / "autograd", file)
 
 
 def test_bfloat16_training_repeats_exactly(tmp_path):

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from rlcourse.common.config import (
     Config,
@@ -27,7 +28,7 @@ from rlcourse.common.config import (
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import FlatParameters, adam_step
+from rlcourse.common.networks import EnsembleBackprop, FlatParameters, adam_step
 from rlcourse.common.replay import ReplayBuffer
 
 
@@ -114,6 +115,11 @@ class ActorCriticConfig(Config):
                         "updates 1.3x faster on a CPU with AMX, learning as float32 does (docs/benchmarks.md); on "
                         "2 threads it gained nothing, and CPUs without bf16 units are likely slower.",
                         one_of("float32", "bfloat16"))
+    backward: str = hp("manual", "How the critics' gradients are computed: 'manual', the chain rule written out "
+                       "(rlcourse.common.networks.EnsembleBackprop: the critic loss's gradient, and the actor loss's "
+                       "through the critics), or 'autograd' (torch). The same kernels, so the same numbers (to the "
+                       "bit on this project's CPU); 'manual' is float32 only (bfloat16 updates use autograd).",
+                       one_of("autograd", "manual"))
 
     def validate(self) -> None:
         if self.batch_size > self.buffer_size:
@@ -165,6 +171,35 @@ class ActorCriticAgent:
         parameter (as in :mod:`rlcourse.dqn`; docs/benchmarks.md, "TD3 and SAC throughput")."""
         flat = FlatParameters(net)
         return flat, torch.optim.Adam([flat.data], lr=lr, fused=True)
+
+    def _critic_backprop(self) -> None:
+        """``self.backprop``: the :class:`EnsembleBackprop` of ``self.critic`` when gradients are
+        ``backward="manual"`` (float32), else None; after :meth:`_flat_adam` of the critic."""
+        c = self.config
+        self.backprop = EnsembleBackprop(self.critic) if c.backward == "manual" and not self._autocast else None
+
+    def _critic_step(self, x: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """One Adam step of the critics on L = Σ_i mean_B (Q_i(s, a) − y)² at ``x`` = [s, a]
+        [B, in] and targets y [B]; returns L."""
+        if self.backprop is None:
+            q = self.critic(x).squeeze(2)
+            loss = F.mse_loss(q, targets.expand_as(q), reduction="none").mean(1).sum()
+            self._descend(loss, self.critic_flat, self.critic_optimizer)
+            return loss
+        outputs = self.backprop.forward(x)
+        diff = outputs[-1].squeeze(2) - targets  # [n, B]
+        loss = diff.square().mean(1).sum()
+        # ∂L/∂Q_i = 2(Q_i − y)·(1/B), in the order autograd's MSE and mean backward compute it.
+        self.backprop.backward(outputs, (diff * 2.0 * (1.0 / diff.shape[1])).unsqueeze(2))
+        adam_step(self.critic_optimizer)
+        return loss
+
+    def _critic_for_actor(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        """The critics at ``x`` = [s, a] for an actor's loss: differentiable in ``x`` (so in the
+        actor's action), whose gradient reaches the actor only (see :meth:`_descend`'s ``params``)."""
+        if self.backprop is None:
+            return self.critic(x, member=member)
+        return self.backprop.differentiable(x, member=member)
 
     @staticmethod
     def _descend(loss: torch.Tensor, flat: FlatParameters, optimizer: torch.optim.Adam, params=None) -> None:

@@ -280,3 +280,118 @@ class EnsembleMLP(nn.Module):
             if i < last:
                 x = self.activation(x)
         return x
+
+
+class EnsembleBackprop:
+    """The forward pass of an :class:`EnsembleMLP` that keeps each layer's output, and its
+    backward pass written out: :class:`MLPBackprop`'s chain rule for every member at once
+    (one batched product per layer), with the ensemble's scalar output layer q = Σ_j h_j w_j + b
+    differentiated as the broadcast multiply it is (∂L/∂w = Σ_batch ∂L/∂q · h,
+    ∂L/∂h = ∂L/∂q · wᵀ).
+
+    Why by hand: TD3's and SAC's critics are updated every env step, and autograd's engine
+    with its gradient accumulation (zero the flat gradient, then add each layer's gradient into
+    it) costs about a tenth of a 256-256 critic update on one CPU thread (docs/benchmarks.md,
+    "TD3 and SAC throughput"). The kernels and their order are the ones autograd runs for
+    :meth:`EnsembleMLP.forward`, so the numbers are autograd's (tests/test_common.py).
+
+    Two uses: :meth:`backward` writes ∂L/∂θ of every member into the parameters' ``.grad``
+    (overwriting it; every ``.grad`` must exist, as :class:`FlatParameters` makes them), for the
+    critics' own loss; :meth:`differentiable` is the network as one autograd node that passes
+    gradients to its input only, for an actor's loss through the critics (whose weights then
+    get no gradient and cost none).
+    """
+
+    def __init__(self, net: EnsembleMLP) -> None:
+        if not isinstance(net, EnsembleMLP) or type(net.activation) not in (nn.ReLU, nn.Tanh):
+            raise ValueError(f"EnsembleBackprop needs an EnsembleMLP with ReLU or Tanh activations, got {net!r}")
+        self.n = net.n
+        # The Parameter objects themselves: FlatParameters re-homes their storage (p.data = ...),
+        # which shows through these references (a .detach() view taken before would not).
+        self.weights = list(net.weights)
+        self.biases = list(net.biases)
+        self.relu = isinstance(net.activation, nn.ReLU)
+
+    def _activate(self, x: torch.Tensor) -> torch.Tensor:
+        return x.relu_() if self.relu else x.tanh_()
+
+    def _activation_backward(self, grad: torch.Tensor, output: torch.Tensor) -> torch.Tensor:
+        # The kernels autograd's ReLU and Tanh backward use, on the layer's output.
+        if self.relu:
+            return torch.ops.aten.threshold_backward(grad, output, 0.0)
+        return torch.ops.aten.tanh_backward(grad, output)
+
+    @torch.no_grad()
+    def forward(self, x: torch.Tensor, member: int | None = None) -> list[torch.Tensor]:
+        """[x, a₁, …, output] for ``x`` [B, in]: the outputs [n, B, ·] of every member, or with
+        ``member`` that member's alone, [B, ·] (as :meth:`EnsembleMLP.forward`)."""
+        outputs = [x]
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if member is not None:
+                x = torch.addmm(b[member], x, w[member])
+            elif w.shape[2] == 1:
+                x = (x * w.transpose(1, 2)).sum(2, keepdim=True) + b
+            else:
+                x = torch.baddbmm(b, x.expand(self.n, *x.shape) if x.ndim == 2 else x, w)
+            if i < last:
+                x = self._activate(x)
+            outputs.append(x)
+        return outputs
+
+    @torch.no_grad()
+    def backward(self, outputs: list[torch.Tensor], grad_output: torch.Tensor) -> None:
+        """Set every member's ``.grad`` to ∂L/∂θ, given ``outputs`` of :meth:`forward` (all
+        members) and ``grad_output`` = ∂L/∂(output), [n, B, out]."""
+        grad = grad_output
+        for i in range(len(self.weights) - 1, -1, -1):
+            w, b, x = self.weights[i], self.biases[i], outputs[i]
+            torch.sum(grad, 1, keepdim=True, out=b.grad)
+            if w.shape[2] == 1:
+                w.grad.transpose(1, 2).copy_((grad * x).sum(1, keepdim=True))
+            else:
+                torch.bmm((x.expand(self.n, *x.shape) if x.ndim == 2 else x).transpose(1, 2), grad, out=w.grad)
+            if i:
+                grad = grad * w.transpose(1, 2) if w.shape[2] == 1 else torch.bmm(grad, w.transpose(1, 2))
+                grad = self._activation_backward(grad, outputs[i])
+
+    @torch.no_grad()
+    def input_grad(self, outputs: list[torch.Tensor], grad_output: torch.Tensor,
+                   member: int | None = None) -> torch.Tensor:
+        """∂L/∂x [B, in] (summed over members, whose input x is shared), given ``outputs`` of
+        :meth:`forward` with the same ``member`` (only ``outputs[1:-1]`` are read) and
+        ``grad_output`` = ∂L/∂(output). No parameter's gradient is touched."""
+        grad = grad_output
+        for i in range(len(self.weights) - 1, -1, -1):
+            w = self.weights[i]
+            if member is not None:
+                grad = torch.mm(grad, w[member].t())
+            elif w.shape[2] == 1:
+                grad = grad * w.transpose(1, 2)
+            else:
+                grad = torch.bmm(grad, w.transpose(1, 2))
+            if i:
+                grad = self._activation_backward(grad, outputs[i])
+        return grad if member is not None else grad.sum(0)
+
+    def differentiable(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        """The network's output at ``x``, as :meth:`EnsembleMLP.forward` gives it, in a graph
+        whose one node passes gradients to ``x`` through :meth:`input_grad` (the weights get
+        none)."""
+        return _ThroughInput.apply(x, self, member)
+
+
+class _ThroughInput(torch.autograd.Function):
+    """An :class:`EnsembleBackprop` as one autograd node, differentiable in its input only."""
+
+    @staticmethod
+    def forward(ctx, x, backprop: EnsembleBackprop, member):
+        outputs = backprop.forward(x, member)
+        # The hidden outputs only: input_grad needs neither the input nor the output, and
+        # keeping the output here would tie it to its own graph node.
+        ctx.backprop, ctx.member, ctx.hidden = backprop, member, [None, *outputs[1:-1], None]
+        return outputs[-1]
+
+    @staticmethod
+    def backward(ctx, grad_output):
+        return ctx.backprop.input_grad(ctx.hidden, grad_output, ctx.member), None, None
