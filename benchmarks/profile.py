@@ -7,8 +7,9 @@ phase goes through, with ``time.perf_counter`` around each call:
 
 - replay sampling: ``buffer.sample`` (numpy indexing and copies);
 - forward passes: the ``forward`` of each network the agent owns (online, target, actor),
-  and of each ``MLPBackprop`` (DQN's ``backward="manual"``);
-- backward: ``torch.Tensor.backward``, ``torch.autograd.grad`` and ``MLPBackprop.backward``;
+  and of each ``MLPBackprop`` or ``EnsembleBackprop`` (``backward="manual"``);
+- backward: ``torch.Tensor.backward``, ``torch.autograd.grad`` and the ``backward`` of each
+  ``MLPBackprop`` or ``EnsembleBackprop``;
 - gradient clipping: ``torch.nn.utils.clip_grad_norm_`` and ``FlatParameters.clip_grad_norm_``;
 - optimizer steps: each optimizer's ``step`` (fused Adam: one kernel, plus its Python) and
   ``rlcourse.common.networks.adam_step``;
@@ -39,6 +40,7 @@ from rlcourse.dqn import FAST as DQN_FAST
 PHASES = ["replay sampling", "forward passes", "backward", "gradient clipping", "optimizer steps",
           "target update", "other"]
 
+SB3_SIZE = {"hidden": (256, 256), "batch_size": 256}
 # (label, algo, env id, hyperparameter overrides)
 CASES = [
     ("dqn defaults", "dqn", "CartPole-v1", {}),
@@ -46,9 +48,15 @@ CASES = [
     ("dqn FAST with backward=autograd", "dqn", "CartPole-v1", {**DQN_FAST, "backward": "autograd"}),
     ("dqn, SB3 RL-Zoo net and batch (256-256, batch 64)", "dqn", "CartPole-v1",
      {"hidden": (256, 256), "batch_size": 64}),
-    ("td3, SB3 net and batch (256-256, batch 256)", "td3", "Pendulum-v1", {"hidden": (256, 256), "batch_size": 256}),
-    ("sac, SB3 net and batch (256-256, batch 256)", "sac", "Pendulum-v1", {"hidden": (256, 256), "batch_size": 256}),
+    # Each algorithm's last row is its default at SB3's size, the one the floor's verdict reads.
+    ("td3 at SB3's size with backward=autograd", "td3", "Pendulum-v1", {**SB3_SIZE, "backward": "autograd"}),
+    ("td3, SB3 net and batch (256-256, batch 256)", "td3", "Pendulum-v1", SB3_SIZE),
+    ("sac at SB3's size with backward=autograd", "sac", "Pendulum-v1", {**SB3_SIZE, "backward": "autograd"}),
+    ("sac, SB3 net and batch (256-256, batch 256)", "sac", "Pendulum-v1", SB3_SIZE),
 ]
+# (default row, its backward=autograd row, what the sentence calls it) for manual_vs_autograd.
+MANUAL_PAIRS = [(CASES[1][0], CASES[2][0], "DQN FAST"), (CASES[5][0], CASES[4][0], "TD3 at SB3's size"),
+                (CASES[7][0], CASES[6][0], "SAC at SB3's size")]
 
 
 class PhaseTimer:
@@ -94,7 +102,7 @@ def instrumented(agent, timer: PhaseTimer):
 
     import torch
 
-    from rlcourse.common.networks import FlatParameters, MLPBackprop
+    from rlcourse.common.networks import EnsembleBackprop, FlatParameters, MLPBackprop
 
     patches = []  # (object, attribute, original, whether obj itself held it)
 
@@ -108,7 +116,8 @@ def instrumented(agent, timer: PhaseTimer):
     for net in _networks(agent).values():
         patch(net, "forward", "forward passes")
     for backprop in vars(agent).values():
-        if isinstance(backprop, MLPBackprop):
+        # (EnsembleBackprop.input_grad runs inside Tensor.backward, timed there already.)
+        if isinstance(backprop, (MLPBackprop, EnsembleBackprop)):
             patch(backprop, "forward", "forward passes")
             patch(backprop, "backward", "backward")
     for opt in _optimizers(agent):
@@ -240,14 +249,25 @@ def _updates_per_env_step(agent) -> float:
 
 
 def manual_vs_autograd(totals: dict[str, float]) -> str:
-    """The sentence comparing FAST's update with ``backward="manual"`` and through autograd."""
-    manual, autograd = totals.get(CASES[1][0]), totals.get(CASES[2][0])
-    if manual is None or autograd is None:
+    """The sentence comparing the updates with ``backward="manual"`` (the default) and
+    through autograd, for each pair of MANUAL_PAIRS measured."""
+    parts = [f"{name} from {totals[auto]:.3f} ms to {totals[manual]:.3f} ms ({totals[auto] / totals[manual]:.2f}×)"
+             for manual, auto, name in MANUAL_PAIRS if manual in totals and auto in totals]
+    if not parts:
         return ""
-    return (f" DQN's default `backward=\"manual\"` (`MLPBackprop`: the chain rule written out, the same"
-            f" kernels and numbers) takes FAST's update from {autograd:.3f} ms through autograd to"
-            f" {manual:.3f} ms, {autograd / manual:.2f}× cheaper: autograd's graph bookkeeping is a large"
-            " part of an update this small.")
+    return (" The default `backward=\"manual\"` (the chain rule written out: `MLPBackprop` for DQN,"
+            " `EnsembleBackprop` for the critics of TD3 and SAC; the same kernels and numbers) against"
+            f" autograd takes {'; '.join(parts)}: autograd's graph bookkeeping weighs most in a small update.")
+
+
+def bf16_sentence(bf16_slower: float) -> str:
+    """What the bf16 against fp32 product measurement says for autocast on this CPU."""
+    if bf16_slower > 1:
+        return (f"This CPU has no fast bf16 path: a 256×256 bf16 product ran {bf16_slower:.0f}× slower than fp32 "
+                "in this run, so bf16 autocast is no way out here.")
+    return (f"This CPU has bf16 matrix units: a 256×256 bf16 product ran {1 / bf16_slower:.1f}× faster than fp32 "
+            "in this run, which `precision=bfloat16` uses (\"bfloat16 against float32: learning\"); the floor "
+            "above is fp32's.")
 
 
 def main(argv=None) -> None:
@@ -310,9 +330,8 @@ What this says. At SB3's size, TD3 and SAC spend {100 * passes["td3"]:.0f}% and 
 in forward and backward passes and are {over_floor["td3"]:.1f}× and {over_floor["sac"]:.1f}× their floor: the matrix
 products themselves are most of the time, and removing every other cost could make an update
 at most that much faster. Since SB3 runs the same products, a throughput ratio to SB3 is
-bounded by (our ratio) × (update / floor) on this CPU, before env steps are counted. This CPU
-has no fast bf16 path: a 256×256 bf16 product ran {bf16_slower:.0f}× slower than fp32 in this run,
-so bf16 autocast is no way out here. DQN's small network is the other regime: {over_floor["dqn"]:.1f}× its floor
+bounded by (our ratio) × (update / floor) on this CPU, before env steps are counted.
+{bf16_sentence(bf16_slower)} DQN's small network is the other regime: {over_floor["dqn"]:.1f}× its floor
 at SB3's size, so per-operation overhead (about 10 to 50 µs per torch call on this machine),
 not arithmetic, is much of its time: in its first row
 the optimizer step takes {first_share["dqn"]["optimizer steps"]:.0f}%

@@ -22,6 +22,12 @@ def test_instrumentation_is_undone() -> None:
     assert "clip_grad_norm_" not in vars(agent.flat)
     assert "forward" not in vars(agent.backprop) and "backward" not in vars(agent.target_forward)
     env.close()
+    # TD3's critics (EnsembleBackprop) likewise.
+    agent, env = build("td3", "Pendulum-v1", {"hidden": (16, 16), "batch_size": 8}, fill=50)
+    with instrumented(agent, PhaseTimer()):
+        assert "forward" in vars(agent.backprop) and "backward" in vars(agent.backprop)
+    assert "forward" not in vars(agent.backprop) and "backward" not in vars(agent.backprop)
+    env.close()
 
 
 def test_phases_add_up_to_the_update() -> None:
@@ -55,11 +61,22 @@ def test_td3_profile_times_its_adam_steps_and_keeps_the_flat_polyak_path() -> No
     env.close()
 
 
-def test_manual_vs_autograd_sentence_uses_the_two_fast_rows() -> None:
-    from benchmarks.profile import CASES, manual_vs_autograd
+def test_manual_vs_autograd_sentence_pairs_rows_that_differ_in_backward_only() -> None:
+    from benchmarks.profile import CASES, MANUAL_PAIRS, bf16_sentence, manual_vs_autograd
 
-    assert CASES[1][3].get("backward", "manual") == "manual" and CASES[2][3]["backward"] == "autograd"
-    assert CASES[1][3]["hidden"] == CASES[2][3]["hidden"]  # the same FAST otherwise
-    text = manual_vs_autograd({CASES[1][0]: 0.8, CASES[2][0]: 1.2})
-    assert "from 1.200 ms through autograd to 0.800 ms, 1.50× cheaper" in text
-    assert manual_vs_autograd({CASES[1][0]: 0.8}) == ""
+    by_label = {case[0]: case for case in CASES}
+    for manual, auto, _ in MANUAL_PAIRS:
+        assert by_label[manual][3].get("backward", "manual") == "manual" and by_label[auto][3]["backward"] == "autograd"
+        assert {k: v for k, v in by_label[auto][3].items() if k != "backward"} == by_label[manual][3]
+        assert by_label[manual][1] == by_label[auto][1]
+    # The default row is each algorithm's last (the floor's verdict reads the last).
+    last = {algo: label for label, algo, *_ in CASES}
+    assert last["td3"] == MANUAL_PAIRS[1][0] and last["sac"] == MANUAL_PAIRS[2][0]
+    text = manual_vs_autograd({MANUAL_PAIRS[0][0]: 0.8, MANUAL_PAIRS[0][1]: 1.2, MANUAL_PAIRS[1][0]: 4.0,
+                               MANUAL_PAIRS[1][1]: 4.4})
+    assert "takes DQN FAST from 1.200 ms to 0.800 ms (1.50×); TD3 at SB3's size from 4.400 ms to 4.000 ms (1.10×):" \
+        in text
+    assert "SAC at" not in text  # not measured: no clause
+    assert manual_vs_autograd({MANUAL_PAIRS[0][0]: 0.8}) == ""
+    assert "ran 19× slower than fp32" in bf16_sentence(19.0)
+    assert "ran 4.0× faster than fp32" in bf16_sentence(0.25)
