@@ -183,7 +183,7 @@ class SACAgent(ActorCriticAgent):
         alpha = self.log_alpha.detach().exp()
         with torch.no_grad():
             next_actions, next_log_prob = self._sample(next_obs)
-            next_q = self.critic_target(torch.cat([next_obs, next_actions], 1)).squeeze(2)
+            next_q = self._target_critics(torch.cat([next_obs, next_actions], 1))
             targets = torch.as_tensor(self.target_fn(rewards, terminated, next_q[0], next_q[1], next_log_prob,
                                                      alpha, c.gamma))
         critic_loss = self._critic_step(torch.cat([obs, actions], 1), targets)

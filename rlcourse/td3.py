@@ -194,7 +194,7 @@ class TD3Agent(ActorCriticAgent):
             if c.target_policy_noise > 0:
                 next_actions = self.smoothing_fn(next_actions, c.target_policy_noise, c.target_noise_clip,
                                                  -1.0, 1.0, generator=self.generator)
-            next_q = self.critic_target(torch.cat([next_obs, next_actions], 1)).squeeze(2)  # [n, B]
+            next_q = self._target_critics(torch.cat([next_obs, next_actions], 1))  # [n, B]
             targets = torch.as_tensor(self.target_fn(rewards, terminated, *next_q, c.gamma))
         critic_loss = self._critic_step(torch.cat([obs, actions], 1), targets)
         self.critic_updates += 1

@@ -174,9 +174,17 @@ class ActorCriticAgent:
 
     def _critic_backprop(self) -> None:
         """``self.backprop``: the :class:`EnsembleBackprop` of ``self.critic`` when gradients are
-        ``backward="manual"`` (float32), else None; after :meth:`_flat_adam` of the critic."""
-        c = self.config
-        self.backprop = EnsembleBackprop(self.critic) if c.backward == "manual" and not self._autocast else None
+        ``backward="manual"`` (float32), else None, and ``self.target_backprop`` likewise of
+        ``self.critic_target``; after the critics' :class:`FlatParameters`."""
+        manual = self.config.backward == "manual" and not self._autocast
+        self.backprop = EnsembleBackprop(self.critic) if manual else None
+        self.target_backprop = EnsembleBackprop(self.critic_target) if manual else None
+
+    def _target_critics(self, x: torch.Tensor) -> torch.Tensor:
+        """Q′_i(x) of every target critic, [n, B] (no gradients)."""
+        if self.target_backprop is None:
+            return self.critic_target(x).squeeze(2)
+        return self.target_backprop.forward(x)[-1].squeeze(2)
 
     def _critic_step(self, x: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
         """One Adam step of the critics on L = Σ_i mean_B (Q_i(s, a) − y)² at ``x`` = [s, a]
