@@ -30,7 +30,7 @@ from torch import nn
 
 from rlcourse.common.config import hp, non_negative, positive, positive_int
 from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
-from rlcourse.common.networks import EnsembleMLP, FlatParameters, NumpyMLP, mlp, soft_update
+from rlcourse.common.networks import EnsembleMLP, FlatParameters, MLPBackprop, NumpyMLP, mlp, soft_update
 
 # --- pure functions ----------------------------------------------------------------------
 
@@ -155,6 +155,8 @@ class TD3Agent(ActorCriticAgent):
         self.actor_target_flat = FlatParameters(self.actor_target, requires_grad=False)
         self.critic_target_flat = FlatParameters(self.critic_target, requires_grad=False)
         self._critic_backprop()
+        # The target policy's forward without module calls (in-place activations), with the critics'.
+        self.actor_target_forward = MLPBackprop(self.actor_target[:-1]) if self.backprop is not None else None
         self.actor_params = list(self.actor.parameters())
         self.np_actor = NumpyMLP(self.actor)
         if target_fn is None:
@@ -190,7 +192,10 @@ class TD3Agent(ActorCriticAgent):
         c = self.config
         obs, actions, rewards, next_obs, terminated = self._batch()
         with torch.no_grad():
-            next_actions = self.actor_target(next_obs)
+            if self.actor_target_forward is None:
+                next_actions = self.actor_target(next_obs)
+            else:
+                next_actions = self.actor_target_forward.forward(next_obs)[-1].tanh_()
             if c.target_policy_noise > 0:
                 next_actions = self.smoothing_fn(next_actions, c.target_policy_noise, c.target_noise_clip,
                                                  -1.0, 1.0, generator=self.generator)
