@@ -321,8 +321,9 @@ def throughput_row(algo, threads, precision, ours, bare, theirs, steps, learning
         verdict += f"{ratio:.2f}× SB3 (target ≥ 1.5×: {'met' if ratio >= 1.5 else 'not met'}), "
     else:
         line = head + "— | — | "
-    line += f"{statistics.median(bare):.0f} | {of_ceiling:.0%} |"
-    verdict += f"{of_ceiling:.0%} of the bare loop (target ≥ 85%: {'met' if of_ceiling >= 0.85 else 'not met'})."
+    line += f"{statistics.median(bare):.0f} | {of_ceiling:.1%} |"
+    # One decimal: 84.9% must not read as the 85% it misses.
+    verdict += f"{of_ceiling:.1%} of the bare loop (target ≥ 85%: {'met' if of_ceiling >= 0.85 else 'not met'})."
     return line, verdict
 
 

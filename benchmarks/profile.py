@@ -287,8 +287,15 @@ def main(argv=None) -> None:
     gemm = statistics.median(gemm_flops_per_s() for _ in range(5))
     bf16_slower = gemm / gemm_flops_per_s(repeats=20, dtype=torch.bfloat16)
     rows, floors, over_floor, passes, first_share, totals = [], [], {}, {}, {}, {}
-    for label, algo, env_id, overrides in CASES:
-        runs = [profile_case(algo, env_id, overrides, args.updates) for _ in range(args.repeats)]
+    # Repeats interleaved across the cases, so that a slow spell of this shared machine falls
+    # on every case alike (rows are compared with each other, e.g. manual against autograd).
+    runs_of = {label: [] for label, *_ in CASES}
+    for rep in range(args.repeats):
+        for label, algo, env_id, overrides in CASES:
+            runs_of[label].append(profile_case(algo, env_id, overrides, args.updates))
+            print(rep, label, round(runs_of[label][-1]["total"], 4), flush=True)
+    for label, algo, *_ in CASES:
+        runs = runs_of[label]
         med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
         print(label, {k: round(v, 4) for k, v in med.items()}, flush=True)
         shares = " | ".join(f"{med[p]:.3f} ({100 * med[p] / med['total']:.0f}%)" for p in PHASES)

@@ -157,11 +157,14 @@ def test_throughput_row_pairs_ratios_by_repeat_and_scales_the_bare_loop_to_env_s
     # 1,000 free random steps is 400 env steps/s, so 300, 330, 360 are 75%, 82.5%, 90% of it.
     line, verdict = bc.throughput_row("td3", 1, "bfloat16", [300, 330, 360], [200, 200, 200], [200, 200, 240],
                                       2000, 1000)
-    assert line == "| TD3 | 1 | bfloat16 | 330 | 200 | 1.50× | 200 | 82% |"
-    assert verdict == ("- TD3 on 1 thread, bfloat16: 1.50× SB3 (target ≥ 1.5×: met), 82% of the bare loop "
+    assert line == "| TD3 | 1 | bfloat16 | 330 | 200 | 1.50× | 200 | 82.5% |"
+    assert verdict == ("- TD3 on 1 thread, bfloat16: 1.50× SB3 (target ≥ 1.5×: met), 82.5% of the bare loop "
                        "(target ≥ 85%: not met).")
     line, verdict = bc.throughput_row("sac", 2, "float32", [400], [300], [], 2000, 1000)
-    assert line == "| SAC | 2 | float32 | 400 | — | — | 300 | 67% |" and "SB3" not in verdict
+    assert line == "| SAC | 2 | float32 | 400 | — | — | 300 | 66.7% |" and "SB3" not in verdict
+    # 339.6 of 400 is 84.9%: shown so, not rounded up to the 85% it misses.
+    assert "84.9% of the bare loop (target ≥ 85%: not met)" in bc.throughput_row("td3", 1, "float32", [339.6], [200],
+                                                                                 [], 2000, 1000)[1]
 
 
 def test_precision_verdict_reports_welch_and_the_bootstrap_interval():
