@@ -34,7 +34,7 @@ import torch.nn.functional as F
 
 from rlcourse.common.config import ConfigError, hp, positive
 from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
-from rlcourse.common.networks import EnsembleMLP, FlatParameters, NumpyMLP, adam_step, mlp, soft_update
+from rlcourse.common.networks import EnsembleMLP, FlatParameters, MLPBackprop, NumpyMLP, adam_step, mlp, soft_update
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as Haarnoja et al.'s code: keeps σ in a sane range
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
@@ -138,6 +138,8 @@ class SACAgent(ActorCriticAgent):
         self.alpha_optimizer = (torch.optim.Adam([self.log_alpha], lr=c.learning_rate, fused=True)
                                 if c.learn_alpha else None)
         self.np_actor = NumpyMLP(self.actor)
+        # The actor's forward for the targets (no gradients) without module calls, with the critics'.
+        self.actor_forward = MLPBackprop(self.actor) if self.backprop is not None else None
         self.target_fn = target_fn or soft_q_target
         self.log_prob_fn = log_prob_fn or squashed_gaussian_log_prob
         self.alpha_loss_fn = alpha_loss_fn or alpha_loss
@@ -147,8 +149,9 @@ class SACAgent(ActorCriticAgent):
         mean, log_std = out[..., : self.act_dim], out[..., self.act_dim:]
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
-    def _sample(self, obs: torch.Tensor):
-        mean, log_std = self._split(self.actor(obs))
+    def _sample(self, obs: torch.Tensor, grad: bool = True):
+        out = self.actor(obs) if grad or self.actor_forward is None else self.actor_forward.forward(obs)[-1]
+        mean, log_std = self._split(out)
         u = mean + log_std.exp() * torch.randn(mean.shape, generator=self.generator)
         return torch.tanh(u), self.log_prob_fn(u, mean, log_std)
 
@@ -182,7 +185,7 @@ class SACAgent(ActorCriticAgent):
         obs, actions, rewards, next_obs, terminated = self._batch()
         alpha = self.log_alpha.detach().exp()
         with torch.no_grad():
-            next_actions, next_log_prob = self._sample(next_obs)
+            next_actions, next_log_prob = self._sample(next_obs, grad=False)
             next_q = self._target_critics(torch.cat([next_obs, next_actions], 1))
             targets = torch.as_tensor(self.target_fn(rewards, terminated, next_q[0], next_q[1], next_log_prob,
                                                      alpha, c.gamma))
