@@ -260,6 +260,16 @@ def manual_vs_autograd(totals: dict[str, float]) -> str:
             f" autograd takes {'; '.join(parts)}: autograd's graph bookkeeping weighs most in a small update.")
 
 
+def floor_regime(over_floor: dict[str, float], last_share: dict[str, dict[str, float]]) -> str:
+    """What TD3's and SAC's distance from their floor says about where the rest of the time goes."""
+    if max(over_floor["td3"], over_floor["sac"]) < 2:
+        return ": the matrix products themselves are most of the time."
+    return (": at the floor's rate the products would be under half of an update. The rest is work that streams "
+            "memory more than it computes: activations and their gradients, the copies that broadcast biases, and "
+            f"Adam's passes over every weight ({last_share['td3']['optimizer steps']:.0f}% of TD3's update and "
+            f"{last_share['sac']['optimizer steps']:.0f}% of SAC's here).")
+
+
 def bf16_sentence(bf16_slower: float) -> str:
     """What the bf16 against fp32 product measurement says for autocast on this CPU."""
     if bf16_slower > 1:
@@ -286,7 +296,7 @@ def main(argv=None) -> None:
 
     gemm = statistics.median(gemm_flops_per_s() for _ in range(5))
     bf16_slower = gemm / gemm_flops_per_s(repeats=20, dtype=torch.bfloat16)
-    rows, floors, over_floor, passes, first_share, totals = [], [], {}, {}, {}, {}
+    rows, floors, over_floor, passes, first_share, last_share, totals = [], [], {}, {}, {}, {}, {}
     # Repeats interleaved across the cases, so that a slow spell of this shared machine falls
     # on every case alike (rows are compared with each other, e.g. manual against autograd).
     runs_of = {label: [] for label, *_ in CASES}
@@ -306,10 +316,12 @@ def main(argv=None) -> None:
         over_floor[algo] = med["total"] / floor_ms  # the last case of an algorithm: SB3's size
         passes[algo] = (med["forward passes"] + med["backward"]) / med["total"]
         first_share.setdefault(algo, {p: 100 * med[p] / med["total"] for p in PHASES})
+        last_share[algo] = {p: 100 * med[p] / med["total"] for p in PHASES}  # SB3's size, like over_floor
         totals[label] = med["total"]
         floors.append(f"| {label} | {med['flops'] / 1e6:.1f} | {floor_ms:.3f} | {med['total']:.3f} | "
                       f"{med['total'] / floor_ms:.1f}× |")
     load = os.getloadavg()[0]
+    regime = floor_regime(over_floor, last_share)
     body = f"""
 Milliseconds per gradient update by phase (share of the update in brackets), medians of
 {args.repeats} runs of {args.updates:,} updates each, one torch thread; "env step" is one call each of
@@ -334,10 +346,10 @@ update is, so it bounds what removing overhead could still gain.
 {chr(10).join(floors)}
 
 What this says. At SB3's size, TD3 and SAC spend {100 * passes["td3"]:.0f}% and {100 * passes["sac"]:.0f}% of an update
-in forward and backward passes and are {over_floor["td3"]:.1f}× and {over_floor["sac"]:.1f}× their floor: the matrix
-products themselves are most of the time, and removing every other cost could make an update
-at most that much faster. Since SB3 runs the same products, a throughput ratio to SB3 is
-bounded by (our ratio) × (update / floor) on this CPU, before env steps are counted.
+in forward and backward passes and are {over_floor["td3"]:.1f}× and {over_floor["sac"]:.1f}× their floor{regime}
+Removing every other cost could make an update at most that much faster. Since SB3 runs the
+same products, a throughput ratio to SB3 is bounded by (our ratio) × (update / floor) on this
+CPU, before env steps are counted.
 {bf16_sentence(bf16_slower)} DQN's small network is the other regime: {over_floor["dqn"]:.1f}× its floor
 at SB3's size, so per-operation overhead (about 10 to 50 µs per torch call on this machine),
 not arithmetic, is much of its time: in its first row

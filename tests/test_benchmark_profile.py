@@ -62,7 +62,7 @@ def test_td3_profile_times_its_adam_steps_and_keeps_the_flat_polyak_path() -> No
 
 
 def test_manual_vs_autograd_sentence_pairs_rows_that_differ_in_backward_only() -> None:
-    from benchmarks.profile import CASES, MANUAL_PAIRS, bf16_sentence, manual_vs_autograd
+    from benchmarks.profile import CASES, MANUAL_PAIRS, bf16_sentence, floor_regime, manual_vs_autograd
 
     by_label = {case[0]: case for case in CASES}
     for manual, auto, _ in MANUAL_PAIRS:
@@ -80,3 +80,7 @@ def test_manual_vs_autograd_sentence_pairs_rows_that_differ_in_backward_only() -
     assert manual_vs_autograd({MANUAL_PAIRS[0][0]: 0.8}) == ""
     assert "ran 19× slower than fp32" in bf16_sentence(19.0)
     assert "ran 4.0× faster than fp32" in bf16_sentence(0.25)
+    # Near the floor the products are the time; far from it, the rest is named with Adam's share.
+    shares = {"td3": {"optimizer steps": 20.2}, "sac": {"optimizer steps": 15.0}}
+    assert floor_regime({"td3": 1.5, "sac": 1.6}, shares) == ": the matrix products themselves are most of the time."
+    assert "(20% of TD3's update and 15% of SAC's here)" in floor_regime({"td3": 2.3, "sac": 1.9}, shares)
