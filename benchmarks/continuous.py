@@ -5,6 +5,7 @@ and against a bare update loop, and overestimation (DDPG vs TD3 value estimates)
     python -m benchmarks.continuous throughput [--steps 3000] [--repeats 3] [--precision float32 bfloat16]
     python -m benchmarks.continuous precision [--seeds 5] [--jobs 1]
     python -m benchmarks.continuous overestimation [--seeds 5]
+    python -m benchmarks.continuous denormal [--updates 2500]
     python -m benchmarks.continuous mujoco [--seeds 5] [--jobs 1] [--tasks InvertedPendulum-v5 HalfCheetah-v5 Hopper-v5]
 
 Each part rewrites its own section of docs/benchmarks.md. One torch thread everywhere (SB3
@@ -482,6 +483,77 @@ Reproduce: `python -m benchmarks.continuous overestimation {reproduce}`.
     print(body)
 
 
+# --- subnormal floats --------------------------------------------------------------------
+
+DENORMAL_BLOCK = 250
+
+
+def update_times(algo: str, flush: bool, updates: int, threads: int = 1) -> list[float]:
+    """Milliseconds per update, one value per DENORMAL_BLOCK updates, of a fresh agent at SB3's
+    size (its buffer filled with random Pendulum-v1 transitions), with ``flush_denormal``."""
+    import torch
+
+    from benchmarks.profile import build
+
+    torch.set_num_threads(threads)
+    agent, env = build(algo, "Pendulum-v1", {**SB3_ARCH, "flush_denormal": flush}, fill=2000)
+    step, times = 10**6, []
+    for _ in range(updates // DENORMAL_BLOCK):
+        start = time.perf_counter()
+        for _ in range(DENORMAL_BLOCK):
+            agent.update(step)
+            step += 1
+        times.append(1e3 * (time.perf_counter() - start) / DENORMAL_BLOCK)
+    env.close()
+    return times
+
+
+def denormal_rows(times: dict[tuple[str, bool], list[float]]) -> tuple[list[str], list[str]]:
+    """Table rows (ms per update by block) and one verdict per algorithm: the late blocks'
+    (second half of the run) median with flush_denormal off over on."""
+    rows, verdicts = [], []
+    for algo in dict.fromkeys(a for a, _ in times):
+        for flush in (False, True):
+            blocks = " | ".join(f"{t:.2f}" for t in times[algo, flush])
+            rows.append(f"| {algo.upper()} | {str(flush).lower()} | {blocks} |")
+        late = {f: statistics.median(times[algo, f][len(times[algo, f]) // 2:]) for f in (False, True)}
+        early = {f: statistics.median(times[algo, f][:2]) for f in (False, True)}
+        verdicts.append(f"- {algo.upper()}: in the second half of the run an update took {late[False]:.2f} ms without "
+                        f"flushing and {late[True]:.2f} ms with it ({late[False] / late[True]:.2f}×); in the first "
+                        f"{2 * DENORMAL_BLOCK} updates {early[False]:.2f} and {early[True]:.2f} ms.")
+    return rows, verdicts
+
+
+def denormal(args) -> None:
+    times = {}
+    for algo in ("td3", "sac"):
+        for flush in (False, True):
+            times[algo, flush] = update_times(algo, flush, args.updates)
+            print(algo, flush, [round(t, 2) for t in times[algo, flush]], flush=True)
+    rows, verdicts = denormal_rows(times)
+    blocks = args.updates // DENORMAL_BLOCK
+    header = " | ".join(f"{i * DENORMAL_BLOCK + 1:,}–{(i + 1) * DENORMAL_BLOCK:,}" for i in range(blocks))
+    body = f"""
+Milliseconds per update, by block of {DENORMAL_BLOCK} updates, over {args.updates:,} updates of one fresh
+agent at SB3's size (256-256, batch 256; buffer: 2,000 random Pendulum-v1 transitions), one torch
+thread, with `flush_denormal` off and on (torch's `set_flush_denormal` during each update: subnormal
+floats, below 1.2e-38, read and written as zero). Why it matters: wherever a gradient entry stays zero
+(a dead ReLU unit), Adam's first moment shrinks by β₁ = 0.9 per update and falls below 1.2e-38 after
+about 800 updates; from then on the fused Adam step computes with subnormals, which this CPU
+handles many times slower than normal floats. Load average at the end: {os.getloadavg()[0]:.1f}.
+
+| algorithm | flush_denormal | {header} |
+|---|---|{"---|" * blocks}
+{chr(10).join(rows)}
+
+{chr(10).join(verdicts)}
+
+Reproduce: `python -m benchmarks.continuous denormal --updates {args.updates}`.
+"""
+    write_section("Subnormal floats in long runs", body)
+    print(body)
+
+
 # --- MuJoCo -------------------------------------------------------------------------------
 
 # task -> (algorithm, steps, threshold, overrides). A task is an env id, or an env id and a
@@ -686,6 +758,9 @@ def main(argv=None) -> None:
     p.add_argument("--gamma", type=float, default=0.95)
     p.add_argument("--set", nargs="*", default=[], type=lambda kv: tuple(kv.split("=", 1)))
     p.set_defaults(fn=overestimation)
+    p = sub.add_parser("denormal")
+    p.add_argument("--updates", type=int, default=2_500)
+    p.set_defaults(fn=denormal)
     p = sub.add_parser("mujoco")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--tasks", nargs="+", default=list(MUJOCO_TARGETS), choices=list(MUJOCO_TARGETS))

@@ -347,6 +347,18 @@ def test_manual_critic_gradients_are_autograds_to_the_bit(algo):
         BCQConfig(backward="manual")
 
 
+@pytest.mark.parametrize("flush", [True, False])
+def test_updates_flush_subnormals_to_zero_when_asked_and_restore_torchs_default(flush, monkeypatch):
+    agent = _agent_after_one_update("td3", "float32")
+    agent.config.flush_denormal = flush
+    subnormal = torch.tensor([1e-39])  # below float32's smallest normal, 1.18e-38
+    seen = []
+    monkeypatch.setattr(agent, "_gradient_step", lambda: seen.append(float(subnormal * 1.0)))
+    agent.gradient_step()
+    assert seen == ([0.0] if flush else [pytest.approx(1e-39)])
+    assert float(subnormal * 1.0) == pytest.approx(1e-39)  # torch's default again after the update
+
+
 def test_manual_and_autograd_training_give_the_same_run(tmp_path):
     for algo in ("td3", "sac"):
         for backward in ("manual", "autograd"):

@@ -115,6 +115,12 @@ class ActorCriticConfig(Config):
                         "updates 1.3x faster on a CPU with AMX, learning as float32 does (docs/benchmarks.md); on "
                         "2 threads it gained nothing, and CPUs without bf16 units are likely slower.",
                         one_of("float32", "bfloat16"))
+    flush_denormal: bool = hp(True, "Treat subnormal floats (below 1.2e-38) as zero during updates "
+                              "(torch.set_flush_denormal). Adam's first moment decays by β₁ = 0.9 per update "
+                              "wherever a gradient is zero (a dead ReLU unit), into the subnormal range after about "
+                              "800 updates, where CPU arithmetic is many times slower: 256-256 TD3 updates took a "
+                              "third longer from then on (docs/benchmarks.md). Torch's default (off) is restored "
+                              "after each update.")
     backward: str = hp("manual", "How the critics' gradients are computed: 'manual', the chain rule written out "
                        "(rlcourse.common.networks.EnsembleBackprop: the critic loss's gradient, and the actor loss's "
                        "through the critics), or 'autograd' (torch). The same kernels, so the same numbers (to the "
@@ -272,15 +278,20 @@ class ActorCriticAgent:
         self.buffer = DatasetBuffer(dataset, self.scaler, rng=self.buffer.rng)
 
     def gradient_step(self) -> None:
-        """One update from a minibatch of the buffer, at the configured ``precision``; an
-        offline run calls it once per step."""
-        if not self._autocast:
-            self._gradient_step()
-            return
-        # Matrix products in bfloat16, the rest as torch's CPU autocast lists say (losses,
-        # reductions and the optimizer in float32); gradients reach the float32 weights.
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            self._gradient_step()
+        """One update from a minibatch of the buffer, at the configured ``precision`` and
+        ``flush_denormal``; an offline run calls it once per step."""
+        flush = self.config.flush_denormal and torch.set_flush_denormal(True)  # False where unsupported
+        try:
+            if not self._autocast:
+                self._gradient_step()
+                return
+            # Matrix products in bfloat16, the rest as torch's CPU autocast lists say (losses,
+            # reductions and the optimizer in float32); gradients reach the float32 weights.
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                self._gradient_step()
+        finally:
+            if flush:
+                torch.set_flush_denormal(False)
 
     def monitor_act(self, obs) -> np.ndarray:
         """The policy's own action (:meth:`greedy`) at ``obs``, remembered for the metrics row
