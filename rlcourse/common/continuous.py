@@ -118,9 +118,9 @@ class ActorCriticConfig(Config):
     flush_denormal: bool = hp(True, "Treat subnormal floats (below 1.2e-38) as zero during updates "
                               "(torch.set_flush_denormal). Adam's first moment decays by β₁ = 0.9 per update "
                               "wherever a gradient is zero (a dead ReLU unit), into the subnormal range after about "
-                              "800 updates, where CPU arithmetic is many times slower: 256-256 TD3 updates took a "
-                              "third longer from then on (docs/benchmarks.md). Torch's default (off) is restored "
-                              "after each update.")
+                              "800 updates, where CPU arithmetic is many times slower: 256-256 TD3 updates took 1.3x "
+                              "to 1.4x as long from then on (docs/benchmarks.md, \"Subnormal floats in long runs\"). "
+                              "Torch's default (off) is restored after each update.")
     backward: str = hp("manual", "How the critics' gradients are computed: 'manual', the chain rule written out "
                        "(rlcourse.common.networks.EnsembleBackprop: the critic loss's gradient, and the actor loss's "
                        "through the critics), or 'autograd' (torch). The same kernels, so the same numbers (to the "

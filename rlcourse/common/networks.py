@@ -291,8 +291,9 @@ class EnsembleBackprop:
 
     Why by hand: TD3's and SAC's critics are updated every env step, and autograd's engine
     with its gradient accumulation (zero the flat gradient, then add each layer's gradient into
-    it) costs about a tenth of a 256-256 critic update on one CPU thread (docs/benchmarks.md,
-    "TD3 and SAC throughput"). The kernels and their order are the ones autograd runs for
+    it) cost about a tenth of a 256-256 critic update on one CPU thread when this was written
+    (2.27 ms against 2.06 ms by hand; whole updates: docs/benchmarks.md, "Where an update's
+    time goes"). The kernels and their order are the ones autograd runs for
     :meth:`EnsembleMLP.forward`, so the numbers are autograd's (tests/test_common.py).
 
     Two uses: :meth:`backward` writes ∂L/∂θ of every member into the parameters' ``.grad``
