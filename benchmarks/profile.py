@@ -262,11 +262,14 @@ def manual_vs_autograd(totals: dict[str, float]) -> str:
 
 def floor_regime(over_floor: dict[str, float], last_share: dict[str, dict[str, float]]) -> str:
     """What TD3's and SAC's distance from their floor says about where the rest of the time goes."""
-    if max(over_floor["td3"], over_floor["sac"]) < 2:
-        return ": the matrix products themselves are most of the time."
-    return (": at the floor's rate the products would be under half of an update. The rest is work that streams "
-            "memory more than it computes: activations and their gradients, the copies that broadcast biases, and "
-            f"Adam's passes over every weight ({last_share['td3']['optimizer steps']:.0f}% of TD3's update and "
+    td3, sac = over_floor["td3"], over_floor["sac"]
+    share = (f": at the floor's rate the products would be {100 / td3:.0f}% (TD3) and {100 / sac:.0f}% (SAC) "
+             "of an update")
+    if max(td3, sac) < 2:
+        return share + ", so they are most of the time."
+    return (share + ". The rest is work that streams memory more than it computes: activations and their gradients, "
+            "the copies that broadcast biases, and Adam's passes over every weight "
+            f"({last_share['td3']['optimizer steps']:.0f}% of TD3's update and "
             f"{last_share['sac']['optimizer steps']:.0f}% of SAC's here).")
 
 
