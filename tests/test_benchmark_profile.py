@@ -82,8 +82,9 @@ def test_manual_vs_autograd_sentence_pairs_rows_that_differ_in_backward_only() -
     assert "ran 4.0× faster than fp32" in bf16_sentence(0.25)
     # Near the floor the products are the time; far from it, the rest is named with Adam's share.
     shares = {"td3": {"optimizer steps": 20.2}, "sac": {"optimizer steps": 15.0}}
-    assert floor_regime({"td3": 1.25, "sac": 1.6}, shares) == (": at the floor's rate the products would be 80% (TD3) "
-                                                               "and 62% (SAC) of an update, so they are most of the time.")
+    near = floor_regime({"td3": 1.25, "sac": 1.6}, shares)
+    assert near == (": at the floor's rate the products would be 80% (TD3) and 62% (SAC) of an update, so they are "
+                    "most of the time.")
     text = floor_regime({"td3": 2.5, "sac": 1.9}, shares)
     assert text.startswith(": at the floor's rate the products would be 40% (TD3) and 53% (SAC) of an update. The")
     assert text.endswith("(20% of TD3's update and 15% of SAC's here).")
