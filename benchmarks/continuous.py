@@ -488,14 +488,15 @@ Reproduce: `python -m benchmarks.continuous overestimation {reproduce}`.
 DENORMAL_BLOCK = 250
 
 
-def update_times(algo: str, flush: bool, updates: int, threads: int = 1) -> list[float]:
+def update_times(algo: str, flush: bool, updates: int) -> list[float]:
     """Milliseconds per update, one value per DENORMAL_BLOCK updates, of a fresh agent at SB3's
-    size (its buffer filled with random Pendulum-v1 transitions), with ``flush_denormal``."""
+    size (its buffer filled with random Pendulum-v1 transitions), with ``flush_denormal``, on
+    one torch thread."""
     import torch
 
     from benchmarks.profile import build
 
-    torch.set_num_threads(threads)
+    torch.set_num_threads(1)
     agent, env = build(algo, "Pendulum-v1", {**SB3_ARCH, "flush_denormal": flush}, fill=2000)
     step, times = 10**6, []
     for _ in range(updates // DENORMAL_BLOCK):

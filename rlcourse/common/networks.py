@@ -232,6 +232,11 @@ class NumpyMLP:
         return x
 
 
+def _per_member(x: torch.Tensor, n: int) -> torch.Tensor:
+    """An ensemble layer's input as [n, B, in]: a shared [B, in] input is expanded (a view)."""
+    return x.expand(n, *x.shape) if x.ndim == 2 else x
+
+
 class EnsembleMLP(nn.Module):
     """``n`` independent MLPs of one shape, evaluated together: one batched matmul per layer.
 
@@ -266,7 +271,7 @@ class EnsembleMLP(nn.Module):
                 if i < last:
                     x = self.activation(x)
             return x
-        x = x.expand(self.n, *x.shape) if x.ndim == 2 else x
+        x = _per_member(x, self.n)
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             if w.shape[2] == 1:
                 # A critic's scalar output: baddbmm runs [B, in] × [in, 1] per member as a
@@ -334,7 +339,7 @@ class EnsembleBackprop:
             elif w.shape[2] == 1:
                 x = (x * w.transpose(1, 2)).sum(2, keepdim=True) + b
             else:
-                x = torch.baddbmm(b, x.expand(self.n, *x.shape) if x.ndim == 2 else x, w)
+                x = torch.baddbmm(b, _per_member(x, self.n), w)
             if i < last:
                 x = self._activate(x)
             outputs.append(x)
@@ -351,7 +356,7 @@ class EnsembleBackprop:
             if w.shape[2] == 1:
                 w.grad.transpose(1, 2).copy_((grad * x).sum(1, keepdim=True))
             else:
-                torch.bmm((x.expand(self.n, *x.shape) if x.ndim == 2 else x).transpose(1, 2), grad, out=w.grad)
+                torch.bmm(_per_member(x, self.n).transpose(1, 2), grad, out=w.grad)
             if i:
                 grad = grad * w.transpose(1, 2) if w.shape[2] == 1 else torch.bmm(grad, w.transpose(1, 2))
                 grad = self._activation_backward(grad, outputs[i])
