@@ -486,70 +486,97 @@ Reproduce: `python -m benchmarks.continuous overestimation {reproduce}`.
 # --- subnormal floats --------------------------------------------------------------------
 
 DENORMAL_BLOCK = 250
+# How subnormals are treated: flush_denormal off; on with torch's set_flush_denormal alone (which
+# reaches the calling thread only: the code before the sweep); on as it is now, with the sweep of
+# Adam's moments every SUBNORMAL_SWEEP_EVERY updates.
+DENORMAL_MODES = {"off": "off", "thread": "on, torch's setting only", "sweep": "on (setting + sweep)"}
 
 
-def update_times(algo: str, flush: bool, updates: int) -> list[float]:
-    """Milliseconds per update, one value per DENORMAL_BLOCK updates, of a fresh agent at SB3's
-    size (its buffer filled with random Pendulum-v1 transitions), with ``flush_denormal``, on
-    one torch thread."""
+def update_times(algo: str, threads: int, updates: int) -> dict[str, list[float]]:
+    """Milliseconds per update, one value per DENORMAL_BLOCK updates, of one fresh agent per
+    DENORMAL_MODES entry at SB3's size (its buffer filled with random Pendulum-v1 transitions),
+    on ``threads`` torch threads; the agents take turns block by block, so a slow spell of the
+    machine falls on all of them."""
     import torch
 
     from benchmarks.profile import build
 
-    torch.set_num_threads(1)
-    agent, env = build(algo, "Pendulum-v1", {**SB3_ARCH, "flush_denormal": flush}, fill=2000)
-    step, times = 10**6, []
+    torch.set_num_threads(threads)
+    agents = {}
+    for mode in DENORMAL_MODES:
+        agent, env = build(algo, "Pendulum-v1", {**SB3_ARCH, "flush_denormal": mode != "off"}, fill=2000)
+        env.close()
+        if mode == "thread":
+            agent.SUBNORMAL_SWEEP_EVERY = 10**12  # never within the run
+        agents[mode] = agent
+    step, times = 10**6, {mode: [] for mode in agents}
     for _ in range(updates // DENORMAL_BLOCK):
-        start = time.perf_counter()
-        for _ in range(DENORMAL_BLOCK):
-            agent.update(step)
-            step += 1
-        times.append(1e3 * (time.perf_counter() - start) / DENORMAL_BLOCK)
-    env.close()
+        for mode, agent in agents.items():
+            start = time.perf_counter()
+            for i in range(DENORMAL_BLOCK):
+                agent.update(step + i)
+            times[mode].append(1e3 * (time.perf_counter() - start) / DENORMAL_BLOCK)
+        step += DENORMAL_BLOCK
     return times
 
 
-def denormal_rows(times: dict[tuple[str, bool], list[float]]) -> tuple[list[str], list[str]]:
-    """Table rows (ms per update by block) and one verdict per algorithm: the late blocks'
-    (second half of the run) median with flush_denormal off over on."""
+def denormal_rows(times: dict[tuple[str, int], dict[str, list[float]]]) -> tuple[list[str], list[str]]:
+    """Table rows (ms per update by block) and one verdict per (algorithm, threads): the late
+    blocks' (second half of the run) median in each mode, against the sweep's."""
     rows, verdicts = [], []
-    for algo in dict.fromkeys(a for a, _ in times):
-        for flush in (False, True):
-            blocks = " | ".join(f"{t:.2f}" for t in times[algo, flush])
-            rows.append(f"| {algo.upper()} | {str(flush).lower()} | {blocks} |")
-        late = {f: statistics.median(times[algo, f][len(times[algo, f]) // 2:]) for f in (False, True)}
-        early = {f: statistics.median(times[algo, f][:2]) for f in (False, True)}
-        verdicts.append(f"- {algo.upper()}: in the second half of the run an update took {late[False]:.2f} ms without "
-                        f"flushing and {late[True]:.2f} ms with it ({late[False] / late[True]:.2f}×); in the first "
-                        f"{2 * DENORMAL_BLOCK} updates {early[False]:.2f} and {early[True]:.2f} ms.")
+    for (algo, threads), by_mode in times.items():
+        for mode, label in DENORMAL_MODES.items():
+            blocks = " | ".join(f"{t:.2f}" for t in by_mode[mode])
+            rows.append(f"| {algo.upper()} | {threads} | {label} | {blocks} |")
+        late = {m: statistics.median(t[len(t) // 2:]) for m, t in by_mode.items()}
+        early = {m: statistics.median(t[:2]) for m, t in by_mode.items()}
+        verdicts.append(
+            f"- {algo.upper()} on {threads} thread{'s' * (threads > 1)}: in the second half of the run an update "
+            f"took {late['off']:.2f} ms without flushing, {late['thread']:.2f} ms with torch's setting only and "
+            f"{late['sweep']:.2f} ms with the sweep too ({late['off'] / late['sweep']:.2f}× and "
+            f"{late['thread'] / late['sweep']:.2f}× the last); in the first {2 * DENORMAL_BLOCK} updates "
+            f"{early['off']:.2f}, {early['thread']:.2f} and {early['sweep']:.2f} ms.")
     return rows, verdicts
 
 
 def denormal(args) -> None:
     times = {}
-    for algo in ("td3", "sac"):
-        for flush in (False, True):
-            times[algo, flush] = update_times(algo, flush, args.updates)
-            print(algo, flush, [round(t, 2) for t in times[algo, flush]], flush=True)
+    for threads in args.threads:
+        for algo in ("td3", "sac"):
+            times[algo, threads] = update_times(algo, threads, args.updates)
+            print(algo, threads, {m: [round(t, 2) for t in v] for m, v in times[algo, threads].items()}, flush=True)
     rows, verdicts = denormal_rows(times)
     blocks = args.updates // DENORMAL_BLOCK
     header = " | ".join(f"{i * DENORMAL_BLOCK + 1:,}–{(i + 1) * DENORMAL_BLOCK:,}" for i in range(blocks))
-    body = f"""
-Milliseconds per update, by block of {DENORMAL_BLOCK} updates, over {args.updates:,} updates of one fresh
-agent at SB3's size (256-256, batch 256; buffer: 2,000 random Pendulum-v1 transitions), one torch
-thread, with `flush_denormal` off and on (torch's `set_flush_denormal` during each update: subnormal
-floats, below 1.2e-38, read and written as zero). Why it matters: wherever a gradient entry stays zero
-(a dead ReLU unit), Adam's first moment shrinks by β₁ = 0.9 per update and falls below 1.2e-38 after
-about 800 updates; from then on the fused Adam step computes with subnormals, which this CPU
-handles many times slower than normal floats. Load average at the end: {os.getloadavg()[0]:.1f}.
+    from rlcourse.common.continuous import ActorCriticAgent
 
-| algorithm | flush_denormal | {header} |
-|---|---|{"---|" * blocks}
+    threads = " ".join(map(str, args.threads))
+    body = f"""
+Milliseconds per update, by block of {DENORMAL_BLOCK} updates, over {args.updates:,} updates of fresh agents
+at SB3's size (256-256, batch 256; buffer: 2,000 random Pendulum-v1 transitions), one agent per way
+of treating subnormal floats (below 1.2e-38), taking turns block by block:
+- `flush_denormal` off;
+- on, torch's setting only: `torch.set_flush_denormal(True)` during each update, which reads and
+  writes subnormals as zero *in the calling thread only* (all that `flush_denormal` did before the
+  sweep was added on 2026-12-14);
+- on, as now: the setting, plus every {ActorCriticAgent.SUBNORMAL_SWEEP_EVERY} updates a sweep that sets the entries of
+  Adam's moment estimates below 1.2e-38 to zero (`rlcourse.common.networks.zero_subnormal_moments_`),
+  whichever thread computed them.
+
+Why it matters: wherever a gradient entry stays zero (a dead ReLU unit), Adam's first moment shrinks by
+β₁ = 0.9 per update, falls below 1.2e-38 after about 800 updates and then sticks at the smallest
+subnormal (0.9 × 1.4e-45 rounds back to 1.4e-45); from then on the fused Adam step computes with
+subnormals, which this CPU handles many times slower than normal floats. On two torch threads the
+second thread computes half of every Adam step, and torch's setting does not reach it.
+Load average at the end: {os.getloadavg()[0]:.1f}.
+
+| algorithm | threads | flush_denormal | {header} |
+|---|---|---|{"---|" * blocks}
 {chr(10).join(rows)}
 
 {chr(10).join(verdicts)}
 
-Reproduce: `python -m benchmarks.continuous denormal --updates {args.updates}`.
+Reproduce: `python -m benchmarks.continuous denormal --updates {args.updates} --threads {threads}`.
 """
     write_section("Subnormal floats in long runs", body)
     print(body)
@@ -761,6 +788,7 @@ def main(argv=None) -> None:
     p.set_defaults(fn=overestimation)
     p = sub.add_parser("denormal")
     p.add_argument("--updates", type=int, default=2_500)
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to compare at")
     p.set_defaults(fn=denormal)
     p = sub.add_parser("mujoco")
     p.add_argument("--seeds", type=int, default=5)

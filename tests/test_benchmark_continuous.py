@@ -185,12 +185,16 @@ def test_precision_verdict_reports_welch_and_the_bootstrap_interval():
                          "-5, -5, -5 (mean -5.0, 95% bootstrap CI [-5.0, -5.0]).")
 
 
-def test_denormal_rows_compare_the_late_blocks_with_flushing_off_and_on():
-    # TD3 slows from 5 to 6.5 ms per update part way without flushing; with it, stays at 5.
-    times = {("td3", False): [5.0, 5.0, 6.0, 6.5, 6.5, 6.5], ("td3", True): [5.0, 5.0, 5.0, 5.0, 5.2, 5.0]}
+def test_denormal_rows_compare_the_late_blocks_of_each_mode_with_the_sweeps():
+    # TD3 on 2 threads slows from 5 to 6.5 ms per update part way without flushing, to 6.0 with
+    # torch's setting only; with the sweep too, it stays at 5.
+    times = {("td3", 2): {"off": [5.0, 5.0, 6.0, 6.5, 6.5, 6.5], "thread": [5.0, 5.0, 5.5, 6.0, 6.2, 6.0],
+                          "sweep": [5.0, 5.0, 5.0, 5.0, 5.2, 5.0]}}
     rows, verdicts = bc.denormal_rows(times)
-    assert rows == ["| TD3 | false | 5.00 | 5.00 | 6.00 | 6.50 | 6.50 | 6.50 |",
-                    "| TD3 | true | 5.00 | 5.00 | 5.00 | 5.00 | 5.20 | 5.00 |"]
-    # Late blocks: the last three; medians 6.5 and 5.0, so 1.30×.
-    assert verdicts == [f"- TD3: in the second half of the run an update took 6.50 ms without flushing and 5.00 ms "
-                        f"with it (1.30×); in the first {2 * bc.DENORMAL_BLOCK} updates 5.00 and 5.00 ms."]
+    assert rows == ["| TD3 | 2 | off | 5.00 | 5.00 | 6.00 | 6.50 | 6.50 | 6.50 |",
+                    "| TD3 | 2 | on, torch's setting only | 5.00 | 5.00 | 5.50 | 6.00 | 6.20 | 6.00 |",
+                    "| TD3 | 2 | on (setting + sweep) | 5.00 | 5.00 | 5.00 | 5.00 | 5.20 | 5.00 |"]
+    # Late blocks: the last three; medians 6.5, 6.0 and 5.0, so 1.30× and 1.20×.
+    assert verdicts == ["- TD3 on 2 threads: in the second half of the run an update took 6.50 ms without flushing, "
+                        "6.00 ms with torch's setting only and 5.00 ms with the sweep too (1.30× and 1.20× the last); "
+                        f"in the first {2 * bc.DENORMAL_BLOCK} updates 5.00, 5.00 and 5.00 ms."]

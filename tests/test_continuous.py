@@ -359,6 +359,29 @@ def test_updates_flush_subnormals_to_zero_when_asked_and_restore_torchs_default(
     assert float(subnormal * 1.0) == pytest.approx(1e-39)  # torch's default again after the update
 
 
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+@pytest.mark.parametrize("flush", [True, False])
+def test_flush_denormal_sweeps_adams_moments_every_so_many_updates(algo, flush, monkeypatch):
+    # torch.set_flush_denormal reaches the calling thread only, so the agent also zeroes the
+    # subnormal entries of Adam's moments itself, at every SUBNORMAL_SWEEP_EVERY-th update.
+    agent = _agent_after_one_update(algo, "float32")
+    agent.config.flush_denormal = flush
+    counter = agent._COUNTERS[0]
+    monkeypatch.setattr(agent, "_gradient_step", lambda: setattr(agent, counter, getattr(agent, counter) + 1))
+    moments = [state[key] for opt in (agent.critic_optimizer, agent.actor_optimizer)
+               for state in opt.state.values() for key in ("exp_avg", "exp_avg_sq")]
+    planted = torch.tensor([1e-39, -1e-39, 2e-38, -3.0])  # two subnormals, two normal floats
+    for m in moments:
+        m[:4] = planted
+    every = agent.SUBNORMAL_SWEEP_EVERY
+    setattr(agent, counter, every - 2)
+    agent.gradient_step()  # update every - 1: no sweep
+    assert all(torch.equal(m[:4], planted) for m in moments)
+    agent.gradient_step()  # update `every`: a sweep, if flushing
+    expected = torch.tensor([0.0, 0.0, 2e-38, -3.0]) if flush else planted
+    assert len(moments) == 4 and all(torch.equal(m[:4], expected) for m in moments)
+
+
 def test_manual_and_autograd_training_give_the_same_run(tmp_path):
     for algo in ("td3", "sac"):
         for backward in ("manual", "autograd"):

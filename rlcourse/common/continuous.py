@@ -28,7 +28,7 @@ from rlcourse.common.config import (
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import EnsembleBackprop, FlatParameters, adam_step
+from rlcourse.common.networks import EnsembleBackprop, FlatParameters, adam_step, zero_subnormal_moments_
 from rlcourse.common.replay import ReplayBuffer
 
 
@@ -118,9 +118,11 @@ class ActorCriticConfig(Config):
     flush_denormal: bool = hp(True, "Treat subnormal floats (below 1.2e-38) as zero during updates "
                               "(torch.set_flush_denormal). Adam's first moment decays by β₁ = 0.9 per update "
                               "wherever a gradient is zero (a dead ReLU unit), into the subnormal range after about "
-                              "800 updates, where CPU arithmetic is many times slower: 256-256 TD3 updates took 1.3x "
+                              "800 updates, where CPU arithmetic is many times slower: 256-256 TD3 updates took 1.2x "
                               "to 1.4x as long from then on (docs/benchmarks.md, \"Subnormal floats in long runs\"). "
-                              "Torch's default (off) is restored after each update.")
+                              "Torch's default (off) is restored after each update. The setting reaches the calling "
+                              "thread only, so every 100 updates the subnormal entries of Adam's moments are also "
+                              "set to zero (rlcourse.common.networks.zero_subnormal_moments_).")
     backward: str = hp("manual", "How the critics' gradients are computed: 'manual', the chain rule written out "
                        "(rlcourse.common.networks.EnsembleBackprop: the critic loss's gradient, and the actor loss's "
                        "through the critics), or 'autograd' (torch). The same kernels, so the same numbers (to the "
@@ -153,6 +155,7 @@ class ActorCriticAgent:
     _NETS: tuple[str, ...] = ()
     _COUNTERS: tuple[str, ...] = ()
     _LOSSES: tuple[str, ...] = ()
+    SUBNORMAL_SWEEP_EVERY = 100  # updates between zero_subnormal_moments_ sweeps (flush_denormal)
 
     def _setup(self, obs_space: gym.Space, action_space: gym.Space, config: ActorCriticConfig,
                seed: int) -> tuple[int, int, list[int]]:
@@ -284,14 +287,21 @@ class ActorCriticAgent:
         try:
             if not self._autocast:
                 self._gradient_step()
-                return
-            # Matrix products in bfloat16, the rest as torch's CPU autocast lists say (losses,
-            # reductions and the optimizer in float32); gradients reach the float32 weights.
-            with torch.autocast("cpu", dtype=torch.bfloat16):
-                self._gradient_step()
+            else:
+                # Matrix products in bfloat16, the rest as torch's CPU autocast lists say (losses,
+                # reductions and the optimizer in float32); gradients reach the float32 weights.
+                with torch.autocast("cpu", dtype=torch.bfloat16):
+                    self._gradient_step()
         finally:
             if flush:
                 torch.set_flush_denormal(False)
+        # set_flush_denormal reaches the calling thread only; torch's other threads leave
+        # subnormals in Adam's moments, swept here (by the checkpointed update count, so a
+        # resumed run sweeps at the same updates).
+        if self.config.flush_denormal and getattr(self, self._COUNTERS[0]) % self.SUBNORMAL_SWEEP_EVERY == 0:
+            for name in self._NETS:
+                if name.endswith("_optimizer"):
+                    zero_subnormal_moments_(getattr(self, name))
 
     def monitor_act(self, obs) -> np.ndarray:
         """The policy's own action (:meth:`greedy`) at ``obs``, remembered for the metrics row

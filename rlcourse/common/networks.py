@@ -95,6 +95,24 @@ class FlatParameters:
         return float(norm)
 
 
+def zero_subnormal_moments_(optimizer: torch.optim.Optimizer) -> None:
+    """Set the entries of Adam's moment estimates (``exp_avg``, ``exp_avg_sq``) below the
+    smallest normal float (1.2e-38 in float32) to zero, in place.
+
+    Where a gradient stays zero (a dead ReLU unit) the first moment shrinks by β₁ per step into
+    the subnormal range and, once at the smallest subnormal, stays there (0.9 × 1.4e-45 rounds
+    back to 1.4e-45); every later step then computes on subnormals, which CPUs handle many times
+    slower. ``torch.set_flush_denormal`` flushes them, but only in the thread that calls it: with
+    2 torch threads the other thread's half of every operation keeps them. This sweep reaches
+    every entry whatever thread computed it, which no torch setting does.
+    """
+    for state in optimizer.state.values():
+        for key in ("exp_avg", "exp_avg_sq"):
+            moment = state.get(key)
+            if moment is not None:
+                moment.masked_fill_(moment.abs() < torch.finfo(moment.dtype).tiny, 0.0)
+
+
 def adam_step(optimizer: torch.optim.Adam) -> None:
     """``optimizer.step()`` for a fused ``torch.optim.Adam`` without weight decay on tensors of
     one device and dtype: the two kernels ``step()`` ends in (count the step, then
