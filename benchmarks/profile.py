@@ -60,24 +60,31 @@ MANUAL_PAIRS = [(CASES[1][0], CASES[2][0], "DQN FAST"), (CASES[5][0], CASES[4][0
 
 
 class PhaseTimer:
-    """Accumulates wall time and calls per phase. The phases never nest (a network's forward
-    is not inside another phase), so they add up without double counting; "gradient steps"
-    wraps them all and is used only to count updates."""
+    """Accumulates wall time and calls per phase. Different phases never nest (a network's
+    forward is not inside another phase), and a call inside one of its own phase (an
+    ``EnsembleBackprop.input_grad`` that autograd's backward runs) is left to the outer one, so
+    they add up without double counting; "gradient steps" wraps them all and is used only to
+    count updates."""
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
+        self.active: set[str] = set()
 
     def wrap(self, phase: str, fn):
-        seconds, calls = self.seconds, self.calls
+        seconds, calls, active = self.seconds, self.calls, self.active
 
         def timed(*args, **kwargs):
+            if phase in active:
+                return fn(*args, **kwargs)
             calls[phase] += 1
+            active.add(phase)
             start = time.perf_counter()
             try:
                 return fn(*args, **kwargs)
             finally:
                 seconds[phase] += time.perf_counter() - start
+                active.discard(phase)
 
         return timed
 
@@ -116,10 +123,11 @@ def instrumented(agent, timer: PhaseTimer):
     for net in _networks(agent).values():
         patch(net, "forward", "forward passes")
     for backprop in vars(agent).values():
-        # (EnsembleBackprop.input_grad runs inside Tensor.backward, timed there already.)
         if isinstance(backprop, (MLPBackprop, EnsembleBackprop)):
             patch(backprop, "forward", "forward passes")
             patch(backprop, "backward", "backward")
+        if isinstance(backprop, EnsembleBackprop):  # TD3's actor loss by hand calls it directly
+            patch(backprop, "input_grad", "backward")
     for opt in _optimizers(agent):
         patch(opt, "step", "optimizer steps")
     patch(torch.Tensor, "backward", "backward")
@@ -255,8 +263,8 @@ def manual_vs_autograd(totals: dict[str, float]) -> str:
              for manual, auto, name in MANUAL_PAIRS if manual in totals and auto in totals]
     if not parts:
         return ""
-    return (" The default `backward=\"manual\"` (the chain rule written out: `MLPBackprop` for DQN,"
-            " `EnsembleBackprop` for the critics of TD3 and SAC; the same kernels and numbers) against"
+    return (" The default `backward=\"manual\"` (the chain rule written out: `MLPBackprop` for DQN and TD3's"
+            " actor, `EnsembleBackprop` for the critics of TD3 and SAC; the same kernels and numbers) against"
             f" autograd takes {'; '.join(parts)}: autograd's graph bookkeeping weighs most in a small update.")
 
 

@@ -30,7 +30,7 @@ from torch import nn
 
 from rlcourse.common.config import hp, non_negative, positive, positive_int
 from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
-from rlcourse.common.networks import EnsembleMLP, FlatParameters, MLPBackprop, NumpyMLP, mlp, soft_update
+from rlcourse.common.networks import EnsembleMLP, FlatParameters, MLPBackprop, NumpyMLP, adam_step, mlp, soft_update
 
 # --- pure functions ----------------------------------------------------------------------
 
@@ -155,8 +155,11 @@ class TD3Agent(ActorCriticAgent):
         self.actor_target_flat = FlatParameters(self.actor_target, requires_grad=False)
         self.critic_target_flat = FlatParameters(self.critic_target, requires_grad=False)
         self._critic_backprop()
-        # The target policy's forward without module calls (in-place activations), with the critics'.
-        self.actor_target_forward = MLPBackprop(self.actor_target[:-1]) if self.backprop is not None else None
+        # The target policy's forward without module calls (in-place activations), with the
+        # critics'; the actor's own forward and backward likewise, for its loss (_actor_step).
+        manual = self.backprop is not None
+        self.actor_target_forward = MLPBackprop(self.actor_target[:-1]) if manual else None
+        self.actor_backprop = MLPBackprop(self.actor[:-1]) if manual else None
         self.actor_params = list(self.actor.parameters())
         self.np_actor = NumpyMLP(self.actor)
         if target_fn is None:
@@ -205,10 +208,7 @@ class TD3Agent(ActorCriticAgent):
         self.critic_updates += 1
         self._log(critic_loss=critic_loss.item())
         if self.critic_updates % c.policy_delay == 0:
-            q1 = self._critic_for_actor(torch.cat([obs, self.actor(obs)], 1), member=0)
-            actor_loss = deterministic_actor_loss(q1)
-            # Gradients for the actor only: the critic's weights need none from this loss.
-            self._descend(actor_loss, self.actor_flat, self.actor_optimizer, self.actor_params)
+            actor_loss = self._actor_step(obs)
             self.actor_updates += 1
             self._log(actor_loss=actor_loss.item())
             if self.soft_update_fn is soft_update:  # both pairs of flat tensors in one call
@@ -217,6 +217,28 @@ class TD3Agent(ActorCriticAgent):
             else:  # a custom function gets the networks, as its signature says
                 self.soft_update_fn(self.critic_target, self.critic, c.tau)
                 self.soft_update_fn(self.actor_target, self.actor, c.tau)
+
+    def _actor_step(self, obs: torch.Tensor) -> torch.Tensor:
+        """One Adam step of the actor on L_φ = −mean Q₁(s, μ_φ(s)) (deterministic_actor_loss)
+        at the batch's states; returns L_φ. Only the actor's weights get gradients."""
+        if self.actor_backprop is None:
+            q1 = self._critic_for_actor(torch.cat([obs, self.actor(obs)], 1), member=0)
+            actor_loss = deterministic_actor_loss(q1)
+            # Gradients for the actor only: the critic's weights need none from this loss.
+            self._descend(actor_loss, self.actor_flat, self.actor_optimizer, self.actor_params)
+            return actor_loss
+        # The chain rule by hand, in autograd's order and kernels: ∂L/∂Q₁ = −1/B, through the
+        # critic to its action input, through the tanh, then through the actor's layers.
+        outputs = self.actor_backprop.forward(obs)
+        action = torch.tanh(outputs[-1])
+        critic_outputs = self.backprop.forward(torch.cat([obs, action], 1), member=0)
+        q1 = critic_outputs[-1]
+        actor_loss = deterministic_actor_loss(q1)
+        grad_q1 = torch.full_like(q1, -1.0).div_(q1.numel())
+        grad_action = self.backprop.input_grad(critic_outputs, grad_q1, member=0)[:, obs.shape[1]:]
+        self.actor_backprop.backward(outputs, torch.ops.aten.tanh_backward(grad_action, action))
+        adam_step(self.actor_optimizer)
+        return actor_loss
 
     def end_episode(self) -> dict:
         """Metrics columns: mean losses since the last episode, the mean critic estimate

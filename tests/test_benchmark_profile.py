@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import torch
 
 from benchmarks.profile import PHASES, PhaseTimer, build, instrumented, profile_case
@@ -25,9 +27,21 @@ def test_instrumentation_is_undone() -> None:
     # TD3's critics (EnsembleBackprop) likewise.
     agent, env = build("td3", "Pendulum-v1", {"hidden": (16, 16), "batch_size": 8}, fill=50)
     with instrumented(agent, PhaseTimer()):
-        assert "forward" in vars(agent.backprop) and "backward" in vars(agent.backprop)
-    assert "forward" not in vars(agent.backprop) and "backward" not in vars(agent.backprop)
+        assert {"forward", "backward", "input_grad"} <= set(vars(agent.backprop))
+        assert "backward" in vars(agent.actor_backprop)
+    assert not {"forward", "backward", "input_grad"} & set(vars(agent.backprop))
+    assert "backward" not in vars(agent.actor_backprop)
     env.close()
+
+
+def test_a_call_inside_its_own_phase_counts_once() -> None:
+    timer = PhaseTimer()
+    inner = timer.wrap("backward", lambda: time.sleep(0.02))
+    outer = timer.wrap("backward", lambda: (inner(), time.sleep(0.02)))
+    outer()
+    # One call of about 40 ms: the inner 20 ms are inside the outer call's, not added twice.
+    assert timer.calls["backward"] == 1
+    assert 0.04 <= timer.seconds["backward"] < 0.075
 
 
 def test_phases_add_up_to_the_update() -> None:
