@@ -263,8 +263,8 @@ def manual_vs_autograd(totals: dict[str, float]) -> str:
              for manual, auto, name in MANUAL_PAIRS if manual in totals and auto in totals]
     if not parts:
         return ""
-    return (" The default `backward=\"manual\"` (the chain rule written out: `MLPBackprop` for DQN and TD3's"
-            " actor, `EnsembleBackprop` for the critics of TD3 and SAC; the same kernels and numbers) against"
+    return (" The default `backward=\"manual\"` (the chain rule written out: `MLPBackprop` for DQN and the actors"
+            " of TD3 and SAC, `EnsembleBackprop` for the critics of TD3 and SAC; the same kernels and numbers) against"
             f" autograd takes {'; '.join(parts)}: autograd's graph bookkeeping weighs most in a small update.")
 
 

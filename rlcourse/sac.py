@@ -138,8 +138,9 @@ class SACAgent(ActorCriticAgent):
         self.alpha_optimizer = (torch.optim.Adam([self.log_alpha], lr=c.learning_rate, fused=True)
                                 if c.learn_alpha else None)
         self.np_actor = NumpyMLP(self.actor)
-        # The actor's forward for the targets (no gradients) without module calls, with the critics'.
-        self.actor_forward = MLPBackprop(self.actor) if self.backprop is not None else None
+        # The actor's forward and backward without module calls or autograd's graph over its
+        # layers, with the critics' (backward="manual"): for the targets and the actor's loss.
+        self.actor_backprop = MLPBackprop(self.actor) if self.backprop is not None else None
         self.target_fn = target_fn or soft_q_target
         self.log_prob_fn = log_prob_fn or squashed_gaussian_log_prob
         self.alpha_loss_fn = alpha_loss_fn or alpha_loss
@@ -150,10 +151,39 @@ class SACAgent(ActorCriticAgent):
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
     def _sample(self, obs: torch.Tensor, grad: bool = True):
-        out = self.actor(obs) if grad or self.actor_forward is None else self.actor_forward.forward(obs)[-1]
+        out = self.actor(obs) if grad or self.actor_backprop is None else self.actor_backprop.forward(obs)[-1]
+        return self._sample_from(out)
+
+    def _sample_from(self, out: torch.Tensor):
+        """(a, log π(a|s)) from the actor's output [B, 2A] (means, then log σ)."""
         mean, log_std = self._split(out)
         u = mean + log_std.exp() * torch.randn(mean.shape, generator=self.generator)
         return torch.tanh(u), self.log_prob_fn(u, mean, log_std)
+
+    def _actor_step(self, obs: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One Adam step of the actor on L_φ = mean(α·log π_φ(ã|s) − min_i Q_i(s, ã)), ã
+        reparameterised; returns (L_φ, log π(ã|s)). Only the actor's weights get gradients."""
+        if self.actor_backprop is None:
+            new_actions, log_prob = self._sample(obs)
+            actor_loss = self._actor_loss(obs, new_actions, log_prob, alpha)
+            # the critics need no gradients from the actor's loss
+            self._descend(actor_loss, self.actor_flat, self.actor_optimizer, self.actor_params)
+            return actor_loss, log_prob
+        # Autograd from the loss back to the actor's output only (the sampling, log-density and
+        # critics: small tensors, and log_prob_fn may be anyone's); the actor's layers by hand,
+        # with the kernels autograd would run there, so the same numbers.
+        outputs = self.actor_backprop.forward(obs)
+        head = outputs[-1].requires_grad_()
+        new_actions, log_prob = self._sample_from(head)
+        actor_loss = self._actor_loss(obs, new_actions, log_prob, alpha)
+        (grad_head,) = torch.autograd.grad(actor_loss, head)
+        self.actor_backprop.backward(outputs, grad_head)
+        adam_step(self.actor_optimizer)
+        return actor_loss, log_prob
+
+    def _actor_loss(self, obs, new_actions, log_prob, alpha) -> torch.Tensor:
+        q_new = self._critic_for_actor(torch.cat([obs, new_actions], 1)).squeeze(2).min(0).values
+        return (alpha * log_prob - q_new).mean()
 
     # -- acting --------------------------------------------------------------------------
     def _mean_log_std(self, obs) -> tuple[np.ndarray, np.ndarray]:
@@ -191,11 +221,7 @@ class SACAgent(ActorCriticAgent):
                                                      alpha, c.gamma))
         critic_loss = self._critic_step(torch.cat([obs, actions], 1), targets)
 
-        new_actions, log_prob = self._sample(obs)
-        q_new = self._critic_for_actor(torch.cat([obs, new_actions], 1)).squeeze(2).min(0).values
-        actor_loss = (alpha * log_prob - q_new).mean()
-        # the critics need no gradients from the actor's loss
-        self._descend(actor_loss, self.actor_flat, self.actor_optimizer, self.actor_params)
+        actor_loss, log_prob = self._actor_step(obs, alpha)
         if self.alpha_optimizer is not None:
             loss = self.alpha_loss_fn(self.log_alpha, log_prob.detach(), self.target_entropy)
             self.log_alpha.grad = None

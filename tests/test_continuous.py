@@ -333,12 +333,12 @@ def test_bfloat16_updates_round_the_products_but_keep_float32_weights_and_gradie
 @pytest.mark.parametrize("algo", ["td3", "ddpg", "sac"])
 def test_manual_gradients_are_autograds_to_the_bit(algo):
     # Batch 12: 1/B is inexact in binary, so the loss gradient's order of operations shows.
-    # The critics' backward is by hand for all three; TD3's and DDPG's actor's too.
+    # The critics' and the actor's layers' backward by hand (for SAC's actor, autograd back to
+    # the actor's output: the sampling, log-density and critics).
     manual, auto = (_agent_after_one_update(algo, "float32", backward, batch_size=12)
                     for backward in ("manual", "autograd"))
     assert manual.backprop is not None and auto.backprop is None
-    if algo != "sac":
-        assert manual.actor_backprop is not None and auto.actor_backprop is None
+    assert manual.actor_backprop is not None and auto.actor_backprop is None
     for name in ("critic_flat", "actor_flat"):
         assert torch.equal(getattr(manual, name).data.grad, getattr(auto, name).data.grad), name
         assert torch.equal(getattr(manual, name).data, getattr(auto, name).data), name  # after the Adam step

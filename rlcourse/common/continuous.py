@@ -125,7 +125,7 @@ class ActorCriticConfig(Config):
                               "set to zero (rlcourse.common.networks.zero_subnormal_moments_).")
     backward: str = hp("manual", "How the critics' gradients are computed: 'manual', the chain rule written out "
                        "(rlcourse.common.networks.EnsembleBackprop: the critic loss's gradient, and the actor loss's "
-                       "through the critics; TD3's and DDPG's actor's own too, with MLPBackprop), or 'autograd' "
+                       "through the critics; the actor's own through its layers too, with MLPBackprop), or 'autograd' "
                        "(torch). The same kernels, so the same numbers (to the "
                        "bit on this project's CPU); 'manual' is float32 only (bfloat16 updates use autograd).",
                        one_of("autograd", "manual"))
