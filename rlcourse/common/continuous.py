@@ -126,8 +126,8 @@ class ActorCriticConfig(Config):
     backward: str = hp("manual", "How the critics' gradients are computed: 'manual', the chain rule written out "
                        "(rlcourse.common.networks.EnsembleBackprop: the critic loss's gradient, and the actor loss's "
                        "through the critics; the actor's own through its layers too, with MLPBackprop), or 'autograd' "
-                       "(torch). The same kernels, so the same numbers (to the "
-                       "bit on this project's CPU); 'manual' is float32 only (bfloat16 updates use autograd).",
+                       "(torch). The same kernels, so the same numbers (to the bit on this project's CPU); 'manual' "
+                       "is float32 only (bfloat16 updates use autograd).",
                        one_of("autograd", "manual"))
 
     def validate(self) -> None:
