@@ -564,9 +564,9 @@ of treating subnormal floats (below 1.2e-38), taking turns block by block:
   whichever thread computed them.
 
 Why it matters: wherever a gradient entry stays zero (a dead ReLU unit), Adam's first moment shrinks by
-β₁ = 0.9 per update, falls below 1.2e-38 after about 800 updates and then sticks at the smallest
-subnormal (0.9 × 1.4e-45 rounds back to 1.4e-45); from then on the fused Adam step computes with
-subnormals, which this CPU handles many times slower than normal floats. On two torch threads the
+β₁ = 0.9 per update, falls below 1.2e-38 after about 800 updates and then stops at 5.6e-45
+(4 × 2⁻¹⁴⁹, where torch's step m + 0.1·(0 − m) rounds back to m); from then on the fused Adam step
+computes with subnormals, which this CPU handles many times slower than normal floats. On two torch threads the
 second thread computes half of every Adam step, and torch's setting does not reach it.
 Load average at the end: {os.getloadavg()[0]:.1f}.
 

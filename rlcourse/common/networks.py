@@ -100,11 +100,12 @@ def zero_subnormal_moments_(optimizer: torch.optim.Optimizer) -> None:
     smallest normal float (1.2e-38 in float32) to zero, in place.
 
     Where a gradient stays zero (a dead ReLU unit) the first moment shrinks by β₁ per step into
-    the subnormal range and, once at the smallest subnormal, stays there (0.9 × 1.4e-45 rounds
-    back to 1.4e-45); every later step then computes on subnormals, which CPUs handle many times
-    slower. ``torch.set_flush_denormal`` flushes them, but only in the thread that calls it: with
-    2 torch threads the other thread's half of every operation keeps them. This sweep reaches
-    every entry whatever thread computed it, which no torch setting does.
+    the subnormal range and stops a few units above zero, where the step m ← m + (1 − β₁)(0 − m)
+    rounds back to m (at 4 × 2⁻¹⁴⁹ ≈ 5.6e-45 for β₁ = 0.9); every later step then computes on
+    subnormals, which CPUs handle many times slower. ``torch.set_flush_denormal`` flushes them,
+    but only in the thread that calls it: with 2 torch threads the other thread's half of every
+    operation keeps them. This sweep reaches every entry whatever thread computed it, which no
+    torch setting does.
     """
     for state in optimizer.state.values():
         for key in ("exp_avg", "exp_avg_sq"):
