@@ -504,6 +504,7 @@ def update_times(algo: str, threads: int, updates: int) -> dict[str, list[float]
     torch.set_num_threads(threads)
     agents = {}
     for mode in DENORMAL_MODES:
+        torch.manual_seed(0)  # the same initial weights for all three, so the same dead units
         agent, env = build(algo, "Pendulum-v1", {**SB3_ARCH, "flush_denormal": mode != "off"}, fill=2000)
         env.close()
         if mode == "thread":
@@ -554,7 +555,8 @@ def denormal(args) -> None:
     body = f"""
 Milliseconds per update, by block of {DENORMAL_BLOCK} updates, over {args.updates:,} updates of fresh agents
 at SB3's size (256-256, batch 256; buffer: 2,000 random Pendulum-v1 transitions), one agent per way
-of treating subnormal floats (below 1.2e-38), taking turns block by block:
+of treating subnormal floats (below 1.2e-38), all three from the same initial weights, taking turns
+block by block:
 - `flush_denormal` off;
 - on, torch's setting only: `torch.set_flush_denormal(True)` during each update, which reads and
   writes subnormals as zero *in the calling thread only* (all that `flush_denormal` did before the
