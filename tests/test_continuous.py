@@ -385,6 +385,43 @@ def test_flush_denormal_sweeps_adams_moments_every_so_many_updates(algo, flush, 
     assert len(moments) == 4 and all(torch.equal(m[:4], expected) for m in moments)
 
 
+def _subnormals(tensor: torch.Tensor) -> int:
+    return int(((tensor != 0) & (tensor.abs() < torch.finfo(tensor.dtype).tiny)).sum())
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_on_one_thread_the_sweep_finds_nothing_so_the_numbers_are_unchanged(algo):
+    # Without flushing, Adam's first moments hold subnormals after 1,000 updates of a small net;
+    # with it, torch's setting flushes every result on the one thread, so sweeping or not gives
+    # the same weights to the bit.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        obs_space, act_space = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-2, 2, (1,), np.float32)
+        weights, subnormals = {}, {}
+        for mode in ("sweep", "no sweep", "off"):
+            torch.manual_seed(0)
+            common = {"hidden": (32, 32), "batch_size": 32, "flush_denormal": mode != "off"}
+            if algo == "td3":
+                agent = TD3Agent(obs_space, act_space, rlcourse.td3.TD3Config(**common), 1000, 0)
+            else:
+                agent = SACAgent(obs_space, act_space, rlcourse.sac.SACConfig(**common), 1000, 0)
+            if mode == "no sweep":
+                agent.SUBNORMAL_SWEEP_EVERY = 10**12
+            rng = np.random.default_rng(0)
+            for _ in range(300):
+                agent.buffer.add(rng.normal(size=3), rng.uniform(-1, 1, 1), rng.normal(), rng.normal(size=3),
+                                 False, False)
+            for _ in range(1000):
+                agent.gradient_step()
+            weights[mode] = torch.cat([agent.critic_flat.data, agent.actor_flat.data])
+            subnormals[mode] = _subnormals(agent.critic_optimizer.state[agent.critic_flat.data]["exp_avg"])
+    finally:
+        torch.set_num_threads(threads)
+    assert subnormals["off"] > 0 and subnormals["sweep"] == subnormals["no sweep"] == 0
+    assert torch.equal(weights["sweep"], weights["no sweep"])
+
+
 def test_manual_and_autograd_training_give_the_same_run(tmp_path):
     for algo in ("td3", "sac"):
         for backward in ("manual", "autograd"):
