@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import time
+from types import SimpleNamespace
 
 import torch
 
+import benchmarks.profile
 from benchmarks.profile import PHASES, PhaseTimer, build, instrumented, profile_case
 
 
@@ -34,14 +35,22 @@ def test_instrumentation_is_undone() -> None:
     env.close()
 
 
-def test_a_call_inside_its_own_phase_counts_once() -> None:
+def test_a_call_inside_its_own_phase_counts_once(monkeypatch) -> None:
+    # A clock moved by hand: the inner call takes 2 s, the outer 1 s more.
+    clock = [0.0]
+    monkeypatch.setattr(benchmarks.profile, "time", SimpleNamespace(perf_counter=lambda: clock[0]))
+
+    def advance(seconds):
+        clock[0] += seconds
+
     timer = PhaseTimer()
-    inner = timer.wrap("backward", lambda: time.sleep(0.02))
-    outer = timer.wrap("backward", lambda: (inner(), time.sleep(0.02)))
+    inner = timer.wrap("backward", lambda: advance(2.0))
+    outer = timer.wrap("backward", lambda: (inner(), advance(1.0)))
     outer()
-    # One call of about 40 ms: the inner 20 ms are inside the outer call's, not added twice.
-    assert timer.calls["backward"] == 1
-    assert 0.04 <= timer.seconds["backward"] < 0.075
+    # One call of 3 s; counting the inner call too would give 2 calls and 5 s.
+    assert timer.calls["backward"] == 1 and timer.seconds["backward"] == 3.0
+    inner()  # on its own it is a call of its own
+    assert timer.calls["backward"] == 2 and timer.seconds["backward"] == 5.0
 
 
 def test_phases_add_up_to_the_update() -> None:
