@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 
 from rlcourse.common.config import ConfigError, hp, positive
-from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
+from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig, clip
 from rlcourse.common.networks import EnsembleMLP, FlatParameters, MLPBackprop, NumpyMLP, adam_step, mlp, soft_update
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as Haarnoja et al.'s code: keeps σ in a sane range
@@ -188,7 +188,7 @@ class SACAgent(ActorCriticAgent):
     # -- acting --------------------------------------------------------------------------
     def _mean_log_std(self, obs) -> tuple[np.ndarray, np.ndarray]:
         out = self.np_actor(np.asarray(obs, dtype=np.float32).reshape(1, -1))[0]
-        return out[: self.act_dim], np.clip(out[self.act_dim:], LOG_STD_MIN, LOG_STD_MAX)
+        return out[: self.act_dim], clip(out[self.act_dim:], LOG_STD_MIN, LOG_STD_MAX)
 
     def act(self, obs, step: int) -> np.ndarray:
         if step < self.config.learning_starts:

@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from rlcourse.common.config import hp, non_negative, positive, positive_int
-from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
+from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig, clip
 from rlcourse.common.networks import EnsembleMLP, FlatParameters, MLPBackprop, NumpyMLP, adam_step, mlp, soft_update
 
 # --- pure functions ----------------------------------------------------------------------
@@ -178,7 +178,7 @@ class TD3Agent(ActorCriticAgent):
             action = self.rng.uniform(-1.0, 1.0, self.scaler.dim)
         else:
             noise = c.exploration_noise * self.rng.standard_normal(self.scaler.dim)
-            action = np.clip(self._policy(obs) + noise, -1.0, 1.0)
+            action = clip(self._policy(obs) + noise, -1.0, 1.0)
         return self._record(obs, action)
 
     def greedy(self, obs) -> np.ndarray:

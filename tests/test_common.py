@@ -93,6 +93,45 @@ def test_replay_buffer_state_round_trip():
         ReplayBuffer(4, (1,)).sample(1)
 
 
+def test_replay_buffer_sample_draws_its_rows_with_its_generator():
+    buf = ReplayBuffer(64, (2, 3), action_shape=(2,), action_dtype=np.float32, seed=7)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        buf.add(rng.standard_normal((2, 3)), rng.standard_normal(2), rng.standard_normal(), rng.standard_normal((2, 3)),
+                rng.random() < 0.2, rng.random() < 0.2)
+    idx = np.random.default_rng(7).integers(0, 40, size=50)  # the buffer's generator, replayed
+    batch = buf.sample(50)
+    for name in ("obs", "actions", "rewards", "next_obs", "terminated", "truncated"):
+        want = getattr(buf, name)[idx]
+        got = getattr(batch, name)
+        assert got.dtype == want.dtype and got.shape == want.shape, name
+        np.testing.assert_array_equal(got, want, err_msg=name)
+
+
+def test_numpy_mlp_is_the_network_to_the_bit_and_leaves_its_input_alone():
+    import torch
+
+    torch.manual_seed(3)
+    net = torch.nn.Sequential(*mlp(5, 2, [16, 8]), torch.nn.Tanh())
+    x = np.random.default_rng(1).standard_normal((4, 5)).astype(np.float32)
+    x_before = x.copy()
+    mirror = NumpyMLP(net)
+    got = mirror(x)
+    # Out of place, layer by layer, as written in the paper's notation: h = act(h W^T + b).
+    (w1, b1), (w2, b2), (w3, b3) = [(m.weight.detach().numpy(), m.bias.detach().numpy())
+                                    for m in net if isinstance(m, torch.nn.Linear)]
+    h = np.maximum(x @ w1.T + b1, 0.0)
+    h = np.maximum(h @ w2.T + b2, 0.0)
+    np.testing.assert_array_equal(got, np.tanh(h @ w3.T + b3))
+    np.testing.assert_array_equal(x, x_before)
+    assert mirror(x) is not got  # each call its own array: in-place work never reaches a caller's result
+    np.testing.assert_allclose(got, net(torch.from_numpy(x)).detach().numpy(), rtol=1e-5, atol=1e-6)
+    # An activation before any Linear layer must not overwrite the input either.
+    leading = torch.nn.Sequential(torch.nn.Tanh(), torch.nn.Linear(5, 2))
+    np.testing.assert_allclose(NumpyMLP(leading)(x), leading(torch.from_numpy(x)).detach().numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(x, x_before)
+
+
 def test_discounted_returns_to_go_by_hand():
     np.testing.assert_allclose(discounted_returns_to_go([1.0, 0.0, 2.0], 0.5), [1 + 0 + 0.5, 0 + 1.0, 2.0])
 

@@ -16,7 +16,7 @@ from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
 import rlcourse
 from rlcourse.bcq import BCQConfig
-from rlcourse.common.continuous import ActionScaler
+from rlcourse.common.continuous import ActionScaler, clip
 from rlcourse.common.networks import EnsembleMLP, soft_update
 from rlcourse.common.values import ValueTracker, default_horizon
 from rlcourse.ddpg import ddpg_target
@@ -193,6 +193,15 @@ def test_alpha_loss_raises_alpha_when_entropy_is_below_target():
     # log π = 1 means entropy ≈ −1, below the target H̄ = 0 → gradient descent increases α
     alpha_loss(log_alpha, torch.ones(8), 0.0).backward()
     assert log_alpha.grad < 0
+
+
+def test_clip_gives_np_clips_numbers_and_dtypes():
+    x32 = np.array([-3.0, -1.0, -0.25, 0.0, 0.5, 1.0, 7.0, np.nan, np.inf, -np.inf], np.float32)
+    low, high = np.full(10, -0.5), np.linspace(0.1, 2.0, 10)  # float64 per-dimension bounds
+    for args in ((x32, -1.0, 1.0), (x32, low, high), (x32.astype(np.float64), -1.0, 1.0), ([0.3, -2.0], -1.0, 1.0)):
+        want, got = np.clip(*args), clip(*args)
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)  # NaN where np.clip has NaN
 
 
 def test_action_scaler_per_dimension_bounds_round_trip_and_errors():

@@ -14,6 +14,7 @@ strings from the command line; an unknown key fails with the list of known ones.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -60,16 +61,22 @@ def one_of(*choices: str) -> Check:
     return check
 
 
+@functools.cache
+def _type_hints(cls) -> dict:
+    """``typing.get_type_hints(cls)``, once per class: it evaluates every annotation string,
+    about 1 ms a call, and a config checks each of its fields."""
+    return typing.get_type_hints(cls)
+
+
 def _optional(cls, f: dataclasses.Field) -> bool:
     """True for fields annotated ``X | None`` (None means "the default rule", e.g. −|A|)."""
-    t = typing.get_type_hints(cls).get(f.name, str)
+    t = _type_hints(cls).get(f.name, str)
     union = isinstance(t, types.UnionType) or typing.get_origin(t) is typing.Union
     return union and type(None) in typing.get_args(t)
 
 
 def _field_type(cls, f: dataclasses.Field) -> type:
-    hints = typing.get_type_hints(cls)
-    t = hints.get(f.name, str)
+    t = _type_hints(cls).get(f.name, str)
     if isinstance(t, types.UnionType) or typing.get_origin(t) is typing.Union:
         t = next(a for a in typing.get_args(t) if a is not type(None))
     return t

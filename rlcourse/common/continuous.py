@@ -32,6 +32,17 @@ from rlcourse.common.networks import EnsembleBackprop, FlatParameters, adam_step
 from rlcourse.common.replay import ReplayBuffer
 
 
+def clip(x, low, high) -> np.ndarray:
+    """``np.clip(x, low, high)`` as two ufuncs, with the same numbers (NaN stays NaN).
+
+    Written out because acting runs right after a gradient step, which evicts from the cache
+    everything the step did not touch: ``np.clip``'s Python-level dispatch then costs about
+    40 µs a call on our benchmark machine against 20 µs for the two ufuncs (docs/benchmarks.md,
+    "TD3 and SAC throughput"), and an env step clips four times.
+    """
+    return np.minimum(np.maximum(x, low), high)
+
+
 class ActionScaler:
     """Maps normalised actions in [−1, 1]^A to a ``Box``'s bounds and back.
 
@@ -63,13 +74,13 @@ class ActionScaler:
 
     def to_env(self, normalised) -> np.ndarray:
         """[−1, 1] → the env's bounds (clipped, in the space's dtype)."""
-        a = self.centre + self.half_range * np.clip(normalised, -1.0, 1.0)
-        return np.clip(a, self.low, self.high).astype(self.dtype)
+        a = self.centre + self.half_range * clip(normalised, -1.0, 1.0)
+        return clip(a, self.low, self.high).astype(self.dtype)
 
     def from_env(self, action) -> np.ndarray:
         """The env's bounds → [−1, 1] (float32, clipped)."""
         a = (np.asarray(action, dtype=np.float64) - self.centre) / self.half_range
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+        return clip(a, -1.0, 1.0).astype(np.float32)
 
 
 def check_flat_box_observations(obs_space: gym.Space, algo: str) -> int:

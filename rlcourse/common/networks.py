@@ -220,7 +220,8 @@ class NumpyMLP:
     with other layers than Linear, Tanh and ReLU run in torch.
     """
 
-    _ACTIVATIONS = {nn.Tanh: np.tanh, nn.ReLU: lambda x: np.maximum(x, 0.0)}
+    # Each takes ``out``: after a Linear layer the activation overwrites the layer's own output.
+    _ACTIVATIONS = {nn.Tanh: np.tanh, nn.ReLU: lambda x, out=None: np.maximum(x, 0.0, out=out)}
 
     def __init__(self, net: nn.Module) -> None:
         self.net = net
@@ -246,8 +247,17 @@ class NumpyMLP:
                 return self.net(torch.from_numpy(x)).numpy()
         if self._storage != [p.data_ptr() for p in self.params]:
             self._bind()
+        # In place where the array is the mirror's own (a Linear layer's output): the same
+        # numbers as x @ W + b and act(x), with fewer temporaries for a cache a gradient step
+        # has just emptied (acting follows one every env step).
+        owned = False
         for layer in self._layers:
-            x = x @ layer[0] + layer[1] if isinstance(layer, tuple) else layer(x)
+            if isinstance(layer, tuple):
+                x = x @ layer[0]
+                x += layer[1]
+                owned = True
+            else:
+                x = layer(x, out=x if owned else None)
         return x
 
 

@@ -77,10 +77,9 @@ class ReplayBuffer:
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = self.rng.integers(0, self.size, size=batch_size)
-        return Batch(
-            self.obs[idx], self.actions[idx], self.rewards[idx],
-            self.next_obs[idx], self.terminated[idx], self.truncated[idx],
-        )
+        # take() rather than fancy indexing: the same rows, with less dispatch per array.
+        return Batch(*(a.take(idx, axis=0) for a in (
+            self.obs, self.actions, self.rewards, self.next_obs, self.terminated, self.truncated)))
 
     # -- checkpoints ------------------------------------------------------------------
     def state_dict(self) -> dict:

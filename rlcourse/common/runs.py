@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
+import functools
 import io
 import json
 import os
@@ -35,6 +36,13 @@ class RunDirError(ValueError):
 
 def package_versions() -> dict[str, str]:
     """Versions of the packages a result depends on."""
+    return dict(_installed_versions())
+
+
+@functools.cache
+def _installed_versions() -> dict[str, str]:
+    # Once per process: reading the metadata costs about 20 ms, and the modules a process has
+    # imported keep their versions even if a newer one is installed meanwhile.
     from importlib import metadata
 
     versions = {"python": platform.python_version(), "platform": platform.platform()}
