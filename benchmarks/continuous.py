@@ -249,6 +249,18 @@ def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1, precision="fl
     return n_updates / (time.perf_counter() - start)
 
 
+def learning_phase_rate(run, learning_starts: int) -> float:
+    """A run's env steps/s while it learns: from the first episode end at or after
+    ``learning_starts`` to the last one, by the wall times of its own metrics.csv. Every step
+    in between makes one update, so this is the rate to hold against the bare loop's; the
+    whole run also has set-up and the random steps before ``learning_starts``."""
+    steps, wall = run.metrics["step"], run.metrics["wall_time"]
+    first = int(np.flatnonzero(steps >= learning_starts)[0])
+    if first == len(steps) - 1:
+        raise ValueError(f"the run has no episode end after step {int(steps[first])}: run more steps")
+    return float((steps[-1] - steps[first]) / (wall[-1] - wall[first]))
+
+
 def throughput(args) -> None:
     from rlcourse.common.seeding import set_torch_threads
 
@@ -257,6 +269,7 @@ def throughput(args) -> None:
     learning_starts = 1000
     for algo, threads in ((a, t) for a in ("td3", "sac") for t in args.threads):
         ours = {p: [] for p in args.precision}
+        learning = {p: [] for p in args.precision}
         bare = {p: [] for p in args.precision}
         theirs = []
         for rep in range(args.repeats):
@@ -265,8 +278,9 @@ def throughput(args) -> None:
                 # keeps that extra work to 200 env steps.
                 over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9, "eval_episodes": 1,
                         "torch_threads": threads, "precision": precision}
-                _, t_ours = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
+                run, t_ours = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
                 ours[precision].append(args.steps / t_ours)
+                learning[precision].append(learning_phase_rate(run, learning_starts))
                 bare[precision].append(bare_update_loop(algo, 3, 1, args.steps - learning_starts, threads, precision))
             if have_sb3():
                 hp = {"learning_starts": learning_starts, "batch_size": 256, "net_arch": [256, 256],
@@ -275,11 +289,12 @@ def throughput(args) -> None:
                     hp["noise_std"] = 0.1
                 *_, t_sb3 = run_sb3(algo, "Pendulum-v1", args.steps, rep, hp, threads=threads)
                 theirs.append(args.steps / t_sb3)
-            print(algo, threads, rep, {p: (round(ours[p][-1]), round(bare[p][-1])) for p in args.precision},
+            print(algo, threads, rep, {p: (round(ours[p][-1]), round(learning[p][-1]), round(bare[p][-1]))
+                                       for p in args.precision},
                   round(theirs[-1]) if theirs else None, flush=True)
         for precision in args.precision:
-            line, verdict = throughput_row(algo, threads, precision, ours[precision], bare[precision], theirs,
-                                           args.steps, learning_starts)
+            line, verdict = throughput_row(algo, threads, precision, ours[precision], learning[precision],
+                                           bare[precision], theirs, args.steps, learning_starts)
             lines.append(line)
             verdicts.append(verdict)
     command = (f"python -m benchmarks.continuous throughput --steps {args.steps} --repeats {args.repeats} "
@@ -291,12 +306,15 @@ medians. Both libraries run on the same number of torch threads in a row (ours t
 `torch_threads`). SB3 runs in float32; "precision" is ours (`precision`: bfloat16 runs the
 updates' matrix products under `torch.autocast`, everything else in float32). The bare loop runs
 the same agent's update, at the same precision, on one fixed preallocated batch (no env,
-replay sampling or logging); "of ceiling" is our env steps/s over the bare loop's rate for the
-same number of updates (plus free random steps). Our runs end with the runner's one evaluation
-episode (200 env steps), which SB3's runs do not have. Load average at the end: {os.getloadavg()[0]:.1f}.
+replay sampling or logging). "Of ceiling while learning" is our env steps/s from step
+{learning_starts:,} to the end (one update per step; from the wall times in the run's own
+metrics.csv) over the bare loop's updates/s: the target. "Whole run" also charges the set-up
+and the {learning_starts:,} random steps, counting the bare loop's random steps as free. Our runs end with the
+runner's one evaluation episode (200 env steps), which SB3's runs do not have. Load average at
+the end: {os.getloadavg()[0]:.1f}.
 
-| algorithm | threads | precision | rlcourse env steps/s | SB3 env steps/s | ratio | bare loop updates/s | of ceiling |
-|---|---|---|---|---|---|---|---|
+{THROUGHPUT_HEADER}
+|---|---|---|---|---|---|---|---|---|
 {chr(10).join(lines)}
 
 {chr(10).join(verdicts)}
@@ -307,13 +325,20 @@ Reproduce: `{command}`.
     print(body)
 
 
-def throughput_row(algo, threads, precision, ours, bare, theirs, steps, learning_starts) -> tuple[str, str]:
+THROUGHPUT_HEADER = ("| algorithm | threads | precision | rlcourse env steps/s | SB3 env steps/s | ratio | "
+                     "bare loop updates/s | of ceiling while learning | of ceiling, whole run |")
+
+
+def throughput_row(algo, threads, precision, ours, learning, bare, theirs, steps, learning_starts) -> tuple[str, str]:
     """The table row and the verdict line of one (algorithm, threads, precision) from its runs'
-    env steps/s (ours, and SB3's paired by repeat) and the bare loop's updates/s."""
-    # env steps/s with one update per step after learning_starts, against the bare loop's
-    # updates/s over the same number of updates: the share of time spent outside updates.
+    env steps/s (ours over the whole run, ``learning`` from ``learning_starts`` on, and SB3's
+    paired by repeat) and the bare loop's updates/s."""
+    # While learning, one update per env step: the share of time spent on updates.
+    while_learning = statistics.median(o / b for o, b in zip(learning, bare, strict=True))
+    # The whole run, with the bare loop's updates/s over the same number of updates and the
+    # random steps before learning_starts for free.
     bare_steps = [steps / ((steps - learning_starts) / b) for b in bare]
-    of_ceiling = statistics.median(o / b for o, b in zip(ours, bare_steps, strict=True))
+    whole_run = statistics.median(o / b for o, b in zip(ours, bare_steps, strict=True))
     head = f"| {algo.upper()} | {threads} | {precision} | {statistics.median(ours):.0f} | "
     verdict = f"- {algo.upper()} on {threads} thread{'s' * (threads > 1)}, {precision}: "
     if theirs:
@@ -322,9 +347,10 @@ def throughput_row(algo, threads, precision, ours, bare, theirs, steps, learning
         verdict += f"{ratio:.2f}× SB3 (target ≥ 1.5×: {'met' if ratio >= 1.5 else 'not met'}), "
     else:
         line = head + "— | — | "
-    line += f"{statistics.median(bare):.0f} | {of_ceiling:.1%} |"
+    line += f"{statistics.median(bare):.0f} | {while_learning:.1%} | {whole_run:.1%} |"
     # One decimal: 84.9% must not read as the 85% it misses.
-    verdict += f"{of_ceiling:.1%} of the bare loop (target ≥ 85%: {'met' if of_ceiling >= 0.85 else 'not met'})."
+    verdict += (f"{while_learning:.1%} of the bare loop while learning (target ≥ 85%: "
+                f"{'met' if while_learning >= 0.85 else 'not met'}; {whole_run:.1%} over the whole run).")
     return line, verdict
 
 

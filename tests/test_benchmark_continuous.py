@@ -153,18 +153,33 @@ def test_pendulum_verdict_follows_the_numbers():
 
 
 def test_throughput_row_pairs_ratios_by_repeat_and_scales_the_bare_loop_to_env_steps():
-    # Ratios 1.5, 1.65, 1.5 (median 1.5); the bare loop's 200 updates/s over 1,000 updates plus
-    # 1,000 free random steps is 400 env steps/s, so 300, 330, 360 are 75%, 82.5%, 90% of it.
-    line, verdict = bc.throughput_row("td3", 1, "bfloat16", [300, 330, 360], [200, 200, 200], [200, 200, 240],
-                                      2000, 1000)
-    assert line == "| TD3 | 1 | bfloat16 | 330 | 200 | 1.50× | 200 | 82.5% |"
-    assert verdict == ("- TD3 on 1 thread, bfloat16: 1.50× SB3 (target ≥ 1.5×: met), 82.5% of the bare loop "
-                       "(target ≥ 85%: not met).")
-    line, verdict = bc.throughput_row("sac", 2, "float32", [400], [300], [], 2000, 1000)
-    assert line == "| SAC | 2 | float32 | 400 | — | — | 300 | 66.7% |" and "SB3" not in verdict
-    # 339.6 of 400 is 84.9%: shown so, not rounded up to the 85% it misses.
-    assert "84.9% of the bare loop (target ≥ 85%: not met)" in bc.throughput_row("td3", 1, "float32", [339.6], [200],
-                                                                                 [], 2000, 1000)[1]
+    # Ratios 1.5, 1.65, 1.5 (median 1.5). While learning, 180, 170, 190 env steps/s against the
+    # bare loop's 200 updates/s are 90%, 85%, 95% (median 90%). Over the whole run, the bare
+    # loop's 1,000 updates plus 1,000 free random steps make 400 env steps/s, so 300, 330, 360
+    # are 75%, 82.5%, 90% of it.
+    line, verdict = bc.throughput_row("td3", 1, "bfloat16", [300, 330, 360], [180, 170, 190], [200, 200, 200],
+                                      [200, 200, 240], 2000, 1000)
+    assert line == "| TD3 | 1 | bfloat16 | 330 | 200 | 1.50× | 200 | 90.0% | 82.5% |"
+    assert verdict == ("- TD3 on 1 thread, bfloat16: 1.50× SB3 (target ≥ 1.5×: met), 90.0% of the bare loop while "
+                       "learning (target ≥ 85%: met; 82.5% over the whole run).")
+    line, verdict = bc.throughput_row("sac", 2, "float32", [400], [150], [300], [], 2000, 1000)
+    assert line == "| SAC | 2 | float32 | 400 | — | — | 300 | 50.0% | 66.7% |" and "SB3" not in verdict
+    # 169.8 of 200 is 84.9%: shown so, not rounded up to the 85% it misses.
+    assert "84.9% of the bare loop while learning (target ≥ 85%: not met" in bc.throughput_row(
+        "td3", 1, "float32", [339.6], [169.8], [200], [], 2000, 1000)[1]
+
+
+def test_learning_phase_rate_times_the_steps_between_episode_ends_after_learning_starts():
+    # Episodes of 200 steps; learning starts at 1,000. From the row at step 1,000 (wall 4 s) to
+    # the row at 2,000 (wall 9 s): 1,000 steps in 5 s.
+    metrics = {"step": np.array([200, 400, 600, 800, 1000, 1200, 1400, 1600, 1800, 2000]),
+               "wall_time": np.array([0.8, 1.6, 2.4, 3.2, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0])}
+    run = types.SimpleNamespace(metrics=metrics)
+    assert bc.learning_phase_rate(run, 1000) == 200.0
+    # Learning from 900: the first episode end at or after it is still step 1,000.
+    assert bc.learning_phase_rate(run, 900) == 200.0
+    with pytest.raises(ValueError, match="no episode end after step 2000"):
+        bc.learning_phase_rate(run, 1900)
 
 
 def test_precision_verdict_reports_welch_and_the_bootstrap_interval():

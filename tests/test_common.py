@@ -128,7 +128,8 @@ def test_numpy_mlp_is_the_network_to_the_bit_and_leaves_its_input_alone():
     np.testing.assert_allclose(got, net(torch.from_numpy(x)).detach().numpy(), rtol=1e-5, atol=1e-6)
     # An activation before any Linear layer must not overwrite the input either.
     leading = torch.nn.Sequential(torch.nn.Tanh(), torch.nn.Linear(5, 2))
-    np.testing.assert_allclose(NumpyMLP(leading)(x), leading(torch.from_numpy(x)).detach().numpy(), rtol=1e-5, atol=1e-6)
+    want = leading(torch.from_numpy(x)).detach().numpy()
+    np.testing.assert_allclose(NumpyMLP(leading)(x), want, rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(x, x_before)
 
 
