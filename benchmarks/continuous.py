@@ -6,6 +6,7 @@ and against a bare update loop, and overestimation (DDPG vs TD3 value estimates)
     python -m benchmarks.continuous precision [--seeds 5] [--jobs 1]
     python -m benchmarks.continuous overestimation [--seeds 5]
     python -m benchmarks.continuous denormal [--updates 2500]
+    python -m benchmarks.continuous compile [--updates 1000] [--threads 1 2]
     python -m benchmarks.continuous mujoco [--seeds 5] [--jobs 1] [--tasks InvertedPendulum-v5 HalfCheetah-v5 Hopper-v5]
 
 Each part rewrites its own section of docs/benchmarks.md. One torch thread everywhere (SB3
@@ -610,6 +611,111 @@ Reproduce: `python -m benchmarks.continuous denormal --updates {args.updates} --
     print(body)
 
 
+# --- torch.compile ------------------------------------------------------------------------
+
+# How an update's gradients are computed: our chain rule by hand (the default), autograd, and
+# autograd over networks compiled by torch.compile (TorchInductor, which writes C++ kernels).
+COMPILE_MODES = {"manual": 'backward="manual" (default)', "autograd": 'backward="autograd"',
+                 "compiled": 'backward="autograd", networks under torch.compile'}
+# The modules each agent's update calls (their forward passes, and autograd's backward of them).
+COMPILED_NETWORKS = {"td3": ("actor", "critic", "actor_target", "critic_target"),
+                     "sac": ("actor", "critic", "critic_target")}
+COMPILE_BLOCK = 50
+COMPILE_WARMUP = 4  # updates before timing: both kinds of TD3 update (policy_delay 2), twice
+
+
+def compiled_update_times(algo: str, threads: int, updates: int) -> tuple[dict[str, list[float]], float, float]:
+    """Milliseconds per update, one value per COMPILE_BLOCK updates, of one agent per
+    COMPILE_MODES entry at SB3's size (buffer: 2,000 random Pendulum-v1 transitions), all from
+    the same initial weights, taking turns block by block; with the seconds the compiled agent's
+    first updates took (compiling included) and how far its critic weights are from the eager
+    autograd agent's after those updates (largest difference over largest weight)."""
+    import torch
+
+    from benchmarks.profile import build
+
+    torch.set_num_threads(threads)
+    agents = {}
+    for mode in COMPILE_MODES:
+        torch.manual_seed(0)
+        backward = "manual" if mode == "manual" else "autograd"
+        agent, env = build(algo, "Pendulum-v1", {**SB3_ARCH, "backward": backward}, fill=2000)
+        env.close()
+        if mode == "compiled":
+            for name in COMPILED_NETWORKS[algo]:
+                getattr(agent, name).compile()
+        agents[mode] = agent
+    step = 10**6
+    first = {}
+    for mode, agent in agents.items():
+        start = time.perf_counter()
+        for i in range(COMPILE_WARMUP):
+            agent.update(step + i)
+        first[mode] = time.perf_counter() - start
+    step += COMPILE_WARMUP
+    eager, compiled = agents["autograd"].critic_flat.data, agents["compiled"].critic_flat.data
+    difference = float((eager - compiled).abs().max() / eager.abs().max())
+    times = {mode: [] for mode in agents}
+    for _ in range(updates // COMPILE_BLOCK):
+        for mode, agent in agents.items():
+            start = time.perf_counter()
+            for i in range(COMPILE_BLOCK):
+                agent.update(step + i)
+            times[mode].append(1e3 * (time.perf_counter() - start) / COMPILE_BLOCK)
+        step += COMPILE_BLOCK
+    return times, first["compiled"], difference
+
+
+def compile_rows(results: dict[tuple[str, int], tuple]) -> tuple[list[str], list[str]]:
+    """Table rows (median ms per update per mode, and its ratio to the manual mode's) and one
+    verdict per (algorithm, threads)."""
+    rows, verdicts = [], []
+    for (algo, threads), (times, first_s, difference) in results.items():
+        median = {mode: statistics.median(t) for mode, t in times.items()}
+        for mode, label in COMPILE_MODES.items():
+            rows.append(f"| {algo.upper()} | {threads} | {label} | {median[mode]:.2f} | "
+                        f"{median[mode] / median['manual']:.2f}× |")
+        verdicts.append(
+            f"- {algo.upper()} on {threads} thread{'s' * (threads > 1)}: compiled autograd took "
+            f"{median['compiled']:.2f} ms per update against {median['autograd']:.2f} ms eager "
+            f"({median['autograd'] / median['compiled']:.2f}× faster) and {median['manual']:.2f} ms by hand; "
+            f"its first {COMPILE_WARMUP} updates took {first_s:.0f} s (compiling), and after them its critic "
+            f"weights differed from eager autograd's by {difference:.1e} of the largest weight.")
+    return rows, verdicts
+
+
+def compile_benchmark(args) -> None:
+    import torch
+
+    results = {}
+    for threads in args.threads:
+        for algo in ("td3", "sac"):
+            results[algo, threads] = compiled_update_times(algo, threads, args.updates)
+            times = results[algo, threads][0]
+            print(algo, threads, {m: round(statistics.median(v), 2) for m, v in times.items()}, flush=True)
+    rows, verdicts = compile_rows(results)
+    threads = " ".join(map(str, args.threads))
+    body = f"""
+Milliseconds per update (median of blocks of {COMPILE_BLOCK}; {args.updates:,} updates each, after {COMPILE_WARMUP}
+untimed ones) at SB3's size (256-256, batch 256; buffer: 2,000 random Pendulum-v1 transitions), one
+agent per way of computing gradients, all from the same initial weights, taking turns block by
+block. "Compiled" runs `nn.Module.compile()` (torch {torch.__version__}, TorchInductor's default
+mode, which needs a C++ compiler) on the networks the update calls ({", ".join(COMPILED_NETWORKS["td3"])}
+for TD3; SAC has no target actor), so autograd's backward of them is compiled too; the losses,
+replay sampling and Adam steps stay as they are. Load average at the end: {os.getloadavg()[0]:.1f}.
+
+| algorithm | threads | gradients | ms per update | vs by hand |
+|---|---|---|---|---|
+{chr(10).join(rows)}
+
+{chr(10).join(verdicts)}
+
+Reproduce: `python -m benchmarks.continuous compile --updates {args.updates} --threads {threads}`.
+"""
+    write_section("torch.compile", body)
+    print(body)
+
+
 # --- MuJoCo -------------------------------------------------------------------------------
 
 # task -> (algorithm, steps, threshold, overrides). A task is an env id, or an env id and a
@@ -818,6 +924,10 @@ def main(argv=None) -> None:
     p.add_argument("--updates", type=int, default=2_500)
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to compare at")
     p.set_defaults(fn=denormal)
+    p = sub.add_parser("compile")
+    p.add_argument("--updates", type=int, default=1_000)
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to compare at")
+    p.set_defaults(fn=compile_benchmark)
     p = sub.add_parser("mujoco")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--tasks", nargs="+", default=list(MUJOCO_TARGETS), choices=list(MUJOCO_TARGETS))

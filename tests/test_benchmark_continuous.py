@@ -182,6 +182,19 @@ def test_learning_phase_rate_times_the_steps_between_episode_ends_after_learning
         bc.learning_phase_rate(run, 1900)
 
 
+def test_compile_rows_compare_the_median_block_of_each_way_of_computing_gradients():
+    # Medians: manual 2.0, autograd 3.0 (of 2.9, 3.0, 3.5), compiled 2.5 (of 2.4, 2.5, 9.0).
+    times = {"manual": [2.1, 2.0, 1.9], "autograd": [3.5, 2.9, 3.0], "compiled": [9.0, 2.4, 2.5]}
+    rows, verdicts = bc.compile_rows({("td3", 2): (times, 41.6, 3.2e-7)})
+    assert rows == ['| TD3 | 2 | backward="manual" (default) | 2.00 | 1.00× |',
+                    '| TD3 | 2 | backward="autograd" | 3.00 | 1.50× |',
+                    '| TD3 | 2 | backward="autograd", networks under torch.compile | 2.50 | 1.25× |']
+    assert verdicts == [
+        "- TD3 on 2 threads: compiled autograd took 2.50 ms per update against 3.00 ms eager (1.20× faster) and "
+        "2.00 ms by hand; its first 4 updates took 42 s (compiling), and after them its critic weights differed "
+        "from eager autograd's by 3.2e-07 of the largest weight."]
+
+
 def test_precision_verdict_reports_welch_and_the_bootstrap_interval():
     from scipy.stats import t as t_distribution
 
