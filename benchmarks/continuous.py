@@ -653,7 +653,7 @@ def compiled_update_times(algo: str, threads: int, updates: int) -> tuple[dict[s
             agent.update(step + i)
         first[mode] = time.perf_counter() - start
     step += COMPILE_WARMUP
-    eager, compiled = agents["autograd"].critic_flat.data, agents["compiled"].critic_flat.data
+    eager, compiled = (agents[m].critic_flat.data.detach() for m in ("autograd", "compiled"))
     difference = float((eager - compiled).abs().max() / eager.abs().max())
     times = {mode: [] for mode in agents}
     for _ in range(updates // COMPILE_BLOCK):
@@ -678,7 +678,7 @@ def compile_rows(results: dict[tuple[str, int], tuple]) -> tuple[list[str], list
         verdicts.append(
             f"- {algo.upper()} on {threads} thread{'s' * (threads > 1)}: compiled autograd took "
             f"{median['compiled']:.2f} ms per update against {median['autograd']:.2f} ms eager "
-            f"({median['autograd'] / median['compiled']:.2f}× faster) and {median['manual']:.2f} ms by hand; "
+            f"({median['compiled'] / median['autograd']:.2f}× eager's time) and {median['manual']:.2f} ms by hand; "
             f"its first {COMPILE_WARMUP} updates took {first_s:.0f} s (compiling), and after them its critic "
             f"weights differed from eager autograd's by {difference:.1e} of the largest weight.")
     return rows, verdicts

@@ -190,7 +190,7 @@ def test_compile_rows_compare_the_median_block_of_each_way_of_computing_gradient
                     '| TD3 | 2 | backward="autograd" | 3.00 | 1.50× |',
                     '| TD3 | 2 | backward="autograd", networks under torch.compile | 2.50 | 1.25× |']
     assert verdicts == [
-        "- TD3 on 2 threads: compiled autograd took 2.50 ms per update against 3.00 ms eager (1.20× faster) and "
+        "- TD3 on 2 threads: compiled autograd took 2.50 ms per update against 3.00 ms eager (0.83× eager's time) and "
         "2.00 ms by hand; its first 4 updates took 42 s (compiling), and after them its critic weights differed "
         "from eager autograd's by 3.2e-07 of the largest weight."]
 
