@@ -688,11 +688,15 @@ def compile_benchmark(args) -> None:
     import torch
 
     results = {}
-    for threads in args.threads:
-        for algo in ("td3", "sac"):
-            results[algo, threads] = compiled_update_times(algo, threads, args.updates)
-            times = results[algo, threads][0]
-            print(algo, threads, {m: round(statistics.median(v), 2) for m, v in times.items()}, flush=True)
+    with tempfile.TemporaryDirectory() as cache:
+        # TorchInductor keeps compiled kernels on disk between processes: an empty cache makes
+        # the first row's compile time what a first run pays.
+        os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache
+        for threads in args.threads:
+            for algo in ("td3", "sac"):
+                results[algo, threads] = compiled_update_times(algo, threads, args.updates)
+                times = results[algo, threads][0]
+                print(algo, threads, {m: round(statistics.median(v), 2) for m, v in times.items()}, flush=True)
     rows, verdicts = compile_rows(results)
     threads = " ".join(map(str, args.threads))
     body = f"""
@@ -702,7 +706,9 @@ agent per way of computing gradients, all from the same initial weights, taking 
 block. "Compiled" runs `nn.Module.compile()` (torch {torch.__version__}, TorchInductor's default
 mode, which needs a C++ compiler) on the networks the update calls ({", ".join(COMPILED_NETWORKS["td3"])}
 for TD3; SAC has no target actor), so autograd's backward of them is compiled too; the losses,
-replay sampling and Adam steps stay as they are. Load average at the end: {os.getloadavg()[0]:.1f}.
+replay sampling and Adam steps stay as they are. Compile times are of an empty kernel cache at
+the start of the benchmark; later rows reuse the kernels of earlier ones where the shapes agree.
+Load average at the end: {os.getloadavg()[0]:.1f}.
 
 | algorithm | threads | gradients | ms per update | vs by hand |
 |---|---|---|---|---|
