@@ -336,11 +336,13 @@ def main(argv=None) -> None:
     body = f"""
 Milliseconds per gradient update by phase (share of the update in brackets), medians of
 {args.repeats} runs of {args.updates:,} updates each, one torch thread; "env step" is one call each of
-`agent.act`, `env.step` and `agent.observe` without updates; the last column is the env
-steps/s these imply with the agent's updates per env step (training loop overheads such
-as logging excluded). How: each phase's callables are wrapped with a timer on the agent
-only (`benchmarks/profile.py` says which), "other" is the rest of `update`: targets,
-losses, tensor conversions and Python glue. Load average at the end: {load:.1f}.
+`agent.act`, `env.step` and `agent.observe` without updates, back to back (in training,
+right after an update evicted them from the cache, they cost about three times as much: see
+"TD3 and SAC throughput"); the last column is the env steps/s these imply with the agent's
+updates per env step (training loop overheads such as logging excluded). How: each phase's
+callables are wrapped with a timer on the agent only (`benchmarks/profile.py` says which),
+"other" is the rest of `update`: targets, losses, tensor conversions and Python glue.
+Load average at the end: {load:.1f}.
 
 | agent | ms per update | {" | ".join(PHASES)} | env step | env steps/s |
 |---|---|{"---|" * len(PHASES)}---|---|
