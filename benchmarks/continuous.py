@@ -537,14 +537,21 @@ def update_times(algo: str, threads: int, updates: int) -> dict[str, list[float]
         if mode == "thread":
             agent.SUBNORMAL_SWEEP_EVERY = 10**12  # never within the run
         agents[mode] = agent
-    step, times = 10**6, {mode: [] for mode in agents}
-    for _ in range(updates // DENORMAL_BLOCK):
+    return block_times(agents, updates, DENORMAL_BLOCK, 10**6)
+
+
+def block_times(agents: dict, updates: int, block: int, step: int) -> dict[str, list[float]]:
+    """Milliseconds per update, one value per ``block`` updates, of each agent in ``agents``
+    (from update number ``step`` on), the agents taking turns block by block, so that a slow
+    spell of the machine falls on all of them."""
+    times = {mode: [] for mode in agents}
+    for _ in range(updates // block):
         for mode, agent in agents.items():
             start = time.perf_counter()
-            for i in range(DENORMAL_BLOCK):
+            for i in range(block):
                 agent.update(step + i)
-            times[mode].append(1e3 * (time.perf_counter() - start) / DENORMAL_BLOCK)
-        step += DENORMAL_BLOCK
+            times[mode].append(1e3 * (time.perf_counter() - start) / block)
+        step += block
     return times
 
 
@@ -568,6 +575,9 @@ def denormal_rows(times: dict[tuple[str, int], dict[str, list[float]]]) -> tuple
 
 
 def denormal(args) -> None:
+    if args.updates < 2 * DENORMAL_BLOCK:  # the verdicts compare the first and the second half
+        raise SystemExit(f"--updates must be at least {2 * DENORMAL_BLOCK} (two blocks of {DENORMAL_BLOCK}), "
+                         f"got {args.updates}")
     times = {}
     for threads in args.threads:
         for algo in ("td3", "sac"):
@@ -655,15 +665,7 @@ def compiled_update_times(algo: str, threads: int, updates: int) -> tuple[dict[s
     step += COMPILE_WARMUP
     eager, compiled = (agents[m].critic_flat.data.detach() for m in ("autograd", "compiled"))
     difference = float((eager - compiled).abs().max() / eager.abs().max())
-    times = {mode: [] for mode in agents}
-    for _ in range(updates // COMPILE_BLOCK):
-        for mode, agent in agents.items():
-            start = time.perf_counter()
-            for i in range(COMPILE_BLOCK):
-                agent.update(step + i)
-            times[mode].append(1e3 * (time.perf_counter() - start) / COMPILE_BLOCK)
-        step += COMPILE_BLOCK
-    return times, first["compiled"], difference
+    return block_times(agents, updates, COMPILE_BLOCK, step), first["compiled"], difference
 
 
 def compile_rows(results: dict[tuple[str, int], tuple]) -> tuple[list[str], list[str]]:
@@ -687,6 +689,8 @@ def compile_rows(results: dict[tuple[str, int], tuple]) -> tuple[list[str], list
 def compile_benchmark(args) -> None:
     import torch
 
+    if args.updates < COMPILE_BLOCK:
+        raise SystemExit(f"--updates must be at least one block of {COMPILE_BLOCK}, got {args.updates}")
     results = {}
     with tempfile.TemporaryDirectory() as cache:
         # TorchInductor keeps compiled kernels on disk between processes: an empty cache makes

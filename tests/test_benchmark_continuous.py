@@ -182,6 +182,30 @@ def test_learning_phase_rate_times_the_steps_between_episode_ends_after_learning
         bc.learning_phase_rate(run, 1900)
 
 
+def test_block_times_let_the_agents_take_turns_block_by_block():
+    calls = []
+
+    class Agent:
+        def __init__(self, name):
+            self.name = name
+
+        def update(self, step):
+            calls.append((self.name, step))
+
+    times = bc.block_times({"a": Agent("a"), "b": Agent("b")}, updates=7, block=3, step=100)
+    # Two whole blocks of 3 (the 7th update is left out), a's block first, then b's, each
+    # block numbering its updates from where the last pair of blocks ended.
+    assert calls == [("a", 100), ("a", 101), ("a", 102), ("b", 100), ("b", 101), ("b", 102),
+                     ("a", 103), ("a", 104), ("a", 105), ("b", 103), ("b", 104), ("b", 105)]
+    assert set(times) == {"a", "b"} and all(len(t) == 2 and min(t) >= 0 for t in times.values())
+
+
+@pytest.mark.parametrize("part, too_few", [("denormal", 499), ("compile", 49)])
+def test_too_few_updates_for_one_block_are_refused_before_any_work(part, too_few):
+    with pytest.raises(SystemExit, match="--updates must be at least"):
+        bc.main([part, "--updates", str(too_few)])
+
+
 def test_compile_rows_compare_the_median_block_of_each_way_of_computing_gradients():
     # Medians: manual 2.0, autograd 3.0 (of 2.9, 3.0, 3.5), compiled 2.5 (of 2.4, 2.5, 9.0).
     times = {"manual": [2.1, 2.0, 1.9], "autograd": [3.5, 2.9, 3.0], "compiled": [9.0, 2.4, 2.5]}
