@@ -117,7 +117,7 @@ def test_numpy_mlp_is_the_network_to_the_bit_and_leaves_its_input_alone():
     x_before = x.copy()
     mirror = NumpyMLP(net)
     got = mirror(x)
-    # Out of place, layer by layer, as written in the paper's notation: h = act(h W^T + b).
+    # Out of place, layer by layer: h = act(h Wᵀ + b).
     (w1, b1), (w2, b2), (w3, b3) = [(m.weight.detach().numpy(), m.bias.detach().numpy())
                                     for m in net if isinstance(m, torch.nn.Linear)]
     h = np.maximum(x @ w1.T + b1, 0.0)
