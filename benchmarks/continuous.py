@@ -250,6 +250,11 @@ def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1, precision="fl
     return n_updates / (time.perf_counter() - start)
 
 
+def on_threads(n: int) -> str:
+    """"1 thread", "2 threads": the verdicts' wording."""
+    return f"{n} thread{'s' * (n > 1)}"
+
+
 def learning_phase_rate(run, learning_starts: int) -> float:
     """A run's env steps/s while it learns: from the first episode end at or after
     ``learning_starts`` to the last one, by the wall times of its own metrics.csv. Every step
@@ -341,7 +346,7 @@ def throughput_row(algo, threads, precision, ours, learning, bare, theirs, steps
     bare_steps = [steps / ((steps - learning_starts) / b) for b in bare]
     whole_run = statistics.median(o / b for o, b in zip(ours, bare_steps, strict=True))
     head = f"| {algo.upper()} | {threads} | {precision} | {statistics.median(ours):.0f} | "
-    verdict = f"- {algo.upper()} on {threads} thread{'s' * (threads > 1)}, {precision}: "
+    verdict = f"- {algo.upper()} on {on_threads(threads)}, {precision}: "
     if theirs:
         ratio = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
         line = head + f"{statistics.median(theirs):.0f} | {ratio:.2f}× | "
@@ -526,18 +531,26 @@ def update_times(algo: str, threads: int, updates: int) -> dict[str, list[float]
     machine falls on all of them."""
     import torch
 
+    torch.set_num_threads(threads)
+    # The same initial weights for all three, so the same dead units.
+    agents = agents_from_one_start(algo, {mode: {"flush_denormal": mode != "off"} for mode in DENORMAL_MODES})
+    agents["thread"].SUBNORMAL_SWEEP_EVERY = 10**12  # never within the run
+    return block_times(agents, updates, DENORMAL_BLOCK, 10**6)
+
+
+def agents_from_one_start(algo: str, overrides: dict[str, dict]) -> dict:
+    """One agent per entry of ``overrides`` (mode -> hyperparameters), at SB3's size with its
+    buffer filled by 2,000 random Pendulum-v1 transitions, all from the same initial weights."""
+    import torch
+
     from benchmarks.profile import build
 
-    torch.set_num_threads(threads)
     agents = {}
-    for mode in DENORMAL_MODES:
-        torch.manual_seed(0)  # the same initial weights for all three, so the same dead units
-        agent, env = build(algo, "Pendulum-v1", {**SB3_ARCH, "flush_denormal": mode != "off"}, fill=2000)
+    for mode, over in overrides.items():
+        torch.manual_seed(0)
+        agents[mode], env = build(algo, "Pendulum-v1", {**SB3_ARCH, **over}, fill=2000)
         env.close()
-        if mode == "thread":
-            agent.SUBNORMAL_SWEEP_EVERY = 10**12  # never within the run
-        agents[mode] = agent
-    return block_times(agents, updates, DENORMAL_BLOCK, 10**6)
+    return agents
 
 
 def block_times(agents: dict, updates: int, block: int, step: int) -> dict[str, list[float]]:
@@ -566,7 +579,7 @@ def denormal_rows(times: dict[tuple[str, int], dict[str, list[float]]]) -> tuple
         late = {m: statistics.median(t[len(t) // 2:]) for m, t in by_mode.items()}
         early = {m: statistics.median(t[:2]) for m, t in by_mode.items()}
         verdicts.append(
-            f"- {algo.upper()} on {threads} thread{'s' * (threads > 1)}: in the second half of the run an update "
+            f"- {algo.upper()} on {on_threads(threads)}: in the second half of the run an update "
             f"took {late['off']:.2f} ms without flushing, {late['thread']:.2f} ms with torch's setting only and "
             f"{late['sweep']:.2f} ms with the sweep too ({late['off'] / late['sweep']:.2f}× and "
             f"{late['thread'] / late['sweep']:.2f}× the last); in the first {2 * DENORMAL_BLOCK} updates "
@@ -642,19 +655,11 @@ def compiled_update_times(algo: str, threads: int, updates: int) -> tuple[dict[s
     autograd agent's after those updates (largest difference over largest weight)."""
     import torch
 
-    from benchmarks.profile import build
-
     torch.set_num_threads(threads)
-    agents = {}
-    for mode in COMPILE_MODES:
-        torch.manual_seed(0)
-        backward = "manual" if mode == "manual" else "autograd"
-        agent, env = build(algo, "Pendulum-v1", {**SB3_ARCH, "backward": backward}, fill=2000)
-        env.close()
-        if mode == "compiled":
-            for name in COMPILED_NETWORKS[algo]:
-                getattr(agent, name).compile()
-        agents[mode] = agent
+    agents = agents_from_one_start(
+        algo, {mode: {"backward": "manual" if mode == "manual" else "autograd"} for mode in COMPILE_MODES})
+    for name in COMPILED_NETWORKS[algo]:
+        getattr(agents["compiled"], name).compile()
     step = 10**6
     first = {}
     for mode, agent in agents.items():
@@ -678,7 +683,7 @@ def compile_rows(results: dict[tuple[str, int], tuple]) -> tuple[list[str], list
             rows.append(f"| {algo.upper()} | {threads} | {label} | {median[mode]:.2f} | "
                         f"{median[mode] / median['manual']:.2f}× |")
         verdicts.append(
-            f"- {algo.upper()} on {threads} thread{'s' * (threads > 1)}: compiled autograd took "
+            f"- {algo.upper()} on {on_threads(threads)}: compiled autograd took "
             f"{median['compiled']:.2f} ms per update against {median['autograd']:.2f} ms eager "
             f"({median['compiled'] / median['autograd']:.2f}× eager's time) and {median['manual']:.2f} ms by hand; "
             f"its first {COMPILE_WARMUP} updates took {first_s:.0f} s (compiling), and after them its critic "
