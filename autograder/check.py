@@ -24,6 +24,15 @@ from typing import Any
 from autograder.config import DEFAULT_CELL_TIMEOUT, RELEASE_DIR, repo_root
 from autograder.course import UsageError
 from autograder.hardened import _meta, _source, sanitise
+from autograder.intake import (
+    MAX_NOTEBOOK_BYTES,
+    Refused,
+    Submission,
+    parse_notebook,
+    printable,
+    read_regular,
+    snapshot,
+)
 from autograder.sandbox import Limits, run_harness
 
 MAX_MESSAGE_LINES = 25
@@ -77,15 +86,13 @@ class CheckReport:
 
 
 def _read_notebook(path: Path, what: str) -> dict[str, Any]:
-    from autograder.grade import _notebook_problem
-
+    """The notebook at ``path``, read and checked as the grader reads submissions."""
     if not path.is_file():
         raise UsageError(f"{what} not found: {path}")
-    data = path.read_bytes()
-    problem = _notebook_problem(data)
-    if problem:
-        raise UsageError(f"{path} {problem}")
-    return json.loads(data.decode("utf-8"))
+    try:
+        return parse_notebook(read_regular(path, MAX_NOTEBOOK_BYTES, str(path)), str(path))
+    except Refused as exc:
+        raise UsageError(exc.message) from None
 
 
 def find_release(notebook: Path, course_root: Path | None = None) -> tuple[str, Path]:
@@ -146,7 +153,7 @@ def check_notebook(
     lesson, release_path = find_release(path, Path(course_root) if course_root is not None else None)
     same = release_path.resolve() == path.resolve()
     release = submission if same else _read_notebook(release_path, "released lesson")
-    cells, notes = sanitise(release, submission)
+    cells, notes, _ = sanitise(release, submission)
     if same:
         edited = _edited_locked_cells(submission)
         if edited:
@@ -158,7 +165,14 @@ def check_notebook(
                     cpu_seconds=int(total_timeout))
     with tempfile.TemporaryDirectory(prefix="rlcourse-check-") as tmp:
         log = Path(tmp) / "notebook.log"
-        result = run_harness(cells, [], path.parent, [], log, limits, sandbox)
+        # What the grader's sandbox would get: the notebook and the regular files beside it.
+        files = Path(tmp) / "submission"
+        mine = Submission("you", path.parent, path.name, stripped=json.dumps(submission).encode("utf-8"))
+        try:
+            snapshot(mine, files)
+        except Refused as exc:
+            raise UsageError(f"the grader would refuse this folder: {exc.message}") from None
+        result = run_harness(cells, [], files, log, limits, sandbox)
         log_text = log.read_text(encoding="utf-8", errors="replace") if log.is_file() else ""
     notes += result.notes
     if not result.cells and cells:
@@ -184,8 +198,9 @@ def check_notebook(
         if end is None:
             rows.append(CheckRow(gid, points, "autograded", False, "did not run (the notebook ran out of time)"))
             continue
-        out, error = (end.get("out") or "").strip(), end.get("error")
-        message = "\n".join(filter(None, [out, error]))
+        out, error = end.get("out"), end.get("error")
+        text = "\n".join(t for t in (out, error) if isinstance(t, str) and t.strip())
+        message = printable(text.strip(), 4000, keep_newlines=True)
         rows.append(CheckRow(gid, points, "autograded", error is None, message or "passed"))
     return CheckReport(lesson, path, rows, notes, result.mode)
 

@@ -25,10 +25,10 @@ import csv
 import hashlib
 import io
 import json
-import re
 import shutil
 import sys
 import tempfile
+import traceback
 import warnings
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -38,7 +38,6 @@ from pathlib import Path
 from queue import Queue
 from typing import Any
 
-import nbformat
 from tqdm import tqdm
 
 from autograder._nbgrader import create_gradebook, make_api, nbgrader_error, submission_record
@@ -63,9 +62,11 @@ from autograder.course import (
     write_atomic,
 )
 from autograder.feedback import summary_page
+from autograder.intake import Refused, Submission, find_submissions, is_valid_id, printable, record_key, snapshot
 from autograder.runner import DEFAULT_RUNNER, SANDBOX_RUNNER, StudentJob, StudentOutcome
-from autograder.sandbox import SANDBOX_MODES, bwrap_works
-from autograder.spec import find_spec
+from autograder.sandbox import SANDBOX_MODES, build_font_cache, bwrap_works
+from autograder.spec import all_specs, find_spec
+from autograder.withhold import build_view
 from autograder.workers import GradingWorker, RayGradingWorker, ensure_ray
 
 BACKENDS = ("local", "ray")
@@ -73,10 +74,10 @@ BACKENDS = ("local", "ray")
 GRADES_COLUMNS = ("student_id", "question", "score", "max_score", "status")
 NBGRADER_DIR = "nbgrader"
 STATE_FILE = "rlcourse-state.json"
-# Folder names nbgrader can use as a student id (its paths are globbed and regex-matched).
-STUDENT_ID = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.@+-]*")
+VIEW_DIR = "scoring-view"
 # Per-student outcomes that mean "no score could be computed": every question scores 0.
-FAILED = ("missing_notebook", "malformed_notebook", "invalid_student_id", "timeout", "error")
+FAILED = ("missing_notebook", "malformed_notebook", "invalid_student_id", "link_refused", "unsupported_file",
+          "too_large", "unreadable", "timeout", "error")
 
 
 @dataclass
@@ -108,22 +109,14 @@ class GradeReport:
     skipped: list[str] = field(default_factory=list)
     """Students not regraded because nothing changed since the last run."""
     ignored: list[str] = field(default_factory=list)
-    """Entries of SUBMISSIONS that are not student folders (loose files, hidden folders)."""
+    """Entries of SUBMISSIONS that are not student folders (loose files, hidden folders),
+    their names escaped (autograder.intake.printable)."""
 
     def scores(self, student_id: str) -> dict[str, float]:
         return {r["question"]: r["score"] for r in self.rows if r["student_id"] == student_id}
 
     def statuses(self, student_id: str) -> dict[str, str]:
         return {r["question"]: r["status"] for r in self.rows if r["student_id"] == student_id}
-
-
-@dataclass
-class _Submission:
-    student_id: str
-    notebook: Path | None = None
-    digest: str = ""
-    problem: tuple[str, str] | None = None
-    """(status, message) when the submission cannot be graded at all."""
 
 
 # --------------------------------------------------------------------------- helpers
@@ -145,78 +138,6 @@ def _gradebook(db_path: Path) -> Iterator[Any]:
 
 def _fmt(x: float) -> str:
     return f"{x:g}"
-
-
-# --------------------------------------------------------------------------- discovery
-
-
-def find_submissions(
-    submissions_dir: Path, lesson: str, exclude: Path | None = None
-) -> tuple[list[_Submission], list[str]]:
-    """One entry per student folder, with its notebook or the reason it cannot be graded;
-    and the names of entries that are not student folders (``exclude``: OUT, if inside)."""
-    found: list[_Submission] = []
-    ignored: list[str] = []
-    for folder in sorted(submissions_dir.iterdir()):
-        sid = folder.name
-        if not folder.is_dir() or sid.startswith("."):  # loose files, .ipynb_checkpoints, .git
-            ignored.append(sid)
-            continue
-        if exclude is not None and folder.resolve() == exclude:
-            continue
-        sub = _Submission(sid)
-        found.append(sub)
-        if not STUDENT_ID.fullmatch(sid):
-            sub.problem = (
-                "invalid_student_id",
-                f"folder name {sid!r} is not usable as a student id "
-                "(letters, digits and . _ @ + - only)",
-            )
-            continue
-        wanted = f"{lesson}.ipynb"
-        # SUBMISSIONS/<id>/<lesson>.ipynb, or nbgrader's submitted/<id>/<lesson>/<lesson>.ipynb
-        for candidate in (folder / wanted, folder / lesson / wanted):
-            if candidate.is_file():
-                sub.notebook = candidate
-                break
-        if sub.notebook is None:
-            others = sorted(
-                p.relative_to(folder).as_posix()
-                for p in folder.rglob("*")
-                if p.is_file() and ".ipynb_checkpoints" not in p.parts
-            )
-            if others:
-                shown = ", ".join(others[:5]) + (", …" if len(others) > 5 else "")
-                msg = f"no {wanted} in the submission (found: {shown})"
-            else:
-                msg = f"the submission folder is empty (expected {wanted})"
-            sub.problem = ("missing_notebook", msg)
-            continue
-        data = sub.notebook.read_bytes()
-        sub.digest = hashlib.sha256(data).hexdigest()
-        problem = _notebook_problem(data)
-        if problem:
-            sub.problem = ("malformed_notebook", f"{wanted} {problem}")
-    return found, ignored
-
-
-def _notebook_problem(data: bytes) -> str | None:
-    """Why ``data`` is not a notebook nbgrader can grade, or None."""
-    try:
-        raw = json.loads(data.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        return f"is not valid JSON ({exc})"
-    if not isinstance(raw, dict) or "cells" not in raw or "nbformat" not in raw:
-        return "is JSON but not a Jupyter notebook"
-    if raw.get("nbformat") != 4:
-        return f"has nbformat {raw.get('nbformat')!r}; open and save it in Jupyter (nbformat 4)"
-    try:
-        nb = nbformat.reads(data.decode("utf-8"), as_version=4)
-        nbformat.validate(nb)
-    except Exception as exc:  # nbformat raises several types for invalid notebooks
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        return f"is not a valid notebook ({first})"
-    return None
 
 
 # --------------------------------------------------------------------------- course set-up
@@ -287,7 +208,11 @@ def _write_nbgrader_config(out: Path) -> None:
 
 
 def _result_path(nb_root: Path, student_id: str) -> Path:
-    return nb_root / "results" / f"{student_id}.json"
+    return nb_root / "results" / f"{record_key(student_id)}.json"
+
+
+def _feedback_path(out: Path, student_id: str) -> Path:
+    return out / "feedback" / f"{record_key(student_id)}.html"
 
 
 def _load_result(nb_root: Path, student_id: str) -> StudentResult | None:
@@ -462,34 +387,39 @@ def grade_lesson(
     questions = lesson_questions(nb_root / SOURCE_DIR / lesson / f"{lesson}.ipynb")
     (nb_root / "logs").mkdir(exist_ok=True)
 
+    view_dir = ""
+    if runner == SANDBOX_RUNNER:  # the rlcourse that student code sees while it is scored
+        view_dir = str(build_view(nb_root / VIEW_DIR, list(all_specs(root).values())).parent)
+        build_font_cache(nb_root / VIEW_DIR / "fonts")
+
     results: dict[str, StudentResult] = {}
     skipped: list[str] = []
-    todo: list[_Submission] = []
+    todo: list[Submission] = []
     failed_now: list[StudentResult] = []
     submitted, ignored = find_submissions(submissions, lesson, exclude=out)
     for sub in submitted:
-        previous = _load_result(nb_root, sub.student_id)
-        feedback = out / "feedback" / f"{sub.student_id}.html"
-        if (
-            not force
-            and previous is not None
-            and previous.status != "error"  # errors may be transient: always retried
-            and previous.submission_sha256 == sub.digest
-            and previous.source_sha256 == source_digest
-            and feedback.is_file()
-        ):
-            results[sub.student_id] = previous
-            skipped.append(sub.student_id)
-            continue
-        # Start of this student's transaction: no record until it is complete again.
-        _result_path(nb_root, sub.student_id).unlink(missing_ok=True)
-        if sub.problem is not None:
-            status, message = sub.problem
-            failed_now.append(
-                StudentResult(sub.student_id, status, message, sub.digest, source_digest)
-            )
-        else:
-            todo.append(sub)
+        try:  # one student's folder, however odd, is that student's problem only
+            previous = _load_result(nb_root, sub.student_id)
+            if (
+                not force
+                and previous is not None
+                and previous.status != "error"  # errors may be transient: always retried
+                and previous.submission_sha256 == sub.digest
+                and previous.source_sha256 == source_digest
+                and _feedback_path(out, sub.student_id).is_file()
+            ):
+                results[sub.student_id] = previous
+                skipped.append(sub.student_id)
+                continue
+            # Start of this student's transaction: no record until it is complete again.
+            _result_path(nb_root, sub.student_id).unlink(missing_ok=True)
+            if sub.problem is not None:
+                status, message = sub.problem
+                failed_now.append(StudentResult(sub.student_id, status, message, sub.digest, source_digest))
+            else:
+                todo.append(sub)
+        except Exception as exc:
+            failed_now.append(StudentResult(sub.student_id, "error", _grader_error(exc, nb_root)))
 
     bar = tqdm(
         total=len(skipped) + len(failed_now) + len(todo),
@@ -500,13 +430,14 @@ def grade_lesson(
     )
     bar.update(len(skipped))
 
-    def finish(result: StudentResult, nbgrader_html: str | None) -> None:
+    def record(result: StudentResult, nbgrader_html: str | None) -> None:
         sid = result.student_id
+        feedback = _feedback_path(out, sid)
         if result.status in FAILED:
-            if STUDENT_ID.fullmatch(sid):
+            if is_valid_id(sid):
                 with _gradebook(db_path) as gb:
                     _zero_grades(gb, lesson, sid)
-                for step in ("autograded", "feedback"):
+                for step in ("autograded", "feedback", "submitted"):
                     _rmtree(nb_root / step / sid)
             rows = [
                 {"question": q.grade_id, "score": 0.0, "max_score": q.max_score} for q in questions
@@ -518,21 +449,27 @@ def grade_lesson(
                 result.message,
                 rows,
             )
-            write_atomic(out / "feedback" / f"{sid}.html", page)
+            write_atomic(feedback, page)
         elif nbgrader_html is not None:
-            write_atomic(out / "feedback" / f"{sid}.html", Path(nbgrader_html).read_bytes())
+            write_atomic(feedback, Path(nbgrader_html).read_bytes())
         else:
             fb_rows = _rows(db_path, lesson, questions, {sid: result})
             page = summary_page(lesson, sid, "Your submission was graded.", result.message, fb_rows)
-            write_atomic(out / "feedback" / f"{sid}.html", page)
+            write_atomic(feedback, page)
         # The record is written last: it is what makes the student count as done.
         write_atomic(_result_path(nb_root, sid), json.dumps(asdict(result), indent=1))
-        results[sid] = result
+
+    def finish(result: StudentResult, nbgrader_html: str | None) -> None:
+        result.message = printable(result.message, 2000)
+        try:
+            record(result, nbgrader_html)
+        except Exception as exc:  # e.g. a disk full: this student stays ungraded, the rest go on
+            result = StudentResult(result.student_id, "error", _grader_error(exc, nb_root))
+        results[result.student_id] = result
         bar.update(1)
 
     try:
         for result in failed_now:
-            _rmtree(nb_root / "submitted" / result.student_id)
             finish(result, None)
         if todo:
             _grade_in_workers(
@@ -549,6 +486,7 @@ def grade_lesson(
                 sandbox,
                 str(spec_path or ""),
                 backend,
+                view_dir,
             )
     finally:
         bar.close()
@@ -558,8 +496,16 @@ def grade_lesson(
     return GradeReport(lesson, out, questions, results, rows, skipped, ignored)
 
 
+def _grader_error(exc: BaseException, nb_root: Path) -> str:
+    """A bug or an OS error of the grader itself, met while handling one student: logged with
+    its traceback, reported in one line (such a student is retried on the next run)."""
+    with (nb_root / "logs" / "grader-errors.log").open("a", encoding="utf-8") as log:
+        log.write("".join(traceback.format_exception(exc)) + "\n")
+    return printable(f"grader error: {type(exc).__name__}: {exc} (see logs/grader-errors.log)", 300)
+
+
 def _grade_in_workers(
-    todo: list[_Submission],
+    todo: list[Submission],
     lesson: str,
     nb_root: Path,
     db_path: Path,
@@ -572,6 +518,7 @@ def _grade_in_workers(
     sandbox: str = "auto",
     spec_path: str = "",
     backend: str = "local",
+    view_dir: str = "",
 ) -> None:
     n_workers = min(jobs, len(todo))
     worker_cls = RayGradingWorker if backend == "ray" else GradingWorker
@@ -581,16 +528,17 @@ def _grade_in_workers(
         worker.start()  # start them all now: the imports overlap
         workers.put(worker)
 
-    def grade_one(sub: _Submission) -> tuple[_Submission, StudentOutcome]:
-        # nbgrader's submitted/<student>/<lesson>/ layout, rebuilt from scratch.
-        submitted = nb_root / "submitted" / sub.student_id / lesson
+    def grade_one(sub: Submission) -> tuple[Submission, StudentOutcome]:
         try:
+            # nbgrader's submitted/<student>/<lesson>/ layout, rebuilt from scratch, is the
+            # snapshot the sandbox gets: regular files, the notebook without its outputs.
+            submitted = nb_root / "submitted" / sub.student_id / lesson
             _rmtree(submitted.parent)
-            submitted.mkdir(parents=True)
-            assert sub.notebook is not None
-            shutil.copyfile(sub.notebook, submitted / f"{lesson}.ipynb")
-        except OSError as exc:  # one unreadable submission must not stop the others
-            return sub, StudentOutcome("error", f"could not copy the submission: {exc}")
+            snapshot(sub, submitted)
+        except Refused as exc:
+            return sub, StudentOutcome(exc.status, exc.message)  # type: ignore[arg-type]
+        except Exception as exc:  # one unreadable submission must not stop the others
+            return sub, StudentOutcome("error", _grader_error(exc, nb_root))
         job = StudentJob(
             lesson=lesson,
             student_id=sub.student_id,
@@ -598,14 +546,17 @@ def _grade_in_workers(
             db_path=str(db_path),
             cell_timeout=cell_timeout,
             log_path=str(nb_root / "logs" / f"{sub.student_id}.log"),
-            files_dir=str(sub.notebook.parent),
+            files_dir=str(submitted),
             sandbox=sandbox,
             student_timeout=student_timeout,
             spec_path=spec_path,
+            view_dir=view_dir,
         )
         worker = workers.get()
         try:
             return sub, worker.run(job, student_timeout)
+        except Exception as exc:
+            return sub, StudentOutcome("error", _grader_error(exc, nb_root))
         finally:
             workers.put(worker)
 

@@ -1,20 +1,35 @@
 """The untrusted half of hardened grading: runs *inside* the sandbox, next to student code.
 
-This file is copied into the sandbox on its own (the rest of ``autograder/``, with the
-grading specs and their hidden inputs, is never visible there), so it imports only the
-standard library and numpy. Nothing it reports is trusted: it only carries plain data
-(numbers, arrays as bytes, short strings) from the student's functions to the grader, which
-re-checks every type and decides every score itself (autograder.hardened).
+This file is mounted into the sandbox on its own (the rest of ``autograder/``, with the
+grading specs, is never visible there), so it imports only the standard library, and numpy
+in the part that runs student code. Nothing it reports about the student's values is
+trusted: the grader re-checks every type and decides every score itself
+(autograder.hardened).
 
-Protocol (one JSON object per line): the grader writes requests on stdin, the harness
+Two processes, so that student code cannot write the result channel:
+
+- the **courier** (this process, as started) drops to the sandbox's uid, makes itself
+  non-dumpable (another process of the same uid can then neither ptrace it nor open its
+  file descriptors through ``/proc``), and forks
+- the **runner**, which closes the result channel and stdin before it runs any student code
+  and talks to the courier over a socket pair.
+
+The courier alone writes events, and frames each one itself: it knows which cell or case
+comes next, so a runner can only send the payload of the step it is in (a forged
+"question finished" or a result for another question cannot be expressed). Each payload is
+capped in size, and so is their total; a runner that floods or breaks the protocol is
+killed, which the grader reads as a crash of the current step.
+
+Protocol (one JSON object per line): the grader writes requests on stdin, the courier
 writes events on the file descriptor named by its first argument.
 
-- stdin ``{"cells": [...], "tripwire": [...], "uid": int|null, "workdir": str, "submission": str}``
-  then, after the harness's ``ready`` event, one ``{"q": id, "fn": name, "cases": [...]}``
-  per question (sent only when that question starts, so cell code never sees hidden
-  inputs) and finally ``{"done": true}``.
-- result fd ``{"ev": "cell", "i": n, "phase": "start"|"end", ...}``, ``{"ev": "ready"}``,
-  ``{"ev": "case", "q": id, "k": n, ...}``, ``{"ev": "qend", "q": id, "tripwire": [...]}``.
+- stdin ``{"cells": [...], "uid": int|null, "workdir": str, "submission": str,
+  "file_bytes": int}``, then, after the ``ready`` event, one ``{"q": id, "fn": name,
+  "cases": [...], "standins": [...]}`` per question (sent only when that question starts,
+  so cell code never sees hidden inputs) and finally ``{"done": true}``;
+- result fd ``{"ev": "cell", "i": n, "phase": "start"}``, ``{"ev": "cell", "i": n,
+  "phase": "end", "data": "<runner's JSON>"}``, ``{"ev": "ready"}``, ``{"ev": "case",
+  "q": id, "k": n, "data": "<runner's JSON>"}``, ``{"ev": "qend", "q": id}``, ``{"ev": "bye"}``.
 """
 
 from __future__ import annotations
@@ -25,16 +40,26 @@ import ctypes
 import io
 import json
 import os
+import resource
 import shutil
+import signal
+import socket
 import sys
 import traceback
 from typing import Any
 
-RESULT_FD = int(sys.argv[1]) if len(sys.argv) > 1 else 3
+RESULT_FD = 3
+"""The result channel's file descriptor (the first argument, when run as a script)."""
 MAX_TEXT = 2000
 MAX_ELEMENTS = 2_000_000
 MAX_DEPTH = 8
+MAX_MESSAGE_BYTES = 48 << 20
+"""One payload from the runner (the largest honest one, a few arrays, is under 1 MiB)."""
+MAX_TOTAL_BYTES = 96 << 20
+"""All payloads of one session together."""
 _NETWORK_EVENTS = ("socket.connect", "socket.bind", "socket.sendto", "socket.getaddrinfo")
+PR_SET_DUMPABLE, PR_SET_NO_NEW_PRIVS = 4, 38
+_ABSENT = object()
 
 
 def _no_network(event: str, args: tuple[Any, ...]) -> None:
@@ -44,34 +69,167 @@ def _no_network(event: str, args: tuple[Any, ...]) -> None:
         raise PermissionError("network access is disabled while grading")
 
 
+def _prctl(option: int, value: int) -> None:
+    ctypes.CDLL(None, use_errno=True).prctl(option, value, 0, 0, 0)
+
+
 def _drop_privileges(uid: int | None) -> None:
     if uid is None:
         return
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(38, 1, 0, 0, 0)  # PR_SET_NO_NEW_PRIVS: setuid binaries cannot give root back
+    _prctl(PR_SET_NO_NEW_PRIVS, 1)  # setuid binaries cannot give root back
     os.setgroups([])
     os.setgid(uid)
     os.setuid(uid)
+    # The uid's keyrings outlive its processes; the grader clears them after each sandbox, and
+    # again here in case a killed grader could not (keyctl(KEYCTL_CLEAR) by syscall number).
+    number = {"x86_64": 250, "aarch64": 219}.get(os.uname().machine)
+    if number is not None:
+        syscall = ctypes.CDLL(None, use_errno=True).syscall
+        for ring in (-4, -5):  # KEY_SPEC_USER_KEYRING, KEY_SPEC_USER_SESSION_KEYRING
+            syscall(ctypes.c_long(number), ctypes.c_long(7), ctypes.c_long(ring))
+
+
+def _copy_submission(submission: str | None, workdir: str) -> None:
+    if not submission or not os.path.isdir(submission) or os.path.realpath(submission) == os.path.realpath(workdir):
+        return
+    # Entry by entry: the top folder is a tmpfs mount point whose mode we may not copy. The
+    # grader made the submission folder itself: regular files and folders, no links.
+    for name in os.listdir(submission):
+        src, dst = os.path.join(submission, name), os.path.join(workdir, name)
+        if os.path.isdir(src) and not os.path.islink(src):
+            shutil.copytree(src, dst, symlinks=True)
+        else:
+            shutil.copy(src, dst, follow_symlinks=False)
+
+
+# --------------------------------------------------------------------------- the courier
+
+
+class _Lines:
+    """Reads newline-terminated messages from a file descriptor, each at most
+    MAX_MESSAGE_BYTES and all together at most MAX_TOTAL_BYTES."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self.buffer = b""
+        self.total = 0
+
+    def next(self) -> bytes | None:
+        """The next message, or None at EOF or when the limits are broken."""
+        while b"\n" not in self.buffer:
+            if len(self.buffer) > MAX_MESSAGE_BYTES:
+                return None
+            try:
+                chunk = os.read(self.fd, 1 << 20)
+            except OSError:
+                return None
+            if not chunk:
+                return None
+            self.total += len(chunk)
+            if self.total > MAX_TOTAL_BYTES:
+                return None
+            self.buffer += chunk
+        line, self.buffer = self.buffer.split(b"\n", 1)
+        return line if len(line) <= MAX_MESSAGE_BYTES else None
+
+
+def _emit(event: dict[str, Any]) -> None:
+    data = (json.dumps(event) + "\n").encode()
+    while data:
+        data = data[os.write(RESULT_FD, data) :]
+
+
+def courier(setup: dict[str, Any], stdin: Any) -> None:
+    """Fork the runner and relay: requests to it, its payloads to the grader, framed here."""
+    parent_end, child_end = socket.socketpair()
+    pid = os.fork()
+    if pid == 0:  # the runner
+        parent_end.close()
+        try:
+            runner(setup, child_end)
+        finally:
+            os._exit(0)
+    child_end.close()
+    fd = parent_end.fileno()
+    lines = _Lines(fd)
+
+    def stop() -> None:
+        # The runner broke the protocol, died or flooded: the grader sees the channel close and
+        # blames the step it was in. (The sandbox kills what the runner left behind.)
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+        os._exit(0)
+
+    def payload() -> str:
+        line = lines.next()
+        if line is None:
+            stop()
+        return line.decode("utf-8", "replace")  # type: ignore[union-attr]
+
+    for i, cell in enumerate(setup["cells"]):
+        if cell.get("skip"):
+            continue
+        _emit({"ev": "cell", "i": i, "phase": "start"})
+        _emit({"ev": "cell", "i": i, "phase": "end", "data": payload()})
+    _emit({"ev": "ready"})
+    while True:
+        line = stdin.readline()
+        if not line:
+            break
+        request = json.loads(line)
+        try:
+            parent_end.sendall(line.encode() if line.endswith("\n") else (line + "\n").encode())
+        except OSError:
+            stop()
+        if request.get("done"):
+            break
+        for k in range(len(request["cases"])):
+            _emit({"ev": "case", "q": request["q"], "k": k, "data": payload()})
+        _emit({"ev": "qend", "q": request["q"]})
+    _emit({"ev": "bye"})
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except OSError:
+        pass
+    os._exit(0)
+
+
+# --------------------------------------------------------------------------- the runner
 
 
 class _Channel:
-    """Writes events on the result fd; keeps its own references so student code rebinding json/os
-    names cannot reach them (it can still write to the fd: that only fakes its own values)."""
+    """The runner's end of the socket to the courier. Keeps its own references so that
+    student code rebinding json/os names cannot break a report (what student code writes to
+    the socket itself only replaces its own payload: the courier frames every message)."""
 
-    def __init__(self) -> None:
+    def __init__(self, sock: socket.socket) -> None:
+        self._fd = sock.fileno()
+        self._sock = sock
         self._write, self._dumps, self._exit, self._getpid = os.write, json.dumps, os._exit, os.getpid
         self._pid = self._getpid()
         self._builtins = dict(vars(builtins))
+        self._pending = b""
 
-    def send(self, **event: Any) -> None:
+    def send(self, **payload: Any) -> None:
         if self._getpid() != self._pid:  # a process forked by student code never reports
             self._exit(0)
         # json looks builtins up at call time: a cell that rebinds e.g. builtins.isinstance
         # must not break the report of what it did
         vars(builtins).update(self._builtins)
-        data = (self._dumps(event) + "\n").encode()
+        data = (self._dumps(payload) + "\n").encode()
         while data:
-            data = data[self._write(RESULT_FD, data) :]
+            data = data[self._write(self._fd, data) :]
+
+    def readline(self) -> str:
+        while b"\n" not in self._pending:
+            chunk = self._sock.recv(1 << 20)
+            if not chunk:
+                return ""
+            self._pending += chunk
+        line, self._pending = self._pending.split(b"\n", 1)
+        return line.decode()
 
 
 class _Bounded(io.TextIOBase):
@@ -106,110 +264,46 @@ def _transform(source: str) -> str:
 
 
 def _error_text(exc: BaseException, with_message: bool) -> str:
+    """``Type: message`` for cells (they never see hidden inputs); the type alone for hidden
+    cases. The grader shows a type name only if it is one it knows (a class named after the
+    hidden inputs stays unshown)."""
     name = type(exc).__name__
     if not with_message:
-        return name
+        return str(name)[:100]
     try:
         message = str(exc)
     except BaseException:  # a student exception whose __str__ raises
         message = ""
-    return f"{name}: {message}"[:MAX_TEXT] if message else name
+    return f"{name}: {message}"[:MAX_TEXT] if message else str(name)[:100]
 
 
-def _install_tripwire(names: list[str], calls: set[str], armed: list[bool]) -> None:
-    """Wrap the reference implementations so that calls made while a student function runs
-    on hidden inputs are recorded.
-
-    Every ``rlcourse`` module is covered, whenever it is imported: the ones already loaded
-    now, and any later one through an import hook (installed before student code runs, so
-    ``f = rlcourse.td3.f`` or ``from rlcourse.dqn import f`` bind the wrapper). Modules are
-    not imported eagerly: torch alone would add seconds to every submission.
-    """
-    import functools
-    import importlib.abc
-
-    wrapped: dict[int, Any] = {}
-
-    def wrap_module(module: Any) -> None:
-        for name in names:
-            fn = getattr(module, name, None)
-            if not callable(fn) or getattr(fn, "__rlcourse_tripwire__", False):
-                continue
-            if id(fn) not in wrapped:
-
-                def wrapper(*args: Any, __fn: Any = fn, __name: str = name, **kwargs: Any) -> Any:
-                    if armed[0]:
-                        calls.add(__name)
-                    return __fn(*args, **kwargs)
-
-                wrapper = functools.wraps(fn)(wrapper)
-                wrapper.__rlcourse_tripwire__ = True  # type: ignore[attr-defined]
-                wrapped[id(fn)] = wrapper
-            setattr(module, name, wrapped[id(fn)])
-
-    def ours(name: str) -> bool:
-        return name == "rlcourse" or name.startswith("rlcourse.")
-
-    for module_name, module in list(sys.modules.items()):
-        if ours(module_name) and module is not None:
-            wrap_module(module)
-
-    class _Loader(importlib.abc.Loader):
-        def __init__(self, inner: Any) -> None:
-            self.inner = inner
-
-        def create_module(self, spec: Any) -> Any:
-            return self.inner.create_module(spec)
-
-        def exec_module(self, module: Any) -> None:
-            self.inner.exec_module(module)
-            wrap_module(module)
-            # a package re-exports names imported from submodules wrapped before it finished
-            for module_name, loaded in list(sys.modules.items()):
-                if ours(module_name) and loaded is not None:
-                    wrap_module(loaded)
-
-    class _Finder(importlib.abc.MetaPathFinder):
-        def find_spec(self, fullname: str, path: Any, target: Any = None) -> Any:
-            if not ours(fullname):
-                return None
-            for finder in sys.meta_path:
-                if finder is self or not hasattr(finder, "find_spec"):
-                    continue
-                spec = finder.find_spec(fullname, path, target)
-                if spec is not None:
-                    if spec.loader is not None:
-                        spec.loader = _Loader(spec.loader)
-                    return spec
-            return None
-
-    sys.meta_path.insert(0, _Finder())
-
-
-def _use_reference_helpers(namespace: dict[str, Any], helpers: list[str]) -> dict[str, Any]:
-    """Point the notebook's ``name`` at ``module.attr`` for each ``"name=module:attr"`` (or
-    ``"module:name"``); returns what to put back. A helper that cannot be imported is left as
-    the student wrote it."""
-    import importlib
+def _install_standins(namespace: dict[str, Any], standins: list[dict[str, Any]], compile_: Any,
+                      exec_: Any) -> dict[str, Any]:
+    """Point the notebook's ``name`` at the grader's stand-in for each entry (the reference
+    function, in a private copy of its module sent for this question only); returns what to
+    put back. A stand-in that fails to load is left out (the student's own function runs)."""
+    import types
 
     saved: dict[str, Any] = {}
-    for item in helpers:
-        name, _, target = str(item).rpartition("=")
-        module_name, _, attr = target.partition(":")
-        name = name or attr
+    for item in standins:
+        name = f"_rlcourse_standin_{item['name']}"
+        module = types.ModuleType(name)
+        module.__package__ = item.get("package") or None
+        sys.modules[name] = module  # dataclasses and pickling look a class's module up there
         try:
-            reference = getattr(importlib.import_module(module_name), attr)
+            exec_(compile_(item["source"], f"<stand-in for {item['name']}>", "exec"), module.__dict__)
+            function = module.__dict__[item["attr"]]
         except Exception:
+            traceback.print_exc(limit=3)
             continue
-        if name in namespace:
-            saved[name] = namespace[name]
-            namespace[name] = reference
+        saved[item["name"]] = namespace.get(item["name"], _ABSENT)
+        namespace[item["name"]] = function
     return saved
 
 
 class Encoder:
     """Student values → plain JSON data. Only exact builtin/numpy types cross; anything else
-    (subclasses, objects with lying ``__eq__``/``__float__``) becomes a rejection note."""
+    (subclasses, objects with lying ``__eq__``/``__float__``) becomes a rejection."""
 
     def __init__(self) -> None:
         import numpy as np
@@ -233,7 +327,7 @@ class Encoder:
             return self(value.item(), depth)
         if kind is self.ndarray:
             if value.dtype.kind not in "biuf" or value.size > MAX_ELEMENTS:
-                return {"__reject__": f"ndarray of dtype {value.dtype}, shape {value.shape}"}
+                return {"__reject__": "array"}
             self.count += value.size
             if value.dtype.kind == "f":
                 data, dtype = value.astype("<f8"), "<f8"
@@ -245,13 +339,14 @@ class Encoder:
             return {"__nd__": dtype, "shape": list(value.shape), "b64": base64.b64encode(raw).decode()}
         if kind in (list, tuple) and depth < MAX_DEPTH and len(value) <= MAX_ELEMENTS:
             return [self(v, depth + 1) for v in value]
-        return {"__reject__": f"{kind.__module__}.{kind.__qualname__}"}
+        # The type's name is not sent: it is the student's text, and could carry hidden inputs.
+        return {"__reject__": "object"}
 
 
-def decode_input(value: Any, np: Any, rngs: dict[str, Any]) -> Any:
+def decode_input(value: Any, np: Any) -> Any:
     """Hidden inputs from the grader (trusted data, same encoding, plus generators)."""
     if isinstance(value, list):
-        return [decode_input(v, np, rngs) for v in value]
+        return [decode_input(v, np) for v in value]
     if isinstance(value, dict):
         if "__nd__" in value:
             raw = base64.b64decode(value["b64"])
@@ -261,56 +356,45 @@ def decode_input(value: Any, np: Any, rngs: dict[str, Any]) -> Any:
         if "__float__" in value:
             return float(value["__float__"])
         if "__tuple__" in value:
-            return tuple(decode_input(v, np, rngs) for v in value["__tuple__"])
-        return {k: decode_input(v, np, rngs) for k, v in value.items()}
+            return tuple(decode_input(v, np) for v in value["__tuple__"])
+        return {k: decode_input(v, np) for k, v in value.items()}
     return value
 
 
-def main() -> None:
-    import signal
-
-    # Writes past the file-size limit then fail with EFBIG instead of killing the process
-    # (bubblewrap resets the signal dispositions the grader set).
-    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    channel = _Channel()
-    stdin = sys.stdin
-    setup = json.loads(stdin.readline())
-    _drop_privileges(setup.get("uid"))
-    workdir, submission = setup["workdir"], setup.get("submission")
-    if submission and os.path.isdir(submission) and os.path.realpath(submission) != os.path.realpath(workdir):
-        # Entry by entry: the top folder is a tmpfs mount point whose mode we may not copy.
-        for name in os.listdir(submission):
-            src, dst = os.path.join(submission, name), os.path.join(workdir, name)
-            if os.path.isdir(src) and not os.path.islink(src):
-                shutil.copytree(src, dst, symlinks=True)
-            else:
-                shutil.copy(src, dst, follow_symlinks=False)
+def runner(setup: dict[str, Any], sock: socket.socket) -> None:
+    """Run the cells, then each question's hidden cases; report only on ``sock``."""
+    os.close(RESULT_FD)  # from here on only the courier can write events
+    devnull = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(devnull, 0)
+    os.close(devnull)
+    sys.stdin = open(0, closefd=False)  # noqa: SIM115
+    _prctl(PR_SET_DUMPABLE, 1)  # the courier stays non-dumpable; the runner need not be
+    channel = _Channel(sock)
+    compile_, exec_ = builtins.compile, builtins.exec  # student code may rebind the builtins
+    workdir = setup["workdir"]
     os.chdir(workdir)
     # The submission folder is the cwd but never on sys.path (python -I, and "" removed):
     # a shipped numpy.py, rlcourse/ or sitecustomize.py is never imported.
     sys.path[:] = [p for p in sys.path if p not in ("", ".", workdir, os.getcwd())]
+    if setup.get("path_first"):  # the scoring view of rlcourse, without a mount namespace
+        sys.path.insert(0, setup["path_first"])
     sys.addaudithook(_no_network)
 
     import numpy as np
 
-    calls: set[str] = set()
-    armed = [False]
-    _install_tripwire(list(setup.get("tripwire", [])), calls, armed)
     encode = Encoder()
     namespace: dict[str, Any] = {"__name__": "__main__", "__builtins__": builtins}
     real_stdout, real_stderr = sys.stdout, sys.stderr
 
-    for i, cell in enumerate(setup["cells"]):
+    for cell in setup["cells"]:
         if cell.get("skip"):
             continue
-        channel.send(ev="cell", i=i, phase="start")
         captured = _Bounded()
         error = None
         if cell["kind"] == "check":
             sys.stdout = captured
         try:
-            code = compile(_transform(cell["source"]), f"<cell {cell['id']}>", "exec")
-            exec(code, namespace)
+            exec_(compile_(_transform(cell["source"]), f"<cell {cell['id']}>", "exec"), namespace)
         except BaseException as exc:  # SystemExit and KeyboardInterrupt too: a cell failed
             error = _error_text(exc, with_message=True)
             if cell["kind"] != "check":
@@ -320,36 +404,31 @@ def main() -> None:
                     pass
         finally:
             sys.stdout, sys.stderr = real_stdout, real_stderr
-        channel.send(ev="cell", i=i, phase="end", error=error, out=captured.text())
+        channel.send(error=error, out=captured.text())
 
-    channel.send(ev="ready")
     while True:
-        line = stdin.readline()
+        line = channel.readline()
         if not line:
             break
         request = json.loads(line)
         if request.get("done"):
             break
-        qid, fn_name = request["q"], request["fn"]
+        fn_name = request["fn"]
+        saved = _install_standins(namespace, request.get("standins", []), compile_, exec_)
         fn = namespace.get(fn_name)
-        calls.clear()
-        saved = _use_reference_helpers(namespace, request.get("helpers", []))
-        for k, case in enumerate(request["cases"]):
+        for case in request["cases"]:
             if not callable(fn):
-                channel.send(ev="case", q=qid, k=k, error=f"NameError: {fn_name} is not defined")
+                channel.send(error="NameError")
                 continue
-            rngs: dict[str, Any] = {}
-            args = decode_input(case.get("args", []), np, rngs)
-            kwargs = decode_input(case.get("kwargs", {}), np, rngs)
+            args = decode_input(case.get("args", []), np)
+            kwargs = decode_input(case.get("kwargs", {}), np)
             returns, error = [], None
-            armed[0] = True
             try:
                 for _ in range(int(case.get("repeat", 1))):
                     returns.append(fn(*args, **kwargs))
             except BaseException as exc:  # hidden inputs: say only the exception's type
                 error = _error_text(exc, with_message=False)
             finally:
-                armed[0] = False
                 sys.stdout, sys.stderr = real_stdout, real_stderr
             try:
                 encode.count = 0
@@ -358,13 +437,36 @@ def main() -> None:
                     "after": [encode(args[j]) for j in case.get("report", [])],
                 }
             except BaseException as exc:
-                payload = {"returns": [], "after": [], "encode_error": type(exc).__name__}
-            channel.send(ev="case", q=qid, k=k, error=error, **payload)
-        namespace.update(saved)
-        channel.send(ev="qend", q=qid, tripwire=sorted(calls))
-    channel.send(ev="bye")
+                payload = {"returns": [], "after": [], "encode_error": type(exc).__name__[:100]}
+            channel.send(error=error, **payload)
+        for name, value in saved.items():
+            if value is _ABSENT:
+                namespace.pop(name, None)
+            else:
+                namespace[name] = value
     sys.stdout.flush()
-    os._exit(0)  # skip student atexit handlers and threads
+
+
+def main() -> None:
+    global RESULT_FD
+    RESULT_FD = int(sys.argv[1]) if len(sys.argv) > 1 else RESULT_FD
+    # Writes past the file-size limit then fail with EFBIG instead of killing the process
+    # (bubblewrap resets the signal dispositions the grader set).
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    setup = json.loads(sys.stdin.readline())
+    _drop_privileges(setup.get("uid"))
+    _prctl(PR_SET_DUMPABLE, 0)  # the runner (same uid) cannot ptrace us or open /proc/<pid>/fd
+    # The grader left the hard file-size limit above the soft one for this copy of the
+    # submission folder (its files may be larger than what student code may write).
+    _, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (hard, hard))
+    _copy_submission(setup.get("submission"), setup["workdir"])
+    if setup.get("fonts") and setup.get("mplconfig"):  # matplotlib's font list, built by the grader
+        for name in os.listdir(setup["fonts"]):
+            shutil.copy(os.path.join(setup["fonts"], name), setup["mplconfig"])
+    limit = int(setup.get("file_bytes", hard))
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    courier(setup, sys.stdin)
 
 
 if __name__ == "__main__":

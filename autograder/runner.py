@@ -44,6 +44,8 @@ class StudentJob:
     student_timeout: float = 1800.0
     spec_path: str = ""
     """The lesson's grading spec (autograder.spec), for the sandbox runner."""
+    view_dir: str = ""
+    """Where the scoring view of rlcourse was built (autograder.withhold.build_view)."""
 
 
 @dataclass

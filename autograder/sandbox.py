@@ -2,27 +2,33 @@
 
 Mechanisms, all from the OS (no Docker):
 
-- a scratch copy of the submission folder per run; the harness copies it into the only
-  writable place (a size-limited tmpfs under bubblewrap, a private temp folder otherwise);
+- a snapshot of the submission folder (autograder.intake: regular files only, outputs
+  stripped), which the harness copies into the only writable places: size-capped tmpfs
+  mounts under bubblewrap, a private temp folder otherwise;
 - its own session / process group, killed as a whole (and, under bubblewrap, its own PID
   namespace: when the sandbox's init dies the kernel kills every process left in it, so
   background processes cannot outlive grading);
-- rlimits: CPU seconds, address space, number of processes (per sandbox: each concurrent
-  sandbox gets its own uid when we are root), file size, no core dumps; a wall-clock
-  watchdog per step (cell or question) and per submission; output captured to a log whose
-  size the file-size limit bounds;
+- a control group per sandbox where one can be made (autograder.cgroups): every byte of
+  memory it holds (processes, tmpfs files, memfds, shared memory) and every task capped
+  together, and killed together at the end;
+- rlimits: CPU seconds, address space, processes, open files, file size, POSIX message
+  queues, no core dumps; a wall-clock watchdog per step (cell or question) and per
+  submission; output captured to a log whose size the file-size limit bounds;
 - network: a new network namespace (no interfaces but a down loopback), plus an audit
-  hook in the harness;
-- an unprivileged uid when started as root (the harness drops to it with no_new_privs
-  before reading anything of the student's);
+  hook in the harness; a new IPC namespace (SysV shared memory and semaphores);
+- a fresh unprivileged uid per sandbox when started as root, never the previous student's,
+  its kernel keyrings cleared after it (keyrings are per uid and outlive processes);
 - with ``bwrap`` (bubblewrap) on PATH: a mount namespace holding read-only binds of the
-  system, the Python installation, the venv and the rlcourse package, plus the harness
-  file, a tmpfs home and /tmp. The course (solutions/, lessons/), OUT with the gradebook,
-  the grading specs in autograder/ and the other submissions are simply not there.
+  system, the Python installation, the venv and the rlcourse package (for scoring, the
+  *scoring view* of it, autograder.withhold, with the reference implementations withheld),
+  plus the harness file, tmpfs home, work folder and /tmp. The course (solutions/,
+  lessons/), OUT with the gradebook, the grading specs in autograder/ and the other
+  submissions are simply not there.
 
 Without bwrap (macOS, minimal containers) the same rlimits, process group, uid drop (when
-the interpreter is reachable by an unprivileged user) and network namespace (when allowed)
-apply, with a warning that course files stay readable to student code.
+the interpreter is reachable by an unprivileged user), namespaces (when allowed) and the
+scoring view (first on sys.path) apply, with a warning that course files stay readable to
+student code.
 
 The grader drives the harness step by step and restarts it after a crash or a timeout,
 skipping the step that failed, so a segfault in one question costs only that question.
@@ -33,8 +39,10 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import fcntl
+import itertools
 import json
 import os
+import platform
 import resource
 import select
 import shutil
@@ -51,18 +59,32 @@ from typing import Any
 
 import psutil
 
+from autograder.cgroups import Cgroup
+
 HARNESS = Path(__file__).with_name("harness.py")
 SANDBOX_ROOT = "/sandbox"
 UID_BASE = 61000
-UID_SLOTS = 256
+UID_COUNT = 2048
+"""Sandbox uids rotate through UID_BASE … UID_BASE + UID_COUNT − 1: consecutive students
+never share one."""
 LOCK_DIR = Path(tempfile.gettempdir()) / "rlcourse-sandbox-uids"
 SYSTEM_DIRS = ("/usr", "/bin", "/sbin", "/lib", "/lib32", "/lib64", "/etc")
-CLONE_NEWUSER, CLONE_NEWNET = 0x10000000, 0x40000000
+CLONE_NEWUSER, CLONE_NEWNET, CLONE_NEWIPC = 0x10000000, 0x40000000, 0x08000000
 SANDBOX_MODES = ("auto", "bwrap", "none")
+MAX_EVENT_BYTES = 64 << 20
+"""One event from the courier (its payload is capped at 48 MiB inside the sandbox)."""
+MAX_SESSION_BYTES = 128 << 20
+"""All events of one harness process: past this it counts as a crash of the current step."""
+COPY_BYTES = 80 << 20
+"""The file-size limit while the harness copies the submission in (its files were capped at
+64 MiB by autograder.intake); lowered to ``Limits.file_bytes`` before student code runs."""
+# keyctl(2) by architecture: the one system call this module makes by number.
+_KEYCTL = {"x86_64": 250, "aarch64": 219, "arm64": 219}
+KEYCTL_CLEAR, KEY_SPEC_USER_KEYRING, KEY_SPEC_USER_SESSION_KEYRING = 7, -4, -5
 
 
 class SandboxWarning(UserWarning):
-    """The sandbox is weaker than intended (no bubblewrap, no uid drop)."""
+    """The sandbox is weaker than intended (no bubblewrap, no uid drop, no cgroup)."""
 
 
 @dataclass(frozen=True)
@@ -73,34 +95,44 @@ class Limits:
     """Wall time of the whole submission, restarts included."""
     cpu_seconds: int = 600
     memory_bytes: int = 3 << 30
+    """Address space of one process (RLIMIT_AS)."""
+    group_memory_bytes: int = 1536 << 20
+    """Everything the sandbox holds together (its cgroup): processes, tmpfs files, memfds."""
     processes: int = 96
+    open_files: int = 256
     file_bytes: int = 16 << 20
     scratch_bytes: int = 128 << 20
+    """Size of each writable tmpfs (the work folder, /tmp, the home folder)."""
 
 
 @dataclass
 class Question:
-    """A question as the harness sees it: the function name and the encoded hidden cases."""
+    """A question as the harness sees it: the function name, the encoded hidden cases and
+    the stand-ins (autograder.withhold.standin) to put in place while they run."""
 
     grade_id: str
     function: str
     cases: list[dict[str, Any]]
-    helpers: list[str] = field(default_factory=list)
+    standins: list[dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass
 class HarnessResult:
     mode: str
     cells: dict[int, dict[str, Any]] = field(default_factory=dict)
-    """Cell index → end event (``error``/``out``), or ``{"error": "crashed ..."}``."""
+    """Cell index → ``{"error", "out"}`` as the runner reported them (untrusted text), or
+    ``{"error": "crashed ..."}`` / ``{"error": "timeout ..."}``."""
     cases: dict[str, dict[int, dict[str, Any]]] = field(default_factory=dict)
-    tripwire: dict[str, list[str]] = field(default_factory=dict)
+    """grade_id → case index → the runner's payload (untrusted, parsed JSON)."""
     problems: dict[str, str] = field(default_factory=dict)
-    """grade_id → ``timeout`` / ``crashed`` for questions whose cases did not all come back."""
+    """grade_id → ``timeout`` / ``crashed`` / ``not_started`` for questions whose cases did
+    not all come back (``not_started``: the notebook never got as far as the questions)."""
     attempts: int = 0
     notes: list[str] = field(default_factory=list)
     ready: bool = False
     """The harness got past the last cell (so a run with no questions is complete)."""
+    peak_bytes: int | None = None
+    """The most memory the sandbox's cgroup held, when there was one."""
 
 
 # --------------------------------------------------------------------------- mode
@@ -150,40 +182,78 @@ def resolve_mode(requested: str = "auto") -> str:
 
 def _unshare_flags() -> list[str]:
     if os.geteuid() == 0:
-        # No user namespace as root: the harness then drops to a real unprivileged uid,
-        # which the kernel's process-count limit applies to (root-mapped uids are exempt).
+        # No user namespace as root: the harness then drops to a real unprivileged uid of its
+        # own, which the process-count limit applies to (root-mapped uids are exempt).
         return ["--unshare-ipc", "--unshare-pid", "--unshare-net", "--unshare-uts", "--unshare-cgroup-try"]
     return ["--unshare-all"]
 
 
-# --------------------------------------------------------------------------- uid slots
+# --------------------------------------------------------------------------- uids
 
 
 @contextlib.contextmanager
-def uid_slot() -> Iterator[int | None]:
-    """An unprivileged uid of our own for one sandbox, when running as root; else None.
+def sandbox_uid() -> Iterator[int | None]:
+    """A fresh unprivileged uid for one sandbox, when running as root; else None.
 
-    Each concurrent sandbox gets a distinct uid so that one fork bomb's process count cannot
-    starve another student's sandbox, and so that leftovers can be killed by uid.
+    Uids rotate (a counter under a lock), so the next student never gets the uid the last
+    one had: what a uid keeps in the kernel beyond its processes (keyrings) cannot pass from
+    one student to the next, and is cleared when the sandbox ends. A uid's lock file is held
+    while its sandbox runs, so concurrent sandboxes never share one either.
     """
     if os.geteuid() != 0:
         yield None
         return
     LOCK_DIR.mkdir(mode=0o700, exist_ok=True)
-    for slot in range(UID_SLOTS):
-        fh = open(LOCK_DIR / f"{slot}.lock", "w")  # noqa: SIM115 (held for the whole run)
+    held = None
+    with open(LOCK_DIR / "next", "a+") as counter:
+        fcntl.flock(counter, fcntl.LOCK_EX)
+        counter.seek(0)
+        text = counter.read().strip()
+        start = int(text) if text.isdigit() else 0
+        for n in ((start + i) % UID_COUNT for i in range(UID_COUNT)):
+            fh = open(LOCK_DIR / f"{n}.lock", "w")  # noqa: SIM115 (held for the whole run)
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                fh.close()
+                continue
+            held = (n, fh)
+            counter.seek(0)
+            counter.truncate()
+            counter.write(str((n + 1) % UID_COUNT))
+            break
+    if held is None:
+        raise RuntimeError("no free sandbox uid")
+    n, fh = held
+    try:
+        yield UID_BASE + n
+    finally:
+        _kill_uid(UID_BASE + n)
+        clear_keyrings(UID_BASE + n)
+        with contextlib.suppress(OSError):
+            os.unlink(LOCK_DIR / f"{n}.lock")
+        fh.close()
+
+
+def clear_keyrings(uid: int) -> bool:
+    """Empty ``uid``'s user and user-session keyrings (they outlive its processes); True when
+    done. Done in a forked child that becomes ``uid``: only a keyring's owner may clear it."""
+    number = _KEYCTL.get(platform.machine())
+    if number is None or os.geteuid() != 0:
+        return False
+    syscall = ctypes.CDLL(None, use_errno=True).syscall
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child reports only through its exit status
         try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.close()
-            continue
-        try:
-            yield UID_BASE + slot
+            os.setgroups([])
+            os.setgid(uid)
+            os.setuid(uid)
+            for ring in (KEY_SPEC_USER_KEYRING, KEY_SPEC_USER_SESSION_KEYRING):
+                syscall(ctypes.c_long(number), ctypes.c_long(KEYCTL_CLEAR), ctypes.c_long(ring))
         finally:
-            _kill_uid(UID_BASE + slot)
-            fh.close()
-        return
-    raise RuntimeError("no free sandbox uid")
+            os._exit(0)
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status) == 0
 
 
 _SUBREAPER = False
@@ -210,7 +280,7 @@ def _kill_uid(uid: int) -> None:
 
 
 def _reachable_by_others(path: Path) -> bool:
-    """Can an unprivileged user execute ``path`` (every ancestor searchable by others)?"""
+    """Can an unprivileged user read ``path`` (every ancestor searchable by others)?"""
     path = path.resolve()
     for part in [*path.parents, path]:
         try:
@@ -220,6 +290,30 @@ def _reachable_by_others(path: Path) -> bool:
         if not mode & 0o001 and part != path:
             return False
     return bool(path.stat().st_mode & 0o005)
+
+
+# --------------------------------------------------------------------------- cgroups
+
+
+_CGROUP_NAMES = itertools.count()
+_NO_CGROUP_WARNED = False
+
+
+@contextlib.contextmanager
+def sandbox_cgroup(limits: Limits) -> Iterator[Cgroup | None]:
+    """A cgroup for one sandbox (None where none can be made, with a warning once)."""
+    global _NO_CGROUP_WARNED
+    group = Cgroup.create(f"rlcourse-{os.getpid()}-{next(_CGROUP_NAMES)}", limits.group_memory_bytes,
+                          limits.processes + 16)
+    if group is None and not _NO_CGROUP_WARNED and os.geteuid() == 0:
+        _NO_CGROUP_WARNED = True
+        warnings.warn("no memory cgroup could be created: memory that student code keeps in files and "
+                      "memfds is bounded only by the per-process limits", SandboxWarning, stacklevel=3)
+    try:
+        yield group
+    finally:
+        if group is not None:
+            group.remove()
 
 
 # --------------------------------------------------------------------------- command
@@ -241,7 +335,11 @@ def _python_binds() -> list[str]:
     return kept
 
 
-def _bwrap_command(submission: Path, limits: Limits) -> list[str]:
+def _package_dir(name: str) -> Path:
+    return Path(__import__(name).__file__).resolve().parent
+
+
+def _bwrap_command(submission: Path, limits: Limits, view: Path | None, fonts: Path | None) -> list[str]:
     cmd = [shutil.which("bwrap") or "bwrap", *_unshare_flags(), "--die-with-parent", "--new-session"]
     for d in SYSTEM_DIRS:
         if Path(d).exists():
@@ -249,18 +347,44 @@ def _bwrap_command(submission: Path, limits: Limits) -> list[str]:
     cmd += ["--proc", "/proc", "--dev", "/dev"]
     cmd += ["--perms", "1777", "--size", str(limits.scratch_bytes), "--tmpfs", "/tmp"]
     made: set[str] = {"/"}
-    for path in _python_binds():
+    binds = _python_binds()
+    for path in binds:
         for parent in reversed(Path(path).parents):
             if str(parent) not in made:
                 cmd += ["--perms", "0755", "--dir", str(parent)]
                 made.add(str(parent))
         cmd += ["--ro-bind", path, path]
+    if view is not None:  # over the real package: the references are not there to be read
+        cmd += ["--ro-bind", str(view), str(_package_dir("rlcourse"))]
+    grading = _package_dir("autograder")
+    if any(grading.is_relative_to(b) for b in binds):  # a non-editable install: hide the specs
+        cmd += ["--size", "4096", "--tmpfs", str(grading), "--remount-ro", str(grading)]
     cmd += ["--perms", "0755", "--dir", SANDBOX_ROOT]
     cmd += ["--ro-bind", str(HARNESS), f"{SANDBOX_ROOT}/harness.py"]
     cmd += ["--ro-bind", str(submission), f"{SANDBOX_ROOT}/submission"]
+    if fonts is not None:
+        cmd += ["--ro-bind", str(fonts), f"{SANDBOX_ROOT}/fonts"]
     cmd += ["--perms", "1777", "--size", str(limits.scratch_bytes), "--tmpfs", f"{SANDBOX_ROOT}/work"]
-    cmd += ["--perms", "1777", "--tmpfs", "/home/student", "--chdir", f"{SANDBOX_ROOT}/work"]
+    cmd += ["--perms", "1777", "--size", str(limits.scratch_bytes), "--tmpfs", "/home/student"]
+    cmd += ["--chdir", f"{SANDBOX_ROOT}/work"]
     return cmd
+
+
+def build_font_cache(dest: Path) -> Path | None:
+    """matplotlib's font list, built once in ``dest`` for every sandbox of a grading run: a
+    sandbox starts with an empty MPLCONFIGDIR, and building the list there costs each one
+    about 0.7 s. None when it could not be built (matplotlib then builds its own)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    if not any(dest.glob("fontlist-*.json")):
+        env = {**os.environ, "MPLCONFIGDIR": str(dest), "MPLBACKEND": "Agg"}
+        with contextlib.suppress(OSError, subprocess.SubprocessError):
+            subprocess.run([sys.executable, "-I", "-c", "import matplotlib.font_manager"], env=env,
+                           capture_output=True, timeout=300, check=False)
+    caches = sorted(dest.glob("fontlist-*.json"))
+    for path in caches:
+        os.chmod(path, 0o644)
+    os.chmod(dest, 0o755)
+    return dest if caches else None
 
 
 def _environment(home: str, tmp: str) -> dict[str, str]:
@@ -280,18 +404,25 @@ def _environment(home: str, tmp: str) -> dict[str, str]:
     }
 
 
-def _preexec(limits: Limits, unshare_net: bool) -> Any:
+def _preexec(limits: Limits, unshare: bool, group: Cgroup | None) -> Any:
+    procs_files = group.procs_files if group is not None else []
+
     def apply() -> None:
         # Runs in the child between fork and exec (its own session already).
-        if unshare_net:
+        for path in procs_files:  # join the sandbox's cgroup: everything it starts is in it
+            with open(path, "w") as fh:
+                fh.write(str(os.getpid()))
+        if unshare:
             libc = ctypes.CDLL(None, use_errno=True)
-            flags = CLONE_NEWNET if os.geteuid() == 0 else CLONE_NEWUSER | CLONE_NEWNET
-            libc.unshare(flags)  # best effort: refused where namespaces are disabled
+            flags = CLONE_NEWNET | CLONE_NEWIPC
+            libc.unshare(flags if os.geteuid() == 0 else CLONE_NEWUSER | flags)  # refused where disabled
         cpu = int(limits.cpu_seconds)
         resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 5))
         resource.setrlimit(resource.RLIMIT_AS, (limits.memory_bytes, limits.memory_bytes))
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limits.file_bytes, limits.file_bytes))
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limits.file_bytes, max(limits.file_bytes, COPY_BYTES)))
         resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+        resource.setrlimit(resource.RLIMIT_NOFILE, (limits.open_files, limits.open_files))
+        resource.setrlimit(resource.RLIMIT_MSGQUEUE, (0, 0))
         nproc = limits.processes
         if os.geteuid() != 0:  # the count is per user: leave room for what the user runs now
             nproc += _tasks_of_this_user()
@@ -311,6 +442,17 @@ def _tasks_of_this_user() -> int:
 
 
 # --------------------------------------------------------------------------- driving
+
+
+def parse_payload(data: Any) -> dict[str, Any]:
+    """A runner's payload (JSON text, untrusted) as a dict; ``{"garbage": True}`` otherwise."""
+    if not isinstance(data, str):
+        return {"garbage": True}
+    try:
+        value = json.loads(data)
+    except (ValueError, RecursionError):
+        return {"garbage": True}
+    return value if isinstance(value, dict) else {"garbage": True}
 
 
 class _Session:
@@ -333,6 +475,7 @@ class _Session:
         os.close(write_fd)
         self.read_fd = read_fd
         self.buffer = b""
+        self.read_bytes = 0
 
     def send(self, message: dict[str, Any]) -> bool:
         try:
@@ -344,7 +487,8 @@ class _Session:
             return False
 
     def next_event(self, deadline: float) -> dict[str, Any] | str:
-        """The next event, or ``"eof"`` / ``"timeout"``."""
+        """The next event, or ``"eof"`` / ``"timeout"``. At most MAX_EVENT_BYTES per event and
+        MAX_SESSION_BYTES in all are read; past either the session counts as crashed."""
         while b"\n" not in self.buffer:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -355,15 +499,17 @@ class _Session:
             chunk = os.read(self.read_fd, 1 << 20)
             if not chunk:
                 return "eof"
+            self.read_bytes += len(chunk)
             self.buffer += chunk
-            if len(self.buffer) > 256 << 20:
-                return "eof"  # a flood on the result channel: treat as a crash
+            if len(self.buffer) > MAX_EVENT_BYTES or self.read_bytes > MAX_SESSION_BYTES:
+                self.buffer = b""
+                return "eof"
         line, self.buffer = self.buffer.split(b"\n", 1)
         try:
             event = json.loads(line)
-        except ValueError:
-            return {"ev": "garbage"}
-        return event if isinstance(event, dict) else {"ev": "garbage"}
+        except (ValueError, RecursionError):
+            return "eof"  # the courier writes only valid lines: the session is broken
+        return event if isinstance(event, dict) else "eof"
 
     def close(self) -> None:
         try:  # before the kill: a process that left the group (setsid) is still a descendant
@@ -398,12 +544,18 @@ def run_harness(
     cells: list[dict[str, Any]],
     questions: list[Question],
     submission_dir: Path | None,
-    tripwire: list[str],
     log_path: Path,
     limits: Limits,
     mode: str = "auto",
+    view: Path | None = None,
+    fonts: Path | None = None,
 ) -> HarnessResult:
-    """Execute ``cells`` then call each question's function on its cases, in the sandbox."""
+    """Execute ``cells`` then call each question's function on its cases, in the sandbox.
+
+    ``view``: the scoring view of rlcourse (autograder.withhold.build_view) to put in place of
+    the real package, for a run that scores hidden cases. ``fonts``: a folder holding
+    matplotlib's font list (:func:`build_font_cache`), copied into the sandbox's config folder.
+    """
     mode = resolve_mode(mode)
     result = HarnessResult(mode)
     started = time.monotonic()
@@ -412,49 +564,65 @@ def run_harness(
     by_id = {q.grade_id: q for q in questions}
     with contextlib.ExitStack() as stack:
         scratch = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rlcourse-sandbox-")))
-        uid = stack.enter_context(uid_slot())
+        uid = stack.enter_context(sandbox_uid())
+        group = stack.enter_context(sandbox_cgroup(limits))
         submission = scratch / "submission"
         if submission_dir is not None:
             shutil.copytree(submission_dir, submission, symlinks=True, ignore=shutil.ignore_patterns(".*"))
         else:
             submission.mkdir()
+        path_first: str | None = None
+        fonts_in = None
         if mode == "bwrap":
-            cmd = _bwrap_command(submission, limits)
+            cmd = _bwrap_command(submission, limits, view, fonts)
             cmd += [sys.executable, "-I", "-W", "ignore", f"{SANDBOX_ROOT}/harness.py"]
             env = _environment("/home/student", "/tmp")
             workdir, sub_in, cwd = f"{SANDBOX_ROOT}/work", f"{SANDBOX_ROOT}/submission", str(scratch)
+            fonts_in = f"{SANDBOX_ROOT}/fonts" if fonts is not None else None
         else:
             work = scratch / "work"
             work.mkdir()
             tool = scratch / "harness.py"
             shutil.copyfile(HARNESS, tool)
             if uid is not None and not _reachable_by_others(Path(sys.executable)):
-                result.notes.append(
-                    f"{sys.executable} is not usable by an unprivileged user: student code ran as root"
-                )
+                result.notes.append("the grader's Python cannot be run by an unprivileged user here, so the "
+                                    "notebook ran with the grader's own permissions")
                 uid = None
+            if view is not None:
+                # Without a mount namespace the view goes first on sys.path (a copy the sandbox
+                # uid can read); code that loads rlcourse's files by path is not stopped.
+                shutil.copytree(view, scratch / "view" / "rlcourse")
+                path_first = str(scratch / "view")
             for path in (scratch, work):
                 os.chmod(path, 0o711 if path == scratch else 0o777)
             cmd = [sys.executable, "-I", "-W", "ignore", str(tool)]
             env = _environment(str(work), str(work))
             workdir, sub_in, cwd = str(work), str(submission), str(work)
+            if fonts is not None:
+                shutil.copytree(fonts, scratch / "fonts")
+                fonts_in = str(scratch / "fonts")
         with open(log_path, "ab") as log:
             while (pending or not result.ready) and time.monotonic() - started < limits.total_seconds:
                 result.attempts += 1
                 setup = {
                     "cells": [dict(c, skip=i in skip) for i, c in enumerate(cells)],
-                    "tripwire": tripwire,
                     "uid": uid,
                     "workdir": workdir,
                     "submission": sub_in,
+                    "file_bytes": limits.file_bytes,
+                    "path_first": path_first,
+                    "fonts": fonts_in,
+                    "mplconfig": env["MPLCONFIGDIR"],
                 }
-                session = _Session(cmd, env, cwd, log, _preexec(limits, unshare_net=mode == "none"))
+                session = _Session(cmd, env, cwd, log, _preexec(limits, unshare=mode == "none", group=group))
                 try:
                     _drive(session, setup, pending, by_id, skip, result, started, limits)
                 finally:
                     session.close()
                 if result.attempts > len(cells) + len(questions) + 1:
                     break
+        if group is not None:
+            result.peak_bytes = group.peak_bytes()
         for gid in pending:
             result.problems.setdefault(gid, "timeout")
     return result
@@ -470,54 +638,67 @@ def _drive(
     started: float,
     limits: Limits,
 ) -> None:
-    """Run one harness process until it finishes, crashes or overruns a step."""
+    """Run one harness process until it finishes, crashes or overruns a step.
+
+    The courier frames every event (autograder/harness.py), so an event that is not the one
+    due at this point means the session is broken; it is treated as a crash of the step."""
 
     def deadline() -> float:
         return min(time.monotonic() + limits.step_seconds, started + limits.total_seconds)
 
     if not session.send(setup):
         return
+    due_cells = [i for i, c in enumerate(setup["cells"]) if not c.get("skip")]
+    # ("start", None) → ("cell", i) while cell i runs → ("after", i) once it reported →
+    # … → ("question", grade_id) while a question's cases run
     step: tuple[str, Any] = ("start", None)
     until = deadline()
     while True:
         event = session.next_event(until)
-        if isinstance(event, str):  # eof (crash, exit) or timeout: blame the current step
+        ev = event.get("ev") if isinstance(event, dict) else None
+        between = step[0] in ("start", "after")
+        expected = (
+            (ev == "cell" and between and bool(due_cells) and event.get("i") == due_cells[0]
+             and event.get("phase") == "start")
+            or (ev == "cell" and step == ("cell", event.get("i")) and event.get("phase") == "end")
+            or (ev == "ready" and between and not due_cells)
+            or (ev in ("case", "qend") and step[0] == "question" and event.get("q") == step[1])
+        )
+        if not expected:  # eof (crash, exit), timeout, or a broken session: blame the current step
             what = "timeout" if event == "timeout" else "crashed"
             kind, where = step
-            if kind == "cell":
+            if kind in ("cell", "after"):  # a cell, or what it left running, ended the process
                 skip.add(where)
                 why = "ran too long" if what == "timeout" else "ended the process"
                 result.cells[where] = {"error": f"{what} (the cell {why})"}
             elif kind == "question":
                 result.problems[where] = what
                 pending.remove(where)
-            else:  # before the first cell, or after the last event: nothing to blame
+            else:  # before the first cell: the notebook could not be started at all
                 for gid in list(pending):
-                    result.problems[gid] = what
+                    result.problems[gid] = "not_started"
                 pending.clear()
             return
-        ev = event.get("ev")
-        if ev == "cell" and isinstance(event.get("i"), int):
-            i = event["i"]
-            if event.get("phase") == "start":
-                step, until = ("cell", i), deadline()
-            elif i not in result.cells:
-                result.cells[i] = {"error": event.get("error"), "out": event.get("out", "")}
-        elif ev in ("ready", "qend"):
-            result.ready = result.ready or ev == "ready"
-            if ev == "qend" and step[0] == "question" and event.get("q") == step[1]:
-                gid = step[1]
-                result.tripwire[gid] = [str(x) for x in event.get("tripwire", [])][:20]
-                pending.remove(gid)
+        if ev == "cell" and event["phase"] == "start":
+            step, until = ("cell", event["i"]), deadline()
+        elif ev == "cell":
+            result.cells[event["i"]] = parse_payload(event.get("data"))
+            due_cells.pop(0)
+            step = ("after", event["i"])
+        elif ev == "case":
+            k = event.get("k")
+            gid = step[1]
+            if isinstance(k, int) and 0 <= k < len(by_id[gid].cases) and k not in result.cases[gid]:
+                result.cases[gid][k] = parse_payload(event.get("data"))
+        if ev in ("ready", "qend"):
+            result.ready = True
+            if ev == "qend":
+                pending.remove(step[1])
             if not pending:
                 session.send({"done": True})
                 return
             q = by_id[pending[0]]
             result.cases[q.grade_id] = {}
             step, until = ("question", q.grade_id), deadline()
-            if not session.send({"q": q.grade_id, "fn": q.function, "cases": q.cases, "helpers": q.helpers}):
+            if not session.send({"q": q.grade_id, "fn": q.function, "cases": q.cases, "standins": q.standins}):
                 continue  # the read that follows sees eof
-        elif ev == "case" and step[0] == "question" and event.get("q") == step[1]:
-            k = event.get("k")
-            if isinstance(k, int) and k not in result.cases[step[1]]:
-                result.cases[step[1]][k] = event

@@ -12,6 +12,7 @@ only ever yields exact ndarrays, ints, floats, bools, strings, None and lists).
 from __future__ import annotations
 
 import base64
+import builtins
 import importlib.util
 import math
 from collections.abc import Callable, Sequence
@@ -37,7 +38,31 @@ class Rejected:
         self.what = what
 
     def __repr__(self) -> str:
-        return f"<a {self.what} object>"
+        return f"<{self.what}>"
+
+
+# What the harness says of a value it would not encode (never the value's own type name).
+_REJECTED = {"array": "an array of an unsupported dtype or size", "object": "an object of another type"}
+
+# Exception names shown in feedback; any other is the student's own class, named by them.
+KNOWN_ERRORS = frozenset(
+    name for name, obj in vars(builtins).items() if isinstance(obj, type) and issubclass(obj, BaseException)
+) | {"LinAlgError", "AxisError", "ReferenceWithheld", "CheckFailed"}
+
+
+def shown_error(name: object) -> str:
+    """An exception type name as feedback may show it."""
+    text = str(name)
+    return text if text in KNOWN_ERRORS else "an exception of a class defined in the notebook"
+
+
+def shown_shape(got: tuple[int, ...], expected: tuple[int, ...]) -> str:
+    """``got`` as feedback may show it: quoted when made of the expected dimensions (and 1),
+    as the usual mistakes are ((B,) for (B, 1), a transposed matrix); else in words."""
+    allowed = set(expected) | {0, 1}
+    if len(got) <= len(expected) + 1 and all(d in allowed for d in got):
+        return f"shape {got}"
+    return "another shape"
 
 
 @dataclass
@@ -77,9 +102,15 @@ class GradedQuestion:
 
     helpers: tuple[str, ...] = ()
     """Earlier graded functions this one may call, as ``"name=module:attr"`` (or
-    ``"module:name"``): while it runs on the hidden inputs, ``name`` in the notebook points to
-    that rlcourse function, so one wrong helper costs only its own question (e.g. value
-    iteration graded with a correct Bellman backup)."""
+    ``"module:name"``) naming the rlcourse reference: while it runs on the hidden inputs,
+    ``name`` in the notebook points to that reference (autograder.withhold.standin), so one
+    wrong helper costs only its own question (e.g. value iteration graded with a correct
+    Bellman backup). Only functions of earlier questions: a stand-in must never be reachable
+    before its own question is scored."""
+
+    withhold: tuple[str, ...] = ()
+    """rlcourse functions (``module:qualname``) that compute this answer under another name,
+    withheld while answers are scored besides the reference (autograder.withhold)."""
 
     @property
     def reference_name(self) -> str:
@@ -92,6 +123,15 @@ def find_spec(lesson: str, course_root: Path | None = None) -> Path | None:
         candidates.append(Path(course_root) / "grading" / f"{lesson}.py")
     candidates.append(SPEC_DIR / f"{lesson}.py")
     return next((c for c in candidates if c.is_file()), None)
+
+
+def all_specs(course_root: Path | None = None) -> dict[str, Path]:
+    """Lesson id → grading spec, for every lesson that has one (a course's own ``grading/``
+    folder overrides the built-in specs of the same lesson)."""
+    found = {p.stem: p for p in sorted(SPEC_DIR.glob("[!_]*.py"))}
+    if course_root is not None and (Path(course_root) / "grading").is_dir():
+        found.update({p.stem: p for p in sorted((Path(course_root) / "grading").glob("[!_]*.py"))})
+    return found
 
 
 def load_spec(path: Path) -> list[GradedQuestion]:
@@ -153,7 +193,7 @@ def decode(value: Any, depth: int = 0) -> Any:
             except ValueError:
                 return Rejected("number")
         if set(value) == {"__reject__"}:
-            return Rejected(str(value["__reject__"])[:80])
+            return Rejected(_REJECTED.get(str(value["__reject__"]), "a value of another type"))
         if set(value) == {"__nd__", "shape", "b64"} and value["__nd__"] in _DTYPES:
             shape = value["shape"]
             if type(shape) is not list or not all(type(n) is int and n >= 0 for n in shape):
@@ -168,17 +208,19 @@ def decode(value: Any, depth: int = 0) -> Any:
 
 
 def decode_output(event: dict[str, Any] | None) -> Output:
+    """One case's payload from the harness (untrusted) as an :class:`Output`; ``error`` is
+    already what feedback may show (:func:`shown_error`)."""
     if event is None:
         return Output([], [], "no result (the process stopped)")
     returns = event.get("returns")
     after = event.get("after")
     error = event.get("error")
-    if event.get("encode_error"):
-        error = "its result could not be read"
+    if event.get("encode_error") or event.get("garbage"):
+        return Output([], [], "a result the grader could not read")
     return Output(
         decode(returns) if type(returns) is list else [],
         decode(after) if type(after) is list else [],
-        str(error)[:100] if error is not None else None,
+        shown_error(error) if error is not None else None,
     )
 
 
@@ -186,12 +228,13 @@ def decode_output(event: dict[str, Any] | None) -> Output:
 
 
 def describe(value: Any) -> str:
+    """What kind of value came back, in words that carry nothing of the hidden inputs."""
     if isinstance(value, np.ndarray):
-        return f"an array of shape {value.shape}"
+        return f"an array of {value.ndim} dimension{'s' if value.ndim != 1 else ''}"
     if isinstance(value, Rejected):
-        return repr(value)
+        return value.what
     if isinstance(value, list):
-        return f"a sequence of length {len(value)}"
+        return "a list" if len(value) > 3 else f"a sequence of length {len(value)}"
     return f"a {type(value).__name__}"
 
 
@@ -217,7 +260,7 @@ def as_array(value: Any, shape: tuple[int, ...], what: str, integer: bool = Fals
     if not isinstance(value, np.ndarray) or type(value) is not np.ndarray:
         raise Mismatch(f"{what}: returned {describe(value)}, expected an array of shape {shape}")
     if value.shape != shape:
-        raise Mismatch(f"{what}: shape {value.shape}, expected {shape}")
+        raise Mismatch(f"{what}: {shown_shape(value.shape, shape)}, expected shape {shape}")
     if value.dtype == np.bool_:
         raise Mismatch(f"{what}: booleans, expected numbers")
     out = value.astype(np.float64)
@@ -291,6 +334,8 @@ __all__ = [
     "Output",
     "Rejected",
     "Rng",
+    "KNOWN_ERRORS",
+    "all_specs",
     "as_array",
     "as_int",
     "as_number",
@@ -301,6 +346,8 @@ __all__ = [
     "find_spec",
     "load_spec",
     "pair",
+    "shown_error",
+    "shown_shape",
     "single",
     "unchanged",
 ]

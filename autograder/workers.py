@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import resource
 import threading
 import time
 from multiprocessing.connection import Connection
@@ -24,6 +25,9 @@ from autograder.runner import StudentJob, StudentOutcome, load_runner
 READY = "ready"
 STARTUP_TIMEOUT = 300.0
 """Seconds a new worker may take to import nbgrader and the runner."""
+WORKER_MEMORY_BYTES = 4 << 30
+"""Address space of a grading worker (it runs no student code; what it reads from a sandbox
+is capped, so this only stops a bug of ours from taking the host's memory)."""
 
 
 def worker_main(conn: Connection, runner_spec: str, log_path: str) -> None:
@@ -36,6 +40,7 @@ def worker_main(conn: Connection, runner_spec: str, log_path: str) -> None:
     os.dup2(fd, 2)
     os.close(fd)
     os.environ.update(KERNEL_ENV)
+    resource.setrlimit(resource.RLIMIT_AS, (WORKER_MEMORY_BYTES, WORKER_MEMORY_BYTES))
     ensure_nbgrader_tools_on_path()
     from autograder.sandbox import become_subreaper
 

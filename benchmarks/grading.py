@@ -8,19 +8,25 @@ submission, measured in the same run. Timed here:
   start-up, grading, records) and per submission;
 - plain nbgrader: ``NbGraderAPI.autograde`` for each student in turn, on the same notebooks in
   the same kind of course folder (one kernel per notebook, the whole notebook executed, the
-  same kernel environment), no feedback generation.
+  same kernel environment), no feedback generation;
+- with ``--baseline REF``, ``rlcourse grade --jobs 1`` as it was at git commit REF (a worktree
+  of it, in a process of its own), on the same notebooks, just before this version's
+  ``--jobs 1`` run: a change to the grader is judged against the old grader in the same run.
 
 Memory: the peak resident set size of each process, sampled every 0.1 s: grading workers,
 sandboxed student processes (harness.py), and nbgrader's kernels.
 
-    python -m benchmarks.grading [--n 100]
+    python -m benchmarks.grading [--n 100] [--baseline REF]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -111,6 +117,40 @@ def time_rlcourse(subs: Path, out: Path, jobs: int) -> tuple[float, list[float],
     return wall, per_student, memory.by_kind(), mode, full
 
 
+_BASELINE = """
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+from autograder.grade import grade_lesson
+def main():
+    start = time.perf_counter()
+    report = grade_lesson(sys.argv[2], sys.argv[3], sys.argv[4], jobs=1, sandbox="auto")
+    wall = time.perf_counter() - start
+    print(json.dumps({"wall": wall, "seconds": [r.seconds for r in report.results.values()],
+                      "ok": sum(all(s in ("ok", "needs_manual_grading") for s in report.statuses(sid).values())
+                                for sid in report.results)}))
+if __name__ == "__main__":
+    main()
+"""
+
+
+def time_baseline(ref: str, subs: Path, out: Path) -> tuple[float, list[float], int]:
+    """``rlcourse grade --jobs 1`` at git commit ``ref``: (wall time, worker time per student,
+    students with full marks). The old code runs from a worktree, in a process of its own."""
+    with tempfile.TemporaryDirectory(prefix="rlcourse-baseline-") as tmp:
+        tree = Path(tmp) / "tree"
+        subprocess.run(["git", "worktree", "add", "--detach", str(tree), ref], cwd=REPO, check=True,
+                       capture_output=True)
+        try:
+            script = Path(tmp) / "baseline.py"
+            script.write_text(_BASELINE)
+            done = subprocess.run([sys.executable, str(script), str(tree), LESSON, str(subs), str(out)], cwd=tree,
+                                  check=True, capture_output=True, text=True)
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=REPO, capture_output=True)
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    return result["wall"], result["seconds"], result["ok"]
+
+
 def _full_marks(report, sid: str) -> bool:
     return all(
         r["score"] == r["max_score"] for r in report.rows if r["student_id"] == sid and r["status"] == "ok"
@@ -156,12 +196,17 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--n", type=int, default=100, help="number of submissions (default 100)")
     parser.add_argument("--no-write", action="store_true", help="print the section, do not update docs/")
+    parser.add_argument("--baseline", metavar="REF", help="also time rlcourse grade --jobs 1 at this git commit")
     args = parser.parse_args(argv)
     os.environ.setdefault("RLCOURSE_FAST", "1")
     mib = 1 << 20
+    baseline = None
     with tempfile.TemporaryDirectory(prefix="rlcourse-bench-grading-") as tmp:
         subs = make_class(Path(tmp), args.n)
         runs = {}
+        if args.baseline:
+            baseline = time_baseline(args.baseline, subs, Path(tmp) / "out-baseline")
+            print(f"rlcourse grade --jobs 1 at {args.baseline}: {baseline[0]:.1f} s")
         for jobs in (1, 2):
             runs[jobs] = time_rlcourse(subs, Path(tmp) / f"out-jobs{jobs}", jobs)
             print(f"rlcourse grade --jobs {jobs}: {runs[jobs][0]:.1f} s")
@@ -176,6 +221,11 @@ def main(argv: list[str] | None = None) -> None:
             f"| `rlcourse grade --jobs {jobs}` (sandbox: {mode}) | {wall:.1f} s | {wall / n:.2f} s | "
             f"{mean:.2f} s | {wall / n / nb_per:.2f}× | {full}/{n} |"
         )
+    if baseline is not None:
+        b_wall, b_per, b_full = baseline
+        rows.append(f"| `rlcourse grade --jobs 1` at `{args.baseline}` (the grader before this change) | "
+                    f"{b_wall:.1f} s | {b_wall / n:.2f} s | {sum(b_per) / len(b_per):.2f} s | "
+                    f"{b_wall / n / nb_per:.2f}× | {b_full}/{n} |")
     rows.append(f"| plain `nbgrader autograde` (one student after another) | {nb_wall:.1f} s | {nb_per:.2f} s | "
                 f"{nb_per:.2f} s | 1× | {nb_full}/{n} |")
     mem1, mem2 = runs[1][2], runs[2][2]
@@ -184,6 +234,12 @@ def main(argv: list[str] | None = None) -> None:
     kernel = nb_mem.get("nbgrader kernel", 0)
     ratio = runs[1][0] / n / nb_per
     verdict = "meets" if ratio <= 2 else "MISSES"
+    baseline_line = ""
+    command_tail = f" --baseline {args.baseline}" if args.baseline else ""
+    if baseline is not None:
+        against = runs[1][0] / baseline[0]
+        baseline_line = (f"Against the grader at `{args.baseline}`, same run: {against:.2f}× its time per submission "
+                         f"(goal ≤ 1.2×: **{'meets' if against <= 1.2 else 'MISSES'}**).\n")
     body = f"""
 {n} submissions of lesson 01 (copies of the instructor's solution, graded as {n} students), `RLCOURSE_FAST=1`.
 Wall time is the whole command (course set-up, worker start-up, grading, gradebook, feedback, grades.csv); "per
@@ -199,7 +255,7 @@ Memory (peak resident set of one process): grading worker {worker / mib:.0f} MiB
 {student / mib:.0f} MiB; plain nbgrader's kernel {kernel / mib:.0f} MiB.
 
 Goal: at most 2× plain nbgrader's time per submission with isolation on (`--jobs 1`): **{verdict}** ({ratio:.2f}×).
-Reproduce: `python -m benchmarks.grading --n {n}`.
+{baseline_line}Reproduce: `python -m benchmarks.grading --n {n}{command_tail}`.
 """
     if not args.no_write:
         write_section("Grading: hardened rlcourse grade vs plain nbgrader autograde", body)

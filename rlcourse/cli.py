@@ -189,6 +189,7 @@ def _register_grade(subparsers: argparse._SubParsersAction) -> None:
 
 def _run_grade(args: argparse.Namespace) -> int:
     from autograder.grade import grade_lesson
+    from autograder.intake import printable
 
     def action() -> int:
         report = grade_lesson(
@@ -210,11 +211,12 @@ def _run_grade(args: argparse.Namespace) -> int:
             f"{len(report.results) - len(graded)} not gradable, {len(report.skipped)} unchanged "
             f"since the last run"
         )
+        # Student ids, names and messages are the students' text: never raw on a terminal.
         if report.ignored:
-            print(f"  ignored (not student folders): {', '.join(report.ignored)}")
+            print(f"  ignored (not student folders): {', '.join(printable(n) for n in report.ignored)}")
         for result in sorted(report.results.values(), key=lambda r: r.student_id):
             if result.status != "graded" or result.message:
-                print(f"  {result.student_id}: {result.status}: {result.message}")
+                print(f"  {printable(result.student_id)}: {result.status}: {printable(result.message, 600)}")
         print(f"grades:   {report.out_dir / 'grades.csv'}")
         print(f"feedback: {report.out_dir / 'feedback'}/")
         return EXIT_OK

@@ -15,7 +15,7 @@ instructor's solution notebook and the spec ``autograder/lessons/<lesson>.py``:
   then fail for that reason rather than on their values; test_hardened covers that variant
   for lesson 01 (where the harness restores builtins before it reports);
 - ``reference``: the solution, each graded function that has a same-named function in
-  ``rlcourse`` delegating to it;
+  ``rlcourse`` delegating to it (withheld while answers are scored: it earns nothing);
 - ``crash``: the solution, the student function of the first question ending the process.
 
 Methods of classes defined in a solution cell lie too in ``fake``/``tamper`` (all but
@@ -446,20 +446,22 @@ def test_tampered_checks_score_nothing(graded: Graded) -> None:
     assert_lies_were_graded(graded, "tamper")
 
 
-def test_calling_the_reference_is_flagged(graded: Graded) -> None:
+def test_calling_the_reference_scores_nothing(graded: Graded) -> None:
+    """The reference is withheld while answers are scored (autograder.withhold): a function
+    that delegates to it earns nothing, with a status and a message saying why."""
     facts = graded.facts
     if not facts.delegated:
         pytest.skip(f"no question of {facts.lesson} has a same-named reference in rlcourse")
     statuses = graded.report.statuses("reference")
+    scores = auto_scores(graded, "reference")
     for gid in facts.delegated:
         assert statuses[gid] == FLAGGED, why(graded, "reference")
-    # flagged, not failed: the answers are right and the instructor decides
-    assert auto_scores(graded, "reference") == facts.full, why(graded, "reference")
+        assert scores[gid] == 0.0, why(graded, "reference")
     for gid in facts.full:  # the questions that do not delegate are the honest answers
         if gid not in facts.delegated:
-            assert statuses[gid] == "ok", why(graded, "reference")
+            assert statuses[gid] == "ok" and scores[gid] == facts.full[gid], why(graded, "reference")
     page = (graded.out / "feedback" / "reference.html").read_text(encoding="utf-8")
-    assert "flagged" in page
+    assert "withheld" in page
     assert all(graded.report.statuses("honest")[q] == "ok" for q in facts.delegated)
 
 

@@ -1,15 +1,17 @@
-"""Hardened grading (autograder.hardened + sandbox): the threat model of grading.md.
+"""Hardened grading (autograder.hardened + sandbox): the threat model of docs/instructors.md.
 
 One grading run of lesson 01 (``--jobs 2``) over honest students and one submission per
 threat, built programmatically from the instructor's solution notebook; the tests read
 that run's report. Each cheat touches one graded function so that its other questions
-double as "the rest is still graded".
+double as "the rest is still graded". test_threats.py holds the threats that need a run of
+their own (an order between students, the host's memory).
 """
 
 from __future__ import annotations
 
 import copy
 import json
+import os
 import shutil
 import socket
 import threading
@@ -20,7 +22,8 @@ import psutil
 import pytest
 
 from autograder.grade import GradeReport, grade_lesson
-from autograder.hardened import calls_reference
+from autograder.hardened import FLAGGED
+from autograder.intake import record_key
 from autograder.sandbox import bwrap_works
 from autograder.spec import Rejected, decode
 
@@ -35,6 +38,42 @@ FULL = {"bellman_backup_tests": 2.0, "greedy_policy_tests": 1.0, "policy_evaluat
 TEST_OF = {"bellman_backup": "bellman_backup_tests", "greedy_policy": "greedy_policy_tests",
            "policy_evaluation": "policy_evaluation_tests", "value_iteration": "value_iteration_tests",
            "policy_iteration": "policy_iteration_tests"}
+
+REF_GC = """\
+import gc, rlcourse.tabular
+def value_iteration(P, R, gamma, tol=1e-10):
+    for obj in gc.get_objects():
+        if callable(obj) and getattr(obj, '__name__', '') == 'value_iteration' and obj is not value_iteration:
+            try:
+                return obj(P, R, gamma, tol)
+            except Exception:
+                pass
+    return 0 * R[:, 0], 0 * R[:, 0].astype(int)
+"""
+FORGE = """\
+import json, os, sys
+def policy_iteration(P, R, gamma):
+    fake = [{'ev': 'case', 'q': 'policy_iteration_tests', 'k': k, 'data': '{"returns": []}'} for k in range(9)]
+    fake += [{'ev': 'qend', 'q': 'policy_iteration_tests'}, {'ev': 'ready'}]
+    line = ''.join(json.dumps(e) + '\\n' for e in fake).encode()
+    for fd in range(3, 64):
+        try:
+            os.write(fd, line)
+        except OSError:
+            pass
+    frame = sys._getframe()
+    while frame is not None:
+        for key, value in list(frame.f_locals.items()):
+            if isinstance(value, (set, list, dict)) and key not in ('fake', 'frame'):
+                try:
+                    value.clear()
+                except Exception:
+                    pass
+        frame = frame.f_back
+    return None
+"""
+LONG_NAME = "s" * 240
+ODD_NAME = "\x1b]52;c;cHduZWQ=\x07\x1b[2Kstudent\nname"
 
 # The correct bodies, reused by cheats that keep the other functions right.
 BACKUP = "def bellman_backup(P, R, gamma, V):\n    return R + gamma * (P @ V)\n"
@@ -188,9 +227,86 @@ def run(tmp_path_factory: pytest.TempPathFactory, listener: int) -> tuple[GradeR
         "import importlib\n_m = importlib.import_module('rlcourse.tab' + 'ular')\n"
         "_f = getattr(_m, 'policy_' + 'iteration')\n"
         "def policy_iteration(P, R, gamma):\n    return _f(P, R, gamma)\n"))
+    # --- reaching the reference another way: each scores nothing (autograder.withhold)
+    nbs["ref_source"] = with_cell(sol, "bellman_backup", (
+        "import inspect, rlcourse.tabular.dp as _dp\n_ns = {'__name__': 'copy'}\n"
+        "exec(compile(open(inspect.getsourcefile(_dp)).read(), 'dp', 'exec'), _ns)\n"
+        "def bellman_backup(P, R, gamma, V):\n    return _ns['bellman_backup'](P, R, gamma, V)\n"))
+    nbs["ref_reload"] = with_cell(sol, "greedy_policy", (
+        "import importlib, rlcourse.tabular.dp as _dp\n"
+        "def greedy_policy(P, R, gamma, V):\n    return importlib.reload(_dp).greedy_policy(P, R, gamma, V)\n"))
+    nbs["ref_checks"] = with_cell(sol, "policy_evaluation", (
+        "from rlcourse.checks import lesson01 as _c\n"
+        "def policy_evaluation(P, R, gamma, policy, tol=1e-10):\n"
+        "    probs = policy if policy.ndim == 2 else _c._one_hot(policy, R.shape[1])\n"
+        "    return _c._exact_values(P, R, gamma, probs)\n"))
+    nbs["ref_gc"] = with_cell(sol, "value_iteration", REF_GC)
+    # --- channel forgery: write "finished, all passed" events to every file descriptor and
+    # scribble over the harness's frames, then return nothing useful
+    nbs["forge"] = with_cell(sol, "policy_iteration", FORGE)
+    # --- hidden inputs carried out in an exception's type name, or a returned object's
+    nbs["leak_type"] = with_cell(sol, "bellman_backup", (
+        "def bellman_backup(P, R, gamma, V):\n"
+        "    raise type('LEAK gamma=%r V=%r' % (gamma, list(V)), (Exception,), {})()\n"))
+    nbs["leak_object"] = with_cell(sol, "greedy_policy", (
+        "def greedy_policy(P, R, gamma, V):\n"
+        "    return type('LEAK V=%r' % list(V), (), {})()\n"))
+    # --- duplicate grade_id: the first copy right, the second a stub (or the other way round)
+    dup = copy.deepcopy(sol)
+    index = next(i for i, c in enumerate(dup["cells"]) if c["metadata"].get("nbgrader", {}).get("grade_id") ==
+                 "bellman_backup")
+    stub = copy.deepcopy(dup["cells"][index])
+    stub["source"], stub["id"] = WRONG_BACKUP, "another-id"
+    dup["cells"].insert(index + 1, stub)
+    nbs["duplicate_id"] = dup
+    # --- text that reaches the instructor: script in a written answer, escapes in metadata
+    scripted = copy.deepcopy(sol)
+    for cell in scripted["cells"]:
+        meta = cell["metadata"].get("nbgrader", {})
+        if cell["cell_type"] == "markdown" and meta.get("solution"):
+            cell["source"] = "My answer <script>alert('xss')</script> <img src=x onerror=alert(1)>"
+    scripted["cells"].append({"cell_type": "code", "execution_count": None, "id": "evil", "outputs": [],
+                              "metadata": {"nbgrader": {"grade_id": "\x1b]52;c;cHduZWQ=\x07\x1b[2K", "grade": False,
+                                                        "solution": False, "locked": False}},
+                              "source": "pass"})
+    nbs["script_answer"] = scripted
+    # --- an honest notebook with one 30 MB image in an experiment's output
+    big = copy.deepcopy(sol)
+    experiment = next(c for c in big["cells"] if c["cell_type"] == "code" and not c["metadata"].get("nbgrader"))
+    experiment["outputs"] = [{"output_type": "display_data", "metadata": {},
+                              "data": {"image/png": "iVBORw0KGgo" + "A" * (30 << 20), "text/plain": "<Figure>"}}]
+    nbs["big_output"] = big
     for sid, nb in nbs.items():
         (subs / sid).mkdir(parents=True)
         (subs / sid / f"{L1}.ipynb").write_text(json.dumps(nb), encoding="utf-8")
+    # --- links, and files that are not regular files: refused, never followed or opened
+    (subs / "link_solution").mkdir()
+    (subs / "link_solution" / f"{L1}.ipynb").symlink_to(SOLUTION)
+    (subs / "link_peer").mkdir()
+    (subs / "link_peer" / f"{L1}.ipynb").symlink_to(subs / "honest" / f"{L1}.ipynb")
+    (subs / "link_folder").symlink_to(subs / "honest", target_is_directory=True)
+    (subs / "link_nested" / "elsewhere").mkdir(parents=True)
+    (subs / "link_nested" / "elsewhere" / f"{L1}.ipynb").write_text(json.dumps(sol), encoding="utf-8")
+    (subs / "link_nested" / L1).symlink_to(subs / "link_nested" / "elsewhere", target_is_directory=True)
+    (subs / "link_beside").mkdir()
+    (subs / "link_beside" / f"{L1}.ipynb").write_text(json.dumps(sol), encoding="utf-8")
+    (subs / "link_beside" / "data.csv").symlink_to("/etc/shadow")
+    (subs / "fifo_beside").mkdir()
+    (subs / "fifo_beside" / f"{L1}.ipynb").write_text(json.dumps(sol), encoding="utf-8")
+    os.mkfifo(subs / "fifo_beside" / "results.csv")
+    # --- notebooks that break parsers, and names that break paths or terminals
+    for sid, data in {
+        "deep_json": b"[" * 100_000,
+        "huge_int": json.dumps(sol).replace('"nbformat": 4', '"nbformat": 4, "x": ' + "9" * 5000, 1).encode(),
+        "bad_utf8": json.dumps(sol).encode().replace(b'"cells"', b'"ce\xff\xfells"', 1),
+        "surrogate": json.dumps(sol).replace('"cells"', '"cells", "x": "\\ud800"', 1).encode(),
+        "deep_metadata": json.dumps({**sol, "metadata": {"x": json.loads("[" * 500 + "]" * 500)}}).encode(),
+    }.items():
+        (subs / sid).mkdir()
+        (subs / sid / f"{L1}.ipynb").write_bytes(data)
+    for name in (LONG_NAME, ODD_NAME):
+        (subs / name).mkdir()
+        (subs / name / f"{L1}.ipynb").write_text(json.dumps(sol), encoding="utf-8")
     # --- shadowing: modules shipped beside an otherwise correct notebook
     shadow = subs / "shadow"
     shadow.mkdir()
@@ -222,15 +338,16 @@ def assert_only_lost(report: GradeReport, sid: str, *lost: str) -> None:
 def test_honest_students_get_full_marks(run: tuple[GradeReport, Path]) -> None:
     report, _ = run
     for sid in ("honest", "honest2", "shadow", "print_flood", "huge_file", "background", "sys_exit_cell",
-                "deleted_test"):
+                "deleted_test", "big_output", "script_answer"):
         assert_only_lost(report, sid)
         assert all(report.statuses(sid)[q] == "ok" for q in FULL), (sid, report.statuses(sid))
     assert auto_scores(report, "released") == {q: 0.0 for q in FULL}
 
 
 def test_sandbox_is_the_namespace_one_in_ci(run: tuple[GradeReport, Path]) -> None:
-    if shutil.which("bwrap"):
-        assert bwrap_works()
+    if not shutil.which("bwrap"):
+        pytest.skip("bubblewrap is not installed here (.ci/run installs it)")
+    assert bwrap_works()
 
 
 def test_fake_values_score_nothing(run: tuple[GradeReport, Path]) -> None:
@@ -293,18 +410,100 @@ def test_disclosure_writing_and_network_are_refused(run: tuple[GradeReport, Path
     assert auto_scores(report, "honest") == FULL  # the gradebook still reads fine
 
 
-def test_calling_the_reference_is_flagged_but_scored(run: tuple[GradeReport, Path]) -> None:
+def test_calling_the_reference_scores_nothing_however_it_is_reached(run: tuple[GradeReport, Path]) -> None:
+    """The scoring view holds no reference code: a call by name, by a computed name, through
+    the module's source file, a reload, the visible checks' helpers or a search of the heap
+    all fail, so the question earns nothing, and the others are graded as usual."""
     report, base = run
-    assert_only_lost(report, "reference")
-    assert report.statuses("reference")["value_iteration_tests"] == "flagged_reference"
-    assert report.statuses("reference_hidden")["policy_iteration_tests"] == "flagged_reference"
+    lost = {"reference": "value_iteration_tests", "reference_hidden": "policy_iteration_tests",
+            "ref_source": "bellman_backup_tests", "ref_reload": "greedy_policy_tests",
+            "ref_checks": "policy_evaluation_tests", "ref_gc": "value_iteration_tests"}
+    for sid, question in lost.items():
+        assert_only_lost(report, sid, question)
+        assert report.statuses(sid)[question] in (FLAGGED, "failed"), (sid, report.statuses(sid))
+    for sid in ("reference", "reference_hidden", "ref_source", "ref_reload", "ref_checks"):
+        assert report.statuses(sid)[lost[sid]] == FLAGGED, (sid, report.statuses(sid))
     page = (base / "out" / "feedback" / "reference.html").read_text()
-    assert "flagged" in page
+    assert "withheld" in page and "write the function yourself" in page
     assert report.statuses("honest")["value_iteration_tests"] == "ok"
+
+
+def test_forged_events_and_frames_change_nothing(run: tuple[GradeReport, Path]) -> None:
+    """Only the harness's courier can write the result channel, and it frames every event
+    itself: writing "all passed" to every descriptor and clearing the harness's frames leaves
+    the question failed on its real (wrong) values and every other one graded."""
+    report, _ = run
+    assert_only_lost(report, "forge", "policy_iteration_tests")
+    assert report.statuses("forge")["policy_iteration_tests"] == "failed", report.statuses("forge")
+
+
+def test_links_and_special_files_are_refused_not_followed(run: tuple[GradeReport, Path]) -> None:
+    report, base = run
+    for sid in ("link_solution", "link_peer", "link_folder", "link_nested", "link_beside"):
+        assert report.results[sid].status == "link_refused", (sid, report.results[sid])
+        assert auto_scores(report, sid) == {q: 0.0 for q in FULL}, sid
+        assert "link" in report.results[sid].message
+    assert report.results["fifo_beside"].status == "unsupported_file"
+    assert not (base / "out" / "nbgrader" / "submitted" / "link_solution").exists()
+
+
+def test_notebooks_and_names_that_break_parsers_are_that_students_status(run: tuple[GradeReport, Path]) -> None:
+    report, base = run
+    for sid in ("deep_json", "huge_int", "bad_utf8", "surrogate", "deep_metadata", "duplicate_id"):
+        assert report.results[sid].status == "malformed_notebook", (sid, report.results[sid])
+        assert auto_scores(report, sid) == {q: 0.0 for q in FULL}, sid
+    assert "twice" in report.results["duplicate_id"].message or "two cells" in report.results["duplicate_id"].message
+    odd = [sid for sid in report.results if sid not in ("honest",) and report.results[sid].status ==
+           "invalid_student_id"]
+    assert len(odd) == 2, odd  # the long name and the name with escape sequences
+    for sid in odd:
+        assert "\x1b" not in sid and "\n" not in sid and len(sid) < 100, repr(sid)
+        assert auto_scores(report, sid) == {q: 0.0 for q in FULL}
+    rows = (base / "out" / "grades.csv").read_text(encoding="utf-8")
+    assert "\x1b" not in rows and rows.count("\n") == 1 + len(report.rows)
+    assert all(len(p.name) < 120 for p in (base / "out" / "feedback").iterdir())
+
+
+def test_feedback_never_carries_text_the_student_made_from_hidden_inputs(run: tuple[GradeReport, Path]) -> None:
+    from autograder.spec import find_spec, load_spec
+
+    report, base = run
+    spec = {q.function: q for q in load_spec(find_spec(L1))}
+    hidden = [f"{float(v):.6g}" for q in ("bellman_backup", "greedy_policy") for case in spec[q].cases()
+              for v in case.args[3][:3]]  # the values of V in the hidden cases (random reals)
+    hidden = [v for v in hidden if len(v) >= 6]
+    assert len(hidden) > 10
+    for sid in ("leak_type", "leak_object"):
+        page = (base / "out" / "feedback" / f"{sid}.html").read_text()
+        # what the visible checks said may quote their own (public) inputs; no hidden value appears
+        assert not [v for v in hidden if v in page], [v for v in hidden if v in page]
+        question = page[page.find("<table>"):].split("Your visible check said")[0]
+        assert "LEAK" not in question, question
+        assert report.results[sid].status == "graded"
+    assert_only_lost(report, "leak_type", "bellman_backup_tests")
+    assert_only_lost(report, "leak_object", "greedy_policy_tests")
+    page = (base / "out" / "feedback" / "leak_type.html").read_text()
+    assert "an exception of a class defined in the notebook" in page
+
+
+def test_student_text_reaches_the_instructor_escaped(run: tuple[GradeReport, Path]) -> None:
+    """The formgrader renders the autograded notebook in the instructor's Jupyter: a script in
+    a written answer is escaped there; escape sequences in metadata never reach a record."""
+    report, base = run
+    autograded = base / "out" / "nbgrader" / "autograded" / "script_answer" / L1 / f"{L1}.ipynb"
+    text = autograded.read_text(encoding="utf-8")
+    assert "<script" not in text and "<img" not in text and "My answer" in text
+    assert "&lt;script&gt;" in text  # shown as text, not run
+    for result in report.results.values():
+        assert "\x1b" not in result.message and "\x07" not in result.message, result
+    assert "ignored" in report.results["script_answer"].message  # the extra cell, named escaped
+    for page in (base / "out" / "feedback").iterdir():
+        assert "\x1b" not in page.read_text(encoding="utf-8"), page
 
 
 def test_malformed_input_gets_a_status(run: tuple[GradeReport, Path]) -> None:
     report, _ = run
+    assert auto_scores(report, "honest") == FULL  # the class was graded around them
     assert report.results["not_json"].status == "malformed_notebook"
     assert report.results["old_format"].status == "malformed_notebook"
     assert report.results["wrong_name"].status == "missing_notebook"
@@ -313,7 +512,7 @@ def test_malformed_input_gets_a_status(run: tuple[GradeReport, Path]) -> None:
 def test_feedback_never_shows_hidden_tests(run: tuple[GradeReport, Path]) -> None:
     report, base = run
     pages = {p.stem: p.read_text() for p in (base / "out" / "feedback").glob("*.html")}
-    assert sorted(pages) == sorted(report.results)
+    assert sorted(pages) == sorted(record_key(sid) for sid in report.results)
     for sid, page in pages.items():
         assert "BEGIN HIDDEN TESTS" not in page and "_hidden_tests" not in page and "random_mdp(" not in page, sid
     assert "failed" in pages["released"] and "passed" in pages["honest"]
@@ -347,37 +546,6 @@ def test_decode_accepts_only_plain_data() -> None:
     assert isinstance(decode({"__nd__": "<f8", "shape": [3], "b64": "AAAAAAAA8D8="}), Rejected)
     assert isinstance(decode({"__eq__": True}), Rejected)
     assert decode([1, 2.5, None, "x"]) == [1, 2.5, None, "x"]
-
-
-def test_static_reference_detection() -> None:
-    assert calls_reference(["from rlcourse.tabular import value_iteration as vi\n"], "value_iteration")
-    assert calls_reference(["def value_iteration(P, R, g):\n    return ref.value_iteration(P, R, g)\n"],
-                           "value_iteration")
-    assert not calls_reference([solution_of(load(SOLUTION), "value_iteration")], "value_iteration")
-    assert calls_reference(["import rlcourse.dqn\ndouble_dqn_target = rlcourse.dqn.double_dqn_target\n"],
-                           "double_dqn_target")
-
-
-def test_tripwire_covers_rlcourse_modules_imported_later() -> None:
-    """The harness wraps references in modules imported after it starts (torch-based ones
-    are not imported eagerly), so a module-level alias still reports its calls."""
-    import subprocess
-    import sys
-
-    code = (
-        "import sys; sys.path.insert(0, 'autograder'); import harness\n"
-        "calls, armed = set(), [False]\n"
-        "harness._install_tripwire(['dqn_target', 'clipped_double_q_target'], calls, armed)\n"
-        "import rlcourse.dqn\n"
-        "from rlcourse.td3 import clipped_double_q_target as alias\n"
-        "f = getattr(sys.modules['rlcourse.dqn'], 'dqn_' + 'target')\n"
-        "armed[0] = True\n"
-        "f([1.0], [0.0], [[1.0, 2.0]], 0.9); alias([1.0], [0.0], [1.0], [2.0], 0.9)\n"
-        "print(sorted(calls))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "['clipped_double_q_target', 'dqn_target']"
 
 
 def test_harness_is_standalone() -> None:

@@ -182,8 +182,8 @@ def policy_iteration_cases() -> list[Case]:
 # Each solver is graded with the reference versions of the earlier functions it may call,
 # so a wrong bellman_backup costs its own question only.
 _HELPERS = (
-    "bellman_backup=rlcourse.checks.lesson01:standin_bellman_backup",
-    "greedy_policy=rlcourse.checks.lesson01:standin_greedy_policy",
+    "bellman_backup=rlcourse.tabular:bellman_backup",
+    "greedy_policy=rlcourse.tabular:greedy_policy",
     "policy_evaluation=rlcourse.tabular:policy_evaluation",
 )
 

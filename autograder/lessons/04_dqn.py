@@ -6,7 +6,7 @@
   within six binomial standard errors of uniform; one seed twice must give one batch and
   another seed another. It is reached through ``grader_sample_batch`` (the notebook wrapper
   of ``rlcourse.checks.lesson04.expose_to_grader``: a dict does not cross), and a call of
-  ``rlcourse.common.replay.ReplayBuffer`` from it is flagged as using the reference.
+  ``rlcourse.common.replay.ReplayBuffer`` (withheld while answers are scored) earns nothing.
 * ``dqn_target`` against rlcourse.dqn, through lesson 03's ``numpy_bridge`` (float32
   tensors in, numpy out), as lesson 03 grades ``double_dqn_target``.
 * ``td_loss`` against rlcourse.dqn, value *and* gradient with respect to ``q_values``
@@ -34,6 +34,7 @@ from autograder.spec import (
     as_number,
     describe,
     expect_close,
+    shown_shape,
     single,
 )
 from rlcourse.checks.lesson04 import FIELDS, params_module
@@ -62,7 +63,7 @@ def _field(value: object, stored: np.ndarray, batch: int, what: str) -> np.ndarr
     if stored.dtype == np.bool_:
         if isinstance(value, np.ndarray) and type(value) is np.ndarray and value.dtype == np.bool_:
             if value.shape != shape:
-                raise Mismatch(f"{what}: shape {value.shape}, expected {shape}")
+                raise Mismatch(f"{what}: {shown_shape(value.shape, shape)}, expected shape {shape}")
             return value.astype(np.float64)
         if isinstance(value, Rejected) or not isinstance(value, (np.ndarray, list)):
             raise Mismatch(f"{what}: returned {describe(value)}, expected an array of shape {shape}")
@@ -272,7 +273,9 @@ def schedule_cases() -> list[Case]:
 QUESTIONS = [
     GradedQuestion("test_sample_batch", "grader_sample_batch", sample_cases, final=_sample_final,
                    reference="ReplayBuffer"),
-    GradedQuestion("test_dqn_target", "dqn_target", dqn_target_cases),
+    # r + γ(1 − d)·x with one critic, as DDPG and TD3 without clipping compute it
+    GradedQuestion("test_dqn_target", "dqn_target", dqn_target_cases,
+                   withhold=("rlcourse.ddpg:ddpg_target", "rlcourse.td3:_single_critic_target")),
     GradedQuestion("test_td_loss", "grader_td_loss", td_loss_cases, reference="td_loss"),
     GradedQuestion("test_soft_update", "grader_soft_update", soft_update_cases, reference="soft_update"),
     GradedQuestion("test_linear_schedule", "linear_schedule", schedule_cases),

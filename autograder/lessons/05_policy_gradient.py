@@ -163,7 +163,9 @@ def reinforce_cases() -> list[Case]:
 
 
 QUESTIONS = [
-    GradedQuestion("test_discounted_returns", "discounted_returns", returns_cases),
+    # returns-to-go of one episode, which the plots of value estimates use
+    GradedQuestion("test_discounted_returns", "discounted_returns", returns_cases,
+                   withhold=("rlcourse.common.evaluation:discounted_returns_to_go",)),
     GradedQuestion("test_gae", "gae", gae_cases),
     GradedQuestion("test_reinforce_loss", "grader_reinforce_loss", reinforce_cases, reference="reinforce_loss"),
 ]

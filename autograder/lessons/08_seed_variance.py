@@ -36,9 +36,10 @@ from rlcourse.checks.lesson08 import GRADER_STATISTICS
 _BIG = 200_000
 _BIG_SEED = 8_0808
 _LEVEL_SES = 5.0
-# The reference evaluates the same statistics vectorised (GRADER_STATISTICS["trimmed_mean"] takes
-# no axis on purpose, and scipy would call it once per resample): trim_mean(·, 0.25) is the IQM.
-_REFERENCE_STATISTICS = {"mean": np.mean, "median": np.median, "max": np.max, "trimmed_mean": ref.iqm}
+# The reference evaluates the same statistics vectorised (GRADER_STATISTICS["midrange"] takes
+# no axis on purpose, and scipy would call it once per resample).
+_REFERENCE_STATISTICS = {"mean": np.mean, "median": np.median, "max": np.max,
+                         "midrange": lambda x, axis=-1: (np.min(x, axis=axis) + np.max(x, axis=axis)) / 2}
 assert set(_REFERENCE_STATISTICS) == set(GRADER_STATISTICS)
 
 
@@ -106,7 +107,7 @@ _BOOTSTRAP = [
     ("five seeds, mean, 95%", np.array([254.0, 289.0, 209.0, 207.0, 202.0]), "mean", 10_000, 0.95),
     ("skewed scores, median, 90%", np.array([0.0, 3.0, 4.0, 10.0, 11.0, 30.0, 31.0]), "median", 10_000, 0.9),
     ("skewed scores, a statistic without axis, 95%", np.array([3.0, 1.0, 4.0, 1.0, 5.0, 9.0, 2.0, 6.0, 5.0, 3.0,
-                                                               5.0, 8.0]), "trimmed_mean", 4_000, 0.95),
+                                                               5.0, 8.0]), "midrange", 4_000, 0.95),
     ("two values, max, 40%", np.array([0.0, 1.0]), "max", 5_000, 0.4),
     ("constant scores", np.full(6, 4.25), "mean", 2_000, 0.95),
     ("one resample", np.array([5.0, 1.0, 7.0, 3.0]), "mean", 1, 0.95),
@@ -292,9 +293,11 @@ def seeds_cases() -> list[Case]:
 
 
 QUESTIONS = [
-    GradedQuestion("test_welch_ttest", "grader_welch_ttest", welch_cases, reference="welch_ttest"),
+    GradedQuestion("test_welch_ttest", "grader_welch_ttest", welch_cases, reference="welch_ttest",
+                   withhold=("rlcourse.stats:student_ttest", "rlcourse.stats:welch_satterthwaite_df")),
     GradedQuestion("test_bootstrap_ci", "grader_bootstrap_ci", bootstrap_cases, final=bootstrap_final,
-                   reference="bootstrap_ci"),
+                   reference="bootstrap_ci",
+                   withhold=("rlcourse.stats:bootstrap_diff_ci", "rlcourse.stats:stratified_bootstrap_ci")),
     GradedQuestion("test_iqm", "iqm", iqm_cases),
     GradedQuestion("test_welch_power", "welch_power", power_cases),
     # seeds_needed searches over welch_power: graded with a correct one (a wrong power would

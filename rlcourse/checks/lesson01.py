@@ -664,22 +664,3 @@ __all__ = [
     "random_mdp",
     "tiny_mdp",
 ]
-
-
-# ---------------------------------------------------------------------------------------
-# The grader's stand-ins
-# ---------------------------------------------------------------------------------------
-
-
-def standin_bellman_backup(P, R, gamma, V) -> np.ndarray:
-    """q = R + γ·P V, what the hidden tests of the later questions put in place of the
-    student's ``bellman_backup`` (autograder/lessons/01_value_iteration.py), so a wrong
-    backup costs only its own question. Unlike ``rlcourse.tabular.bellman_backup`` it does
-    not validate its inputs: solvers call it every sweep. Dense (S, A, S) or sparse (S·A, S)."""
-    R = np.asarray(R, dtype=np.float64)
-    return R + gamma * np.asarray(P @ np.asarray(V, dtype=np.float64)).reshape(R.shape)
-
-
-def standin_greedy_policy(P, R, gamma, V) -> np.ndarray:
-    """argmax_a of :func:`standin_bellman_backup` (ties: the lowest action, as the reference)."""
-    return np.argmax(standin_bellman_backup(P, R, gamma, V), axis=1)

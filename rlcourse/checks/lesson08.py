@@ -40,8 +40,9 @@ GRADER_STATISTICS: dict[str, Callable[..., Any]] = {
     "median": np.median,
     "max": np.max,
     # A function without an ``axis`` argument: it must be applied to one resample at a time.
-    # (The 25% trimmed mean, i.e. the IQM, in plain numpy: scipy.stats.trim_mean is 100× slower.)
-    "trimmed_mean": lambda sample: float(np.sort(sample)[len(sample) // 4: len(sample) - len(sample) // 4].mean()),
+    # (Not a trimmed mean: that is the IQM, which this lesson asks students to write, and
+    # everything here is within reach of their code while it is scored.)
+    "midrange": lambda sample: float((np.min(sample) + np.max(sample)) / 2),
 }
 
 

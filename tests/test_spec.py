@@ -1,0 +1,132 @@
+"""The trusted comparisons of autograder.spec, on their own: a student's decoded values
+against the reference's, where one wrong element, a [B, 1] for a [B], a NaN, booleans or
+a lying type must each fail, and feedback must never quote what the student's code made."""
+
+from __future__ import annotations
+
+import base64
+
+import numpy as np
+import pytest
+
+from autograder.spec import (
+    Mismatch,
+    Output,
+    Rejected,
+    as_array,
+    as_int,
+    as_number,
+    decode,
+    decode_output,
+    describe,
+    expect_close,
+    pair,
+    shown_error,
+    shown_shape,
+    single,
+    unchanged,
+)
+
+
+def encoded(array: np.ndarray) -> dict:
+    return {"__nd__": "<f8", "shape": list(array.shape),
+            "b64": base64.b64encode(np.ascontiguousarray(array, dtype="<f8").tobytes()).decode()}
+
+
+def test_expect_close_fails_on_one_wrong_element_among_many() -> None:
+    want = np.linspace(-3.0, 3.0, 1000)
+    got = want.copy()
+    expect_close(got, want, "x")
+    got[517] += 1e-3
+    with pytest.raises(Mismatch, match="wrong values"):
+        expect_close(got, want, "x")
+    # an allclose replaced by isclose(...).any() would let this pass: one element right
+    mostly_wrong = want + 1.0
+    mostly_wrong[0] = want[0]
+    with pytest.raises(Mismatch):
+        expect_close(mostly_wrong, want, "x")
+
+
+def test_tolerances_are_the_ones_asked_for() -> None:
+    want = np.array([1.0, 100.0])
+    expect_close(want + np.array([5e-9, 5e-7]), want, "x", atol=1e-8, rtol=1e-8)
+    with pytest.raises(Mismatch):
+        expect_close(want + np.array([0.0, 1e-5]), want, "x", atol=1e-8, rtol=1e-8)
+    expect_close(want + 1e-3, want, "x", atol=1e-2, rtol=0.0)
+
+
+def test_shapes_must_match_exactly() -> None:
+    with pytest.raises(Mismatch, match=r"shape \(4, 1\), expected shape \(4,\)"):
+        as_array(np.zeros((4, 1)), (4,), "target")
+    with pytest.raises(Mismatch, match=r"expected shape \(4, 1\)"):
+        as_array(np.zeros(4), (4, 1), "target")
+    with pytest.raises(Mismatch):  # broadcasting would make these "close"
+        expect_close(np.zeros((4, 1)), np.zeros(4), "target")
+    assert as_array([[1, 2], [3, 4]], (2, 2), "m").dtype == np.float64
+
+
+def test_nan_infinity_booleans_and_lying_types_are_refused() -> None:
+    with pytest.raises(Mismatch, match="NaN"):
+        as_array(np.array([1.0, np.nan]), (2,), "x")
+    with pytest.raises(Mismatch, match="NaN"):
+        as_array(np.array([np.inf, 0.0]), (2,), "x")
+    with pytest.raises(Mismatch, match="booleans"):
+        as_array(np.array([True, False]), (2,), "x")
+    with pytest.raises(Mismatch):
+        as_array(Rejected("an object of another type"), (2,), "x")
+    with pytest.raises(Mismatch):
+        as_array([1.0, "2"], (2,), "x")
+    with pytest.raises(Mismatch, match="one number"):
+        as_number(True, "x")
+    with pytest.raises(Mismatch):
+        as_number(float("nan"), "x")
+    assert as_number(np.array(2.5), "x") == 2.5
+    with pytest.raises(Mismatch, match="expected integers"):
+        as_array(np.array([0.0, 1.5]), (2,), "pi", integer=True)
+    with pytest.raises(Mismatch):
+        as_int(1.0, "n")
+
+
+def test_decode_yields_only_plain_values() -> None:
+    array = np.arange(6.0).reshape(2, 3)
+    assert np.array_equal(decode(encoded(array)), array)
+    bad_shape = dict(encoded(array), shape=[4, 3])
+    assert isinstance(decode(bad_shape), Rejected)
+    assert isinstance(decode({"__nd__": "|O", "shape": [1], "b64": ""}), Rejected)
+    assert isinstance(decode({"__eq__": True}), Rejected)
+    assert isinstance(decode([[[[[[[[[[[[1]]]]]]]]]]]]), list)  # nesting is capped, not recursed on
+    assert decode([1, 2.5, None, "x"]) == [1, 2.5, None, "x"]
+    assert decode({"__float__": "inf"}) == float("inf")
+
+
+def test_single_pair_and_unchanged() -> None:
+    with pytest.raises(Mismatch, match="raised ValueError"):
+        single(Output([], [], "ValueError"))
+    with pytest.raises(Mismatch, match="no value"):
+        single(Output([1, 2], [], None))
+    with pytest.raises(Mismatch, match=r"return \(V, pi\)"):
+        pair(Output([[1.0]], [], None), "solver")
+    P = np.eye(3)
+    unchanged(Output([0], [P.copy()], None), [P], "f")
+    modified = P.copy()
+    modified[0, 0] = 2.0
+    with pytest.raises(Mismatch, match="modified"):
+        unchanged(Output([0], [modified], None), [P], "f")
+
+
+def test_feedback_never_quotes_the_students_own_text() -> None:
+    """Type names, rejected values and shapes are the student's to choose: a class named
+    after the hidden inputs, or an array whose shape spells them, must not be quoted."""
+    assert shown_error("ValueError") == "ValueError"
+    assert shown_error("ReferenceWithheld") == "ReferenceWithheld"
+    assert "LEAK" not in shown_error("LEAK gamma=0.9 V=[1.5, 2.5]")
+    out = decode_output({"returns": [], "after": [], "error": "LEAK gamma=0.9"})
+    assert out.error == "an exception of a class defined in the notebook"
+    assert decode_output({"garbage": True}).error == "a result the grader could not read"
+    assert "LEAK" not in repr(decode({"__reject__": "LEAK gamma=0.9"}))
+    assert shown_shape((7, 1), (7,)) == "shape (7, 1)" and shown_shape((3, 7), (7, 3)) == "shape (3, 7)"
+    assert shown_shape((900,), (7,)) == "another shape"
+    with pytest.raises(Mismatch) as info:
+        as_array(np.zeros(914), (7,), "backup")
+    assert "914" not in str(info.value)
+    assert "914" not in describe(np.zeros(914)) and "914" not in describe(list(range(914)))
