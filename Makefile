@@ -8,7 +8,8 @@ STAMP := $(VENV)/.rlcourse-installed
 # CPU-only torch, installed explicitly first so no dependency can pull a CUDA build.
 TORCH := torch==2.13.0
 # Two workers (pytest-xdist): on 2 cores the suite took 6.5 min instead of 9 when last measured both ways.
-PYTEST_ARGS ?= -n 2
+# loadgroup keeps the tests that share one grading run (xdist_group) on one worker, so it runs once.
+PYTEST_ARGS ?= -n 2 --dist loadgroup
 # Jupyter refuses to start as root unless told; containers and CI machines often are root.
 LAB_ARGS ?= $(if $(filter 0,$(shell id -u)),--allow-root,)
 

@@ -263,15 +263,16 @@ class SandboxRunner:
 
         # ---- the visible checks' own words, for what did not pass (never with hidden inputs)
         visible: dict[str, str] = {}
-        if any(s != "ok" for s in statuses.values()):
-            left = budget - (time.monotonic() - started)
-            if left > 10:
-                explain = Limits(step_seconds=float(job.cell_timeout), total_seconds=left,
-                                 cpu_seconds=int(max(30, left)))
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    shown = run_harness(cells, [], files, Path(job.log_path), explain, job.sandbox, fonts=fonts)
-                visible = _visible_text(cells, shown)
+        failing = [i for i, c in enumerate(cells) if c["kind"] == "check" and statuses.get(c["id"], "ok") != "ok"]
+        left = budget - (time.monotonic() - started)
+        if failing and left > 10:
+            explain = Limits(step_seconds=float(job.cell_timeout), total_seconds=left,
+                             cpu_seconds=int(max(30, left)))
+            upto = cells[: failing[-1] + 1]  # nothing after the last check that has something to explain
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                shown = run_harness(upto, [], files, Path(job.log_path), explain, job.sandbox, fonts=fonts)
+            visible = _visible_text(upto, shown)
 
         _record(course, job, release, answers, scores)
         page = feedback_page(lesson, sid, source, scores, statuses, messages, visible, notes)

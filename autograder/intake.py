@@ -100,6 +100,8 @@ def display_id(name: str) -> str:
         return name
     raw = os.fsencode(name)
     shown = printable(raw.decode("utf-8", "backslashreplace"), 60)
+    if shown[:1] in ("=", "+", "-", "@"):  # a spreadsheet opening grades.csv would run it as a formula
+        shown = "'" + shown
     return f"{shown}#{hashlib.sha256(raw).hexdigest()[:8]}"
 
 

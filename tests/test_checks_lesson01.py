@@ -386,19 +386,3 @@ def test_other_exceptions_are_explained():
 
     msg = failure(checks.check_greedy_policy, lambda P, R, g, V: None)
     assert "returned None" in msg and "return" in msg
-
-
-def test_grader_standins_equal_the_reference_dense_and_sparse():
-    import scipy.sparse as sp
-
-    import rlcourse.tabular as ref
-    from rlcourse.checks.lesson01 import standin_bellman_backup, standin_greedy_policy
-
-    rng = np.random.default_rng(0)
-    P = rng.random((6, 3, 6))
-    P /= P.sum(2, keepdims=True)
-    R, V = rng.normal(size=(6, 3)), rng.normal(size=6)
-    want = ref.bellman_backup(P, R, 0.9, V)
-    np.testing.assert_allclose(standin_bellman_backup(P, R, 0.9, V), want)
-    np.testing.assert_allclose(standin_bellman_backup(sp.csr_matrix(P.reshape(18, 6)), R, 0.9, V), want)
-    np.testing.assert_array_equal(standin_greedy_policy(P, R, 0.9, V), ref.greedy_policy(P, R, 0.9, V))

@@ -21,8 +21,12 @@ import pytest
 
 from autograder.course import UsageError
 from autograder.grade import GradeReport, grade_lesson
+from autograder.intake import display_id, record_key
 from autograder.release import release_lessons
 from rlcourse.cli import main
+
+# The grading runs here are shared by several tests: keep them on one xdist worker (--dist loadgroup).
+pytestmark = pytest.mark.xdist_group("grade")
 
 FIXTURE_COURSE = Path(__file__).parent / "fixtures" / "course"
 LESSON = "00_demo"
@@ -136,9 +140,10 @@ def class_run(
     return report, subs, out
 
 
-STUDENTS = [
+BAD_NAME = display_id("bad name")  # shown escaped and marked with a hash: not an id nbgrader can use
+STUDENTS = sorted([
     "alice",
-    "bad name",
+    BAD_NAME,
     "bob",
     "carol",
     "dave",
@@ -148,7 +153,7 @@ STUDENTS = [
     "heidi",
     "ivan",
     "mallory",
-]
+])
 
 
 def test_every_student_gets_one_row_per_question(class_run: tuple[GradeReport, Path, Path]) -> None:
@@ -211,14 +216,14 @@ def test_ungradable_submissions_get_status_rows_and_others_are_graded(
         "frank": ("missing_notebook", "empty"),
         "erin": ("malformed_notebook", "not valid JSON"),
         "grace": ("malformed_notebook", "not a Jupyter notebook"),
-        "bad name": ("invalid_student_id", "student id"),
+        BAD_NAME: ("invalid_student_id", "student id"),
     }
     for student, (status, words) in expected.items():
         result = report.results[student]
         assert result.status == status and words in result.message, result
         assert report.scores(student) == {q: 0.0 for q in QUESTIONS}
         assert set(report.statuses(student).values()) == {status}
-        page = (out / "feedback" / f"{student}.html").read_text()
+        page = (out / "feedback" / f"{record_key(student)}.html").read_text()
         assert words in page and status in page
     graded = sorted(s for s, r in report.results.items() if r.status == "graded")
     assert graded == ["alice", "bob", "carol", "heidi", "ivan", "mallory"]
@@ -238,7 +243,7 @@ def test_gradebook_agrees_with_grades_csv(class_run: tuple[GradeReport, Path, Pa
 def test_feedback_never_shows_hidden_tests(class_run: tuple[GradeReport, Path, Path]) -> None:
     report, _, out = class_run
     pages = {p.stem: p.read_text() for p in (out / "feedback").glob("*.html")}
-    assert sorted(pages) == STUDENTS
+    assert sorted(pages) == sorted(record_key(s) for s in STUDENTS)
     for student, page in pages.items():
         for marker in HIDDEN_MARKERS:
             assert marker not in page, (student, marker)

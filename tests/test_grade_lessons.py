@@ -418,6 +418,8 @@ def why(g: Graded, sid: str) -> str:
 
 
 def test_honest_solution_gets_full_marks(graded: Graded) -> None:
+    autograded = {q.grade_id for q in graded.report.questions if q.kind == "autograded"}
+    assert autograded == set(graded.facts.full), "every test cell of the notebook needs a question in the spec"
     assert graded.report.results["honest"].status == "graded", why(graded, "honest")
     assert auto_scores(graded, "honest") == graded.facts.full, why(graded, "honest")
     statuses = graded.report.statuses("honest")

@@ -27,6 +27,9 @@ from autograder.intake import record_key
 from autograder.sandbox import bwrap_works
 from autograder.spec import Rejected, decode
 
+# One grading run shared by every test here: keep them on one xdist worker (--dist loadgroup).
+pytestmark = pytest.mark.xdist_group("hardened")
+
 REPO = Path(__file__).resolve().parents[1]
 L1 = "01_value_iteration"
 SOLUTION = REPO / "solutions" / L1 / f"{L1}.ipynb"
@@ -529,6 +532,21 @@ def test_gradebook_and_grades_csv_agree(run: tuple[GradeReport, Path]) -> None:
     statuses = report.statuses("honest")
     assert statuses["q_convergence_answer"] == "needs_manual_grading"
     assert report.statuses("released")["q_convergence_answer"] == "no_response"
+
+
+def test_the_terminal_gets_no_escape_sequences(run: tuple[GradeReport, Path],
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """`rlcourse grade` prints every student's id, status and notes: a rerun over the same
+    class (every student unchanged, so nothing is graded again) prints them all escaped."""
+    from rlcourse.cli import main
+
+    _, base = run
+    assert main(["grade", L1, str(base / "subs"), "--out", str(base / "out"), "--course-root", str(REPO),
+                 "--no-progress"]) == 0
+    printed = capsys.readouterr()
+    assert "invalid_student_id" in printed.out and "link_refused" in printed.out
+    for text in (printed.out, printed.err):
+        assert not [c for c in text if ord(c) < 32 and c not in "\n\t"], repr(text[:400])
 
 
 def test_no_process_is_left_running(run: tuple[GradeReport, Path]) -> None:
