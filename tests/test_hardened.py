@@ -464,6 +464,9 @@ def test_notebooks_and_names_that_break_parsers_are_that_students_status(run: tu
         assert auto_scores(report, sid) == {q: 0.0 for q in FULL}
     rows = (base / "out" / "grades.csv").read_text(encoding="utf-8")
     assert "\x1b" not in rows and rows.count("\n") == 1 + len(report.rows)
+    folders = [p for p in (base / "subs").iterdir() if not p.name.startswith(".")]
+    assert len(report.results) == len(folders)  # a row for every folder, however broken
+    assert len(report.rows) == len(folders) * len(report.questions)
     assert all(len(p.name) < 120 for p in (base / "out" / "feedback").iterdir())
 
 
