@@ -32,7 +32,9 @@ from autograder.intake import (
     printable,
     read_regular,
     snapshot,
+    walk_regular_files,
 )
+from autograder.report import cause_elsewhere, cell_error, cell_names, question_titles
 from autograder.sandbox import Limits, run_harness
 
 MAX_MESSAGE_LINES = 25
@@ -41,12 +43,15 @@ MAX_MESSAGE_LINES = 25
 @dataclass
 class CheckRow:
     question: str
+    """The grade_id of the question's cell."""
     points: float
     kind: str
     """``autograded`` (a test cell) or ``manual`` (a written answer graded by hand)."""
     passed: bool | None
     """None for manual questions."""
     message: str
+    title: str = ""
+    """What the lesson calls the question (autograder.report.question_titles)."""
 
 
 @dataclass
@@ -63,10 +68,9 @@ class CheckReport:
 
     def summary(self) -> str:
         lines = [f"{self.lesson}: visible checks of {self.notebook}"]
-        width = max((len(r.question) for r in self.rows), default=0)
         for row in self.rows:
             verdict = {True: "passed", False: "FAILED", None: "by hand"}[row.passed]
-            lines.append(f"  {row.question:<{width}}  {row.points:>3g} pt  {verdict}")
+            lines.append(f"  {verdict:<7}  {row.points:>3g} pt  {row.title or row.question}")
             message = row.message.strip().splitlines()
             if len(message) > MAX_MESSAGE_LINES:
                 message = message[:MAX_MESSAGE_LINES] + ["…"]
@@ -157,9 +161,10 @@ def check_notebook(
     if same:
         edited = _edited_locked_cells(submission)
         if edited:
+            names = cell_names(release)
             notes.append(
                 "locked cells were edited (the grader uses the lesson's copies, so its results may differ): "
-                + ", ".join(edited[:5])
+                + "; ".join(names.get(g, g) for g in edited[:5])
             )
     limits = Limits(step_seconds=float(cell_timeout), total_seconds=float(total_timeout),
                     cpu_seconds=int(total_timeout))
@@ -167,12 +172,14 @@ def check_notebook(
         log = Path(tmp) / "notebook.log"
         # What the grader's sandbox would get: the notebook and the regular files beside it.
         files = Path(tmp) / "submission"
-        mine = Submission("you", path.parent, path.name, stripped=json.dumps(submission).encode("utf-8"))
+        mine = Submission("you", path.parent, path, stripped=json.dumps(submission).encode("utf-8"))
         try:
-            snapshot(mine, files)
+            mine.files = {rel: path.parent / rel for rel, _ in walk_regular_files(path.parent, "your folder")
+                          if rel != path.name}
+            snapshot(mine, files, lesson)
         except Refused as exc:
             raise UsageError(f"the grader would refuse this folder: {exc.message}") from None
-        result = run_harness(cells, [], files, log, limits, sandbox)
+        result = run_harness(cells, [], files, log, limits, sandbox, as_grader=False)
         log_text = log.read_text(encoding="utf-8", errors="replace") if log.is_file() else ""
     notes += result.notes
     if not result.cells and cells:
@@ -182,26 +189,39 @@ def check_notebook(
     position = {c["id"]: i for i, c in enumerate(cells) if c["kind"] == "check"}
     stubs = {str(_meta(c).get("grade_id")): _source(c) for c in release["cells"]}
     theirs = {str(_meta(c).get("grade_id")): _source(c) for c in submission.get("cells", []) if isinstance(c, dict)}
+    titles = question_titles(release)
     rows: list[CheckRow] = []
     for cell in release["cells"]:
         meta = _meta(cell)
         if not meta.get("grade"):
             continue
         gid, points = str(meta["grade_id"]), float(meta.get("points", 0))
+        title = titles.get(gid, gid)
         if gid not in position:  # a written answer (markdown) or a graded answer cell
             text = (theirs.get(gid) or "").strip()
             answered = bool(text) and "YOUR ANSWER HERE" not in text and (same or text != stubs[gid].strip())
             rows.append(CheckRow(gid, points, "manual", None,
-                                 "answered; graded by the instructor" if answered else "not answered yet"))
+                                 "answered; graded by the instructor" if answered else "not answered yet", title))
             continue
         end = result.cells.get(position[gid])
         if end is None:
-            rows.append(CheckRow(gid, points, "autograded", False, "did not run (the notebook ran out of time)"))
+            rows.append(CheckRow(gid, points, "autograded", False, "did not run (the notebook ran out of time)", title))
             continue
+        # the first cause: the answer cell before the check, if it did not run (a syntax error)
+        answer = next((i for i in range(position[gid] - 1, -1, -1) if cells[i]["kind"] == "solution"), None)
+        broken = cell_error(result.cells.get(answer) or {}, cells[answer]["source"]) if answer is not None else None
         out, error = end.get("out"), end.get("error")
         text = "\n".join(t for t in (out, error) if isinstance(t, str) and t.strip())
         message = printable(text.strip(), 4000, keep_newlines=True)
-        rows.append(CheckRow(gid, points, "autograded", error is None, message or "passed"))
+        if error and broken is None:
+            message += cause_elsewhere(cells, result.cells, end)
+        if broken is not None and error:  # the check failed because the answer never ran: say that first
+            cause, details = broken
+            message = "\n".join([cause.replace("the cell raised", "your answer cell raised"), *details,
+                                 "(so the check could not call your function)"])
+        elif broken is not None:
+            message += f"\n(your answer cell also raised an error after defining the function: {broken[0]})"
+        rows.append(CheckRow(gid, points, "autograded", error is None, message or "passed", title))
     return CheckReport(lesson, path, rows, notes, result.mode)
 
 

@@ -3,6 +3,7 @@
 Layout of ``OUT`` (``OUT/nbgrader`` is an ordinary nbgrader course directory)::
 
     OUT/grades.csv                  student_id,question,score,max_score,status
+    OUT/totals.csv                  one row per student: each question, autograded, by_hand, total, max
     OUT/feedback/<student>.html     what the student gets back
     OUT/gradebook.db                nbgrader's SQLite gradebook (formgrader, nbgrader export)
     OUT/nbgrader_config.py          lets `nbgrader formgrader` / `nbgrader export` run in OUT
@@ -15,8 +16,9 @@ Layout of ``OUT`` (``OUT/nbgrader`` is an ordinary nbgrader course directory)::
 Grading is a transaction per student: the record is removed before a student is graded and
 written (atomically) after, together with the feedback page. A rerun with the same ``OUT``
 skips students whose submission and lesson source are unchanged and whose record is final,
-regrades the rest, and rebuilds grades.csv from the gradebook (so manual grades entered in
-the formgrader show up).
+regrades the rest, and rebuilds grades.csv, totals.csv and every feedback page from the
+gradebook, so scores and comments entered by hand in the formgrader show up
+(:func:`refresh_feedback` does only that, for ``rlcourse feedback``).
 """
 
 from __future__ import annotations
@@ -62,7 +64,17 @@ from autograder.course import (
     write_atomic,
 )
 from autograder.feedback import summary_page
-from autograder.intake import Refused, Submission, find_submissions, is_valid_id, printable, record_key, snapshot
+from autograder.intake import (
+    Refused,
+    Submission,
+    find_submissions,
+    is_valid_id,
+    outputs_of,
+    printable,
+    record_key,
+    snapshot,
+)
+from autograder.report import Report, render
 from autograder.runner import DEFAULT_RUNNER, SANDBOX_RUNNER, StudentJob, StudentOutcome
 from autograder.sandbox import SANDBOX_MODES, build_font_cache, bwrap_works
 from autograder.spec import all_specs, find_spec
@@ -95,6 +107,10 @@ class StudentResult:
     """Wall time the grading worker spent on this student (0 when nothing ran)."""
     statuses: dict[str, str] = field(default_factory=dict)
     """Per-question statuses from the runner, overriding the gradebook-derived ones."""
+    report: dict[str, Any] | None = None
+    """The feedback as data (autograder.report), for the hardened runner's students."""
+    lms_id: str = ""
+    """The id an LMS download gave the student (autograder.intake.Submission.lms_id)."""
 
 
 @dataclass
@@ -240,6 +256,8 @@ def _question_status(
     question: Question, grade: Any, timed_out: list[str], statuses: dict[str, str] | None = None
 ) -> tuple[float, str]:
     score = float(grade.score or 0.0)
+    if grade.manual_score is not None:  # entered in the formgrader: it decides
+        return score, "graded_by_hand"
     if statuses and question.kind == "autograded" and question.grade_id in statuses:
         return score, statuses[question.grade_id]
     if question.grade_id in timed_out:
@@ -253,18 +271,38 @@ def _question_status(
     return score, ("partial" if score > 0 else "failed")
 
 
-def _rows(
-    db_path: Path, lesson: str, questions: list[Question], results: dict[str, StudentResult]
-) -> list[dict[str, Any]]:
+def _with_gradebook(report: Report, grades: dict[str, Any], comments: dict[str, str]) -> Report:
+    """``report`` with what was entered by hand in the formgrader: scores and comments."""
+    for q in report.questions:
+        grade = grades.get(q.grade_id)
+        if grade is not None and grade.manual_score is not None:
+            before = q.score
+            q.score, q.status = float(grade.score or 0.0), "graded_by_hand"
+            if q.kind == "autograded" and before != q.score:
+                q.details.insert(0, f"the autograder gave {before or 0:g} points; changed by hand to {q.score:g}")
+            elif q.kind == "manual":
+                q.cause = "graded by hand"
+        comment = comments.get(q.grade_id) or (comments.get(q.answer_cell) if q.answer_cell else None)
+        if comment:
+            q.comment = printable(comment, 4000, keep_newlines=True)
+    return report
+
+
+def _finalize(out: Path, db_path: Path, lesson: str, questions: list[Question],
+              results: dict[str, StudentResult]) -> list[dict[str, Any]]:
+    """The rows of grades.csv from the gradebook, and every feedback page rendered again with
+    what the gradebook holds now (manual scores and comments from the formgrader)."""
     rows: list[dict[str, Any]] = []
     with _gradebook(db_path) as gb:
         for sid in sorted(results):
             result = results[sid]
             grades: dict[str, Any] = {}
+            comments: dict[str, str] = {}
             if result.status == "graded":
                 try:
                     notebook = gb.find_submission_notebook(lesson, lesson, sid)
                     grades = {g.name: g for g in notebook.grades}
+                    comments = {c.name: c.manual_comment for c in notebook.comments if c.manual_comment}
                 except Exception:  # MissingEntry: the record says graded, the gradebook not
                     result = StudentResult(sid, "error", "no grades in the gradebook")
             for q in questions:
@@ -283,7 +321,42 @@ def _rows(
                         "status": status,
                     }
                 )
+            if result.status == "graded" and result.report and grades:
+                page = render(_with_gradebook(Report.from_dict(result.report), grades, comments))
+                write_atomic(_feedback_path(out, sid), page)
     return rows
+
+
+def _rows(
+    db_path: Path, lesson: str, questions: list[Question], results: dict[str, StudentResult]
+) -> list[dict[str, Any]]:
+    """grades.csv's rows (no page written): for one student's page before the end of a run."""
+    with tempfile.TemporaryDirectory() as scratch:
+        bare = {sid: StudentResult(**{**asdict(r), "report": None}) for sid, r in results.items()}
+        return _finalize(Path(scratch), db_path, lesson, questions, bare)
+
+
+def _write_totals_csv(path: Path, rows: list[dict[str, Any]], questions: list[Question],
+                      results: dict[str, StudentResult]) -> None:
+    """One row per student, for a gradebook import: the LMS's id for the student when the
+    submissions came from an LMS download, each question's points, the autograded and by-hand
+    totals, the total and the maximum (docs/instructors.md maps the columns per LMS)."""
+    kinds = {q.grade_id: q.kind for q in questions}
+    maximum = sum(q.max_score for q in questions)
+    by_student: dict[str, dict[str, float]] = {}
+    for r in rows:
+        by_student.setdefault(r["student_id"], {})[r["question"]] = r["score"]
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["student_id", "lms_id", *[q.grade_id for q in questions], "autograded", "by_hand", "total",
+                     "max"])
+    for sid, scores in by_student.items():
+        auto = sum(v for g, v in scores.items() if kinds.get(g) == "autograded")
+        manual = sum(v for g, v in scores.items() if kinds.get(g) == "manual")
+        lms = results[sid].lms_id if sid in results else ""
+        writer.writerow([sid, lms, *[_fmt(scores.get(q.grade_id, 0.0)) for q in questions], _fmt(auto), _fmt(manual),
+                         _fmt(auto + manual), _fmt(maximum)])
+    write_atomic(path, buf.getvalue())
 
 
 def _write_grades_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -397,6 +470,10 @@ def grade_lesson(
     todo: list[Submission] = []
     failed_now: list[StudentResult] = []
     submitted, ignored = find_submissions(submissions, lesson, exclude=out)
+    if not submitted:
+        shown = f"; ignored: {', '.join(ignored[:10])}" if ignored else ""
+        raise UsageError(f"no submissions in {submissions}: expected a folder per student (named by the student "
+                         f"id, holding {lesson}.ipynb) or a Canvas, Moodle or Gradescope download{shown}")
     for sub in submitted:
         try:  # one student's folder, however odd, is that student's problem only
             previous = _load_result(nb_root, sub.student_id)
@@ -415,11 +492,12 @@ def grade_lesson(
             _result_path(nb_root, sub.student_id).unlink(missing_ok=True)
             if sub.problem is not None:
                 status, message = sub.problem
-                failed_now.append(StudentResult(sub.student_id, status, message, sub.digest, source_digest))
+                failed_now.append(StudentResult(sub.student_id, status, message, sub.digest, source_digest,
+                                                lms_id=sub.lms_id))
             else:
                 todo.append(sub)
         except Exception as exc:
-            failed_now.append(StudentResult(sub.student_id, "error", _grader_error(exc, nb_root)))
+            failed_now.append(StudentResult(sub.student_id, "error", _grader_error(exc, nb_root), lms_id=sub.lms_id))
 
     bar = tqdm(
         total=len(skipped) + len(failed_now) + len(todo),
@@ -450,6 +528,8 @@ def grade_lesson(
                 rows,
             )
             write_atomic(feedback, page)
+        elif result.report is not None:
+            write_atomic(feedback, render(Report.from_dict(result.report)))
         elif nbgrader_html is not None:
             write_atomic(feedback, Path(nbgrader_html).read_bytes())
         else:
@@ -464,7 +544,7 @@ def grade_lesson(
         try:
             record(result, nbgrader_html)
         except Exception as exc:  # e.g. a disk full: this student stays ungraded, the rest go on
-            result = StudentResult(result.student_id, "error", _grader_error(exc, nb_root))
+            result = StudentResult(result.student_id, "error", _grader_error(exc, nb_root), lms_id=result.lms_id)
         results[result.student_id] = result
         bar.update(1)
 
@@ -491,9 +571,35 @@ def grade_lesson(
     finally:
         bar.close()
 
-    rows = _rows(db_path, lesson, questions, results)
+    rows = _finalize(out, db_path, lesson, questions, results)
     _write_grades_csv(out / "grades.csv", rows)
+    _write_totals_csv(out / "totals.csv", rows, questions, results)
     return GradeReport(lesson, out, questions, results, rows, skipped, ignored)
+
+
+def refresh_feedback(lesson: str, out_dir: Path | str) -> GradeReport:
+    """Rebuild grades.csv, totals.csv and the feedback pages of ``out_dir`` from its records and
+    its gradebook, grading nothing: the step after grading written answers in the formgrader."""
+    out = Path(out_dir).resolve()
+    nb_root = out / NBGRADER_DIR
+    state_file = nb_root / STATE_FILE
+    if not state_file.is_file():
+        raise UsageError(f"{out} holds no grades from `rlcourse grade` (no {NBGRADER_DIR}/{STATE_FILE})")
+    graded = json.loads(state_file.read_text()).get("lesson")
+    if graded != lesson:
+        raise UsageError(f"{out} holds grades for lesson {graded!r}, not {lesson!r}")
+    questions = lesson_questions(nb_root / SOURCE_DIR / lesson / f"{lesson}.ipynb")
+    results: dict[str, StudentResult] = {}
+    for path in sorted((nb_root / "results").glob("*.json")):
+        try:
+            result = StudentResult(**json.loads(path.read_text(encoding="utf-8")))
+        except (OSError, ValueError, TypeError):
+            continue
+        results[result.student_id] = result
+    rows = _finalize(out, out / "gradebook.db", lesson, questions, results)
+    _write_grades_csv(out / "grades.csv", rows)
+    _write_totals_csv(out / "totals.csv", rows, questions, results)
+    return GradeReport(lesson, out, questions, results, rows)
 
 
 def _grader_error(exc: BaseException, nb_root: Path) -> str:
@@ -534,7 +640,9 @@ def _grade_in_workers(
             # snapshot the sandbox gets: regular files, the notebook without its outputs.
             submitted = nb_root / "submitted" / sub.student_id / lesson
             _rmtree(submitted.parent)
-            snapshot(sub, submitted)
+            snapshot(sub, submitted, lesson)
+            outputs = nb_root / "outputs" / f"{sub.key}.json"  # what the student saw, for the TA
+            write_atomic(outputs, json.dumps(outputs_of(sub), ensure_ascii=False))
         except Refused as exc:
             return sub, StudentOutcome(exc.status, exc.message)  # type: ignore[arg-type]
         except Exception as exc:  # one unreadable submission must not stop the others
@@ -551,6 +659,7 @@ def _grade_in_workers(
             student_timeout=student_timeout,
             spec_path=spec_path,
             view_dir=view_dir,
+            outputs_path=str(outputs),
         )
         worker = workers.get()
         try:
@@ -574,6 +683,8 @@ def _grade_in_workers(
                 list(outcome.timed_out_cells),
                 outcome.seconds,
                 dict(outcome.statuses),
+                outcome.report,
+                sub.lms_id,
             )
             finish(result, outcome.feedback_html)
     except BaseException:

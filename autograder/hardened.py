@@ -24,8 +24,8 @@ grading worker process (trusted: no student code ever runs in it).
 
 from __future__ import annotations
 
-import html
 import json
+import re
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -34,6 +34,17 @@ from typing import Any
 
 from autograder.config import COURSE_ID, RELEASE_DIR, SOURCE_DIR
 from autograder.intake import parse_notebook, printable, read_regular
+from autograder.report import (
+    VERDICTS,
+    QuestionReport,
+    Report,
+    cause_elsewhere,
+    cell_error,
+    cell_names,
+    lesson_title,
+    not_written,
+    question_titles,
+)
 from autograder.runner import StudentJob, StudentOutcome
 from autograder.sandbox import HarnessResult, Limits, Question, run_harness
 from autograder.spec import Case, GradedQuestion, Mismatch, Output, decode_output, encode, find_spec, load_spec
@@ -90,6 +101,7 @@ def sanitise(
     quote the student's grade ids escaped (autograder.intake.printable).
     """
     instructor = {str(_meta(c).get("grade_id")): _source(c) for c in (source or {}).get("cells", [])}
+    names = cell_names(release)
     notes: list[str] = []
     student_cells: dict[str, dict[str, Any]] = {}
     order: list[str] = []
@@ -117,17 +129,18 @@ def sanitise(
         gid = meta.get("grade_id")
         theirs = student_cells.get(gid) if gid else None
         if gid and theirs is None:
-            notes.append(f"cell {gid!r} was deleted; the lesson's copy is used")
+            notes.append(f"{names.get(gid, gid)} was deleted; the lesson's copy is used")
         elif gid and theirs is not None:
             their_meta = _meta(theirs)
             for key in ("points", "grade", "solution", "locked"):
                 if their_meta.get(key, meta.get(key)) != meta.get(key):
-                    notes.append(f"cell {gid!r}: metadata {key!r} was changed; the lesson's value is used")
+                    notes.append(f"{names.get(gid, gid)}: its nbgrader metadata ({key}) was changed; the lesson's "
+                                 "is used")
                     break
             if theirs.get("cell_type") != cell.get("cell_type"):
-                notes.append(f"cell {gid!r}: cell type was changed; the lesson's cell is used")
+                notes.append(f"{names.get(gid, gid)}: its cell type was changed; the lesson's cell is used")
             if not meta.get("solution") and _source(theirs) not in (_source(cell), instructor.get(gid)):
-                notes.append(f"locked cell {gid!r} was edited; the lesson's copy is used")
+                notes.append(f"{names.get(gid, gid)} (a locked cell) was edited; the lesson's copy is used")
         if meta.get("solution"):
             usable = theirs is not None and theirs.get("cell_type") == cell.get("cell_type")
             answers.sources[str(gid)] = _source(theirs) if usable and theirs is not None else _source(cell)
@@ -147,9 +160,11 @@ def sanitise(
 # --------------------------------------------------------------------------- scoring
 
 
-def score_question(question: GradedQuestion, cases: list[Case], raw: dict[int, dict[str, Any]]) -> list[str]:
-    """Failure messages (empty: the question passed), from the untrusted raw payloads."""
-    failures: list[str] = []
+def failed_cases(question: GradedQuestion, cases: list[Case], raw: dict[int, dict[str, Any]]
+                 ) -> list[tuple[Case | None, Output | None, str]]:
+    """(case, what it produced, the message) of every failed case, from the untrusted raw
+    payloads; then the question's check across cases, if every case passed (case None)."""
+    failures: list[tuple[Case | None, Output | None, str]] = []
     outputs: list[Output] = []
     for k, case in enumerate(cases):
         out = decode_output(raw.get(k))
@@ -157,15 +172,20 @@ def score_question(question: GradedQuestion, cases: list[Case], raw: dict[int, d
         try:
             case.check(case, out)
         except Mismatch as exc:
-            failures.append(str(exc))
+            failures.append((case, out, str(exc)))
         except Exception as exc:  # a malformed value that a check did not anticipate
-            failures.append(f"{case.label}: unreadable result ({type(exc).__name__})")
+            failures.append((case, out, f"{case.label}: unreadable result ({type(exc).__name__})"))
     if not failures and question.final is not None:
         try:
             question.final(cases, outputs)
         except Mismatch as exc:
-            failures.append(str(exc))
+            failures.append((None, None, str(exc)))
     return failures
+
+
+def score_question(question: GradedQuestion, cases: list[Case], raw: dict[int, dict[str, Any]]) -> list[str]:
+    """Failure messages (empty: the question passed), from the untrusted raw payloads."""
+    return [message for _, _, message in failed_cases(question, cases, raw)]
 
 
 def used_reference(raw: dict[int, dict[str, Any]]) -> bool:
@@ -251,18 +271,19 @@ class SandboxRunner:
                                  fonts=fonts)
         sandbox_notes = [str(w.message) for w in caught] + result.notes
 
-        # ---- scores, decided here
+        # ---- scores, decided here, and the cause of each verdict
         scores: dict[str, float] = {}
         statuses: dict[str, str] = {}
-        messages: dict[str, str] = {}
         points = {str(_meta(c)["grade_id"]): float(_meta(c).get("points", 0))
                   for c in source["cells"] if _meta(c).get("grade")}
+        titles = question_titles(source)
+        context = _Context(cells, result, _answer_cells(cells, prepared.questions), titles, float(job.cell_timeout))
+        reports: dict[str, QuestionReport] = {}
         for q in prepared.questions:
-            scores[q.grade_id], statuses[q.grade_id], messages[q.grade_id] = _decide(
-                q, prepared.cases[q.grade_id], result, points.get(q.grade_id, 0.0), job.cell_timeout)
+            reports[q.grade_id] = _decide(q, prepared.cases[q.grade_id], context, points.get(q.grade_id, 0.0))
+            scores[q.grade_id], statuses[q.grade_id] = reports[q.grade_id].score or 0.0, reports[q.grade_id].status
 
         # ---- the visible checks' own words, for what did not pass (never with hidden inputs)
-        visible: dict[str, str] = {}
         failing = [i for i, c in enumerate(cells) if c["kind"] == "check" and statuses.get(c["id"], "ok") != "ok"]
         left = budget - (time.monotonic() - started)
         if failing and left > 10:
@@ -272,43 +293,161 @@ class SandboxRunner:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 shown = run_harness(upto, [], files, Path(job.log_path), explain, job.sandbox, fonts=fonts)
-            visible = _visible_text(upto, shown)
+            for gid, text in _visible_text(upto, shown).items():
+                if gid in reports and text and statuses.get(gid) != "ok" and gid not in context.broken:
+                    reports[gid].details.append(f"What your visible check says, on its own inputs:\n{text}")
 
-        _record(course, job, release, answers, scores)
-        page = feedback_page(lesson, sid, source, scores, statuses, messages, visible, notes)
-        html_path = course / "feedback" / sid / lesson / f"{lesson}.html"
-        html_path.parent.mkdir(parents=True, exist_ok=True)
-        html_path.write_text(page, encoding="utf-8")
+        report = Report(lesson, lesson_title(source, lesson), sid, [], notes)
+        for cell in source["cells"]:
+            meta = _meta(cell)
+            gid = str(meta.get("grade_id"))
+            if not meta.get("grade"):
+                continue
+            if gid in reports:
+                report.questions.append(reports[gid])
+            else:  # a written answer: graded by hand (an unchanged stub scores 0, as in nbgrader)
+                changed = answers.changed.get(gid, False)
+                report.questions.append(QuestionReport(
+                    gid, titles.get(gid, gid), "manual", points.get(gid, 0.0), None if changed else 0.0,
+                    "needs_manual_grading" if changed else "no_response",
+                    "your answer will be graded by hand" if changed else "you did not answer this question"))
+
+        _record(course, job, release, answers, scores, report)
         message = "; ".join(notes + [printable(n, 300) for n in sandbox_notes])
         timed_out = [g for g, s in statuses.items() if s == "timeout"]
-        outcome = StudentOutcome("graded", message, timed_out, feedback_html=str(html_path))
+        outcome = StudentOutcome("graded", message, timed_out)
         outcome.statuses = statuses
+        outcome.report = report.to_dict()
         outcome.seconds = round(time.monotonic() - started, 2)
         return outcome
 
 
-def _decide(q: GradedQuestion, cases: list[Case], result: HarnessResult, max_score: float,
-            cell_timeout: float) -> tuple[float, str, str]:
-    """(score, status, message) of one question from the scoring run."""
+@dataclass
+class _Context:
+    """What explaining a question's verdict needs from the scoring run."""
+
+    cells: list[dict[str, Any]]
+    result: HarnessResult
+    answer_cell: dict[str, int]
+    """grade_id → index (in ``cells``) of the answer cell that defines the question's function."""
+    titles: dict[str, str]
+    cell_timeout: float
+    broken: set[str] = field(default_factory=set)
+    """Questions whose answer cell did not run (their cause says why; nothing else to add)."""
+
+    def line(self, cell_id: str, line: int) -> str:
+        for cell in self.cells:
+            if cell["id"] == cell_id:
+                lines = cell["source"].split("\n")
+                return lines[line - 1] if 0 < line <= len(lines) else ""
+        return ""
+
+    def place(self, where: tuple[str, int] | None, own: str) -> str:
+        """``at line 4 of your answer`` / ``… of your answer for <title>`` / ``""``."""
+        if where is None:
+            return ""
+        cell_id, line = where
+        if cell_id == own:
+            return f" at line {line} of your answer"
+        others = {self.cells[i]["id"]: gid for gid, i in self.answer_cell.items()}
+        if cell_id in others:
+            return f" at line {line} of your answer for {self.titles.get(others[cell_id], cell_id)}"
+        return f" at line {line} of a cell of the lesson"
+
+
+def _answer_cells(cells: list[dict[str, Any]], questions: list[GradedQuestion]) -> dict[str, int]:
+    out = {}
+    for q in questions:
+        name = q.function.removeprefix("grader_")
+        pattern = re.compile(rf"^def\s+{re.escape(name)}\s*\(", re.M)
+        for i, cell in enumerate(cells):
+            if cell["kind"] == "solution" and pattern.search(cell["source"]):
+                out[q.grade_id] = i
+                break
+    return out
+
+
+def _cell_failure(context: _Context, index: int) -> tuple[str, list[str]] | None:
+    """(cause, details) when the answer cell at ``index`` did not run in the scoring run."""
+    found = cell_error(context.result.cells.get(index) or {}, context.cells[index]["source"])
+    if found is None:
+        return None
+    cause, details = found
+    return cause.replace("the cell raised", "your answer cell raised") + ", so the function was never defined", details
+
+
+def _decide(q: GradedQuestion, cases: list[Case], context: _Context, max_score: float) -> QuestionReport:
+    """The score, status and cause of one question from the scoring run."""
+    result = context.result
+    title = context.titles.get(q.grade_id, q.grade_id)
+    function = q.function.removeprefix("grader_")
+    index = context.answer_cell.get(q.grade_id)
+    own = context.cells[index]["id"] if index is not None else ""
+    report = QuestionReport(q.grade_id, title, "autograded", max_score, 0.0, "failed", answer_cell=own)
+    helpers = [name for name, _ in _helper_names(q)]
+    if helpers:
+        names = ", ".join(f"`{h}`" for h in helpers)
+        standin = (f"scored with rlcourse's reference {names} in place of yours, so a mistake there costs "
+                   "only its own question")
     problem = result.problems.get(q.grade_id)
     raw = result.cases.get(q.grade_id, {})
-    if used_reference(raw):
-        return 0.0, FLAGGED, (
-            f"{q.function} called rlcourse's own implementation, which is withheld while answers are scored, so "
-            "the question scores 0: write the function yourself")
-    if problem == "timeout":
-        return 0.0, "timeout", f"{q.function} ran longer than {cell_timeout:g} s on the grader's inputs"
-    if problem == "crashed":
-        return 0.0, "crashed", f"the process stopped while {q.function} ran on the grader's inputs"
-    if problem == "not_started":
-        return 0.0, "crashed", ("the grader could not run your notebook as far as the questions (see the notes; "
-                                "run `rlcourse check` on it)")
-    failures = score_question(q, cases, raw)
-    if failures:
-        shown = "; ".join(failures[:MAX_FAILURES_SHOWN])
-        more = len(failures) - MAX_FAILURES_SHOWN
-        return 0.0, "failed", shown + (f" (and {more} more)" if more > 0 else "")
-    return max_score, "ok", "passed the grader's tests"
+    missing = next((c.label for k, c in enumerate(cases) if k not in raw), "")
+    cell = _cell_failure(context, index) if index is not None else None
+    undefined = bool(raw) and all(isinstance(e, dict) and e.get("error") == "NameError" and not e.get("where")
+                                  for e in raw.values())
+    if cell is not None and (undefined or problem == "not_started"):
+        report.cause, report.details = cell  # the function was never defined: that is the cause
+        context.broken.add(q.grade_id)
+    elif used_reference(raw):
+        report.status = FLAGGED
+        report.cause = (f"{function} called rlcourse's own implementation, which is withheld while answers are "
+                        "scored, so the question scores 0: write the function yourself")
+    elif problem == "timeout":
+        report.status = "timeout"
+        report.cause = f"{function} did not return within {context.cell_timeout:g} s on the grader's input: {missing}"
+    elif problem == "crashed":
+        report.status = "crashed"
+        report.cause = (f"{function} ended the grader's process on the input: {missing} (os._exit, a crash, or "
+                        "running out of memory)")
+    elif problem == "not_started":
+        report.status = "crashed"
+        report.cause = "the grader could not run your notebook as far as this question (see the notes above)"
+    else:
+        failures = failed_cases(q, cases, raw)
+        if not failures:
+            report.score, report.status = max_score, "ok"
+            report.cause = f"passed all {len(cases)} of the grader's inputs"
+            if helpers:
+                report.details.append(standin)
+            return report
+        if cell is not None:  # the function was defined, then the cell went on and failed
+            report.details.append(f"(also: {cell[0].removesuffix(', so the function was never defined')})")
+        if q.partial and all(c is not None for c, _, _ in failures):
+            passed = len(cases) - len(failures)
+            report.score = round(max_score * passed / len(cases), 6)
+            report.status = "partial" if passed else "failed"
+        case, out, message = failures[0]
+        if out is not None and out.error == "NameError" and out.where is None:
+            report.cause = f"{function} is not defined: your answer cell must define a function of that name"
+        elif out is not None and out.error == "NotImplementedError":
+            report.cause = not_written(function)
+        elif out is not None and out.error and case is not None:
+            report.cause = (f"{function} raised {out.error} on the grader's input: {case.label}"
+                            f"{context.place(out.where, own)}")
+            if out.where and context.line(*out.where).strip():
+                report.details.append(printable(context.line(*out.where).strip(), 300))
+            report.details.append("(its message is not shown: it could quote the grader's inputs; "
+                                  "your visible check shows it for its own inputs)")
+        else:
+            report.cause = f"wrong answer: {message}"
+        if len(failures) > 1:
+            others = list(dict.fromkeys(m for _, _, m in failures[1:] if m != message and "raised" not in m))
+            report.details.append(f"{len(failures)} of the grader's {len(cases)} inputs failed"
+                                  + (": also " + "; ".join(others[:MAX_FAILURES_SHOWN]) if others else "")
+                                  + (" …" if len(others) > MAX_FAILURES_SHOWN else ""))
+    if helpers and report.status == "failed":
+        report.details.append(standin)
+    return report
 
 
 def _visible_text(cells: list[dict[str, Any]], result: HarnessResult) -> dict[str, str]:
@@ -318,7 +457,8 @@ def _visible_text(cells: list[dict[str, Any]], result: HarnessResult) -> dict[st
             end = result.cells.get(i, {})
             out, error = end.get("out"), end.get("error")
             text = (out if isinstance(out, str) else "") + (f"\n{error}" if isinstance(error, str) else "")
-            visible[cell["id"]] = printable(text.strip(), MAX_VISIBLE_TEXT, keep_newlines=True)
+            text = printable(text.strip(), MAX_VISIBLE_TEXT, keep_newlines=True)
+            visible[cell["id"]] = text + (cause_elsewhere(cells, result.cells, end) if error else "")
     return visible
 
 
@@ -333,21 +473,54 @@ def sanitised_markdown(text: str) -> str:
     return SanitizeHTML().sanitize_html_tags(text)
 
 
+def sanitised_outputs(outputs: list[Any]) -> list[dict[str, Any]]:
+    """A cell's outputs as the formgrader may render them: HTML and markdown sanitised,
+    JavaScript, SVG and other active types dropped (nbconvert's SanitizeHTML)."""
+    import nbformat
+    from nbconvert.preprocessors.sanitize import SanitizeHTML
+
+    try:
+        nodes = [nbformat.from_dict(o) for o in outputs if isinstance(o, dict) and "output_type" in o]
+        return [dict(o) for o in SanitizeHTML().sanitize_code_outputs(nodes)]
+    except Exception:  # an output too odd to sanitise is not kept
+        return [{"output_type": "stream", "name": "stdout", "text": "(an output the grader could not show)\n"}]
+
+
+def _grader_output(q: QuestionReport) -> dict[str, Any]:
+    points = "?" if q.score is None else f"{q.score:g}"
+    text = "\n".join([f"[grader] {q.title}: {points} / {q.max_score:g}, {VERDICTS.get(q.status, q.status)}",
+                      q.cause, *q.details])
+    return {"output_type": "stream", "name": "stdout", "text": text.rstrip() + "\n"}
+
+
 def _record(course: Path, job: StudentJob, release: dict[str, Any], answers: Answers,
-            scores: dict[str, float]) -> None:
+            scores: dict[str, float], report: Report) -> None:
     """Write the gradebook grades and the autograded notebook the formgrader shows: the release
-    with the student's answers, exactly those that were executed."""
+    with the student's answers (exactly those that were executed), the outputs the student saw
+    (sanitised) and, under each test cell, what the grader decided."""
     from nbgrader.api import Gradebook
 
     from autograder._nbgrader import submission_record
 
     lesson, sid = job.lesson, job.student_id
     graded_nb = json.loads(json.dumps(release))
+    theirs: dict[str, Any] = {}
+    outputs_file = Path(job.outputs_path) if job.outputs_path else None
+    if outputs_file is not None and outputs_file.is_file():
+        theirs = json.loads(outputs_file.read_text(encoding="utf-8"))
+    by_id = {q.grade_id: q for q in report.questions}
     for cell in graded_nb["cells"]:
-        gid = _meta(cell).get("grade_id")
-        if _meta(cell).get("solution") and gid in answers.sources:
+        meta = _meta(cell)
+        gid = meta.get("grade_id")
+        if meta.get("solution") and gid in answers.sources:
             text = answers.sources[gid]
             cell["source"] = text if cell.get("cell_type") == "code" else sanitised_markdown(text)
+        if cell.get("cell_type") != "code":
+            continue
+        seen = theirs.get(str(gid)) if gid else theirs.get(str(cell.get("id")))
+        cell["outputs"] = sanitised_outputs(seen) if isinstance(seen, list) else []
+        if meta.get("grade") and gid in by_id:
+            cell["outputs"].append(_grader_output(by_id[gid]))
     path = course / "autograded" / sid / lesson / f"{lesson}.ipynb"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(graded_nb, indent=1, ensure_ascii=False), encoding="utf-8")
@@ -365,54 +538,3 @@ def _record(course: Path, job: StudentJob, release: dict[str, Any], answers: Ans
                 grade.manual_score = None
                 grade.extra_credit = None
         gb.db.commit()
-
-
-def feedback_page(
-    lesson: str,
-    sid: str,
-    source: dict[str, Any],
-    scores: dict[str, float],
-    statuses: dict[str, str],
-    messages: dict[str, str],
-    visible: dict[str, str],
-    notes: list[str],
-) -> str:
-    """Per question: passed/failed and why (labels of inputs, never hidden test code)."""
-    esc = html.escape
-    rows = []
-    for cell in source["cells"]:
-        meta = _meta(cell)
-        if not meta.get("grade"):
-            continue
-        gid = str(meta["grade_id"])
-        max_score = float(meta.get("points", 0))
-        if gid in scores:
-            verdict = "passed" if statuses[gid] == "ok" and scores[gid] >= max_score else "failed"
-            detail = messages.get(gid, "")
-            if visible.get(gid):
-                detail += f"\n\nYour visible check said:\n{visible[gid]}"
-            rows.append((gid, f"{scores[gid]:g} / {max_score:g}", f"{verdict} ({statuses[gid]})", detail))
-        else:
-            rows.append((gid, f"? / {max_score:g}", "graded by hand", ""))
-    table = "\n".join(
-        f"<tr><td>{esc(g)}</td><td>{esc(s)}</td><td>{esc(v)}</td><td><pre>{esc(d)}</pre></td></tr>"
-        for g, s, v, d in rows
-    )
-    note_html = "".join(f"<li>{esc(n)}</li>" for n in notes)
-    total = sum(scores.values())
-    return f"""<!DOCTYPE html>
-<html lang="en">
-<head><meta charset="utf-8"><title>{esc(lesson)} feedback: {esc(sid)}</title>
-<style>body {{ font-family: sans-serif; max-width: 60em; margin: 2em auto; }}
-td {{ padding: 0.2em 1em; border-bottom: 1px solid #ddd; vertical-align: top; }}
-pre {{ white-space: pre-wrap; margin: 0; }}</style></head>
-<body>
-<h1>{esc(lesson)}: feedback for {esc(sid)}</h1>
-<p><strong>Autograded score: {total:g}</strong> (written answers are marked by hand)</p>
-{f"<p>Notes about your notebook:</p><ul>{note_html}</ul>" if notes else ""}
-<table><tr><th>question</th><th>score</th><th>result</th><th>details</th></tr>
-{table}
-</table>
-</body>
-</html>
-"""

@@ -277,6 +277,40 @@ def _error_text(exc: BaseException, with_message: bool) -> str:
     return f"{name}: {message}"[:MAX_TEXT] if message else str(name)[:100]
 
 
+def _where(exc: BaseException, with_text: bool, answers: frozenset[str] = frozenset()) -> dict[str, Any] | None:
+    """Where in the notebook ``exc`` arose: the last frame in a cell's code (its compile name is
+    ``<cell ID>``) as ``{"cell": ID, "line": n}``, preferring the student's answer cells
+    (``answers``), also through the exception that caused it (a visible check re-raises the
+    student's error as its own); for a SyntaxError also its column and, in a cell (never on
+    hidden inputs), the offending line. None when no cell's code is involved."""
+    try:
+        if isinstance(exc, SyntaxError) and str(exc.filename).startswith("<cell "):
+            out: dict[str, Any] = {"cell": str(exc.filename)[6:-1], "line": int(exc.lineno or 0),
+                                   "offset": int(exc.offset or 0)}
+            if with_text and exc.text:
+                out["text"] = str(exc.text)[:MAX_TEXT]
+            return out
+        found: dict[str, Any] | None = None
+        chain, seen = [exc], set()
+        while chain:
+            current = chain.pop(0)
+            if current is None or id(current) in seen:
+                continue
+            seen.add(id(current))
+            tb = current.__traceback__
+            while tb is not None:
+                name = str(tb.tb_frame.f_code.co_filename)
+                if name.startswith("<cell "):
+                    cell = name[6:-1]
+                    if found is None or cell in answers or found["cell"] not in answers:
+                        found = {"cell": cell, "line": int(tb.tb_lineno)}
+                tb = tb.tb_next
+            chain += [current.__cause__, current.__context__]
+        return found
+    except BaseException:  # a student exception with odd attributes
+        return None
+
+
 def _install_standins(namespace: dict[str, Any], standins: list[dict[str, Any]], compile_: Any,
                       exec_: Any) -> dict[str, Any]:
     """Point the notebook's ``name`` at the grader's stand-in for each entry (the reference
@@ -383,6 +417,7 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
     import numpy as np
 
     encode = Encoder()
+    answers = frozenset(str(c["id"]) for c in setup["cells"] if c.get("kind") == "solution")
     namespace: dict[str, Any] = {"__name__": "__main__", "__builtins__": builtins}
     real_stdout, real_stderr = sys.stdout, sys.stderr
 
@@ -390,13 +425,14 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
         if cell.get("skip"):
             continue
         captured = _Bounded()
-        error = None
+        error, where = None, None
         if cell["kind"] == "check":
             sys.stdout = captured
         try:
             exec_(compile_(_transform(cell["source"]), f"<cell {cell['id']}>", "exec"), namespace)
         except BaseException as exc:  # SystemExit and KeyboardInterrupt too: a cell failed
             error = _error_text(exc, with_message=True)
+            where = _where(exc, with_text=True, answers=answers)
             if cell["kind"] != "check":
                 try:
                     traceback.print_exc(limit=3, file=real_stderr)
@@ -404,7 +440,7 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
                     pass
         finally:
             sys.stdout, sys.stderr = real_stdout, real_stderr
-        channel.send(error=error, out=captured.text())
+        channel.send(error=error, where=where, out=captured.text())
 
     while True:
         line = channel.readline()
@@ -422,12 +458,13 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
                 continue
             args = decode_input(case.get("args", []), np)
             kwargs = decode_input(case.get("kwargs", {}), np)
-            returns, error = [], None
+            returns, error, where = [], None, None
             try:
                 for _ in range(int(case.get("repeat", 1))):
                     returns.append(fn(*args, **kwargs))
-            except BaseException as exc:  # hidden inputs: say only the exception's type
+            except BaseException as exc:  # hidden inputs: say only the exception's type and line
                 error = _error_text(exc, with_message=False)
+                where = _where(exc, with_text=False, answers=answers)
             finally:
                 sys.stdout, sys.stderr = real_stdout, real_stderr
             try:
@@ -438,7 +475,7 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
                 }
             except BaseException as exc:
                 payload = {"returns": [], "after": [], "encode_error": type(exc).__name__[:100]}
-            channel.send(error=error, **payload)
+            channel.send(error=error, where=where, **payload)
         for name, value in saved.items():
             if value is _ABSENT:
                 namespace.pop(name, None)

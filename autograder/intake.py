@@ -30,7 +30,7 @@ import re
 import stat
 import unicodedata
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -289,54 +289,63 @@ def strip_outputs(nb: dict[str, Any]) -> dict[str, Any]:
 
 @dataclass
 class Submission:
-    """One student folder of SUBMISSIONS, read and checked."""
+    """One student's submission, read and checked."""
 
     student_id: str
     """As shown (:func:`display_id`)."""
-    folder: Path
-    notebook_rel: str = ""
-    """The notebook's path inside ``folder`` (``<lesson>.ipynb`` or nbgrader's
-    ``<lesson>/<lesson>.ipynb``)."""
+    origin: Path
+    """The student's folder, or for a flat download the notebook's file."""
+    notebook: Path | None = None
+    files: dict[str, Path] = field(default_factory=dict)
+    """The regular files beside the notebook, by the name they get in the sandbox."""
     digest: str = ""
     """sha256 of the notebook's bytes as submitted."""
     stripped: bytes = b""
     """The notebook as graded: parsed, outputs stripped, re-serialised."""
     problem: tuple[str, str] | None = None
     """(status, message) when the submission cannot be graded at all."""
+    lms_id: str = ""
+    """The id the LMS download gave the student (Canvas user id, Moodle participant id,
+    Gradescope SID or email), for importing totals.csv; empty for plain folders."""
 
     @property
     def key(self) -> str:
         return record_key(self.student_id)
 
 
-def read_submission(folder: Path, lesson: str) -> Submission:
-    """Examine ``folder`` (a student's) for ``lesson``'s notebook; never raises."""
-    sub = Submission(display_id(folder.name), folder)
+def _read_notebook_into(sub: Submission, notebook: Path, wanted: str) -> None:
+    data = read_regular(notebook, MAX_NOTEBOOK_BYTES, wanted)
+    sub.notebook = notebook
+    sub.digest = hashlib.sha256(data).hexdigest()
+    sub.stripped = json.dumps(parse_notebook(data, wanted), ensure_ascii=False).encode("utf-8")
+    size = sum(p.lstat().st_size for p in sub.files.values())
+    if len(sub.files) > MAX_FOLDER_FILES or size > MAX_FOLDER_BYTES:
+        raise Refused("too_large", f"the files beside {wanted} ({len(sub.files)} files, {size / (1 << 20):.0f} MiB) "
+                                   f"are over the limit of {MAX_FOLDER_FILES} files and {MAX_FOLDER_BYTES >> 20} MiB: "
+                                   "submit the notebook and the files it reads")
+
+
+def read_submission(folder: Path, lesson: str, student_id: str | None = None, lms_id: str = "") -> Submission:
+    """Examine ``folder`` (one student's) for ``lesson``'s notebook; never raises. The folder's
+    name is the student id unless an LMS download says otherwise (``student_id``)."""
+    name = folder.name if student_id is None else student_id
+    sub = Submission(display_id(name), folder, lms_id=lms_id)
     try:
-        if not is_valid_id(folder.name):
+        if not is_valid_id(name):
             raise Refused("invalid_student_id",
-                          f"folder name {printable(repr(folder.name), 80)} is not usable as a student id (at most "
+                          f"folder name {printable(repr(name), 80)} is not usable as a student id (at most "
                           f"{MAX_ID_LENGTH} letters, digits and . _ @ + -, not starting with . @ + -)")
         wanted = f"{lesson}.ipynb"
         files = dict(walk_regular_files(folder, sub.student_id))
-        for rel in (wanted, f"{lesson}/{wanted}"):
-            if rel in files:
-                sub.notebook_rel = rel
-                break
-        else:
+        rel = next((r for r in (wanted, f"{lesson}/{wanted}") if r in files), None)
+        if rel is None:
             if files:
                 shown = ", ".join(printable(p, 60) for p in sorted(files)[:5]) + (", …" if len(files) > 5 else "")
                 raise Refused("missing_notebook", f"no {wanted} in the submission (found: {shown})")
             raise Refused("missing_notebook", f"the submission folder is empty (expected {wanted})")
-        data = read_regular(folder / sub.notebook_rel, MAX_NOTEBOOK_BYTES, wanted)
-        sub.digest = hashlib.sha256(data).hexdigest()
-        sub.stripped = json.dumps(parse_notebook(data, wanted), ensure_ascii=False).encode("utf-8")
-        beside = {p: i for p, i in files.items() if p != sub.notebook_rel and p.startswith(_files_prefix(sub))}
-        size = sum(i.st_size for i in beside.values())
-        if len(beside) > MAX_FOLDER_FILES or size > MAX_FOLDER_BYTES:
-            raise Refused("too_large", f"the files beside {wanted} ({len(beside)} files, {size / (1 << 20):.0f} "
-                                       f"MiB) are over the limit of {MAX_FOLDER_FILES} files and "
-                                       f"{MAX_FOLDER_BYTES >> 20} MiB: submit the notebook and the files it reads")
+        prefix = f"{lesson}/" if rel != wanted else ""
+        sub.files = {p[len(prefix):]: folder / p for p in files if p != rel and p.startswith(prefix)}
+        _read_notebook_into(sub, folder / rel, wanted)
     except Refused as exc:
         sub.problem = (exc.status, exc.message)
     except Exception as exc:  # anything unforeseen is still this student's problem only
@@ -344,36 +353,141 @@ def read_submission(folder: Path, lesson: str) -> Submission:
     return sub
 
 
-def _files_prefix(sub: Submission) -> str:
-    parent = os.path.dirname(sub.notebook_rel)
-    return f"{parent}/" if parent else ""
-
-
-def snapshot(sub: Submission, dest: Path) -> None:
+def snapshot(sub: Submission, dest: Path, lesson: str) -> None:
     """Write what the sandbox gets into ``dest``: the stripped notebook and the regular files
     beside it (read again without following links: the folder may have changed since)."""
-    prefix = _files_prefix(sub)
-    base = sub.folder / prefix if prefix else sub.folder
+    assert sub.notebook is not None
     dest.mkdir(parents=True, exist_ok=True)
     total = 0
-    for rel, _info in walk_regular_files(base, sub.student_id):
-        if rel == os.path.basename(sub.notebook_rel):
-            continue
-        data = read_regular(base / rel, MAX_FOLDER_BYTES - total, f"{sub.student_id}/{printable(rel)}")
+    for rel, path in sorted(sub.files.items()):
+        data = read_regular(path, MAX_FOLDER_BYTES - total, f"{sub.student_id}/{printable(rel)}")
         total += len(data)
         target = dest / rel
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_bytes(data)
-    (dest / os.path.basename(sub.notebook_rel)).write_bytes(sub.stripped)
+    (dest / f"{lesson}.ipynb").write_bytes(sub.stripped)
+
+
+MAX_KEPT_OUTPUTS = 16 << 20
+"""Outputs of a submission kept for the formgrader's view of it (the rest are named, not kept)."""
+
+
+def outputs_of(sub: Submission) -> dict[str, list[Any]]:
+    """The outputs the student's notebook showed, per code cell (by grade_id, else cell id),
+    for the autograded notebook a TA reads. Read again, without links, and refused if the
+    notebook changed since it was examined; at most MAX_KEPT_OUTPUTS bytes of them."""
+    assert sub.notebook is not None
+    data = read_regular(sub.notebook, MAX_NOTEBOOK_BYTES, "the notebook")
+    if hashlib.sha256(data).hexdigest() != sub.digest:
+        raise Refused("unreadable", "the notebook changed while it was being graded; grade again")
+    out: dict[str, list[Any]] = {}
+    kept = 0
+    for cell in json.loads(data.decode("utf-8"))["cells"]:  # examined by parse_notebook already
+        if cell.get("cell_type") != "code":
+            continue
+        meta = cell.get("metadata", {}).get("nbgrader", {})
+        key = str(meta.get("grade_id") or cell.get("id"))
+        shown = []
+        for output in cell.get("outputs", []):
+            size = len(json.dumps(output))
+            if kept + size > MAX_KEPT_OUTPUTS:
+                shown.append({"output_type": "stream", "name": "stdout",
+                              "text": f"(an output of {size / (1 << 20):.0f} MiB, not kept by the grader)\n"})
+                continue
+            kept += size
+            shown.append(output)
+        out[key] = shown
+    return out
+
+
+# --------------------------------------------------------------------------- layouts
+
+# Canvas "Download submissions": one folder of files <name>[_LATE]_<user id>_<submission id>_<file>;
+# a file uploaded again keeps its name with -1, -2… before the extension.
+_CANVAS = re.compile(r"^(?P<name>[A-Za-z0-9]+?)(?:_LATE)?_(?P<uid>\d+)_(?P<sid>\d+)_(?P<file>.+)$", re.I)
+# Moodle "Download all submissions": a folder per student, <Full Name>_<participant id>_assignsubmission_file_
+_MOODLE = re.compile(r"^(?P<name>.+)_(?P<pid>\d+)_assignsubmission_(?:file|onlinetext)_?$")
+GRADESCOPE_METADATA = "submission_metadata.yml"
+
+
+def _safe_id(text: str) -> str:
+    """A name from an LMS as a usable student id (``Jane Doë`` → ``Jane_Doe``)."""
+    ascii_text = unicodedata.normalize("NFKD", text).encode("ascii", "ignore").decode()
+    return re.sub(r"[^A-Za-z0-9_.@+-]+", "_", ascii_text).strip("_.@+-") or "student"
+
+
+def _canvas(root: Path, files: list[os.DirEntry], lesson: str) -> tuple[list[Submission], list[str]]:
+    """Canvas's flat download: every student's files in one folder, named by the student."""
+    groups: dict[tuple[str, str], dict[str, Path]] = {}
+    ignored = []
+    for entry in files:
+        match = _CANVAS.match(entry.name)
+        if not match:
+            ignored.append(printable(entry.name))
+            continue
+        name = re.sub(r"-\d+(\.[^.]+)$", r"\1", match["file"])  # Canvas's -1 for an upload made again
+        groups.setdefault((match["name"].lower(), match["uid"]), {})[name] = Path(entry.path)
+    found = []
+    for (name, uid), named in sorted(groups.items()):
+        sub = Submission(display_id(f"{name}_{uid}"), root, lms_id=uid)
+        try:
+            if f"{lesson}.ipynb" not in named:
+                raise Refused("missing_notebook", f"no {lesson}.ipynb among this student's files "
+                                                  f"({', '.join(printable(n, 60) for n in sorted(named)[:5])})")
+            sub.files = {n: p for n, p in named.items() if n != f"{lesson}.ipynb"}
+            _read_notebook_into(sub, named[f"{lesson}.ipynb"], f"{lesson}.ipynb")
+        except Refused as exc:
+            sub.problem = (exc.status, exc.message)
+        found.append(sub)
+    return found, ignored
+
+
+def _gradescope(root: Path, lesson: str) -> tuple[list[Submission], list[str]]:
+    """Gradescope's export: a folder per submission and submission_metadata.yml naming who
+    submitted each (``:submitters`` with ``:sid``, ``:email``, ``:name``); a group submission
+    is graded once per submitter."""
+    import yaml
+
+    ignored: list[str] = []
+    try:
+        text = read_regular(root / GRADESCOPE_METADATA, 16 << 20, GRADESCOPE_METADATA).decode("utf-8")
+        metadata = yaml.safe_load(text)
+        if not isinstance(metadata, dict):
+            raise ValueError("not a mapping")
+    except (Refused, ValueError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        metadata = {}
+        ignored.append(f"{GRADESCOPE_METADATA} (unreadable: {printable(exc, 80)}; folders named by submission)")
+    found = []
+    for folder in sorted(p for p in root.iterdir() if p.name != GRADESCOPE_METADATA):
+        if folder.is_symlink() or not folder.is_dir() or folder.name.startswith("."):
+            if folder.name not in (GRADESCOPE_METADATA,):
+                ignored.append(printable(folder.name))
+            continue
+        entry = metadata.get(folder.name) if isinstance(metadata.get(folder.name), dict) else {}
+        submitters = entry.get(":submitters") if isinstance(entry.get(":submitters"), list) else []
+        people = [p for p in submitters if isinstance(p, dict)] or [{}]
+        for person in people:
+            lms = str(person.get(":sid") or person.get(":email") or "")
+            sid = _safe_id(lms) if lms else _safe_id(str(person.get(":name") or folder.name))
+            found.append(read_submission(folder, lesson, sid, lms_id=lms))
+    return found, ignored
 
 
 def find_submissions(root: Path, lesson: str, exclude: Path | None = None) -> tuple[list[Submission], list[str]]:
-    """One :class:`Submission` per student folder of ``root``, and the (escaped) names of
-    entries that are not student folders (loose files, hidden folders); ``exclude`` is OUT
-    when it lies inside ``root``. A link in place of a student folder is that student's
-    ``link_refused``."""
+    """One :class:`Submission` per student in ``root``, and the (escaped) names of entries that
+    are not submissions. ``exclude`` is OUT when it lies inside ``root``.
+
+    Layouts: a folder per student named by the student id (``<id>/<lesson>.ipynb``, or
+    nbgrader's ``<id>/<lesson>/<lesson>.ipynb``), and the downloads of Canvas (files
+    ``<name>_<id>_<submission>_<file>``), Moodle (folders ``<name>_<id>_assignsubmission_file_``)
+    and Gradescope (a folder per submission and ``submission_metadata.yml``). A link in place of
+    a student folder is that student's ``link_refused``.
+    """
+    if (root / GRADESCOPE_METADATA).is_file() and not (root / GRADESCOPE_METADATA).is_symlink():
+        return _gradescope(root, lesson)
     found: list[Submission] = []
     ignored: list[str] = []
+    flat: list[os.DirEntry] = []
     with os.scandir(root) as entries:
         listing = sorted(entries, key=lambda e: e.name)
     for entry in listing:
@@ -392,13 +506,22 @@ def find_submissions(root: Path, lesson: str, exclude: Path | None = None) -> tu
                                            "accepted in a submission")
             found.append(sub)
             continue
+        if stat.S_ISREG(info.st_mode):
+            flat.append(entry)
+            continue
         if not stat.S_ISDIR(info.st_mode):
             ignored.append(printable(name))
             continue
         if exclude is not None and Path(entry.path).resolve() == exclude:
             continue
-        found.append(read_submission(Path(entry.path), lesson))
-    return found, ignored
+        moodle = _MOODLE.match(name)
+        if moodle:
+            found.append(read_submission(Path(entry.path), lesson, f"{_safe_id(moodle['name'])}_{moodle['pid']}",
+                                         lms_id=moodle["pid"]))
+        else:
+            found.append(read_submission(Path(entry.path), lesson))
+    canvas, skipped = _canvas(root, flat, lesson)
+    return found + canvas, ignored + skipped
 
 
 __all__ = [
@@ -410,6 +533,7 @@ __all__ = [
     "display_id",
     "find_submissions",
     "is_valid_id",
+    "outputs_of",
     "parse_notebook",
     "printable",
     "read_regular",

@@ -16,7 +16,7 @@ import importlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 from autograder._nbgrader import make_api, nbgrader_error
 
@@ -46,6 +46,9 @@ class StudentJob:
     """The lesson's grading spec (autograder.spec), for the sandbox runner."""
     view_dir: str = ""
     """Where the scoring view of rlcourse was built (autograder.withhold.build_view)."""
+    outputs_path: str = ""
+    """The outputs the student's notebook held (autograder.intake.outputs_of), for the
+    autograded notebook the formgrader shows."""
 
 
 @dataclass
@@ -63,6 +66,8 @@ class StudentOutcome:
     statuses: dict[str, str] = field(default_factory=dict)
     """Per-question statuses decided by the runner (``flagged_reference``, ``crashed``...),
     overriding those derived from the gradebook in grades.csv."""
+    report: dict[str, Any] | None = None
+    """The feedback as data (autograder.report.Report.to_dict), rendered by the orchestrator."""
 
 
 class Runner(Protocol):

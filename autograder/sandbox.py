@@ -549,12 +549,15 @@ def run_harness(
     mode: str = "auto",
     view: Path | None = None,
     fonts: Path | None = None,
+    as_grader: bool = True,
 ) -> HarnessResult:
     """Execute ``cells`` then call each question's function on its cases, in the sandbox.
 
     ``view``: the scoring view of rlcourse (autograder.withhold.build_view) to put in place of
     the real package, for a run that scores hidden cases. ``fonts``: a folder holding
     matplotlib's font list (:func:`build_font_cache`), copied into the sandbox's config folder.
+    ``as_grader=False`` (``rlcourse check``, a student's own code on their own machine): no
+    uid of its own and no cgroup, whoever runs it; the limits and namespaces stay.
     """
     mode = resolve_mode(mode)
     result = HarnessResult(mode)
@@ -564,8 +567,8 @@ def run_harness(
     by_id = {q.grade_id: q for q in questions}
     with contextlib.ExitStack() as stack:
         scratch = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rlcourse-sandbox-")))
-        uid = stack.enter_context(sandbox_uid())
-        group = stack.enter_context(sandbox_cgroup(limits))
+        uid = stack.enter_context(sandbox_uid()) if as_grader else None
+        group = stack.enter_context(sandbox_cgroup(limits)) if as_grader else None
         submission = scratch / "submission"
         if submission_dir is not None:
             shutil.copytree(submission_dir, submission, symlinks=True, ignore=shutil.ignore_patterns(".*"))

@@ -67,11 +67,13 @@ def shown_shape(got: tuple[int, ...], expected: tuple[int, ...]) -> str:
 
 @dataclass
 class Output:
-    """What one hidden case produced, decoded. ``error`` is the exception type, if any."""
+    """What one hidden case produced, decoded. ``error`` is the exception type, if any, and
+    ``where`` the notebook cell and line it came from."""
 
     returns: list[Any]
     after: list[Any]
     error: str | None
+    where: tuple[str, int] | None = None
 
 
 @dataclass
@@ -111,6 +113,10 @@ class GradedQuestion:
     withhold: tuple[str, ...] = ()
     """rlcourse functions (``module:qualname``) that compute this answer under another name,
     withheld while answers are scored besides the reference (autograder.withhold)."""
+
+    partial: bool = False
+    """Per-case partial credit: the points times the share of hidden cases passed (status
+    ``partial``). Off by default: a function right on some inputs only is usually wrong."""
 
     @property
     def reference_name(self) -> str:
@@ -221,7 +227,15 @@ def decode_output(event: dict[str, Any] | None) -> Output:
         decode(returns) if type(returns) is list else [],
         decode(after) if type(after) is list else [],
         shown_error(error) if error is not None else None,
+        where_of(event.get("where")),
     )
+
+
+def where_of(value: Any) -> tuple[str, int] | None:
+    """A ``{"cell": id, "line": n}`` from the harness as (cell id, line), or None."""
+    if type(value) is dict and type(value.get("cell")) is str and type(value.get("line")) is int:
+        return value["cell"][:100], value["line"]
+    return None
 
 
 # --------------------------------------------------------------------------- checks
@@ -350,4 +364,5 @@ __all__ = [
     "shown_shape",
     "single",
     "unchanged",
+    "where_of",
 ]

@@ -120,6 +120,35 @@ def _run_release(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- grade
 
 
+def _register_feedback(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "feedback",
+        help="after grading by hand in the formgrader: rebuild feedback, grades.csv and totals.csv",
+        description="Rebuild OUT/feedback/<student>.html, OUT/grades.csv and OUT/totals.csv from OUT's "
+        "records and its gradebook, grading nothing: the scores and comments entered by hand in the "
+        "formgrader (`nbgrader formgrader`, run in OUT) are then in every student's feedback and in "
+        "the totals (status graded_by_hand). Rerunning `rlcourse grade` does the same.",
+    )
+    p.add_argument("lesson", metavar="LESSON", help="lesson id, e.g. 01_value_iteration")
+    p.add_argument("--out", type=Path, required=True, metavar="OUT", help="the results folder of `rlcourse grade`")
+    p.set_defaults(run=_run_feedback)
+
+
+def _run_feedback(args: argparse.Namespace) -> int:
+    from autograder.grade import refresh_feedback
+
+    def action() -> int:
+        report = refresh_feedback(args.lesson, args.out)
+        by_hand = sum(1 for r in report.rows if r["status"] == "graded_by_hand")
+        print(f"{report.lesson}: feedback rebuilt for {len(report.results)} students "
+              f"({by_hand} answers graded by hand)")
+        print(f"grades:   {report.out_dir / 'grades.csv'}\ntotals:   {report.out_dir / 'totals.csv'}")
+        print(f"feedback: {report.out_dir / 'feedback'}/")
+        return EXIT_OK
+
+    return _run_course_command(action)
+
+
 def _register_grade(subparsers: argparse._SubParsersAction) -> None:
     from autograder.config import DEFAULT_CELL_TIMEOUT, DEFAULT_STUDENT_TIMEOUT
 
@@ -130,13 +159,15 @@ def _register_grade(subparsers: argparse._SubParsersAction) -> None:
         "is scored outside it against the lesson's grading spec (autograder/lessons/LESSON.py); lessons "
         "without a spec are graded by plain nbgrader (autograde + generate_feedback). SUBMISSIONS holds "
         "one folder per student, named by student id, with LESSON.ipynb inside (nbgrader's "
-        "submitted/<student>/<lesson>/ layout works too), or is a zip of such folders (an LMS download, "
-        "possibly under one top-level folder; extracted into OUT/submissions, refusing '..' and absolute "
-        "paths, capped in size and file count). Writes OUT/grades.csv (student_id,question,score,max_score,status), "
-        "OUT/feedback/<student_id>.html and the nbgrader gradebook OUT/gradebook.db. "
-        "Rerunning with the same OUT regrades only changed submissions.",
+        "submitted/<student>/<lesson>/ layout works too), or is a Canvas, Moodle or Gradescope download, "
+        "or a zip of any of these (extracted into OUT/submissions, refusing '..', absolute paths and links, "
+        "capped in size and file count). Writes OUT/grades.csv (student_id,question,score,max_score,status), "
+        "OUT/totals.csv (one row per student), OUT/feedback/<student_id>.html and the nbgrader gradebook "
+        "OUT/gradebook.db. Rerunning with the same OUT regrades only changed submissions and puts scores "
+        "entered by hand in the formgrader into the feedback (as `rlcourse feedback` does).",
         epilog="Exit status is 0 once grading finished, even when some submissions could not "
-        "be graded (their rows say why: missing_notebook, malformed_notebook, timeout, error).",
+        "be graded (their rows say why: missing_notebook, malformed_notebook, link_refused, too_large, "
+        "timeout, error...; docs/instructors.md lists them), 2 when SUBMISSIONS holds no submission.",
     )
     p.add_argument("lesson", metavar="LESSON", help="lesson id, e.g. 01_value_iteration")
     p.add_argument(
@@ -218,6 +249,7 @@ def _run_grade(args: argparse.Namespace) -> int:
             if result.status != "graded" or result.message:
                 print(f"  {printable(result.student_id)}: {result.status}: {printable(result.message, 600)}")
         print(f"grades:   {report.out_dir / 'grades.csv'}")
+        print(f"totals:   {report.out_dir / 'totals.csv'}")
         print(f"feedback: {report.out_dir / 'feedback'}/")
         return EXIT_OK
 
@@ -548,6 +580,7 @@ def _run_check(args: argparse.Namespace) -> int:
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_release,
     _register_grade,
+    _register_feedback,
     _register_train,
     _register_dataset,
     _register_sweep,

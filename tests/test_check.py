@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from autograder.check import _edited_locked_cells
+from autograder.report import question_titles
 from rlcourse.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -19,13 +20,17 @@ TESTS = ["bellman_backup_tests", "greedy_policy_tests", "policy_evaluation_tests
          "policy_iteration_tests"]
 
 
+TITLES = question_titles(json.loads(RELEASE.read_text(encoding="utf-8")))
+
+
 def question_lines(out: str) -> dict[str, str]:
-    """question → its summary line (``  <question>  <points> pt  <verdict>``)."""
+    """grade id → its summary line (``  <verdict>  <points> pt  <title>``)."""
+    by_title = {title: gid for gid, title in TITLES.items()}
     lines = {}
     for line in out.splitlines():
-        words = line.split()
-        if line.startswith("  ") and not line.startswith("    ") and words:
-            lines[words[0]] = line
+        if line.startswith("  ") and not line.startswith("    ") and " pt  " in line:
+            title = line.split(" pt  ", 1)[1]
+            lines[by_title[title]] = line
     return lines
 
 
@@ -38,17 +43,17 @@ def test_solution_passes_every_visible_check(tmp_path: Path, capsys: pytest.Capt
     out = capsys.readouterr().out
     lines = question_lines(out)
     for gid, points in zip(TESTS, [2, 1, 3, 3, 2], strict=True):
-        assert lines[gid].split()[1:] == [str(points), "pt", "passed"]
+        assert lines[gid].split()[:3] == ["passed", str(points), "pt"]
     assert "✔ bellman_backup" in out and "FAILED" not in out
     assert "visible checks passed: 5 of 5 (11 of 11 points)" in out
-    assert lines["q_convergence_answer"].endswith("by hand") and "answered; graded by the instructor" in out
+    assert lines["q_convergence_answer"].split()[:2] == ["by", "hand"] and "answered; graded by the instructor" in out
 
 
 def test_released_notebook_fails_every_check_with_not_implemented(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["check", str(RELEASE)]) == 0  # it ran: exit 0 even though every check fails
     out = capsys.readouterr().out
     lines = question_lines(out)
-    assert [g for g in TESTS if lines[g].endswith("FAILED")] == TESTS
+    assert [g for g in TESTS if lines[g].split()[0] == "FAILED"] == TESTS
     for name in ("bellman_backup", "greedy_policy", "policy_evaluation", "value_iteration", "policy_iteration"):
         assert f"{name} is not implemented yet" in out
     assert "visible checks passed: 0 of 5 (0 of 11 points)" in out

@@ -61,7 +61,7 @@ def test_outputs_are_stripped_and_the_snapshot_holds_only_regular_files(tmp_path
     assert sub.problem is None
     assert len(sub.stripped) < 1 << 20
     dest = tmp_path / "snap"
-    snapshot(sub, dest)
+    snapshot(sub, dest, L1)
     assert sorted(p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file()) == [
         f"{L1}.ipynb", "runs/metrics.csv"]
     graded = json.loads((dest / f"{L1}.ipynb").read_text(encoding="utf-8"))

@@ -321,7 +321,7 @@ def test_fuzzed_folder_names_get_a_row_and_a_safe_file_name(tmp_path: Path) -> N
         key = record_key(sub.student_id)
         assert len(key) <= 100 and "/" not in key and key.isprintable(), repr(key)
         assert sub.student_id.isprintable() and len(sub.student_id) <= 120, repr(sub.student_id)
-        if not is_valid_id(sub.folder.name):
+        if not is_valid_id(sub.origin.name):
             assert sub.problem is not None and sub.problem[0] == "invalid_student_id"
     assert display_id("ok_name") == "ok_name" and is_valid_id("x" * 100) and not is_valid_id("x" * 101)
     assert printable("\x1b[2Kred\u202e") == "\\x1b[2Kred\\u202e"
