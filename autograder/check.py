@@ -34,7 +34,7 @@ from autograder.intake import (
     snapshot,
     walk_regular_files,
 )
-from autograder.report import cause_elsewhere, cell_error, cell_names, question_titles
+from autograder.report import cause_elsewhere, cell_error, cell_names, function_of, question_titles
 from autograder.sandbox import Limits, run_harness
 
 MAX_MESSAGE_LINES = 25
@@ -166,6 +166,7 @@ def check_notebook(
                 "locked cells were edited (the grader uses the lesson's copies, so its results may differ): "
                 + "; ".join(names.get(g, g) for g in edited[:5])
             )
+    cells, replaced = _with_references(cells, lesson, course_root)
     limits = Limits(step_seconds=float(cell_timeout), total_seconds=float(total_timeout),
                     cpu_seconds=int(total_timeout))
     with tempfile.TemporaryDirectory(prefix="rlcourse-check-") as tmp:
@@ -222,7 +223,46 @@ def check_notebook(
         elif broken is not None:
             message += f"\n(your answer cell also raised an error after defining the function: {broken[0]})"
         rows.append(CheckRow(gid, points, "autograded", error is None, message or "passed", title))
+    # a question checked with the reference for an earlier answer whose own check failed says so
+    asked: dict[str, str | None] = {}  # test cell → the function its answer cell defines
+    answer = None
+    for cell in cells:
+        if cell["kind"] == "solution":
+            answer = function_of(cell["source"])
+        elif cell["kind"] == "check":
+            asked[cell["id"]] = answer
+    failed = {asked.get(r.question) for r in rows if r.kind == "autograded" and not r.passed}
+    for row in rows:
+        names = [n for n in replaced.get(row.question, []) if n in failed]
+        if names:
+            shown = ", ".join(f"`{n}`" for n in names)
+            row.message += (f"\n(checked with rlcourse's reference {shown} in place of yours, whose check failed: "
+                            "as the grader scores it, a mistake there costs only that question)")
     return CheckReport(lesson, path, rows, notes, result.mode)
+
+
+def _with_references(cells: list[dict[str, Any]], lesson: str, course_root: Path | str | None
+                     ) -> tuple[list[dict[str, Any]], dict[str, list[str]]]:
+    """The cells with each test cell carrying, as the grader's scoring does, rlcourse's
+    reference for the earlier answers its question may call (the lesson's grading spec says
+    which), so a wrong bellman_backup does not make the check of value_iteration fail too;
+    and, per test cell, the names replaced. Without a spec (a course of one's own), as is."""
+    from autograder.hardened import _helper_names, with_standins
+    from autograder.spec import find_spec, load_spec
+    from autograder.withhold import Withheld, standin
+
+    spec = find_spec(lesson, Path(course_root) if course_root is not None else None)
+    if spec is None:
+        return cells, {}
+    nothing = Withheld({}, {})  # on the student's own machine the references are public anyway
+    standins: dict[str, list[dict[str, Any]]] = {}
+    names: dict[str, list[str]] = {}
+    for q in load_spec(spec):
+        helpers = _helper_names(q)
+        if helpers:
+            standins[q.grade_id] = [standin(name, target, nothing) for name, target in helpers]
+            names[q.grade_id] = [name for name, _ in helpers]
+    return with_standins(cells, standins), names
 
 
 __all__ = ["CheckReport", "CheckRow", "check_notebook", "find_release"]

@@ -290,6 +290,7 @@ class SandboxRunner:
             explain = Limits(step_seconds=float(job.cell_timeout), total_seconds=left,
                              cpu_seconds=int(max(30, left)))
             upto = cells[: failing[-1] + 1]  # nothing after the last check that has something to explain
+            upto = with_standins(upto, prepared.standins)  # as scored: an earlier wrong answer is not this one's
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 shown = run_harness(upto, [], files, Path(job.log_path), explain, job.sandbox, fonts=fonts)
@@ -448,6 +449,13 @@ def _decide(q: GradedQuestion, cases: list[Case], context: _Context, max_score: 
     if helpers and report.status == "failed":
         report.details.append(standin)
     return report
+
+
+def with_standins(cells: list[dict[str, Any]], standins: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """``cells`` with each test cell carrying its question's stand-ins (a visible check then
+    tests the function as the grader scores it, with the reference for an earlier answer)."""
+    return [dict(c, standins=standins[c["id"]]) if c["kind"] == "check" and standins.get(c["id"]) else c
+            for c in cells]
 
 
 def _visible_text(cells: list[dict[str, Any]], result: HarnessResult) -> dict[str, str]:

@@ -24,7 +24,8 @@ Protocol (one JSON object per line): the grader writes requests on stdin, the co
 writes events on the file descriptor named by its first argument.
 
 - stdin ``{"cells": [...], "uid": int|null, "workdir": str, "submission": str,
-  "file_bytes": int}``, then, after the ``ready`` event, one ``{"q": id, "fn": name,
+  "file_bytes": int}`` (a cell may carry ``standins`` to put in place while it runs),
+  then, after the ``ready`` event, one ``{"q": id, "fn": name,
   "cases": [...], "standins": [...]}`` per question (sent only when that question starts,
   so cell code never sees hidden inputs) and finally ``{"done": true}``;
 - result fd ``{"ev": "cell", "i": n, "phase": "start"}``, ``{"ev": "cell", "i": n,
@@ -335,6 +336,14 @@ def _install_standins(namespace: dict[str, Any], standins: list[dict[str, Any]],
     return saved
 
 
+def _restore(namespace: dict[str, Any], saved: dict[str, Any]) -> None:
+    for name, value in saved.items():
+        if value is _ABSENT:
+            namespace.pop(name, None)
+        else:
+            namespace[name] = value
+
+
 class Encoder:
     """Student values → plain JSON data. Only exact builtin/numpy types cross; anything else
     (subclasses, objects with lying ``__eq__``/``__float__``) becomes a rejection."""
@@ -428,6 +437,7 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
         error, where = None, None
         if cell["kind"] == "check":
             sys.stdout = captured
+        saved = _install_standins(namespace, cell.get("standins", []), compile_, exec_)
         try:
             exec_(compile_(_transform(cell["source"]), f"<cell {cell['id']}>", "exec"), namespace)
         except BaseException as exc:  # SystemExit and KeyboardInterrupt too: a cell failed
@@ -440,6 +450,7 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
                     pass
         finally:
             sys.stdout, sys.stderr = real_stdout, real_stderr
+            _restore(namespace, saved)
         channel.send(error=error, where=where, out=captured.text())
 
     while True:
@@ -476,11 +487,7 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
             except BaseException as exc:
                 payload = {"returns": [], "after": [], "encode_error": type(exc).__name__[:100]}
             channel.send(error=error, where=where, **payload)
-        for name, value in saved.items():
-            if value is _ABSENT:
-                namespace.pop(name, None)
-            else:
-                namespace[name] = value
+        _restore(namespace, saved)
     sys.stdout.flush()
 
 

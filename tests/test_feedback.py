@@ -131,6 +131,17 @@ def test_wrong_values_name_the_input_and_quote_the_visible_check(run: tuple[Grad
     assert "What your visible check says" in text and "Expected" in text and "Got" in text
 
 
+def test_a_right_answer_with_a_wrong_helper_is_right_and_says_why(run: tuple[GradeReport, Path]) -> None:
+    report, base = run
+    lines = section(base / "out", "wrong", "Value iteration")
+    assert "3 / 3" in lines[1] and lines[2].startswith("passed all")
+    assert any("reference `bellman_backup`" in line and "in place of yours" in line for line in lines)
+    checked = check_notebook(base / "subs" / "wrong" / f"{L1}.ipynb", course_root=REPO)
+    rows = {r.question: r for r in checked.rows}
+    assert not rows["bellman_backup_tests"].passed and rows["value_iteration_tests"].passed
+    assert "reference `bellman_backup` in place of yours, whose check failed" in rows["value_iteration_tests"].message
+
+
 def test_an_infinite_loop_is_the_time_limit_on_a_named_input(run: tuple[GradeReport, Path]) -> None:
     report, base = run
     lines = section(base / "out", "loops", "Acting greedily")
@@ -168,8 +179,8 @@ def test_rlcourse_check_names_the_same_causes(run: tuple[GradeReport, Path]) -> 
     rows = {r.question: r for r in report.rows}
     first = rows["bellman_backup_tests"].message.splitlines()
     assert first[0].startswith("your answer has a SyntaxError at line 2") and first[2].strip() == "^"
-    greedy = rows["greedy_policy_tests"].message
-    assert "bellman_backup is not defined because its cell did not run: your answer has a SyntaxError" in greedy
+    greedy = rows["greedy_policy_tests"]  # checked as it is scored: with the reference bellman_backup
+    assert greedy.passed and "reference `bellman_backup` in place of yours, whose check failed" in greedy.message
     raised = check_notebook(base / "subs" / "raises" / f"{L1}.ipynb", course_root=REPO)
     message = {r.question: r for r in raised.rows}["policy_evaluation_tests"].message
     assert "IndexError" in message.splitlines()[0] and "(raised at line 3 of your answer: return x[5])" in message
