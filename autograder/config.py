@@ -40,13 +40,14 @@ def repo_root() -> Path:
 
 
 def default_course_root() -> Path:
-    """``$RLCOURSE_COURSE_ROOT``, else this repository if it has ``solutions/``, else the cwd."""
+    """``$RLCOURSE_COURSE_ROOT``, else the current directory when it is a course (it has
+    ``solutions/``), else this repository if it has ``solutions/``, else the cwd."""
     env = os.environ.get("RLCOURSE_COURSE_ROOT")
     if env:
         return Path(env).resolve()
-    root = repo_root()
-    if (root / SOURCE_DIR).is_dir():
-        return root
+    for root in (Path.cwd(), repo_root()):
+        if (root / SOURCE_DIR).is_dir():
+            return root.resolve()
     return Path.cwd()
 
 

@@ -210,8 +210,10 @@ def _write_nbgrader_config(out: Path) -> None:
         out / "nbgrader_config.py",
         "# Written by `rlcourse grade`: run `nbgrader formgrader` or `nbgrader export` here.\n"
         "import os\n\n"
+        "import autograder\n\n"
         "c = get_config()  # noqa: F821\n"
-        f"load_subconfig({str(CONFIG_FILE)!r})  # noqa: F821  (the course's settings)\n"
+        "# the course's settings, from the rlcourse installed where this runs (no path of the grading machine)\n"
+        f"load_subconfig(os.path.join(os.path.dirname(autograder.__file__), {CONFIG_FILE.name!r}))  # noqa: F821\n"
         "_here = os.path.dirname(os.path.abspath(__file__))\n"
         f"c.CourseDirectory.root = os.path.join(_here, {NBGRADER_DIR!r})\n"
         "c.CourseDirectory.db_url = 'sqlite:///' + os.path.join(_here, 'gradebook.db')\n"

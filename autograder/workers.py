@@ -236,7 +236,7 @@ def ensure_ray() -> None:
         import ray
     except ImportError:
         raise RuntimeError(
-            "--backend ray needs Ray, which is not installed: pip install -e '.[distributed]' "
+            "--backend ray needs Ray, which is not installed: pip install -e '.[ray]' "
             "(or use --backend local)"
         ) from None
     if not ray.is_initialized():

@@ -52,9 +52,16 @@ def _course_root_argument(parser: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="DIR",
-        help="course folder holding solutions/ and lessons/ "
-        "(default: $RLCOURSE_COURSE_ROOT, else this repository)",
+        help="course folder holding solutions/ and lessons/ (default: $RLCOURSE_COURSE_ROOT, else the "
+        "current folder when it holds solutions/, else this repository); the command says which it used",
     )
+
+
+def _say_course_root(args: argparse.Namespace) -> None:
+    from autograder.config import default_course_root
+
+    root = Path(args.course_root).resolve() if args.course_root is not None else default_course_root()
+    print(f"course: {root}")
 
 
 def _run_course_command(action: Callable[[], int]) -> int:
@@ -95,6 +102,7 @@ def _run_release(args: argparse.Namespace) -> int:
     from autograder.release import release_lessons
 
     def action() -> int:
+        _say_course_root(args)
         report = release_lessons(args.course_root, args.lesson, check=args.check)
         for message in report.errors.values():
             print(f"rlcourse release: error: {message}", file=sys.stderr)
@@ -223,6 +231,7 @@ def _run_grade(args: argparse.Namespace) -> int:
     from autograder.intake import printable
 
     def action() -> int:
+        _say_course_root(args)
         report = grade_lesson(
             args.lesson,
             args.submissions,

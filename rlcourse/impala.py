@@ -490,7 +490,7 @@ class RayActors:
         try:
             import ray
         except ImportError:
-            raise ValueError("backend=ray needs Ray, which is not installed: pip install -e '.[distributed]'") from None
+            raise ValueError("backend=ray needs Ray, which is not installed: pip install -e '.[ray]'") from None
         self.ray, self.spec, self.config, self.seed_of = ray, spec, config, seed_of
         if not ray.is_initialized():
             ray.init(address=config.ray_address or None, include_dashboard=False, log_to_driver=False,

@@ -275,6 +275,20 @@ def test_out_folder_works_with_stock_nbgrader(class_run: tuple[GradeReport, Path
     assert config.CourseDirectory.db_url == f"sqlite:///{out / 'gradebook.db'}"
     assert config.CourseDirectory.source_directory == "solutions"
     assert config.ExportPlugin.to != "grades.csv"  # `nbgrader export` must not replace ours
+    # no path of this machine in it: a TA may copy the results folder anywhere
+    text = (out / "nbgrader_config.py").read_text()
+    assert str(Path(__file__).resolve().parents[1]) not in text and "/autograder/" not in text
+
+
+def test_out_folder_copied_elsewhere_still_works(class_run: tuple[GradeReport, Path, Path], tmp_path: Path) -> None:
+    from traitlets.config.loader import PyFileConfigLoader
+
+    _, _, out = class_run
+    copy = tmp_path / "elsewhere" / "results"
+    shutil.copytree(out, copy)
+    config = PyFileConfigLoader("nbgrader_config.py", path=str(copy)).load_config()
+    assert config.CourseDirectory.root == str(copy / "nbgrader")
+    assert config.CourseDirectory.db_url == f"sqlite:///{copy / 'gradebook.db'}"
 
 
 def test_rerun_skips_unchanged_and_regrades_changed(
