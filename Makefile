@@ -11,7 +11,7 @@ TORCH := torch==2.13.0
 TORCH_CPU_INDEX ?= https://download.pytorch.org/whl/cpu
 # Who needs what (pyproject.toml): students the course, make test everything it tests.
 LAB_EXTRAS := course
-TEST_EXTRAS := course,grade,dev,ray
+TEST_EXTRAS := course,grade,dev,ray,tensorboard
 # Two workers (pytest-xdist): on 2 cores the suite took 6.5 min instead of 9 when last measured both ways.
 # loadgroup keeps the tests that share one grading run (xdist_group) on one worker, so it runs once.
 PYTEST_ARGS ?= -n 2 --dist loadgroup

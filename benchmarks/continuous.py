@@ -28,16 +28,14 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.common import map_jobs, write_section
+from rlcourse.tuned import TUNED
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 PENDULUM_THRESHOLD = -200.0
 
 # Pendulum-v1 settings of rlcourse, chosen here (64-64 networks learn Pendulum as fast per
 # step as 256-256 and cost a fraction per update); everything else is the default config.
-PENDULUM = {
-    "td3": {"hidden": (64, 64), "actor_lr": 1e-3, "critic_lr": 1e-3},
-    "sac": {"hidden": (64, 64), "learning_rate": 1e-3},
-}
+PENDULUM = {algo: TUNED[algo, "Pendulum-v1"][0] for algo in ("td3", "sac")}  # what `rlcourse train` applies
 # stable-baselines3 RL-Zoo settings for Pendulum-v1 (rl-baselines3-zoo, hyperparams/td3.yml
 # and sac.yml): TD3 trains once per episode with as many gradient steps as env steps.
 ZOO_PENDULUM = {

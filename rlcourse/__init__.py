@@ -26,7 +26,16 @@ def fast_mode() -> bool:
     return bool(os.environ.get("NBGRADER_EXECUTION"))
 
 
-__all__ = ["__version__", "envs", "fast_mode"]
+def progress(iterable, desc: str | None = None, total: int | None = None):
+    """A progress bar over a lesson's runs: tqdm's notebook bar in JupyterLab (a widget, not
+    text on stderr), a text bar in a terminal, and none in fast mode (CI and grading, where
+    output on a kernel's stderr would cost a student points)."""
+    from tqdm.auto import tqdm
+
+    return tqdm(iterable, desc=desc, total=total, unit="run", disable=fast_mode())
+
+
+__all__ = ["__version__", "envs", "evaluate_policy", "fast_mode", "progress", "train"]
 
 
 def __getattr__(name: str):
@@ -35,4 +44,8 @@ def __getattr__(name: str):
         from rlcourse import run
 
         return getattr(run, name)
+    if name == "evaluate_policy":
+        from rlcourse.evaluate import evaluate_policy
+
+        return evaluate_policy
     raise AttributeError(f"module 'rlcourse' has no attribute {name!r}")

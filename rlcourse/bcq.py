@@ -379,7 +379,7 @@ class BCQAgent(ActorCriticAgent):
 
 def train(env, steps: int, seed: int = 0, out=None, config: BCQConfig | None = None, resume: bool = False,
           progress: bool = True, dataset=None, target_fn=None, perturb_fn=None, vae_loss_fn=None,
-          video: bool = False):
+          video: bool = False, tensorboard: bool = False):
     """Train BCQ on ``dataset`` (a file of :mod:`rlcourse.datasets`) for ``steps`` gradient
     updates and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`); ``env``
     (the dataset's) is used only for evaluation and value tracking.
@@ -393,4 +393,4 @@ def train(env, steps: int, seed: int = 0, out=None, config: BCQConfig | None = N
                          "make one with `rlcourse dataset collect`")
     return train_agent("bcq", BCQAgent, env, steps, seed, out, config or BCQConfig(), resume, progress,
                        agent_kwargs={"target_fn": target_fn, "perturb_fn": perturb_fn, "vae_loss_fn": vae_loss_fn},
-                       video=video, dataset=dataset)
+                       video=video, dataset=dataset, tensorboard=tensorboard)

@@ -39,6 +39,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
 def _usable_cores() -> int:
     try:
         return max(1, len(os.sched_getaffinity(0)))
@@ -285,12 +295,21 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
     )
     from rlcourse.run import ALGORITHMS
 
-    p.add_argument("algo", metavar="ALGO", help=", ".join(ALGORITHMS))
+    p.add_argument("algo", metavar="ALGO", nargs="?", help=", ".join(ALGORITHMS) + " (or from --config)")
     p.add_argument("--env", metavar="ENV", help="gymnasium env id, e.g. CartPole-v1")
     p.add_argument("--steps", type=_positive_int, metavar="N",
                    help="environment steps to train for; with --dataset, gradient updates")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed for everything (default 0)")
+    p.add_argument("--seed", type=_non_negative_int, default=None, metavar="S",
+                   help="seed for everything (default 0, or the --config file's)")
     p.add_argument("--out", type=Path, metavar="DIR", help="run directory to create (or resume)")
+    p.add_argument("--config", type=Path, metavar="FILE",
+                   help="rerun a run from its record: a run's config.json (algorithm, env, steps, seed and every "
+                   "hyperparameter), or a YAML/JSON file of hyperparameters (with algo, env, steps, seed if it "
+                   "has them); --env, --steps, --seed and --set given as well take precedence")
+    p.add_argument("--tensorboard", action="store_true",
+                   help="also log every metric as TensorBoard scalars into DIR/tensorboard (needs tensorboard)")
+    p.add_argument("--no-tuned", action="store_true",
+                   help="ignore the settings tuned for this env (rlcourse.tuned; --show-config --env ENV shows them)")
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="override a hyperparameter; repeatable, e.g. --set learning_rate=1e-3",
@@ -305,7 +324,7 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
                    help="impala only: actors as local processes (default) or Ray actors (a local Ray, or the "
                    "cluster of --set ray_address=auto); same as --set backend=...")
     p.add_argument("--show-config", action="store_true", help="print ALGO's hyperparameters and exit")
-    p.set_defaults(run=_run_train)
+    p.set_defaults(run=_run_train, base_hyperparameters=None)
 
 
 def _run_train(args: argparse.Namespace) -> int:
@@ -313,39 +332,137 @@ def _run_train(args: argparse.Namespace) -> int:
     from rlcourse.common.runs import RunDirError
     from rlcourse.run import ALGORITHMS, TrainError, config_class, make_config, train
 
+    if args.config is not None:
+        _apply_config_file(args)
+    if args.algo is None:
+        raise CommandError("missing ALGO (or --config FILE that names one)", EXIT_USAGE)
     if args.algo not in ALGORITHMS:
         raise CommandError(f"unknown algorithm {args.algo!r}; choose one of: {', '.join(ALGORITHMS)}", EXIT_USAGE)
     if args.show_config:
+        from rlcourse.tuned import tuned_settings
+
         print(f"{args.algo} hyperparameters (name = default):")
         print(config_class(args.algo).help_text())
+        tuned = tuned_settings(args.algo, args.env) if not args.no_tuned else None
+        if tuned is not None:
+            settings, source = tuned
+            print(f"tuned for {args.env} (applied below --set; chosen by {source}):")
+            print("\n".join(f"  {k} = {v!r}" for k, v in settings.items()))
+        elif args.env:
+            print(f"no tuned settings for {args.algo} on {args.env}: the defaults above apply")
         return EXIT_OK
     missing = [flag for flag, value in (("--env", args.env), ("--steps", args.steps), ("--out", args.out))
                if value is None]
     if missing:
         raise CommandError(f"missing {', '.join(missing)}", EXIT_USAGE)
+    if args.resume and not (args.out / "config.json").is_file():
+        raise CommandError(f"nothing to resume in {args.out}: it holds no run (drop --resume to start one)",
+                           EXIT_USAGE)
+    args.seed = 0 if args.seed is None else args.seed
     if args.backend is not None:
         if args.algo != "impala":
             raise CommandError(f"--backend is for impala's actors; {args.algo} runs in one process "
                                "(rlcourse sweep --backend ray spreads seeds over Ray)", EXIT_USAGE)
         args.overrides = [*args.overrides, f"backend={args.backend}"]
     try:
-        make_config(args.algo, args.overrides)  # fail on bad hyperparameters before any work
-        run = train(args.algo, args.env, args.steps, seed=args.seed, out=args.out, overrides=args.overrides,
-                    resume=args.resume, progress=not args.no_progress, video=args.video, dataset=args.dataset)
+        env_id = None if args.no_tuned else args.env
+        make_config(args.algo, args.base_hyperparameters, env_id).with_overrides(args.overrides)  # bad input first
+        overrides = args.overrides
+        if args.base_hyperparameters:  # --config's, then --set on top
+            base = make_config(args.algo, args.base_hyperparameters, env_id).with_overrides(args.overrides)
+            overrides = {k: getattr(base, k) for k in base.field_names()}
+        run = train(args.algo, args.env, args.steps, seed=args.seed, out=args.out, overrides=overrides,
+                    resume=args.resume, progress=not args.no_progress, video=args.video, dataset=args.dataset,
+                    tensorboard=args.tensorboard, tuned=not args.no_tuned)
     except (TrainError, ConfigError, RunDirError) as exc:
         raise CommandError(str(exc), EXIT_USAGE) from None
     summary = run.config.get("summary", {})
+    last_eval = f"{run.eval['eval_return'][-1]:.2f}" if run.eval else "none"
     if summary.get("offline"):
-        last_eval = run.eval["eval_return"][-1] if run.eval else None
         print(f"{args.algo} on {run.config['env_id']} seed {args.seed}: {summary.get('updates')} gradient updates "
               f"from {run.config['dataset']['transitions']} transitions of {args.dataset}, last evaluation return: "
               f"{last_eval}")
     else:
+        final = summary.get("final_return")
+        final = f"{final:.2f}" if isinstance(final, (int, float)) else "none (no episode finished)"
         print(f"{args.algo} on {run.config['env_id']} seed {args.seed}: {summary.get('steps')} steps, "
-              f"{summary.get('episodes')} episodes, mean return of the last 20: {summary.get('mean_recent_return')}")
+              f"{summary.get('episodes')} episodes; final return (training episodes of the last 10% of steps, "
+              f"as compare's `final`): {final}; last evaluation return: {last_eval}")
     print(f"run directory: {run.path}")
     if args.video:
         print(f"video: {run.path / 'video.gif'}")
+    return EXIT_OK
+
+
+def _apply_config_file(args: argparse.Namespace) -> None:
+    """Fill ALGO, --env, --steps and --seed (where not given) and the base hyperparameters from
+    --config: a run's config.json, or a YAML/JSON mapping of hyperparameters with, optionally,
+    ``algo``, ``env`` (or ``env_id``), ``steps`` (or ``total_steps``) and ``seed``."""
+    import json
+
+    import yaml
+
+    path = args.config
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = yaml.safe_load(text) if path.suffix in (".yaml", ".yml") else json.loads(text)
+    except Exception as exc:  # OSError, json's ValueError, yaml.YAMLError
+        raise CommandError(f"cannot read --config {path}: {exc}", EXIT_USAGE) from None
+    if not isinstance(data, dict):
+        raise CommandError(f"--config {path} must hold a mapping (a run's config.json or hyperparameters)",
+                           EXIT_USAGE)
+    record = {k: data[k] for k in ("algo", "env", "env_id", "steps", "total_steps", "seed") if k in data}
+    hyperparameters = data.get("hyperparameters", None if record else data)
+    if hyperparameters is None:
+        hyperparameters = {k: v for k, v in data.items() if k not in record}
+    if args.algo is not None and record.get("algo") not in (None, args.algo):
+        raise CommandError(f"--config {path} is a run of {record['algo']}, not {args.algo}", EXIT_USAGE)
+    args.algo = args.algo or record.get("algo")
+    args.env = args.env or record.get("env_id") or (record["env"] if isinstance(record.get("env"), str) else None)
+    args.steps = args.steps or record.get("total_steps") or record.get("steps")
+    if args.seed is None and record.get("seed") is not None:
+        args.seed = int(record["seed"])
+    args.base_hyperparameters = dict(hyperparameters)
+
+
+# --------------------------------------------------------------------------- evaluate
+
+
+def _register_evaluate(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "evaluate",
+        help="evaluate a trained run's greedy policy: mean return with a 95%% CI",
+        description="Load the agent of run directory RUN (its config.json and checkpoint), run its greedy policy "
+        "for --episodes episodes with fixed seeds and print the mean return with a 95% bootstrap confidence "
+        "interval; --video renders one episode to RUN/evaluate.gif. --env evaluates on another env with the "
+        "same spaces (e.g. a variant with other physics).",
+    )
+    p.add_argument("run_dir", type=Path, metavar="RUN", help="a run directory of rlcourse train")
+    p.add_argument("--episodes", type=_positive_int, default=10, metavar="N", help="episodes (default 10)")
+    p.add_argument("--env", metavar="ENV", help="env id to evaluate on (default: the run's)")
+    p.add_argument("--seed", type=_non_negative_int, default=0, metavar="S",
+                   help="seed of the evaluation episodes (default 0)")
+    p.add_argument("--video", action="store_true", help="also render one episode to RUN/evaluate.gif")
+    p.set_defaults(run=_run_evaluate)
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from rlcourse.common.runs import RunDirError, load_run
+    from rlcourse.evaluate import evaluate_policy
+    from rlcourse.run import TrainError, load_agent
+
+    try:
+        env = args.env or load_run(args.run_dir)["config"]["env_id"]
+        agent = load_agent(args.run_dir, env)
+        result = evaluate_policy(agent, env, args.episodes, args.seed)
+    except (TrainError, RunDirError, ValueError) as exc:
+        raise CommandError(str(exc), EXIT_USAGE) from None
+    print(result.summary())
+    if args.video:
+        from rlcourse.video import record_policy
+
+        shown = record_policy(agent.greedy, env, args.run_dir / "evaluate.gif", seed=args.seed)
+        print(f"video: {shown['path']} ({shown['frames']} frames, return {shown['return']:.2f})")
     return EXIT_OK
 
 
@@ -495,24 +612,26 @@ COMPARE_METRICS = ("final", "auc", "eval")  # rlcourse.compare.METRICS, kept her
 def _register_compare(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "compare",
-        help="compare two groups of runs (two sweeps): table, Welch test, CIs, power, CI-band plot",
-        description="Compare the finished runs in DIR_A with those in DIR_B (folders of run directories, such "
-        "as the --out of `rlcourse sweep`), one score per run. Prints a markdown table (per group: n, mean, "
-        "std, 95% bootstrap CI; between: the difference and its CI, Welch t and p, P(A > B), power, seeds "
-        "needed for 80% power) and writes it to REPORT_DIR/report.md with REPORT_DIR/curves.png (both "
-        "groups' learning curves with CI bands). Warns when the groups differ in more than one setting.",
-        epilog="Metrics: final = mean training episode return over the last 10% of env steps; auc = average "
-        "of the training-return curve over the steps (normalised area under it); eval = the last evaluation "
-        "return of the deterministic policy. Exit status: 0 when compared, 2 for bad input (a group with "
-        "fewer than 2 finished runs, a missing folder).",
+        help="compare groups of runs (sweeps): table, Welch test, CIs, power; IQM and profiles over tasks",
+        description="Compare the finished runs in DIR_A, DIR_B, ... (folders of run directories, such as the "
+        "--out of `rlcourse sweep`, or folders of such folders, one per task), one score per run. Two groups "
+        "on one task: per group n, mean, std, 95% bootstrap CI; between them the difference and its CI, Welch "
+        "t and p, P(A > B), power, seeds needed for 80% power; a warning when the groups differ in more than "
+        "one setting. More groups, or runs on several tasks: per task and group the same table, and over "
+        "tasks the IQM with a stratified bootstrap CI and P(group > DIR_A), with performance profiles. The "
+        "report goes to REPORT_DIR/report.md with its plots (curves.png: the metric against env steps).",
+        epilog="Metrics: final = mean training episode return over the last 10% of env steps (what `rlcourse "
+        "train` and `sweep` print as the final return); auc = average of the training-return curve over the "
+        "steps (normalised area under it); eval = the last evaluation return of the deterministic policy. "
+        "Exit status: 0 when compared, 2 for bad input (a group with fewer than 2 finished runs, a missing "
+        "folder).",
     )
-    p.add_argument("dir_a", type=Path, metavar="DIR_A", help="folder of runs of group A")
-    p.add_argument("dir_b", type=Path, metavar="DIR_B", help="folder of runs of group B")
+    p.add_argument("dirs", type=Path, nargs="+", metavar="DIR", help="folders of runs, one per group (two or more)")
     p.add_argument("--metric", choices=COMPARE_METRICS, default="final", help="per-run score (default final)")
     p.add_argument("--out", type=Path, default=None, metavar="REPORT_DIR",
-                   help="where report.md and curves.png go (default: ./compare_<A>_vs_<B>)")
-    p.add_argument("--labels", nargs=2, default=None, metavar=("NAME_A", "NAME_B"),
-                   help="names of the groups in the report (default: the folder names)")
+                   help="where report.md and the plots go (default: ./compare_<A>_vs_<B>...)")
+    p.add_argument("--labels", nargs="+", default=None, metavar="NAME",
+                   help="names of the groups in the report, one per folder (default: the folder names)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the bootstrap (default 0)")
     p.set_defaults(run=_run_compare)
 
@@ -520,20 +639,25 @@ def _register_compare(subparsers: argparse._SubParsersAction) -> None:
 def _run_compare(args: argparse.Namespace) -> int:
     import re
 
-    from rlcourse.compare import CompareError, _labels, compare
+    from rlcourse.compare import CompareError, Comparison, compare_folders, group_labels
 
     try:
-        names = _labels([args.dir_a, args.dir_b], args.labels)
+        if len(args.dirs) < 2:
+            raise CompareError("compare needs at least two folders of runs (one per group)")
+        names = group_labels(args.dirs, args.labels)
         out = args.out
         if out is None:
             out = Path("compare_" + "_vs_".join(re.sub(r"[^\w.-]+", "-", n).strip("-") or "group" for n in names))
-        result = compare(args.dir_a, args.dir_b, metric=args.metric, out=out, labels=names, seed=args.seed)
+        result = compare_folders(args.dirs, metric=args.metric, out=out, labels=names, seed=args.seed)
     except CompareError as exc:
         raise CommandError(str(exc), EXIT_USAGE) from None
     for warning in result.warnings:
         print(f"rlcourse compare: warning: {warning}", file=sys.stderr)
-    print(result.to_markdown(include_warnings=False), end="")
-    print(f"\nreport: {out / 'report.md'}\nplot:   {out / 'curves.png'}")
+    if isinstance(result, Comparison):
+        print(result.to_markdown(include_warnings=False), end="")
+    else:
+        print(result.to_markdown(), end="")
+    print(f"\nreport: {out / 'report.md'}\nplots:  {', '.join(str(p) for p in sorted(out.glob('*.png')))}")
     return EXIT_OK
 
 
@@ -591,6 +715,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_grade,
     _register_feedback,
     _register_train,
+    _register_evaluate,
     _register_dataset,
     _register_sweep,
     _register_compare,

@@ -51,25 +51,29 @@ from typing import Any
 import numpy as np
 
 from rlcourse import stats
-from rlcourse.common.runs import RunDirError
+from rlcourse.common import runs as run_files
+from rlcourse.common.runs import FINAL_FRACTION, RunDirError
 
 __all__ = [
     "METRICS",
+    "Aggregate",
     "CompareError",
     "Comparison",
     "Group",
     "GroupStats",
     "compare",
+    "compare_folders",
     "compare_groups",
+    "compare_many",
     "compare_scores",
     "hyperparameter_warnings",
     "learning_curve",
     "load_group",
+    "metric_curve",
     "run_score",
 ]
 
 METRICS = ("final", "auc", "eval")
-FINAL_FRACTION = 0.1  # "final" averages the episodes ending in the last 10% of the steps
 # Settings that cannot change a result (resume is exact), left out of the hyperparameter check.
 IGNORED_KEYS = frozenset({"checkpoint_every"})
 # Keys of config.json compared besides the hyperparameters.
@@ -108,7 +112,8 @@ class Group:
 
 
 def load_group(path, name: str | None = None, min_runs: int = 2) -> Group:
-    """Load the run directories directly inside ``path`` (a sweep folder).
+    """Load the run directories inside ``path`` (a sweep folder), or one level further down
+    (a folder of sweeps, e.g. one per task).
 
     Raises:
         CompareError: ``path`` is missing, is itself a run directory, or holds fewer than
@@ -124,10 +129,16 @@ def load_group(path, name: str | None = None, min_runs: int = 2) -> Group:
             f"{path} is a single run directory; compare takes folders of runs, e.g. the --out of rlcourse sweep"
         )
     runs, unfinished, ignored = [], [], []
+    folders = []
     for sub in sorted(p for p in path.iterdir() if p.is_dir()):
-        if not (sub / "config.json").exists():
+        inner = sorted(p for p in sub.iterdir() if (p / "config.json").is_file()) if sub.is_dir() else []
+        if (sub / "config.json").exists():
+            folders.append(sub)
+        elif inner:  # a folder of runs inside the group: e.g. one sweep per task
+            folders.extend(inner)
+        else:
             ignored.append(sub.name)
-            continue
+    for sub in folders:
         try:
             run = Run.load(sub)
         except (RunDirError, OSError, ValueError, KeyError) as exc:
@@ -135,7 +146,7 @@ def load_group(path, name: str | None = None, min_runs: int = 2) -> Group:
         if run.config.get("finished"):
             runs.append(run)
         else:
-            unfinished.append(sub.name)
+            unfinished.append(str(sub.relative_to(path)))
     runs.sort(key=lambda r: (r.config.get("seed", 0), r.path.name))
     group = Group(name=name or path.name or str(path), path=path, runs=runs, unfinished=unfinished, ignored=ignored)
     if len(runs) < min_runs:
@@ -159,12 +170,27 @@ def _train_points(run) -> tuple[np.ndarray, np.ndarray]:
     return steps, returns
 
 
+def _total_steps(run, steps: np.ndarray) -> int:
+    return int(run.config.get("total_steps") or steps[-1])
+
+
 def final_return(run) -> float:
-    """Metric ``final``: mean training return of the episodes ending in the last 10% of the steps."""
+    """Metric ``final``: mean training return of the episodes ending in the last 10% of the steps
+    (:func:`rlcourse.common.runs.final_return`, the number ``train`` and ``sweep`` print too)."""
     steps, returns = _train_points(run)
-    total = float(run.config.get("total_steps") or steps[-1])
-    window = steps > (1.0 - FINAL_FRACTION) * total
-    return float(returns[window].mean()) if window.any() else float(returns[-1])
+    return run_files.final_return(steps, returns, _total_steps(run, steps))
+
+
+def final_return_curve(run, grid) -> np.ndarray:
+    """What metric ``final`` would have said had the run stopped at each step of ``grid``: the
+    mean training return over the trailing 10% of the run's budget (NaN before the first episode
+    ended, and after the run's last step). The curve ``compare`` plots, so that its right end is
+    the table's number."""
+    steps, returns = _train_points(run)
+    total = _total_steps(run, steps)
+    grid = np.asarray(grid, dtype=float)
+    values = run_files.trailing_returns(steps, returns, grid, FINAL_FRACTION * total)
+    return np.where(grid <= total, values, np.nan)
 
 
 def normalised_auc(run) -> float:
@@ -538,18 +564,6 @@ def compare_groups(a: Group, b: Group, metric: str = "final", **kwargs: Any) -> 
     return result
 
 
-def _labels(paths: Sequence[Path], labels: Sequence[str] | None) -> tuple[str, str]:
-    if labels is not None:
-        if len(labels) != 2 or labels[0] == labels[1]:
-            raise CompareError(f"labels must be two different names, got {list(labels)!r}")
-        return str(labels[0]), str(labels[1])
-    names = [p.resolve().name or str(p) for p in paths]
-    if names[0] != names[1]:
-        return names[0], names[1]
-    names = [str(p) for p in paths]
-    return (names[0], names[1]) if names[0] != names[1] else ("A", "B")
-
-
 def compare(
     dir_a,
     dir_b,
@@ -559,59 +573,306 @@ def compare(
     confidence: float = 0.95,
     n_resamples: int = 10_000,
     seed: int = 0,
-    smooth: int = 10,
 ) -> Comparison:
     """Compare the runs in ``dir_a`` with those in ``dir_b`` (two sweep folders).
 
     Args:
         dir_a, dir_b: folders whose subfolders are run directories.
         metric: ``final``, ``auc`` or ``eval`` (see the module docstring).
-        out: if given, a folder to write ``report.md`` and ``curves.png`` (both groups' learning
-            curves, mean with a bootstrap CI band, aligned on env steps) into.
+        out: if given, a folder to write ``report.md`` and ``curves.png`` (both groups' curves of
+            the metric against env steps, mean with a bootstrap CI: see :func:`metric_curve`) into.
         labels: names for the two groups (default: the folders' names).
         confidence, n_resamples, seed: bootstrap settings (seeded: the report is reproducible).
-        smooth: trailing moving average (episodes) of the training-return curves in the plot.
 
     Returns:
         :class:`Comparison`; ``str(result.to_markdown())`` is the report.
     """
     _check_metric(metric)
     paths = [Path(dir_a), Path(dir_b)]
-    names = _labels(paths, labels)
+    names = group_labels(paths, labels)
     a, b = (load_group(p, name=n) for p, n in zip(paths, names, strict=True))
     result = compare_groups(a, b, metric=metric, confidence=confidence, n_resamples=n_resamples, seed=seed)
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        plot_curves_png(a, b, out / "curves.png", metric=metric, confidence=confidence, seed=seed, smooth=smooth)
+        plot_curves_png([a, b], out / "curves.png", metric=metric, confidence=confidence, seed=seed)
         (out / "report.md").write_text(result.to_markdown(plot="curves.png"))
     return result
 
 
-def plot_curves_png(a: Group, b: Group, path, metric: str = "final", confidence: float = 0.95, seed: int = 0,
-                    smooth: int = 10, n_resamples: int = 2_000) -> Path:
-    """Both groups' learning curves (mean and bootstrap CI band over runs) as a PNG at ``path``.
+def auc_curve(run, grid) -> np.ndarray:
+    """What metric ``auc`` would have said had the run stopped at each step of ``grid``: the
+    average of the training-return curve from the first episode's end to that step (NaN before
+    it; after the last episode, the whole run's ``auc``)."""
+    steps, returns = _train_points(run)
+    grid = np.asarray(grid, dtype=float)
+    areas = np.concatenate([[0.0], np.cumsum(0.5 * (returns[1:] + returns[:-1]) * np.diff(steps))])
+    until = np.clip(grid, steps[0], steps[-1])
+    k = np.searchsorted(steps, until, side="right") - 1  # the last episode ending at or before the step
+    area = areas[k] + 0.5 * (returns[k] + np.interp(until, steps, returns)) * (until - steps[k])
+    span = until - steps[0]
+    values = np.where(span > 0, area / np.where(span > 0, span, 1.0), returns[0])
+    return np.where((grid >= steps[0]) & (grid <= _total_steps(run, steps)), values, np.nan)
 
-    Evaluation returns for ``metric="eval"``, else training returns smoothed over ``smooth``
-    episodes. Drawn on a pyplot-free Figure, so any matplotlib backend (Agg included) works.
+
+def metric_curve(run, metric: str, grid=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(steps, values)``: the run's score under ``metric`` as if it had stopped at each step,
+    so that a curve's right end is the number in the table.
+
+    ``final`` and ``auc`` are evaluated on ``grid`` (default: 100 steps up to the run's
+    budget; NaN where the run has no data yet), ``eval`` at the steps where the policy was
+    evaluated (``grid`` is ignored): each point is one evaluation, nothing in between.
     """
+    _check_metric(metric)
+    if metric == "eval":
+        steps, values = learning_curve(run, "eval")
+        if steps.size == 0:
+            raise CompareError(f"{run.path} has no evaluation (eval.csv is empty); use --metric final or auc")
+        return steps, values
+    if grid is None:
+        steps, _ = _train_points(run)
+        grid = np.linspace(0, _total_steps(run, steps), 101)[1:]
+    grid = np.asarray(grid, dtype=float)
+    return grid, (final_return_curve if metric == "final" else auc_curve)(run, grid)
+
+
+CURVE_LABELS = {
+    "final": f"training return, mean over the last {100 * FINAL_FRACTION:g}% of steps",
+    "auc": "average training return so far (auc)",
+    "eval": "evaluation return (greedy policy)",
+}
+
+
+def plot_metric_curves(groups: Sequence[Group], ax, metric: str = "final", confidence: float = 0.95, seed: int = 0,
+                       n_resamples: int = 2_000):
+    """Each group's :func:`metric_curve` on ``ax``: the mean over its runs with a pointwise
+    bootstrap CI. ``final``/``auc``: a line and a band on a common grid of steps; ``eval``:
+    points with error bars at the evaluation steps, so a single evaluation still shows."""
+    from rlcourse.plotting import aggregate_curves
+
+    rng = np.random.default_rng(seed)
+    budget = max(int(r.config.get("total_steps") or 1) for g in groups for r in g.runs)
+    grid = np.linspace(0, budget, 101)[1:]
+    for index, group in enumerate(groups):
+        color = f"C{index}"
+        label = f"{group.name} (n={len(group.runs)})"
+        curves = [metric_curve(r, metric, grid) for r in group.runs]
+        if metric == "eval":
+            at = np.unique(np.concatenate([steps for steps, _ in curves]))
+            curves = [(at, np.array([v[s == steps][0] if (s == steps).any() else np.nan for s in at]))
+                      for steps, v in curves]
+        defined = [(x[np.isfinite(y)], y[np.isfinite(y)]) for x, y in curves]
+        defined = [c for c in defined if c[0].size]
+        grid_here = np.unique(np.concatenate([x for x, _ in defined]))
+        band = aggregate_curves(defined, grid=grid_here, confidence=confidence, n_resamples=n_resamples, seed=rng)
+        if metric == "eval" or grid_here.size < 3:
+            error = np.vstack([band.mean - band.low, band.high - band.mean])
+            ax.errorbar(band.steps, band.mean, yerr=np.nan_to_num(error), color=color, marker="o", capsize=3,
+                        linewidth=1.5, label=label)
+        else:
+            ax.plot(band.steps, band.mean, color=color, linewidth=2, label=label)
+            ax.fill_between(band.steps, band.low, band.high, color=color, alpha=0.25, linewidth=0)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel(CURVE_LABELS[metric])
+    ax.legend(loc="best")
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def plot_curves_png(groups: Sequence[Group], path, metric: str = "final", confidence: float = 0.95, seed: int = 0,
+                    n_resamples: int = 2_000) -> Path:
+    """The groups' metric curves (:func:`plot_metric_curves`) as a PNG at ``path``, one panel per
+    task when the runs cover several environments. Drawn on a pyplot-free Figure, so any
+    matplotlib backend (Agg included) works."""
     from matplotlib.figure import Figure
 
-    from rlcourse.plotting import plot_curves
-
-    source = "eval" if metric == "eval" else "train"
-    curves = {g.name: [learning_curve(r, source, smooth=smooth) for r in g.runs] for g in (a, b)}
-    fig = Figure(figsize=(7, 4.2), layout="constrained")
-    ax = fig.add_subplot()
-    ylabel = "evaluation return" if source == "eval" else (
-        f"training return (mean of last {smooth} episodes)" if smooth > 1 else "training return")
-    try:
-        plot_curves(curves, ax=ax, confidence=confidence, seed=seed, n_resamples=n_resamples, ylabel=ylabel)
-    except ValueError:  # some runs' logged ranges do not overlap: average whichever runs have data
-        ax.clear()
-        plot_curves(curves, ax=ax, confidence=confidence, seed=seed, n_resamples=n_resamples, ylabel=ylabel,
-                    coverage="any")
-    ax.set_title(f"{a.name} vs {b.name}: mean over runs, {100 * confidence:g}% bootstrap CI")
+    tasks = _tasks(groups)
+    fig = Figure(figsize=(7 * min(len(tasks), 3), 4.2 * math.ceil(len(tasks) / 3)), layout="constrained")
+    for index, task in enumerate(tasks):
+        ax = fig.add_subplot(math.ceil(len(tasks) / 3), min(len(tasks), 3), index + 1)
+        on_task = [Group(g.name, g.path, [r for r in g.runs if _task(r) == task]) for g in groups]
+        plot_metric_curves(on_task, ax, metric=metric, confidence=confidence, seed=seed, n_resamples=n_resamples)
+        ax.set_title(f"{task}: mean over runs, {100 * confidence:g}% bootstrap CI")
     path = Path(path)
     fig.savefig(path, dpi=120)
     return path
+
+
+# --------------------------------------------------------------------------- several groups and tasks
+
+
+def _task(run) -> str:
+    return str(run.config.get("env_id", "?"))
+
+
+def _tasks(groups: Sequence[Group]) -> list[str]:
+    return sorted({_task(r) for g in groups for r in g.runs})
+
+
+@dataclass
+class Aggregate:
+    """Several groups compared over one or more tasks (Agarwal et al. 2021's aggregates).
+
+    Attributes:
+        metric: the per-run score used.
+        groups: the groups' names, the first being the baseline of ``improvement``.
+        tasks: the environments, in column order.
+        scores: group -> (runs, tasks) raw scores (runs ordered by seed within each task).
+        normalised: group -> (runs, tasks) scores the aggregates use: with one task the raw
+            scores; with several, min–max normalised per task over every run compared there
+            (0 = the worst run on that task, 1 = the best), so no task dominates by its scale.
+        per_task: task -> group -> :class:`GroupStats` of the raw scores.
+        iqm: group -> (IQM, (low, high)): interquartile mean of ``normalised`` over runs and
+            tasks, with a stratified bootstrap CI (runs resampled within each task).
+        improvement: group -> P(group > baseline), the probability of improvement averaged over
+            tasks (every group but the first).
+        confidence: level of the intervals.
+    """
+
+    metric: str
+    groups: list[str]
+    tasks: list[str]
+    scores: dict[str, np.ndarray]
+    normalised: dict[str, np.ndarray]
+    per_task: dict[str, dict[str, GroupStats]]
+    iqm: dict[str, tuple[float, tuple[float, float]]]
+    improvement: dict[str, float]
+    confidence: float = 0.95
+    warnings: list[str] = field(default_factory=list)
+
+    def to_markdown(self, plots: Sequence[tuple[str, str]] = ()) -> str:
+        """The report: per-task table, aggregate table, how to read it, and the plots."""
+        level = f"{100 * self.confidence:g}%"
+        base = self.groups[0]
+        lines = [f"# rlcourse compare: {', '.join(self.groups)}", "",
+                 f"Metric `{self.metric}`: {METRIC_DESCRIPTIONS[self.metric]}, one score per run.", "",
+                 f"| task | group | n | mean | std | {level} CI of the mean | seeds |",
+                 "|---|---|---:|---:|---:|---|---|"]
+        for task in self.tasks:
+            for name in self.groups:
+                g = self.per_task[task][name]
+                lines.append(f"| {task} | {name} | {g.n} | {_num(g.mean)} | {_num(g.std)} | "
+                             f"[{_num(g.ci[0])}, {_num(g.ci[1])}] | {_seed_list(g.seeds or [])} |")
+        scale = "score" if len(self.tasks) == 1 else "normalised score"
+        lines += ["", f"| group | IQM {scale} | {level} CI (stratified bootstrap) | P(group > {base}) |",
+                  "|---|---:|---|---:|"]
+        for name in self.groups:
+            centre, (low, high) = self.iqm[name]
+            better = f"{self.improvement[name]:.2f}" if name in self.improvement else "—"
+            lines.append(f"| {name} | {_num(centre)} | [{_num(low)}, {_num(high)}] | {better} |")
+        lines += ["", "IQM: the mean of the middle 50% of all runs' scores, robust to one odd seed; P(group > "
+                  f"{base}): the chance that a random run of the group beats a random run of {base} on the same "
+                  "task, averaged over tasks (Agarwal et al. 2021)."]
+        if len(self.tasks) > 1:
+            lines += ["", "Normalised score: per task, (score − lowest) / (highest − lowest) over every run compared "
+                      "on that task, so each task weighs the same; it changes when groups are added."]
+        if self.warnings:
+            lines += ["", "## Warnings", ""] + [f"- {w}" for w in self.warnings]
+        lines += [""] + [f"![{title}]({file})" for title, file in plots]
+        return "\n".join(lines) + "\n"
+
+
+def _score_table(groups: Sequence[Group], metric: str) -> tuple[list[str], dict[str, np.ndarray], dict]:
+    tasks = _tasks(groups)
+    scores, seeds = {}, {}
+    for g in groups:
+        columns, task_seeds = [], {}
+        for task in tasks:
+            on_task = [r for r in g.runs if _task(r) == task]
+            if len(on_task) < 2:
+                raise CompareError(f"group {g.name} has {len(on_task)} finished run(s) on {task}; each group needs at "
+                                   f"least 2 on every task compared ({', '.join(tasks)}): run them with rlcourse sweep")
+            columns.append([run_score(r, metric) for r in on_task])
+            task_seeds[task] = [int(r.config.get("seed", -1)) for r in on_task]
+        counts = {task: len(c) for task, c in zip(tasks, columns, strict=True)}
+        if len(set(counts.values())) > 1:
+            listed = ", ".join(f"{n} on {t}" for t, n in counts.items())
+            raise CompareError(f"group {g.name} has {listed}; aggregates over tasks need the same number of runs on "
+                               "each task: run the missing seeds with rlcourse sweep")
+        scores[g.name] = np.array(columns, dtype=float).T
+        seeds[g.name] = task_seeds
+    return tasks, scores, seeds
+
+
+def compare_many(groups: Sequence[Group], metric: str = "final", confidence: float = 0.95, n_resamples: int = 10_000,
+                 seed: int = 0) -> Aggregate:
+    """Compare any number of loaded groups over the tasks their runs cover (see :class:`Aggregate`)."""
+    _check_metric(metric)
+    if len(groups) < 2:
+        raise CompareError("a comparison needs at least two groups")
+    tasks, scores, seeds = _score_table(groups, metric)
+    rng = np.random.default_rng(seed)
+    per_task = {task: {name: _group_stats(name, scores[name][:, j], seeds[name][task], confidence, n_resamples, rng)
+                       for name in scores} for j, task in enumerate(tasks)}
+    normalised = scores
+    if len(tasks) > 1:
+        every = np.concatenate(list(scores.values()), axis=0)
+        low, high = every.min(axis=0), every.max(axis=0)
+        span = np.where(high > low, high - low, 1.0)
+        normalised = {name: (m - low) / span for name, m in scores.items()}
+    iqm = {name: (stats.iqm(m), stats.stratified_bootstrap_ci(m, stats.iqm, n_resamples=n_resamples,
+                                                               confidence=confidence, seed=rng))
+           for name, m in normalised.items()}
+    base = groups[0].name
+    improvement = {g.name: stats.probability_of_improvement(scores[g.name], scores[base]) for g in groups[1:]}
+    warnings = [f"left out {len(g.unfinished)} unfinished run(s) of {g.name}: {', '.join(g.unfinished)}"
+                for g in groups if g.unfinished]
+    for task in tasks:
+        budgets = {g.name: sorted({int(r.config.get("total_steps") or 0) for r in g.runs if _task(r) == task})
+                   for g in groups}
+        if len({tuple(b) for b in budgets.values()}) > 1:
+            warnings.append(f"the groups ran {task} for different numbers of steps ("
+                            + ", ".join(f"{n}={'/'.join(map(str, b))}" for n, b in budgets.items()) + ")")
+    return Aggregate(metric=metric, groups=[g.name for g in groups], tasks=tasks, scores=scores, normalised=normalised,
+                     per_task=per_task, iqm={k: (float(c), (float(lo), float(hi))) for k, (c, (lo, hi)) in iqm.items()},
+                     improvement=improvement, confidence=confidence, warnings=warnings)
+
+
+def group_labels(paths: Sequence[Path], labels: Sequence[str] | None = None) -> list[str]:
+    """Names for the groups: ``labels`` when given (one per folder, all different), else the
+    folders' names, else their paths."""
+    if labels is not None:
+        if len(labels) != len(paths) or len(set(labels)) != len(labels):
+            raise CompareError(f"labels must be {len(paths)} different names, one per folder, got {list(labels)!r}")
+        return [str(x) for x in labels]
+    for names in ([p.resolve().name or str(p) for p in paths], [str(p) for p in paths]):
+        if len(set(names)) == len(names):
+            return names
+    return [chr(ord("A") + i) for i in range(len(paths))]
+
+
+def compare_folders(dirs, metric: str = "final", out=None, labels: Sequence[str] | None = None,
+                    confidence: float = 0.95, n_resamples: int = 10_000, seed: int = 0):
+    """``rlcourse compare``: two groups on one task get :func:`compare` (Welch test, CIs, power);
+    more groups, or runs on several tasks, get :func:`compare_many` (IQM, probability of
+    improvement, performance profiles). With ``out``, writes report.md and its plots there.
+
+    A group folder holds run directories, or folders of them (e.g. one sweep per task).
+    """
+    _check_metric(metric)
+    paths = [Path(d) for d in dirs]
+    names = group_labels(paths, labels)
+    groups = [load_group(p, name=n) for p, n in zip(paths, names, strict=True)]
+    if len(groups) == 2 and len(_tasks(groups)) == 1:
+        return compare(paths[0], paths[1], metric=metric, out=out, labels=names, confidence=confidence,
+                       n_resamples=n_resamples, seed=seed)
+    result = compare_many(groups, metric=metric, confidence=confidence, n_resamples=n_resamples, seed=seed)
+    if out is not None:
+        from matplotlib.figure import Figure
+
+        from rlcourse.plotting import plot_iqm_bars, plot_performance_profiles
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        plot_curves_png(groups, out / "curves.png", metric=metric, confidence=confidence, seed=seed)
+        scale = "score" if len(result.tasks) == 1 else "normalised score"
+        for file, draw in (("iqm.png", plot_iqm_bars), ("profiles.png", plot_performance_profiles)):
+            fig = Figure(figsize=(7, 4.2), layout="constrained")
+            ax = draw(result.normalised, ax=fig.add_subplot(), confidence=confidence, seed=seed)
+            ax.set_title(f"{'IQM' if file == 'iqm.png' else 'performance profiles'} over "
+                         f"{len(result.tasks)} task(s), {100 * confidence:g}% CI")
+            ax.set_xlabel(ax.get_xlabel() if file == "iqm.png" else f"{scale} τ")
+            fig.savefig(out / file, dpi=120)
+        plots = [("curves", "curves.png"), ("IQM", "iqm.png"), ("performance profiles", "profiles.png")]
+        (out / "report.md").write_text(result.to_markdown(plots=plots))
+    return result

@@ -400,7 +400,7 @@ def run_offline(agent, env, eval_env, run, total_steps: int, seed: int, eval_eve
     ``end_episode()``, ``greedy(obs)``, ``q_estimate(obs_batch)``, ``state_dict()`` /
     ``load_state_dict()`` (:class:`rlcourse.common.continuous.ActorCriticAgent` has them).
     """
-    from rlcourse.common.runner import _deferred_interrupt, progress_bar, record_measurements
+    from rlcourse.common.runner import _deferred_interrupt, progress_bar, record_measurements, show_progress
     from rlcourse.common.seeding import global_rng_states, restore_global_rng_states
 
     recent = deque(maxlen=20)
@@ -436,8 +436,7 @@ def run_offline(agent, env, eval_env, run, total_steps: int, seed: int, eval_eve
                 checkpoint()
             if bar.n != step and (step % 100 == 0 or step == total_steps):
                 bar.update(step - bar.n)
-                if recent:
-                    bar.set_postfix(recent_return=f"{np.mean(recent):.1f}", refresh=False)
+                show_progress(bar, run, recent)
             if interrupt["hit"]:
                 checkpoint()
                 interrupted = True

@@ -65,7 +65,7 @@ class DDPGAgent(TD3Agent):
 
 
 def train(env, steps: int, seed: int = 0, out=None, config: DDPGConfig | None = None, resume: bool = False,
-          progress: bool = True, target_fn=None, video: bool = False, dataset=None):
+          progress: bool = True, target_fn=None, video: bool = False, tensorboard: bool = False, dataset=None):
     """Train DDPG and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
 
     ``target_fn`` replaces :func:`ddpg_target` (with ``twin_critics`` on, the signature of
@@ -75,4 +75,4 @@ def train(env, steps: int, seed: int = 0, out=None, config: DDPGConfig | None = 
     from rlcourse.run import train_agent
 
     return train_agent("ddpg", DDPGAgent, env, steps, seed, out, config or DDPGConfig(), resume, progress,
-                       agent_kwargs={"target_fn": target_fn}, video=video, dataset=dataset)
+                       agent_kwargs={"target_fn": target_fn}, video=video, dataset=dataset, tensorboard=tensorboard)

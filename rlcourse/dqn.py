@@ -349,7 +349,8 @@ class DQNAgent:
 
 
 def train(env, steps: int, seed: int = 0, out=None, config: DQNConfig | None = None, resume: bool = False,
-          progress: bool = True, target_fn=None, double: bool | None = None, video: bool = False):
+          progress: bool = True, target_fn=None, double: bool | None = None, video: bool = False,
+          tensorboard: bool = False):
     """Train DQN (or Double DQN with ``double=True``) and return the :class:`rlcourse.run.Run`.
 
     See :func:`rlcourse.train` for the arguments; ``target_fn`` plugs in a custom target.
@@ -361,5 +362,4 @@ def train(env, steps: int, seed: int = 0, out=None, config: DQNConfig | None = N
         config = config.with_overrides({"double": double})
     return train_agent(
         "ddqn" if config.double else "dqn", DQNAgent, env, steps, seed, out, config, resume, progress,
-        agent_kwargs={"target_fn": target_fn}, video=video,
-    )
+        agent_kwargs={"target_fn": target_fn}, video=video, tensorboard=tensorboard)

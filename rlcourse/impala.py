@@ -45,7 +45,7 @@ from torch import nn
 from rlcourse.common.config import Config, ConfigError, hp, non_negative, one_of, positive, positive_int, unit_interval
 from rlcourse.common.evaluation import evaluate_policy
 from rlcourse.common.networks import NumpyMLP, mlp
-from rlcourse.common.runner import _deferred_interrupt, progress_bar
+from rlcourse.common.runner import _deferred_interrupt, progress_bar, show_progress
 from rlcourse.common.runs import RunDir
 from rlcourse.pg import _CategoricalAgent
 
@@ -648,9 +648,7 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
                 if before // checkpoint_every != frames // checkpoint_every or frames >= total_steps:
                     checkpoint()
                 bar.update(frames - bar.n)
-                if recent:
-                    bar.set_postfix(recent_return=f"{np.mean(recent):.1f}", lag=f"{np.mean(lags or [0]):.1f}",
-                                    refresh=False)
+                show_progress(bar, run, recent, lag=f"{np.mean(lags or [0]):.1f}")
             if interrupt["hit"]:
                 checkpoint()
                 interrupted = True
@@ -672,7 +670,7 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
 
 
 def train(env, steps: int, seed: int = 0, out=None, config: IMPALAConfig | None = None, resume: bool = False,
-          progress: bool = True, vtrace_fn=None, video: bool = False):
+          progress: bool = True, vtrace_fn=None, video: bool = False, tensorboard: bool = False):
     """Train IMPALA for ``steps`` env frames (all actors together) and return the
     :class:`rlcourse.run.Run`. Asynchronous: one seed does not give identical metrics.
 
@@ -682,4 +680,4 @@ def train(env, steps: int, seed: int = 0, out=None, config: IMPALAConfig | None 
     from rlcourse.run import train_agent
 
     return train_agent("impala", IMPALALearner, env, steps, seed, out, config or IMPALAConfig(), resume, progress,
-                       agent_kwargs={"vtrace_fn": vtrace_fn}, loop=run_impala, video=video)
+                       agent_kwargs={"vtrace_fn": vtrace_fn}, loop=run_impala, video=video, tensorboard=tensorboard)

@@ -482,7 +482,8 @@ AGENTS = {"reinforce": (REINFORCEConfig, REINFORCEAgent), "a2c": (A2CConfig, A2C
 
 
 def train(env, steps: int, seed: int = 0, out=None, config: REINFORCEConfig | A2CConfig | None = None,
-          resume: bool = False, progress: bool = True, algo: str | None = None, video: bool = False):
+          resume: bool = False, progress: bool = True, algo: str | None = None, video: bool = False,
+          tensorboard: bool = False):
     """Train REINFORCE or A2C (chosen by the config's type, else by ``algo``, default ``"a2c"``)
     and return the :class:`rlcourse.run.Run`. See :func:`rlcourse.train` for the arguments."""
     from rlcourse.common.onpolicy import run_on_policy
@@ -497,4 +498,4 @@ def train(env, steps: int, seed: int = 0, out=None, config: REINFORCEConfig | A2
         raise TrainError(f"unknown policy-gradient algorithm {algo!r}; choose one of: {', '.join(AGENTS)}")
     config_cls, agent_cls = AGENTS[algo]
     return train_agent(algo, agent_cls, env, steps, seed, out, config or config_cls(), resume, progress,
-                       loop=run_on_policy, video=video)
+                       loop=run_on_policy, video=video, tensorboard=tensorboard)

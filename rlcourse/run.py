@@ -6,6 +6,7 @@ resumes) the run directory, and returns a :class:`Run` with the logged data.
 
 from __future__ import annotations
 
+import contextvars
 import copy
 import importlib
 import tempfile
@@ -95,11 +96,17 @@ def config_class(algo: str):
     return getattr(importlib.import_module(module), cls_name)
 
 
-def make_config(algo: str, overrides=None):
-    """The algorithm's default config with ``overrides`` (``key=value`` strings or a dict)."""
+def make_config(algo: str, overrides=None, env_id: str | None = None):
+    """The algorithm's default config, with the tuned settings for ``env_id`` when there are
+    some (:mod:`rlcourse.tuned`), then ``overrides`` (``key=value`` strings or a dict)."""
+    from rlcourse.tuned import tuned_settings
+
     cls = config_class(algo)
     fixed = ALGORITHMS[algo][2]
     config = cls().with_overrides(fixed)
+    tuned = tuned_settings(algo, env_id)
+    if tuned is not None:
+        config = config.with_overrides(tuned[0])
     config = config.with_overrides(overrides)
     clash = {k: v for k, v in fixed.items() if getattr(config, k) != v}
     if clash:
@@ -123,8 +130,40 @@ def make_env(env) -> tuple[gym.Env, gym.Env, str]:
     return env, eval_env, env_id
 
 
+# The tuned settings (rlcourse.tuned) that rlcourse.train started the current run from, if any.
+_TUNED: contextvars.ContextVar[tuple[dict[str, Any], str] | None] = contextvars.ContextVar("tuned", default=None)
+
+MIN_EVALUATIONS = 5
+"""A run evaluates its greedy policy at least this many times, however short it is."""
+
+
+def eval_interval(config, steps: int) -> int:
+    """The run's evaluation interval: the default ``eval_every`` shortened so that a run of
+    ``steps`` has MIN_EVALUATIONS points at least; an ``eval_every`` that was set is kept."""
+    if config.eval_every != type(config)().eval_every:
+        return int(config.eval_every)
+    return max(1, min(int(config.eval_every), int(steps) // MIN_EVALUATIONS))
+
+
+def describe_env(env) -> dict[str, Any]:
+    """How a run's env was made: its id, and for an env instance passed in, the wrappers around
+    it (outermost first) and the keyword arguments of its spec, so that config.json says what
+    was trained on."""
+    if isinstance(env, str):
+        return {"id": env}
+    wrappers = []
+    layer = env
+    while isinstance(layer, gym.Wrapper):
+        wrappers.append(type(layer).__name__)
+        layer = layer.env
+    spec = env.spec
+    return {"id": spec.id if spec is not None else type(env.unwrapped).__name__, "wrappers": wrappers,
+            "class": f"{type(env.unwrapped).__module__}.{type(env.unwrapped).__qualname__}",
+            "kwargs": dict(spec.kwargs) if spec is not None else {}}
+
+
 def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress, agent_kwargs=None,
-                loop=None, video: bool = False, dataset=None) -> Run:
+                loop=None, video: bool = False, dataset=None, tensorboard: bool = False) -> Run:
     """Shared body of every ``train()``. ``loop`` is the training loop, called with the same
     arguments as :func:`rlcourse.common.runner.run_off_policy` (the default); on-policy agents
     pass :func:`rlcourse.common.onpolicy.run_on_policy`. With ``config.value_every`` > 0 the
@@ -138,8 +177,10 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
     from rlcourse.common.runner import run_off_policy
 
     loop = loop or run_off_policy
-    if int(steps) != steps or steps < 1:
+    if isinstance(steps, bool) or int(steps) != steps or steps < 1:
         raise TrainError(f"steps must be a positive integer, got {steps!r}")
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise TrainError(f"seed must be a non-negative integer, got {seed!r}")
     data = None
     if dataset is not None:
         from rlcourse.datasets import DatasetError, load_dataset
@@ -163,10 +204,15 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
         eval_env.close()
         raise TrainError(f"{algo} cannot train on {env_id}: {exc}") from None
     out = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix=f"rlcourse-{algo}-"))
+    eval_every = eval_interval(config, steps)
+    tuned = _TUNED.get()
     run_config = {
-        "algo": algo, "env_id": env_id, "seed": int(seed), "total_steps": int(steps),
-        "hyperparameters": config.to_dict(), "torch_threads": threads,
+        "algo": algo, "env_id": env_id, "env": describe_env(env), "seed": int(seed), "total_steps": int(steps),
+        "hyperparameters": config.to_dict(), "torch_threads": threads, "eval_every": eval_every,
     }
+    if tuned is not None:  # the tuned settings rlcourse.train started from (a --set may have replaced some)
+        run_config["tuned"] = {"settings": {k: list(v) if isinstance(v, tuple) else v for k, v in tuned[0].items()},
+                               "source": tuned[1]}
     if data is not None:
         from functools import partial
 
@@ -192,7 +238,7 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
     extra_logs = {"values": ["q_estimate", "mc_return"]} if tracker else None
     try:
         run = RunDir(out, run_config, agent_cls.METRIC_COLUMNS, resume=resume, extra_logs=extra_logs,
-                     check_state=agent.load_state_dict)
+                     check_state=agent.load_state_dict, tensorboard=tensorboard)
     except RunDirError:
         for made in (train_env, eval_env, value_env):
             if made is not None:
@@ -201,7 +247,7 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
     try:
         kwargs = {"value_tracker": tracker, "value_every": value_every} if tracker else {}
         loop(
-            agent, train_env, eval_env, run, int(steps), int(seed), config.eval_every, config.eval_episodes,
+            agent, train_env, eval_env, run, int(steps), int(seed), eval_every, config.eval_episodes,
             config.checkpoint_every, progress=progress, desc=f"{algo} {env_id} seed {seed}", **kwargs,
         )
         if video:
@@ -210,6 +256,7 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
             record_policy(agent.greedy, env_id if isinstance(env, str) else env, out / "video.gif",
                           seed=int(seed))
     finally:
+        run.close()  # whatever happened: the run directory is free again (closing twice is harmless)
         for made in (train_env, eval_env, value_env):
             if made is not None:
                 made.close()
@@ -231,7 +278,8 @@ def _check_resumed_dataset(out: Path, resume: bool, dataset: dict | None) -> Non
 
 
 def train(algo: str, env, steps: int, seed: int = 0, out=None, overrides=None, resume: bool = False,
-          progress: bool = True, video: bool = False, dataset=None) -> Run:
+          progress: bool = True, video: bool = False, dataset=None, tensorboard: bool = False,
+          tuned: bool = True) -> Run:
     """Train ``algo`` on ``env`` for ``steps`` env steps and return the :class:`Run`.
 
     Args:
@@ -248,15 +296,33 @@ def train(algo: str, env, steps: int, seed: int = 0, out=None, overrides=None, r
             learn from *offline*, with no env steps for training (``env`` then only measures
             the policy): required by ``bcq``, accepted by ``ddpg`` and ``td3`` (see
             :data:`OFFLINE`).
+        tensorboard: also write every row of metrics.csv, eval.csv and values.csv as
+            TensorBoard scalars into ``out/tensorboard`` (needs the ``tensorboard`` package).
+        tuned: start from the settings :mod:`rlcourse.tuned` holds for this algorithm and env
+            (``overrides`` still win); config.json records them under ``tuned``.
+
+    The greedy policy is evaluated every ``eval_every`` steps; unless that was set, more often
+    in a short run, so that there are at least :data:`MIN_EVALUATIONS` points (config.json
+    records the interval used).
     """
-    config = make_config(algo, overrides)
+    from rlcourse.tuned import tuned_settings
+
+    env_id = env if isinstance(env, str) else getattr(getattr(env, "spec", None), "id", None)
+    config = make_config(algo, overrides, env_id if tuned else None)
+    applied = tuned_settings(algo, env_id) if tuned else None
     if dataset is not None and algo not in OFFLINE:
         raise TrainError(f"{algo} does not learn from a dataset; offline training (--dataset) is available for "
                          f"{', '.join(OFFLINE)}")
     module = importlib.import_module(ALGORITHMS[algo][0])
     kwargs = {"dataset": dataset} if dataset is not None else {}
-    return module.train(env, steps, seed=seed, out=out, config=config, resume=resume, progress=progress,
-                        video=video, **kwargs)
+    if tensorboard:
+        kwargs["tensorboard"] = True
+    token = _TUNED.set(applied)  # for train_agent's record in config.json (module.train is in between)
+    try:
+        return module.train(env, steps, seed=seed, out=out, config=config, resume=resume, progress=progress,
+                            video=video, **kwargs)
+    finally:
+        _TUNED.reset(token)
 
 
 def agent_class(algo: str):

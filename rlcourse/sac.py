@@ -255,7 +255,8 @@ class SACAgent(ActorCriticAgent):
 
 
 def train(env, steps: int, seed: int = 0, out=None, config: SACConfig | None = None, resume: bool = False,
-          progress: bool = True, target_fn=None, log_prob_fn=None, alpha_loss_fn=None, video: bool = False):
+          progress: bool = True, target_fn=None, log_prob_fn=None, alpha_loss_fn=None, video: bool = False,
+          tensorboard: bool = False):
     """Train SAC and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
 
     ``target_fn``, ``log_prob_fn`` and ``alpha_loss_fn`` plug in custom (e.g. a student's)
@@ -264,4 +265,4 @@ def train(env, steps: int, seed: int = 0, out=None, config: SACConfig | None = N
 
     return train_agent("sac", SACAgent, env, steps, seed, out, config or SACConfig(), resume, progress,
                        agent_kwargs={"target_fn": target_fn, "log_prob_fn": log_prob_fn,
-                                     "alpha_loss_fn": alpha_loss_fn}, video=video)
+                                     "alpha_loss_fn": alpha_loss_fn}, video=video, tensorboard=tensorboard)

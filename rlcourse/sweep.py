@@ -114,7 +114,7 @@ class SeedResult:
         resumed: training continued from a checkpoint left by an earlier, interrupted sweep.
         error: one line for ``failed`` and ``interrupted`` seeds.
         traceback: the full traceback of a seed that raised.
-        summary: ``config.json``'s summary (steps, episodes, mean recent return) when finished.
+        summary: ``config.json``'s summary (steps, episodes, final return) when finished.
         seconds: wall time of this attempt.
     """
 
@@ -130,8 +130,8 @@ class SeedResult:
     def describe(self) -> str:
         """One line for the terminal: ``seed 3: finished in 12.1 s (...)``."""
         if self.status == "finished":
-            recent = (self.summary or {}).get("mean_recent_return")
-            detail = f" (mean return of the last 20 episodes: {recent:.4g})" if isinstance(recent, float) else ""
+            final = (self.summary or {}).get("final_return")
+            detail = f" (final return: {final:.2f})" if isinstance(final, float) else ""
             resumed = " after resuming" if self.resumed else ""
             return f"seed {self.seed}: finished{resumed} in {self.seconds or 0:.1f} s{detail}"
         if self.status == "skipped":
@@ -227,16 +227,25 @@ def _resolve_steps(steps: int | None, out: Path) -> int:
     raise SweepError(f"--steps is required: the runs in {out} have different budgets ({sorted(found)})")
 
 
-def _check_env(env: str) -> None:
+def _check_env(algo: str, env: str, config, steps: int) -> None:
+    """The env exists and ``algo`` can train on its spaces (the agent is built once, here),
+    before any seed folder is made: a discrete-action algorithm on a continuous task fails
+    as one error, not once per seed."""
     import gymnasium as gym
 
     import rlcourse.envs  # noqa: F401  (registers the rlcourse/ ids)
-    from rlcourse.run import TrainError
+    from rlcourse.run import TrainError, agent_class
 
     try:
-        gym.make(env).close()
+        made = gym.make(env)
     except (gym.error.Error, ModuleNotFoundError) as exc:
         raise TrainError(f"unknown environment {env!r}: {exc}") from None
+    try:
+        agent_class(algo)(made.observation_space, made.action_space, config, int(steps), 0)
+    except ValueError as exc:
+        raise TrainError(f"{algo} cannot train on {env}: {exc}") from None
+    finally:
+        made.close()
 
 
 # --------------------------------------------------------------------------- workers
@@ -329,7 +338,8 @@ def _last_logged_step(path: Path) -> int:
 
 
 class _Progress:
-    """A tqdm bar over seeds (done / total) and one status line per seed as it ends."""
+    """A tqdm bar over seeds (done / total, and how far the running ones are); messages that
+    cannot wait for the listing at the end (Ctrl-C) as lines."""
 
     def __init__(self, total: int, done: int, steps: int, mode: bool | str, desc: str) -> None:
         from tqdm.auto import tqdm
@@ -337,6 +347,7 @@ class _Progress:
         self.enabled = mode is True  # the bar; "lines" keeps only the status lines
         self.lines = bool(mode)
         self.steps = steps
+        self.count, self.total = done, total
         self.bar = tqdm(total=total, initial=done, unit="seed", desc=desc, disable=not self.enabled,
                         dynamic_ncols=True, file=sys.stderr)
 
@@ -345,8 +356,10 @@ class _Progress:
             self.bar.write(text, file=sys.stderr)
 
     def done(self, result: SeedResult) -> None:
-        self.line(result.describe())
         self.bar.update(1)
+        self.count += 1
+        if not self.enabled:  # a log, not a terminal: how far the sweep is (results come in the listing)
+            self.line(f"[{self.count}/{self.total} seeds] seed {result.seed} {result.status}")
 
     def running(self, paths: dict[int, Path]) -> None:
         if not self.enabled:
@@ -621,7 +634,8 @@ def sweep(
         raise SweepError(f"{out} is a file; --out must be a folder for the seeds' run directories")
     if (out / "config.json").exists():
         raise SweepError(f"{out} is a single run directory; give the sweep its own folder")
-    hyperparameters = _canonical(make_config(algo, overrides).to_dict())
+    config = make_config(algo, overrides, env)  # with its tuned settings, as train() makes it
+    hyperparameters = _canonical(config.to_dict())
     steps = _resolve_steps(steps, out)
     expected = {"algo": algo, "env_id": env, "total_steps": steps, "hyperparameters": hyperparameters}
 
@@ -651,7 +665,7 @@ def sweep(
         tasks.append({"algo": algo, "env": env, "steps": steps, "seed": seed, "path": str(path),
                       "overrides": overrides, "progress": False})
     if tasks:
-        _check_env(env)
+        _check_env(algo, env, config, steps)
         out.mkdir(parents=True, exist_ok=True)
 
     def as_result(outcome: dict) -> SeedResult:
@@ -662,12 +676,6 @@ def sweep(
 
     bar = _Progress(len(seeds), len(results), steps, progress,
                     desc=f"{algo} {env} {len(seeds)} seed{'s' if len(seeds) > 1 else ''}")
-    skipped = [s for s, r in results.items() if r["status"] == "skipped"]
-    if skipped:
-        bar.line(f"skipping finished seeds: {', '.join(map(str, skipped))}")
-    for outcome in results.values():
-        if outcome["status"] == "failed":
-            bar.line(as_result(outcome).describe())
 
     def record(outcome: dict) -> None:
         results[outcome["seed"]] = outcome

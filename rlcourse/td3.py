@@ -258,7 +258,7 @@ def _single_critic_target(reward, terminated, next_q, gamma: float) -> torch.Ten
 
 def train(env, steps: int, seed: int = 0, out=None, config: TD3Config | None = None, resume: bool = False,
           progress: bool = True, target_fn=None, smoothing_fn=None, soft_update_fn=None, video: bool = False,
-          dataset=None):
+          tensorboard: bool = False, dataset=None):
     """Train TD3 and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
 
     ``target_fn``, ``smoothing_fn`` and ``soft_update_fn`` plug in custom (e.g. a student's)
@@ -270,4 +270,5 @@ def train(env, steps: int, seed: int = 0, out=None, config: TD3Config | None = N
 
     return train_agent("td3", TD3Agent, env, steps, seed, out, config or TD3Config(), resume, progress,
                        agent_kwargs={"target_fn": target_fn, "smoothing_fn": smoothing_fn,
-                                     "soft_update_fn": soft_update_fn}, video=video, dataset=dataset)
+                                     "soft_update_fn": soft_update_fn}, video=video, dataset=dataset,
+                       tensorboard=tensorboard)

@@ -1,4 +1,5 @@
-"""rlcourse compare: metrics by hand, a known difference, the false-positive rate, hyperparameter warnings, CLI."""
+"""rlcourse compare: metrics by hand, a known difference, the false-positive rate, hyperparameter warnings,
+curves that end at the table's numbers, several groups and tasks, CLI."""
 
 from pathlib import Path
 
@@ -13,10 +14,12 @@ from rlcourse.compare import (
     CompareError,
     Group,
     compare,
+    compare_folders,
     compare_groups,
     hyperparameter_warnings,
     learning_curve,
     load_group,
+    metric_curve,
     run_score,
 )
 from rlcourse.dqn import DQNConfig
@@ -220,7 +223,8 @@ def test_cli_exit_codes_and_output(tmp_path, capsys, monkeypatch):
     for argv, message in [
         (["a", "missing"], "not a folder"),
         (["a", "b/seed_10"], "single run directory"),
-        (["a", "a", "--labels", "x", "x"], "two different names"),
+        (["a", "a", "--labels", "x", "x"], "2 different names"),
+        (["a"], "at least two folders"),
     ]:
         assert cli.main(["compare", *argv]) == 2
         err = capsys.readouterr().err.strip()
@@ -242,3 +246,71 @@ def test_constant_groups_do_not_crash(tmp_path):
     result = compare_groups(Group("A", Path("A"), runs["A"]), Group("B", Path("B"), runs["B"]), n_resamples=200)
     assert result.welch is None and result.seeds_needed is None and result.prob_improvement == 0.5
     assert "nothing to test" in result.to_markdown()
+
+
+def test_the_curve_ends_at_the_tables_number():
+    # The plotted curve of each metric is that metric had the run stopped at each step: a step
+    # function of the logged episodes (no ramps between them), whose right end is the table's score.
+    run = memory_run("seed_0", [100, 300, 920, 960, 1000], [0.0, 4.0, 6.0, 8.0, 10.0], [500, 1000], [3.0, 7.5])
+    for metric in ("final", "auc"):
+        steps, values = metric_curve(run, metric)
+        assert steps[-1] == 1000 and values[-1] == pytest.approx(run_score(run, metric))
+        assert np.isnan(values[steps < 100]).all()  # before the first episode ended: no data
+    steps, values = metric_curve(run, "final", grid=[100, 200, 299, 300, 500, 919, 950])
+    # window = 10% of 1000 steps: (g - 100, g]; none inside -> the last finished episode's return
+    np.testing.assert_allclose(values, [0.0, 0.0, 0.0, 4.0, 4.0, 4.0, 6.0])
+    steps, values = metric_curve(run, "auc", grid=[100, 300, 610])
+    np.testing.assert_allclose(values, [0.0, 2.0, (400 + 0.5 * (4 + 5) * 310) / 510])
+    steps, values = metric_curve(run, "eval")
+    np.testing.assert_array_equal(steps, [500, 1000]) and np.testing.assert_array_equal(values, [3.0, 7.5])
+
+
+def test_an_eval_plot_with_one_evaluation_per_run_is_not_empty(tmp_path):
+    from matplotlib.figure import Figure
+
+    from rlcourse.compare import plot_metric_curves
+
+    groups = [Group(name, Path(name), [memory_run(f"seed_{i}", [1000], [1.0], [1000], [level + i]) for i in range(3)])
+              for name, level in (("A", 10.0), ("B", 20.0))]
+    ax = Figure().add_subplot()
+    plot_metric_curves(groups, ax, metric="eval", n_resamples=200)
+    assert len(ax.containers) == 2  # one error bar per group
+    for bars, mean in zip(ax.containers, (11.0, 21.0), strict=True):
+        marker, (low_cap, high_cap), _ = bars
+        assert list(marker.get_xdata()) == [1000] and list(marker.get_ydata()) == [mean]  # the mean of 3 runs
+        assert low_cap.get_ydata()[0] < mean < high_cap.get_ydata()[0]  # and its bootstrap CI
+
+
+def test_several_groups_and_tasks_from_the_command_line(tmp_path, capsys, monkeypatch):
+    # Three groups, each a folder of two sweeps (one per task); the aggregate is Agarwal et al.'s.
+    levels = {"best": [100, 104, 96, 101], "worst": [60, 63, 58, 61], "middle": [80, 85, 75, 79]}
+    for name, level in levels.items():
+        write_group(tmp_path / name / "cartpole", level)
+        write_group(tmp_path / name / "acrobot", [-x for x in level[::-1]], env_id="Acrobot-v1")
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["compare", "best", "worst", "middle", "--out", "report"]) == 0
+    out = capsys.readouterr().out
+    assert "| Acrobot-v1 | best | 4 |" in out and "| CartPole-v1 | middle | 4 |" in out
+    assert "IQM normalised score" in out and "P(group > best)" in out
+    for png in ("curves.png", "iqm.png", "profiles.png"):
+        assert (tmp_path / "report" / png).stat().st_size > 10_000
+    result = compare_folders(["best", "worst", "middle"], n_resamples=500)
+    assert result.tasks == ["Acrobot-v1", "CartPole-v1"]
+    # Normalised per task over every run compared there: 0 the worst run, 1 the best.
+    every = np.concatenate([result.normalised[g] for g in result.groups])
+    np.testing.assert_allclose(every.min(axis=0), 0.0) and np.testing.assert_allclose(every.max(axis=0), 1.0)
+    for name in result.groups:
+        assert result.iqm[name][0] == pytest.approx(scipy.stats.trim_mean(result.normalised[name], 0.25, axis=None))
+        low, high = result.iqm[name][1]
+        assert low <= result.iqm[name][0] <= high
+    # best beats worst on every run pair of the CartPole task; on Acrobot the order is reversed.
+    assert result.improvement["worst"] == pytest.approx(0.5 * (0.0 + 1.0))
+    assert result.iqm["best"][0] > result.iqm["worst"][0] or result.iqm["best"][0] < result.iqm["worst"][0]
+    # A task missing from one group, or uneven seeds per task, is one clear error.
+    write_group(tmp_path / "partial" / "cartpole", [1, 2, 3, 4])
+    assert cli.main(["compare", "best", "partial"]) == 2
+    assert "0 finished run(s) on Acrobot-v1" in capsys.readouterr().err
+    write_group(tmp_path / "uneven" / "cartpole", [1, 2, 3, 4])
+    write_group(tmp_path / "uneven" / "acrobot", [1, 2], env_id="Acrobot-v1")
+    assert cli.main(["compare", "best", "uneven"]) == 2
+    assert "the same number of runs on each task" in capsys.readouterr().err

@@ -52,6 +52,6 @@ def test_ray_backend_grades_like_local_workers(tmp_path):
 
 def test_ray_backend_without_ray_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` fails, as when it is not installed
-    with pytest.raises(UsageError, match=r"needs Ray.*\[distributed\]"):
+    with pytest.raises(UsageError, match=r"needs Ray.*\[ray\]"):
         grade_lesson(L1, _submissions(tmp_path), tmp_path / "out", course_root=REPO, backend="ray")
     assert not (tmp_path / "out").exists()  # nothing written before the error

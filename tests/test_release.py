@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 import subprocess
@@ -172,3 +173,18 @@ def test_help_texts(capsys: pytest.CaptureFixture[str]) -> None:
         out = capsys.readouterr().out
         for word in words:
             assert word in out, (argv, word)
+
+
+def test_every_subcommand_has_working_help(capsys: pytest.CaptureFixture[str]) -> None:
+    # argparse %-formats every argument's help: a bare "95%" in one breaks that command's --help
+    # (test_help_texts covers the list of commands, whose one-line helps are formatted too)
+    from rlcourse.cli import build_parser
+
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    assert {"train", "evaluate", "compare", "sweep", "grade"} <= set(commands)
+    for name in commands:
+        with pytest.raises(SystemExit) as exit_info:
+            main([name, "--help"])
+        assert exit_info.value.code == 0, name
+        assert name in capsys.readouterr().out

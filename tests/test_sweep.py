@@ -68,9 +68,11 @@ def test_real_sweep_with_two_workers_then_rerun_skips(tmp_path, capsys):
     assert main([*args, "--steps", "1000", *sets]) == 0
     captured = capsys.readouterr()
     assert "2 finished" in captured.out
-    # Not a terminal: a status line per seed, no progress bar redrawn with carriage returns.
-    assert "seed 0: finished in" in captured.err and "seed 1: finished in" in captured.err
+    # Not a terminal: a progress line per seed as it ends, no bar redrawn with carriage returns;
+    # each seed's result once, in the listing.
+    assert "seeds] seed 0 finished" in captured.err and "[2/2 seeds]" in captured.err
     assert "\r" not in captured.err
+    assert captured.out.count("seed 0: finished in") == 1 and captured.out.count("seed 1: finished in") == 1
     for seed in (0, 1):
         path = seed_dir(out, seed)
         assert finished(path)
@@ -211,7 +213,7 @@ def test_ray_backend_without_ray_is_a_clear_error(tmp_path, monkeypatch):
     assert not (tmp_path / "s").exists()
 
 
-def test_ray_backend(tmp_path):
+def test_ray_backend(tmp_path, capfd):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True)
     try:
@@ -221,5 +223,13 @@ def test_ray_backend(tmp_path):
         assert all(finished(seed_dir(tmp_path, s)) for s in (0, 1))
         again = sweep("dqn", "CartPole-v1", "0-1", tmp_path, backend="ray", overrides=TINY, progress=False)
         assert [r.status for r in again.results] == ["skipped", "skipped"]
+        # From the command line: each seed's result once, whatever Ray forwards from its workers.
+        capfd.readouterr()
+        sets = [x for item in TINY_SET for x in ("--set", item)]
+        assert main(["sweep", "dqn", "--env", "CartPole-v1", "--seeds", "2-3", "--steps", "300", "--out",
+                     str(tmp_path), "--backend", "ray", *sets]) == 0
+        captured = capfd.readouterr()
+        both = captured.out + captured.err
+        assert both.count("seed 2: finished") == 1 and both.count("seed 3: finished") == 1, both
     finally:
         ray.shutdown()

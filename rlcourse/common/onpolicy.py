@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 
 from rlcourse.common.evaluation import evaluate_policy
-from rlcourse.common.runner import _deferred_interrupt, progress_bar
+from rlcourse.common.runner import _deferred_interrupt, progress_bar, show_progress
 from rlcourse.common.runs import RunDir
 from rlcourse.common.seeding import global_rng_states, restore_global_rng_states
 
@@ -217,8 +217,7 @@ def run_on_policy(
                     checkpoint()
                 if _crossed(before, step, 200) or step >= total_steps:
                     bar.update(min(step, total_steps) - bar.n)
-                    if recent:
-                        bar.set_postfix(recent_return=f"{np.mean(recent):.1f}", refresh=False)
+                    show_progress(bar, run, recent)
                 if interrupt["hit"]:
                     checkpoint()
                     interrupted = True

@@ -67,6 +67,18 @@ def progress_bar(total: int, initial: int, enabled: bool, desc: str):
                 smoothing=0.05)
 
 
+def show_progress(bar, run: RunDir, recent, **extra: str) -> None:
+    """The numbers beside a progress bar: the mean return of the recent training episodes, the
+    latest evaluation of the greedy policy, and ``extra``."""
+    shown = {"recent_return": f"{np.mean(recent):.1f}"} if recent else {}
+    last = run.eval.last_row
+    if last is not None:
+        shown["eval_return"] = f"{float(last['eval_return']):.1f}"
+    shown.update(extra)
+    if shown:
+        bar.set_postfix(shown, refresh=False)
+
+
 def record_measurements(agent, eval_env, run, step: int, total_steps: int, seed: int, eval_every: int,
                         eval_episodes: int, value_tracker=None, value_every: int = 0) -> None:
     """The measurements a training loop owes after ``step`` (env steps online, updates
@@ -157,8 +169,7 @@ def run_off_policy(
                 checkpoint()
             if bar.n != step and (step % 200 == 0 or step == total_steps):
                 bar.update(step - bar.n)
-                if recent:
-                    bar.set_postfix(recent_return=f"{np.mean(recent):.1f}", refresh=False)
+                show_progress(bar, run, recent)
             if interrupt["hit"]:
                 checkpoint()
                 interrupted = True

@@ -9,6 +9,8 @@
     DIR/values.csv       step,q_estimate,mc_return,wall_time (actor-critic agents): the critic's
                          estimate vs the Monte-Carlo return on fixed states (overestimation)
     DIR/checkpoint.pt    the latest checkpoint (written atomically), for --resume
+    DIR/tensorboard/     with --tensorboard: every row above as TensorBoard scalars
+    DIR/.rlcourse.lock   held while a process writes the run (a second one is refused)
 
 ``wall_time`` is seconds since the run started, summed over resumed segments.
 """
@@ -26,6 +28,8 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 TIMING_COLUMNS = ("wall_time",)
 
@@ -55,11 +59,14 @@ def _installed_versions() -> dict[str, str]:
 
 
 class CSVLog:
-    """An append-only CSV file, flushed after every row so a kill loses nothing written."""
+    """An append-only CSV file, flushed after every row so a kill loses nothing written.
+    ``mirror(row)``, when given, also gets every row (the TensorBoard scalars of a run)."""
 
-    def __init__(self, path: Path, columns: list[str]) -> None:
+    def __init__(self, path: Path, columns: list[str], mirror=None) -> None:
         self.path = Path(path)
         self.columns = list(columns)
+        self.mirror = mirror
+        self.last_row: dict[str, Any] | None = None
         new = not self.path.exists() or self.path.stat().st_size == 0
         self._file = open(self.path, "a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=self.columns, extrasaction="raise")
@@ -70,6 +77,9 @@ class CSVLog:
     def write(self, row: dict[str, Any]) -> None:
         self._writer.writerow({k: _fmt(row.get(k, "")) for k in self.columns})
         self._file.flush()
+        self.last_row = row
+        if self.mirror is not None:
+            self.mirror(row)
 
     def close(self) -> None:
         self._file.close()
@@ -106,6 +116,45 @@ def _truncate_csv_after(path: Path, step: int) -> None:
     os.replace(tmp, path)
 
 
+FINAL_FRACTION = 0.1
+"""A run's *final* return averages the training episodes that end in its last 10% of env steps."""
+
+
+def trailing_returns(steps, returns, at, window: float):
+    """The training return as a function of env steps, smoothed over a window of steps: at each
+    step g in ``at``, the mean return of the episodes that ended in (g − window, g], or the
+    return of the last episode that ended before that when none did; NaN before the first
+    episode ended. A step function of the logged episodes: nothing is interpolated.
+
+    Args:
+        steps: (E,) the env steps at which the training episodes ended, increasing.
+        returns: (E,) their returns.
+        at: (G,) the env steps to evaluate at.
+        window: the width of the window, in env steps.
+    """
+    steps = np.asarray(steps, dtype=float)
+    returns = np.asarray(returns, dtype=float)
+    at = np.atleast_1d(np.asarray(at, dtype=float))
+    totals = np.concatenate([[0.0], np.cumsum(returns)])
+    last = np.searchsorted(steps, at, side="right")  # episodes ended at or before g: [0, last)
+    first = np.searchsorted(steps, at - window, side="right")  # ... and after g − window: [first, last)
+    count = last - first
+    window_mean = (totals[last] - totals[first]) / np.maximum(count, 1)
+    last_return = returns[np.maximum(last - 1, 0)] if returns.size else np.full(at.shape, np.nan)
+    values = np.where(count > 0, window_mean, last_return)
+    return np.where(last > 0, values, np.nan)
+
+
+def final_return(steps, returns, total_steps: int) -> float | None:
+    """The *final* return of a run, as ``rlcourse train``, ``sweep`` and ``compare`` all report it:
+    the mean return of the training episodes that end in the last 10% of the env steps
+    (step > 0.9 · total_steps), or the last finished episode's return when none ends there;
+    None when no episode finished. It is :func:`trailing_returns` at the last step."""
+    if len(steps) == 0:
+        return None
+    return float(trailing_returns(steps, returns, [total_steps], FINAL_FRACTION * total_steps)[0])
+
+
 class RunDir:
     """Creates or resumes a run directory and owns its files.
 
@@ -120,12 +169,21 @@ class RunDir:
     """
 
     CHECKPOINT = "checkpoint.pt"
+    LOCK = ".rlcourse.lock"
 
     def __init__(self, path, config: dict[str, Any], metric_columns: list[str], resume: bool = False,
-                 extra_logs: dict[str, list[str]] | None = None, check_state=None) -> None:
+                 extra_logs: dict[str, list[str]] | None = None, check_state=None, tensorboard: bool = False) -> None:
         self.path = Path(path)
         extra_logs = dict(extra_logs or {})
         self.config_path = self.path / "config.json"
+        self._lock = _lock(self.path, self.LOCK)
+        try:
+            self._open(config, metric_columns, resume, extra_logs, check_state, tensorboard)
+        except BaseException:
+            self._lock.close()
+            raise
+
+    def _open(self, config, metric_columns, resume, extra_logs, check_state, tensorboard) -> None:
         exists = self.config_path.exists()
         if exists and not resume:
             raise RunDirError(
@@ -180,6 +238,10 @@ class RunDir:
                         "or start a new run in another --out"
                     ) from None
             step = int(self.resumed_state["step"])
+            total = int(self.config.get("total_steps") or step)
+            if step > total:
+                raise RunDirError(f"cannot resume {self.path}: it has already run {step} steps, more than the "
+                                  f"{total} asked for now; give --steps {step} or more")
             self.elapsed_before = float(self.resumed_state["wall_time"])
             for name in ("metrics", "eval", *extra_logs):
                 _truncate_csv_after(self.path / f"{name}.csv", step)
@@ -188,11 +250,17 @@ class RunDir:
             for name in ("metrics", "eval", *extra_logs):
                 (self.path / f"{name}.csv").unlink(missing_ok=True)
         self._write_config()  # after the checkpoint check: a refused resume leaves config.json as it was
+        self._board = _tensorboard(self.path) if tensorboard else None
+
+        def mirror(name):
+            return None if self._board is None else lambda row: _scalars(self._board, name, row)
+
         self.metrics = CSVLog(
-            self.path / "metrics.csv", ["step", "episode_return", "episode_length", "wall_time", *metric_columns]
+            self.path / "metrics.csv", ["step", "episode_return", "episode_length", "wall_time", *metric_columns],
+            mirror("metrics"),
         )
-        self.eval = CSVLog(self.path / "eval.csv", ["step", "eval_return", "wall_time"])
-        self._extra = {name: CSVLog(self.path / f"{name}.csv", ["step", *columns, "wall_time"])
+        self.eval = CSVLog(self.path / "eval.csv", ["step", "eval_return", "wall_time"], mirror("eval"))
+        self._extra = {name: CSVLog(self.path / f"{name}.csv", ["step", *columns, "wall_time"], mirror(name))
                        for name, columns in extra_logs.items()}
         for name, log in self._extra.items():
             setattr(self, name, log)
@@ -217,13 +285,63 @@ class RunDir:
 
     def finish(self, summary: dict[str, Any]) -> None:
         self.config["finished"] = True
-        self.config["summary"] = summary
+        rows = read_csv(self.metrics.path)
+        final = final_return([float(r["step"]) for r in rows], [float(r["episode_return"]) for r in rows],
+                             int(self.config.get("total_steps") or 0))
+        self.config["summary"] = {**summary, "final_return": final}
         self._write_config()
         self.close()
 
     def close(self) -> None:
         for log in (self.metrics, self.eval, *self._extra.values()):
             log.close()
+        if self._board is not None:
+            self._board.close()
+            self._board = None
+        self._lock.close()  # releases the lock: another process may now resume the run
+
+
+def _lock(path: Path, name: str):
+    """An exclusive lock on the run directory for as long as this process writes it (the OS
+    drops it if the process dies), so two runs never write one folder."""
+    import fcntl
+
+    path.mkdir(parents=True, exist_ok=True)
+    handle = open(path / name, "a+")  # noqa: SIM115 (held while the run is open)
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.seek(0)
+        holder = handle.read().strip() or "another process"
+        handle.close()
+        raise RunDirError(f"{path} is being written by {holder}; wait for it to finish, or use another --out") from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"process {os.getpid()} on {platform.node()}")
+    handle.flush()
+    return handle
+
+
+def _tensorboard(path: Path):
+    """A TensorBoard writer for the run's scalars (torch's SummaryWriter, into DIR/tensorboard)."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        raise RunDirError("--tensorboard needs the tensorboard package: pip install -e '.[tensorboard]'") from None
+    return SummaryWriter(log_dir=str(path / "tensorboard"))
+
+
+def _scalars(writer, name: str, row: dict[str, Any]) -> None:
+    """The numbers of one CSV row as TensorBoard scalars ``<file>/<column>`` at its step."""
+    step = int(row["step"])
+    for key, value in row.items():
+        if key == "step":
+            continue
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            continue
+        writer.add_scalar(f"{name}/{key}", number, global_step=step)
 
 
 def load_run(path) -> dict[str, Any]:

@@ -1,0 +1,33 @@
+"""Tuned settings per algorithm and environment, applied when a run's env matches.
+
+As RL Zoo ships its hyperparameters, rlcourse ships the settings its benchmarks chose for the
+classic-control tasks, so ``rlcourse train td3 --env Pendulum-v1`` learns in seconds instead of
+using the networks sized for MuJoCo. Each entry names the benchmark that chose it (its table
+is in docs/benchmarks.md). They apply below ``--set``: an override always wins. A run's
+config.json records the tuned settings it used under ``tuned``; ``--show-config --env ENV``
+prints them; ``train(..., tuned=False)`` (``--no-tuned``) uses the plain defaults.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rlcourse.dqn import FAST as _DQN_CARTPOLE
+
+# (algorithm, env id) -> (settings, the benchmark that chose them)
+TUNED: dict[tuple[str, str], tuple[dict[str, Any], str]] = {
+    ("dqn", "CartPole-v1"): (_DQN_CARTPOLE, "benchmarks.dqn, section 'DQN with FAST on CartPole-v1'"),
+    ("ddqn", "CartPole-v1"): (_DQN_CARTPOLE, "benchmarks.dqn, section 'DQN with FAST on CartPole-v1'"),
+    ("td3", "Pendulum-v1"): ({"hidden": (64, 64), "actor_lr": 1e-3, "critic_lr": 1e-3},
+                             "benchmarks.continuous pendulum, section 'TD3 and SAC on Pendulum-v1'"),
+    ("sac", "Pendulum-v1"): ({"hidden": (64, 64), "learning_rate": 1e-3},
+                             "benchmarks.continuous pendulum, section 'TD3 and SAC on Pendulum-v1'"),
+}
+
+
+def tuned_settings(algo: str, env_id: str | None) -> tuple[dict[str, Any], str] | None:
+    """(settings, source) for ``algo`` on ``env_id``, or None when nothing is tuned for it."""
+    return TUNED.get((algo, env_id)) if env_id else None
+
+
+__all__ = ["TUNED", "tuned_settings"]
