@@ -145,7 +145,8 @@ class IMPALAConfig(Config):
     max_grad_norm: float = hp(1.0, "Clip the gradient norm to this (0 = off).", non_negative)
     clip_rho: float = hp(1.0, "ρ̄: truncation of the importance weights in the V-trace target.", positive)
     clip_pg_rho: float = hp(1.0, "ρ̄_pg: truncation in the policy-gradient advantage.", positive)
-    vtrace_lambda: float = hp(1.0, "λ of the traces c_i = λ·min(1, π/μ).", unit_interval)
+    clip_c: float = hp(1.0, "c̄: truncation of the trace coefficients c_i = λ·min(c̄, π/μ).", positive)
+    vtrace_lambda: float = hp(1.0, "λ of the traces c_i = λ·min(c̄, π/μ).", unit_interval)
     normalize_advantages: bool = hp(False, "Standardise the advantages of each batch (part of STABLE: a "
                                            "failure's large advantages then move the policy no more "
                                            "than any other batch's).")
@@ -364,8 +365,9 @@ class IMPALALearner(_CategoricalAgent):
         # Without the correction μ is taken to be π: every weight is 1 and V-trace reduces to
         # the on-policy n-step return (Espeholt et al. 2018, Remark 2; their "no correction").
         mu_log_probs = stack["log_probs"] if c.off_policy_correction else pi_log_probs
+        trace_clip = {"clip_c": c.clip_c} if c.clip_c != 1.0 else {}  # lesson 09's vtrace has c̄ = 1 built in
         vs, pg_adv = self.vtrace_fn(mu_log_probs, pi_log_probs, rewards, discounts, values[:-1].detach(),
-                                    values[-1].detach(), c.clip_rho, c.clip_pg_rho, c.vtrace_lambda)
+                                    values[-1].detach(), c.clip_rho, c.clip_pg_rho, c.vtrace_lambda, **trace_clip)
         vs, pg_adv = torch.as_tensor(vs).detach(), torch.as_tensor(pg_adv).detach()
         if c.normalize_advantages:
             pg_adv = (pg_adv - pg_adv.mean()) / (pg_adv.std() + 1e-8)

@@ -47,19 +47,23 @@ def random_trace(seed, T=9, B=4, terminations=True):
 
 
 @pytest.mark.parametrize("seed", range(4))
-@pytest.mark.parametrize("clip_rho,clip_pg_rho,lam", [(1.0, 1.0, 1.0), (1.0, 2.0, 0.9), (0.5, 1.5, 0.6),
-                                                      (3.0, 1.0, 1.0)])
-def test_matches_the_double_sum(seed, clip_rho, clip_pg_rho, lam):
+@pytest.mark.parametrize("clip_rho,clip_pg_rho,lam,clip_c", [(1.0, 1.0, 1.0, 1.0), (1.0, 2.0, 0.9, 1.0),
+                                                             (0.5, 1.5, 0.6, 1.0), (3.0, 1.0, 1.0, 1.0),
+                                                             (1.0, 1.0, 1.0, 0.5), (2.0, 1.0, 0.9, 2.0)])
+def test_matches_the_double_sum(seed, clip_rho, clip_pg_rho, lam, clip_c):
     log_mu, log_pi, rewards, discounts, values, bootstrap = random_trace(seed)
     ratio = np.exp(log_pi - log_mu)
-    assert (ratio > max(clip_rho, clip_pg_rho)).any() and (ratio < min(clip_rho, clip_pg_rho)).any()
+    assert (ratio > max(clip_rho, clip_pg_rho, clip_c)).any() and (ratio < min(clip_rho, clip_pg_rho, clip_c)).any()
     assert (discounts == 0).any()  # terminations inside the trace
-    vs, adv = vtrace(log_mu, log_pi, rewards, discounts, values, bootstrap, clip_rho, clip_pg_rho, lam)
+    vs, adv = vtrace(log_mu, log_pi, rewards, discounts, values, bootstrap, clip_rho, clip_pg_rho, lam, clip_c)
     want_vs, want_adv = slow_vtrace(log_mu, log_pi, rewards, discounts, values, bootstrap, clip_rho,
-                                    clip_pg_rho, lam)
+                                    clip_pg_rho, lam, clip_c)
     assert vs.shape == adv.shape == (9, 4)
     np.testing.assert_allclose(vs.numpy(), want_vs, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(adv.numpy(), want_adv, rtol=1e-5, atol=1e-5)
+    if clip_c != 1.0:  # the case tells c̄ apart: a vtrace that ignored it would fail above
+        other_vs, _ = slow_vtrace(log_mu, log_pi, rewards, discounts, values, bootstrap, clip_rho, clip_pg_rho, lam)
+        assert np.abs(other_vs - want_vs).max() > 1e-2
 
 
 def test_on_policy_is_the_n_step_bootstrapped_return():
@@ -185,6 +189,27 @@ def test_the_learner_calls_the_plugged_in_vtrace_with_or_without_the_correction(
     else:
         torch.testing.assert_close(behaviour, target)  # μ taken to be π: every weight is 1
     assert any(not torch.equal(a, b) for a, b in zip(before, learner.params, strict=True))
+
+
+def test_the_learner_passes_its_clips_and_lambda_to_vtrace():
+    import gymnasium as gym
+
+    from rlcourse.impala import IMPALAConfig, IMPALALearner
+
+    calls = []
+
+    def spy_vtrace(*args, **kwargs):
+        calls.append((args[6:], kwargs))
+        return vtrace(*args, **kwargs)
+
+    env = gym.make("CartPole-v1")
+    sent, _ = _collect_unrolls(2)
+    for clip_c, passed in [(1.0, {}), (0.5, {"clip_c": 0.5}), (2.0, {"clip_c": 2.0})]:
+        config = IMPALAConfig(envs_per_actor=3, batch_size=6, clip_rho=1.5, clip_pg_rho=0.8, vtrace_lambda=0.9,
+                              clip_c=clip_c)
+        learner = IMPALALearner(env.observation_space, env.action_space, config, 10_000, 0, vtrace_fn=spy_vtrace)
+        learner.update(sent, 100)
+        assert calls[-1] == ((1.5, 0.8, 0.9), passed)
 
 
 def _actor_processes():
