@@ -11,8 +11,7 @@ phase goes through, with ``time.perf_counter`` around each call:
 - backward: ``torch.Tensor.backward``, ``torch.autograd.grad`` and the ``backward`` of each
   ``MLPBackprop`` or ``EnsembleBackprop``;
 - gradient clipping: ``torch.nn.utils.clip_grad_norm_`` and ``FlatParameters.clip_grad_norm_``;
-- optimizer steps: each optimizer's ``step`` (fused Adam: one kernel, plus its Python) and
-  ``rlcourse.common.networks.adam_step``;
+- optimizer steps: each optimizer's ``step`` (fused Adam: one kernel, plus its Python);
 - target update: the Polyak ``soft_update``;
 - the rest ("other"): what is left of ``update``: targets, losses, tensor conversions,
   ``.item()`` and logging, and Python glue between the phases.
@@ -136,12 +135,9 @@ def instrumented(agent, timer: PhaseTimer):
     for flat in vars(agent).values():
         if isinstance(flat, FlatParameters):
             patch(flat, "clip_grad_norm_", "gradient clipping")
-    # The agent's module and those of its base classes (rlcourse.common.continuous takes
-    # the Adam steps of TD3 and SAC), each wrapped once.
+    # The agent's module and those of its base classes, each wrapped once.
     modules = {cls.__module__ for cls in type(agent).__mro__ if cls.__module__.startswith("rlcourse")}
     for module in map(importlib.import_module, sorted(modules)):
-        if hasattr(module, "adam_step"):
-            patch(module, "adam_step", "optimizer steps")
         if hasattr(module, "soft_update"):
             original = module.soft_update
             patch(module, "soft_update", "target update")

@@ -36,7 +36,7 @@ from rlcourse.common.config import (
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import FlatParameters, MLPBackprop, NumpyMLP, adam_step, mlp, soft_update
+from rlcourse.common.networks import FlatParameters, MLPBackprop, NumpyMLP, mlp, soft_update
 from rlcourse.common.replay import ReplayBuffer
 
 # --- pure functions ----------------------------------------------------------------------
@@ -269,7 +269,7 @@ class DQNAgent:
             loss.backward()
         if c.max_grad_norm > 0:
             self.flat.clip_grad_norm_(c.max_grad_norm)
-        adam_step(self.optimizer)
+        self.optimizer.step()
         self.updates += 1
         self._losses.append(loss.item())
 

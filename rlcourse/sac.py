@@ -34,7 +34,7 @@ import torch.nn.functional as F
 
 from rlcourse.common.config import ConfigError, hp, positive
 from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig, clip
-from rlcourse.common.networks import EnsembleMLP, FlatParameters, MLPBackprop, NumpyMLP, adam_step, mlp, soft_update
+from rlcourse.common.networks import EnsembleMLP, FlatParameters, MLPBackprop, NumpyMLP, mlp, soft_update
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as Haarnoja et al.'s code: keeps σ in a sane range
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
@@ -178,7 +178,7 @@ class SACAgent(ActorCriticAgent):
         actor_loss = self._actor_loss(obs, new_actions, log_prob, alpha)
         (grad_head,) = torch.autograd.grad(actor_loss, head)
         self.actor_backprop.backward(outputs, grad_head)
-        adam_step(self.actor_optimizer)
+        self.actor_optimizer.step()
         return actor_loss, log_prob
 
     def _actor_loss(self, obs, new_actions, log_prob, alpha) -> torch.Tensor:
@@ -226,7 +226,7 @@ class SACAgent(ActorCriticAgent):
             loss = self.alpha_loss_fn(self.log_alpha, log_prob.detach(), self.target_entropy)
             self.log_alpha.grad = None
             loss.backward()
-            adam_step(self.alpha_optimizer)
+            self.alpha_optimizer.step()
         soft_update([self.critic_target_flat.data], [self.critic_flat.data], c.tau)
         self.updates += 1
         self._log(critic_loss=critic_loss.item(), actor_loss=actor_loss.item(),

@@ -30,7 +30,15 @@ from torch import nn
 
 from rlcourse.common.config import hp, non_negative, positive, positive_int
 from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig, clip
-from rlcourse.common.networks import EnsembleMLP, FlatParameters, MLPBackprop, NumpyMLP, adam_step, mlp, soft_update
+from rlcourse.common.networks import (
+    EnsembleMLP,
+    FlatParameters,
+    MLPBackprop,
+    NumpyMLP,
+    activation_backward,
+    mlp,
+    soft_update,
+)
 
 # --- pure functions ----------------------------------------------------------------------
 
@@ -236,8 +244,8 @@ class TD3Agent(ActorCriticAgent):
         actor_loss = deterministic_actor_loss(q1)
         grad_q1 = torch.full_like(q1, -1.0).div_(q1.numel())
         grad_action = self.backprop.input_grad(critic_outputs, grad_q1, member=0)[:, obs.shape[1]:]
-        self.actor_backprop.backward(outputs, torch.ops.aten.tanh_backward(grad_action, action))
-        adam_step(self.actor_optimizer)
+        self.actor_backprop.backward(outputs, activation_backward(grad_action, action, relu=False))
+        self.actor_optimizer.step()
         return actor_loss
 
     def end_episode(self) -> dict:

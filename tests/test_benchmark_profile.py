@@ -18,10 +18,6 @@ def test_instrumentation_is_undone() -> None:
         assert "sample" in vars(agent.buffer) and "backward" in vars(agent.backprop)
     assert (torch.Tensor.backward, torch.autograd.grad, torch.nn.utils.clip_grad_norm_) == originals
     assert "sample" not in vars(agent.buffer) and "forward" not in vars(agent.q)
-    import rlcourse.common.networks
-    import rlcourse.dqn
-
-    assert rlcourse.dqn.adam_step is rlcourse.common.networks.adam_step
     assert "clip_grad_norm_" not in vars(agent.flat)
     assert "forward" not in vars(agent.backprop) and "backward" not in vars(agent.target_forward)
     env.close()
@@ -76,11 +72,10 @@ def test_td3_profile_times_its_adam_steps_and_keeps_the_flat_polyak_path() -> No
         assert agent.soft_update_fn is rlcourse.td3.soft_update
         for _ in range(3):
             agent._gradient_step()
-    assert timer.calls["optimizer steps"] == 6  # critic and actor, through continuous.adam_step
+    assert timer.calls["optimizer steps"] == 6  # critic and actor, each optimizer's step()
     assert timer.calls["target update"] == 3  # one flat call per update, not two per network
     assert rlcourse.td3.soft_update is rlcourse.common.networks.soft_update
     assert agent.soft_update_fn is rlcourse.td3.soft_update
-    assert rlcourse.common.continuous.adam_step is rlcourse.common.networks.adam_step
     env.close()
 
 

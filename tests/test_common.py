@@ -14,7 +14,6 @@ from rlcourse.common.networks import (
     FlatParameters,
     MLPBackprop,
     NumpyMLP,
-    adam_step,
     mlp,
     soft_update,
 )
@@ -206,34 +205,6 @@ def test_flat_parameters_keep_the_network_and_gather_its_gradients():
     # A gradient-free copy (a target network) has no gradient buffer.
     target = FlatParameters(copy.deepcopy(plain).requires_grad_(False), requires_grad=False)
     assert target.data.grad is None and not target.data.requires_grad
-
-
-def test_adam_step_matches_optimizer_step_bitwise():
-    import copy
-
-    import torch
-
-    torch.manual_seed(1)
-    x, y = torch.randn(16, 3), torch.randn(16, 2)
-    net = mlp(3, 2, [8])
-    nets = [net, copy.deepcopy(net)]
-    flats = [FlatParameters(n) for n in nets]
-    # The first setting takes the functional path (step() may run once, to create the state);
-    # the others fall back to step().
-    for kwargs, functional in (({"lr": 1e-2, "fused": True}, True),
-                               ({"lr": 1e-2, "fused": True, "weight_decay": 0.1}, False), ({"lr": 1e-2}, False)):
-        opts = [torch.optim.Adam([f.data], **kwargs) for f in flats]
-        calls = []  # step() runs its post hooks; the functional path does not
-        opts[1].register_step_post_hook(lambda *_, calls=calls: calls.append(1))
-        for step in range(5):
-            for i, (net, flat, opt) in enumerate(zip(nets, flats, opts, strict=True)):
-                flat.zero_grad()
-                _loss(net, x, y).backward()
-                opt.step() if i == 0 else adam_step(opt)
-            assert len(calls) == (1 if functional else step + 1), (kwargs, step)
-            assert torch.equal(flats[0].data, flats[1].data), kwargs
-        assert torch.equal(opts[0].state[flats[0].data]["exp_avg_sq"], opts[1].state[flats[1].data]["exp_avg_sq"])
-        assert float(opts[1].state[flats[1].data]["step"]) == 5
 
 
 @pytest.mark.parametrize("activation", ["ReLU", "Tanh"])

@@ -28,7 +28,7 @@ from rlcourse.common.config import (
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import EnsembleBackprop, FlatParameters, adam_step, zero_subnormal_moments_
+from rlcourse.common.networks import EnsembleBackprop, FlatParameters, zero_subnormal_moments_
 from rlcourse.common.replay import ReplayBuffer
 
 
@@ -220,7 +220,7 @@ class ActorCriticAgent:
         loss = diff.square().mean(1).sum()
         # ∂L/∂Q_i = 2(Q_i − y)·(1/B), in the order autograd's MSE and mean backward compute it.
         self.backprop.backward(outputs, (diff * 2.0 * (1.0 / diff.shape[1])).unsqueeze(2))
-        adam_step(self.critic_optimizer)
+        self.critic_optimizer.step()
         return loss
 
     def _critic_for_actor(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
@@ -238,7 +238,7 @@ class ActorCriticAgent:
         and costs no gradients for its weights."""
         flat.zero_grad()
         loss.backward(inputs=params)
-        adam_step(optimizer)
+        optimizer.step()
 
     def _record(self, obs, normalised_action: np.ndarray) -> np.ndarray:
         """Remember (s_t, a_t) for the episode's q_mean; returns the action in env units."""

@@ -32,11 +32,11 @@ def soft_update(target_net: nn.Module, online_net: nn.Module, tau: float) -> Non
     targets, onlines = _parameter_list(target_net), _parameter_list(online_net)
     if len(targets) != len(onlines):
         raise ValueError(f"target_net has {len(targets)} parameters, online_net {len(onlines)}")
-    # One foreach call for all parameters instead of a Python loop of one call per parameter.
-    if tau == 1.0:
-        torch._foreach_copy_(targets, onlines)
-    else:
-        torch._foreach_lerp_(targets, onlines, tau)
+    for target, online in zip(targets, onlines, strict=True):
+        if tau == 1.0:
+            target.copy_(online)
+        else:
+            target.lerp_(online, tau)
 
 
 def _parameter_list(net) -> list[torch.Tensor]:
@@ -114,32 +114,12 @@ def zero_subnormal_moments_(optimizer: torch.optim.Optimizer) -> None:
                 moment.masked_fill_(moment.abs() < torch.finfo(moment.dtype).tiny, 0.0)
 
 
-def adam_step(optimizer: torch.optim.Adam) -> None:
-    """``optimizer.step()`` for a fused ``torch.optim.Adam`` without weight decay on tensors of
-    one device and dtype: the two kernels ``step()`` ends in (count the step, then
-    ``torch._fused_adam_``), so the same numbers, without the bookkeeping around them (hooks,
-    profiler records, state lists, grouping by device), which on one small flat tensor
-    (:class:`FlatParameters`) costs about ten times the kernels. Any other optimizer, or the
-    first step (which creates the state), goes through ``step()``.
-    """
-    group = optimizer.param_groups[0] if len(optimizer.param_groups) == 1 else None
-    plain = (isinstance(optimizer, torch.optim.Adam) and group is not None and group.get("fused")
-             and not group["amsgrad"] and not group["maximize"] and group["weight_decay"] == 0
-             and not group.get("capturable") and not group.get("differentiable")
-             and not group.get("decoupled_weight_decay") and not torch.is_tensor(group["lr"]))
-    params = [p for p in group["params"] if p.grad is not None] if plain else []
-    if (not plain or not params or any(p not in optimizer.state for p in params)
-            or len({(p.device, p.dtype) for p in params}) != 1):
-        optimizer.step()
-        return
-    states = [optimizer.state[p] for p in params]
-    steps = [s["step"] for s in states]
-    beta1, beta2 = group["betas"]
-    torch._foreach_add_(steps, 1)
-    torch._fused_adam_(params, [p.grad for p in params], [s["exp_avg"] for s in states],
-                       [s["exp_avg_sq"] for s in states], [], steps, amsgrad=False, lr=group["lr"],
-                       beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"], maximize=False,
-                       grad_scale=None, found_inf=None)
+def activation_backward(grad: torch.Tensor, output: torch.Tensor, relu: bool) -> torch.Tensor:
+    """∂L/∂(pre-activation) from ∂L/∂(output) and the layer's output y: grad·[y > 0] for a ReLU,
+    grad·(1 − y²) for a tanh (what autograd computes for them, rounded as it rounds them)."""
+    if relu:
+        return grad.masked_fill(output <= 0, 0.0)
+    return grad * torch.addcmul(torch.ones(()), output, output, value=-1)  # 1 − y² in one fused step, as autograd
 
 
 class MLPBackprop:
@@ -201,11 +181,7 @@ class MLPBackprop:
             torch.sum(grad, 0, out=bias_grad)
             if i:
                 grad = torch.mm(grad, self.weights[i])
-                # The kernels autograd's ReLU and Tanh backward use, on the layer's output.
-                if self.relu[i - 1]:
-                    grad = torch.ops.aten.threshold_backward(grad, outputs[i], 0.0)
-                else:
-                    grad = torch.ops.aten.tanh_backward(grad, outputs[i])
+                grad = activation_backward(grad, outputs[i], self.relu[i - 1])
 
 
 class NumpyMLP:
@@ -351,10 +327,7 @@ class EnsembleBackprop:
         return x.relu_() if self.relu else x.tanh_()
 
     def _activation_backward(self, grad: torch.Tensor, output: torch.Tensor) -> torch.Tensor:
-        # The kernels autograd's ReLU and Tanh backward use, on the layer's output.
-        if self.relu:
-            return torch.ops.aten.threshold_backward(grad, output, 0.0)
-        return torch.ops.aten.tanh_backward(grad, output)
+        return activation_backward(grad, output, self.relu)
 
     @torch.no_grad()
     def forward(self, x: torch.Tensor, member: int | None = None) -> list[torch.Tensor]:
