@@ -33,7 +33,7 @@ works in the normalised action space [−1, 1]^A of :class:`rlcourse.common.cont
 
 BCQ learns from a dataset only (:mod:`rlcourse.datasets`): ``steps`` counts gradient updates,
 and the env is used only to measure the policy (eval.csv, values.csv and the monitoring
-episodes of metrics.csv). The run directory deviates from architecture.md in that its
+episodes of metrics.csv). The run directory deviates from :mod:`rlcourse.common.runs`'s format in that its
 ``step`` columns are updates and metrics.csv holds one row per ``log_every`` updates, a
 monitoring episode of the current policy, not training episodes (see
 :func:`rlcourse.datasets.run_offline`).

@@ -384,7 +384,7 @@ def run_offline(agent, env, eval_env, run, total_steps: int, seed: int, eval_eve
     """Train ``agent`` (already holding its dataset, :meth:`load_dataset`) for ``total_steps``
     gradient updates, logging into ``run``; the env is used only to measure the policy.
 
-    The run directory is that of architecture.md with one change of meaning: every ``step``
+    The run directory is :mod:`rlcourse.common.runs`'s with one change of meaning: every ``step``
     column counts gradient updates, not env steps, and metrics.csv has no training episodes to
     log. Instead, every ``log_every`` updates (and after the last one) the current policy
     plays one *monitoring episode* (its greedy action, a fresh start state per row:

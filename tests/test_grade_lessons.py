@@ -1,5 +1,5 @@
-"""The core threat classes of grading.md, for every lesson after 01 (lesson 01 has the full
-threat model in test_hardened.py).
+"""The core threat classes of docs/instructors.md ("The threat model"), for every lesson after
+01 (lesson 01 has the full threat model in test_hardened.py).
 
 Per lesson, one grading run (``grade_lesson``, ``jobs=2``) over six students built from the
 instructor's solution notebook and the spec ``autograder/lessons/<lesson>.py``:

@@ -165,7 +165,7 @@ def _check_update(
     td_error = target - Q0[s, a]
     expected_Q = Q0.copy()
     expected_Q[s, a] += alpha * td_error
-    # Positional, in the order of api.md, as td_control calls it (parameter names are free).
+    # Positional, in the order of the lesson's stub, as td_control calls it (parameter names are free).
     got = call_student(update, Q, *kwargs.values(), name=name)
 
     # The table, in place.
