@@ -607,11 +607,10 @@ of treating subnormal floats (below 1.2e-38), all three from the same initial we
 block by block:
 - `flush_denormal` off;
 - on, torch's setting only: `torch.set_flush_denormal(True)` during each update, which reads and
-  writes subnormals as zero *in the calling thread only* (all that `flush_denormal` did before the
-  sweep was added on 2026-12-14);
-- on, as now: the setting, plus every {ActorCriticAgent.SUBNORMAL_SWEEP_EVERY} updates a sweep that sets the entries of
-  Adam's moment estimates below 1.2e-38 to zero (`rlcourse.common.networks.zero_subnormal_moments_`),
-  whichever thread computed them.
+  writes subnormals as zero *in the calling thread only*;
+- on, as `flush_denormal` does: the setting, plus every {ActorCriticAgent.SUBNORMAL_SWEEP_EVERY} updates a sweep that
+  sets the entries of Adam's moment estimates below 1.2e-38 to zero
+  (`rlcourse.common.networks.zero_subnormal_moments_`), whichever thread computed them.
 
 Why it matters: wherever a gradient entry stays zero (a dead ReLU unit), Adam's first moment shrinks by
 β₁ = 0.9 per update, falls below 1.2e-38 after about 800 updates and then stops at 5.6e-45

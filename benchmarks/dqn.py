@@ -338,13 +338,12 @@ Per seed (steps and wall time to threshold):
 
 {verdicts}
 {sb3}
-How much to read into the seed counts: a seed's outcome at these budgets is chaotic. The
-previous FAST (64-64, batch 64) solved 9/10 and 8/10 of these seeds at commit 580b76a and 6/10
-and 5/10 at the next commit, whose code differed only in floating-point rounding (the first
-metric to differ did so in the 8th digit, near step 1,900 of seed 0). Machines differ the same
-way: the matrix kernels differ between CPUs, and so does their rounding. The current FAST, with
-the same code and package versions, solved 7/10 (dqn) and 10/10 (ddqn) of these seeds on an AMD
-EPYC machine on 2026-12-14. Ten seeds estimate a success rate, not a property of each seed.
+How much to read into the seed counts: a seed's outcome at these budgets is chaotic. An earlier
+FAST (64-64, batch 64) solved 9/10 and 8/10 of these seeds with one version of the code and 6/10
+and 5/10 with one that differed only in floating-point rounding (the first metric to differ did
+so in the 8th digit). Machines differ the same way: the matrix kernels, and so their rounding,
+differ between CPUs, and this FAST solved 7/10 (dqn) and 10/10 (ddqn) of these seeds on another
+CPU. Ten seeds estimate a success rate, not a property of each seed.
 
 Reproduce: `python -m benchmarks.dqn --fast --seeds {args.seeds} --sb3-seeds {args.sb3_seeds} --jobs {args.jobs}`.
 """
@@ -415,7 +414,7 @@ def fast_variants(args) -> None:
                if good else f"No variant solves {target}/{len(seeds)} seeds with both agents; the counts range "
                f"from {min(every)}/{len(seeds)} to {max(every)}/{len(seeds)}.")
     body = f"""
-`FAST` as it was until 2026-12-14 ({FAST_BEFORE}) and variants of it that change one thing
+An earlier `FAST` ({FAST_BEFORE}) and variants of it that change one thing
 (or, where the change lists several, a few), on seeds {seeds[0]}..{seeds[-1]} (held out from the
 other sections), CartPole-v1, the same criterion (mean of the last {WINDOW} training episodes
 ≥ {THRESHOLD:.0f} within {args.steps:,} steps).
