@@ -365,12 +365,12 @@ def _run_train(args: argparse.Namespace) -> int:
                                "(rlcourse sweep --backend ray spreads seeds over Ray)", EXIT_USAGE)
         args.overrides = [*args.overrides, f"backend={args.backend}"]
     try:
-        env_id = None if args.no_tuned else args.env
-        make_config(args.algo, args.base_hyperparameters, env_id).with_overrides(args.overrides)  # bad input first
+        # --config's hyperparameters, then --set on top; bad input fails here, before any work
+        config = make_config(args.algo, args.base_hyperparameters, None if args.no_tuned else args.env)
+        config = config.with_overrides(args.overrides)
         overrides = args.overrides
-        if args.base_hyperparameters:  # --config's, then --set on top
-            base = make_config(args.algo, args.base_hyperparameters, env_id).with_overrides(args.overrides)
-            overrides = {k: getattr(base, k) for k in base.field_names()}
+        if args.base_hyperparameters:
+            overrides = {k: getattr(config, k) for k in config.field_names()}
         run = train(args.algo, args.env, args.steps, seed=args.seed, out=args.out, overrides=overrides,
                     resume=args.resume, progress=not args.no_progress, video=args.video, dataset=args.dataset,
                     tensorboard=args.tensorboard, tuned=not args.no_tuned)
