@@ -229,6 +229,7 @@ def check_welch_ttest(welch_ttest: Callable) -> None:
 #: Skewed per-seed scores (a long right tail, as when a few seeds take off): their percentile
 #: interval is visibly asymmetric about the mean, unlike mean ± 1.96 standard errors.
 SKEWED = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 12.0, 20.0, 40.0]
+UNTIED = [1.0371, 2.2914, 2.9623, 4.1858, 5.4472, 6.6309, 7.8917, 12.3406, 19.7125, 40.5238]
 # scipy ≥ 1.15 names the generator argument of scipy.stats.bootstrap `rng`, older ones `random_state`.
 _RNG_KEYWORD = "rng" if "rng" in inspect.signature(scipy.stats.bootstrap).parameters else "random_state"
 
@@ -357,11 +358,12 @@ def check_bootstrap_ci(bootstrap_ci: Callable) -> None:
             f"is within ±0.5).\nHint: {hint}"
         )
 
-    # Reproducibility.
-    call = f"bootstrap_ci(x={_fmt(SKEWED)}, n_resamples=2000, seed=7)"
-    first = _bootstrap(bootstrap_ci, SKEWED, call, n_resamples=2000, seed=7)
-    second = _bootstrap(bootstrap_ci, SKEWED, call, n_resamples=2000, seed=7)
-    other = _bootstrap(bootstrap_ci, SKEWED, call.replace("seed=7", "seed=8"), n_resamples=2000, seed=8)
+    # Reproducibility, on values whose resampled means almost never tie (SKEWED's lie on a grid
+    # of 0.1, where two unseeded runs gave the same interval now and then, and so could two seeds).
+    call = f"bootstrap_ci(x={_fmt(UNTIED)}, n_resamples=2000, seed=7)"
+    first = _bootstrap(bootstrap_ci, UNTIED, call, n_resamples=2000, seed=7)
+    second = _bootstrap(bootstrap_ci, UNTIED, call, n_resamples=2000, seed=7)
+    other = _bootstrap(bootstrap_ci, UNTIED, call.replace("seed=7", "seed=8"), n_resamples=2000, seed=8)
     if first != second:
         raise CheckFailed(
             f"{call}, called twice, gave {first} and then {second}.\nHint: build one generator from the "
