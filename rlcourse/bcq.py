@@ -50,10 +50,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from rlcourse.common.config import ConfigError, hp, non_negative, one_of, positive, positive_int, unit_interval
+from rlcourse.common.config import ConfigError, hp, non_negative, positive, positive_int, unit_interval
 from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
-from rlcourse.common.networks import EnsembleMLP, NumpyMLP, mlp, soft_update
-from rlcourse.td3 import deterministic_actor_loss
+from rlcourse.common.networks import EnsembleMLP, mlp, soft_update
+from rlcourse.td3 import deterministic_actor_loss, td3_critic_loss
 
 LOG_STD_MIN, LOG_STD_MAX = -4.0, 15.0  # the authors' bounds on the encoder's log σ (numerical guard)
 LATENT_CLIP = 0.5  # prior samples z ~ N(0, I) are clipped to [−0.5, 0.5] when generating actions
@@ -173,34 +173,6 @@ class ConditionalVAE(nn.Module):
         return self.decode(obs, z), mean, log_std
 
 
-class NumpyMember:
-    """A numpy mirror of member ``member`` of a ReLU :class:`EnsembleMLP`, for acting.
-
-    BCQ's policy scores n candidate actions with Q₁ at every env step; like
-    :class:`rlcourse.common.networks.NumpyMLP`, numpy on a batch of n rows costs a fraction of
-    torch's per-operation overhead, and like it this holds views of the parameters' storage,
-    so optimizer steps and ``load_state_dict`` show through without a copy."""
-
-    def __init__(self, net: EnsembleMLP, member: int = 0) -> None:
-        self.net, self.member = net, int(member)
-        self.params = list(net.parameters())
-        self._layers: list[tuple[np.ndarray, np.ndarray]] = []
-        self._storage: list[int] | None = None
-
-    def __call__(self, x) -> np.ndarray:
-        """Member ``member``'s output for ``x`` [B, in] → [B, out] float32."""
-        if self._storage != [p.data_ptr() for p in self.params]:
-            self._layers = [(w[self.member].detach().numpy(), b[self.member].detach().numpy())
-                            for w, b in zip(self.net.weights, self.net.biases, strict=True)]
-            self._storage = [p.data_ptr() for p in self.params]
-        x = np.asarray(x, dtype=np.float32)
-        for i, (w, b) in enumerate(self._layers):
-            x = x @ w + b
-            if i < len(self._layers) - 1:
-                x = np.maximum(x, 0.0)
-        return x
-
-
 # --- configuration -----------------------------------------------------------------------
 
 _UNUSED = "Unused by BCQ, which learns from its dataset only"
@@ -225,8 +197,6 @@ class BCQConfig(ActorCriticConfig):
     learning_starts: int = hp(1_000, f"{_UNUSED}.", non_negative)
     train_freq: int = hp(1, f"{_UNUSED}.", positive_int)
     gradient_steps: int = hp(1, f"{_UNUSED}.", positive_int)
-    backward: str = hp("autograd", "BCQ's gradients come from autograd ('manual' is TD3's and SAC's).",
-                       one_of("autograd"))
     eval_every: int = hp(5_000, "Gradient updates between evaluations of the policy.", positive_int)
     checkpoint_every: int = hp(10_000, "Gradient updates between checkpoints.", positive_int)
     value_every: int = hp(0, "Gradient updates between value measurements (values.csv; 0 = off).", non_negative)
@@ -277,19 +247,15 @@ class BCQAgent(ActorCriticAgent):
         self.critic = EnsembleMLP(2, obs_dim + act_dim, 1, hidden)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_params = list(self.actor.parameters())
-        # Fused Adam as in rlcourse.td3.
-        self.vae_optimizer = torch.optim.Adam(self.vae.parameters(), lr=c.vae_lr, fused=True)
-        self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=c.actor_lr, fused=True)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
-        self.np_actor = NumpyMLP(self.actor)
-        self.np_decoder = NumpyMLP(self.vae.decoder)
-        self.np_critic = NumpyMember(self.critic, 0)
+        self.vae_optimizer = torch.optim.Adam(self.vae.parameters(), lr=c.vae_lr)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr)
         self.target_fn = target_fn or bcq_target
         self.perturb_fn = perturb_fn or perturb_actions
         self.vae_loss_fn = vae_loss_fn or vae_loss
 
     # -- acting --------------------------------------------------------------------------
+    @torch.no_grad()
     def _select(self, obs_batch) -> tuple[np.ndarray, np.ndarray]:
         """BCQ's policy for each of N states: n prior samples of the VAE, perturbed, and the
         one with the highest Q₁. Returns (normalised actions [N, A], their Q₁ [N]).
@@ -297,19 +263,16 @@ class BCQAgent(ActorCriticAgent):
         The samples draw from ``self.rng`` (numpy, checkpointed), not from the generator of
         the updates, so evaluating does not change what training samples."""
         c = self.config
-        obs = np.asarray(obs_batch, dtype=np.float32).reshape(-1, self.obs_dim)
+        obs = torch.as_tensor(np.asarray(obs_batch, dtype=np.float32).reshape(-1, self.obs_dim))
         n_states, n = obs.shape[0], c.n_action_samples
-        states = np.repeat(obs, n, axis=0)
+        states = obs.repeat_interleave(n, 0)
         z = np.clip(self.rng.standard_normal((n_states * n, self.vae.latent_dim)), -LATENT_CLIP, LATENT_CLIP)
-        sampled = self.np_decoder(np.concatenate([states, z.astype(np.float32)], 1))
-        raw = self.np_actor(np.concatenate([states, sampled], 1))
-        with torch.no_grad():
-            actions = np.asarray(self.perturb_fn(torch.from_numpy(sampled), torch.from_numpy(raw), c.phi),
-                                 dtype=np.float32)
-        q1 = self.np_critic(np.concatenate([states, actions], 1)).reshape(n_states, n)
+        sampled = self.vae.decode(states, torch.as_tensor(z, dtype=torch.float32))
+        actions = torch.as_tensor(self.perturb_fn(sampled, self.actor(torch.cat([states, sampled], 1)), c.phi))
+        q1 = self.critic(torch.cat([states, actions], 1), member=0).reshape(n_states, n)
         best = q1.argmax(1)
-        rows = np.arange(n_states)
-        return actions.reshape(n_states, n, -1)[rows, best], q1[rows, best]
+        rows = torch.arange(n_states)
+        return actions.reshape(n_states, n, -1)[rows, best].numpy(), q1[rows, best].numpy()
 
     def act(self, obs, step: int) -> np.ndarray:
         """BCQ's policy (it has no exploration of its own: it never collects data)."""
@@ -329,9 +292,7 @@ class BCQAgent(ActorCriticAgent):
         # 1. The generative model of the dataset's actions.
         reconstruction, mean, log_std = self.vae(obs, actions, generator=self.generator)
         loss_vae = self.vae_loss_fn(reconstruction, actions, mean, log_std, c.kl_weight)
-        self.vae_optimizer.zero_grad(set_to_none=True)
-        loss_vae.backward()
-        self.vae_optimizer.step()
+        self._descend(loss_vae, self.vae_optimizer)
 
         # 2. The critics, on the soft clipped double-Q target over n perturbed samples of s′.
         batch, n = next_obs.shape[0], c.n_action_samples
@@ -342,21 +303,15 @@ class BCQAgent(ActorCriticAgent):
             next_q = self.critic_target(torch.cat([states, next_actions], 1)).reshape(2, batch, n)
             targets = torch.as_tensor(self.target_fn(rewards, terminated, next_q[0], next_q[1], c.lmbda, c.gamma))
         q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
-        critic_loss = F.mse_loss(q, targets.expand_as(q), reduction="none").mean(1).sum()
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_optimizer.step()
+        critic_loss = td3_critic_loss(q[0], q[1], targets)
+        self._descend(critic_loss, self.critic_optimizer)
 
         # 3. The perturbation network: ascend Q₁(s, a + ξ_φ(s, a, Φ)) at VAE samples a ~ G_ω(s).
         with torch.no_grad():
             sampled = self.vae.decode(obs, generator=self.generator)
         perturbed = self.perturb_fn(sampled, self.actor(torch.cat([obs, sampled], 1)), c.phi)
         actor_loss = deterministic_actor_loss(self.critic(torch.cat([obs, perturbed], 1), member=0))
-        # Gradients for the perturbation network only: the critics need none from this loss.
-        grads = torch.autograd.grad(actor_loss, self.actor_params)
-        for p, g in zip(self.actor_params, grads, strict=True):
-            p.grad = g
-        self.actor_optimizer.step()
+        self._descend(actor_loss, self.actor_optimizer)  # the perturbation network's weights only
 
         # 4. Targets track every update (no delay in Algorithm 1).
         soft_update(self.critic_target, self.critic, c.tau)

@@ -36,7 +36,6 @@ import json
 import math
 import os
 import sys
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -281,7 +280,7 @@ def collect_dataset(policy, env, steps: int, noise: float = 0.0, random_prob: fl
         returns: list[float] = []
         obs, _ = env.reset(seed=int(seed))
         ep_return = 0.0
-        from rlcourse.common.runner import progress_bar
+        from rlcourse.common.session import progress_bar
 
         bar = progress_bar(steps, 0, progress, f"collect {env_id}")
         for t in range(steps):
@@ -400,55 +399,19 @@ def run_offline(agent, env, eval_env, run, total_steps: int, seed: int, eval_eve
     ``end_episode()``, ``greedy(obs)``, ``q_estimate(obs_batch)``, ``state_dict()`` /
     ``load_state_dict()`` (:class:`rlcourse.common.continuous.ActorCriticAgent` has them).
     """
-    from rlcourse.common.runner import _deferred_interrupt, progress_bar, record_measurements, show_progress
-    from rlcourse.common.seeding import global_rng_states, restore_global_rng_states
+    from rlcourse.common.session import Session
 
-    recent = deque(maxlen=20)
-    state = run.resumed_state
-    if state is not None:
-        agent.load_state_dict(state["agent"])
-        restore_global_rng_states(state)
-        step, rows = state["step"], state["episode"]
-        recent.extend(state["recent"])
-    else:
-        step, rows = 0, 0
-
-    def checkpoint() -> None:
-        run.save_checkpoint({"step": step, "episode": rows, "recent": list(recent), "agent": agent.state_dict(),
-                             **global_rng_states()})
-
-    bar = progress_bar(total_steps, step, progress, desc)
-    bar.unit = "update"
-    interrupted = False
-    with _deferred_interrupt() as interrupt:
-        while step < total_steps:
+    with Session(agent, run, eval_env, total_steps, seed, eval_every, eval_episodes, checkpoint_every, progress,
+                 desc, unit="update", value_tracker=value_tracker, value_every=value_every,
+                 refresh_every=100) as session:
+        while session.step < total_steps:
             agent.gradient_step()
-            step += 1
-            if step % log_every == 0 or step == total_steps:
-                ep_return, ep_length = _monitoring_episode(agent, env, seed, rows)
-                rows += 1
-                recent.append(ep_return)
-                run.metrics.write({"step": step, "episode_return": ep_return, "episode_length": ep_length,
-                                   "wall_time": run.wall_time(), **agent.end_episode()})
-            record_measurements(agent, eval_env, run, step, total_steps, seed, eval_every, eval_episodes,
-                                value_tracker, value_every)
-            if step % checkpoint_every == 0 or step == total_steps:
-                checkpoint()
-            if bar.n != step and (step % 100 == 0 or step == total_steps):
-                bar.update(step - bar.n)
-                show_progress(bar, run, recent)
-            if interrupt["hit"]:
-                checkpoint()
-                interrupted = True
+            session.step += 1
+            if session.step % log_every == 0 or session.step == total_steps:
+                session.log_episode(*_monitoring_episode(agent, env, seed, session.episode), **agent.end_episode())
+            if session.tick(session.step - 1):
                 break
-    bar.close()
-    summary = {"steps": step, "updates": step, "episodes": rows, "offline": True, "interrupted": interrupted,
-               "mean_recent_return": float(np.mean(recent)) if recent else None}
-    if interrupted:
-        run.close()
-        raise KeyboardInterrupt(f"interrupted at update {step}; resume with --resume (checkpoint saved)")
-    run.finish(summary)
-    return summary
+    return session.finish(updates=session.step, offline=True)
 
 
 def describe(dataset: Dataset, path=None) -> str:

@@ -36,7 +36,7 @@ from rlcourse.common.config import (
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import FlatParameters, MLPBackprop, NumpyMLP, mlp, soft_update
+from rlcourse.common.networks import mlp, soft_update
 from rlcourse.common.replay import ReplayBuffer
 
 # --- pure functions ----------------------------------------------------------------------
@@ -117,22 +117,23 @@ def _check_batch(reward: torch.Tensor, terminated: torch.Tensor, next_q: torch.T
 class DQNConfig(Config):
     """DQN hyperparameters.
 
-    Defaults were tuned here on CartPole-v1 (docs/benchmarks.md): one gradient step per env
-    step, Polyak-averaged target (τ = 0.005), MSE loss, ε decaying over the first 10% of the
-    run. :data:`FAST` takes a quarter of the updates, for a shorter wall clock.
+    Defaults were chosen here on CartPole-v1 (docs/benchmarks.md, "DQN on CartPole-v1" and
+    "DQN: variants on held-out seeds"): one gradient step every 4 env steps (a gradient step
+    costs about fifteen env steps on a CPU), Adam 2.5e-3, a Polyak-averaged target moved every
+    4 steps by τ = 0.05, MSE loss, ε decaying over the first 10% of the run.
     stable-baselines3's RL-Zoo settings are ``benchmarks.dqn.ZOO_CARTPOLE``.
     """
 
     double: bool = hp(False, "Double DQN targets (online net selects, target net evaluates).")
-    learning_rate: float = hp(1e-3, "Adam step size.", positive)
+    learning_rate: float = hp(2.5e-3, "Adam step size.", positive)
     gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
     buffer_size: int = hp(100_000, "Replay buffer capacity (transitions).", positive_int)
     batch_size: int = hp(128, "Minibatch size.", positive_int)
     learning_starts: int = hp(1_000, "Env steps of random actions before learning starts.", non_negative)
-    train_freq: int = hp(1, "Env steps between training phases.", positive_int)
+    train_freq: int = hp(4, "Env steps between training phases.", positive_int)
     gradient_steps: int = hp(1, "Gradient steps per training phase.", positive_int)
-    target_update_interval: int = hp(1, "Env steps between target-network updates.", positive_int)
-    tau: float = hp(0.005, "Target update rate: 1 copies the online net (hard update), < 1 is Polyak.",
+    target_update_interval: int = hp(4, "Env steps between target-network updates.", positive_int)
+    tau: float = hp(0.05, "Target update rate: 1 copies the online net (hard update), < 1 is Polyak.",
                     open_unit_interval)
     exploration_initial_eps: float = hp(1.0, "ε at the start.", unit_interval)
     exploration_final_eps: float = hp(0.01, "ε after the decay.", unit_interval)
@@ -140,11 +141,6 @@ class DQNConfig(Config):
     loss: str = hp("mse", "TD loss: 'huber' or 'mse'.", one_of("huber", "mse"))
     max_grad_norm: float = hp(10.0, "Clip the gradient norm to this (0 disables clipping).", non_negative)
     hidden: tuple = hp((128, 128), "Hidden layer widths of the Q-network.")
-    backward: str = hp("manual", "How the TD loss's gradient is computed: 'manual', the chain rule written out "
-                       "(rlcourse.common.networks.MLPBackprop), or 'autograd' (torch). The same kernels, so the same "
-                       "numbers (to the bit on this project's CPU); 'manual' makes a small network's update "
-                       "about 1.3x cheaper on a CPU.",
-                       one_of("autograd", "manual"))
     eval_every: int = hp(5_000, "Env steps between evaluations of the greedy policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
@@ -156,18 +152,6 @@ class DQNConfig(Config):
             )
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
             raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
-
-
-# Fewer updates for a shorter wall clock on a CPU, where a gradient step costs about fifteen
-# env steps: one step every 4 env steps (the defaults take one per env step) on the defaults'
-# network and batch, with a larger step size and the target moved every 4 steps by τ = 0.05
-# (faster than the defaults' 0.005 per step). Chosen on held-out seeds 100-109 among variants
-# of an earlier 64-64, batch-64 preset that solved only about two in three seeds; on CartPole
-# it reaches 475 in fewer env steps than the defaults and in a fraction of their seconds
-# (docs/benchmarks.md, "DQN with FAST" and "DQN: variants of FAST"). Use: DQNConfig(**FAST),
-# or the same as --set.
-FAST = {"hidden": (128, 128), "batch_size": 128, "train_freq": 4, "learning_rate": 2.5e-3,
-        "target_update_interval": 4, "tau": 0.05}
 
 
 # --- agent -------------------------------------------------------------------------------
@@ -194,15 +178,7 @@ class DQNAgent:
         obs_dim = int(obs_space.shape[0])
         self.q = mlp(obs_dim, self.n_actions, [int(h) for h in config.hidden])
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
-        # Each network's parameters in one flat tensor: zeroing, clipping, the Adam step and
-        # the Polyak update are then one operation each (small networks are overhead-bound).
-        self.flat = FlatParameters(self.q)
-        self.flat_target = FlatParameters(self.q_target, requires_grad=False)
-        self.actor = NumpyMLP(self.q)  # the online net in numpy, for acting (no torch overhead)
-        self.optimizer = torch.optim.Adam([self.flat.data], lr=config.learning_rate, fused=True)
-        self.backprop = self.target_forward = None
-        if config.backward == "manual":
-            self.backprop, self.target_forward = MLPBackprop(self.q), MLPBackprop(self.q_target)
+        self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.learning_rate)
         self.buffer = ReplayBuffer(config.buffer_size, (obs_dim,), seed=seed)
         self.rng = np.random.default_rng(seed + 1)
         self.target_fn = target_fn or (double_dqn_target if config.double else dqn_target)
@@ -214,8 +190,9 @@ class DQNAgent:
         self._episode_rewards: list[float] = []
         self._losses: list[float] = []
 
-    def _q_values(self, obs) -> np.ndarray:
-        return self.actor(np.asarray(obs, dtype=np.float32)[None])[0]
+    @torch.no_grad()
+    def _q_values(self, obs) -> torch.Tensor:
+        return self.q(torch.as_tensor(obs, dtype=torch.float32))
 
     def act(self, obs, step: int) -> int:
         c = self.config
@@ -243,61 +220,30 @@ class DQNAgent:
             for _ in range(c.gradient_steps):
                 self._gradient_step()
         if step % c.target_update_interval == 0:
-            soft_update([self.flat_target.data], [self.flat.data], c.tau)
+            soft_update(self.q_target, self.q, c.tau)
 
     def _gradient_step(self) -> None:
+        """One Adam step on the TD loss of a minibatch (:func:`td_loss` against
+        :func:`dqn_target` or :func:`double_dqn_target`, or ``target_fn``)."""
         c = self.config
         batch = self.buffer.sample(c.batch_size)
-        obs = torch.from_numpy(batch.obs)
-        next_obs = torch.from_numpy(batch.next_obs)
-        rewards = torch.from_numpy(batch.rewards)
+        obs, next_obs = torch.from_numpy(batch.obs), torch.from_numpy(batch.next_obs)
+        rewards, actions = torch.from_numpy(batch.rewards), torch.from_numpy(batch.actions)
         terminated = torch.from_numpy(batch.terminated.astype(np.float32))
-        actions = torch.from_numpy(batch.actions)
-        if self.backprop is not None:
-            loss = self._manual_loss_backward(obs, actions, rewards, terminated, next_obs)
-        else:
+        with torch.no_grad():
+            next_q_target = self.q_target(next_obs)
             if c.double:
-                # One forward pass of the online net over s and s′ (half the per-call overhead).
-                q_both = self.q(torch.cat([obs, next_obs]))
-                q_values, next_q_online = q_both[: len(obs)], q_both[len(obs):].detach()
+                targets = self.target_fn(rewards, terminated, self.q(next_obs), next_q_target, c.gamma)
             else:
-                q_values, next_q_online = self.q(obs), None
-            with torch.no_grad():
-                next_q_target = self.q_target(next_obs)
-            loss = td_loss(q_values, actions, self._targets(rewards, terminated, next_q_online, next_q_target), c.loss)
-            self.flat.zero_grad()
-            loss.backward()
+                targets = self.target_fn(rewards, terminated, next_q_target, c.gamma)
+        loss = td_loss(self.q(obs), actions, torch.as_tensor(targets), c.loss)
+        self.optimizer.zero_grad()
+        loss.backward()
         if c.max_grad_norm > 0:
-            self.flat.clip_grad_norm_(c.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(self.q.parameters(), c.max_grad_norm)
         self.optimizer.step()
         self.updates += 1
         self._losses.append(loss.item())
-
-    @torch.no_grad()
-    def _targets(self, rewards, terminated, next_q_online, next_q_target) -> torch.Tensor:
-        c = self.config
-        if c.double:
-            return torch.as_tensor(self.target_fn(rewards, terminated, next_q_online, next_q_target, c.gamma))
-        return torch.as_tensor(self.target_fn(rewards, terminated, next_q_target, c.gamma))
-
-    @torch.no_grad()
-    def _manual_loss_backward(self, obs, actions, rewards, terminated, next_obs) -> torch.Tensor:
-        """The TD loss, with its gradient written into ``self.flat`` by :class:`MLPBackprop`
-        (``backward="manual"``). ∂L/∂Q(s, a) for the taken action is 2(Q − y)/B for the MSE
-        and clip(Q − y, −1, 1)/B for the Huber loss (δ = 1); 0 for the other actions."""
-        outputs = self.backprop.forward(obs)
-        q_values = outputs[-1]
-        next_q_online = self.backprop.forward(next_obs)[-1] if self.config.double else None
-        targets = self._targets(rewards, terminated, next_q_online, self.target_forward.forward(next_obs)[-1])
-        taken = actions.view(-1, 1)
-        q_taken = q_values.gather(1, taken).squeeze(1)
-        error = q_taken - targets
-        if self.config.loss == "mse":
-            loss, grad_taken = F.mse_loss(q_taken, targets), error * (2.0 / len(error))
-        else:
-            loss, grad_taken = F.smooth_l1_loss(q_taken, targets), error.clamp(-1.0, 1.0) / len(error)
-        self.backprop.backward(outputs, torch.zeros_like(q_values).scatter_(1, taken, grad_taken.view(-1, 1)))
-        return loss
 
     def end_episode(self) -> dict:
         """Metrics columns: ε, mean loss since the last episode, the mean estimate

@@ -43,10 +43,9 @@ import torch
 from torch import nn
 
 from rlcourse.common.config import Config, ConfigError, hp, non_negative, one_of, positive, positive_int, unit_interval
-from rlcourse.common.evaluation import evaluate_policy
-from rlcourse.common.networks import NumpyMLP, mlp
-from rlcourse.common.runner import _deferred_interrupt, progress_bar, show_progress
+from rlcourse.common.networks import mlp
 from rlcourse.common.runs import RunDir
+from rlcourse.common.session import Session
 from rlcourse.pg import _CategoricalAgent
 
 __all__ = ["ActorCore", "IMPALAConfig", "IMPALALearner", "LocalActors", "RayActors", "importance_weights",
@@ -243,7 +242,6 @@ class ActorCore:
         self.obs_dim = int(self.envs.single_observation_space.shape[0])
         self.policy, _ = _networks(self.obs_dim, self.n_actions, hidden)
         self.policy.requires_grad_(False)
-        self.acting = NumpyMLP(self.policy)
         self.actor_id, self.T, self.E = actor_id, unroll_length, num_envs
         self.rng = np.random.default_rng(seed)
         self.version = -1
@@ -263,7 +261,8 @@ class ActorCore:
         episodes = []
         obs = self.obs
         for t in range(T):
-            logits = self.acting(np.asarray(obs, np.float32)).astype(np.float64)
+            with torch.no_grad():
+                logits = self.policy(torch.as_tensor(obs, dtype=torch.float32)).numpy().astype(np.float64)
             logp = logits - logits.max(axis=1, keepdims=True)
             logp -= np.log(np.exp(logp).sum(axis=1, keepdims=True))
             # Inverse-CDF sampling, one uniform per env.
@@ -578,37 +577,31 @@ class RayActors:
 def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: int, seed: int, eval_every: int,
                eval_episodes: int, checkpoint_every: int, progress: bool = True, desc: str = "impala") -> dict:
     """The learner loop: start the actors, consume unrolls as they arrive (no waiting for a
-    slow actor), update, publish weights, log, evaluate, checkpoint; restart crashed actors;
-    stop every actor on the way out (normal end, Ctrl-C or error). ``total_steps`` counts
-    env frames produced by all actors. Resuming restores the learner (networks, optimiser,
-    frame count); actors restart from fresh envs with the restored weights."""
+    slow actor), update, publish weights, log; restart crashed actors; stop every actor on
+    the way out (normal end, Ctrl-C or error). ``total_steps`` counts env frames produced by
+    all actors. Resuming restores the learner (networks, optimiser, frame count); actors
+    restart from fresh envs with the restored weights."""
     c = learner.config
-    spec = _spec_of(env)
-    frames, restarts = 0, 0
-    state = run.resumed_state
-    if state is not None:
-        learner.load_state_dict(state["agent"])
-        frames, restarts = state["step"], state.get("restarts", 0)
+    with Session(learner, run, eval_env, total_steps, seed, eval_every, eval_episodes, checkpoint_every, progress,
+                 desc, unit="frame", refresh_every=1) as session:
+        restarts = (session.resumed or {}).get("restarts", 0)
 
-    def seed_of(actor_id: int) -> int:
-        return seed * 1000 + actor_id + 100 * restarts + 7919 * learner.updates
+        def seed_of(actor_id: int) -> int:
+            return seed * 1000 + actor_id + 100 * restarts + 7919 * learner.updates
 
-    pool = (RayActors if c.backend == "ray" else LocalActors)(spec, c, seed_of)
-    pool.publish(learner.policy.state_dict(), learner.updates)
+        pool = (RayActors if c.backend == "ray" else LocalActors)(_spec_of(env), c, seed_of)
+        pool.publish(learner.policy.state_dict(), learner.updates)
+        failed_starts = 0  # restarts since the last unroll arrived: a crash loop is an error
+        lags: deque[int] = deque(maxlen=100)
 
-    def checkpoint() -> None:
-        run.save_checkpoint({"step": frames, "agent": learner.state_dict(), "restarts": restarts})
+        def loop_state() -> dict:
+            return {"restarts": restarts}
 
-    failed_starts = 0  # restarts since the last unroll arrived: a crash loop is an error
-    recent, lags = deque(maxlen=20), deque(maxlen=100)
-    bar = progress_bar(total_steps, frames, progress, desc)
-    interrupted = False
-    try:
-        pool.start()
-        started, frames_at_start = time.perf_counter(), frames
-        with _deferred_interrupt() as interrupt:
+        try:
+            pool.start()
+            started, frames_at_start = time.perf_counter(), session.step
             batch: list[dict] = []
-            while frames < total_steps and not interrupt["hit"]:
+            while session.step < total_steps:
                 item = pool.get(timeout=1.0)
                 for i, why in pool.dead():  # faults: a dead actor is replaced, the learner goes on
                     restarts += 1
@@ -623,49 +616,29 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
                         )
                     print(f"impala: actor {i} died ({why}); restarted", flush=True)
                     pool.restart(i)
-                if item is None:
-                    continue
-                failed_starts = 0
-                before = frames
-                frames += c.unroll_length * c.envs_per_actor
-                lag = learner.updates - item["version"]
-                fps = (frames - frames_at_start) / max(time.perf_counter() - started, 1e-9)
-                for ep_return, ep_length in item["episodes"]:
-                    recent.append(ep_return)
-                    run.metrics.write({"step": frames, "episode_return": ep_return, "episode_length": ep_length,
-                                       "wall_time": run.wall_time(), **learner.metrics(), "policy_lag": lag,
-                                       "frames_per_s": fps, "actor_restarts": restarts})
-                if c.max_policy_lag and lag > c.max_policy_lag:
-                    continue  # too stale: its frames are spent, its data not used
-                lags.append(lag)
-                batch.append(item)
-                if len(batch) * c.envs_per_actor == c.batch_size:
-                    learner.update(batch, frames)
-                    batch = []
-                    pool.publish(learner.policy.state_dict(), learner.updates)
-                if before // eval_every != frames // eval_every or frames >= total_steps:
-                    returns = evaluate_policy(eval_env, learner.greedy, eval_episodes, seed)
-                    run.eval.write({"step": frames, "eval_return": float(returns.mean()),
-                                    "wall_time": run.wall_time()})
-                if before // checkpoint_every != frames // checkpoint_every or frames >= total_steps:
-                    checkpoint()
-                bar.update(frames - bar.n)
-                show_progress(bar, run, recent, lag=f"{np.mean(lags or [0]):.1f}")
-            if interrupt["hit"]:
-                checkpoint()
-                interrupted = True
-    finally:
-        pool.close()
-        bar.close()
-    summary = {"steps": frames, "updates": learner.updates, "actor_restarts": restarts, "interrupted": interrupted,
-               "mean_recent_return": float(np.mean(recent)) if recent else None,
-               "mean_policy_lag": float(np.mean(lags)) if lags else None,
-               "start_method": getattr(pool, "start_method", None)}
-    if interrupted:
-        run.close()
-        raise KeyboardInterrupt(f"interrupted at frame {frames}; resume with --resume (checkpoint saved)")
-    run.finish(summary)
-    return summary
+                before = session.step
+                if item is not None:
+                    failed_starts = 0
+                    session.step += c.unroll_length * c.envs_per_actor
+                    lag = learner.updates - item["version"]
+                    fps = (session.step - frames_at_start) / max(time.perf_counter() - started, 1e-9)
+                    for ep_return, ep_length in item["episodes"]:
+                        session.log_episode(ep_return, ep_length, **learner.metrics(), policy_lag=lag,
+                                            frames_per_s=fps, actor_restarts=restarts)
+                    if not (c.max_policy_lag and lag > c.max_policy_lag):  # too stale: frames spent, data unused
+                        lags.append(lag)
+                        batch.append(item)
+                    if len(batch) * c.envs_per_actor == c.batch_size:
+                        learner.update(batch, session.step)
+                        batch = []
+                        pool.publish(learner.policy.state_dict(), learner.updates)
+                if session.tick(before, loop_state, lag=f"{np.mean(lags or [0]):.1f}"):
+                    break
+        finally:
+            pool.close()
+    return session.finish(updates=learner.updates, actor_restarts=restarts,
+                          mean_policy_lag=float(np.mean(lags)) if lags else None,
+                          start_method=getattr(pool, "start_method", None))
 
 
 # --- training ------------------------------------------------------------------------------

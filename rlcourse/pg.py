@@ -46,7 +46,7 @@ from rlcourse.common.config import (
     positive_int,
     unit_interval,
 )
-from rlcourse.common.networks import NumpyMLP, mlp
+from rlcourse.common.networks import mlp
 
 # --- pure functions ----------------------------------------------------------------------
 
@@ -292,7 +292,6 @@ class _CategoricalAgent:
         self.n_actions = int(action_space.n)
         self.hidden = [int(h) for h in hidden]
         self.policy = mlp(self.obs_dim, self.n_actions, self.hidden, activation=nn.Tanh)
-        self.actor = NumpyMLP(self.policy)  # the same network, for acting
         self.rng = np.random.default_rng(int(seed) + 1)
         self.updates = 0
         self.last: dict[str, float | str] = {}
@@ -302,15 +301,18 @@ class _CategoricalAgent:
 
     def act(self, obs) -> np.ndarray:
         """Sample a ~ π(·|s) for each row of ``obs`` [N, obs_dim] → [N] ints, by inverse CDF
-        from the agent's own seeded generator (the policy runs as a numpy mirror: acting is
-        one tiny forward pass per env step, where torch's overhead dominates)."""
-        logits = self.actor(obs).astype(np.float64)
+        from the agent's own seeded (numpy, checkpointed) generator."""
+        logits = self._logits(obs).astype(np.float64)
         cdf = np.exp(logits - logits.max(axis=1, keepdims=True)).cumsum(axis=1)
         u = self.rng.random(len(cdf)) * cdf[:, -1]
         return np.minimum((cdf < u[:, None]).sum(axis=1), self.n_actions - 1)
 
     def greedy(self, obs) -> int:
-        return int(self.actor(np.asarray(obs)[None]).argmax())
+        return int(self._logits(np.asarray(obs)[None]).argmax())
+
+    @torch.no_grad()
+    def _logits(self, obs) -> np.ndarray:
+        return self.policy(torch.as_tensor(obs, dtype=torch.float32)).numpy()
 
     def _distribution(self, obs: torch.Tensor) -> Categorical:
         return Categorical(logits=self.policy(obs))

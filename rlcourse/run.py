@@ -244,6 +244,10 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
             if made is not None:
                 made.close()
         raise
+    import torch
+
+    # Adam's moments decay into subnormal floats where a ReLU unit is dead; CPUs compute on them many times slower.
+    flushing = torch.set_flush_denormal(True)
     try:
         kwargs = {"value_tracker": tracker, "value_every": value_every} if tracker else {}
         loop(
@@ -256,6 +260,8 @@ def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress
             record_policy(agent.greedy, env_id if isinstance(env, str) else env, out / "video.gif",
                           seed=int(seed))
     finally:
+        if flushing:
+            torch.set_flush_denormal(False)
         run.close()  # whatever happened: the run directory is free again (closing twice is harmless)
         for made in (train_env, eval_env, value_env):
             if made is not None:

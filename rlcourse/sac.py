@@ -33,8 +33,8 @@ import torch
 import torch.nn.functional as F
 
 from rlcourse.common.config import ConfigError, hp, positive
-from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig, clip
-from rlcourse.common.networks import EnsembleMLP, FlatParameters, MLPBackprop, NumpyMLP, mlp, soft_update
+from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
+from rlcourse.common.networks import EnsembleMLP, mlp, soft_update
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as Haarnoja et al.'s code: keeps σ in a sane range
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
@@ -109,9 +109,10 @@ class SACAgent(ActorCriticAgent):
     :class:`EnsembleMLP`, their targets, learned log α. Replay, schedule, logging and
     checkpoints: :class:`ActorCriticAgent`.
 
-    ``target_fn`` replaces :func:`soft_q_target`, ``log_prob_fn``
-    :func:`squashed_gaussian_log_prob` and ``alpha_loss_fn`` :func:`alpha_loss` (same
-    signatures), e.g. with a student's.
+    ``target_fn`` replaces :func:`soft_q_target`, ``sample_fn``
+    :func:`sample_squashed_gaussian` (every action the agent samples, acting and learning, goes
+    through it) and ``alpha_loss_fn`` :func:`alpha_loss` (same signatures), e.g. with a
+    student's.
     """
 
     ALGO = "sac"
@@ -121,113 +122,78 @@ class SACAgent(ActorCriticAgent):
     _LOSSES = ("critic_loss", "actor_loss", "entropy")
 
     def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: SACConfig, total_steps: int,
-                 seed: int, target_fn=None, log_prob_fn=None, alpha_loss_fn=None) -> None:
+                 seed: int, target_fn=None, sample_fn=None, alpha_loss_fn=None) -> None:
         obs_dim, act_dim, hidden = self._setup(obs_space, action_space, config, seed)
         c = config
         self.act_dim = act_dim
         self.actor = mlp(obs_dim, 2 * act_dim, hidden)
         self.critic = EnsembleMLP(2, obs_dim + act_dim, 1, hidden)
-        self.critic_target = copy.deepcopy(self.critic)
-        self.actor_flat, self.actor_optimizer = self._flat_adam(self.actor, c.learning_rate)
-        self.critic_flat, self.critic_optimizer = self._flat_adam(self.critic, c.learning_rate)
-        self.critic_target_flat = FlatParameters(self.critic_target, requires_grad=False)
-        self._critic_backprop()
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=c.learning_rate)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.learning_rate)
         self.log_alpha = torch.tensor(math.log(c.alpha), requires_grad=c.learn_alpha)
         self.target_entropy = float(-act_dim if c.target_entropy is None else c.target_entropy)
-        self.actor_params = list(self.actor.parameters())
-        self.alpha_optimizer = (torch.optim.Adam([self.log_alpha], lr=c.learning_rate, fused=True)
-                                if c.learn_alpha else None)
-        self.np_actor = NumpyMLP(self.actor)
-        # The actor's forward and backward without module calls or autograd's graph over its
-        # layers, with the critics' (backward="manual"): for the targets and the actor's loss.
-        self.actor_backprop = MLPBackprop(self.actor) if self.backprop is not None else None
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=c.learning_rate) if c.learn_alpha else None
         self.target_fn = target_fn or soft_q_target
-        self.log_prob_fn = log_prob_fn or squashed_gaussian_log_prob
+        self.sample_fn = sample_fn or sample_squashed_gaussian
         self.alpha_loss_fn = alpha_loss_fn or alpha_loss
 
-    def _split(self, out: torch.Tensor):
-        out = out.float()  # under bfloat16 autocast the head is bf16; the log-density needs float32
+    def _mean_log_std(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """μ_φ(s) and log σ_φ(s), clamped, from the actor's one output [B, 2A]."""
+        out = self.actor(obs)
         mean, log_std = out[..., : self.act_dim], out[..., self.act_dim:]
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
-    def _sample(self, obs: torch.Tensor, grad: bool = True):
-        out = self.actor(obs) if grad or self.actor_backprop is None else self.actor_backprop.forward(obs)[-1]
-        return self._sample_from(out)
-
-    def _sample_from(self, out: torch.Tensor):
-        """(a, log π(a|s)) from the actor's output [B, 2A] (means, then log σ)."""
-        mean, log_std = self._split(out)
-        u = mean + log_std.exp() * torch.randn(mean.shape, generator=self.generator)
-        return torch.tanh(u), self.log_prob_fn(u, mean, log_std)
-
-    def _actor_step(self, obs: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """One Adam step of the actor on L_φ = mean(α·log π_φ(ã|s) − min_i Q_i(s, ã)), ã
-        reparameterised; returns (L_φ, log π(ã|s)). Only the actor's weights get gradients."""
-        if self.actor_backprop is None:
-            new_actions, log_prob = self._sample(obs)
-            actor_loss = self._actor_loss(obs, new_actions, log_prob, alpha)
-            # the critics need no gradients from the actor's loss
-            self._descend(actor_loss, self.actor_flat, self.actor_optimizer, self.actor_params)
-            return actor_loss, log_prob
-        # Autograd from the loss back to the actor's output only (the sampling, log-density and
-        # critics: small tensors, and log_prob_fn may be anyone's); the actor's layers by hand,
-        # with the kernels autograd would run there, so the same numbers.
-        outputs = self.actor_backprop.forward(obs)
-        head = outputs[-1].requires_grad_()
-        new_actions, log_prob = self._sample_from(head)
-        actor_loss = self._actor_loss(obs, new_actions, log_prob, alpha)
-        (grad_head,) = torch.autograd.grad(actor_loss, head)
-        self.actor_backprop.backward(outputs, grad_head)
-        self.actor_optimizer.step()
-        return actor_loss, log_prob
-
-    def _actor_loss(self, obs, new_actions, log_prob, alpha) -> torch.Tensor:
-        q_new = self._critic_for_actor(torch.cat([obs, new_actions], 1)).squeeze(2).min(0).values
-        return (alpha * log_prob - q_new).mean()
+    def _sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(ã, log π(ã|s)), ã ~ π_φ(·|s) reparameterised (by ``sample_fn``)."""
+        return self.sample_fn(*self._mean_log_std(obs), generator=self.generator)
 
     # -- acting --------------------------------------------------------------------------
-    def _mean_log_std(self, obs) -> tuple[np.ndarray, np.ndarray]:
-        out = self.np_actor(np.asarray(obs, dtype=np.float32).reshape(1, -1))[0]
-        return out[: self.act_dim], clip(out[self.act_dim:], LOG_STD_MIN, LOG_STD_MAX)
-
+    @torch.no_grad()
     def act(self, obs, step: int) -> np.ndarray:
         if step < self.config.learning_starts:
             action = self.rng.uniform(-1.0, 1.0, self.act_dim)
         else:
-            mean, log_std = self._mean_log_std(obs)
-            action = np.tanh(mean + np.exp(log_std) * self.rng.standard_normal(self.act_dim))
+            action = self._sample(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[0][0].numpy()
         return self._record(obs, action)
 
+    @torch.no_grad()
     def greedy(self, obs) -> np.ndarray:
         """The deterministic policy tanh(μ(s)) (Haarnoja et al. 2018a evaluate with the mean)."""
-        return self.scaler.to_env(np.tanh(self._mean_log_std(obs)[0]))
+        mean, _ = self._mean_log_std(torch.as_tensor(obs, dtype=torch.float32))
+        return self.scaler.to_env(torch.tanh(mean).numpy())
 
+    @torch.no_grad()
     def q_estimate(self, obs_batch) -> np.ndarray:
         """Q₁(s, tanh(μ(s))) for a batch of observations."""
-        with torch.no_grad():
-            obs = torch.as_tensor(np.asarray(obs_batch), dtype=torch.float32)
-            action = torch.tanh(self._split(self.actor(obs))[0])
-            return self.critic(torch.cat([obs, action], 1), member=0).squeeze(1).numpy()
+        obs = torch.as_tensor(np.asarray(obs_batch), dtype=torch.float32)
+        action = torch.tanh(self._mean_log_std(obs)[0])
+        return self.critic(torch.cat([obs, action], 1), member=0).squeeze(1).numpy()
 
     # -- learning ------------------------------------------------------------------------
     def _gradient_step(self) -> None:
+        """One update of the critics, the actor, α and the target critics (Haarnoja et al.
+        2018b, Algorithm 1)."""
         c = self.config
         obs, actions, rewards, next_obs, terminated = self._batch()
         alpha = self.log_alpha.detach().exp()
         with torch.no_grad():
-            next_actions, next_log_prob = self._sample(next_obs, grad=False)
-            next_q = self._target_critics(torch.cat([next_obs, next_actions], 1))
+            next_actions, next_log_prob = self._sample(next_obs)
+            next_q = self.critic_target(torch.cat([next_obs, next_actions], 1)).squeeze(2)  # [2, B]
             targets = torch.as_tensor(self.target_fn(rewards, terminated, next_q[0], next_q[1], next_log_prob,
                                                      alpha, c.gamma))
-        critic_loss = self._critic_step(torch.cat([obs, actions], 1), targets)
+        q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
+        critic_loss = F.mse_loss(q[0], targets) + F.mse_loss(q[1], targets)
+        self._descend(critic_loss, self.critic_optimizer)
 
-        actor_loss, log_prob = self._actor_step(obs, alpha)
+        new_actions, log_prob = self._sample(obs)
+        q_new = self.critic(torch.cat([obs, new_actions], 1)).squeeze(2).min(0).values
+        actor_loss = (alpha * log_prob - q_new).mean()
+        self._descend(actor_loss, self.actor_optimizer)  # the actor's weights only
         if self.alpha_optimizer is not None:
-            loss = self.alpha_loss_fn(self.log_alpha, log_prob.detach(), self.target_entropy)
-            self.log_alpha.grad = None
-            loss.backward()
-            self.alpha_optimizer.step()
-        soft_update([self.critic_target_flat.data], [self.critic_flat.data], c.tau)
+            self._descend(self.alpha_loss_fn(self.log_alpha, log_prob.detach(), self.target_entropy),
+                          self.alpha_optimizer)
+        soft_update(self.critic_target, self.critic, c.tau)
         self.updates += 1
         self._log(critic_loss=critic_loss.item(), actor_loss=actor_loss.item(),
                   entropy=-float(log_prob.detach().mean()))
@@ -255,14 +221,14 @@ class SACAgent(ActorCriticAgent):
 
 
 def train(env, steps: int, seed: int = 0, out=None, config: SACConfig | None = None, resume: bool = False,
-          progress: bool = True, target_fn=None, log_prob_fn=None, alpha_loss_fn=None, video: bool = False,
+          progress: bool = True, target_fn=None, sample_fn=None, alpha_loss_fn=None, video: bool = False,
           tensorboard: bool = False):
     """Train SAC and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
 
-    ``target_fn``, ``log_prob_fn`` and ``alpha_loss_fn`` plug in custom (e.g. a student's)
+    ``target_fn``, ``sample_fn`` and ``alpha_loss_fn`` plug in custom (e.g. a student's)
     pure functions."""
     from rlcourse.run import train_agent
 
     return train_agent("sac", SACAgent, env, steps, seed, out, config or SACConfig(), resume, progress,
-                       agent_kwargs={"target_fn": target_fn, "log_prob_fn": log_prob_fn,
+                       agent_kwargs={"target_fn": target_fn, "sample_fn": sample_fn,
                                      "alpha_loss_fn": alpha_loss_fn}, video=video, tensorboard=tensorboard)

@@ -29,16 +29,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from rlcourse.common.config import hp, non_negative, positive, positive_int
-from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig, clip
-from rlcourse.common.networks import (
-    EnsembleMLP,
-    FlatParameters,
-    MLPBackprop,
-    NumpyMLP,
-    activation_backward,
-    mlp,
-    soft_update,
-)
+from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
+from rlcourse.common.networks import EnsembleMLP, mlp, soft_update
 
 # --- pure functions ----------------------------------------------------------------------
 
@@ -156,20 +148,10 @@ class TD3Agent(ActorCriticAgent):
         c = config
         self.actor = nn.Sequential(*mlp(obs_dim, act_dim, hidden), nn.Tanh())
         self.critic = EnsembleMLP(2 if c.twin_critics else 1, obs_dim + act_dim, 1, hidden)
-        self.actor_target = copy.deepcopy(self.actor)
-        self.critic_target = copy.deepcopy(self.critic)
-        self.actor_flat, self.actor_optimizer = self._flat_adam(self.actor, c.actor_lr)
-        self.critic_flat, self.critic_optimizer = self._flat_adam(self.critic, c.critic_lr)
-        self.actor_target_flat = FlatParameters(self.actor_target, requires_grad=False)
-        self.critic_target_flat = FlatParameters(self.critic_target, requires_grad=False)
-        self._critic_backprop()
-        # The target policy's forward without module calls (in-place activations), with the
-        # critics'; the actor's own forward and backward likewise, for its loss (_actor_step).
-        manual = self.backprop is not None
-        self.actor_target_forward = MLPBackprop(self.actor_target[:-1]) if manual else None
-        self.actor_backprop = MLPBackprop(self.actor[:-1]) if manual else None
-        self.actor_params = list(self.actor.parameters())
-        self.np_actor = NumpyMLP(self.actor)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr)
         if target_fn is None:
             target_fn = clipped_double_q_target if c.twin_critics else _single_critic_target
         self.target_fn = target_fn
@@ -177,8 +159,9 @@ class TD3Agent(ActorCriticAgent):
         self.soft_update_fn = soft_update_fn or soft_update
 
     # -- acting --------------------------------------------------------------------------
+    @torch.no_grad()
     def _policy(self, obs) -> np.ndarray:
-        return self.np_actor(np.asarray(obs, dtype=np.float32).reshape(1, -1))[0]
+        return self.actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
 
     def act(self, obs, step: int) -> np.ndarray:
         c = self.config
@@ -186,7 +169,7 @@ class TD3Agent(ActorCriticAgent):
             action = self.rng.uniform(-1.0, 1.0, self.scaler.dim)
         else:
             noise = c.exploration_noise * self.rng.standard_normal(self.scaler.dim)
-            action = clip(self._policy(obs) + noise, -1.0, 1.0)
+            action = np.clip(self._policy(obs) + noise, -1.0, 1.0)
         return self._record(obs, action)
 
     def greedy(self, obs) -> np.ndarray:
@@ -200,53 +183,30 @@ class TD3Agent(ActorCriticAgent):
 
     # -- learning ------------------------------------------------------------------------
     def _gradient_step(self) -> None:
+        """One critic update and, every ``policy_delay`` updates, one actor and target update
+        (Fujimoto et al. 2018, Algorithm 1)."""
         c = self.config
         obs, actions, rewards, next_obs, terminated = self._batch()
         with torch.no_grad():
-            if self.actor_target_forward is None:
-                next_actions = self.actor_target(next_obs)
-            else:
-                next_actions = self.actor_target_forward.forward(next_obs)[-1].tanh_()
+            next_actions = self.actor_target(next_obs)
             if c.target_policy_noise > 0:
                 next_actions = self.smoothing_fn(next_actions, c.target_policy_noise, c.target_noise_clip,
                                                  -1.0, 1.0, generator=self.generator)
-            next_q = self._target_critics(torch.cat([next_obs, next_actions], 1))  # [n, B]
+            next_q = self.critic_target(torch.cat([next_obs, next_actions], 1)).squeeze(2)  # [n, B]
             targets = torch.as_tensor(self.target_fn(rewards, terminated, *next_q, c.gamma))
-        critic_loss = self._critic_step(torch.cat([obs, actions], 1), targets)
+        q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
+        critic_loss = td3_critic_loss(q[0], q[1], targets) if c.twin_critics else F.mse_loss(q[0], targets)
+        self._descend(critic_loss, self.critic_optimizer)
         self.critic_updates += 1
         self._log(critic_loss=critic_loss.item())
         if self.critic_updates % c.policy_delay == 0:
-            actor_loss = self._actor_step(obs)
+            q1_of_policy = self.critic(torch.cat([obs, self.actor(obs)], 1), member=0)
+            actor_loss = deterministic_actor_loss(q1_of_policy)
+            self._descend(actor_loss, self.actor_optimizer)  # the actor's weights only
             self.actor_updates += 1
             self._log(actor_loss=actor_loss.item())
-            if self.soft_update_fn is soft_update:  # both pairs of flat tensors in one call
-                soft_update([self.critic_target_flat.data, self.actor_target_flat.data],
-                            [self.critic_flat.data, self.actor_flat.data], c.tau)
-            else:  # a custom function gets the networks, as its signature says
-                self.soft_update_fn(self.critic_target, self.critic, c.tau)
-                self.soft_update_fn(self.actor_target, self.actor, c.tau)
-
-    def _actor_step(self, obs: torch.Tensor) -> torch.Tensor:
-        """One Adam step of the actor on L_φ = −mean Q₁(s, μ_φ(s)) (deterministic_actor_loss)
-        at the batch's states; returns L_φ. Only the actor's weights get gradients."""
-        if self.actor_backprop is None:
-            q1 = self._critic_for_actor(torch.cat([obs, self.actor(obs)], 1), member=0)
-            actor_loss = deterministic_actor_loss(q1)
-            # Gradients for the actor only: the critic's weights need none from this loss.
-            self._descend(actor_loss, self.actor_flat, self.actor_optimizer, self.actor_params)
-            return actor_loss
-        # The chain rule by hand, in autograd's order and kernels: ∂L/∂Q₁ = −1/B, through the
-        # critic to its action input, through the tanh, then through the actor's layers.
-        outputs = self.actor_backprop.forward(obs)
-        action = torch.tanh(outputs[-1])
-        critic_outputs = self.backprop.forward(torch.cat([obs, action], 1), member=0)
-        q1 = critic_outputs[-1]
-        actor_loss = deterministic_actor_loss(q1)
-        grad_q1 = torch.full_like(q1, -1.0).div_(q1.numel())
-        grad_action = self.backprop.input_grad(critic_outputs, grad_q1, member=0)[:, obs.shape[1]:]
-        self.actor_backprop.backward(outputs, activation_backward(grad_action, action, relu=False))
-        self.actor_optimizer.step()
-        return actor_loss
+            self.soft_update_fn(self.critic_target, self.critic, c.tau)
+            self.soft_update_fn(self.actor_target, self.actor, c.tau)
 
     def end_episode(self) -> dict:
         """Metrics columns: mean losses since the last episode, the mean critic estimate

@@ -12,12 +12,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from rlcourse.dqn import FAST as _DQN_CARTPOLE
-
 # (algorithm, env id) -> (settings, the benchmark that chose them)
 TUNED: dict[tuple[str, str], tuple[dict[str, Any], str]] = {
-    ("dqn", "CartPole-v1"): (_DQN_CARTPOLE, "benchmarks.dqn, section 'DQN with FAST on CartPole-v1'"),
-    ("ddqn", "CartPole-v1"): (_DQN_CARTPOLE, "benchmarks.dqn, section 'DQN with FAST on CartPole-v1'"),
     ("td3", "Pendulum-v1"): ({"hidden": (64, 64), "actor_lr": 1e-3, "critic_lr": 1e-3},
                              "benchmarks.continuous pendulum, section 'TD3 and SAC on Pendulum-v1'"),
     ("sac", "Pendulum-v1"): ({"hidden": (64, 64), "learning_rate": 1e-3},

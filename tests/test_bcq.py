@@ -347,38 +347,3 @@ def test_cli_trains_td3_offline_and_says_updates(pendulum_dataset, tmp_path, cap
     with pytest.raises(SystemExit):
         main(["train", "--help"])
     assert "gradient updates" in capsys.readouterr().out
-
-
-def test_numpy_member_mirror_follows_fused_adam_and_load_state_dict():
-    from rlcourse.bcq import NumpyMember
-    from rlcourse.common.networks import EnsembleMLP
-
-    torch.manual_seed(0)
-    net = EnsembleMLP(2, 5, 1, [8, 8])
-    mirror = NumpyMember(net, member=1)
-    x = np.random.default_rng(0).normal(size=(6, 5)).astype(np.float32)
-
-    def check():
-        with torch.no_grad():
-            np.testing.assert_allclose(mirror(x), net(torch.from_numpy(x))[1].numpy(), rtol=1e-6, atol=1e-6)
-
-    check()
-    optimizer = torch.optim.Adam(net.parameters(), lr=0.5, fused=True)
-    net(torch.from_numpy(x)).sum().backward()
-    optimizer.step()
-    check()
-    net.load_state_dict(EnsembleMLP(2, 5, 1, [8, 8]).state_dict())
-    check()
-
-
-def test_bcq_offline_at_bfloat16_repeats_exactly_and_differs_from_float32(pendulum_dataset, tmp_path):
-    over = {**TINY_BCQ, "precision": "bfloat16"}
-    for name in ("a", "b"):
-        rlcourse.train("bcq", "Pendulum-v1", 100, seed=3, out=tmp_path / name, overrides=over,
-                       dataset=pendulum_dataset, progress=False)
-    assert metric_rows(tmp_path / "a") == metric_rows(tmp_path / "b")
-    rlcourse.train("bcq", "Pendulum-v1", 100, seed=3, out=tmp_path / "c", overrides=TINY_BCQ,
-                   dataset=pendulum_dataset, progress=False)
-    assert metric_rows(tmp_path / "a") != metric_rows(tmp_path / "c")  # the bf16 products round otherwise
-    metrics = rlcourse.Run.load(tmp_path / "a").metrics
-    assert np.all(np.isfinite(metrics["critic_loss"])) and np.all(np.isfinite(metrics["vae_loss"]))

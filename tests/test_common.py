@@ -8,15 +8,7 @@ import pytest
 
 from rlcourse.common.config import Config, ConfigError, hp, positive, positive_int
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import (
-    EnsembleBackprop,
-    EnsembleMLP,
-    FlatParameters,
-    MLPBackprop,
-    NumpyMLP,
-    mlp,
-    soft_update,
-)
+from rlcourse.common.networks import EnsembleMLP, mlp, soft_update
 from rlcourse.common.replay import ReplayBuffer
 from rlcourse.common.runs import RunDir, RunDirError, load_run
 from rlcourse.dqn import DQNConfig
@@ -107,31 +99,6 @@ def test_replay_buffer_sample_draws_its_rows_with_its_generator():
         np.testing.assert_array_equal(got, want, err_msg=name)
 
 
-def test_numpy_mlp_is_the_network_to_the_bit_and_leaves_its_input_alone():
-    import torch
-
-    torch.manual_seed(3)
-    net = torch.nn.Sequential(*mlp(5, 2, [16, 8]), torch.nn.Tanh())
-    x = np.random.default_rng(1).standard_normal((4, 5)).astype(np.float32)
-    x_before = x.copy()
-    mirror = NumpyMLP(net)
-    got = mirror(x)
-    # Out of place, layer by layer: h = act(h Wᵀ + b).
-    (w1, b1), (w2, b2), (w3, b3) = [(m.weight.detach().numpy(), m.bias.detach().numpy())
-                                    for m in net if isinstance(m, torch.nn.Linear)]
-    h = np.maximum(x @ w1.T + b1, 0.0)
-    h = np.maximum(h @ w2.T + b2, 0.0)
-    np.testing.assert_array_equal(got, np.tanh(h @ w3.T + b3))
-    np.testing.assert_array_equal(x, x_before)
-    assert mirror(x) is not got  # each call its own array: in-place work never reaches a caller's result
-    np.testing.assert_allclose(got, net(torch.from_numpy(x)).detach().numpy(), rtol=1e-5, atol=1e-6)
-    # An activation before any Linear layer must not overwrite the input either.
-    leading = torch.nn.Sequential(torch.nn.Tanh(), torch.nn.Linear(5, 2))
-    want = leading(torch.from_numpy(x)).detach().numpy()
-    np.testing.assert_allclose(NumpyMLP(leading)(x), want, rtol=1e-5, atol=1e-6)
-    np.testing.assert_array_equal(x, x_before)
-
-
 def test_discounted_returns_to_go_by_hand():
     np.testing.assert_allclose(discounted_returns_to_go([1.0, 0.0, 2.0], 0.5), [1 + 0 + 0.5, 0 + 1.0, 2.0])
 
@@ -147,170 +114,38 @@ def test_soft_update_polyak_and_copy():
     soft_update(target, online, 1.0)
     for t, o in zip(target.parameters(), online.parameters(), strict=True):
         torch.testing.assert_close(t, o)
-    # The same on parameter lists (what DQN passes), and mismatched networks are an error.
     target = mlp(2, 1, [3])
-    before = [p.clone() for p in target.parameters()]
-    soft_update(list(target.parameters()), list(online.parameters()), 0.5)
-    for t, b, o in zip(target.parameters(), before, online.parameters(), strict=True):
-        torch.testing.assert_close(t, 0.5 * o + 0.5 * b)
     with pytest.raises(ValueError, match="target_net has 4 parameters, online_net 6"):
         soft_update(target, mlp(2, 1, [3, 3]), 0.5)
 
 
-def _loss(net, x, y):
-    import torch.nn.functional as F
-
-    return F.mse_loss(net(x), y)
-
-
-def test_flat_parameters_keep_the_network_and_gather_its_gradients():
-    import copy
-
-    import torch
-
-    torch.manual_seed(0)
-    plain = mlp(3, 2, [5, 4])
-    net = copy.deepcopy(plain)
-    flat = FlatParameters(net)
-    # Same names, shapes and values; every parameter is a view into the one flat tensor.
-    assert list(net.state_dict()) == list(plain.state_dict())
-    for p, q in zip(net.parameters(), plain.parameters(), strict=True):
-        assert torch.equal(p, q) and p.untyped_storage().data_ptr() == flat.data.untyped_storage().data_ptr()
-    assert flat.data.numel() == sum(p.numel() for p in plain.parameters()) == 3 * 5 + 5 + 5 * 4 + 4 + 4 * 2 + 2
-    x, y = torch.randn(7, 3), torch.randn(7, 2)
-    _loss(plain, x, y).backward()
-    for _ in range(2):  # zero_grad really zeroes: the second backward gives the same gradient
-        flat.zero_grad()
-        _loss(net, x, y).backward()
-        torch.testing.assert_close(flat.data.grad, torch.cat([p.grad.flatten() for p in plain.parameters()]))
-    # Clipping: torch's clip_grad_norm_ to the bit, below and above the limit, at many scales.
-    for max_norm in (1e-3, 1e3, *np.geomspace(1e-2, 1e2, 40)):
-        flat.zero_grad()
-        _loss(net, x, y).backward()
-        reference = [torch.nn.Parameter(p.detach().clone()) for p in plain.parameters()]
-        for r, p in zip(reference, plain.parameters(), strict=True):
-            r.grad = p.grad.clone()
-        want_norm = torch.nn.utils.clip_grad_norm_(reference, float(max_norm))
-        assert flat.clip_grad_norm_(float(max_norm)) == float(want_norm)
-        assert torch.equal(flat.data.grad, torch.cat([r.grad.flatten() for r in reference])), max_norm
-    assert want_norm > 1e-2 and want_norm < 1e2  # the scales above do cover clipping and not clipping
-    # In-place changes of the flat tensor are the network's; load_state_dict writes into it.
-    mirror = NumpyMLP(net)
-    with torch.no_grad():
-        flat.data.mul_(0.5)
-    torch.testing.assert_close(net[0].weight, 0.5 * plain[0].weight)
-    np.testing.assert_allclose(mirror(x.numpy()), net(x).detach().numpy(), rtol=1e-5, atol=1e-6)
-    net.load_state_dict(plain.state_dict())
-    torch.testing.assert_close(flat.data, torch.cat([p.detach().flatten() for p in plain.parameters()]))
-    # A gradient-free copy (a target network) has no gradient buffer.
-    target = FlatParameters(copy.deepcopy(plain).requires_grad_(False), requires_grad=False)
-    assert target.data.grad is None and not target.data.requires_grad
-
-
 @pytest.mark.parametrize("activation", ["ReLU", "Tanh"])
-def test_mlp_backprop_gives_autograds_gradients(activation):
-    import copy
-
-    import torch
-
-    torch.manual_seed(2)
-    plain = mlp(5, 3, [16, 8], activation=getattr(torch.nn, activation))
-    net = copy.deepcopy(plain)
-    flat = FlatParameters(net)
-    backprop = MLPBackprop(net)
-    x = torch.randn(32, 5)
-    grad_output = torch.randn(32, 3)
-    out = plain(x)
-    out.backward(grad_output)  # autograd: ∂(Σ out · grad_output)/∂θ
-    flat.data.grad.fill_(123.0)  # backward overwrites, it does not accumulate
-    outputs = backprop.forward(x)
-    torch.testing.assert_close(outputs[-1], out.detach(), rtol=0, atol=1e-6)
-    assert [o.shape[1] for o in outputs] == [5, 16, 8, 3]
-    backprop.backward(outputs, grad_output)
-    for (name, p), q in zip(net.named_parameters(), plain.parameters(), strict=True):
-        torch.testing.assert_close(p.grad, q.grad, rtol=1e-5, atol=1e-6, msg=name)
-    # A second call on other data gives that data's gradient, not a sum.
-    plain.zero_grad()
-    plain(2 * x).backward(grad_output)
-    backprop.backward(backprop.forward(2 * x), grad_output)
-    torch.testing.assert_close(flat.data.grad, torch.cat([q.grad.flatten() for q in plain.parameters()]),
-                               rtol=1e-5, atol=1e-6)
-
-
-def test_mlp_backprop_refuses_what_it_cannot_differentiate():
-    import torch
-
-    with pytest.raises(ValueError, match="Linear layers with ReLU or Tanh"):
-        MLPBackprop(torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ELU(), torch.nn.Linear(4, 1)))
-    with pytest.raises(ValueError, match="Linear layers with ReLU or Tanh"):
-        MLPBackprop(torch.nn.Linear(3, 4))
-    with pytest.raises(ValueError, match="allocate them first"):
-        MLPBackprop(mlp(3, 1, [4]))
-
-
-@pytest.mark.parametrize("activation", ["ReLU", "Tanh"])
-def test_ensemble_backprop_gives_autograds_gradients_to_the_bit(activation):
-    import copy
-
+def test_ensemble_members_are_independent_mlps(activation):
+    """Member i of an EnsembleMLP computes what an nn.Linear network with member i's weights
+    computes (weights [n, in, out] are nn.Linear's [out, in] transposed), for all members at
+    once and for one alone, with gradients reaching member i's weights only."""
     import torch
 
     torch.manual_seed(3)
-    plain = EnsembleMLP(2, 5, 1, [16, 8], activation=getattr(torch.nn, activation))
-    net = copy.deepcopy(plain)
-    flat = FlatParameters(net)  # built after the EnsembleBackprop below would be too: it sees the Parameters
-    backprop = EnsembleBackprop(net)
+    act = getattr(torch.nn, activation)
+    net = EnsembleMLP(3, 5, 2, [16, 8], activation=act)
     x = torch.randn(32, 5)
-    grad_output = torch.randn(2, 32, 1)
-    out = plain(x)
-    out.backward(grad_output)  # autograd: ∂(Σ out · grad_output)/∂θ for both members
-    flat.data.grad.fill_(123.0)  # backward overwrites, it does not accumulate
-    outputs = backprop.forward(x)
-    assert torch.equal(outputs[-1], out.detach())
-    assert [tuple(o.shape) for o in outputs] == [(32, 5), (2, 32, 16), (2, 32, 8), (2, 32, 1)]
-    backprop.backward(outputs, grad_output)
-    for (name, p), q in zip(net.named_parameters(), plain.parameters(), strict=True):
-        assert torch.equal(p.grad, q.grad), name
-    # ∂L/∂x through every member (their shared input) and through member 1 alone.
-    for member, grad in ((None, grad_output), (1, grad_output[1])):
-        x_leaf = x.clone().requires_grad_(True)
-        plain(x_leaf, member=member).backward(grad)
-        member_outputs = backprop.forward(x, member=member)
-        assert torch.equal(member_outputs[-1], plain(x, member=member).detach())
-        assert torch.equal(backprop.input_grad(member_outputs, grad, member=member), x_leaf.grad), member
-
-
-def test_ensemble_backprop_as_one_autograd_node_passes_gradients_to_its_input_only():
-    import copy
-
-    import torch
-
-    torch.manual_seed(4)
-    actor, critic = mlp(3, 2, [8]), EnsembleMLP(2, 5, 1, [16, 16])
-    critic_copy = copy.deepcopy(critic)
-    FlatParameters(critic_copy)
-    backprop = EnsembleBackprop(critic_copy)
-    obs = torch.randn(20, 3)
-    for member in (None, 0):
-        # An actor's loss through the critics: −mean min_i Q_i(s, μ(s)), or −mean Q₁(s, μ(s)).
-        losses = []
-        for fn in (critic, backprop.differentiable):
-            actor.zero_grad()
-            q = fn(torch.cat([obs, torch.tanh(actor(obs))], 1), member=member)
-            loss = -(q.min(0).values if member is None else q).mean()
-            loss.backward(inputs=list(actor.parameters()))
-            losses.append((loss.detach(), [p.grad.clone() for p in actor.parameters()]))
-        assert torch.equal(losses[0][0], losses[1][0])
-        assert all(torch.equal(a, b) for a, b in zip(losses[0][1], losses[1][1], strict=True)), member
-    assert all(p.grad is None or not p.grad.any() for p in critic_copy.parameters())  # the critic got none
-
-
-def test_ensemble_backprop_refuses_what_it_cannot_differentiate():
-    import torch
-
-    with pytest.raises(ValueError, match="EnsembleMLP with ReLU or Tanh"):
-        EnsembleBackprop(mlp(3, 1, [4]))
-    with pytest.raises(ValueError, match="EnsembleMLP with ReLU or Tanh"):
-        EnsembleBackprop(EnsembleMLP(2, 3, 1, [4], activation=torch.nn.ELU))
+    out = net(x)
+    assert out.shape == (3, 32, 2)
+    for i in range(3):
+        h = x
+        for j, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
+            h = torch.nn.functional.linear(h, w[i].t(), b[i, 0])
+            if j < 2:
+                h = act()(h)
+        torch.testing.assert_close(out[i], h, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(net(x, member=i), h, rtol=1e-5, atol=1e-6)
+    net(x, member=1).sum().backward()
+    assert not net.weights[0].grad[0].any() and net.weights[0].grad[1].any() and not net.weights[0].grad[2].any()
+    # Initialised as nn.Linear is: U(−1/√in, 1/√in) per layer.
+    assert net.weights[0].abs().max() <= 1 / np.sqrt(5) and net.weights[1].abs().max() <= 1 / np.sqrt(16)
+    with pytest.raises(ValueError, match="at least one member"):
+        EnsembleMLP(0, 5, 1, [4])
 
 
 def test_run_dir_refuses_to_overwrite_and_records_versions(tmp_path):

@@ -15,8 +15,7 @@ from _envs import Bandit2D, ForeverContinuous, TruncationAsTermination
 from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
 import rlcourse
-from rlcourse.bcq import BCQConfig
-from rlcourse.common.continuous import ActionScaler, clip
+from rlcourse.common.continuous import ActionScaler
 from rlcourse.common.networks import EnsembleMLP, soft_update
 from rlcourse.common.values import ValueTracker, default_horizon
 from rlcourse.ddpg import ddpg_target
@@ -115,9 +114,8 @@ def test_ensemble_gradients_match_each_member_computed_alone(out_dim):
 
 
 @pytest.mark.parametrize("algo", ["td3", "sac"])
-def test_updates_act_on_the_flat_parameters_and_move_targets_by_polyak(algo):
-    """The agents keep each network's parameters in one flat tensor (optimizer and Polyak
-    update act on it); the networks must see every step, and the targets move by τ."""
+def test_updates_move_the_networks_and_their_targets_by_polyak(algo):
+    """Every update moves the actor, and the targets by τ towards the online networks."""
     obs_space, act_space = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-2, 2, (2,), np.float32)
     if algo == "td3":
         agent = TD3Agent(obs_space, act_space, rlcourse.td3.TD3Config(hidden=(16, 16), batch_size=8,
@@ -139,9 +137,6 @@ def test_updates_act_on_the_flat_parameters_and_move_targets_by_polyak(algo):
         for (target, online), before in zip(pairs, targets_before, strict=True):
             for b, t, o in zip(before, target.parameters(), online.parameters(), strict=True):
                 assert torch.allclose(t, 0.9 * b + 0.1 * o, atol=1e-6)
-    flat = agent.critic_flat.data
-    for p in agent.critic.parameters():  # still views of one tensor
-        assert p.untyped_storage().data_ptr() == flat.untyped_storage().data_ptr()
 
 
 @pytest.mark.parametrize("scale", [0.3, 1.0, 2.0])
@@ -193,15 +188,6 @@ def test_alpha_loss_raises_alpha_when_entropy_is_below_target():
     # log π = 1 means entropy ≈ −1, below the target H̄ = 0 → gradient descent increases α
     alpha_loss(log_alpha, torch.ones(8), 0.0).backward()
     assert log_alpha.grad < 0
-
-
-def test_clip_gives_np_clips_numbers_and_dtypes():
-    x32 = np.array([-3.0, -1.0, -0.25, 0.0, 0.5, 1.0, 7.0, np.nan, np.inf, -np.inf], np.float32)
-    low, high = np.full(10, -0.5), np.linspace(0.1, 2.0, 10)  # float64 per-dimension bounds
-    for args in ((x32, -1.0, 1.0), (x32, low, high), (x32.astype(np.float64), -1.0, 1.0), ([0.3, -2.0], -1.0, 1.0)):
-        want, got = np.clip(*args), clip(*args)
-        assert got.dtype == want.dtype
-        np.testing.assert_array_equal(got, want)  # NaN where np.clip has NaN
 
 
 def test_action_scaler_per_dimension_bounds_round_trip_and_errors():
@@ -304,150 +290,22 @@ def test_torch_threads_is_set_recorded_and_repeatable(tmp_path, monkeypatch):
         TD3Config(torch_threads=0)
 
 
-def _agent_after_one_update(algo, precision, backward="manual", batch_size=16):
-    """A TD3, DDPG or SAC agent (torch seeded, 20 made-up transitions) after one gradient step."""
-    obs_space, act_space = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-2, 2, (2,), np.float32)
-    torch.manual_seed(0)
-    common = {"hidden": (64, 64), "batch_size": batch_size, "precision": precision, "backward": backward}
-    if algo in ("td3", "ddpg"):
-        config_cls = rlcourse.td3.TD3Config if algo == "td3" else rlcourse.ddpg.DDPGConfig
-        agent = TD3Agent(obs_space, act_space, config_cls(**common, policy_delay=1), 1000, 0)
-    else:
-        agent = SACAgent(obs_space, act_space, rlcourse.sac.SACConfig(**common), 1000, 0)
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        agent.buffer.add(rng.normal(size=3), rng.uniform(-1, 1, 2), rng.normal(), rng.normal(size=3), False, False)
-    agent.gradient_step()
-    return agent
+def test_training_treats_subnormal_floats_as_zero_and_restores_torchs_default(tmp_path):
+    # Adam's moments decay into subnormals at dead ReLU units, where CPU arithmetic is slow:
+    # a training run flushes them (torch.set_flush_denormal), and leaves torch as it found it.
+    from rlcourse import td3
 
-
-@pytest.mark.parametrize("algo", ["td3", "sac"])
-def test_bfloat16_updates_round_the_products_but_keep_float32_weights_and_gradients(algo):
-    full, low = _agent_after_one_update(algo, "float32"), _agent_after_one_update(algo, "bfloat16")
-    for name in ("critic_flat", "actor_flat"):
-        g32, g16 = getattr(full, name).data.grad, getattr(low, name).data.grad
-        assert g16.dtype == torch.float32 and getattr(low, name).data.dtype == torch.float32
-        # The same update from the same state and batch: bf16 products change the gradient (so
-        # autocast did run) by a rounding's worth, not its direction.
-        assert not torch.equal(g16, g32)
-        assert float(torch.nn.functional.cosine_similarity(g16, g32, dim=0)) > 0.99
-    # Losses of order 1 agree to 0.01 (SAC's actor loss, α·log π − Q ≈ −0.15, is a difference
-    # of two larger terms, so its relative error is the larger one).
-    for loss in ("critic_loss", "actor_loss"):
-        assert low._episode[loss][0] == pytest.approx(full._episode[loss][0], abs=0.01)
-    with pytest.raises(Exception, match="precision must be one of 'float32', 'bfloat16'"):
-        rlcourse.td3.TD3Config(precision="float16")
-
-
-@pytest.mark.parametrize("algo", ["td3", "ddpg", "sac"])
-def test_manual_gradients_are_autograds_to_the_bit(algo):
-    # Batch 12: 1/B is inexact in binary, so the loss gradient's order of operations shows.
-    # The critics' and the actor's layers' backward by hand (for SAC's actor, autograd back to
-    # the actor's output: the sampling, log-density and critics).
-    manual, auto = (_agent_after_one_update(algo, "float32", backward, batch_size=12)
-                    for backward in ("manual", "autograd"))
-    assert manual.backprop is not None and auto.backprop is None
-    assert manual.actor_backprop is not None and auto.actor_backprop is None
-    for name in ("critic_flat", "actor_flat"):
-        assert torch.equal(getattr(manual, name).data.grad, getattr(auto, name).data.grad), name
-        assert torch.equal(getattr(manual, name).data, getattr(auto, name).data), name  # after the Adam step
-    for loss in ("critic_loss", "actor_loss"):
-        assert manual._episode[loss] == auto._episode[loss]
-    # bfloat16 updates go through autograd whatever `backward` says; BCQ has autograd only.
-    assert _agent_after_one_update(algo, "bfloat16", "manual").backprop is None
-    with pytest.raises(Exception, match="backward must be one of 'autograd'"):
-        BCQConfig(backward="manual")
-
-
-@pytest.mark.parametrize("flush", [True, False])
-def test_updates_flush_subnormals_to_zero_when_asked_and_restore_torchs_default(flush, monkeypatch):
-    agent = _agent_after_one_update("td3", "float32")
-    agent.config.flush_denormal = flush
     subnormal = torch.tensor([1e-39])  # below float32's smallest normal, 1.18e-38
     seen = []
-    monkeypatch.setattr(agent, "_gradient_step", lambda: seen.append(float(subnormal * 1.0)))
-    agent.gradient_step()
-    assert seen == ([0.0] if flush else [pytest.approx(1e-39)])
-    assert float(subnormal * 1.0) == pytest.approx(1e-39)  # torch's default again after the update
 
+    def spy(target_net, online_net, tau):
+        seen.append(float(subnormal * 1.0))
+        soft_update(target_net, online_net, tau)
 
-@pytest.mark.parametrize("algo", ["td3", "sac"])
-@pytest.mark.parametrize("flush", [True, False])
-def test_flush_denormal_sweeps_adams_moments_every_so_many_updates(algo, flush, monkeypatch):
-    # torch.set_flush_denormal reaches the calling thread only, so the agent also zeroes the
-    # subnormal entries of Adam's moments itself, at every SUBNORMAL_SWEEP_EVERY-th update.
-    agent = _agent_after_one_update(algo, "float32")
-    agent.config.flush_denormal = flush
-    counter = agent._COUNTERS[0]
-    monkeypatch.setattr(agent, "_gradient_step", lambda: setattr(agent, counter, getattr(agent, counter) + 1))
-    moments = [state[key] for opt in (agent.critic_optimizer, agent.actor_optimizer)
-               for state in opt.state.values() for key in ("exp_avg", "exp_avg_sq")]
-    planted = torch.tensor([1e-39, -1e-39, 2e-38, -3.0])  # two subnormals, two normal floats
-    for m in moments:
-        m[:4] = planted
-    every = agent.SUBNORMAL_SWEEP_EVERY
-    setattr(agent, counter, every - 2)
-    agent.gradient_step()  # update every - 1: no sweep
-    assert all(torch.equal(m[:4], planted) for m in moments)
-    agent.gradient_step()  # update `every`: a sweep, if flushing
-    expected = torch.tensor([0.0, 0.0, 2e-38, -3.0]) if flush else planted
-    assert len(moments) == 4 and all(torch.equal(m[:4], expected) for m in moments)
-
-
-def _subnormals(tensor: torch.Tensor) -> int:
-    return int(((tensor != 0) & (tensor.abs() < torch.finfo(tensor.dtype).tiny)).sum())
-
-
-@pytest.mark.parametrize("algo", ["td3", "sac"])
-def test_on_one_thread_the_sweep_finds_nothing_so_the_numbers_are_unchanged(algo):
-    # Without flushing, Adam's first moments hold subnormals after 1,000 updates of a small net;
-    # with it, torch's setting flushes every result on the one thread, so sweeping or not gives
-    # the same weights to the bit.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        obs_space, act_space = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-2, 2, (1,), np.float32)
-        weights, subnormals = {}, {}
-        for mode in ("sweep", "no sweep", "off"):
-            torch.manual_seed(0)
-            common = {"hidden": (32, 32), "batch_size": 32, "flush_denormal": mode != "off"}
-            if algo == "td3":
-                agent = TD3Agent(obs_space, act_space, rlcourse.td3.TD3Config(**common), 1000, 0)
-            else:
-                agent = SACAgent(obs_space, act_space, rlcourse.sac.SACConfig(**common), 1000, 0)
-            if mode == "no sweep":
-                agent.SUBNORMAL_SWEEP_EVERY = 10**12
-            rng = np.random.default_rng(0)
-            for _ in range(300):
-                agent.buffer.add(rng.normal(size=3), rng.uniform(-1, 1, 1), rng.normal(), rng.normal(size=3),
-                                 False, False)
-            for _ in range(1000):
-                agent.gradient_step()
-            weights[mode] = torch.cat([agent.critic_flat.data, agent.actor_flat.data])
-            subnormals[mode] = _subnormals(agent.critic_optimizer.state[agent.critic_flat.data]["exp_avg"])
-    finally:
-        torch.set_num_threads(threads)
-    assert subnormals["off"] > 0 and subnormals["sweep"] == subnormals["no sweep"] == 0
-    assert torch.equal(weights["sweep"], weights["no sweep"])
-
-
-def test_manual_and_autograd_training_give_the_same_run(tmp_path):
-    for algo in ("td3", "sac"):
-        for backward in ("manual", "autograd"):
-            rlcourse.train(algo, "Pendulum-v1", 400, seed=3, out=tmp_path / algo / backward,
-                           overrides={**FAST_PENDULUM, "backward": backward}, progress=False)
-        for file in ("metrics.csv", "eval.csv"):
-            assert metric_rows(tmp_path / algo / "manual", file) == metric_rows(tmp_path / algo / "autograd", file)
-
-
-def test_bfloat16_training_repeats_exactly(tmp_path):
-    over = {**FAST_PENDULUM, "precision": "bfloat16"}
-    for name in ("a", "b"):
-        rlcourse.train("sac", "Pendulum-v1", 400, seed=3, out=tmp_path / name, overrides=over, progress=False)
-    assert metric_rows(tmp_path / "a") == metric_rows(tmp_path / "b")
-    assert metric_rows(tmp_path / "a", "eval.csv") == metric_rows(tmp_path / "b", "eval.csv")
-    rlcourse.train("sac", "Pendulum-v1", 400, seed=3, out=tmp_path / "c", overrides=FAST_PENDULUM, progress=False)
-    assert metric_rows(tmp_path / "a") != metric_rows(tmp_path / "c")  # float32 rounds otherwise
+    td3.train("Pendulum-v1", 200, seed=0, out=tmp_path / "r", progress=False, soft_update_fn=spy,
+              config=td3.TD3Config(**{**FAST_PENDULUM, "hidden": (16, 16)}))
+    assert seen and set(seen) == {0.0}
+    assert float(subnormal * 1.0) == pytest.approx(1e-39)
 
 
 @pytest.mark.parametrize("agent_cls,algo", [(TD3Agent, "td3"), (SACAgent, "sac")])
@@ -593,7 +451,10 @@ def test_students_functions_plug_into_training(tmp_path):
     assert np.array_equal(plain.metrics["critic_loss"], plugged.metrics["critic_loss"])
     calls.clear()
     config = sac.SACConfig(**{**FAST_PENDULUM, "hidden": (16, 16)})
-    sac.train("Pendulum-v1", 300, seed=0, out=tmp_path / "c", config=config, progress=False,
-              target_fn=counted(sac.soft_q_target), log_prob_fn=counted(sac.squashed_gaussian_log_prob),
-              alpha_loss_fn=counted(sac.alpha_loss))
-    assert calls == {"soft_q_target": 200, "squashed_gaussian_log_prob": 400, "alpha_loss": 200}
+    plain = sac.train("Pendulum-v1", 300, seed=0, out=tmp_path / "c", config=config, progress=False)
+    plugged = sac.train("Pendulum-v1", 300, seed=0, out=tmp_path / "d", config=config, progress=False,
+                        target_fn=counted(sac.soft_q_target), sample_fn=counted(sac.sample_squashed_gaussian),
+                        alpha_loss_fn=counted(sac.alpha_loss))
+    # Sampling: 200 exploratory actions after the 100 random ones, and two per update (s′ and s).
+    assert calls == {"soft_q_target": 200, "sample_squashed_gaussian": 600, "alpha_loss": 200}
+    assert np.array_equal(plain.metrics["critic_loss"], plugged.metrics["critic_loss"])

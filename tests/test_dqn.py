@@ -10,7 +10,6 @@ import torch
 from _envs import Forever, TruncationAsTermination
 
 import rlcourse
-from rlcourse.common.networks import soft_update
 from rlcourse.dqn import DQNAgent, double_dqn_target, dqn_target, td_loss
 from rlcourse.run import TrainError, make_config
 from rlcourse.tabular import bellman_backup, value_iteration
@@ -154,54 +153,6 @@ def test_same_seed_gives_identical_metrics(tmp_path):
     assert metric_rows(tmp_path / "a") != metric_rows(tmp_path / "c")
 
 
-@pytest.mark.parametrize("algo", ["dqn", "ddqn"])
-@pytest.mark.parametrize("loss", ["mse", "huber"])
-def test_manual_backward_takes_autograds_steps(algo, loss):
-    # backward="manual" (rlcourse.common.networks.MLPBackprop) against the autograd update, over
-    # 200 gradient steps with clipping active (max_grad_norm below the typical norm) and a
-    # moving target network.
-    env = gym.make("CartPole-v1")
-    rng = np.random.default_rng(0)
-    obs = rng.normal(size=(500, 4)).astype(np.float32)
-    agents = []
-    for backward in ("autograd", "manual"):
-        torch.manual_seed(0)
-        config = make_config(algo, {**FAST_CARTPOLE, "loss": loss, "max_grad_norm": 0.5, "backward": backward})
-        agent = DQNAgent(env.observation_space, env.action_space, config, 10_000, seed=0)
-        for i in range(500):
-            agent.observe(obs[i], i % 2, 1.0, obs[(i + 1) % 500], i % 37 == 0, False)
-        agents.append(agent)
-    clipped = 0
-    for step in range(200):
-        for agent in agents:
-            agent._gradient_step()
-            if step % 4 == 0:
-                soft_update([agent.flat_target.data], [agent.flat.data], 0.1)
-        # After clipping the gradient's norm is max_grad_norm; count how often that happened.
-        clipped += float(torch.linalg.vector_norm(agents[1].flat.data.grad)) > 0.499
-    assert clipped > 50
-    auto, manual = agents
-    assert manual.updates == auto.updates == 200
-    torch.testing.assert_close(manual.flat.data, auto.flat.data, rtol=0, atol=1e-6)
-    torch.testing.assert_close(manual.flat_target.data, auto.flat_target.data, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(manual._losses, auto._losses, rtol=1e-5)
-
-
-def test_manual_backward_run_repeats_the_autograd_run(tmp_path):
-    # End to end: the same seed with either backward gives the same episodes and losses.
-    for backward in ("autograd", "manual"):
-        rlcourse.train("dqn", "CartPole-v1", 1500, seed=2, out=tmp_path / backward,
-                       overrides={**FAST_CARTPOLE, "backward": backward}, progress=False)
-    auto, manual = metric_rows(tmp_path / "autograd"), metric_rows(tmp_path / "manual")
-    assert len(auto) > 10 and [r[:3] for r in manual] == [r[:3] for r in auto]  # step, return, length
-    loss = auto[0].index("loss") if "loss" in auto[0] else None
-    assert loss is not None
-    got = [float(r[loss]) for r in manual[1:] if r[loss]]
-    want = [float(r[loss]) for r in auto[1:] if r[loss]]
-    assert len(got) == len(want) > 5
-    np.testing.assert_allclose(got, want, rtol=1e-5)
-
-
 def test_resume_after_ctrl_c_matches_an_uninterrupted_run(tmp_path, monkeypatch):
     rlcourse.train("dqn", "CartPole-v1", 1500, seed=1, out=tmp_path / "full", overrides=FAST_CARTPOLE,
                    progress=False)
@@ -253,8 +204,8 @@ def test_resume_refuses_a_checkpoint_or_config_from_another_version_and_keeps_th
     assert {name: (out / name).read_bytes() for name in logs} == logs  # nothing cut back
     # A config.json without a hyperparameter this version has: the message names it.
     config = json.loads((out / "config.json").read_text())
-    del config["hyperparameters"]["backward"]
+    del config["hyperparameters"]["loss"]
     (out / "config.json").write_text(json.dumps(config))
-    with pytest.raises(RunDirError, match=r"hyperparameters differ .*\(backward: saved '\(none\)', now 'manual'\)"):
+    with pytest.raises(RunDirError, match=r"hyperparameters differ .*\(loss: saved '\(none\)', now 'huber'\)"):
         rlcourse.train("dqn", "CartPole-v1", 1500, seed=0, out=out, overrides=FAST_CARTPOLE, resume=True,
                        progress=False)

@@ -130,11 +130,10 @@ def deterministic_reference(agent, config, twin: bool):
     return update, actor, actor_target, critics, critic_targets
 
 
-@pytest.mark.parametrize("backward", ["manual", "autograd"])
-def test_td3_update_is_the_papers(backward: str) -> None:
+def test_td3_update_is_the_papers() -> None:
     # σ̃ and c far apart and c small enough to clip: swapping them changes the targets
     config = TD3Config(**SHARED, target_policy_noise=0.4, target_noise_clip=0.15, policy_delay=2,
-                       actor_lr=1e-3, critic_lr=2e-3, backward=backward)
+                       actor_lr=1e-3, critic_lr=2e-3)
     agent, batches = filled_agent(TD3Agent, config)
     update, actor, actor_target, critics, critic_targets = deterministic_reference(agent, config, twin=True)
     for _ in range(UPDATES):
@@ -160,12 +159,11 @@ def test_ddpg_update_is_the_papers() -> None:
     assert_same_critics(agent.critic_target, critic_targets)
 
 
-@pytest.mark.parametrize("backward", ["manual", "autograd"])
-def test_sac_update_is_the_papers(backward: str) -> None:
+def test_sac_update_is_the_papers() -> None:
     """SAC with a learned temperature (Haarnoja et al. 2018b, Algorithm 1 and eq. 18): soft
     target y = r + γ(1 − d)(min Q′ − α log π(a′|s′)), actor loss E[α log π(ã|s) − min Q(s, ã)]
     with ã reparameterised, J(α) = E[−log α (log π + H̄)] with H̄ = −|A|."""
-    config = SACConfig(**SHARED, learning_rate=2e-3, alpha=0.5, backward=backward)
+    config = SACConfig(**SHARED, learning_rate=2e-3, alpha=0.5)
     agent, batches = filled_agent(SACAgent, config)
     critics = plain_critics(agent.critic)
     critic_targets = [copy.deepcopy(q) for q in critics]
@@ -254,14 +252,14 @@ def test_sac_temperature_loss_gets_minus_the_action_dimension() -> None:
 
 
 @pytest.mark.parametrize("double", [False, True])
-@pytest.mark.parametrize("loss,backward", [("huber", "manual"), ("mse", "autograd")])
-def test_dqn_update_is_the_papers(double: bool, loss: str, backward: str) -> None:
+@pytest.mark.parametrize("loss", ["huber", "mse"])
+def test_dqn_update_is_the_papers(double: bool, loss: str) -> None:
     """DQN (Mnih et al. 2015): y = r + γ(1 − d) max_a Q′(s′, a); Double DQN (van Hasselt et al.
     2016, eq. 4): y = r + γ(1 − d) Q′(s′, argmax_a Q(s′, a)); Huber or squared TD error on the
     taken action, the gradient norm clipped, Adam, and a Polyak target every few steps."""
     from rlcourse.dqn import DQNAgent, DQNConfig
 
-    config = DQNConfig(double=double, loss=loss, backward=backward, hidden=(16, 16), batch_size=32,
+    config = DQNConfig(double=double, loss=loss, hidden=(16, 16), batch_size=32, train_freq=1,
                        learning_starts=0, target_update_interval=3, tau=0.1, gamma=0.9, learning_rate=3e-3,
                        max_grad_norm=0.5)
     torch.manual_seed(0)

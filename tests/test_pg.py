@@ -12,7 +12,6 @@ from _envs import Forever, TruncationAsTermination
 
 import rlcourse
 from rlcourse.common.config import ConfigError
-from rlcourse.common.networks import NumpyMLP, mlp
 from rlcourse.common.onpolicy import Rollout, run_on_policy
 from rlcourse.common.runs import RunDir
 from rlcourse.pg import (
@@ -400,7 +399,7 @@ def test_resume_without_a_picklable_env_starts_fresh_episodes(tmp_path, monkeypa
     the partial rollout, then finishes normally."""
     import rlcourse.common.onpolicy as onpolicy
 
-    monkeypatch.setattr(onpolicy, "_vector_env_state", lambda envs: None)
+    monkeypatch.setattr(onpolicy, "env_snapshot", lambda envs: None)
     original = A2CAgent.act
     calls = {"n": 0}
 
@@ -418,28 +417,6 @@ def test_resume_without_a_picklable_env_starts_fresh_episodes(tmp_path, monkeypa
                          progress=False)
     assert run.config["finished"] is True and run.config["summary"]["steps"] >= 1500
     assert np.all(np.diff(run.metrics["step"]) >= 0)
-
-
-def test_numpy_mirror_matches_torch_and_follows_parameter_updates():
-    torch.manual_seed(0)
-    net = mlp(4, 3, [8, 8], torch.nn.Tanh)
-    mirror = NumpyMLP(net)
-    x = np.random.default_rng(0).normal(size=(5, 4)).astype(np.float32)
-
-    def check():
-        with torch.no_grad():
-            np.testing.assert_allclose(mirror(x), net(torch.from_numpy(x)).numpy(), rtol=1e-6, atol=1e-6)
-
-    check()
-    for fused in (False, True):  # fused Adam leaves the version counters alone
-        optimizer = torch.optim.Adam(net.parameters(), lr=0.5, fused=fused)
-        net(torch.from_numpy(x)).sum().backward()
-        optimizer.step()
-        check()
-    net.load_state_dict(mlp(4, 3, [8, 8], torch.nn.Tanh).state_dict())
-    check()
-    net[0].weight.data = torch.randn(8, 4)  # new storage: the mirror rebinds
-    check()
 
 
 def test_wrong_spaces_and_bad_hyperparameters_are_clear_errors(tmp_path):

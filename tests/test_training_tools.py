@@ -16,7 +16,7 @@ import pytest
 import rlcourse
 from rlcourse.cli import main
 from rlcourse.common.evaluation import evaluate_policy as returns_of
-from rlcourse.common.runner import show_progress
+from rlcourse.common.session import show_progress
 from rlcourse.common.runs import RunDir, RunDirError, read_csv
 from rlcourse.compare import run_score
 from rlcourse.run import MIN_EVALUATIONS, TrainError, load_agent, make_config
@@ -90,13 +90,14 @@ def test_tuned_settings_apply_below_set_and_are_recorded(tmp_path: Path, capsys:
     assert make_config("td3", None, "Pendulum-v1").hidden == (64, 64)
     assert make_config("td3", None, "HalfCheetah-v5").hidden == make_config("td3").hidden == (256, 256)
     assert make_config("td3", ["hidden=32,32"], "Pendulum-v1").hidden == (32, 32)  # --set wins
-    run = rlcourse.train("dqn", "CartPole-v1", 300, out=tmp_path / "tuned", progress=False,
-                         overrides=["learning_starts=100"])
-    assert run.config["tuned"]["settings"]["train_freq"] == 4 and "benchmarks.dqn" in run.config["tuned"]["source"]
-    assert run.config["hyperparameters"]["train_freq"] == 4
-    plain = rlcourse.train("dqn", "CartPole-v1", 300, out=tmp_path / "plain", progress=False,
-                           overrides=["learning_starts=100"], tuned=False)
-    assert "tuned" not in plain.config and plain.config["hyperparameters"]["train_freq"] == 1
+    short = ["learning_starts=100", "buffer_size=1000"]
+    run = rlcourse.train("sac", "Pendulum-v1", 200, out=tmp_path / "tuned", progress=False, overrides=short)
+    assert run.config["tuned"]["settings"]["hidden"] == [64, 64]
+    assert "benchmarks.continuous" in run.config["tuned"]["source"]
+    assert run.config["hyperparameters"]["hidden"] == [64, 64]
+    plain = rlcourse.train("sac", "Pendulum-v1", 200, out=tmp_path / "plain", progress=False, overrides=short,
+                           tuned=False)
+    assert "tuned" not in plain.config and plain.config["hyperparameters"]["hidden"] == [256, 256]
     assert main(["train", "td3", "--show-config", "--env", "Pendulum-v1"]) == 0
     assert "tuned for Pendulum-v1" in capsys.readouterr().out
 

@@ -1,11 +1,11 @@
 """Shared parts of the deep RL algorithms: config, seeding, replay, run directory, runner.
 
-``soft_update``, ``mlp`` and ``NumpyMLP`` (:mod:`rlcourse.common.networks`) are re-exported
+``soft_update`` and ``mlp`` (:mod:`rlcourse.common.networks`) are re-exported
 lazily: importing torch takes seconds, and ``rlcourse --help`` or the run-directory readers
 do not need it.
 """
 
-__all__ = ["NumpyMLP", "mlp", "soft_update"]
+__all__ = ["mlp", "soft_update"]
 
 
 def __getattr__(name: str):

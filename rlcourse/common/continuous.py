@@ -15,32 +15,18 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from rlcourse.common.config import (
     Config,
     ConfigError,
     hp,
     non_negative,
-    one_of,
     open_unit_interval,
     positive_int,
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.networks import EnsembleBackprop, FlatParameters, zero_subnormal_moments_
 from rlcourse.common.replay import ReplayBuffer
-
-
-def clip(x, low, high) -> np.ndarray:
-    """``np.clip(x, low, high)`` as two ufuncs, with the same numbers (NaN stays NaN).
-
-    Written out because acting runs right after a gradient step, which evicts from the cache
-    everything the step did not touch: ``np.clip``'s Python-level dispatch then costs about
-    40 µs a call on our benchmark machine against 20 µs for the two ufuncs (docs/benchmarks.md,
-    "TD3 and SAC throughput"), and an env step clips four times.
-    """
-    return np.minimum(np.maximum(x, low), high)
 
 
 class ActionScaler:
@@ -74,13 +60,13 @@ class ActionScaler:
 
     def to_env(self, normalised) -> np.ndarray:
         """[−1, 1] → the env's bounds (clipped, in the space's dtype)."""
-        a = self.centre + self.half_range * clip(normalised, -1.0, 1.0)
-        return clip(a, self.low, self.high).astype(self.dtype)
+        a = self.centre + self.half_range * np.clip(normalised, -1.0, 1.0)
+        return np.clip(a, self.low, self.high).astype(self.dtype)
 
     def from_env(self, action) -> np.ndarray:
         """The env's bounds → [−1, 1] (float32, clipped)."""
         a = (np.asarray(action, dtype=np.float64) - self.centre) / self.half_range
-        return clip(a, -1.0, 1.0).astype(np.float32)
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
 def check_flat_box_observations(obs_space: gym.Space, algo: str) -> int:
@@ -121,25 +107,6 @@ class ActorCriticConfig(Config):
                                    "256-256 with batch 256, 2 threads made an update 1.7x faster on a 2-core "
                                    "CPU (docs/benchmarks.md); small networks are fastest on 1. A run repeats "
                                    "exactly at the same count.", positive_int)
-    precision: str = hp("float32", "Matrix products of the updates: float32, or bfloat16 (torch.autocast; weights, "
-                        "gradients, optimizer and losses stay float32). On one thread it made 256-256 TD3 and SAC "
-                        "updates 1.3x faster on a CPU with AMX, learning as float32 does (docs/benchmarks.md); on "
-                        "2 threads it gained nothing, and CPUs without bf16 units are likely slower.",
-                        one_of("float32", "bfloat16"))
-    flush_denormal: bool = hp(True, "Treat subnormal floats (below 1.2e-38) as zero during updates "
-                              "(torch.set_flush_denormal). Adam's first moment decays by β₁ = 0.9 per update "
-                              "wherever a gradient is zero (a dead ReLU unit), into the subnormal range after about "
-                              "800 updates, where CPU arithmetic is many times slower: 256-256 TD3 updates took 1.2x "
-                              "to 1.4x as long from then on (docs/benchmarks.md, \"Subnormal floats in long runs\"). "
-                              "Torch's default (off) is restored after each update. The setting reaches the calling "
-                              "thread only, so every 100 updates the subnormal entries of Adam's moments are also "
-                              "set to zero (rlcourse.common.networks.zero_subnormal_moments_).")
-    backward: str = hp("manual", "How the critics' gradients are computed: 'manual', the chain rule written out "
-                       "(rlcourse.common.networks.EnsembleBackprop: the critic loss's gradient, and the actor loss's "
-                       "through the critics; the actor's own through its layers too, with MLPBackprop), or 'autograd' "
-                       "(torch). The same kernels, so the same numbers (to the bit on this project's CPU); 'manual' "
-                       "is float32 only (bfloat16 updates use autograd).",
-                       one_of("autograd", "manual"))
 
     def validate(self) -> None:
         if self.batch_size > self.buffer_size:
@@ -167,7 +134,6 @@ class ActorCriticAgent:
     _NETS: tuple[str, ...] = ()
     _COUNTERS: tuple[str, ...] = ()
     _LOSSES: tuple[str, ...] = ()
-    SUBNORMAL_SWEEP_EVERY = 100  # updates between zero_subnormal_moments_ sweeps (flush_denormal)
 
     def _setup(self, obs_space: gym.Space, action_space: gym.Space, config: ActorCriticConfig,
                seed: int) -> tuple[int, int, list[int]]:
@@ -179,64 +145,18 @@ class ActorCriticAgent:
         self.buffer = ReplayBuffer(config.buffer_size, (obs_dim,), (act_dim,), action_dtype=np.float32, seed=seed)
         self.rng = np.random.default_rng(seed + 1)  # exploration
         self.generator = torch.Generator().manual_seed(seed + 2)  # noise inside updates
-        self._autocast = config.precision == "bfloat16"
         for name in self._COUNTERS:
             setattr(self, name, 0)
         self._episode: dict[str, list] = {key: [] for key in ("obs", "actions", "rewards", *self._LOSSES)}
         return obs_dim, act_dim, [int(h) for h in config.hidden]
 
     @staticmethod
-    def _flat_adam(net: torch.nn.Module, lr: float) -> tuple[FlatParameters, torch.optim.Adam]:
-        """``net``'s parameters re-homed in one flat tensor and a fused Adam over it: zeroing,
-        the Adam step and the Polyak update are then one operation each, not one per
-        parameter (as in :mod:`rlcourse.dqn`; docs/benchmarks.md, "TD3 and SAC throughput")."""
-        flat = FlatParameters(net)
-        return flat, torch.optim.Adam([flat.data], lr=lr, fused=True)
-
-    def _critic_backprop(self) -> None:
-        """``self.backprop``: the :class:`EnsembleBackprop` of ``self.critic`` when gradients are
-        ``backward="manual"`` (float32), else None, and ``self.target_backprop`` likewise of
-        ``self.critic_target``; after the critics' :class:`FlatParameters`."""
-        manual = self.config.backward == "manual" and not self._autocast
-        self.backprop = EnsembleBackprop(self.critic) if manual else None
-        self.target_backprop = EnsembleBackprop(self.critic_target) if manual else None
-
-    def _target_critics(self, x: torch.Tensor) -> torch.Tensor:
-        """Q′_i(x) of every target critic, [n, B] (no gradients)."""
-        if self.target_backprop is None:
-            return self.critic_target(x).squeeze(2)
-        return self.target_backprop.forward(x)[-1].squeeze(2)
-
-    def _critic_step(self, x: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        """One Adam step of the critics on L = Σ_i mean_B (Q_i(s, a) − y)² at ``x`` = [s, a]
-        [B, in] and targets y [B]; returns L."""
-        if self.backprop is None:
-            q = self.critic(x).squeeze(2)
-            loss = F.mse_loss(q, targets.expand_as(q), reduction="none").mean(1).sum()
-            self._descend(loss, self.critic_flat, self.critic_optimizer)
-            return loss
-        outputs = self.backprop.forward(x)
-        diff = outputs[-1].squeeze(2) - targets  # [n, B]
-        loss = diff.square().mean(1).sum()
-        # ∂L/∂Q_i = 2(Q_i − y)·(1/B), in the order autograd's MSE and mean backward compute it.
-        self.backprop.backward(outputs, (diff * 2.0 * (1.0 / diff.shape[1])).unsqueeze(2))
-        self.critic_optimizer.step()
-        return loss
-
-    def _critic_for_actor(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
-        """The critics at ``x`` = [s, a] for an actor's loss: differentiable in ``x`` (so in the
-        actor's action), whose gradient reaches the actor only (see :meth:`_descend`'s ``params``)."""
-        if self.backprop is None:
-            return self.critic(x, member=member)
-        return self.backprop.differentiable(x, member=member)
-
-    @staticmethod
-    def _descend(loss: torch.Tensor, flat: FlatParameters, optimizer: torch.optim.Adam, params=None) -> None:
-        """One Adam step on ``loss`` for the parameters of ``flat``. ``params`` (that
-        network's parameters) limits backward to them, so that a loss that passes through
-        another network (the actor's, through a critic) leaves that network's gradients alone
-        and costs no gradients for its weights."""
-        flat.zero_grad()
+    def _descend(loss: torch.Tensor, optimizer: torch.optim.Optimizer) -> None:
+        """One step of ``optimizer`` on ``loss``. A loss that passes through another network
+        (the actor's, through a critic) gives gradients to the optimizer's parameters only
+        (``inputs=``): that network's gradients stay untouched and cost nothing."""
+        params = [p for group in optimizer.param_groups for p in group["params"]]
+        optimizer.zero_grad()
         loss.backward(inputs=params)
         optimizer.step()
 
@@ -293,27 +213,8 @@ class ActorCriticAgent:
         self.buffer = DatasetBuffer(dataset, self.scaler, rng=self.buffer.rng)
 
     def gradient_step(self) -> None:
-        """One update from a minibatch of the buffer, at the configured ``precision`` and
-        ``flush_denormal``; an offline run calls it once per step."""
-        flush = self.config.flush_denormal and torch.set_flush_denormal(True)  # False where unsupported
-        try:
-            if not self._autocast:
-                self._gradient_step()
-            else:
-                # Matrix products in bfloat16, the rest as torch's CPU autocast lists say (losses,
-                # reductions and the optimizer in float32); gradients reach the float32 weights.
-                with torch.autocast("cpu", dtype=torch.bfloat16):
-                    self._gradient_step()
-        finally:
-            if flush:
-                torch.set_flush_denormal(False)
-        # set_flush_denormal reaches the calling thread only; torch's other threads leave
-        # subnormals in Adam's moments, swept here (by the checkpointed update count, so a
-        # resumed run sweeps at the same updates).
-        if self.config.flush_denormal and getattr(self, self._COUNTERS[0]) % self.SUBNORMAL_SWEEP_EVERY == 0:
-            for name in self._NETS:
-                if name.endswith("_optimizer"):
-                    zero_subnormal_moments_(getattr(self, name))
+        """One update from a minibatch of the buffer; an offline run calls it once per step."""
+        self._gradient_step()
 
     def monitor_act(self, obs) -> np.ndarray:
         """The policy's own action (:meth:`greedy`) at ``obs``, remembered for the metrics row

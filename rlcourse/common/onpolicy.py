@@ -25,16 +25,13 @@ from __future__ import annotations
 
 import copy
 import pickle
-from collections import deque
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from rlcourse.common.evaluation import evaluate_policy
-from rlcourse.common.runner import _deferred_interrupt, progress_bar, show_progress
 from rlcourse.common.runs import RunDir
-from rlcourse.common.seeding import global_rng_states, restore_global_rng_states
+from rlcourse.common.session import Session, env_snapshot
 
 
 class Rollout:
@@ -106,40 +103,9 @@ def vectorize(env: gym.Env, num_envs: int) -> gym.vector.SyncVectorEnv:
     return gym.vector.SyncVectorEnv([_Given(e) for e in copies], autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP)
 
 
-def _vector_env_state(envs: gym.vector.SyncVectorEnv) -> bytes | None:
-    """The vector env pickled mid-episode, if that restores it exactly (pure-Python envs do).
-
-    As in the off-policy runner, EzPickle envs (MuJoCo) re-create themselves from constructor
-    arguments when unpickled and lose their physics state; for them a resume starts fresh
-    episodes instead.
-    """
-    from gymnasium.utils import EzPickle
-
-    if any(isinstance(e.unwrapped, EzPickle) for e in envs.envs):
-        return None
-    try:
-        return pickle.dumps(envs)
-    except Exception:  # noqa: BLE001 - any unpicklable env falls back the same way
-        return None
-
-
-def _crossed(before: int, after: int, every: int) -> bool:
-    return after // every > before // every
-
-
-def run_on_policy(
-    agent,
-    env,
-    eval_env,
-    run: RunDir,
-    total_steps: int,
-    seed: int,
-    eval_every: int,
-    eval_episodes: int,
-    checkpoint_every: int,
-    progress: bool = True,
-    desc: str = "train",
-) -> dict[str, Any]:
+def run_on_policy(agent, env, eval_env, run: RunDir, total_steps: int, seed: int, eval_every: int,
+                  eval_episodes: int, checkpoint_every: int, progress: bool = True,
+                  desc: str = "train") -> dict[str, Any]:
     """Train ``agent`` for ``total_steps`` env steps (transitions summed over the sub-envs),
     logging into ``run``; returns a summary.
 
@@ -149,50 +115,33 @@ def run_on_policy(
     """
     num_envs = int(getattr(agent, "num_envs", 1))
     rollout = Rollout()
-    recent = deque(maxlen=20)
-    state = run.resumed_state
-    if state is not None:
-        agent.load_state_dict(state["agent"])
-        restore_global_rng_states(state)
-        step, episode = state["step"], state["episode"]
-        recent.extend(state["recent"])
-        if state["envs"] is not None:
-            env.close()  # replaced by the pickled copy, mid-episode
-            envs = pickle.loads(state["envs"])
-            obs, resetting = state["obs"], state["resetting"]
-            ep_return, ep_length = state["ep_return"], state["ep_length"]
-            rollout.load_state_dict(state["rollout"])
-        else:  # unpicklable env: fresh episodes, and the partial rollout is dropped with them
+    with Session(agent, run, eval_env, total_steps, seed, eval_every, eval_episodes, checkpoint_every, progress,
+                 desc) as session:
+        saved = session.resumed
+        if saved is not None and saved["envs"] is not None:  # mid-episode, exactly where it stopped
+            env.close()
+            envs = pickle.loads(saved["envs"])
+            obs, resetting = saved["obs"], saved["resetting"]
+            ep_return, ep_length = saved["ep_return"], saved["ep_length"]
+            rollout.load_state_dict(saved["rollout"])
+        else:  # fresh episodes (after an unpicklable env, the partial rollout is dropped with them)
             envs = vectorize(env, num_envs)
-            obs, _ = envs.reset(seed=seed + 7919 * (episode + 1))
-            resetting = np.zeros(num_envs, dtype=bool)
+            obs, _ = envs.reset(seed=seed if saved is None else seed + 7919 * (session.episode + 1))
+            resetting = np.zeros(num_envs, dtype=bool)  # sub-envs whose next step() is an autoreset
             ep_return, ep_length = np.zeros(num_envs), np.zeros(num_envs, dtype=np.int64)
-    else:
-        step, episode = 0, 0
-        envs = vectorize(env, num_envs)
-        obs, _ = envs.reset(seed=seed)
-        resetting = np.zeros(num_envs, dtype=bool)  # sub-envs whose next step() is an autoreset
-        ep_return, ep_length = np.zeros(num_envs), np.zeros(num_envs, dtype=np.int64)
 
-    def checkpoint() -> None:
-        run.save_checkpoint({
-            "step": step, "episode": episode, "recent": list(recent),
-            "agent": agent.state_dict(), **global_rng_states(),
-            "envs": _vector_env_state(envs), "obs": obs, "resetting": resetting,
-            "ep_return": ep_return, "ep_length": ep_length, "rollout": rollout.state_dict(),
-        })
+        def loop_state() -> dict:
+            return {"envs": env_snapshot(envs), "obs": obs, "resetting": resetting, "ep_return": ep_return,
+                    "ep_length": ep_length, "rollout": rollout.state_dict()}
 
-    bar = progress_bar(total_steps, step, progress, desc)
-    interrupted = False
-    try:
-        with _deferred_interrupt() as interrupt:
-            while step < total_steps:
+        try:
+            while session.step < total_steps:
                 actions = agent.act(obs)
                 next_obs, rewards, terminated, truncated, _ = envs.step(actions)
                 valid = ~resetting
                 rollout.add(obs, actions, rewards, next_obs, terminated, truncated, valid)
-                before = step
-                step += int(valid.sum())
+                before = session.step
+                session.step += int(valid.sum())
                 ep_return += np.where(valid, rewards, 0.0)
                 ep_length += valid
                 if agent.ready(rollout):
@@ -200,37 +149,12 @@ def run_on_policy(
                     rollout.clear()
                 done = (terminated | truncated) & valid
                 for i in np.flatnonzero(done):
-                    episode += 1
-                    recent.append(float(ep_return[i]))
-                    run.metrics.write({
-                        "step": step, "episode_return": float(ep_return[i]), "episode_length": int(ep_length[i]),
-                        "wall_time": run.wall_time(), **agent.metrics(),
-                    })
+                    session.log_episode(ep_return[i], ep_length[i], **agent.metrics())
                     ep_return[i], ep_length[i] = 0.0, 0
                 resetting = done
                 obs = next_obs
-                if _crossed(before, step, eval_every) or step >= total_steps:
-                    returns = evaluate_policy(eval_env, agent.greedy, eval_episodes, seed)
-                    run.eval.write({"step": step, "eval_return": float(returns.mean()),
-                                    "wall_time": run.wall_time()})
-                if _crossed(before, step, checkpoint_every) or step >= total_steps:
-                    checkpoint()
-                if _crossed(before, step, 200) or step >= total_steps:
-                    bar.update(min(step, total_steps) - bar.n)
-                    show_progress(bar, run, recent)
-                if interrupt["hit"]:
-                    checkpoint()
-                    interrupted = True
+                if session.tick(before, loop_state):
                     break
-    finally:
-        bar.close()
-        envs.close()  # closes the given env too
-    summary = {
-        "steps": step, "episodes": episode, "interrupted": interrupted,
-        "mean_recent_return": float(np.mean(recent)) if recent else None,
-    }
-    if interrupted:
-        run.close()
-        raise KeyboardInterrupt(f"interrupted at step {step}; resume with --resume (checkpoint saved)")
-    run.finish(summary)
-    return summary
+        finally:
+            envs.close()  # closes the given env too
+    return session.finish()
