@@ -2,11 +2,8 @@
 and against a bare update loop, and overestimation (DDPG vs TD3 value estimates).
 
     python -m benchmarks.continuous pendulum [--seeds 5] [--sb3-seeds 1]
-    python -m benchmarks.continuous throughput [--steps 3000] [--repeats 3] [--precision float32 bfloat16]
-    python -m benchmarks.continuous precision [--seeds 5] [--jobs 1]
+    python -m benchmarks.continuous throughput [--steps 3000] [--repeats 3] [--threads 1 2]
     python -m benchmarks.continuous overestimation [--seeds 5]
-    python -m benchmarks.continuous denormal [--updates 2500]
-    python -m benchmarks.continuous compile [--updates 1000] [--threads 1 2]
     python -m benchmarks.continuous mujoco [--seeds 5] [--jobs 1] [--tasks InvertedPendulum-v5 HalfCheetah-v5 Hopper-v5]
 
 Each part rewrites its own section of docs/benchmarks.md. One torch thread everywhere (SB3
@@ -27,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import map_jobs, write_section
+from benchmarks.common import subnormals_flushed, write_section
 from rlcourse.tuned import TUNED
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
@@ -216,10 +213,10 @@ Reproduce: `python -m benchmarks.continuous pendulum --seeds {args.seeds} --sb3-
 SB3_ARCH = {"hidden": (256, 256), "batch_size": 256}
 
 
-def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1, precision="float32"):
+def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1):
     """Updates per second of the same networks and optimisers on one fixed, preallocated
-    batch, on ``threads`` torch threads, at ``precision``: no env, no replay sampling, no
-    logging. The ceiling an agent can approach."""
+    batch, on ``threads`` torch threads, subnormal floats flushed as in training: no env, no
+    replay sampling, no logging. The ceiling an agent can approach."""
     import gymnasium as gym
     import torch
 
@@ -228,11 +225,11 @@ def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1, precision="fl
     if algo == "td3":
         from rlcourse.td3 import TD3Agent, TD3Config
 
-        agent = TD3Agent(space_obs, space_act, TD3Config(**SB3_ARCH, precision=precision), 10**6, 0)
+        agent = TD3Agent(space_obs, space_act, TD3Config(**SB3_ARCH), 10**6, 0)
     else:
         from rlcourse.sac import SACAgent, SACConfig
 
-        agent = SACAgent(space_obs, space_act, SACConfig(**SB3_ARCH, precision=precision), 10**6, 0)
+        agent = SACAgent(space_obs, space_act, SACConfig(**SB3_ARCH), 10**6, 0)
     rng = np.random.default_rng(0)
     for _ in range(SB3_ARCH["batch_size"]):
         agent.buffer.add(rng.standard_normal(obs_dim), rng.uniform(-1, 1, act_dim), 0.0,
@@ -240,12 +237,13 @@ def bare_update_loop(algo, obs_dim, act_dim, n_updates, threads=1, precision="fl
     batch = agent.buffer.sample(SB3_ARCH["batch_size"])
     agent.buffer.sample = lambda n: batch  # the fixed batch: no sampling cost
     torch.set_num_threads(threads)
-    for _ in range(20):
-        agent.gradient_step()
-    start = time.perf_counter()
-    for _ in range(n_updates):
-        agent.gradient_step()
-    return n_updates / (time.perf_counter() - start)
+    with subnormals_flushed():
+        for _ in range(20):
+            agent.gradient_step()
+        start = time.perf_counter()
+        for _ in range(n_updates):
+            agent.gradient_step()
+        return n_updates / (time.perf_counter() - start)
 
 
 def on_threads(n: int) -> str:
@@ -272,20 +270,16 @@ def throughput(args) -> None:
     lines, verdicts = [], []
     learning_starts = 1000
     for algo, threads in ((a, t) for a in ("td3", "sac") for t in args.threads):
-        ours = {p: [] for p in args.precision}
-        learning = {p: [] for p in args.precision}
-        bare = {p: [] for p in args.precision}
-        theirs = []
+        ours, learning, bare, theirs = [], [], [], []
         for rep in range(args.repeats):
-            for precision in args.precision:
-                # The runner always evaluates once at the end; one episode (SB3's run has none)
-                # keeps that extra work to 200 env steps.
-                over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9, "eval_episodes": 1,
-                        "torch_threads": threads, "precision": precision}
-                run, t_ours = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
-                ours[precision].append(args.steps / t_ours)
-                learning[precision].append(learning_phase_rate(run, learning_starts))
-                bare[precision].append(bare_update_loop(algo, 3, 1, args.steps - learning_starts, threads, precision))
+            # The runner always evaluates once at the end; one episode (SB3's run has none)
+            # keeps that extra work to 200 env steps.
+            over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9, "eval_episodes": 1,
+                    "torch_threads": threads}
+            run, t_ours = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
+            ours.append(args.steps / t_ours)
+            learning.append(learning_phase_rate(run, learning_starts))
+            bare.append(bare_update_loop(algo, 3, 1, args.steps - learning_starts, threads))
             if have_sb3():
                 hp = {"learning_starts": learning_starts, "batch_size": 256, "net_arch": [256, 256],
                       "train_freq": 1, "gradient_steps": 1}
@@ -293,32 +287,27 @@ def throughput(args) -> None:
                     hp["noise_std"] = 0.1
                 *_, t_sb3 = run_sb3(algo, "Pendulum-v1", args.steps, rep, hp, threads=threads)
                 theirs.append(args.steps / t_sb3)
-            print(algo, threads, rep, {p: (round(ours[p][-1]), round(learning[p][-1]), round(bare[p][-1]))
-                                       for p in args.precision},
+            print(algo, threads, rep, round(ours[-1]), round(learning[-1]), round(bare[-1]),
                   round(theirs[-1]) if theirs else None, flush=True)
-        for precision in args.precision:
-            line, verdict = throughput_row(algo, threads, precision, ours[precision], learning[precision],
-                                           bare[precision], theirs, args.steps, learning_starts)
-            lines.append(line)
-            verdicts.append(verdict)
+        line, verdict = throughput_row(algo, threads, ours, learning, bare, theirs, args.steps, learning_starts)
+        lines.append(line)
+        verdicts.append(verdict)
     command = (f"python -m benchmarks.continuous throughput --steps {args.steps} --repeats {args.repeats} "
-               f"--threads {' '.join(map(str, args.threads))} --precision {' '.join(args.precision)}")
+               f"--threads {' '.join(map(str, args.threads))}")
     body = f"""
 Pendulum-v1, SB3's architecture and batch (256-256 actor and critics, batch 256), one gradient
 step per env step after {learning_starts:,} random steps, {args.steps:,} env steps per run, {args.repeats} runs each,
 medians. Both libraries run on the same number of torch threads in a row (ours through
-`torch_threads`). SB3 runs in float32; "precision" is ours (`precision`: bfloat16 runs the
-updates' matrix products under `torch.autocast`, everything else in float32). The bare loop runs
-the same agent's update, at the same precision, on one fixed preallocated batch (no env,
-replay sampling or logging). "Of ceiling while learning" is our env steps/s from step
-{learning_starts:,} to the end (one update per step; from the wall times in the run's own
-metrics.csv) over the bare loop's updates/s: the target. "Whole run" also charges the set-up
-and the {learning_starts:,} random steps, counting the bare loop's random steps as free. Our runs end with the
-runner's one evaluation episode (200 env steps), which SB3's runs do not have. Load average at
-the end: {os.getloadavg()[0]:.1f}.
+`torch_threads`). The bare loop runs the same agent's update on one fixed preallocated batch
+(no env, replay sampling or logging; subnormal floats flushed to zero, as in training). "Of
+ceiling while learning" is our env steps/s from step {learning_starts:,} to the end (one update per
+step; from the wall times in the run's own metrics.csv) over the bare loop's updates/s: the target.
+"Whole run" also charges the set-up and the {learning_starts:,} random steps, counting the bare loop's
+random steps as free. Our runs end with the runner's one evaluation episode (200 env steps),
+which SB3's runs do not have. Load average at the end: {os.getloadavg()[0]:.1f}.
 
 {THROUGHPUT_HEADER}
-|---|---|---|---|---|---|---|---|---|
+|---|---|---|---|---|---|---|---|
 {chr(10).join(lines)}
 
 {chr(10).join(verdicts)}
@@ -329,12 +318,12 @@ Reproduce: `{command}`.
     print(body)
 
 
-THROUGHPUT_HEADER = ("| algorithm | threads | precision | rlcourse env steps/s | SB3 env steps/s | ratio | "
+THROUGHPUT_HEADER = ("| algorithm | threads | rlcourse env steps/s | SB3 env steps/s | ratio | "
                      "bare loop updates/s | of ceiling while learning | of ceiling, whole run |")
 
 
-def throughput_row(algo, threads, precision, ours, learning, bare, theirs, steps, learning_starts) -> tuple[str, str]:
-    """The table row and the verdict line of one (algorithm, threads, precision) from its runs'
+def throughput_row(algo, threads, ours, learning, bare, theirs, steps, learning_starts) -> tuple[str, str]:
+    """The table row and the verdict line of one (algorithm, threads) from its runs'
     env steps/s (ours over the whole run, ``learning`` from ``learning_starts`` on, and SB3's
     paired by repeat) and the bare loop's updates/s."""
     # While learning, one update per env step: the share of time spent on updates.
@@ -343,8 +332,8 @@ def throughput_row(algo, threads, precision, ours, learning, bare, theirs, steps
     # random steps before learning_starts for free.
     bare_steps = [steps / ((steps - learning_starts) / b) for b in bare]
     whole_run = statistics.median(o / b for o, b in zip(ours, bare_steps, strict=True))
-    head = f"| {algo.upper()} | {threads} | {precision} | {statistics.median(ours):.0f} | "
-    verdict = f"- {algo.upper()} on {on_threads(threads)}, {precision}: "
+    head = f"| {algo.upper()} | {threads} | {statistics.median(ours):.0f} | "
+    verdict = f"- {algo.upper()} on {on_threads(threads)}: "
     if theirs:
         ratio = statistics.median(o / t for o, t in zip(ours, theirs, strict=True))
         line = head + f"{statistics.median(theirs):.0f} | {ratio:.2f}× | "
@@ -356,90 +345,6 @@ def throughput_row(algo, threads, precision, ours, learning, bare, theirs, steps
     verdict += (f"{while_learning:.1%} of the bare loop while learning (target ≥ 85%: "
                 f"{'met' if while_learning >= 0.85 else 'not met'}; {whole_run:.1%} over the whole run).")
     return line, verdict
-
-
-# --- bfloat16 against float32 ------------------------------------------------------------
-
-PRECISIONS = ("float32", "bfloat16")
-
-
-def precision_job(algo: str, precision: str, seed: int, steps: int) -> tuple:
-    """One Pendulum-v1 run at SB3's architecture and batch, one torch thread, evaluated every
-    1,000 steps: (evaluation steps, evaluation returns, wall seconds)."""
-    run, total = run_rlcourse(algo, "Pendulum-v1", steps, seed,
-                              {**SB3_ARCH, "precision": precision, "torch_threads": 1, "eval_every": 1000,
-                               "eval_episodes": 5})
-    return np.asarray(run.eval["step"]), np.asarray(run.eval["eval_return"]), total
-
-
-def precision_learning(args) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from rlcourse import stats
-    from rlcourse.plotting import plot_curves
-
-    jobs = [(algo, p, seed, args.steps) for algo in ("td3", "sac") for p in PRECISIONS for seed in range(args.seeds)]
-    runs = dict(zip([job[:3] for job in jobs], map_jobs(precision_job, jobs, args.jobs), strict=True))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    rows, verdicts = [], []
-    for ax, algo in zip(axes, ("td3", "sac"), strict=True):
-        late = {}  # precision -> per-seed mean of the last 5 evaluations
-        for p in PRECISIONS:
-            seeds = [runs[(algo, p, seed)] for seed in range(args.seeds)]
-            crossings = [first_crossing(st, ret, np.zeros(len(st)), PENDULUM_THRESHOLD) for st, ret, _ in seeds]
-            late[p] = np.array([ret[-5:].mean() for _, ret, _ in seeds])
-            reached = [c[0] for c in crossings if c is not None]
-            rows.append(f"| {algo.upper()} | {p} | {len(reached)}/{args.seeds} | "
-                        f"{f'{statistics.median(reached):,.0f}' if reached else '—'} | {late[p].mean():.0f} | "
-                        f"{', '.join(f'{x:.0f}' for x in late[p])} | {statistics.median(t for *_, t in seeds):.0f} s |")
-        plot_curves({p: [(st, ret) for st, ret, _ in (runs[(algo, p, s)] for s in range(args.seeds))]
-                     for p in PRECISIONS}, ax=ax, ylabel="evaluation return")
-        ax.set_title(f"{algo.upper()}, Pendulum-v1, 256-256, batch 256")
-        verdicts.append(precision_verdict(algo, late["float32"], late["bfloat16"], stats))
-    fig.tight_layout()
-    figure = DOCS / "precision_pendulum.png"
-    fig.savefig(figure, dpi=110)
-    body = f"""
-Does `precision=bfloat16` learn like float32? TD3 and SAC on Pendulum-v1 at SB3's architecture
-and batch (256-256, batch 256; the settings of "TD3 and SAC throughput"), otherwise rlcourse
-defaults, {args.seeds} seeds each (the same seeds for both precisions), {args.steps:,} steps,
-deterministic evaluation every 1,000 steps (5 episodes), one torch thread. "Late" = the mean of
-a seed's last 5 evaluations. Runs {args.jobs} at a time, so the wall times include contention
-and are not a speed measurement (that is the throughput section's).
-
-| algorithm | precision | seeds reaching −200 | median first step there | mean late eval | late eval per seed | wall |
-|---|---|---|---|---|---|---|
-{chr(10).join(rows)}
-
-{chr(10).join(verdicts)}
-
-![Evaluation return, float32 vs bfloat16, mean and 95% bootstrap band over seeds]({figure.name})
-
-Reproduce: `python -m benchmarks.continuous precision --seeds {args.seeds} --steps {args.steps} --jobs {args.jobs}`.
-"""
-    write_section("bfloat16 against float32: learning", body)
-    print(body)
-
-
-def precision_verdict(algo: str, float32, bfloat16, stats) -> str:
-    """A sentence on the late evaluations of both precisions (per seed, in seed order):
-    Welch's test and a bootstrap CI of the difference of means (bfloat16 − float32), then the
-    same seeds paired, since seed s of both precisions starts from the same weights, env and
-    noise: the mean per-seed difference and its bootstrap CI. Few seeds detect only large
-    differences, so "no difference found" is all that a large p-value says."""
-    test = stats.welch_ttest(bfloat16, float32)
-    low, high = stats.bootstrap_diff_ci(bfloat16, float32, seed=0)
-    paired = np.asarray(bfloat16) - np.asarray(float32)
-    paired_low, paired_high = stats.bootstrap_ci(paired, np.mean, seed=0)
-    found = "a difference" if test.pvalue < 0.05 else "no difference"
-    return (f"- {algo.upper()}: mean late evaluation {bfloat16.mean():.0f} (bfloat16) vs {float32.mean():.0f} "
-            f"(float32); Welch's t-test p = {test.pvalue:.2f}, 95% bootstrap CI of the difference "
-            f"[{low:.0f}, {high:.0f}]: {found} at the 5% level, over {len(float32)} seeds each. Paired by seed, "
-            f"the differences are {', '.join(f'{d:+.0f}' for d in paired)} (mean {paired.mean():+.1f}, 95% "
-            f"bootstrap CI [{paired_low:+.1f}, {paired_high:+.1f}]).")
 
 
 # --- overestimation -----------------------------------------------------------------------
@@ -510,221 +415,6 @@ the truth (clipped double Q errs low, as in the paper's figure).
 Reproduce: `python -m benchmarks.continuous overestimation {reproduce}`.
 """
     write_section("Overestimation: DDPG vs TD3 value estimates", body)
-    print(body)
-
-
-# --- subnormal floats --------------------------------------------------------------------
-
-DENORMAL_BLOCK = 250
-# How subnormals are treated: flush_denormal off; on with torch's set_flush_denormal alone (which
-# reaches the calling thread only: the code before the sweep); on as it is now, with the sweep of
-# Adam's moments every SUBNORMAL_SWEEP_EVERY updates.
-DENORMAL_MODES = {"off": "off", "thread": "on, torch's setting only", "sweep": "on (setting + sweep)"}
-
-
-def update_times(algo: str, threads: int, updates: int) -> dict[str, list[float]]:
-    """Milliseconds per update, one value per DENORMAL_BLOCK updates, of one fresh agent per
-    DENORMAL_MODES entry at SB3's size (its buffer filled with random Pendulum-v1 transitions),
-    on ``threads`` torch threads; the agents take turns block by block, so a slow spell of the
-    machine falls on all of them."""
-    import torch
-
-    torch.set_num_threads(threads)
-    # The same initial weights for all three, so the same dead units.
-    agents = agents_from_one_start(algo, {mode: {"flush_denormal": mode != "off"} for mode in DENORMAL_MODES})
-    agents["thread"].SUBNORMAL_SWEEP_EVERY = 10**12  # never within the run
-    return block_times(agents, updates, DENORMAL_BLOCK, 10**6)
-
-
-def agents_from_one_start(algo: str, overrides: dict[str, dict]) -> dict:
-    """One agent per entry of ``overrides`` (mode -> hyperparameters), at SB3's size with its
-    buffer filled by 2,000 random Pendulum-v1 transitions, all from the same initial weights."""
-    import torch
-
-    from benchmarks.profile import build
-
-    agents = {}
-    for mode, over in overrides.items():
-        torch.manual_seed(0)
-        agents[mode], env = build(algo, "Pendulum-v1", {**SB3_ARCH, **over}, fill=2000)
-        env.close()
-    return agents
-
-
-def block_times(agents: dict, updates: int, block: int, step: int) -> dict[str, list[float]]:
-    """Milliseconds per update, one value per ``block`` updates, of each agent in ``agents``
-    (from update number ``step`` on), the agents taking turns block by block, so that a slow
-    spell of the machine falls on all of them."""
-    times = {mode: [] for mode in agents}
-    for _ in range(updates // block):
-        for mode, agent in agents.items():
-            start = time.perf_counter()
-            for i in range(block):
-                agent.update(step + i)
-            times[mode].append(1e3 * (time.perf_counter() - start) / block)
-        step += block
-    return times
-
-
-def denormal_rows(times: dict[tuple[str, int], dict[str, list[float]]]) -> tuple[list[str], list[str]]:
-    """Table rows (ms per update by block) and one verdict per (algorithm, threads): the late
-    blocks' (second half of the run) median in each mode, against the sweep's."""
-    rows, verdicts = [], []
-    for (algo, threads), by_mode in times.items():
-        for mode, label in DENORMAL_MODES.items():
-            blocks = " | ".join(f"{t:.2f}" for t in by_mode[mode])
-            rows.append(f"| {algo.upper()} | {threads} | {label} | {blocks} |")
-        late = {m: statistics.median(t[len(t) // 2:]) for m, t in by_mode.items()}
-        early = {m: statistics.median(t[:2]) for m, t in by_mode.items()}
-        verdicts.append(
-            f"- {algo.upper()} on {on_threads(threads)}: in the second half of the run an update "
-            f"took {late['off']:.2f} ms without flushing, {late['thread']:.2f} ms with torch's setting only and "
-            f"{late['sweep']:.2f} ms with the sweep too ({late['off'] / late['sweep']:.2f}× and "
-            f"{late['thread'] / late['sweep']:.2f}× the last); in the first {2 * DENORMAL_BLOCK} updates "
-            f"{early['off']:.2f}, {early['thread']:.2f} and {early['sweep']:.2f} ms.")
-    return rows, verdicts
-
-
-def denormal(args) -> None:
-    if args.updates < 2 * DENORMAL_BLOCK:  # the verdicts compare the first and the second half
-        raise SystemExit(f"--updates must be at least {2 * DENORMAL_BLOCK} (two blocks of {DENORMAL_BLOCK}), "
-                         f"got {args.updates}")
-    times = {}
-    for threads in args.threads:
-        for algo in ("td3", "sac"):
-            times[algo, threads] = update_times(algo, threads, args.updates)
-            print(algo, threads, {m: [round(t, 2) for t in v] for m, v in times[algo, threads].items()}, flush=True)
-    rows, verdicts = denormal_rows(times)
-    blocks = args.updates // DENORMAL_BLOCK
-    header = " | ".join(f"{i * DENORMAL_BLOCK + 1:,}–{(i + 1) * DENORMAL_BLOCK:,}" for i in range(blocks))
-    from rlcourse.common.continuous import ActorCriticAgent
-
-    threads = " ".join(map(str, args.threads))
-    body = f"""
-Milliseconds per update, by block of {DENORMAL_BLOCK} updates, over {args.updates:,} updates of fresh agents
-at SB3's size (256-256, batch 256; buffer: 2,000 random Pendulum-v1 transitions), one agent per way
-of treating subnormal floats (below 1.2e-38), all three from the same initial weights, taking turns
-block by block:
-- `flush_denormal` off;
-- on, torch's setting only: `torch.set_flush_denormal(True)` during each update, which reads and
-  writes subnormals as zero *in the calling thread only*;
-- on, as `flush_denormal` does: the setting, plus every {ActorCriticAgent.SUBNORMAL_SWEEP_EVERY} updates a sweep that
-  sets the entries of Adam's moment estimates below 1.2e-38 to zero
-  (`rlcourse.common.networks.zero_subnormal_moments_`), whichever thread computed them.
-
-Why it matters: wherever a gradient entry stays zero (a dead ReLU unit), Adam's first moment shrinks by
-β₁ = 0.9 per update, falls below 1.2e-38 after about 800 updates and then stops at 5.6e-45
-(4 × 2⁻¹⁴⁹, where torch's step m + 0.1·(0 − m) rounds back to m); from then on the fused Adam step
-computes with subnormals, which this CPU handles many times slower than normal floats. On two torch threads the
-second thread computes half of every Adam step, and torch's setting does not reach it.
-Load average at the end: {os.getloadavg()[0]:.1f}.
-
-| algorithm | threads | flush_denormal | {header} |
-|---|---|---|{"---|" * blocks}
-{chr(10).join(rows)}
-
-{chr(10).join(verdicts)}
-
-Reproduce: `python -m benchmarks.continuous denormal --updates {args.updates} --threads {threads}`.
-"""
-    write_section("Subnormal floats in long runs", body)
-    print(body)
-
-
-# --- torch.compile ------------------------------------------------------------------------
-
-# How an update's gradients are computed: our chain rule by hand (the default), autograd, and
-# autograd over networks compiled by torch.compile (TorchInductor, which writes C++ kernels).
-COMPILE_MODES = {"manual": 'backward="manual" (default)', "autograd": 'backward="autograd"',
-                 "compiled": 'backward="autograd", networks under torch.compile'}
-# The modules each agent's update calls (their forward passes, and autograd's backward of them).
-COMPILED_NETWORKS = {"td3": ("actor", "critic", "actor_target", "critic_target"),
-                     "sac": ("actor", "critic", "critic_target")}
-COMPILE_BLOCK = 50
-COMPILE_WARMUP = 4  # updates before timing: both kinds of TD3 update (policy_delay 2), twice
-
-
-def compiled_update_times(algo: str, threads: int, updates: int) -> tuple[dict[str, list[float]], float, float]:
-    """Milliseconds per update, one value per COMPILE_BLOCK updates, of one agent per
-    COMPILE_MODES entry at SB3's size (buffer: 2,000 random Pendulum-v1 transitions), all from
-    the same initial weights, taking turns block by block; with the seconds the compiled agent's
-    first updates took (compiling included) and how far its critic weights are from the eager
-    autograd agent's after those updates (largest difference over largest weight)."""
-    import torch
-
-    torch.set_num_threads(threads)
-    agents = agents_from_one_start(
-        algo, {mode: {"backward": "manual" if mode == "manual" else "autograd"} for mode in COMPILE_MODES})
-    for name in COMPILED_NETWORKS[algo]:
-        getattr(agents["compiled"], name).compile()
-    step = 10**6
-    first = {}
-    for mode, agent in agents.items():
-        start = time.perf_counter()
-        for i in range(COMPILE_WARMUP):
-            agent.update(step + i)
-        first[mode] = time.perf_counter() - start
-    step += COMPILE_WARMUP
-    eager, compiled = (agents[m].critic_flat.data.detach() for m in ("autograd", "compiled"))
-    difference = float((eager - compiled).abs().max() / eager.abs().max())
-    return block_times(agents, updates, COMPILE_BLOCK, step), first["compiled"], difference
-
-
-def compile_rows(results: dict[tuple[str, int], tuple]) -> tuple[list[str], list[str]]:
-    """Table rows (median ms per update per mode, and its ratio to the manual mode's) and one
-    verdict per (algorithm, threads)."""
-    rows, verdicts = [], []
-    for (algo, threads), (times, first_s, difference) in results.items():
-        median = {mode: statistics.median(t) for mode, t in times.items()}
-        for mode, label in COMPILE_MODES.items():
-            rows.append(f"| {algo.upper()} | {threads} | {label} | {median[mode]:.2f} | "
-                        f"{median[mode] / median['manual']:.2f}× |")
-        verdicts.append(
-            f"- {algo.upper()} on {on_threads(threads)}: compiled autograd took "
-            f"{median['compiled']:.2f} ms per update against {median['autograd']:.2f} ms eager "
-            f"({median['compiled'] / median['autograd']:.2f}× eager's time) and {median['manual']:.2f} ms by hand; "
-            f"its first {COMPILE_WARMUP} updates took {first_s:.0f} s (compiling), and after them its critic "
-            f"weights differed from eager autograd's by {difference:.1e} of the largest weight.")
-    return rows, verdicts
-
-
-def compile_benchmark(args) -> None:
-    import torch
-
-    if args.updates < COMPILE_BLOCK:
-        raise SystemExit(f"--updates must be at least one block of {COMPILE_BLOCK}, got {args.updates}")
-    results = {}
-    with tempfile.TemporaryDirectory() as cache:
-        # TorchInductor keeps compiled kernels on disk between processes: an empty cache makes
-        # the first row's compile time what a first run pays.
-        os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache
-        for threads in args.threads:
-            for algo in ("td3", "sac"):
-                results[algo, threads] = compiled_update_times(algo, threads, args.updates)
-                times = results[algo, threads][0]
-                print(algo, threads, {m: round(statistics.median(v), 2) for m, v in times.items()}, flush=True)
-    rows, verdicts = compile_rows(results)
-    threads = " ".join(map(str, args.threads))
-    body = f"""
-Milliseconds per update (median of blocks of {COMPILE_BLOCK}; {args.updates:,} updates each, after {COMPILE_WARMUP}
-untimed ones) at SB3's size (256-256, batch 256; buffer: 2,000 random Pendulum-v1 transitions), one
-agent per way of computing gradients, all from the same initial weights, taking turns block by
-block. "Compiled" runs `nn.Module.compile()` (torch {torch.__version__}, TorchInductor's default
-mode, which needs a C++ compiler) on the networks the update calls ({", ".join(COMPILED_NETWORKS["td3"])}
-for TD3; SAC has no target actor), so autograd's backward of them is compiled too; the losses,
-replay sampling and Adam steps stay as they are. Compile times are of an empty kernel cache at
-the start of the benchmark; later rows reuse the kernels of earlier ones where the shapes agree.
-Load average at the end: {os.getloadavg()[0]:.1f}.
-
-| algorithm | threads | gradients | ms per update | vs by hand |
-|---|---|---|---|---|
-{chr(10).join(rows)}
-
-{chr(10).join(verdicts)}
-
-Reproduce: `python -m benchmarks.continuous compile --updates {args.updates} --threads {threads}`.
-"""
-    write_section("torch.compile", body)
     print(body)
 
 
@@ -917,14 +607,7 @@ def main(argv=None) -> None:
     p.add_argument("--steps", type=int, default=3_000)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to compare at")
-    p.add_argument("--precision", nargs="+", default=["float32"], choices=PRECISIONS,
-                   help="precisions of our updates to measure (SB3 runs in float32)")
     p.set_defaults(fn=throughput)
-    p = sub.add_parser("precision")
-    p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--steps", type=int, default=20_000)
-    p.add_argument("--jobs", type=int, default=1, help="runs in parallel, one torch thread each")
-    p.set_defaults(fn=precision_learning)
     p = sub.add_parser("overestimation")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--steps", type=int, default=20_000)
@@ -932,14 +615,6 @@ def main(argv=None) -> None:
     p.add_argument("--gamma", type=float, default=0.95)
     p.add_argument("--set", nargs="*", default=[], type=lambda kv: tuple(kv.split("=", 1)))
     p.set_defaults(fn=overestimation)
-    p = sub.add_parser("denormal")
-    p.add_argument("--updates", type=int, default=2_500)
-    p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to compare at")
-    p.set_defaults(fn=denormal)
-    p = sub.add_parser("compile")
-    p.add_argument("--updates", type=int, default=1_000)
-    p.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to compare at")
-    p.set_defaults(fn=compile_benchmark)
     p = sub.add_parser("mujoco")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--tasks", nargs="+", default=list(MUJOCO_TARGETS), choices=list(MUJOCO_TARGETS))

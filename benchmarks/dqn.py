@@ -6,6 +6,9 @@ training included) of rlcourse and SB3 with SB3's RL-Zoo CartPole settings (arch
 batch and update schedule identical), as a ratio. Both use one torch thread.
 
     python -m benchmarks.dqn [--seeds 10] [--sb3-seeds 2] [--jobs 1] [--skip-acrobot]
+    python -m benchmarks.dqn --defaults [--seeds 10] [--sb3-seeds 2]   # the defaults against the targets
+    python -m benchmarks.dqn --fast-variants [--seeds 10]                # the sweep that chose them
+    python -m benchmarks.dqn --throughput
 
 ``--jobs 2`` runs the rlcourse learning runs two at a time (one per core of a 2-core machine);
 SB3's runs and the paired throughput runs always run alone.
@@ -37,6 +40,12 @@ ZOO_CARTPOLE = {
     # SB3's own defaults, spelled out because rlcourse's differ: hard target copy, Huber loss.
     "tau": 1.0, "loss": "huber", "max_grad_norm": 10.0,
 }
+
+
+# One gradient step and one Polyak step (τ = 0.005) per env step, on the defaults' network and
+# batch: DQN's defaults before the FAST preset's schedule became them. The main section's
+# CartPole rows; the defaults (a gradient step every 4 env steps) have their own section.
+EVERY_STEP = {"train_freq": 1, "learning_rate": 1e-3, "target_update_interval": 1, "tau": 0.005}
 
 
 def steps_to_threshold(steps, returns, wall, threshold=THRESHOLD, window=WINDOW):
@@ -137,17 +146,17 @@ def main(argv=None) -> None:
     parser.add_argument("--acrobot-seeds", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=1, help="rlcourse learning runs in parallel")
     parser.add_argument("--skip-acrobot", action="store_true")
-    parser.add_argument("--fast", action="store_true",
-                        help="only the learning runs, with rlcourse.dqn.FAST (own section of the doc)")
+    parser.add_argument("--defaults", action="store_true",
+                        help="only the learning runs, with DQN's defaults, and the targets (own section of the doc)")
     parser.add_argument("--throughput", action="store_true",
                         help="only the paired env-steps/s runs against SB3 at its settings (own section of the doc)")
     parser.add_argument("--fast-variants", action="store_true",
-                        help="FAST and one-change variants of it on held-out seeds (own section of the doc)")
+                        help="FAST_BEFORE and one-change variants of it on held-out seeds (own section of the doc)")
     parser.add_argument("--seed-offset", type=int, default=100,
                         help="with --fast-variants: first seed (held out from the other sections' 0..9)")
     args = parser.parse_args(argv)
-    if args.fast:
-        return fast_preset(args)
+    if args.defaults:
+        return defaults_section(args)
     if args.throughput:
         return throughput_only(args)
     if args.fast_variants:
@@ -157,15 +166,16 @@ def main(argv=None) -> None:
 
     set_torch_threads(1)
     rows, per_seed = [], []
-    jobs = [(algo, "CartPole-v1", args.steps, seed) for algo in ("dqn", "ddqn") for seed in range(args.seeds)]
+    jobs = [(algo, "CartPole-v1", args.steps, seed, EVERY_STEP) for algo in ("dqn", "ddqn")
+            for seed in range(args.seeds)]
     if not args.skip_acrobot:
-        jobs += [("dqn", "Acrobot-v1", 100_000, seed) for seed in range(args.acrobot_seeds)]
-    outcomes = dict(zip(jobs, run_jobs(jobs, args.jobs), strict=True))
+        jobs += [("dqn", "Acrobot-v1", 100_000, seed, {}) for seed in range(args.acrobot_seeds)]
+    outcomes = dict(zip([job[:4] for job in jobs], run_jobs(jobs, args.jobs), strict=True))
     for algo in ("dqn", "ddqn"):
         results = [outcomes[(algo, "CartPole-v1", args.steps, seed)][0] for seed in range(args.seeds)]
         print(algo, results, flush=True)
         med_steps, med_wall = fmt_solved(results)
-        rows.append(f"| rlcourse `{algo}` (defaults) | {sum(r is not None for r in results)}/{args.seeds} | "
+        rows.append(f"| rlcourse `{algo}` with `EVERY_STEP` | {sum(r is not None for r in results)}/{args.seeds} | "
                     f"{med_steps} | {med_wall} |")
         per_seed.append(f"- {algo}: " + "; ".join(
             f"{seed}: {r[0]:,} ({r[1]:.0f} s)" if r else f"{seed}: not solved" for seed, r in enumerate(results)))
@@ -196,6 +206,8 @@ def main(argv=None) -> None:
     body = f"""
 CartPole-v1: first env step at which the mean return of the last {WINDOW} training episodes reaches
 {THRESHOLD:.0f}, within {args.steps:,} steps; medians over the seeds that got there. One torch thread.{parallel}
+rlcourse runs with `benchmarks.dqn.EVERY_STEP` = {EVERY_STEP}: one gradient step and one target
+update per env step; the defaults (one of each every 4 env steps) are in "DQN and Double DQN defaults on CartPole-v1".
 
 | agent | seeds solved | median steps to threshold | median wall time to threshold |
 |---|---|---|---|
@@ -246,8 +258,8 @@ def paired_throughput(steps: int, pairs: int = 3) -> str:
             f"**{ratio:.2f}×** (median of paired ratios; target 1.5×: {'met' if ratio >= 1.5 else 'not met'}).")
 
 
-def fast_vs_sb3(walls, sb3_runs) -> str:
-    """The sentence comparing FAST's median wall time to threshold with SB3's, measured in the
+def defaults_vs_sb3(walls, sb3_runs) -> str:
+    """The sentence comparing the defaults' median wall time to threshold with SB3's, measured in the
     same run. ``walls``: (algo, seeds solved, median wall or None) per rlcourse agent;
     ``sb3_runs``: as :func:`sb3_learning_runs` returns them."""
     solved = [hit[1] for hit, _ in sb3_runs if hit is not None]
@@ -255,14 +267,14 @@ def fast_vs_sb3(walls, sb3_runs) -> str:
         sb3_wall = statistics.median(solved)
         ratios = ", ".join(f"`{algo}` {sb3_wall / w:.1f}×" for algo, _, w in walls if w is not None)
         return (f"SB3 (RL-Zoo settings, same run): {len(solved)}/{len(sb3_runs)} seeds solved, median "
-                f"{sb3_wall:.1f} s to threshold. Median wall time to threshold, SB3's over FAST's: {ratios}.")
+                f"{sb3_wall:.1f} s to threshold. Median wall time to threshold, SB3's over the defaults': {ratios}.")
     # SB3 would have reached the threshold after its whole budget if at all: a lower bound.
     budget = statistics.median(total for _, total in sb3_runs)
     ratios = ", ".join(f"`{algo}` ≥ {budget / w:.1f}×" for algo, _, w in walls if w is not None)
     return (f"SB3 (RL-Zoo settings, same run) solved none of its {len(sb3_runs)} seeds within the budget; "
             f"it ran the whole budget in a median {budget:.1f} s without reaching the threshold, so its time to "
             f"threshold is longer than that. "
-            f"SB3's time to threshold over FAST's is therefore at least: {ratios}.")
+            f"SB3's time to threshold over the defaults' is therefore at least: {ratios}.")
 
 
 def throughput_only(args) -> None:
@@ -285,14 +297,16 @@ Reproduce: `python -m benchmarks.dqn --throughput --throughput-steps {args.throu
     print(body)
 
 
-def fast_preset(args) -> None:
-    """DQN and Double DQN with :data:`rlcourse.dqn.FAST`: the issue's 9-of-10 and wall-time
-    targets for a configuration built for the wall clock."""
+def defaults_section(args) -> None:
+    """DQN and Double DQN with their defaults: the issue's 9-of-10 and wall-time targets."""
     from rlcourse.common.seeding import set_torch_threads
-    from rlcourse.dqn import FAST
+    from rlcourse.dqn import DQNConfig
 
     set_torch_threads(1)
-    jobs = [(algo, "CartPole-v1", args.steps, seed, FAST) for algo in ("dqn", "ddqn") for seed in range(args.seeds)]
+    defaults = DQNConfig()
+    schedule = {key: getattr(defaults, key) for key in ("hidden", "batch_size", "train_freq", "learning_rate",
+                                                         "target_update_interval", "tau")}
+    jobs = [(algo, "CartPole-v1", args.steps, seed, {}) for algo in ("dqn", "ddqn") for seed in range(args.seeds)]
     outcomes = dict(zip([j[:4] for j in jobs], run_jobs(jobs, args.jobs), strict=True))
     rows, per_seed, walls = [], [], []
     for algo in ("dqn", "ddqn"):
@@ -301,7 +315,7 @@ def fast_preset(args) -> None:
         med_steps, med_wall = fmt_solved(results)
         solved = [r for r in results if r is not None]
         walls.append((algo, len(solved), statistics.median(w for _, w in solved) if solved else None))
-        rows.append(f"| rlcourse `{algo}` with `FAST` | {len(solved)}/{args.seeds} | {med_steps} | {med_wall} |")
+        rows.append(f"| rlcourse `{algo}` (defaults) | {len(solved)}/{args.seeds} | {med_steps} | {med_wall} |")
         per_seed.append(f"- {algo}: " + "; ".join(
             f"{seed}: {r[0]:,} ({r[1]:.1f} s)" if r else f"{seed}: not solved" for seed, r in enumerate(results)))
     verdicts = "\n".join(
@@ -317,14 +331,14 @@ def fast_preset(args) -> None:
         else:
             sb3_results = sb3_learning_runs(args.steps, args.sb3_seeds)
             rows.append(sb3_learning_row(sb3_results))
-            sb3 = "\n" + fast_vs_sb3(walls, sb3_results) + "\n"
+            sb3 = "\n" + defaults_vs_sb3(walls, sb3_results) + "\n"
     parallel = (f" Learning runs {args.jobs} at a time (one per core), so their wall times include some "
                 "contention." if args.jobs > 1 else " Runs one after another.")
     body = f"""
-`rlcourse.dqn.FAST` = {FAST}: one gradient step every 4 env steps (the defaults take one per env
-step), with a larger step size and a faster-moving target, so an env step costs a fraction of the defaults'
-(the defaults' numbers are in "DQN and Double DQN on CartPole-v1"); chosen on seeds 100..109
-("DQN: variants of FAST on held-out seeds"), so the seeds below played no part in choosing it.
+DQN's defaults (`rlcourse.dqn.DQNConfig`), {schedule}: one gradient step every 4 env steps
+(`EVERY_STEP` takes one per env step), with a larger step size and a faster-moving target, so an env step costs a
+fraction of `EVERY_STEP`'s (its numbers are in "DQN and Double DQN on CartPole-v1"); chosen on seeds 100..109
+("DQN: variants of FAST on held-out seeds"), so the seeds below played no part in choosing them.
 CartPole-v1, the same criterion: first env step at which the mean return of the last {WINDOW}
 training episodes reaches {THRESHOLD:.0f}, within {args.steps:,} steps. One torch thread.{parallel}
 
@@ -338,28 +352,28 @@ Per seed (steps and wall time to threshold):
 
 {verdicts}
 {sb3}
-How much to read into the seed counts: a seed's outcome at these budgets is chaotic. An earlier
-FAST (64-64, batch 64) solved 9/10 and 8/10 of these seeds with one version of the code and 6/10
+How much to read into the seed counts: a seed's outcome at these budgets is chaotic. `FAST_BEFORE`
+(64-64, batch 64) solved 9/10 and 8/10 of these seeds with one version of the code and 6/10
 and 5/10 with one that differed only in floating-point rounding (the first metric to differ did
 so in the 8th digit). Machines differ the same way: the matrix kernels, and so their rounding,
-differ between CPUs, and this FAST solved 7/10 (dqn) and 10/10 (ddqn) of these seeds on another
+differ between CPUs, and these settings solved 7/10 (dqn) and 10/10 (ddqn) of these seeds on another
 CPU. Ten seeds estimate a success rate, not a property of each seed.
 
-Reproduce: `python -m benchmarks.dqn --fast --seeds {args.seeds} --sb3-seeds {args.sb3_seeds} --jobs {args.jobs}`.
+Reproduce: `python -m benchmarks.dqn --defaults --seeds {args.seeds} --sb3-seeds {args.sb3_seeds} --jobs {args.jobs}`.
 """
-    write_section("DQN with FAST on CartPole-v1", body)
+    write_section("DQN and Double DQN defaults on CartPole-v1", body)
     print(body)
 
 
 
-# rlcourse.dqn.FAST until 2026-12-14, the base of the variants below.
+# rlcourse.dqn.FAST (a preset, now gone) until 2026-12-14, the base of the variants below.
 FAST_BEFORE = {"hidden": (64, 64), "batch_size": 64, "train_freq": 4, "learning_rate": 2.5e-3,
                "target_update_interval": 4, "tau": 0.05}
 # One change each to FAST_BEFORE, chosen for what could steady a run that learns from few
 # updates: a larger batch (less gradient noise), a shorter horizon, a loss less sensitive to
 # large TD errors, a faster ε decay, a slower-moving target, a combination; then more updates,
-# and the defaults' network and batch (adopted as the new FAST), also with the defaults'
-# smaller step size and a slower target. The names key the results log: keep them.
+# and a 128-128 network with batch 128 (adopted: DQN's defaults now), also with a smaller
+# step size and a slower target. The names key the results log: keep them.
 FAST_VARIANTS = {
     "previous FAST": {},
     "batch 128": {"batch_size": 128},
@@ -369,7 +383,7 @@ FAST_VARIANTS = {
     "target every 8 steps, τ = 0.1": {"target_update_interval": 8, "tau": 0.1},
     "lr 2e-3, batch 128, γ = 0.98": {"learning_rate": 2e-3, "batch_size": 128, "gamma": 0.98},
     "an update every 2 env steps": {"train_freq": 2},
-    "128-128, batch 128 (the new FAST)": {"hidden": (128, 128), "batch_size": 128},
+    "128-128, batch 128 (the defaults)": {"hidden": (128, 128), "batch_size": 128},
     "128-128, batch 128, lr 1e-3, τ = 0.02": {"hidden": (128, 128), "batch_size": 128, "learning_rate": 1e-3,
                                               "tau": 0.02},
 }
@@ -414,13 +428,13 @@ def fast_variants(args) -> None:
                if good else f"No variant solves {target}/{len(seeds)} seeds with both agents; the counts range "
                f"from {min(every)}/{len(seeds)} to {max(every)}/{len(seeds)}.")
     body = f"""
-An earlier `FAST` ({FAST_BEFORE}) and variants of it that change one thing
+An earlier preset, `benchmarks.dqn.FAST_BEFORE` = {FAST_BEFORE}, and variants of it that change one thing
 (or, where the change lists several, a few), on seeds {seeds[0]}..{seeds[-1]} (held out from the
 other sections), CartPole-v1, the same criterion (mean of the last {WINDOW} training episodes
 ≥ {THRESHOLD:.0f} within {args.steps:,} steps).
 Steps only: the wall time per env step depends on the network, the batch and the number of
-updates ("Where an update's time goes"). The row marked "the new FAST" became
-`rlcourse.dqn.FAST`; its seeds 0..9 are in "DQN with FAST on CartPole-v1".
+updates ("Where an update's time goes"). The row marked "the defaults" became DQN's defaults;
+their seeds 0..9 are in "DQN and Double DQN defaults on CartPole-v1".
 
 | variant | change | dqn solved | dqn median steps | ddqn solved | ddqn median steps |
 |---|---|---|---|---|---|

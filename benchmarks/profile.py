@@ -6,19 +6,18 @@ loop. The parts of an update are timed by wrapping, on this agent only, the call
 phase goes through, with ``time.perf_counter`` around each call:
 
 - replay sampling: ``buffer.sample`` (numpy indexing and copies);
-- forward passes: the ``forward`` of each network the agent owns (online, target, actor),
-  and of each ``MLPBackprop`` or ``EnsembleBackprop`` (``backward="manual"``);
-- backward: ``torch.Tensor.backward``, ``torch.autograd.grad`` and the ``backward`` of each
-  ``MLPBackprop`` or ``EnsembleBackprop``;
-- gradient clipping: ``torch.nn.utils.clip_grad_norm_`` and ``FlatParameters.clip_grad_norm_``;
-- optimizer steps: each optimizer's ``step`` (fused Adam: one kernel, plus its Python);
-- target update: the Polyak ``soft_update``;
+- forward passes: the ``forward`` of each network the agent owns (online, target, actor,
+  critics);
+- backward: ``torch.Tensor.backward`` and ``torch.autograd.grad``;
+- gradient clipping: ``torch.nn.utils.clip_grad_norm_``;
+- optimizer steps: each optimizer's ``step`` (Adam);
+- target update: the Polyak ``soft_update`` (and TD3's ``soft_update_fn``);
 - the rest ("other"): what is left of ``update``: targets, losses, tensor conversions,
   ``.item()`` and logging, and Python glue between the phases.
 
 One env step's cost apart from updates (``agent.act`` plus ``env.step`` plus
 ``agent.observe``) is timed in the same run, so the table shows what an env step costs
-with its updates. One torch thread, as in training.
+with its updates. One torch thread and subnormal floats flushed to zero, as in training.
 
     python -m benchmarks.profile [--updates 3000] [--repeats 3]
 """
@@ -33,8 +32,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from benchmarks.common import write_section
-from rlcourse.dqn import FAST as DQN_FAST
+from benchmarks.common import subnormals_flushed, write_section
 
 PHASES = ["replay sampling", "forward passes", "backward", "gradient clipping", "optimizer steps",
           "target update", "other"]
@@ -42,28 +40,20 @@ PHASES = ["replay sampling", "forward passes", "backward", "gradient clipping", 
 SB3_SIZE = {"hidden": (256, 256), "batch_size": 256}
 # (label, algo, env id, hyperparameter overrides)
 CASES = [
-    ("dqn defaults", "dqn", "CartPole-v1", {}),
-    ("dqn FAST (128-128, batch 128, an update every 4 env steps)", "dqn", "CartPole-v1", DQN_FAST),
-    ("dqn FAST with backward=autograd", "dqn", "CartPole-v1", {**DQN_FAST, "backward": "autograd"}),
+    ("dqn defaults (128-128, batch 128, an update every 4 env steps)", "dqn", "CartPole-v1", {}),
+    # Each algorithm's last row is at SB3's size, the one the floor's verdict reads.
     ("dqn, SB3 RL-Zoo net and batch (256-256, batch 64)", "dqn", "CartPole-v1",
      {"hidden": (256, 256), "batch_size": 64}),
-    # Each algorithm's last row is its default at SB3's size, the one the floor's verdict reads.
-    ("td3 at SB3's size with backward=autograd", "td3", "Pendulum-v1", {**SB3_SIZE, "backward": "autograd"}),
     ("td3, SB3 net and batch (256-256, batch 256)", "td3", "Pendulum-v1", SB3_SIZE),
-    ("sac at SB3's size with backward=autograd", "sac", "Pendulum-v1", {**SB3_SIZE, "backward": "autograd"}),
     ("sac, SB3 net and batch (256-256, batch 256)", "sac", "Pendulum-v1", SB3_SIZE),
 ]
-# (default row, its backward=autograd row, what the sentence calls it) for manual_vs_autograd.
-MANUAL_PAIRS = [(CASES[1][0], CASES[2][0], "DQN FAST"), (CASES[5][0], CASES[4][0], "TD3 at SB3's size"),
-                (CASES[7][0], CASES[6][0], "SAC at SB3's size")]
 
 
 class PhaseTimer:
     """Accumulates wall time and calls per phase. Different phases never nest (a network's
-    forward is not inside another phase), and a call inside one of its own phase (an
-    ``EnsembleBackprop.input_grad`` that autograd's backward runs) is left to the outer one, so
-    they add up without double counting; "gradient steps" wraps them all and is used only to
-    count updates."""
+    forward is not inside another phase), and a call inside one of its own phase is left to
+    the outer one, so they add up without double counting; "gradient steps" wraps them all
+    and is used only to count updates."""
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
@@ -108,8 +98,6 @@ def instrumented(agent, timer: PhaseTimer):
 
     import torch
 
-    from rlcourse.common.networks import EnsembleBackprop, FlatParameters, MLPBackprop
-
     patches = []  # (object, attribute, original, whether obj itself held it)
 
     def patch(obj, attr, phase):
@@ -121,32 +109,18 @@ def instrumented(agent, timer: PhaseTimer):
     patch(agent.buffer, "sample", "replay sampling")
     for net in _networks(agent).values():
         patch(net, "forward", "forward passes")
-    for backprop in vars(agent).values():
-        if isinstance(backprop, (MLPBackprop, EnsembleBackprop)):
-            patch(backprop, "forward", "forward passes")
-            patch(backprop, "backward", "backward")
-        if isinstance(backprop, EnsembleBackprop):  # TD3's actor loss by hand calls it directly
-            patch(backprop, "input_grad", "backward")
     for opt in _optimizers(agent):
         patch(opt, "step", "optimizer steps")
     patch(torch.Tensor, "backward", "backward")
     patch(torch.autograd, "grad", "backward")
     patch(torch.nn.utils, "clip_grad_norm_", "gradient clipping")
-    for flat in vars(agent).values():
-        if isinstance(flat, FlatParameters):
-            patch(flat, "clip_grad_norm_", "gradient clipping")
-    # The agent's module and those of its base classes, each wrapped once.
+    # The soft_update of the agent's module and of its base classes' (DQN and SAC call it
+    # from there), and the function TD3 holds as its soft_update_fn.
     modules = {cls.__module__ for cls in type(agent).__mro__ if cls.__module__.startswith("rlcourse")}
     for module in map(importlib.import_module, sorted(modules)):
         if hasattr(module, "soft_update"):
-            original = module.soft_update
             patch(module, "soft_update", "target update")
-            # TD3 takes its one-call flat update only when its function *is* soft_update;
-            # give it the same wrapper so that the profiled run takes the path training takes.
-            if getattr(agent, "soft_update_fn", None) is original:
-                patches.append((agent, "soft_update_fn", original, True))
-                agent.soft_update_fn = module.soft_update
-    if hasattr(agent, "soft_update_fn") and not any(p[:2] == (agent, "soft_update_fn") for p in patches):
+    if hasattr(agent, "soft_update_fn"):
         patch(agent, "soft_update_fn", "target update")
     try:
         yield
@@ -197,10 +171,11 @@ def profile_case(algo: str, env_id: str, overrides: dict, updates: int) -> dict[
     """Milliseconds per update by phase (and 'total'), plus 'env step' in ms."""
     agent, env = build(algo, env_id, overrides, fill=2000)
     first = 10**6
-    for step in range(first, first + 100):  # warm-up: allocator, optimizer state
-        agent.update(step)
+    with subnormals_flushed():
+        for step in range(first, first + 100):  # warm-up: allocator, optimizer state
+            agent.update(step)
     timer = PhaseTimer()
-    with instrumented(agent, timer):
+    with subnormals_flushed(), instrumented(agent, timer):
         step = first + 100
         start = time.perf_counter()
         while timer.calls["gradient steps"] < updates:
@@ -232,13 +207,13 @@ def flops_per_update(agent, step: int, updates: int = 6) -> float:
     return counter.get_total_flops() / timer.calls["gradient steps"]
 
 
-def gemm_flops_per_s(n: int = 256, repeats: int = 200, dtype=None) -> float:
+def gemm_flops_per_s(n: int = 256, repeats: int = 200) -> float:
     """This machine's fp32 matrix-product rate on one thread (n×n by n×n, the largest layer
     here). Smaller products run slower per FLOP, so FLOPs / this rate is a lower bound on
     the time an update's matrix products need."""
     import torch
 
-    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    a, b = torch.randn(n, n), torch.randn(n, n)
     for _ in range(10):
         a @ b
     start = time.perf_counter()
@@ -250,18 +225,6 @@ def gemm_flops_per_s(n: int = 256, repeats: int = 200, dtype=None) -> float:
 def _updates_per_env_step(agent) -> float:
     c = agent.config
     return float(getattr(c, "gradient_steps", 1)) / float(getattr(c, "train_freq", 1))
-
-
-def manual_vs_autograd(totals: dict[str, float]) -> str:
-    """The sentence comparing the updates with ``backward="manual"`` (the default) and
-    through autograd, for each pair of MANUAL_PAIRS measured."""
-    parts = [f"{name} from {totals[auto]:.3f} ms to {totals[manual]:.3f} ms ({totals[auto] / totals[manual]:.2f}×)"
-             for manual, auto, name in MANUAL_PAIRS if manual in totals and auto in totals]
-    if not parts:
-        return ""
-    return (" The default `backward=\"manual\"` (the chain rule written out: `MLPBackprop` for DQN and the actors"
-            " of TD3 and SAC, `EnsembleBackprop` for the critics of TD3 and SAC; the same kernels and numbers) against"
-            f" autograd takes {'; '.join(parts)}: autograd's graph bookkeeping weighs most in a small update.")
 
 
 def floor_regime(over_floor: dict[str, float], last_share: dict[str, dict[str, float]]) -> str:
@@ -277,16 +240,6 @@ def floor_regime(over_floor: dict[str, float], last_share: dict[str, dict[str, f
             f"{last_share['sac']['optimizer steps']:.0f}% of SAC's here).")
 
 
-def bf16_sentence(bf16_slower: float) -> str:
-    """What the bf16 against fp32 product measurement says for autocast on this CPU."""
-    if bf16_slower > 1:
-        return (f"This CPU has no fast bf16 path: a 256×256 bf16 product ran {bf16_slower:.0f}× slower than fp32 "
-                "in this run, so bf16 autocast is no way out here.")
-    return (f"This CPU has bf16 matrix units: a 256×256 bf16 product ran {1 / bf16_slower:.1f}× faster than fp32 "
-            "in this run, which `precision=bfloat16` uses (\"bfloat16 against float32: learning\"); the floor "
-            "above is fp32's.")
-
-
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--updates", type=int, default=3000, help="timed updates per case and repeat")
@@ -299,13 +252,10 @@ def main(argv=None) -> None:
     from rlcourse.common.seeding import set_torch_threads
 
     set_torch_threads(1)
-    import torch
-
     gemm = statistics.median(gemm_flops_per_s() for _ in range(5))
-    bf16_slower = gemm / gemm_flops_per_s(repeats=20, dtype=torch.bfloat16)
-    rows, floors, over_floor, passes, first_share, last_share, totals = [], [], {}, {}, {}, {}, {}
+    rows, floors, over_floor, passes, first_share, last_share = [], [], {}, {}, {}, {}
     # Repeats interleaved across the cases, so that a slow spell of this shared machine falls
-    # on every case alike (rows are compared with each other, e.g. manual against autograd).
+    # on every case alike (rows are compared with each other).
     runs_of = {label: [] for label, *_ in CASES}
     for rep in range(args.repeats):
         for label, algo, env_id, overrides in CASES:
@@ -324,15 +274,15 @@ def main(argv=None) -> None:
         passes[algo] = (med["forward passes"] + med["backward"]) / med["total"]
         first_share.setdefault(algo, {p: 100 * med[p] / med["total"] for p in PHASES})
         last_share[algo] = {p: 100 * med[p] / med["total"] for p in PHASES}  # SB3's size, like over_floor
-        totals[label] = med["total"]
         floors.append(f"| {label} | {med['flops'] / 1e6:.1f} | {floor_ms:.3f} | {med['total']:.3f} | "
                       f"{med['total'] / floor_ms:.1f}× |")
     load = os.getloadavg()[0]
     regime = floor_regime(over_floor, last_share)
     body = f"""
 Milliseconds per gradient update by phase (share of the update in brackets), medians of
-{args.repeats} runs of {args.updates:,} updates each, one torch thread; "env step" is one call each of
-`agent.act`, `env.step` and `agent.observe` without updates, back to back (in training,
+{args.repeats} runs of {args.updates:,} updates each, one torch thread, subnormal floats flushed to
+zero (as in training); "env step" is one call each of `agent.act`, `env.step` and
+`agent.observe` without updates, back to back (in training,
 right after an update evicted them from the cache, they cost about three times as much: see
 "TD3 and SAC throughput"); the last column is the env steps/s these imply with the agent's
 updates per env step (training loop overheads such as logging excluded). How: each phase's
@@ -359,12 +309,12 @@ in forward and backward passes and are {over_floor["td3"]:.1f}× and {over_floor
 Removing every other cost could make an update at most that much faster. Since SB3 runs the
 same products, a throughput ratio to SB3 is bounded by (our ratio) × (update / floor) on this
 CPU, before env steps are counted.
-{bf16_sentence(bf16_slower)} DQN's small network is the other regime: {over_floor["dqn"]:.1f}× its floor
+DQN's small network is the other regime: {over_floor["dqn"]:.1f}× its floor
 at SB3's size, so per-operation overhead (about 10 to 50 µs per torch call on this machine),
 not arithmetic, is much of its time: in its first row
 the optimizer step takes {first_share["dqn"]["optimizer steps"]:.0f}%
 of the update, gradient clipping {first_share["dqn"]["gradient clipping"]:.0f}% and the Polyak update
-{first_share["dqn"]["target update"]:.0f}%, each a handful of torch calls.{manual_vs_autograd(totals)}
+{first_share["dqn"]["target update"]:.0f}%, each a handful of torch calls.
 
 Reproduce: `python -m benchmarks.profile --updates {args.updates} --repeats {args.repeats}`.
 """

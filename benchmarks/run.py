@@ -16,7 +16,7 @@ BENCHMARKS = {
     "tabular": ("benchmarks.tabular", []),
     "pg": ("benchmarks.pg", []),
     "dqn": ("benchmarks.dqn", []),
-    "dqn_fast": ("benchmarks.dqn", ["--fast"]),
+    "dqn_defaults": ("benchmarks.dqn", ["--defaults"]),
     "dqn_fast_variants": ("benchmarks.dqn", ["--fast-variants"]),
     "grading": ("benchmarks.grading", []),
     "seed_study": ("benchmarks.seed_study", []),

@@ -229,11 +229,8 @@ class BCQAgent(ActorCriticAgent):
     ``vae_loss_fn`` :func:`vae_loss` (same signatures), e.g. with a student's.
     """
 
-    ALGO = "bcq"
+    NAME = "bcq"
     METRIC_COLUMNS = ["critic_loss", "actor_loss", "vae_loss", "q_mean", "return_mean", "updates"]
-    _NETS = ("vae", "actor", "critic", "actor_target", "critic_target", "vae_optimizer", "actor_optimizer",
-             "critic_optimizer")
-    _COUNTERS = ("updates",)
     _LOSSES = ("critic_loss", "actor_loss", "vae_loss")
 
     def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: BCQConfig, total_steps: int,
@@ -328,6 +325,11 @@ class BCQAgent(ActorCriticAgent):
         the number of updates so far."""
         return {**self._episode_row(), "updates": self.updates}
 
+    def _networks(self) -> dict:
+        return {"vae": self.vae, "actor": self.actor, "critic": self.critic, "actor_target": self.actor_target,
+                "critic_target": self.critic_target, "vae_optimizer": self.vae_optimizer,
+                "actor_optimizer": self.actor_optimizer, "critic_optimizer": self.critic_optimizer}
+
 
 # --- training ------------------------------------------------------------------------------
 
@@ -341,11 +343,8 @@ def train(env, steps: int, seed: int = 0, out=None, config: BCQConfig | None = N
 
     ``target_fn``, ``perturb_fn`` and ``vae_loss_fn`` plug in custom (e.g. a student's) pure
     functions."""
-    from rlcourse.run import TrainError, train_agent
+    from rlcourse.run import train_agent
 
-    if dataset is None:
-        raise TrainError("bcq learns from a fixed dataset only: pass --dataset FILE (dataset=PATH in Python); "
-                         "make one with `rlcourse dataset collect`")
-    return train_agent("bcq", BCQAgent, env, steps, seed, out, config or BCQConfig(), resume, progress,
+    return train_agent("bcq", env, steps, seed, out, config or BCQConfig(), resume, progress,
                        agent_kwargs={"target_fn": target_fn, "perturb_fn": perturb_fn, "vae_loss_fn": vae_loss_fn},
                        video=video, dataset=dataset, tensorboard=tensorboard)

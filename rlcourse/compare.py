@@ -274,11 +274,9 @@ def _show(value: str) -> str:
 
 
 def _fixed_by_algorithm(algos: Sequence[str]) -> set[str]:
-    try:
-        from rlcourse.run import ALGORITHMS
-    except ImportError:  # pragma: no cover - the registry is part of the package
-        return set()
-    return {key for algo in algos for key in ALGORITHMS.get(algo, ("", "", {}))[2]}
+    from rlcourse.registry import ALGORITHMS
+
+    return {key for algo in algos if algo in ALGORITHMS for key in ALGORITHMS[algo].fixed}
 
 
 def hyperparameter_warnings(a: Group, b: Group) -> tuple[list[str], list[str]]:

@@ -5,7 +5,7 @@ interaction (Fujimoto, Meger & Precup 2019, "Off-Policy Deep Reinforcement Learn
 Exploration", ICML). This module makes such buffers and runs the offline training loop:
 
 * :func:`collect_dataset` steps one env with a behaviour policy: a trained agent's run
-  directory (its greedy policy, rebuilt by :func:`rlcourse.run.load_agent`), ``"random"``
+  directory (its greedy policy, rebuilt by :func:`rlcourse.registry.load_agent`), ``"random"``
   (uniform over the action box) or a Python callable, with Gaussian noise of std σ added to
   each action and, with probability p, a uniformly random action instead. σ is in
   normalised units (a fraction of each dimension's half-range, as every noise scale of the
@@ -42,8 +42,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from rlcourse.common.replay import ReplayBuffer
 
 FORMAT = "rlcourse-dataset"
 FORMAT_VERSION = 1
@@ -202,7 +200,7 @@ def _behaviour(policy, env) -> tuple[Callable[[np.ndarray], np.ndarray] | None, 
         name = getattr(policy, "__qualname__", None) or type(policy).__name__
         return policy, {"policy": f"callable {name}"}
     from rlcourse.common.runs import RunDirError, load_run
-    from rlcourse.run import TrainError, load_agent
+    from rlcourse.registry import TrainError, load_agent
 
     path = Path(policy)
     if not (path / "config.json").is_file():
@@ -248,7 +246,7 @@ def collect_dataset(policy, env, steps: int, noise: float = 0.0, random_prob: fl
     """
     from rlcourse.common.continuous import ActionScaler
     from rlcourse.common.runs import package_versions
-    from rlcourse.run import TrainError, make_env
+    from rlcourse.registry import TrainError, make_env
 
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
         raise DatasetError(f"steps must be a positive integer, got {steps!r}")
@@ -329,35 +327,6 @@ def collect_dataset(policy, env, steps: int, noise: float = 0.0, random_prob: fl
 
 
 # --- learning from a dataset -----------------------------------------------------------------
-
-
-class DatasetBuffer(ReplayBuffer):
-    """A :class:`ReplayBuffer` that holds a fixed dataset (actions normalised by ``scaler``),
-    sampled uniformly with replacement by ``rng``. It accepts no new transitions, and its
-    checkpoint holds only the generator and the data's fingerprint, not the data."""
-
-    offline = True
-
-    def __init__(self, dataset: Dataset, scaler, rng: np.random.Generator) -> None:
-        n = len(dataset)
-        self.capacity = self.size = n
-        self.position = 0
-        self.obs, self.next_obs = dataset.obs, dataset.next_obs
-        self.actions = scaler.from_env(dataset.actions)
-        self.rewards, self.terminated, self.truncated = dataset.rewards, dataset.terminated, dataset.truncated
-        self.rng = rng
-        self.sha256 = dataset.fingerprint()
-
-    def add(self, *args, **kwargs) -> None:
-        raise RuntimeError("an offline agent learns from its dataset only; it stores no new transitions")
-
-    def state_dict(self) -> dict:
-        return {"offline": True, "size": self.size, "sha256": self.sha256, "rng": self.rng.bit_generator.state}
-
-    def load_state_dict(self, state: dict) -> None:
-        if state.get("sha256") != self.sha256:
-            raise ValueError("the checkpoint was trained on another dataset than the one given")
-        self.rng.bit_generator.state = state["rng"]
 
 
 def monitor_seed(seed: int, row: int) -> int:

@@ -59,9 +59,16 @@ class DDPGConfig(TD3Config):
 
 
 class DDPGAgent(TD3Agent):
-    """:class:`rlcourse.td3.TD3Agent` configured as DDPG (errors name ``ddpg``)."""
+    """:class:`rlcourse.td3.TD3Agent` configured as DDPG: its target is :func:`ddpg_target`
+    while ``twin_critics`` is off (errors name ``ddpg``)."""
 
-    ALGO = "ddpg"
+    NAME = "ddpg"
+
+    def __init__(self, obs_space, action_space, config: DDPGConfig, total_steps: int, seed: int, target_fn=None,
+                 **hooks) -> None:
+        if target_fn is None and not config.twin_critics:
+            target_fn = ddpg_target
+        super().__init__(obs_space, action_space, config, total_steps, seed, target_fn=target_fn, **hooks)
 
 
 def train(env, steps: int, seed: int = 0, out=None, config: DDPGConfig | None = None, resume: bool = False,
@@ -74,5 +81,5 @@ def train(env, steps: int, seed: int = 0, out=None, config: DDPGConfig | None = 
     error (its estimates leave the Monte-Carlo value behind; see :mod:`rlcourse.bcq`)."""
     from rlcourse.run import train_agent
 
-    return train_agent("ddpg", DDPGAgent, env, steps, seed, out, config or DDPGConfig(), resume, progress,
+    return train_agent("ddpg", env, steps, seed, out, config or DDPGConfig(), resume, progress,
                        agent_kwargs={"target_fn": target_fn}, video=video, dataset=dataset, tensorboard=tensorboard)

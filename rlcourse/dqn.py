@@ -117,8 +117,8 @@ def _check_batch(reward: torch.Tensor, terminated: torch.Tensor, next_q: torch.T
 class DQNConfig(Config):
     """DQN hyperparameters.
 
-    Defaults were chosen here on CartPole-v1 (docs/benchmarks.md, "DQN on CartPole-v1" and
-    "DQN: variants on held-out seeds"): one gradient step every 4 env steps (a gradient step
+    Defaults were chosen here on CartPole-v1 (docs/benchmarks.md, "DQN and Double DQN defaults
+    on CartPole-v1" and "DQN: variants of FAST on held-out seeds"): one gradient step every 4 env steps (a gradient step
     costs about fifteen env steps on a CPU), Adam 2.5e-3, a Polyak-averaged target moved every
     4 steps by τ = 0.05, MSE loss, ε decaying over the first 10% of the run.
     stable-baselines3's RL-Zoo settings are ``benchmarks.dqn.ZOO_CARTPOLE``.
@@ -307,5 +307,5 @@ def train(env, steps: int, seed: int = 0, out=None, config: DQNConfig | None = N
     if double is not None:
         config = config.with_overrides({"double": double})
     return train_agent(
-        "ddqn" if config.double else "dqn", DQNAgent, env, steps, seed, out, config, resume, progress,
+        "ddqn" if config.double else "dqn", env, steps, seed, out, config, resume, progress,
         agent_kwargs={"target_fn": target_fn}, video=video, tensorboard=tensorboard)

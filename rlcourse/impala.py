@@ -110,6 +110,19 @@ def vtrace(behaviour_log_probs, target_log_probs, rewards, discounts, values, bo
         return vs, pg_advantages
 
 
+def impala_loss(target_log_probs, entropy, values, vs, pg_advantages, value_coef: float = 0.5,
+                entropy_coef: float = 0.01) -> torch.Tensor:
+    """IMPALA's loss over a [T, B] batch (Espeholt et al. 2018, §4.2): the policy gradient
+    with V-trace advantages A_s, value regression on the V-trace targets v_s, an entropy bonus,
+
+        L = −mean log π(a_s|x_s)·A_s + c_v·½·mean (v_s − V(x_s))² − c_e·mean H[π(·|x_s)],
+
+    with v_s and A_s constants (no gradient reaches them)."""
+    policy_loss = -(target_log_probs * pg_advantages.detach()).mean()
+    value_loss = 0.5 * ((vs.detach() - values) ** 2).mean()
+    return policy_loss + value_coef * value_loss - entropy_coef * entropy.mean()
+
+
 # --- configuration -----------------------------------------------------------------------
 
 
@@ -325,10 +338,11 @@ class IMPALALearner(_CategoricalAgent):
                       "frames_per_s", "actor_restarts"]
 
     def __init__(self, obs_space, action_space, config: IMPALAConfig, total_steps: int, seed: int,
-                 vtrace_fn=None) -> None:
+                 vtrace_fn=None, loss_fn=None) -> None:
         super().__init__(obs_space, action_space, config.hidden, seed)
         self.config = config
-        self.vtrace_fn = vtrace_fn or vtrace  # a student's vtrace plugs in here
+        self.vtrace_fn = vtrace_fn or vtrace  # a student's vtrace and impala_loss plug in here
+        self.loss_fn = loss_fn or impala_loss
         self.value = self._value_net()
         self.params = list(self.policy.parameters()) + list(self.value.parameters())
         if config.optimizer == "rmsprop":
@@ -370,17 +384,17 @@ class IMPALALearner(_CategoricalAgent):
         vs, pg_adv = torch.as_tensor(vs).detach(), torch.as_tensor(pg_adv).detach()
         if c.normalize_advantages:
             pg_adv = (pg_adv - pg_adv.mean()) / (pg_adv.std() + 1e-8)
-        policy_loss = -(target_log_probs * pg_adv).mean()
-        value_loss = 0.5 * ((vs - values[:-1]) ** 2).mean()
-        entropy = dist.entropy().mean()
-        loss = policy_loss + c.value_coef * value_loss - c.entropy_coef * entropy
+        entropy = dist.entropy()
+        loss = self.loss_fn(target_log_probs, entropy, values[:-1], vs, pg_adv, c.value_coef, c.entropy_coef)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.params, c.max_grad_norm if c.max_grad_norm > 0 else 1e12)
         self.optimizer.step()
         self.updates += 1
-        self.last = {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(), "entropy": entropy.item(),
-                     "grad_norm": grad_norm.item()}
+        with torch.no_grad():  # the loss's parts, for metrics.csv
+            self.last = {"policy_loss": float(-(target_log_probs * pg_adv).mean()),
+                         "value_loss": float(0.5 * ((vs - values[:-1]) ** 2).mean()),
+                         "entropy": float(entropy.mean()), "grad_norm": grad_norm.item()}
 
     def state_dict(self) -> dict:
         return {**self._base_state(), "value": self.value.state_dict(), "optimizer": self.optimizer.state_dict()}
@@ -607,7 +621,7 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
                     restarts += 1
                     failed_starts += 1
                     if failed_starts > MAX_FAILED_STARTS * c.num_actors:
-                        from rlcourse.run import TrainError
+                        from rlcourse.registry import TrainError
 
                         raise TrainError(
                             f"impala: actors keep dying before sending anything ({failed_starts} restarts, "
@@ -645,14 +659,14 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
 
 
 def train(env, steps: int, seed: int = 0, out=None, config: IMPALAConfig | None = None, resume: bool = False,
-          progress: bool = True, vtrace_fn=None, video: bool = False, tensorboard: bool = False):
+          progress: bool = True, vtrace_fn=None, loss_fn=None, video: bool = False, tensorboard: bool = False):
     """Train IMPALA for ``steps`` env frames (all actors together) and return the
     :class:`rlcourse.run.Run`. Asynchronous: one seed does not give identical metrics.
 
-    ``vtrace_fn`` plugs in a custom (e.g. a student's) :func:`vtrace` with the same signature;
-    it runs in the learner, in this process.
+    ``vtrace_fn`` and ``loss_fn`` plug in custom (e.g. a student's) :func:`vtrace` and
+    :func:`impala_loss`, with the same signatures; they run in the learner, in this process.
     """
     from rlcourse.run import train_agent
 
-    return train_agent("impala", IMPALALearner, env, steps, seed, out, config or IMPALAConfig(), resume, progress,
-                       agent_kwargs={"vtrace_fn": vtrace_fn}, loop=run_impala, video=video, tensorboard=tensorboard)
+    return train_agent("impala", env, steps, seed, out, config or IMPALAConfig(), resume, progress,
+                       agent_kwargs={"vtrace_fn": vtrace_fn, "loss_fn": loss_fn}, video=video, tensorboard=tensorboard)

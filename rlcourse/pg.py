@@ -365,9 +365,12 @@ class REINFORCEAgent(_CategoricalAgent):
     NAME = "REINFORCE"
     num_envs = 1
 
-    def __init__(self, obs_space, action_space, config: REINFORCEConfig, total_steps: int, seed: int) -> None:
+    def __init__(self, obs_space, action_space, config: REINFORCEConfig, total_steps: int, seed: int,
+                 returns_fn=None, loss_fn=None) -> None:
         super().__init__(obs_space, action_space, config.hidden, seed)
         self.config = config
+        self.returns_fn = returns_fn or discounted_returns  # a student's functions plug in here
+        self.loss_fn = loss_fn or reinforce_loss
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.learning_rate)
         self.value = self._value_net() if config.baseline else None
         self.value_optimizer = (torch.optim.Adam(self.value.parameters(), lr=config.value_learning_rate)
@@ -391,13 +394,14 @@ class REINFORCEAgent(_CategoricalAgent):
             if truncated[end] and self.value is not None and c.bootstrap_truncated:
                 with torch.no_grad():
                     bootstrap = float(self.value(next_obs[end]))
-            returns.append(discounted_returns(rewards[start:end + 1], terminated[start:end + 1], c.gamma, bootstrap))
+            returns.append(torch.as_tensor(self.returns_fn(rewards[start:end + 1], terminated[start:end + 1], c.gamma,
+                                                           bootstrap), dtype=torch.float32))
             start = end + 1
         returns = torch.cat(returns)
         dist = self._distribution(obs)
         baseline = self.value(obs).squeeze(-1) if self.value is not None else None
         entropy = dist.entropy().mean()
-        policy_loss = reinforce_loss(dist.log_prob(actions), returns, baseline, c.normalize_advantages)
+        policy_loss = self.loss_fn(dist.log_prob(actions), returns, baseline, c.normalize_advantages)
         grad_norm = _step(self.optimizer, policy_loss - c.entropy_coef * entropy, self.policy.parameters(),
                           c.max_grad_norm)
         self.last = {"policy_loss": policy_loss.item(), "entropy": entropy.item(), "grad_norm": grad_norm}
@@ -435,9 +439,12 @@ class A2CAgent(_CategoricalAgent):
 
     NAME = "A2C"
 
-    def __init__(self, obs_space, action_space, config: A2CConfig, total_steps: int, seed: int) -> None:
+    def __init__(self, obs_space, action_space, config: A2CConfig, total_steps: int, seed: int, gae_fn=None,
+                 loss_fn=None) -> None:
         super().__init__(obs_space, action_space, config.hidden, seed)
         self.config = config
+        self.gae_fn = gae_fn or gae  # a student's functions plug in here
+        self.loss_fn = loss_fn or a2c_loss
         self.num_envs = config.num_envs
         self.value = self._value_net()
         self.params = [*self.policy.parameters(), *self.value.parameters()]
@@ -455,16 +462,16 @@ class A2CAgent(_CategoricalAgent):
         values = self.value(b["obs"]).squeeze(-1)  # [T, N]
         with torch.no_grad():
             next_values = self.value(b["next_obs"]).squeeze(-1)
-        advantages = gae(b["rewards"], values.detach(), next_values, b["terminated"], b["truncated"],
-                         c.gamma, c.gae_lambda)
+        advantages = torch.as_tensor(self.gae_fn(b["rewards"], values.detach(), next_values, b["terminated"],
+                                                 b["truncated"], c.gamma, c.gae_lambda), dtype=torch.float32)
         returns = advantages + values.detach()
         valid = b["valid"]  # drop next-step-autoreset slots: they are not transitions
         advantages, returns = advantages[valid], returns[valid]
         if c.normalize_advantages:
             advantages = normalize(advantages)
         dist = self._distribution(b["obs"][valid])
-        loss, parts = a2c_loss(dist.log_prob(b["actions"][valid]), dist.entropy(), values[valid], advantages,
-                               returns, c.value_coef, c.entropy_coef)
+        loss, parts = self.loss_fn(dist.log_prob(b["actions"][valid]), dist.entropy(), values[valid], advantages,
+                                   returns, c.value_coef, c.entropy_coef)
         grad_norm = _step(self.optimizer, loss, self.params, c.max_grad_norm)
         self.last = {**parts, "grad_norm": grad_norm}
         self.updates += 1
@@ -485,10 +492,13 @@ AGENTS = {"reinforce": (REINFORCEConfig, REINFORCEAgent), "a2c": (A2CConfig, A2C
 
 def train(env, steps: int, seed: int = 0, out=None, config: REINFORCEConfig | A2CConfig | None = None,
           resume: bool = False, progress: bool = True, algo: str | None = None, video: bool = False,
-          tensorboard: bool = False):
+          tensorboard: bool = False, returns_fn=None, gae_fn=None, loss_fn=None):
     """Train REINFORCE or A2C (chosen by the config's type, else by ``algo``, default ``"a2c"``)
-    and return the :class:`rlcourse.run.Run`. See :func:`rlcourse.train` for the arguments."""
-    from rlcourse.common.onpolicy import run_on_policy
+    and return the :class:`rlcourse.run.Run`. See :func:`rlcourse.train` for the arguments.
+
+    Custom (e.g. a student's) functions plug in with the reference's signatures: for
+    REINFORCE ``returns_fn`` (:func:`discounted_returns`) and ``loss_fn`` (:func:`reinforce_loss`),
+    for A2C ``gae_fn`` (:func:`gae`) and ``loss_fn`` (:func:`a2c_loss`)."""
     from rlcourse.run import TrainError, train_agent
 
     if config is not None:
@@ -498,6 +508,8 @@ def train(env, steps: int, seed: int = 0, out=None, config: REINFORCEConfig | A2
     algo = algo or "a2c"
     if algo not in AGENTS:
         raise TrainError(f"unknown policy-gradient algorithm {algo!r}; choose one of: {', '.join(AGENTS)}")
-    config_cls, agent_cls = AGENTS[algo]
-    return train_agent(algo, agent_cls, env, steps, seed, out, config or config_cls(), resume, progress,
-                       loop=run_on_policy, video=video, tensorboard=tensorboard)
+    hooks = {"returns_fn": returns_fn} if algo == "reinforce" else {"gae_fn": gae_fn}
+    if (returns_fn if algo == "a2c" else gae_fn) is not None:
+        raise TrainError(f"{algo} takes {' and '.join([*hooks, 'loss_fn'])}")
+    return train_agent(algo, env, steps, seed, out, config or AGENTS[algo][0](), resume, progress,
+                       agent_kwargs={**hooks, "loss_fn": loss_fn}, video=video, tensorboard=tensorboard)

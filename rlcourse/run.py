@@ -7,7 +7,6 @@ resumes) the run directory, and returns a :class:`Run` with the logged data.
 from __future__ import annotations
 
 import contextvars
-import copy
 import importlib
 import tempfile
 from dataclasses import dataclass, field
@@ -19,34 +18,17 @@ import numpy as np
 
 from rlcourse.common.runs import RunDir, RunDirError, load_run
 from rlcourse.common.seeding import seed_everything, set_torch_threads
-
-# name -> (module, config class name, keyword overrides of the config)
-ALGORITHMS: dict[str, tuple[str, str, dict[str, Any]]] = {
-    "dqn": ("rlcourse.dqn", "DQNConfig", {"double": False}),
-    "ddqn": ("rlcourse.dqn", "DQNConfig", {"double": True}),
-    "reinforce": ("rlcourse.pg", "REINFORCEConfig", {}),
-    "a2c": ("rlcourse.pg", "A2CConfig", {}),
-    "ddpg": ("rlcourse.ddpg", "DDPGConfig", {}),
-    "td3": ("rlcourse.td3", "TD3Config", {}),
-    "sac": ("rlcourse.sac", "SACConfig", {}),
-    "impala": ("rlcourse.impala", "IMPALAConfig", {}),
-    "bcq": ("rlcourse.bcq", "BCQConfig", {}),
-}
-
-# algorithms that learn from a fixed dataset (train(..., dataset=PATH)); bcq only that way
-OFFLINE = ("bcq", "ddpg", "td3")
-
-# name -> "module:AgentClass", for rebuilding a trained agent from its run directory
-AGENTS: dict[str, str] = {
-    "dqn": "rlcourse.dqn:DQNAgent", "ddqn": "rlcourse.dqn:DQNAgent",
-    "reinforce": "rlcourse.pg:REINFORCEAgent", "a2c": "rlcourse.pg:A2CAgent",
-    "ddpg": "rlcourse.ddpg:DDPGAgent", "td3": "rlcourse.td3:TD3Agent", "sac": "rlcourse.sac:SACAgent",
-    "impala": "rlcourse.impala:IMPALALearner", "bcq": "rlcourse.bcq:BCQAgent",
-}
-
-
-class TrainError(ValueError):
-    """Bad input to train(): unknown algorithm or env, wrong spaces, bad hyperparameters."""
+from rlcourse.registry import (  # noqa: F401  (TrainError, load_agent, agent_class: part of this module's API)
+    ALGORITHMS,
+    OFFLINE,
+    TrainError,
+    agent_class,
+    check_dataset_use,
+    config_class,
+    load_agent,
+    make_env,
+    training_loop,
+)
 
 
 @dataclass
@@ -89,20 +71,13 @@ def _columns(rows: list[dict[str, str]]) -> dict[str, np.ndarray]:
     return out
 
 
-def config_class(algo: str):
-    if algo not in ALGORITHMS:
-        raise TrainError(f"unknown algorithm {algo!r}; choose one of: {', '.join(ALGORITHMS)}")
-    module, cls_name, _ = ALGORITHMS[algo]
-    return getattr(importlib.import_module(module), cls_name)
-
-
 def make_config(algo: str, overrides=None, env_id: str | None = None):
     """The algorithm's default config, with the tuned settings for ``env_id`` when there are
     some (:mod:`rlcourse.tuned`), then ``overrides`` (``key=value`` strings or a dict)."""
     from rlcourse.tuned import tuned_settings
 
     cls = config_class(algo)
-    fixed = ALGORITHMS[algo][2]
+    fixed = ALGORITHMS[algo].fixed
     config = cls().with_overrides(fixed)
     tuned = tuned_settings(algo, env_id)
     if tuned is not None:
@@ -112,22 +87,6 @@ def make_config(algo: str, overrides=None, env_id: str | None = None):
     if clash:
         raise TrainError(f"{algo} fixes {', '.join(f'{k}={v}' for k, v in fixed.items())}; do not override it")
     return config
-
-
-def make_env(env) -> tuple[gym.Env, gym.Env, str]:
-    """``(train_env, eval_env, env_id)`` from an id or an instance."""
-    import rlcourse.envs  # noqa: F401  (registers the rlcourse/ ids)
-
-    if isinstance(env, str):
-        try:
-            return gym.make(env), gym.make(env), env
-        except gym.error.Error as exc:
-            raise TrainError(f"unknown environment {env!r}: {exc}") from None
-    if not isinstance(env, gym.Env):
-        raise TrainError(f"env must be a gymnasium env id or gymnasium.Env, got {type(env).__name__}")
-    env_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
-    eval_env = gym.make(env.spec) if env.spec is not None else copy.deepcopy(env)
-    return env, eval_env, env_id
 
 
 # The tuned settings (rlcourse.tuned) that rlcourse.train started the current run from, if any.
@@ -162,21 +121,19 @@ def describe_env(env) -> dict[str, Any]:
             "kwargs": dict(spec.kwargs) if spec is not None else {}}
 
 
-def train_agent(algo, agent_cls, env, steps, seed, out, config, resume, progress, agent_kwargs=None,
-                loop=None, video: bool = False, dataset=None, tensorboard: bool = False) -> Run:
-    """Shared body of every ``train()``. ``loop`` is the training loop, called with the same
-    arguments as :func:`rlcourse.common.runner.run_off_policy` (the default); on-policy agents
-    pass :func:`rlcourse.common.onpolicy.run_on_policy`. With ``config.value_every`` > 0 the
-    loop also measures value estimates (:mod:`rlcourse.common.values`) into values.csv;
-    ``video`` renders the final greedy policy to ``out/video.gif``.
+def train_agent(algo, env, steps, seed, out, config, resume, progress, agent_kwargs=None, video: bool = False,
+                dataset=None, tensorboard: bool = False) -> Run:
+    """Shared body of every ``train()``: the agent and the training loop are ``algo``'s
+    (:mod:`rlcourse.registry`). With ``config.value_every`` > 0 the loop also measures value
+    estimates (:mod:`rlcourse.common.values`) into values.csv; ``video`` renders the final
+    greedy policy to ``out/video.gif``.
 
     With a ``dataset`` (a file of :mod:`rlcourse.datasets`) the agent learns from it only:
     it must match the env (id and spaces), becomes the agent's buffer, ``steps`` counts
     gradient updates and the loop is :func:`rlcourse.datasets.run_offline`; config.json
     records the dataset (path, fingerprint, behaviour policy) under ``dataset``."""
-    from rlcourse.common.runner import run_off_policy
-
-    loop = loop or run_off_policy
+    check_dataset_use(algo, dataset)
+    agent_cls, loop = agent_class(algo), training_loop(algo)
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
         raise TrainError(f"steps must be a positive integer, got {steps!r}")
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
@@ -316,10 +273,8 @@ def train(algo: str, env, steps: int, seed: int = 0, out=None, overrides=None, r
     env_id = env if isinstance(env, str) else getattr(getattr(env, "spec", None), "id", None)
     config = make_config(algo, overrides, env_id if tuned else None)
     applied = tuned_settings(algo, env_id) if tuned else None
-    if dataset is not None and algo not in OFFLINE:
-        raise TrainError(f"{algo} does not learn from a dataset; offline training (--dataset) is available for "
-                         f"{', '.join(OFFLINE)}")
-    module = importlib.import_module(ALGORITHMS[algo][0])
+    check_dataset_use(algo, dataset)
+    module = importlib.import_module(ALGORITHMS[algo].module)
     kwargs = {"dataset": dataset} if dataset is not None else {}
     if tensorboard:
         kwargs["tensorboard"] = True
@@ -329,33 +284,3 @@ def train(algo: str, env, steps: int, seed: int = 0, out=None, overrides=None, r
                             video=video, **kwargs)
     finally:
         _TUNED.reset(token)
-
-
-def agent_class(algo: str):
-    """The agent class of ``algo`` (imported on first use)."""
-    module, cls_name = AGENTS[algo].split(":")
-    return getattr(importlib.import_module(module), cls_name)
-
-
-def load_agent(path, env=None):
-    """The agent of a run directory, rebuilt from config.json and its last checkpoint.
-
-    Use it to evaluate, inspect or render a trained policy (``agent.greedy(obs)``).
-    ``env`` (id or instance) supplies the spaces; default: the run's ``env_id``.
-    """
-    import torch
-
-    path = Path(path)
-    data = load_run(path)
-    config = data["config"]
-    algo = config["algo"]
-    checkpoint = path / RunDir.CHECKPOINT
-    if not checkpoint.exists():
-        raise TrainError(f"{path} has no checkpoint to load an agent from")
-    agent_cls = agent_class(algo)
-    hyperparameters = config_class(algo).from_dict(config["hyperparameters"])
-    made = make_env(env if env is not None else config["env_id"])[0]
-    agent = agent_cls(made.observation_space, made.action_space, hyperparameters, int(config["total_steps"]),
-                      int(config["seed"]))
-    agent.load_state_dict(torch.load(checkpoint, weights_only=False)["agent"])
-    return agent

@@ -115,10 +115,8 @@ class SACAgent(ActorCriticAgent):
     student's.
     """
 
-    ALGO = "sac"
+    NAME = "sac"
     METRIC_COLUMNS = ["critic_loss", "actor_loss", "alpha", "entropy", "q_mean", "return_mean", "updates"]
-    _NETS = ("actor", "critic", "critic_target", "actor_optimizer", "critic_optimizer")
-    _COUNTERS = ("updates",)
     _LOSSES = ("critic_loss", "actor_loss", "entropy")
 
     def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: SACConfig, total_steps: int,
@@ -205,6 +203,10 @@ class SACAgent(ActorCriticAgent):
         over the episode's steps and the mean discounted return realised from them."""
         return {**self._episode_row(), "alpha": float(self.log_alpha.detach().exp()), "updates": self.updates}
 
+    def _networks(self) -> dict:
+        return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target,
+                "actor_optimizer": self.actor_optimizer, "critic_optimizer": self.critic_optimizer}
+
     def state_dict(self) -> dict:
         return {**super().state_dict(), "log_alpha": self.log_alpha.detach().clone(),
                 "alpha_optimizer": self.alpha_optimizer.state_dict() if self.alpha_optimizer else None}
@@ -229,6 +231,6 @@ def train(env, steps: int, seed: int = 0, out=None, config: SACConfig | None = N
     pure functions."""
     from rlcourse.run import train_agent
 
-    return train_agent("sac", SACAgent, env, steps, seed, out, config or SACConfig(), resume, progress,
+    return train_agent("sac", env, steps, seed, out, config or SACConfig(), resume, progress,
                        agent_kwargs={"target_fn": target_fn, "sample_fn": sample_fn,
                                      "alpha_loss_fn": alpha_loss_fn}, video=video, tensorboard=tensorboard)

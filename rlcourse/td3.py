@@ -94,6 +94,13 @@ def td3_critic_loss(q1, q2, target) -> torch.Tensor:
     return F.mse_loss(q1.reshape(target.shape), target) + F.mse_loss(q2.reshape(target.shape), target)
 
 
+def policy_update_due(critic_updates: int, policy_delay: int) -> bool:
+    """Delayed policy updates (Fujimoto et al. 2018, §5.1): after critic update number
+    ``critic_updates`` (counted from 1), whether the actor and the targets are updated, once
+    every ``policy_delay`` = d critic updates."""
+    return critic_updates % policy_delay == 0
+
+
 def deterministic_actor_loss(q1_of_policy) -> torch.Tensor:
     """L_φ = −mean Q₁(s, μ_φ(s)): the deterministic policy gradient (Silver et al. 2014)
     ascends the first critic (Fujimoto et al. 2018 use Q₁ only)."""
@@ -136,10 +143,8 @@ class TD3Agent(ActorCriticAgent):
     Polyak update (signature of :func:`soft_update`), e.g. with a student's.
     """
 
-    ALGO = "td3"
+    NAME = "td3"
     METRIC_COLUMNS = ["critic_loss", "actor_loss", "q_mean", "return_mean", "updates"]
-    _NETS = ("actor", "critic", "actor_target", "critic_target", "actor_optimizer", "critic_optimizer")
-    _COUNTERS = ("critic_updates", "actor_updates")
     _LOSSES = ("critic_loss", "actor_loss")
 
     def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: TD3Config, total_steps: int,
@@ -197,13 +202,12 @@ class TD3Agent(ActorCriticAgent):
         q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
         critic_loss = td3_critic_loss(q[0], q[1], targets) if c.twin_critics else F.mse_loss(q[0], targets)
         self._descend(critic_loss, self.critic_optimizer)
-        self.critic_updates += 1
+        self.updates += 1
         self._log(critic_loss=critic_loss.item())
-        if self.critic_updates % c.policy_delay == 0:
+        if policy_update_due(self.updates, c.policy_delay):
             q1_of_policy = self.critic(torch.cat([obs, self.actor(obs)], 1), member=0)
             actor_loss = deterministic_actor_loss(q1_of_policy)
             self._descend(actor_loss, self.actor_optimizer)  # the actor's weights only
-            self.actor_updates += 1
             self._log(actor_loss=actor_loss.item())
             self.soft_update_fn(self.critic_target, self.critic, c.tau)
             self.soft_update_fn(self.actor_target, self.actor, c.tau)
@@ -212,13 +216,17 @@ class TD3Agent(ActorCriticAgent):
         """Metrics columns: mean losses since the last episode, the mean critic estimate
         Q₁(s_t, a_t) over the episode's steps, the mean discounted return realised from them,
         and the number of critic updates so far."""
-        return {**self._episode_row(), "updates": self.critic_updates}
+        return {**self._episode_row(), "updates": self.updates}
+
+    def _networks(self) -> dict:
+        return {"actor": self.actor, "critic": self.critic, "actor_target": self.actor_target,
+                "critic_target": self.critic_target, "actor_optimizer": self.actor_optimizer,
+                "critic_optimizer": self.critic_optimizer}
 
 
 def _single_critic_target(reward, terminated, next_q, gamma: float) -> torch.Tensor:
-    from rlcourse.ddpg import ddpg_target
-
-    return ddpg_target(reward, terminated, next_q, gamma)
+    """y with one critic (TD3's first change off): the minimum over one critic is that critic."""
+    return clipped_double_q_target(reward, terminated, next_q, next_q, gamma)
 
 
 # --- training ------------------------------------------------------------------------------
@@ -236,7 +244,7 @@ def train(env, steps: int, seed: int = 0, out=None, config: TD3Config | None = N
     """
     from rlcourse.run import train_agent
 
-    return train_agent("td3", TD3Agent, env, steps, seed, out, config or TD3Config(), resume, progress,
+    return train_agent("td3", env, steps, seed, out, config or TD3Config(), resume, progress,
                        agent_kwargs={"target_fn": target_fn, "smoothing_fn": smoothing_fn,
                                      "soft_update_fn": soft_update_fn}, video=video, dataset=dataset,
                        tensorboard=tensorboard)

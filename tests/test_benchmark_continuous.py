@@ -157,16 +157,17 @@ def test_throughput_row_pairs_ratios_by_repeat_and_scales_the_bare_loop_to_env_s
     # bare loop's 200 updates/s are 90%, 85%, 95% (median 90%). Over the whole run, the bare
     # loop's 1,000 updates plus 1,000 free random steps make 400 env steps/s, so 300, 330, 360
     # are 75%, 82.5%, 90% of it.
-    line, verdict = bc.throughput_row("td3", 1, "bfloat16", [300, 330, 360], [180, 170, 190], [200, 200, 200],
+    line, verdict = bc.throughput_row("td3", 1, [300, 330, 360], [180, 170, 190], [200, 200, 200],
                                       [200, 200, 240], 2000, 1000)
-    assert line == "| TD3 | 1 | bfloat16 | 330 | 200 | 1.50× | 200 | 90.0% | 82.5% |"
-    assert verdict == ("- TD3 on 1 thread, bfloat16: 1.50× SB3 (target ≥ 1.5×: met), 90.0% of the bare loop while "
+    assert line == "| TD3 | 1 | 330 | 200 | 1.50× | 200 | 90.0% | 82.5% |"
+    assert line.count("|") == bc.THROUGHPUT_HEADER.count("|")  # one cell per column
+    assert verdict == ("- TD3 on 1 thread: 1.50× SB3 (target ≥ 1.5×: met), 90.0% of the bare loop while "
                        "learning (target ≥ 85%: met; 82.5% over the whole run).")
-    line, verdict = bc.throughput_row("sac", 2, "float32", [400], [150], [300], [], 2000, 1000)
-    assert line == "| SAC | 2 | float32 | 400 | — | — | 300 | 50.0% | 66.7% |" and "SB3" not in verdict
+    line, verdict = bc.throughput_row("sac", 2, [400], [150], [300], [], 2000, 1000)
+    assert line == "| SAC | 2 | 400 | — | — | 300 | 50.0% | 66.7% |" and "SB3" not in verdict
     # 169.8 of 200 is 84.9%: shown so, not rounded up to the 85% it misses.
     assert "84.9% of the bare loop while learning (target ≥ 85%: not met" in bc.throughput_row(
-        "td3", 1, "float32", [339.6], [169.8], [200], [], 2000, 1000)[1]
+        "td3", 1, [339.6], [169.8], [200], [], 2000, 1000)[1]
 
 
 def test_learning_phase_rate_times_the_steps_between_episode_ends_after_learning_starts():
@@ -182,71 +183,26 @@ def test_learning_phase_rate_times_the_steps_between_episode_ends_after_learning
         bc.learning_phase_rate(run, 1900)
 
 
-def test_block_times_let_the_agents_take_turns_block_by_block():
-    calls = []
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_bare_update_loop_runs_the_agents_update_on_one_fixed_batch(algo, monkeypatch):
+    import torch
 
-    class Agent:
-        def __init__(self, name):
-            self.name = name
+    from rlcourse.sac import SACAgent
+    from rlcourse.td3 import TD3Agent
 
-        def update(self, step):
-            calls.append((self.name, step))
+    cls = {"td3": TD3Agent, "sac": SACAgent}[algo]
+    step, batches = cls._gradient_step, []
 
-    times = bc.block_times({"a": Agent("a"), "b": Agent("b")}, updates=7, block=3, step=100)
-    # Two whole blocks of 3 (the 7th update is left out), a's block first, then b's, each
-    # block numbering its updates from where the last pair of blocks ended.
-    assert calls == [("a", 100), ("a", 101), ("a", 102), ("b", 100), ("b", 101), ("b", 102),
-                     ("a", 103), ("a", 104), ("a", 105), ("b", 103), ("b", 104), ("b", 105)]
-    assert set(times) == {"a", "b"} and all(len(t) == 2 and min(t) >= 0 for t in times.values())
+    def counted(self):
+        batches.append(self.buffer.sample(self.config.batch_size))
+        step(self)
 
-
-@pytest.mark.parametrize("part, too_few", [("denormal", 499), ("compile", 49)])
-def test_too_few_updates_for_one_block_are_refused_before_any_work(part, too_few):
-    with pytest.raises(SystemExit, match="--updates must be at least"):
-        bc.main([part, "--updates", str(too_few)])
-
-
-def test_compile_rows_compare_the_median_block_of_each_way_of_computing_gradients():
-    # Medians: manual 2.0, autograd 3.0 (of 2.9, 3.0, 3.5), compiled 2.5 (of 2.4, 2.5, 9.0).
-    times = {"manual": [2.1, 2.0, 1.9], "autograd": [3.5, 2.9, 3.0], "compiled": [9.0, 2.4, 2.5]}
-    rows, verdicts = bc.compile_rows({("td3", 2): (times, 41.6, 3.2e-7)})
-    assert rows == ['| TD3 | 2 | backward="manual" (default) | 2.00 | 1.00× |',
-                    '| TD3 | 2 | backward="autograd" | 3.00 | 1.50× |',
-                    '| TD3 | 2 | backward="autograd", networks under torch.compile | 2.50 | 1.25× |']
-    assert verdicts == [
-        "- TD3 on 2 threads: compiled autograd took 2.50 ms per update against 3.00 ms eager (0.83× eager's time) and "
-        "2.00 ms by hand; its first 4 updates took 42 s (compiling), and after them its critic weights differed "
-        "from eager autograd's by 3.2e-07 of the largest weight."]
-
-
-def test_precision_verdict_reports_welch_and_the_bootstrap_interval():
-    from scipy.stats import t as t_distribution
-
-    from rlcourse import stats
-
-    float32, bfloat16 = np.array([-150.0, -160.0, -170.0]), np.array([-155.0, -165.0, -175.0])
-    # Both variances 100, n = 3: t = −5 / √(100/3 + 100/3), df = 4 (equal variances and sizes).
-    p = 2 * t_distribution.sf(5 / np.sqrt(200 / 3), 4)
-    text = bc.precision_verdict("sac", float32, bfloat16, stats)
-    assert text.startswith(f"- SAC: mean late evaluation -165 (bfloat16) vs -160 (float32); Welch's t-test "
-                           f"p = {p:.2f}, 95% bootstrap CI of the difference [")
-    low, high = (float(x) for x in text.split("[")[1].split("]")[0].split(", "))
-    assert low <= -5 <= high
-    # Paired by seed: every bfloat16 seed is 5 lower, so the mean difference and its interval are −5.
-    assert text.endswith("no difference at the 5% level, over 3 seeds each. Paired by seed, the differences are "
-                         "-5, -5, -5 (mean -5.0, 95% bootstrap CI [-5.0, -5.0]).")
-
-
-def test_denormal_rows_compare_the_late_blocks_of_each_mode_with_the_sweeps():
-    # TD3 on 2 threads slows from 5 to 6.5 ms per update part way without flushing, to 6.0 with
-    # torch's setting only; with the sweep too, it stays at 5.
-    times = {("td3", 2): {"off": [5.0, 5.0, 6.0, 6.5, 6.5, 6.5], "thread": [5.0, 5.0, 5.5, 6.0, 6.2, 6.0],
-                          "sweep": [5.0, 5.0, 5.0, 5.0, 5.2, 5.0]}}
-    rows, verdicts = bc.denormal_rows(times)
-    assert rows == ["| TD3 | 2 | off | 5.00 | 5.00 | 6.00 | 6.50 | 6.50 | 6.50 |",
-                    "| TD3 | 2 | on, torch's setting only | 5.00 | 5.00 | 5.50 | 6.00 | 6.20 | 6.00 |",
-                    "| TD3 | 2 | on (setting + sweep) | 5.00 | 5.00 | 5.00 | 5.00 | 5.20 | 5.00 |"]
-    # Late blocks: the last three; medians 6.5, 6.0 and 5.0, so 1.30× and 1.20×.
-    assert verdicts == ["- TD3 on 2 threads: in the second half of the run an update took 6.50 ms without flushing, "
-                        "6.00 ms with torch's setting only and 5.00 ms with the sweep too (1.30× and 1.20× the last); "
-                        f"in the first {2 * bc.DENORMAL_BLOCK} updates 5.00, 5.00 and 5.00 ms."]
+    monkeypatch.setattr(cls, "_gradient_step", counted)
+    threads = torch.get_num_threads()
+    try:
+        rate = bc.bare_update_loop(algo, 3, 1, n_updates=5)
+    finally:
+        torch.set_num_threads(threads)
+    assert np.isfinite(rate) and rate > 0
+    # 20 untimed updates, then the 5 timed, all on the same batch of SB3's size.
+    assert len(batches) == 25 and all(b is batches[0] for b in batches) and len(batches[0].obs) == 256

@@ -1,5 +1,6 @@
-"""The FAST-variants sweep: results kept as they finish and reused by the next run; the
-verdict follows the numbers. Training is replaced by a stand-in with made-up outcomes."""
+"""The DQN benchmark's sections: the variants sweep keeps results as they finish and reuses
+them; the main section runs EVERY_STEP, the defaults section the defaults; verdicts follow the
+numbers. Training is replaced by a stand-in with made-up outcomes."""
 
 from __future__ import annotations
 
@@ -64,13 +65,14 @@ def test_paired_throughput_reports_the_median_paired_ratio(tmp_path, monkeypatch
     assert "rlcourse 100 env steps/s, SB3 50 env steps/s: **2.00×**" in text and "target 1.5×: met" in text
 
 
-def test_fast_section_reports_sb3_from_the_same_run_as_a_ratio(tmp_path, monkeypatch):
+def test_defaults_section_reports_sb3_from_the_same_run_as_a_ratio(tmp_path, monkeypatch):
     monkeypatch.setattr(benchmarks.common, "RESULTS", tmp_path / "benchmarks.md")
     monkeypatch.setitem(sys.modules, "stable_baselines3", types.ModuleType("stable_baselines3"))
     # rlcourse: dqn solves seeds 0 and 1 (10 s, 14 s), ddqn seed 0 only (20 s).
     outcome = {("dqn", 0): (25_000, 10.0), ("dqn", 1): (27_000, 14.0), ("ddqn", 0): (30_000, 20.0)}
 
     def fake_jobs(jobs, n_parallel):
+        assert all(overrides == {} for *_, overrides in jobs)  # the defaults, nothing overridden
         return [(outcome.get((algo, seed)), 400.0) for algo, _, _, seed, _ in jobs]
 
     # SB3: seed 0 solves at 60 s, seed 1 does not (the threshold is never reached).
@@ -78,16 +80,41 @@ def test_fast_section_reports_sb3_from_the_same_run_as_a_ratio(tmp_path, monkeyp
     monkeypatch.setattr(bd, "run_jobs", fake_jobs)
     monkeypatch.setattr(bd, "run_sb3", lambda *a: (list(range(1000, 21_000, 1000)), next(sb3_returns),
                                                   [3.0 * i for i in range(1, 21)], 70.0))
-    bd.main(["--fast", "--seeds", "2", "--sb3-seeds", "2"])
+    bd.main(["--defaults", "--seeds", "2", "--sb3-seeds", "2"])
     text = (tmp_path / "benchmarks.md").read_text()
-    assert "| rlcourse `dqn` with `FAST` | 2/2 | 26,000 | 12.0 s |" in text
-    assert "| rlcourse `ddqn` with `FAST` | 1/2 | 30,000 | 20.0 s |" in text
+    assert "## DQN and Double DQN defaults on CartPole-v1" in text
+    assert "'train_freq': 4, 'learning_rate': 0.0025, 'target_update_interval': 4, 'tau': 0.05}" in text
+    assert "| rlcourse `dqn` (defaults) | 2/2 | 26,000 | 12.0 s |" in text
+    assert "| rlcourse `ddqn` (defaults) | 1/2 | 30,000 | 20.0 s |" in text
     assert "| stable-baselines3 DQN (RL-Zoo settings) | 1/2 | 20,000 | 60.0 s |" in text
-    assert "SB3's over FAST's: `dqn` 5.0×, `ddqn` 3.0×." in text
-    assert "--fast --seeds 2 --sb3-seeds 2" in text
+    assert "SB3's over the defaults': `dqn` 5.0×, `ddqn` 3.0×." in text
+    assert "- dqn: 2/2 seeds solved (target ≥ 9/10), median wall time 12.0 s (target ≤ 15 s: met)" in text
+    assert "- ddqn: 1/2 seeds solved (target ≥ 9/10), median wall time 20.0 s (target ≤ 15 s: not met)" in text
+    assert "--defaults --seeds 2 --sb3-seeds 2" in text
 
 
-def test_fast_vs_sb3_gives_a_lower_bound_when_sb3_solved_nothing():
-    text = bd.fast_vs_sb3([("dqn", 9, 10.0), ("ddqn", 0, None)], [(None, 40.0), (None, 44.0)])
+def test_main_section_runs_every_step_on_cartpole_and_the_defaults_on_acrobot(tmp_path, monkeypatch):
+    monkeypatch.setattr(benchmarks.common, "RESULTS", tmp_path / "benchmarks.md")
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # not installed: no SB3 rows
+    seen = []
+
+    def fake_jobs(jobs, n_parallel):
+        seen.extend((algo, env_id, overrides) for algo, env_id, _, _, overrides in jobs)
+        return [((20_000 + 1000 * seed, 60.0 + seed), -80.0) if env_id == "CartPole-v1" else (None, -90.0 - seed)
+                for _, env_id, _, seed, _ in jobs]
+
+    monkeypatch.setattr(bd, "run_jobs", fake_jobs)
+    bd.main(["--seeds", "3", "--acrobot-seeds", "2"])
+    assert seen == ([("dqn", "CartPole-v1", bd.EVERY_STEP)] * 3 + [("ddqn", "CartPole-v1", bd.EVERY_STEP)] * 3
+                    + [("dqn", "Acrobot-v1", {})] * 2)
+    text = (tmp_path / "benchmarks.md").read_text()
+    assert "| rlcourse `dqn` with `EVERY_STEP` | 3/3 | 21,000 | 61.0 s |" in text
+    assert "| rlcourse `ddqn` with `EVERY_STEP` | 3/3 | 21,000 | 61.0 s |" in text
+    assert "SB3 rows skipped" in text
+    assert "mean of the last 20 training episodes -90, -91 (target ≥ −100: 2/2)" in text
+
+
+def test_defaults_vs_sb3_gives_a_lower_bound_when_sb3_solved_nothing():
+    text = bd.defaults_vs_sb3([("dqn", 9, 10.0), ("ddqn", 0, None)], [(None, 40.0), (None, 44.0)])
     assert "solved none of its 2 seeds" in text and "median 42.0 s" in text
     assert text.endswith("at least: `dqn` ≥ 4.2×.")

@@ -11,23 +11,29 @@ from benchmarks.profile import PHASES, PhaseTimer, build, instrumented, profile_
 
 
 def test_instrumentation_is_undone() -> None:
+    import rlcourse.dqn
+    import rlcourse.td3
+
     agent, env = build("dqn", "CartPole-v1", {"hidden": (16,), "batch_size": 8}, fill=50)
-    originals = (torch.Tensor.backward, torch.autograd.grad, torch.nn.utils.clip_grad_norm_)
+    originals = (torch.Tensor.backward, torch.autograd.grad, torch.nn.utils.clip_grad_norm_, rlcourse.dqn.soft_update)
     with instrumented(agent, PhaseTimer()):
-        assert torch.Tensor.backward is not originals[0]
-        assert "sample" in vars(agent.buffer) and "backward" in vars(agent.backprop)
-    assert (torch.Tensor.backward, torch.autograd.grad, torch.nn.utils.clip_grad_norm_) == originals
+        assert torch.Tensor.backward is not originals[0] and rlcourse.dqn.soft_update is not originals[3]
+        assert "sample" in vars(agent.buffer)
+        assert "forward" in vars(agent.q) and "forward" in vars(agent.q_target) and "step" in vars(agent.optimizer)
+    assert (torch.Tensor.backward, torch.autograd.grad, torch.nn.utils.clip_grad_norm_,
+            rlcourse.dqn.soft_update) == originals
     assert "sample" not in vars(agent.buffer) and "forward" not in vars(agent.q)
-    assert "clip_grad_norm_" not in vars(agent.flat)
-    assert "forward" not in vars(agent.backprop) and "backward" not in vars(agent.target_forward)
+    assert "forward" not in vars(agent.q_target) and "step" not in vars(agent.optimizer)
+    assert "_gradient_step" not in vars(agent)
     env.close()
-    # TD3's critics (EnsembleBackprop) likewise.
+    # TD3's networks (an EnsembleMLP for the critics) and the soft_update_fn it holds likewise.
     agent, env = build("td3", "Pendulum-v1", {"hidden": (16, 16), "batch_size": 8}, fill=50)
+    nets = (agent.actor, agent.critic, agent.actor_target, agent.critic_target)
     with instrumented(agent, PhaseTimer()):
-        assert {"forward", "backward", "input_grad"} <= set(vars(agent.backprop))
-        assert "backward" in vars(agent.actor_backprop)
-    assert not {"forward", "backward", "input_grad"} & set(vars(agent.backprop))
-    assert "backward" not in vars(agent.actor_backprop)
+        assert all("forward" in vars(net) for net in nets)
+        assert agent.soft_update_fn is not rlcourse.td3.soft_update
+    assert not any("forward" in vars(net) for net in nets)
+    assert agent.soft_update_fn is rlcourse.td3.soft_update
     env.close()
 
 
@@ -50,54 +56,56 @@ def test_a_call_inside_its_own_phase_counts_once(monkeypatch) -> None:
 
 
 def test_phases_add_up_to_the_update() -> None:
-    ms = profile_case("dqn", "CartPole-v1", {"hidden": (16,), "batch_size": 8}, updates=40)
+    # One torch thread, as the benchmark runs: on a loaded machine a second thread's waits
+    # would make the small tensor operations of "other" most of the update.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        ms = profile_case("dqn", "CartPole-v1", {"hidden": (16,), "batch_size": 8}, updates=40)
+    finally:
+        torch.set_num_threads(threads)
     timed = [ms[p] for p in PHASES if p != "other"]
-    assert all(t > 0 for t in timed)  # DQN goes through every phase (Polyak target every step)
-    # The timed phases are a large part of the update; the rest (targets, the loss and its
-    # gradient, conversions) is "other", a bigger share with backward="manual" and on a busy machine.
+    assert all(t > 0 for t in timed)  # DQN goes through every phase (a Polyak step per gradient step)
+    # The timed phases are a large part of the update; the rest (targets, the loss,
+    # conversions) is "other", a bigger share on a busy machine.
     assert ms["total"] >= sum(timed) > 0.25 * ms["total"]
     assert abs(sum(ms[p] for p in PHASES) - ms["total"]) < 1e-9
-    assert ms["env step"] > 0 and ms["updates per env step"] == 1.0
+    # The defaults: a gradient step every 4 env steps.
+    assert ms["env step"] > 0 and ms["updates per env step"] == 0.25
+    assert ms["flops"] > 0
 
 
-def test_td3_profile_times_its_adam_steps_and_keeps_the_flat_polyak_path() -> None:
-    import rlcourse.common.continuous
-    import rlcourse.td3
-
+def test_td3_and_sac_profiles_time_their_adam_and_polyak_steps() -> None:
     agent, env = build("td3", "Pendulum-v1", {"hidden": (16, 16), "batch_size": 8, "policy_delay": 1}, fill=50)
     agent._gradient_step()  # the first Adam steps create their state through optimizer.step()
     timer = PhaseTimer()
     with instrumented(agent, timer):
-        # the agent's function is still the module's, so the update takes training's path
-        assert agent.soft_update_fn is rlcourse.td3.soft_update
         for _ in range(3):
             agent._gradient_step()
     assert timer.calls["optimizer steps"] == 6  # critic and actor, each optimizer's step()
-    assert timer.calls["target update"] == 3  # one flat call per update, not two per network
-    assert rlcourse.td3.soft_update is rlcourse.common.networks.soft_update
-    assert agent.soft_update_fn is rlcourse.td3.soft_update
+    assert timer.calls["target update"] == 6  # soft_update_fn for the critics' target and the actor's
+    assert timer.calls["backward"] == 6 and timer.calls["gradient clipping"] == 0  # TD3 does not clip
+    assert timer.calls["replay sampling"] == 3 and timer.seconds["forward passes"] > 0
+    env.close()
+    # SAC calls its module's soft_update once per update, and steps three optimizers (α's too).
+    agent, env = build("sac", "Pendulum-v1", {"hidden": (16, 16), "batch_size": 8}, fill=50)
+    agent._gradient_step()
+    timer = PhaseTimer()
+    with instrumented(agent, timer):
+        for _ in range(3):
+            agent._gradient_step()
+    assert timer.calls["optimizer steps"] == 9 and timer.calls["target update"] == 3
+    assert timer.calls["backward"] == 9
     env.close()
 
 
-def test_manual_vs_autograd_sentence_pairs_rows_that_differ_in_backward_only() -> None:
-    from benchmarks.profile import CASES, MANUAL_PAIRS, bf16_sentence, floor_regime, manual_vs_autograd
+def test_cases_end_each_algorithm_at_sb3s_size_and_the_floor_regime_follows_the_numbers() -> None:
+    from benchmarks.profile import CASES, SB3_SIZE, floor_regime
 
-    by_label = {case[0]: case for case in CASES}
-    for manual, auto, _ in MANUAL_PAIRS:
-        assert by_label[manual][3].get("backward", "manual") == "manual" and by_label[auto][3]["backward"] == "autograd"
-        assert {k: v for k, v in by_label[auto][3].items() if k != "backward"} == by_label[manual][3]
-        assert by_label[manual][1] == by_label[auto][1]
-    # The default row is each algorithm's last (the floor's verdict reads the last).
-    last = {algo: label for label, algo, *_ in CASES}
-    assert last["td3"] == MANUAL_PAIRS[1][0] and last["sac"] == MANUAL_PAIRS[2][0]
-    text = manual_vs_autograd({MANUAL_PAIRS[0][0]: 0.8, MANUAL_PAIRS[0][1]: 1.2, MANUAL_PAIRS[1][0]: 4.0,
-                               MANUAL_PAIRS[1][1]: 4.4})
-    assert "takes DQN FAST from 1.200 ms to 0.800 ms (1.50×); TD3 at SB3's size from 4.400 ms to 4.000 ms (1.10×):" \
-        in text
-    assert "SAC at" not in text  # not measured: no clause
-    assert manual_vs_autograd({MANUAL_PAIRS[0][0]: 0.8}) == ""
-    assert "ran 19× slower than fp32" in bf16_sentence(19.0)
-    assert "ran 4.0× faster than fp32" in bf16_sentence(0.25)
+    # The floor's verdict reads each algorithm's last row: SB3's net and batch.
+    last = {algo: overrides for _, algo, _, overrides in CASES}
+    assert last["td3"] == SB3_SIZE and last["sac"] == SB3_SIZE and last["dqn"]["hidden"] == (256, 256)
+    assert CASES[0][1:] == ("dqn", "CartPole-v1", {})  # DQN's defaults first: the sentence on its shares
     # Near the floor the products are the time; far from it, the rest is named with Adam's share.
     shares = {"td3": {"optimizer steps": 20.2}, "sac": {"optimizer steps": 15.0}}
     near = floor_regime({"td3": 1.25, "sac": 1.6}, shares)

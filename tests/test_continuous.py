@@ -458,3 +458,36 @@ def test_students_functions_plug_into_training(tmp_path):
     # Sampling: 200 exploratory actions after the 100 random ones, and two per update (s′ and s).
     assert calls == {"soft_q_target": 200, "sample_squashed_gaussian": 600, "alpha_loss": 200}
     assert np.array_equal(plain.metrics["critic_loss"], plugged.metrics["critic_loss"])
+
+
+def test_td3_updates_its_actor_when_policy_update_due_says_so(monkeypatch):
+    """Delayed policy updates (§5.1): the schedule is policy_update_due's, by name, called with
+    the critic updates so far; DDPG's target is ddpg_target's."""
+    from rlcourse import ddpg, td3
+
+    assert [td3.policy_update_due(n, 3) for n in range(1, 8)] == [False, False, True, False, False, True, False]
+    seen = []
+
+    def due(critic_updates, policy_delay):
+        seen.append((critic_updates, policy_delay))
+        return critic_updates == 2
+
+    monkeypatch.setattr(td3, "policy_update_due", due)
+    obs_space, act_space = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-2, 2, (2,), np.float32)
+    agent = TD3Agent(obs_space, act_space, td3.TD3Config(hidden=(8, 8), batch_size=4, policy_delay=5), 100, 0)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        agent.buffer.add(rng.normal(size=3), rng.uniform(-1, 1, 2), rng.normal(), rng.normal(size=3), False, False)
+    actor = [p.detach().clone() for p in agent.actor.parameters()]
+    agent.gradient_step()
+    assert all(torch.equal(a, p) for a, p in zip(actor, agent.actor.parameters(), strict=True))
+    agent.gradient_step()
+    assert seen == [(1, 5), (2, 5)]
+    assert not all(torch.equal(a, p) for a, p in zip(actor, agent.actor.parameters(), strict=True))
+    targets = []
+    monkeypatch.setattr(ddpg, "ddpg_target", lambda *args: targets.append(args) or ddpg_target(*args))
+    agent = ddpg.DDPGAgent(obs_space, act_space, ddpg.DDPGConfig(hidden=(8, 8), batch_size=4), 100, 0)
+    for _ in range(10):
+        agent.buffer.add(rng.normal(size=3), rng.uniform(-1, 1, 2), rng.normal(), rng.normal(size=3), False, False)
+    agent.gradient_step()
+    assert len(targets) == 1 and len(targets[0]) == 4  # (reward, terminated, next_q, gamma): one critic

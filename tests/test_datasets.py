@@ -13,10 +13,10 @@ from _envs import Bandit2D
 import rlcourse
 from rlcourse.cli import main
 from rlcourse.common.continuous import ActionScaler
+from rlcourse.common.replay import DatasetBuffer
 from rlcourse.datasets import (
     ARRAYS,
     Dataset,
-    DatasetBuffer,
     DatasetError,
     collect_dataset,
     load_dataset,

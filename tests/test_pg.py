@@ -368,6 +368,35 @@ def test_same_seed_gives_identical_metrics(algo, tmp_path):
 
 
 @pytest.mark.parametrize("algo", ["a2c", "reinforce"])
+def test_students_functions_plug_into_training(algo, tmp_path):
+    """A student's returns, GAE and loss go down the reference's path: each is called, and
+    correct ones give the reference's run."""
+    from rlcourse import pg
+
+    calls = {}
+
+    def counted(fn):
+        def wrapper(*args, **kwargs):
+            calls[fn.__name__] = calls.get(fn.__name__, 0) + 1
+            return fn(*args, **kwargs)
+        return wrapper
+
+    config = make_config(algo, FAST[algo])
+    hooks = ({"returns_fn": counted(pg.discounted_returns), "loss_fn": counted(pg.reinforce_loss)}
+             if algo == "reinforce" else {"gae_fn": counted(pg.gae), "loss_fn": counted(pg.a2c_loss)})
+    pg.train("CartPole-v1", 1500, seed=0, out=tmp_path / "a", config=config, progress=False)
+    plugged = pg.train("CartPole-v1", 1500, seed=0, out=tmp_path / "b", config=config, progress=False, **hooks)
+    updates = int(plugged.metrics["updates"][-1])
+    loss_name = "reinforce_loss" if algo == "reinforce" else "a2c_loss"
+    assert updates >= 5 and calls[loss_name] >= updates
+    assert calls["discounted_returns" if algo == "reinforce" else "gae"] >= updates
+    assert metric_rows(tmp_path / "a") == metric_rows(tmp_path / "b")
+    with pytest.raises(TrainError, match=f"{algo} takes"):
+        pg.train("CartPole-v1", 10, out=tmp_path / "c", config=config, progress=False,
+                 **({"gae_fn": pg.gae} if algo == "reinforce" else {"returns_fn": pg.discounted_returns}))
+
+
+@pytest.mark.parametrize("algo", ["a2c", "reinforce"])
 def test_resume_after_ctrl_c_matches_an_uninterrupted_run(algo, tmp_path, monkeypatch):
     rlcourse.train(algo, "CartPole-v1", 2000, seed=1, out=tmp_path / "full", overrides=FAST[algo], progress=False)
     agent_cls = A2CAgent if algo == "a2c" else REINFORCEAgent

@@ -16,8 +16,8 @@ import pytest
 import rlcourse
 from rlcourse.cli import main
 from rlcourse.common.evaluation import evaluate_policy as returns_of
-from rlcourse.common.session import show_progress
 from rlcourse.common.runs import RunDir, RunDirError, read_csv
+from rlcourse.common.session import show_progress
 from rlcourse.compare import run_score
 from rlcourse.run import MIN_EVALUATIONS, TrainError, load_agent, make_config
 from rlcourse.sweep import sweep

@@ -212,6 +212,35 @@ def test_the_learner_passes_its_clips_and_lambda_to_vtrace():
         assert calls[-1] == ((1.5, 0.8, 0.9), passed)
 
 
+def test_impala_loss_by_hand_and_the_learner_trains_on_the_plugged_in_loss():
+    import gymnasium as gym
+
+    from rlcourse.impala import IMPALAConfig, IMPALALearner, impala_loss
+
+    # [T=1, B=2] by hand: −mean(logπ·A) + c_v·½·mean((v_s − V)²) − c_e·mean(H).
+    logp = torch.tensor([[-0.5, -1.0]], requires_grad=True)
+    entropy, values = torch.tensor([[0.6, 0.4]]), torch.tensor([[1.0, 2.0]], requires_grad=True)
+    vs, adv = torch.tensor([[2.0, 2.0]], requires_grad=True), torch.tensor([[1.0, -2.0]], requires_grad=True)
+    loss = impala_loss(logp, entropy, values, vs, adv, value_coef=0.5, entropy_coef=0.1)
+    want = -(-0.5 * 1.0 + -1.0 * -2.0) / 2 + 0.5 * 0.5 * (1.0 + 0.0) / 2 - 0.1 * 0.5
+    assert float(loss.detach()) == pytest.approx(want)
+    loss.backward()
+    assert vs.grad is None and adv.grad is None  # targets and advantages are constants
+    torch.testing.assert_close(values.grad, torch.tensor([[-0.25, 0.0]]))  # c_v·½·2(V − v_s)/B
+    # The learner's loss is whatever loss_fn returns (here the reference, counted).
+    seen = []
+
+    def spy(*args):
+        seen.append(args[5:])
+        return impala_loss(*args)
+
+    env = gym.make("CartPole-v1")
+    config = IMPALAConfig(envs_per_actor=3, batch_size=6, value_coef=0.25, entropy_coef=0.05)
+    learner = IMPALALearner(env.observation_space, env.action_space, config, 10_000, 0, loss_fn=spy)
+    learner.update(_collect_unrolls(2)[0], 100)
+    assert seen == [(0.25, 0.05)]
+
+
 def _actor_processes():
     import psutil
 

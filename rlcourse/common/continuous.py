@@ -26,7 +26,7 @@ from rlcourse.common.config import (
     unit_interval,
 )
 from rlcourse.common.evaluation import discounted_returns_to_go
-from rlcourse.common.replay import ReplayBuffer
+from rlcourse.common.replay import DatasetBuffer, ReplayBuffer
 
 
 class ActionScaler:
@@ -120,9 +120,9 @@ class ActorCriticAgent:
     actor-critic with an :class:`~rlcourse.common.networks.EnsembleMLP` critic ``self.critic``.
 
     Subclasses build their networks after :meth:`_setup` and define ``_gradient_step``,
-    ``act``, ``greedy``, ``q_estimate``, ``_NETS`` (attributes checkpointed by their
-    ``state_dict``), ``_COUNTERS`` (int attributes checkpointed) and ``_LOSSES`` (per-update
-    values averaged into the metrics row by :meth:`_episode_row`).
+    ``act``, ``greedy``, ``q_estimate``, ``_networks()`` (the modules and optimizers a
+    checkpoint holds, by name) and ``_LOSSES`` (per-update values averaged into the metrics
+    row by :meth:`_episode_row`). ``updates`` counts gradient steps.
 
     Offline (batch) training, :func:`rlcourse.datasets.run_offline`, uses the same agent:
     :meth:`load_dataset` makes a fixed dataset the replay buffer, :meth:`gradient_step`
@@ -130,23 +130,20 @@ class ActorCriticAgent:
     stand in for training episodes in metrics.csv.
     """
 
-    ALGO = ""
-    _NETS: tuple[str, ...] = ()
-    _COUNTERS: tuple[str, ...] = ()
+    NAME = ""
     _LOSSES: tuple[str, ...] = ()
 
     def _setup(self, obs_space: gym.Space, action_space: gym.Space, config: ActorCriticConfig,
                seed: int) -> tuple[int, int, list[int]]:
         """Spaces, replay buffer, generators; returns (obs_dim, act_dim, hidden widths)."""
         self.config = config
-        self.scaler = ActionScaler(action_space, self.ALGO)
-        obs_dim = check_flat_box_observations(obs_space, self.ALGO)
+        self.scaler = ActionScaler(action_space, self.NAME)
+        obs_dim = check_flat_box_observations(obs_space, self.NAME)
         act_dim = self.scaler.dim
         self.buffer = ReplayBuffer(config.buffer_size, (obs_dim,), (act_dim,), action_dtype=np.float32, seed=seed)
         self.rng = np.random.default_rng(seed + 1)  # exploration
         self.generator = torch.Generator().manual_seed(seed + 2)  # noise inside updates
-        for name in self._COUNTERS:
-            setattr(self, name, 0)
+        self.updates = 0
         self._episode: dict[str, list] = {key: [] for key in ("obs", "actions", "rewards", *self._LOSSES)}
         return obs_dim, act_dim, [int(h) for h in config.hidden]
 
@@ -208,8 +205,6 @@ class ActorCriticAgent:
         """Learn from ``dataset`` (a :class:`rlcourse.datasets.Dataset`) only: it becomes the
         replay buffer, actions normalised to [−1, 1] as :meth:`observe` stores them, sampled
         with the buffer's own seeded generator."""
-        from rlcourse.datasets import DatasetBuffer
-
         self.buffer = DatasetBuffer(dataset, self.scaler, rng=self.buffer.rng)
 
     def gradient_step(self) -> None:
@@ -228,21 +223,22 @@ class ActorCriticAgent:
         """The reward of the last :meth:`monitor_act` (nothing is stored for learning)."""
         self._episode["rewards"].append(float(reward))
 
+    def _networks(self) -> dict:
+        raise NotImplementedError
+
     def state_dict(self) -> dict:
         return {
-            **{name: getattr(self, name).state_dict() for name in self._NETS},
-            **{name: getattr(self, name) for name in self._COUNTERS},
-            "buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
+            **{name: net.state_dict() for name, net in self._networks().items()},
+            "updates": self.updates, "buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
             "generator": self.generator.get_state(), "episode": copy.deepcopy(self._episode),
         }
 
     def load_state_dict(self, state: dict) -> None:
-        for name in self._NETS:
-            getattr(self, name).load_state_dict(state[name])
-        for name in self._COUNTERS:
-            setattr(self, name, state[name])
+        for name, net in self._networks().items():
+            net.load_state_dict(state[name])
+        self.updates = state["updates"]
         # An offline run checkpoints only its sampling generator (the data is the dataset
-        # file); an agent rebuilt from it to act (rlcourse.run.load_agent) has no data to load.
+        # file); an agent rebuilt from it to act (rlcourse.registry.load_agent) has no data to load.
         if not state["buffer"].get("offline") or getattr(self.buffer, "offline", False):
             self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]

@@ -100,3 +100,33 @@ class ReplayBuffer:
             getattr(self, name)[:n] = state[name]
         self.position, self.size = state["position"], n
         self.rng.bit_generator.state = state["rng"]
+
+
+class DatasetBuffer(ReplayBuffer):
+    """A :class:`ReplayBuffer` that holds a fixed dataset (a :class:`rlcourse.datasets.Dataset`,
+    actions normalised by ``scaler``), sampled uniformly with replacement by ``rng``. It accepts
+    no new transitions, and its checkpoint holds only the generator and the data's fingerprint,
+    not the data."""
+
+    offline = True
+
+    def __init__(self, dataset, scaler, rng: np.random.Generator) -> None:
+        n = len(dataset)
+        self.capacity = self.size = n
+        self.position = 0
+        self.obs, self.next_obs = dataset.obs, dataset.next_obs
+        self.actions = scaler.from_env(dataset.actions)
+        self.rewards, self.terminated, self.truncated = dataset.rewards, dataset.terminated, dataset.truncated
+        self.rng = rng
+        self.sha256 = dataset.fingerprint()
+
+    def add(self, *args, **kwargs) -> None:
+        raise RuntimeError("an offline agent learns from its dataset only; it stores no new transitions")
+
+    def state_dict(self) -> dict:
+        return {"offline": True, "size": self.size, "sha256": self.sha256, "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("sha256") != self.sha256:
+            raise ValueError("the checkpoint was trained on another dataset than the one given")
+        self.rng.bit_generator.state = state["rng"]
