@@ -81,8 +81,8 @@ def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[flo
 
 # Sections are kept grouped by topic, in this order: the first of these words in a section's
 # name is its topic; a name with none of them goes last.
-TOPICS = ("Tabular", "DQN", "Seed study", "Policy gradient", "Overestimation", "TD3", "Where an update", "BCQ",
-          "IMPALA", "Grading")
+TOPICS = ("Tabular", "Learning curves", "DQN", "Seed study", "Policy gradient", "Overestimation", "TD3",
+          "Where an update", "BCQ", "IMPALA", "Grading")
 
 
 def _topic(section: str) -> int:

@@ -14,6 +14,7 @@ import importlib
 # name -> (module, argv): the default settings each section of docs/benchmarks.md was made with
 BENCHMARKS = {
     "tabular": ("benchmarks.tabular", []),
+    "curves": ("benchmarks.curves", []),
     "pg": ("benchmarks.pg", []),
     "dqn": ("benchmarks.dqn", []),
     "dqn_defaults": ("benchmarks.dqn", ["--defaults"]),
