@@ -152,24 +152,29 @@ def pendulum_verdict(ours: dict, sb3: dict, steps: int, busy: bool) -> str:
     return text
 
 
+# label -> (algorithm, change to its settings): the defaults, and SAC's earlier initial temperature
+PENDULUM_AGENTS = {"td3": ("td3", {}), "sac": ("sac", {}), "sac, α₀ = 0.2": ("sac", {"alpha": 0.2})}
+
+
 def pendulum(args) -> None:
     load_start = os.getloadavg()[0]
     rows, details, ours, sb3 = [], [], {}, {}
-    for algo in ("td3", "sac"):
+    for label, (algo, change) in PENDULUM_AGENTS.items():
         crossings, finals = [], []
         for seed in range(args.seeds):
             run, total = run_rlcourse(algo, "Pendulum-v1", args.steps, seed,
-                                      {**PENDULUM[algo], "eval_every": 1000, "eval_episodes": 5})
+                                      {**PENDULUM[algo], **change, "eval_every": 1000, "eval_episodes": 5})
             e = run.eval
             crossings.append(first_crossing(e["step"], e["eval_return"], e["wall_time"], PENDULUM_THRESHOLD))
             finals.append(e["eval_return"][-1])
-            print(algo, seed, crossings[-1], f"final {finals[-1]:.0f}", f"{total:.0f}s", flush=True)
+            print(label, seed, crossings[-1], f"final {finals[-1]:.0f}", f"{total:.0f}s", flush=True)
         med_steps, med_wall = _median_crossing(crossings)
-        rows.append(f"| rlcourse `{algo}` (`benchmarks.continuous.PENDULUM`) | "
+        rows.append(f"| rlcourse `{label}` (`benchmarks.continuous.PENDULUM`) | "
                     f"{sum(c is not None for c in crossings)}/{args.seeds} | {med_steps} | {med_wall} | "
                     f"{np.median(finals):.0f} |")
-        details.append(f"{algo}: " + ", ".join("—" if c is None else f"{c[0]:,} ({c[1]:.0f} s)" for c in crossings))
-        ours[algo] = crossings
+        details.append(f"{label}: " + ", ".join("—" if c is None else f"{c[0]:,} ({c[1]:.0f} s)" for c in crossings))
+        if not change:  # the verdicts are about the defaults
+            ours[algo] = crossings
     note = ""
     if have_sb3():
         for algo in ("td3", "sac"):

@@ -16,7 +16,8 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 from rlcourse import __version__
@@ -30,6 +31,35 @@ class CommandError(Exception):
     def __init__(self, message: str, code: int = EXIT_FAILED) -> None:
         super().__init__(message)
         self.code = code
+
+
+@contextmanager
+def _one_line_errors(usage=(), failed=()) -> Iterator[None]:
+    """Exceptions of the ``usage`` types (bad input: exit 2) and of the ``failed`` types (exit 1)
+    become a :class:`CommandError`: their message on one line, no traceback."""
+    try:
+        yield
+    except usage as exc:
+        raise CommandError(str(exc), EXIT_USAGE) from None
+    except failed as exc:
+        raise CommandError(str(exc), EXIT_FAILED) from None
+
+
+@contextmanager
+def _course_errors(*failed: type[Exception]) -> Iterator[None]:
+    """autograder's errors: a UsageError is bad input, any other CourseError (or ``failed``) a failure."""
+    from autograder.course import CourseError, UsageError
+
+    with _one_line_errors(usage=UsageError, failed=(CourseError, *failed)):
+        yield
+
+
+def _require(args: argparse.Namespace, *names: str) -> None:
+    """Bad input unless each option in ``names`` has a value. Checked here, not by argparse: train's
+    --config may supply them, and --show-config needs none."""
+    missing = [f"--{name}" for name in names if getattr(args, name) is None]
+    if missing:
+        raise CommandError(f"missing {', '.join(missing)}", EXIT_USAGE)
 
 
 def _positive_int(text: str) -> int:
@@ -57,14 +87,10 @@ def _usable_cores() -> int:
 
 
 def _course_root_argument(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--course-root",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="course folder holding solutions/ and lessons/ (default: $RLCOURSE_COURSE_ROOT, else the "
-        "current folder when it holds solutions/, else this repository); the command says which it used",
-    )
+    parser.add_argument("--course-root", type=Path, default=None, metavar="DIR",
+                        help="course folder holding solutions/ and lessons/ (default: $RLCOURSE_COURSE_ROOT, else "
+                        "the current folder when it holds solutions/, else this repository); the command says which "
+                        "it used")
 
 
 def _say_course_root(args: argparse.Namespace) -> None:
@@ -74,16 +100,8 @@ def _say_course_root(args: argparse.Namespace) -> None:
     print(f"course: {root}")
 
 
-def _run_course_command(action: Callable[[], int]) -> int:
-    """Turn autograder's errors into one-line messages with the documented exit codes."""
-    from autograder.course import CourseError, UsageError
-
-    try:
-        return action()
-    except UsageError as exc:
-        raise CommandError(str(exc), EXIT_USAGE) from None
-    except CourseError as exc:
-        raise CommandError(str(exc), EXIT_FAILED) from None
+def _print_grading_files(out_dir: Path) -> None:
+    print(f"grades:   {out_dir / 'grades.csv'}\ntotals:   {out_dir / 'totals.csv'}\nfeedback: {out_dir / 'feedback'}/")
 
 
 # --------------------------------------------------------------------------- release
@@ -93,17 +111,13 @@ def _register_release(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "release",
         help="regenerate lessons/ from solutions/ (nbgrader generate_assignment)",
-        description="Regenerate the student notebooks lessons/<id>/<id>.ipynb from the "
-        "nbgrader source notebooks solutions/<id>/<id>.ipynb: solutions become stubs, hidden "
-        "tests are removed. Output is deterministic, so committed lessons/ can be checked "
-        "against a fresh release (--check).",
+        description="Regenerate the student notebooks lessons/<id>/<id>.ipynb from the nbgrader source notebooks "
+        "solutions/<id>/<id>.ipynb: solutions become stubs, hidden tests are removed. Output is deterministic, so "
+        "committed lessons/ can be checked against a fresh release (--check).",
     )
     p.add_argument("lesson", nargs="?", metavar="LESSON", help="lesson id (default: every lesson)")
-    p.add_argument(
-        "--check",
-        action="store_true",
-        help="write nothing; exit 1 and list the lessons whose lessons/ copy is out of date",
-    )
+    p.add_argument("--check", action="store_true",
+                   help="write nothing; exit 1 and list the lessons whose lessons/ copy is out of date")
     _course_root_argument(p)
     p.set_defaults(run=_run_release)
 
@@ -111,28 +125,26 @@ def _register_release(subparsers: argparse._SubParsersAction) -> None:
 def _run_release(args: argparse.Namespace) -> int:
     from autograder.release import release_lessons
 
-    def action() -> int:
+    with _course_errors():
         _say_course_root(args)
         report = release_lessons(args.course_root, args.lesson, check=args.check)
-        for message in report.errors.values():
-            print(f"rlcourse release: error: {message}", file=sys.stderr)
-        code = EXIT_FAILED if report.errors else EXIT_OK
-        if args.check:
-            if report.outdated:
-                print("out of date (run `rlcourse release`): " + ", ".join(report.outdated))
-                return EXIT_FAILED
-            if report.unchanged:
-                print(f"up to date: {', '.join(report.unchanged)}")
-            return code
-        for name in report.written:
-            print(f"released {name}")
+    for message in report.errors.values():
+        print(f"rlcourse release: error: {message}", file=sys.stderr)
+    code = EXIT_FAILED if report.errors else EXIT_OK
+    if args.check:
+        if report.outdated:
+            print("out of date (run `rlcourse release`): " + ", ".join(report.outdated))
+            return EXIT_FAILED
         if report.unchanged:
-            print(f"unchanged: {', '.join(report.unchanged)}")
-        if not (report.written or report.unchanged or report.errors):
-            print("no lessons found")
+            print(f"up to date: {', '.join(report.unchanged)}")
         return code
-
-    return _run_course_command(action)
+    for name in report.written:
+        print(f"released {name}")
+    if report.unchanged:
+        print(f"unchanged: {', '.join(report.unchanged)}")
+    if not (report.written or report.unchanged or report.errors):
+        print("no lessons found")
+    return code
 
 
 # --------------------------------------------------------------------------- grade
@@ -155,16 +167,12 @@ def _register_feedback(subparsers: argparse._SubParsersAction) -> None:
 def _run_feedback(args: argparse.Namespace) -> int:
     from autograder.grade import refresh_feedback
 
-    def action() -> int:
+    with _course_errors():
         report = refresh_feedback(args.lesson, args.out)
-        by_hand = sum(1 for r in report.rows if r["status"] == "graded_by_hand")
-        print(f"{report.lesson}: feedback rebuilt for {len(report.results)} students "
-              f"({by_hand} answers graded by hand)")
-        print(f"grades:   {report.out_dir / 'grades.csv'}\ntotals:   {report.out_dir / 'totals.csv'}")
-        print(f"feedback: {report.out_dir / 'feedback'}/")
-        return EXIT_OK
-
-    return _run_course_command(action)
+    by_hand = sum(1 for r in report.rows if r["status"] == "graded_by_hand")
+    print(f"{report.lesson}: feedback rebuilt for {len(report.results)} students ({by_hand} answers graded by hand)")
+    _print_grading_files(report.out_dir)
+    return EXIT_OK
 
 
 def _register_grade(subparsers: argparse._SubParsersAction) -> None:
@@ -188,14 +196,10 @@ def _register_grade(subparsers: argparse._SubParsersAction) -> None:
         "timeout, error...; docs/instructors.md lists them), 2 when SUBMISSIONS holds no submission.",
     )
     p.add_argument("lesson", metavar="LESSON", help="lesson id, e.g. 01_value_iteration")
-    p.add_argument(
-        "submissions", type=Path, metavar="SUBMISSIONS", help="folder of student folders, or a zip of them"
-    )
+    p.add_argument("submissions", type=Path, metavar="SUBMISSIONS", help="folder of student folders, or a zip of them")
     p.add_argument("--out", type=Path, required=True, metavar="OUT", help="results folder")
-    p.add_argument(
-        "--jobs", type=_positive_int, default=_usable_cores(), metavar="N",
-        help="students graded in parallel (default: the usable cores, here %(default)s)",
-    )
+    p.add_argument("--jobs", type=_positive_int, default=_usable_cores(), metavar="N",
+                   help="students graded in parallel (default: the usable cores, here %(default)s)")
     p.add_argument(
         "--sandbox", choices=("auto", "bwrap", "none"), default="auto",
         help="isolation of student code, for lessons with a grading spec (others run in plain nbgrader): "
@@ -205,26 +209,13 @@ def _register_grade(subparsers: argparse._SubParsersAction) -> None:
         "with course files readable to student code; auto (default) = bwrap when it works, else none "
         "with a warning",
     )
-    p.add_argument(
-        "--timeout",
-        type=_positive_int,
-        default=DEFAULT_CELL_TIMEOUT,
-        metavar="SECONDS",
-        help=f"limit per notebook cell (default {DEFAULT_CELL_TIMEOUT})",
-    )
-    p.add_argument(
-        "--student-timeout",
-        type=_positive_int,
-        default=DEFAULT_STUDENT_TIMEOUT,
-        metavar="SECONDS",
-        help=f"limit for one student's whole grading (default {DEFAULT_STUDENT_TIMEOUT})",
-    )
-    p.add_argument(
-        "--force",
-        action="store_true",
-        help="regrade unchanged submissions too; if the lesson source changed since OUT was "
-        "graded, start OUT afresh (discards manual grades stored there)",
-    )
+    p.add_argument("--timeout", type=_positive_int, default=DEFAULT_CELL_TIMEOUT, metavar="SECONDS",
+                   help=f"limit per notebook cell (default {DEFAULT_CELL_TIMEOUT})")
+    p.add_argument("--student-timeout", type=_positive_int, default=DEFAULT_STUDENT_TIMEOUT, metavar="SECONDS",
+                   help=f"limit for one student's whole grading (default {DEFAULT_STUDENT_TIMEOUT})")
+    p.add_argument("--force", action="store_true",
+                   help="regrade unchanged submissions too; if the lesson source changed since OUT was graded, "
+                   "start OUT afresh (discards manual grades stored there)")
     p.add_argument(
         "--backend", choices=("local", "ray"), default="local",
         help="local (default): worker processes on this machine; ray: the same workers as Ray actors on "
@@ -240,46 +231,31 @@ def _run_grade(args: argparse.Namespace) -> int:
     from autograder.grade import grade_lesson
     from autograder.intake import printable
 
-    def action() -> int:
+    with _course_errors():
         _say_course_root(args)
-        report = grade_lesson(
-            args.lesson,
-            args.submissions,
-            args.out,
-            jobs=args.jobs,
-            cell_timeout=args.timeout,
-            student_timeout=args.student_timeout,
-            course_root=args.course_root,
-            force=args.force,
-            progress=not args.no_progress and sys.stderr.isatty(),
-            sandbox=args.sandbox,
-            backend=args.backend,
-        )
-        graded = [r for r in report.results.values() if r.status == "graded"]
-        print(
-            f"{report.lesson}: {len(report.results)} students, {len(graded)} graded, "
-            f"{len(report.results) - len(graded)} not gradable, {len(report.skipped)} unchanged "
-            f"since the last run"
-        )
-        # Student ids, names and messages are the students' text: never raw on a terminal.
-        if report.ignored:
-            print(f"  ignored (not student folders): {', '.join(printable(n) for n in report.ignored)}")
-        for result in sorted(report.results.values(), key=lambda r: r.student_id):
-            if result.status != "graded" or result.message:
-                print(f"  {printable(result.student_id)}: {result.status}: {printable(result.message, 600)}")
-        print(f"grades:   {report.out_dir / 'grades.csv'}")
-        print(f"totals:   {report.out_dir / 'totals.csv'}")
-        print(f"feedback: {report.out_dir / 'feedback'}/")
-        return EXIT_OK
-
-    return _run_course_command(action)
-
+        report = grade_lesson(args.lesson, args.submissions, args.out, jobs=args.jobs, cell_timeout=args.timeout,
+                              student_timeout=args.student_timeout, course_root=args.course_root, force=args.force,
+                              progress=not args.no_progress and sys.stderr.isatty(), sandbox=args.sandbox,
+                              backend=args.backend)
+    graded = [r for r in report.results.values() if r.status == "graded"]
+    print(f"{report.lesson}: {len(report.results)} students, {len(graded)} graded, "
+          f"{len(report.results) - len(graded)} not gradable, {len(report.skipped)} unchanged since the last run")
+    # Student ids, names and messages are the students' text: never raw on a terminal.
+    if report.ignored:
+        print(f"  ignored (not student folders): {', '.join(printable(n) for n in report.ignored)}")
+    for result in sorted(report.results.values(), key=lambda r: r.student_id):
+        if result.status != "graded" or result.message:
+            print(f"  {printable(result.student_id)}: {result.status}: {printable(result.message, 600)}")
+    _print_grading_files(report.out_dir)
+    return EXIT_OK
 
 
 # --------------------------------------------------------------------------- train
 
 
 def _register_train(subparsers: argparse._SubParsersAction) -> None:
+    from rlcourse.run import ALGORITHMS
+
     p = subparsers.add_parser(
         "train",
         help="train a reference agent; writes a run directory",
@@ -293,8 +269,6 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
         epilog="Hyperparameters of an algorithm: rlcourse train ALGO --show-config. "
         "Datasets: rlcourse dataset collect --help",
     )
-    from rlcourse.run import ALGORITHMS
-
     p.add_argument("algo", metavar="ALGO", nargs="?", help=", ".join(ALGORITHMS) + " (or from --config)")
     p.add_argument("--env", metavar="ENV", help="gymnasium env id, e.g. CartPole-v1")
     p.add_argument("--steps", type=_positive_int, metavar="N",
@@ -310,10 +284,8 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
                    help="also log every metric as TensorBoard scalars into DIR/tensorboard (needs tensorboard)")
     p.add_argument("--no-tuned", action="store_true",
                    help="ignore the settings tuned for this env (rlcourse.tuned; --show-config --env ENV shows them)")
-    p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="override a hyperparameter; repeatable, e.g. --set learning_rate=1e-3",
-    )
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a hyperparameter; repeatable, e.g. --set learning_rate=1e-3")
     p.add_argument("--resume", action="store_true", help="continue the interrupted run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--video", action="store_true",
@@ -351,10 +323,7 @@ def _run_train(args: argparse.Namespace) -> int:
         elif args.env:
             print(f"no tuned settings for {args.algo} on {args.env}: the defaults above apply")
         return EXIT_OK
-    missing = [flag for flag, value in (("--env", args.env), ("--steps", args.steps), ("--out", args.out))
-               if value is None]
-    if missing:
-        raise CommandError(f"missing {', '.join(missing)}", EXIT_USAGE)
+    _require(args, "env", "steps", "out")
     if args.resume and not (args.out / "config.json").is_file():
         raise CommandError(f"nothing to resume in {args.out}: it holds no run (drop --resume to start one)",
                            EXIT_USAGE)
@@ -364,7 +333,7 @@ def _run_train(args: argparse.Namespace) -> int:
             raise CommandError(f"--backend is for impala's actors; {args.algo} runs in one process "
                                "(rlcourse sweep --backend ray spreads seeds over Ray)", EXIT_USAGE)
         args.overrides = [*args.overrides, f"backend={args.backend}"]
-    try:
+    with _one_line_errors(usage=(TrainError, ConfigError, RunDirError)):
         # --config's hyperparameters, then --set on top; bad input fails here, before any work
         config = make_config(args.algo, args.base_hyperparameters, None if args.no_tuned else args.env)
         config = config.with_overrides(args.overrides)
@@ -374,8 +343,6 @@ def _run_train(args: argparse.Namespace) -> int:
         run = train(args.algo, args.env, args.steps, seed=args.seed, out=args.out, overrides=overrides,
                     resume=args.resume, progress=not args.no_progress, video=args.video, dataset=args.dataset,
                     tensorboard=args.tensorboard, tuned=not args.no_tuned)
-    except (TrainError, ConfigError, RunDirError) as exc:
-        raise CommandError(str(exc), EXIT_USAGE) from None
     summary = run.config.get("summary", {})
     last_eval = f"{run.eval['eval_return'][-1]:.2f}" if run.eval else "none"
     if summary.get("offline"):
@@ -451,12 +418,10 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from rlcourse.evaluate import evaluate_policy
     from rlcourse.run import TrainError, load_agent
 
-    try:
+    with _one_line_errors(usage=(TrainError, RunDirError, ValueError)):
         env = args.env or load_run(args.run_dir)["config"]["env_id"]
         agent = load_agent(args.run_dir, env)
         result = evaluate_policy(agent, env, args.episodes, args.seed)
-    except (TrainError, RunDirError, ValueError) as exc:
-        raise CommandError(str(exc), EXIT_USAGE) from None
     print(result.summary())
     if args.video:
         from rlcourse.video import record_policy
@@ -512,10 +477,7 @@ def _run_dataset_collect(args: argparse.Namespace) -> int:
 
     from rlcourse.datasets import DatasetError, collect_dataset, describe
 
-    missing = [flag for flag, value in (("--policy", args.policy), ("--steps", args.steps), ("--out", args.out))
-               if value is None]
-    if missing:
-        raise CommandError(f"missing {', '.join(missing)}", EXIT_USAGE)
+    _require(args, "policy", "steps", "out")
     env = args.env
     if env is None:
         config = Path(args.policy) / "config.json"
@@ -525,11 +487,9 @@ def _run_dataset_collect(args: argparse.Namespace) -> int:
             raise CommandError(f"--policy must be a run directory (with config.json) or 'random', got "
                                f"{args.policy!r}", EXIT_USAGE)
         env = json.loads(config.read_text()).get("env_id")
-    try:
+    with _one_line_errors(usage=DatasetError):
         dataset = collect_dataset(args.policy, env, args.steps, noise=args.noise, random_prob=args.random_prob,
                                   seed=args.seed, out=args.out, progress=not args.no_progress)
-    except DatasetError as exc:
-        raise CommandError(str(exc), EXIT_USAGE) from None
     print(describe(dataset, args.out))
     return EXIT_OK
 
@@ -537,10 +497,8 @@ def _run_dataset_collect(args: argparse.Namespace) -> int:
 def _run_dataset_info(args: argparse.Namespace) -> int:
     from rlcourse.datasets import DatasetError, describe, load_dataset
 
-    try:
+    with _one_line_errors(usage=DatasetError):
         print(describe(load_dataset(args.file), args.file))
-    except DatasetError as exc:
-        raise CommandError(str(exc), EXIT_USAGE) from None
     return EXIT_OK
 
 
@@ -570,10 +528,8 @@ def _register_sweep(subparsers: argparse._SubParsersAction) -> None:
                    "processes; ray default: as many as the cluster's CPUs allow")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="local processes (default) or Ray (local, or the cluster in $RAY_ADDRESS; needs ray)")
-    p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="override a hyperparameter for every seed; repeatable, e.g. --set learning_rate=1e-3",
-    )
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a hyperparameter for every seed; repeatable, e.g. --set learning_rate=1e-3")
     p.add_argument("--no-progress", action="store_true", help="no progress bar or per-seed status lines")
     p.set_defaults(run=_run_sweep)
 
@@ -590,13 +546,12 @@ def _run_sweep(args: argparse.Namespace) -> int:
     from rlcourse.run import TrainError
     from rlcourse.sweep import SweepError, SweepInterrupted, sweep
 
+    progress = False if args.no_progress else (True if sys.stderr.isatty() else "lines")
     try:
-        progress = False if args.no_progress else (True if sys.stderr.isatty() else "lines")
-        result = sweep(args.algo, args.env, args.seeds, args.out, steps=args.steps, jobs=args.jobs,
-                       backend=args.backend, overrides=args.overrides, progress=progress)
-    except (SweepError, TrainError, ConfigError, RunDirError) as exc:
-        raise CommandError(str(exc), EXIT_USAGE) from None
-    except SweepInterrupted as exc:
+        with _one_line_errors(usage=(SweepError, TrainError, ConfigError, RunDirError)):
+            result = sweep(args.algo, args.env, args.seeds, args.out, steps=args.steps, jobs=args.jobs,
+                           backend=args.backend, overrides=args.overrides, progress=progress)
+    except SweepInterrupted as exc:  # what was saved; main() then reports the interrupt
         _print_sweep(exc.result)
         raise
     _print_sweep(result)
@@ -641,20 +596,18 @@ def _run_compare(args: argparse.Namespace) -> int:
 
     from rlcourse.compare import CompareError, Comparison, compare_folders, group_labels
 
-    try:
-        if len(args.dirs) < 2:
-            raise CompareError("compare needs at least two folders of runs (one per group)")
+    if len(args.dirs) < 2:
+        raise CommandError("compare needs at least two folders of runs (one per group)", EXIT_USAGE)
+    with _one_line_errors(usage=CompareError):
         names = group_labels(args.dirs, args.labels)
         out = args.out
         if out is None:
             out = Path("compare_" + "_vs_".join(re.sub(r"[^\w.-]+", "-", n).strip("-") or "group" for n in names))
         result = compare_folders(args.dirs, metric=args.metric, out=out, labels=names, seed=args.seed)
-    except CompareError as exc:
-        raise CommandError(str(exc), EXIT_USAGE) from None
     for warning in result.warnings:
         print(f"rlcourse compare: warning: {warning}", file=sys.stderr)
     if isinstance(result, Comparison):
-        print(result.to_markdown(include_warnings=False), end="")
+        print(result.to_markdown(include_warnings=False), end="")  # the warnings went to stderr
     else:
         print(result.to_markdown(), end="")
     print(f"\nreport: {out / 'report.md'}\nplots:  {', '.join(str(p) for p in sorted(out.glob('*.png')))}")
@@ -681,14 +634,10 @@ def _register_check(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("notebook", type=Path, metavar="NOTEBOOK",
                    help="e.g. lessons/01_value_iteration/01_value_iteration.ipynb")
-    p.add_argument(
-        "--sandbox", choices=("auto", "bwrap", "none"), default="none",
-        help="isolation as in `rlcourse grade --sandbox` (default none: it is your own code)",
-    )
-    p.add_argument(
-        "--timeout", type=_positive_int, default=DEFAULT_CELL_TIMEOUT, metavar="SECONDS",
-        help=f"limit per cell, as the grader's (default {DEFAULT_CELL_TIMEOUT})",
-    )
+    p.add_argument("--sandbox", choices=("auto", "bwrap", "none"), default="none",
+                   help="isolation as in `rlcourse grade --sandbox` (default none: it is your own code)")
+    p.add_argument("--timeout", type=_positive_int, default=DEFAULT_CELL_TIMEOUT, metavar="SECONDS",
+                   help=f"limit per cell, as the grader's (default {DEFAULT_CELL_TIMEOUT})")
     _course_root_argument(p)
     p.set_defaults(run=_run_check)
 
@@ -696,30 +645,18 @@ def _register_check(subparsers: argparse._SubParsersAction) -> None:
 def _run_check(args: argparse.Namespace) -> int:
     from autograder.check import check_notebook
 
-    def action() -> int:
-        try:
-            report = check_notebook(args.notebook, course_root=args.course_root, sandbox=args.sandbox,
-                                    cell_timeout=args.timeout)
-        except RuntimeError as exc:  # the harness could not run the notebook at all
-            raise CommandError(str(exc), EXIT_FAILED) from None
-        print(report.summary())
-        return EXIT_OK
-
-    return _run_course_command(action)
+    with _course_errors(RuntimeError):  # a RuntimeError: the harness could not run the notebook at all
+        report = check_notebook(args.notebook, course_root=args.course_root, sandbox=args.sandbox,
+                                cell_timeout=args.timeout)
+    print(report.summary())
+    return EXIT_OK
 
 
 # --------------------------------------------------------------------------- main
 
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
-    _register_release,
-    _register_grade,
-    _register_feedback,
-    _register_train,
-    _register_evaluate,
-    _register_dataset,
-    _register_sweep,
-    _register_compare,
-    _register_check,
+    _register_release, _register_grade, _register_feedback, _register_train, _register_evaluate, _register_dataset,
+    _register_sweep, _register_compare, _register_check,
 ]
 
 

@@ -49,8 +49,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.integrate
 
-from rlcourse import stats
+from rlcourse import plotting, stats
 from rlcourse.common import runs as run_files
 from rlcourse.common.runs import FINAL_FRACTION, RunDirError
 
@@ -90,25 +91,29 @@ class CompareError(ValueError):
 
 @dataclass
 class Group:
-    """The finished runs of one folder.
+    """The finished runs of one folder."""
 
-    Attributes:
-        name: label used in tables and plots.
-        path: the folder.
-        runs: finished runs (:class:`rlcourse.run.Run`), sorted by seed.
-        unfinished: names of the run folders left out because they are not finished.
-        ignored: names of subfolders that are not run directories.
-    """
-
-    name: str
-    path: Path
-    runs: list = field(repr=False)
-    unfinished: list[str] = field(default_factory=list)
-    ignored: list[str] = field(default_factory=list)
+    name: str  # label used in tables and plots
+    path: Path  # the folder
+    runs: list = field(repr=False)  # finished runs (rlcourse.run.Run), sorted by seed
+    unfinished: list[str] = field(default_factory=list)  # run folders left out because they are not finished
+    ignored: list[str] = field(default_factory=list)  # subfolders that are not run directories
 
     @property
     def seeds(self) -> list[int]:
-        return [int(r.config.get("seed", -1)) for r in self.runs]
+        return [_seed(r) for r in self.runs]
+
+
+def _seed(run) -> int:
+    return int(run.config.get("seed", -1))
+
+
+def _task(run) -> str:
+    return str(run.config.get("env_id", "?"))
+
+
+def _tasks(groups: Sequence[Group]) -> list[str]:
+    return sorted({_task(r) for g in groups for r in g.runs})
 
 
 def load_group(path, name: str | None = None, min_runs: int = 2) -> Group:
@@ -128,16 +133,15 @@ def load_group(path, name: str | None = None, min_runs: int = 2) -> Group:
         raise CompareError(
             f"{path} is a single run directory; compare takes folders of runs, e.g. the --out of rlcourse sweep"
         )
-    runs, unfinished, ignored = [], [], []
-    folders = []
+    folders, ignored = [], []
     for sub in sorted(p for p in path.iterdir() if p.is_dir()):
-        inner = sorted(p for p in sub.iterdir() if (p / "config.json").is_file()) if sub.is_dir() else []
         if (sub / "config.json").exists():
             folders.append(sub)
-        elif inner:  # a folder of runs inside the group: e.g. one sweep per task
-            folders.extend(inner)
+        elif inner := sorted(p for p in sub.iterdir() if (p / "config.json").is_file()):
+            folders.extend(inner)  # a folder of runs inside the group: e.g. one sweep per task
         else:
             ignored.append(sub.name)
+    runs, unfinished = [], []
     for sub in folders:
         try:
             run = Run.load(sub)
@@ -148,7 +152,6 @@ def load_group(path, name: str | None = None, min_runs: int = 2) -> Group:
         else:
             unfinished.append(str(sub.relative_to(path)))
     runs.sort(key=lambda r: (r.config.get("seed", 0), r.path.name))
-    group = Group(name=name or path.name or str(path), path=path, runs=runs, unfinished=unfinished, ignored=ignored)
     if len(runs) < min_runs:
         extra = f" ({len(unfinished)} unfinished: {', '.join(unfinished)}; resume them with rlcourse sweep)" \
             if unfinished else ""
@@ -156,7 +159,25 @@ def load_group(path, name: str | None = None, min_runs: int = 2) -> Group:
             f"{path} holds {len(runs)} finished run{'s' if len(runs) != 1 else ''}{extra}; "
             f"a comparison needs at least {min_runs} per group: run more seeds with rlcourse sweep"
         )
-    return group
+    return Group(name=name or path.name or str(path), path=path, runs=runs, unfinished=unfinished, ignored=ignored)
+
+
+def group_labels(paths: Sequence[Path], labels: Sequence[str] | None = None) -> list[str]:
+    """Names for the groups: ``labels`` when given (one per folder, all different), else the
+    folders' names, else their paths."""
+    if labels is not None:
+        if len(labels) != len(paths) or len(set(labels)) != len(labels):
+            raise CompareError(f"labels must be {len(paths)} different names, one per folder, got {list(labels)!r}")
+        return [str(x) for x in labels]
+    for names in ([p.resolve().name or str(p) for p in paths], [str(p) for p in paths]):
+        if len(set(names)) == len(names):
+            return names
+    return [chr(ord("A") + i) for i in range(len(paths))]
+
+
+def _load_groups(dirs, labels: Sequence[str] | None) -> list[Group]:
+    paths = [Path(d) for d in dirs]
+    return [load_group(p, name=n) for p, n in zip(paths, group_labels(paths, labels), strict=True)]
 
 
 # --------------------------------------------------------------------------- metrics
@@ -170,6 +191,13 @@ def _train_points(run) -> tuple[np.ndarray, np.ndarray]:
     return steps, returns
 
 
+def _eval_points(run) -> tuple[np.ndarray, np.ndarray]:
+    steps, values = learning_curve(run, "eval")
+    if steps.size == 0:
+        raise CompareError(f"{run.path} has no evaluation (eval.csv is empty); use --metric final or auc")
+    return steps, values
+
+
 def _total_steps(run, steps: np.ndarray) -> int:
     return int(run.config.get("total_steps") or steps[-1])
 
@@ -181,33 +209,17 @@ def final_return(run) -> float:
     return run_files.final_return(steps, returns, _total_steps(run, steps))
 
 
-def final_return_curve(run, grid) -> np.ndarray:
-    """What metric ``final`` would have said had the run stopped at each step of ``grid``: the
-    mean training return over the trailing 10% of the run's budget (NaN before the first episode
-    ended, and after the run's last step). The curve ``compare`` plots, so that its right end is
-    the table's number."""
-    steps, returns = _train_points(run)
-    total = _total_steps(run, steps)
-    grid = np.asarray(grid, dtype=float)
-    values = run_files.trailing_returns(steps, returns, grid, FINAL_FRACTION * total)
-    return np.where(grid <= total, values, np.nan)
-
-
 def normalised_auc(run) -> float:
     """Metric ``auc``: the trapezoid-rule average of the training-return curve over the steps it covers."""
     steps, returns = _train_points(run)
-    if steps.size == 1 or steps[-1] == steps[0]:
+    if steps[-1] == steps[0]:  # one episode (or all ending at one step): no steps to average over
         return float(returns.mean())
-    area = np.sum(0.5 * (returns[1:] + returns[:-1]) * np.diff(steps))
-    return float(area / (steps[-1] - steps[0]))
+    return float(scipy.integrate.trapezoid(returns, steps) / (steps[-1] - steps[0]))
 
 
 def final_eval(run) -> float:
     """Metric ``eval``: the last evaluation return of the deterministic policy."""
-    values = np.asarray(run.eval.get("eval_return", []), dtype=float)
-    if values.size == 0:
-        raise CompareError(f"{run.path} has no evaluation (eval.csv is empty); use --metric final or auc")
-    return float(values[-1])
+    return float(_eval_points(run)[1][-1])
 
 
 _METRIC_FUNCTIONS = {"final": final_return, "auc": normalised_auc, "eval": final_eval}
@@ -240,17 +252,107 @@ def learning_curve(run, source: str = "train", smooth: int = 1) -> tuple[np.ndar
     """
     if source == "eval":
         steps = np.asarray(run.eval.get("step", []), dtype=float)
-        values = np.asarray(run.eval.get("eval_return", []), dtype=float)
-        return steps, values
+        return steps, np.asarray(run.eval.get("eval_return", []), dtype=float)
     if source != "train":
         raise ValueError(f"source must be 'train' or 'eval', got {source!r}")
     steps, values = _train_points(run)
     if smooth > 1:
-        cumulative = np.concatenate([[0.0], np.cumsum(values)])
-        idx = np.arange(1, values.size + 1)
-        start = np.maximum(0, idx - int(smooth))
-        values = (cumulative[idx] - cumulative[start]) / (idx - start)
+        window = int(smooth)
+        sums = np.convolve(values, np.ones(window))[: values.size]  # each return plus the window - 1 before it
+        values = sums / np.minimum(np.arange(1, values.size + 1), window)
     return steps, values
+
+
+def final_return_curve(run, grid) -> np.ndarray:
+    """What metric ``final`` would have said had the run stopped at each step of ``grid``: the
+    mean training return over the trailing 10% of the run's budget (NaN before the first episode
+    ended, and after the run's last step). The curve ``compare`` plots, so that its right end is
+    the table's number."""
+    steps, returns = _train_points(run)
+    total = _total_steps(run, steps)
+    grid = np.asarray(grid, dtype=float)
+    values = run_files.trailing_returns(steps, returns, grid, FINAL_FRACTION * total)
+    return np.where(grid <= total, values, np.nan)
+
+
+def auc_curve(run, grid) -> np.ndarray:
+    """What metric ``auc`` would have said had the run stopped at each step of ``grid``: the
+    average of the training-return curve from the first episode's end to that step (NaN before
+    it; after the last episode, the whole run's ``auc``)."""
+    steps, returns = _train_points(run)
+    grid = np.asarray(grid, dtype=float)
+    areas = scipy.integrate.cumulative_trapezoid(returns, steps, initial=0)  # up to each episode's end
+    until = np.clip(grid, steps[0], steps[-1])
+    k = np.searchsorted(steps, until, side="right") - 1  # the last episode ending at or before the step
+    area = areas[k] + 0.5 * (returns[k] + np.interp(until, steps, returns)) * (until - steps[k])
+    span = until - steps[0]
+    values = np.where(span > 0, area / np.where(span > 0, span, 1.0), returns[0])
+    return np.where((grid >= steps[0]) & (grid <= _total_steps(run, steps)), values, np.nan)
+
+
+def metric_curve(run, metric: str, grid=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(steps, values)``: the run's score under ``metric`` as if it had stopped at each step,
+    so that a curve's right end is the number in the table.
+
+    ``final`` and ``auc`` are evaluated on ``grid`` (default: 100 steps up to the run's
+    budget; NaN where the run has no data yet), ``eval`` at the steps where the policy was
+    evaluated (``grid`` is ignored): each point is one evaluation, nothing in between.
+    """
+    _check_metric(metric)
+    if metric == "eval":
+        return _eval_points(run)
+    if grid is None:
+        grid = np.linspace(0, _total_steps(run, _train_points(run)[0]), 101)[1:]
+    grid = np.asarray(grid, dtype=float)
+    return grid, (final_return_curve if metric == "final" else auc_curve)(run, grid)
+
+
+CURVE_LABELS = {
+    "final": f"training return, mean over the last {100 * FINAL_FRACTION:g}% of steps",
+    "auc": "average training return so far (auc)",
+    "eval": "evaluation return (greedy policy)",
+}
+
+
+def plot_metric_curves(groups: Sequence[Group], ax, metric: str = "final", confidence: float = 0.95, seed: int = 0,
+                       n_resamples: int = 2_000):
+    """Each group's :func:`metric_curve` on ``ax``: the mean over its runs with a pointwise
+    bootstrap CI. ``final``/``auc``: a line and a band on a common grid of steps; ``eval``:
+    points with error bars at the evaluation steps, so a single evaluation still shows."""
+    rng = np.random.default_rng(seed)
+    budget = max(int(r.config.get("total_steps") or 1) for g in groups for r in g.runs)
+    grid = np.linspace(0, budget, 101)[1:]
+    for index, group in enumerate(groups):
+        color, label = f"C{index}", f"{group.name} (n={len(group.runs)})"
+        curves = []
+        for steps, values in (metric_curve(r, metric, grid) for r in group.runs):
+            steps, first = np.unique(steps, return_index=True)  # one point a step: the first evaluation there
+            defined = np.isfinite(values[first])
+            if defined.any():
+                curves.append((steps[defined], values[first][defined]))
+        at = np.unique(np.concatenate([steps for steps, _ in curves]))
+        band = plotting.aggregate_curves(curves, grid=at, confidence=confidence, n_resamples=n_resamples, seed=rng)
+        if metric == "eval" or at.size < 3:
+            error = np.vstack([band.mean - band.low, band.high - band.mean])
+            ax.errorbar(band.steps, band.mean, yerr=np.nan_to_num(error), color=color, marker="o", capsize=3,
+                        linewidth=1.5, label=label)
+        else:
+            plotting._mean_and_band(ax, band.steps, band.mean, band.low, band.high, color, label)
+    return plotting._finish(ax, "env steps", CURVE_LABELS[metric])
+
+
+def plot_curves_png(groups: Sequence[Group], path, metric: str = "final", confidence: float = 0.95, seed: int = 0,
+                    n_resamples: int = 2_000) -> Path:
+    """The groups' metric curves (:func:`plot_metric_curves`) as a PNG at ``path``, one panel per
+    task when the runs cover several environments. Drawn on a pyplot-free Figure, so any
+    matplotlib backend (Agg included) works."""
+
+    def draw(ax, task: str) -> None:
+        on_task = [Group(g.name, g.path, [r for r in g.runs if _task(r) == task]) for g in groups]
+        plot_metric_curves(on_task, ax, metric=metric, confidence=confidence, seed=seed, n_resamples=n_resamples)
+        ax.set_title(f"{task}: mean over runs, {100 * confidence:g}% bootstrap CI")
+
+    return plotting._write_png(path, draw, _tasks(groups))
 
 
 # --------------------------------------------------------------------------- hyperparameters
@@ -273,10 +375,9 @@ def _show(value: str) -> str:
     return loaded if isinstance(loaded, str) else value
 
 
-def _fixed_by_algorithm(algos: Sequence[str]) -> set[str]:
-    from rlcourse.registry import ALGORITHMS
-
-    return {key for algo in algos if algo in ALGORITHMS for key in ALGORITHMS[algo].fixed}
+def _unfinished_warnings(groups: Sequence[Group]) -> list[str]:
+    return [f"left out {len(g.unfinished)} unfinished run(s) of {g.name}: {', '.join(g.unfinished)}"
+            for g in groups if g.unfinished]
 
 
 def hyperparameter_warnings(a: Group, b: Group) -> tuple[list[str], list[str]]:
@@ -286,29 +387,28 @@ def hyperparameter_warnings(a: Group, b: Group) -> tuple[list[str], list[str]]:
     group and different between them. ``warnings`` are one-line messages (see the module
     docstring for the rules).
     """
-    settings = {g.name: [(run.path.name, _settings(run)) for run in g.runs] for g in (a, b)}
-    keys = sorted({k for g in settings.values() for _, s in g for k in s})
-    values: dict[str, dict[str, dict[str, list[str]]]] = {}  # key -> group -> value -> run names
-    for key in keys:
-        values[key] = {}
-        for name, runs in settings.items():
-            per_value: dict[str, list[str]] = {}
+    from rlcourse.registry import ALGORITHMS
+
+    groups = (a, b)
+    settings = [[(run.path.name, _settings(run)) for run in g.runs] for g in groups]
+    keys = sorted({key for runs in settings for _, s in runs for key in s})
+    values = {key: [{} for _ in groups] for key in keys}  # key -> per group: value -> the runs that have it
+    for key, per_group in values.items():
+        for by_value, runs in zip(per_group, settings, strict=True):
             for run_name, s in runs:
-                per_value.setdefault(s.get(key, _ABSENT), []).append(run_name)
-            values[key][name] = per_value
+                by_value.setdefault(s.get(key, _ABSENT), []).append(run_name)
     warnings: list[str] = []
     between = []
-    for key in keys:
-        for name in (a.name, b.name):
-            if len(values[key][name]) > 1:
-                listed = "; ".join(f"{_show(v)} ({', '.join(r)})" for v, r in values[key][name].items())
-                warnings.append(f"{key} varies within {name}: {listed}")
-        va, vb = values[key][a.name], values[key][b.name]
-        if len(va) == 1 and len(vb) == 1 and next(iter(va)) != next(iter(vb)):
+    for key, per_group in values.items():
+        for g, by_value in zip(groups, per_group, strict=True):
+            if len(by_value) > 1:
+                listed = "; ".join(f"{_show(v)} ({', '.join(r)})" for v, r in by_value.items())
+                warnings.append(f"{key} varies within {g.name}: {listed}")
+        if all(len(v) == 1 for v in per_group) and per_group[0].keys() != per_group[1].keys():
             between.append(key)
 
     def pair(key: str) -> str:
-        va, vb = next(iter(values[key][a.name])), next(iter(values[key][b.name]))
+        va, vb = (next(iter(v)) for v in values[key])
         return f"{key}: {a.name}={_show(va)}, {b.name}={_show(vb)}"
 
     compared = [pair(k) for k in between]
@@ -318,9 +418,9 @@ def hyperparameter_warnings(a: Group, b: Group) -> tuple[list[str], list[str]]:
         warnings.append(f"the groups trained for different numbers of steps ({pair('total_steps')})")
     others = [k for k in between if k not in ("env_id", "total_steps")]
     if "algo" in others:
-        algos = [json.loads(next(iter(values["algo"][g.name]))) for g in (a, b)]
-        implied = _fixed_by_algorithm(algos)
-        one_sided = {k for k in others if _ABSENT in values[k][a.name] or _ABSENT in values[k][b.name]}
+        algos = [json.loads(next(iter(v))) for v in values["algo"]]
+        implied = {key for algo in algos if algo in ALGORITHMS for key in ALGORITHMS[algo].fixed}
+        one_sided = {k for k in others if any(_ABSENT in v for v in values[k])}
         extra = [k for k in others if k != "algo" and k not in implied and k not in one_sided]
         if extra:
             warnings.append(
@@ -331,146 +431,14 @@ def hyperparameter_warnings(a: Group, b: Group) -> tuple[list[str], list[str]]:
             f"the groups differ in {len(others)} settings, so a difference in scores cannot be pinned on one: "
             + "; ".join(pair(k) for k in others)
         )
-    by_seed = [{int(r.config.get("seed", -1)): _settings(r) for r in g.runs} for g in (a, b)]
+    by_seed = [{_seed(r): _settings(r) for r in g.runs} for g in groups]
     copies = sorted(s for s in set(by_seed[0]) & set(by_seed[1]) if by_seed[0][s] == by_seed[1][s])
     if copies:
         warnings.append(
             f"both groups hold runs with the same settings and seeds ({', '.join(map(str, copies))}): "
             "those runs are copies of each other (training is deterministic), not independent samples"
         )
-    for g in (a, b):
-        if g.unfinished:
-            warnings.append(f"left out {len(g.unfinished)} unfinished run(s) of {g.name}: {', '.join(g.unfinished)}")
-    return compared, warnings
-
-
-# --------------------------------------------------------------------------- statistics
-
-
-@dataclass
-class GroupStats:
-    """Summary of one group's per-run scores.
-
-    Attributes:
-        name: the group's label.
-        scores: (n,) one score per run.
-        seeds: the runs' seeds (same order), or None.
-        n, mean, std: size, mean and sample standard deviation (ddof = 1).
-        ci: bootstrap confidence interval of the mean, ``(low, high)``.
-    """
-
-    name: str
-    scores: np.ndarray
-    seeds: list[int] | None
-    n: int
-    mean: float
-    std: float
-    ci: tuple[float, float]
-
-
-@dataclass
-class Comparison:
-    """The result of comparing group A with group B.
-
-    Attributes:
-        metric: the per-run score used.
-        a, b: :class:`GroupStats`.
-        difference: mean(A) − mean(B).
-        difference_ci: bootstrap CI of the difference (groups resampled independently).
-        welch: two-sided Welch t-test (:class:`rlcourse.stats.TTestResult`), or None when both
-            groups are constant.
-        prob_improvement: P(A > B), the chance that a random run of A beats one of B (ties ½).
-        power: power of a one-sided Welch test at level ``alpha`` with min(n_A, n_B) seeds, if the
-            observed difference and standard deviations were the true ones (None when undefined).
-        seeds_needed: seeds per group for power ``target_power`` at the observed effect (None
-            when undefined: no difference, or no spread).
-        confidence, alpha, target_power: the levels used.
-        compared: the settings that differ between the groups (``key: A=…, B=…``).
-        warnings: hyperparameter and data warnings, one line each.
-    """
-
-    metric: str
-    a: GroupStats
-    b: GroupStats
-    difference: float
-    difference_ci: tuple[float, float]
-    welch: stats.TTestResult | None
-    prob_improvement: float
-    power: float | None
-    seeds_needed: int | None
-    confidence: float = 0.95
-    alpha: float = 0.05
-    target_power: float = 0.8
-    compared: list[str] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
-    notes: list[str] = field(default_factory=list)
-
-    @property
-    def pvalue(self) -> float | None:
-        return None if self.welch is None else self.welch.pvalue
-
-    def reading(self) -> str:
-        """A plain-language sentence stating what the numbers support."""
-        a, b = self.a.name, self.b.name
-        level = f"{100 * self.confidence:g}%"
-        lo, hi = self.difference_ci
-        text = f"{a} − {b} = {_num(self.difference)} ({level} CI [{_num(lo)}, {_num(hi)}])"
-        if self.welch is None:
-            return text + "; every run of both groups scored the same, so there is nothing to test."
-        significant = self.welch.pvalue < self.alpha
-        text += f"; Welch p = {_p(self.welch.pvalue)}: "
-        text += (f"a significant difference at α = {self.alpha:g}." if significant
-                 else f"not significant at α = {self.alpha:g} (which does not show that they are equal).")
-        if self.seeds_needed is not None:
-            n = min(self.a.n, self.b.n)
-            text += (f" Detecting a true difference of {_num(abs(self.difference))} with "
-                     f"{100 * self.target_power:g}% power would take {self.seeds_needed} seeds per group "
-                     f"(you have {n}).")
-        return text
-
-    def to_markdown(self, include_warnings: bool = True, plot: str | None = None) -> str:
-        """The report: metric, per-group table, comparison table, reading, warnings, plot link."""
-        level = f"{100 * self.confidence:g}%"
-        lines = [
-            f"# rlcourse compare: {self.a.name} vs {self.b.name}",
-            "",
-            f"Metric `{self.metric}`: {METRIC_DESCRIPTIONS.get(self.metric, self.metric)}, one score per run.",
-            "",
-            f"| group | n | mean | std | {level} CI of the mean | seeds |",
-            "|---|---:|---:|---:|---|---|",
-        ]
-        for g in (self.a, self.b):
-            seeds = _seed_list(g.seeds) if g.seeds is not None else "—"
-            lines.append(f"| {g.name} | {g.n} | {_num(g.mean)} | {_num(g.std)} | "
-                         f"[{_num(g.ci[0])}, {_num(g.ci[1])}] | {seeds} |")
-        n = min(self.a.n, self.b.n)
-        lines += [
-            "",
-            f"| {self.a.name} − {self.b.name} | {level} CI (bootstrap) | Welch t | df | p (two-sided) | "
-            f"P({self.a.name} > {self.b.name}) | power at n={n} | seeds for {100 * self.target_power:g}% power |",
-            "|---:|---|---:|---:|---:|---:|---:|---:|",
-            f"| {_num(self.difference)} | [{_num(self.difference_ci[0])}, {_num(self.difference_ci[1])}] | "
-            f"{_num(self.welch.statistic) if self.welch else '—'} | {_num(self.welch.df) if self.welch else '—'} | "
-            f"{_p(self.welch.pvalue) if self.welch else '—'} | {self.prob_improvement:.2f} | "
-            f"{f'{self.power:.2f}' if self.power is not None else '—'} | "
-            f"{self.seeds_needed if self.seeds_needed is not None else '—'} |",
-            "",
-            self.reading(),
-            "",
-            "Power and seeds needed treat the observed difference and standard deviations as the true ones "
-            "(Colas et al. 2018); with few seeds these estimates are noisy themselves.",
-        ]
-        if self.compared:
-            lines += ["", "Compared: " + "; ".join(self.compared) + "."]
-        else:
-            lines += ["", "Compared: the groups have the same settings (e.g. two halves of one seed study)."]
-        if self.notes:
-            lines += [""] + [f"Note: {n}" for n in self.notes]
-        if include_warnings and self.warnings:
-            lines += ["", "## Warnings", ""] + [f"- {w}" for w in self.warnings]
-        if plot:
-            lines += ["", f"![learning curves]({plot})"]
-        return "\n".join(lines) + "\n"
+    return compared, warnings + _unfinished_warnings(groups)
 
 
 def _num(x: float) -> str:
@@ -481,11 +449,122 @@ def _p(p: float) -> str:
     return f"{p:.3g}" if p >= 1e-4 else f"{p:.1e}"
 
 
+def _ci(interval: tuple[float, float]) -> str:
+    return f"[{_num(interval[0])}, {_num(interval[1])}]"
+
+
 def _seed_list(seeds: Sequence[int]) -> str:
     seeds = sorted(seeds)
     if seeds and seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2:
         return f"{seeds[0]}-{seeds[-1]}"
     return ",".join(map(str, seeds))
+
+
+def _report_head(names: str, metric: str) -> list[str]:
+    return [f"# rlcourse compare: {names}", "",
+            f"Metric `{metric}`: {METRIC_DESCRIPTIONS.get(metric, metric)}, one score per run.", ""]
+
+
+def _warnings_section(warnings: Sequence[str]) -> list[str]:
+    return ["", "## Warnings", ""] + [f"- {w}" for w in warnings] if warnings else []
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+@dataclass
+class GroupStats:
+    """Summary of one group's per-run scores."""
+
+    name: str
+    scores: np.ndarray  # (n,) one score per run
+    seeds: list[int] | None  # the runs' seeds (same order), or None
+    n: int
+    mean: float
+    std: float  # sample standard deviation (ddof = 1)
+    ci: tuple[float, float]  # bootstrap confidence interval of the mean
+
+    def _cells(self) -> str:
+        """The n, mean, std, CI and seeds columns of the reports' per-group tables."""
+        seeds = _seed_list(self.seeds) if self.seeds is not None else "—"
+        return f"{self.n} | {_num(self.mean)} | {_num(self.std)} | {_ci(self.ci)} | {seeds} |"
+
+
+@dataclass
+class Comparison:
+    """The result of comparing group A with group B, at the levels ``confidence``, ``alpha`` and ``target_power``."""
+
+    metric: str  # the per-run score used
+    a: GroupStats
+    b: GroupStats
+    difference: float  # mean(A) − mean(B)
+    difference_ci: tuple[float, float]  # bootstrap CI of the difference (groups resampled independently)
+    welch: stats.TTestResult | None  # two-sided Welch t-test, or None when both groups are constant
+    prob_improvement: float  # P(A > B): the chance that a random run of A beats one of B (ties ½)
+    # The power of a one-sided Welch test at level alpha with min(n_A, n_B) seeds, and the seeds per group for
+    # target_power, if the observed difference and standard deviations were the true ones (None when undefined:
+    # no difference, or no spread).
+    power: float | None
+    seeds_needed: int | None
+    confidence: float = 0.95
+    alpha: float = 0.05
+    target_power: float = 0.8
+    compared: list[str] = field(default_factory=list)  # the settings that differ between the groups: "key: A=…, B=…"
+    warnings: list[str] = field(default_factory=list)  # hyperparameter and data warnings, one line each
+    notes: list[str] = field(default_factory=list)  # remarks on the numbers, e.g. why seeds_needed is None
+
+    @property
+    def pvalue(self) -> float | None:
+        return None if self.welch is None else self.welch.pvalue
+
+    def reading(self) -> str:
+        """A plain-language sentence stating what the numbers support."""
+        text = (f"{self.a.name} − {self.b.name} = {_num(self.difference)} "
+                f"({100 * self.confidence:g}% CI {_ci(self.difference_ci)})")
+        if self.welch is None:
+            return text + "; every run of both groups scored the same, so there is nothing to test."
+        text += f"; Welch p = {_p(self.welch.pvalue)}: "
+        text += (f"a significant difference at α = {self.alpha:g}." if self.welch.pvalue < self.alpha
+                 else f"not significant at α = {self.alpha:g} (which does not show that they are equal).")
+        if self.seeds_needed is not None:
+            text += (f" Detecting a true difference of {_num(abs(self.difference))} with "
+                     f"{100 * self.target_power:g}% power would take {self.seeds_needed} seeds per group "
+                     f"(you have {min(self.a.n, self.b.n)}).")
+        return text
+
+    def to_markdown(self, include_warnings: bool = True, plot: str | None = None) -> str:
+        """The report: metric, per-group table, comparison table, reading, warnings, plot link."""
+        a, b, welch = self.a.name, self.b.name, self.welch
+        level = f"{100 * self.confidence:g}%"
+        test = f"{_num(welch.statistic)} | {_num(welch.df)} | {_p(welch.pvalue)}" if welch else "— | — | —"
+        power = f"{self.power:.2f}" if self.power is not None else "—"
+        needed = self.seeds_needed if self.seeds_needed is not None else "—"
+        lines = _report_head(f"{a} vs {b}", self.metric) + [
+            f"| group | n | mean | std | {level} CI of the mean | seeds |",
+            "|---|---:|---:|---:|---|---|",
+            *(f"| {g.name} | {g._cells()}" for g in (self.a, self.b)),
+            "",
+            f"| {a} − {b} | {level} CI (bootstrap) | Welch t | df | p (two-sided) | P({a} > {b}) | "
+            f"power at n={min(self.a.n, self.b.n)} | seeds for {100 * self.target_power:g}% power |",
+            "|---:|---|---:|---:|---:|---:|---:|---:|",
+            f"| {_num(self.difference)} | {_ci(self.difference_ci)} | {test} | {self.prob_improvement:.2f} | "
+            f"{power} | {needed} |",
+            "",
+            self.reading(),
+            "",
+            "Power and seeds needed treat the observed difference and standard deviations as the true ones "
+            "(Colas et al. 2018); with few seeds these estimates are noisy themselves.",
+            "",
+            "Compared: " + ("; ".join(self.compared) + "." if self.compared
+                            else "the groups have the same settings (e.g. two halves of one seed study)."),
+        ]
+        if self.notes:
+            lines += [""] + [f"Note: {n}" for n in self.notes]
+        if include_warnings:
+            lines += _warnings_section(self.warnings)
+        if plot:
+            lines += ["", f"![learning curves]({plot})"]
+        return "\n".join(lines) + "\n"
 
 
 def _group_stats(name: str, scores: np.ndarray, seeds, confidence: float, n_resamples: int, rng) -> GroupStats:
@@ -494,30 +573,17 @@ def _group_stats(name: str, scores: np.ndarray, seeds, confidence: float, n_resa
                       mean=float(scores.mean()), std=float(scores.std(ddof=1)), ci=(low, high))
 
 
-def compare_scores(
-    a,
-    b,
-    names: tuple[str, str] = ("A", "B"),
-    metric: str = "score",
-    seeds: tuple[Sequence[int] | None, Sequence[int] | None] = (None, None),
-    confidence: float = 0.95,
-    alpha: float = 0.05,
-    power: float = 0.8,
-    n_resamples: int = 10_000,
-    seed: int | np.random.Generator | None = 0,
-) -> Comparison:
+def compare_scores(a, b, names: tuple[str, str] = ("A", "B"), metric: str = "score",
+                   seeds: tuple[Sequence[int] | None, Sequence[int] | None] = (None, None), confidence: float = 0.95,
+                   alpha: float = 0.05, power: float = 0.8, n_resamples: int = 10_000,
+                   seed: int | np.random.Generator | None = 0) -> Comparison:
     """Compare two groups of per-run scores (the statistics behind ``rlcourse compare``).
 
-    Args:
-        a, b: (n_a,), (n_b,) one score per run, each n ≥ 2, finite.
-        names: labels of the two groups.
-        metric: name of the score (for the report).
-        seeds: the runs' seeds per group, for the report.
-        confidence: level of the bootstrap intervals.
-        alpha: level of the Welch test (two-sided for p; one-sided in the power analysis).
-        power: the power to size ``seeds_needed`` for.
-        n_resamples: bootstrap resamples per interval.
-        seed: makes the bootstrap intervals reproducible (int, Generator or None).
+    ``a`` and ``b`` hold one finite score per run, at least 2 each; ``names``, ``metric`` and
+    ``seeds`` only label the report. ``confidence`` is the level of the bootstrap intervals,
+    ``alpha`` that of the Welch test (two-sided for p, one-sided in the power analysis), and
+    ``power`` the power that ``seeds_needed`` is sized for; ``seed`` makes the bootstrap
+    reproducible (an int, a Generator or None).
     """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
@@ -533,7 +599,6 @@ def compare_scores(
     difference = ga.mean - gb.mean
     constant = np.ptp(a) == 0 and np.ptp(b) == 0
     welch = None if constant else stats.welch_ttest(a, b)
-    p_improve = stats.probability_of_improvement(a, b)
     achieved = needed = None
     notes = []
     if not constant and difference != 0:
@@ -545,16 +610,13 @@ def compare_scores(
             notes.append("the observed difference is tiny next to the spread: more than 100000 seeds per group "
                          "would be needed to detect it")
     return Comparison(metric=metric, a=ga, b=gb, difference=difference, difference_ci=diff_ci, welch=welch,
-                      prob_improvement=p_improve, power=achieved, seeds_needed=needed, confidence=confidence,
-                      alpha=alpha, target_power=power, notes=notes)
+                      prob_improvement=stats.probability_of_improvement(a, b), power=achieved, seeds_needed=needed,
+                      confidence=confidence, alpha=alpha, target_power=power, notes=notes)
 
 
 def compare_groups(a: Group, b: Group, metric: str = "final", **kwargs: Any) -> Comparison:
     """Score every run of two loaded groups under ``metric`` and compare (kwargs: :func:`compare_scores`)."""
     _check_metric(metric)
-    for g in (a, b):
-        if len(g.runs) < 2:
-            raise CompareError(f"group {g.name} has {len(g.runs)} finished run(s); a comparison needs at least 2")
     scores = [np.array([run_score(r, metric) for r in g.runs]) for g in (a, b)]
     result = compare_scores(scores[0], scores[1], names=(a.name, b.name), metric=metric,
                             seeds=(a.seeds, b.seeds), **kwargs)
@@ -562,210 +624,86 @@ def compare_groups(a: Group, b: Group, metric: str = "final", **kwargs: Any) -> 
     return result
 
 
-def compare(
-    dir_a,
-    dir_b,
-    metric: str = "final",
-    out=None,
-    labels: Sequence[str] | None = None,
-    confidence: float = 0.95,
-    n_resamples: int = 10_000,
-    seed: int = 0,
-) -> Comparison:
-    """Compare the runs in ``dir_a`` with those in ``dir_b`` (two sweep folders).
+def _report_folder(out, groups: Sequence[Group], metric: str, confidence: float, seed: int) -> Path:
+    """Create ``out`` and draw the groups' curves.png in it."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_curves_png(groups, out / "curves.png", metric=metric, confidence=confidence, seed=seed)
+    return out
 
-    Args:
-        dir_a, dir_b: folders whose subfolders are run directories.
-        metric: ``final``, ``auc`` or ``eval`` (see the module docstring).
-        out: if given, a folder to write ``report.md`` and ``curves.png`` (both groups' curves of
-            the metric against env steps, mean with a bootstrap CI: see :func:`metric_curve`) into.
-        labels: names for the two groups (default: the folders' names).
-        confidence, n_resamples, seed: bootstrap settings (seeded: the report is reproducible).
 
-    Returns:
-        :class:`Comparison`; ``str(result.to_markdown())`` is the report.
-    """
-    _check_metric(metric)
-    paths = [Path(dir_a), Path(dir_b)]
-    names = group_labels(paths, labels)
-    a, b = (load_group(p, name=n) for p, n in zip(paths, names, strict=True))
+def _compare_two(a: Group, b: Group, metric: str, out, confidence: float, n_resamples: int, seed: int) -> Comparison:
     result = compare_groups(a, b, metric=metric, confidence=confidence, n_resamples=n_resamples, seed=seed)
     if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        plot_curves_png([a, b], out / "curves.png", metric=metric, confidence=confidence, seed=seed)
+        out = _report_folder(out, [a, b], metric, confidence, seed)
         (out / "report.md").write_text(result.to_markdown(plot="curves.png"))
     return result
 
 
-def auc_curve(run, grid) -> np.ndarray:
-    """What metric ``auc`` would have said had the run stopped at each step of ``grid``: the
-    average of the training-return curve from the first episode's end to that step (NaN before
-    it; after the last episode, the whole run's ``auc``)."""
-    steps, returns = _train_points(run)
-    grid = np.asarray(grid, dtype=float)
-    areas = np.concatenate([[0.0], np.cumsum(0.5 * (returns[1:] + returns[:-1]) * np.diff(steps))])
-    until = np.clip(grid, steps[0], steps[-1])
-    k = np.searchsorted(steps, until, side="right") - 1  # the last episode ending at or before the step
-    area = areas[k] + 0.5 * (returns[k] + np.interp(until, steps, returns)) * (until - steps[k])
-    span = until - steps[0]
-    values = np.where(span > 0, area / np.where(span > 0, span, 1.0), returns[0])
-    return np.where((grid >= steps[0]) & (grid <= _total_steps(run, steps)), values, np.nan)
+def compare(dir_a, dir_b, metric: str = "final", out=None, labels: Sequence[str] | None = None,
+            confidence: float = 0.95, n_resamples: int = 10_000, seed: int = 0) -> Comparison:
+    """Compare the runs in ``dir_a`` with those in ``dir_b`` (two sweep folders: their subfolders
+    are run directories) under ``metric`` (``final``, ``auc`` or ``eval``; see the module docstring).
 
-
-def metric_curve(run, metric: str, grid=None) -> tuple[np.ndarray, np.ndarray]:
-    """``(steps, values)``: the run's score under ``metric`` as if it had stopped at each step,
-    so that a curve's right end is the number in the table.
-
-    ``final`` and ``auc`` are evaluated on ``grid`` (default: 100 steps up to the run's
-    budget; NaN where the run has no data yet), ``eval`` at the steps where the policy was
-    evaluated (``grid`` is ignored): each point is one evaluation, nothing in between.
+    With ``out``, writes ``report.md`` and ``curves.png`` (both groups' curves of the metric
+    against env steps, mean with a bootstrap CI: see :func:`metric_curve`) into that folder.
+    ``labels`` name the two groups (default: the folders' names); the bootstrap is seeded, so
+    the report is reproducible. ``result.to_markdown()`` is the report.
     """
     _check_metric(metric)
-    if metric == "eval":
-        steps, values = learning_curve(run, "eval")
-        if steps.size == 0:
-            raise CompareError(f"{run.path} has no evaluation (eval.csv is empty); use --metric final or auc")
-        return steps, values
-    if grid is None:
-        steps, _ = _train_points(run)
-        grid = np.linspace(0, _total_steps(run, steps), 101)[1:]
-    grid = np.asarray(grid, dtype=float)
-    return grid, (final_return_curve if metric == "final" else auc_curve)(run, grid)
-
-
-CURVE_LABELS = {
-    "final": f"training return, mean over the last {100 * FINAL_FRACTION:g}% of steps",
-    "auc": "average training return so far (auc)",
-    "eval": "evaluation return (greedy policy)",
-}
-
-
-def plot_metric_curves(groups: Sequence[Group], ax, metric: str = "final", confidence: float = 0.95, seed: int = 0,
-                       n_resamples: int = 2_000):
-    """Each group's :func:`metric_curve` on ``ax``: the mean over its runs with a pointwise
-    bootstrap CI. ``final``/``auc``: a line and a band on a common grid of steps; ``eval``:
-    points with error bars at the evaluation steps, so a single evaluation still shows."""
-    from rlcourse.plotting import aggregate_curves
-
-    rng = np.random.default_rng(seed)
-    budget = max(int(r.config.get("total_steps") or 1) for g in groups for r in g.runs)
-    grid = np.linspace(0, budget, 101)[1:]
-    for index, group in enumerate(groups):
-        color = f"C{index}"
-        label = f"{group.name} (n={len(group.runs)})"
-        curves = [metric_curve(r, metric, grid) for r in group.runs]
-        if metric == "eval":
-            at = np.unique(np.concatenate([steps for steps, _ in curves]))
-            curves = [(at, np.array([v[s == steps][0] if (s == steps).any() else np.nan for s in at]))
-                      for steps, v in curves]
-        defined = [(x[np.isfinite(y)], y[np.isfinite(y)]) for x, y in curves]
-        defined = [c for c in defined if c[0].size]
-        grid_here = np.unique(np.concatenate([x for x, _ in defined]))
-        band = aggregate_curves(defined, grid=grid_here, confidence=confidence, n_resamples=n_resamples, seed=rng)
-        if metric == "eval" or grid_here.size < 3:
-            error = np.vstack([band.mean - band.low, band.high - band.mean])
-            ax.errorbar(band.steps, band.mean, yerr=np.nan_to_num(error), color=color, marker="o", capsize=3,
-                        linewidth=1.5, label=label)
-        else:
-            ax.plot(band.steps, band.mean, color=color, linewidth=2, label=label)
-            ax.fill_between(band.steps, band.low, band.high, color=color, alpha=0.25, linewidth=0)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel(CURVE_LABELS[metric])
-    ax.legend(loc="best")
-    ax.grid(alpha=0.3)
-    return ax
-
-
-def plot_curves_png(groups: Sequence[Group], path, metric: str = "final", confidence: float = 0.95, seed: int = 0,
-                    n_resamples: int = 2_000) -> Path:
-    """The groups' metric curves (:func:`plot_metric_curves`) as a PNG at ``path``, one panel per
-    task when the runs cover several environments. Drawn on a pyplot-free Figure, so any
-    matplotlib backend (Agg included) works."""
-    from matplotlib.figure import Figure
-
-    tasks = _tasks(groups)
-    fig = Figure(figsize=(7 * min(len(tasks), 3), 4.2 * math.ceil(len(tasks) / 3)), layout="constrained")
-    for index, task in enumerate(tasks):
-        ax = fig.add_subplot(math.ceil(len(tasks) / 3), min(len(tasks), 3), index + 1)
-        on_task = [Group(g.name, g.path, [r for r in g.runs if _task(r) == task]) for g in groups]
-        plot_metric_curves(on_task, ax, metric=metric, confidence=confidence, seed=seed, n_resamples=n_resamples)
-        ax.set_title(f"{task}: mean over runs, {100 * confidence:g}% bootstrap CI")
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    return path
+    a, b = _load_groups([dir_a, dir_b], labels)
+    return _compare_two(a, b, metric, out, confidence, n_resamples, seed)
 
 
 # --------------------------------------------------------------------------- several groups and tasks
 
 
-def _task(run) -> str:
-    return str(run.config.get("env_id", "?"))
-
-
-def _tasks(groups: Sequence[Group]) -> list[str]:
-    return sorted({_task(r) for g in groups for r in g.runs})
-
-
 @dataclass
 class Aggregate:
-    """Several groups compared over one or more tasks (Agarwal et al. 2021's aggregates).
+    """Several groups compared over one or more tasks (Agarwal et al. 2021's aggregates)."""
 
-    Attributes:
-        metric: the per-run score used.
-        groups: the groups' names, the first being the baseline of ``improvement``.
-        tasks: the environments, in column order.
-        scores: group -> (runs, tasks) raw scores (runs ordered by seed within each task).
-        normalised: group -> (runs, tasks) scores the aggregates use: with one task the raw
-            scores; with several, min–max normalised per task over every run compared there
-            (0 = the worst run on that task, 1 = the best), so no task dominates by its scale.
-        per_task: task -> group -> :class:`GroupStats` of the raw scores.
-        iqm: group -> (IQM, (low, high)): interquartile mean of ``normalised`` over runs and
-            tasks, with a stratified bootstrap CI (runs resampled within each task).
-        improvement: group -> P(group > baseline), the probability of improvement averaged over
-            tasks (every group but the first).
-        confidence: level of the intervals.
-    """
-
-    metric: str
-    groups: list[str]
-    tasks: list[str]
-    scores: dict[str, np.ndarray]
+    metric: str  # the per-run score used
+    groups: list[str]  # the groups' names, the first being the baseline of `improvement`
+    tasks: list[str]  # the environments, in column order
+    scores: dict[str, np.ndarray]  # group -> (runs, tasks) raw scores (runs ordered by seed within each task)
+    # group -> (runs, tasks) scores the aggregates use: with one task the raw scores; with several, min–max
+    # normalised per task over every run compared there (0 = the worst run on that task, 1 = the best), so no
+    # task dominates by its scale.
     normalised: dict[str, np.ndarray]
-    per_task: dict[str, dict[str, GroupStats]]
+    per_task: dict[str, dict[str, GroupStats]]  # task -> group -> GroupStats of the raw scores
+    # group -> (IQM, (low, high)): interquartile mean of `normalised` over runs and tasks, with a stratified
+    # bootstrap CI (runs resampled within each task).
     iqm: dict[str, tuple[float, tuple[float, float]]]
+    # group -> P(group > baseline), the probability of improvement averaged over tasks (every group but the first)
     improvement: dict[str, float]
-    confidence: float = 0.95
-    warnings: list[str] = field(default_factory=list)
+    confidence: float = 0.95  # level of the intervals
+    warnings: list[str] = field(default_factory=list)  # unfinished runs left out, different step budgets
 
     def to_markdown(self, plots: Sequence[tuple[str, str]] = ()) -> str:
         """The report: per-task table, aggregate table, how to read it, and the plots."""
         level = f"{100 * self.confidence:g}%"
         base = self.groups[0]
-        lines = [f"# rlcourse compare: {', '.join(self.groups)}", "",
-                 f"Metric `{self.metric}`: {METRIC_DESCRIPTIONS[self.metric]}, one score per run.", "",
-                 f"| task | group | n | mean | std | {level} CI of the mean | seeds |",
-                 "|---|---|---:|---:|---:|---|---|"]
-        for task in self.tasks:
-            for name in self.groups:
-                g = self.per_task[task][name]
-                lines.append(f"| {task} | {name} | {g.n} | {_num(g.mean)} | {_num(g.std)} | "
-                             f"[{_num(g.ci[0])}, {_num(g.ci[1])}] | {_seed_list(g.seeds or [])} |")
-        scale = "score" if len(self.tasks) == 1 else "normalised score"
-        lines += ["", f"| group | IQM {scale} | {level} CI (stratified bootstrap) | P(group > {base}) |",
-                  "|---|---:|---|---:|"]
+        lines = _report_head(", ".join(self.groups), self.metric) + [
+            f"| task | group | n | mean | std | {level} CI of the mean | seeds |",
+            "|---|---|---:|---:|---:|---|---|",
+            *(f"| {task} | {name} | {self.per_task[task][name]._cells()}"
+              for task in self.tasks for name in self.groups),
+            "",
+            f"| group | IQM {'score' if len(self.tasks) == 1 else 'normalised score'} | {level} CI (stratified "
+            f"bootstrap) | P(group > {base}) |",
+            "|---|---:|---|---:|",
+        ]
         for name in self.groups:
-            centre, (low, high) = self.iqm[name]
+            centre, interval = self.iqm[name]
             better = f"{self.improvement[name]:.2f}" if name in self.improvement else "—"
-            lines.append(f"| {name} | {_num(centre)} | [{_num(low)}, {_num(high)}] | {better} |")
+            lines.append(f"| {name} | {_num(centre)} | {_ci(interval)} | {better} |")
         lines += ["", "IQM: the mean of the middle 50% of all runs' scores, robust to one odd seed; P(group > "
                   f"{base}): the chance that a random run of the group beats a random run of {base} on the same "
                   "task, averaged over tasks (Agarwal et al. 2021)."]
         if len(self.tasks) > 1:
             lines += ["", "Normalised score: per task, (score − lowest) / (highest − lowest) over every run compared "
                       "on that task, so each task weighs the same; it changes when groups are added."]
-        if self.warnings:
-            lines += ["", "## Warnings", ""] + [f"- {w}" for w in self.warnings]
+        lines += _warnings_section(self.warnings)
         lines += [""] + [f"![{title}]({file})" for title, file in plots]
         return "\n".join(lines) + "\n"
 
@@ -774,21 +712,19 @@ def _score_table(groups: Sequence[Group], metric: str) -> tuple[list[str], dict[
     tasks = _tasks(groups)
     scores, seeds = {}, {}
     for g in groups:
-        columns, task_seeds = [], {}
+        columns, seeds[g.name] = [], {}
         for task in tasks:
             on_task = [r for r in g.runs if _task(r) == task]
             if len(on_task) < 2:
                 raise CompareError(f"group {g.name} has {len(on_task)} finished run(s) on {task}; each group needs at "
                                    f"least 2 on every task compared ({', '.join(tasks)}): run them with rlcourse sweep")
             columns.append([run_score(r, metric) for r in on_task])
-            task_seeds[task] = [int(r.config.get("seed", -1)) for r in on_task]
-        counts = {task: len(c) for task, c in zip(tasks, columns, strict=True)}
-        if len(set(counts.values())) > 1:
-            listed = ", ".join(f"{n} on {t}" for t, n in counts.items())
+            seeds[g.name][task] = [_seed(r) for r in on_task]
+        if len({len(c) for c in columns}) > 1:
+            listed = ", ".join(f"{len(c)} on {t}" for t, c in zip(tasks, columns, strict=True))
             raise CompareError(f"group {g.name} has {listed}; aggregates over tasks need the same number of runs on "
                                "each task: run the missing seeds with rlcourse sweep")
         scores[g.name] = np.array(columns, dtype=float).T
-        seeds[g.name] = task_seeds
     return tasks, scores, seeds
 
 
@@ -808,13 +744,14 @@ def compare_many(groups: Sequence[Group], metric: str = "final", confidence: flo
         low, high = every.min(axis=0), every.max(axis=0)
         span = np.where(high > low, high - low, 1.0)
         normalised = {name: (m - low) / span for name, m in scores.items()}
-    iqm = {name: (stats.iqm(m), stats.stratified_bootstrap_ci(m, stats.iqm, n_resamples=n_resamples,
-                                                               confidence=confidence, seed=rng))
-           for name, m in normalised.items()}
+    iqm = {}
+    for name, m in normalised.items():
+        low, high = stats.stratified_bootstrap_ci(m, stats.iqm, n_resamples=n_resamples, confidence=confidence,
+                                                  seed=rng)
+        iqm[name] = (float(stats.iqm(m)), (float(low), float(high)))
     base = groups[0].name
     improvement = {g.name: stats.probability_of_improvement(scores[g.name], scores[base]) for g in groups[1:]}
-    warnings = [f"left out {len(g.unfinished)} unfinished run(s) of {g.name}: {', '.join(g.unfinished)}"
-                for g in groups if g.unfinished]
+    warnings = _unfinished_warnings(groups)
     for task in tasks:
         budgets = {g.name: sorted({int(r.config.get("total_steps") or 0) for r in g.runs if _task(r) == task})
                    for g in groups}
@@ -822,21 +759,7 @@ def compare_many(groups: Sequence[Group], metric: str = "final", confidence: flo
             warnings.append(f"the groups ran {task} for different numbers of steps ("
                             + ", ".join(f"{n}={'/'.join(map(str, b))}" for n, b in budgets.items()) + ")")
     return Aggregate(metric=metric, groups=[g.name for g in groups], tasks=tasks, scores=scores, normalised=normalised,
-                     per_task=per_task, iqm={k: (float(c), (float(lo), float(hi))) for k, (c, (lo, hi)) in iqm.items()},
-                     improvement=improvement, confidence=confidence, warnings=warnings)
-
-
-def group_labels(paths: Sequence[Path], labels: Sequence[str] | None = None) -> list[str]:
-    """Names for the groups: ``labels`` when given (one per folder, all different), else the
-    folders' names, else their paths."""
-    if labels is not None:
-        if len(labels) != len(paths) or len(set(labels)) != len(labels):
-            raise CompareError(f"labels must be {len(paths)} different names, one per folder, got {list(labels)!r}")
-        return [str(x) for x in labels]
-    for names in ([p.resolve().name or str(p) for p in paths], [str(p) for p in paths]):
-        if len(set(names)) == len(names):
-            return names
-    return [chr(ord("A") + i) for i in range(len(paths))]
+                     per_task=per_task, iqm=iqm, improvement=improvement, confidence=confidence, warnings=warnings)
 
 
 def compare_folders(dirs, metric: str = "final", out=None, labels: Sequence[str] | None = None,
@@ -848,29 +771,24 @@ def compare_folders(dirs, metric: str = "final", out=None, labels: Sequence[str]
     A group folder holds run directories, or folders of them (e.g. one sweep per task).
     """
     _check_metric(metric)
-    paths = [Path(d) for d in dirs]
-    names = group_labels(paths, labels)
-    groups = [load_group(p, name=n) for p, n in zip(paths, names, strict=True)]
+    groups = _load_groups(dirs, labels)
     if len(groups) == 2 and len(_tasks(groups)) == 1:
-        return compare(paths[0], paths[1], metric=metric, out=out, labels=names, confidence=confidence,
-                       n_resamples=n_resamples, seed=seed)
+        return _compare_two(*groups, metric, out, confidence, n_resamples, seed)
     result = compare_many(groups, metric=metric, confidence=confidence, n_resamples=n_resamples, seed=seed)
     if out is not None:
-        from matplotlib.figure import Figure
-
-        from rlcourse.plotting import plot_iqm_bars, plot_performance_profiles
-
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        plot_curves_png(groups, out / "curves.png", metric=metric, confidence=confidence, seed=seed)
+        out = _report_folder(out, groups, metric, confidence, seed)
+        over = f"over {len(result.tasks)} task(s), {100 * confidence:g}% CI"
         scale = "score" if len(result.tasks) == 1 else "normalised score"
-        for file, draw in (("iqm.png", plot_iqm_bars), ("profiles.png", plot_performance_profiles)):
-            fig = Figure(figsize=(7, 4.2), layout="constrained")
-            ax = draw(result.normalised, ax=fig.add_subplot(), confidence=confidence, seed=seed)
-            ax.set_title(f"{'IQM' if file == 'iqm.png' else 'performance profiles'} over "
-                         f"{len(result.tasks)} task(s), {100 * confidence:g}% CI")
-            ax.set_xlabel(ax.get_xlabel() if file == "iqm.png" else f"{scale} τ")
-            fig.savefig(out / file, dpi=120)
+
+        def iqm(ax, _) -> None:
+            plotting.plot_iqm_bars(result.normalised, ax=ax, confidence=confidence, seed=seed).set_title(f"IQM {over}")
+
+        def profiles(ax, _) -> None:
+            plotting.plot_performance_profiles(result.normalised, ax=ax, confidence=confidence, seed=seed,
+                                               xlabel=f"{scale} τ").set_title(f"performance profiles {over}")
+
+        plotting._write_png(out / "iqm.png", iqm)
+        plotting._write_png(out / "profiles.png", profiles)
         plots = [("curves", "curves.png"), ("IQM", "iqm.png"), ("performance profiles", "profiles.png")]
         (out / "report.md").write_text(result.to_markdown(plots=plots))
     return result

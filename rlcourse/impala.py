@@ -142,8 +142,9 @@ class IMPALAConfig(Config):
     unroll_length: int = hp(16, "Env steps per unroll (the trace length n).", positive_int)
     batch_size: int = hp(8, "Unrolls per learner update, taken in arrival order (a multiple of "
                          "envs_per_actor).", positive_int)
-    queue_size: int = hp(2, "Sends (envs_per_actor unrolls each) buffered between actors and learner; "
-                         "actors wait when it is full.", positive_int)
+    queue_size: int = hp(2, "Sends (envs_per_actor unrolls each) buffered between actors and learner, "
+                         "split evenly between the actors' queues; an actor waits when its queue is full.",
+                         positive_int)
     optimizer: str = hp("rmsprop", "'rmsprop' (α = 0.99, no momentum, as Espeholt et al. 2018) or 'adam'.",
                         one_of("adam", "rmsprop"))
     optimizer_eps: float = hp(0.01, "ε of the optimizer's denominator √v + ε. Large (the paper's 0.01) damps "
@@ -301,9 +302,9 @@ class ActorCore:
 
 
 def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, num_envs: int, seed: int, shared: dict,
-                version, lock, unrolls, stop) -> None:
+                version, unrolls, stop) -> None:
     """A local actor process: an :class:`ActorCore` that reloads the shared weights whenever
-    the learner published a new version and puts its unrolls on the queue."""
+    the learner published a new version and puts its unrolls on its own queue."""
     _name_process(b"rlcourse-impala")
     # A forked actor inherits the learner's SIGINT handler (which defers Ctrl-C); the default
     # one makes Ctrl-C end the actor's loop below, as in a spawned actor.
@@ -312,9 +313,9 @@ def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, num_envs: i
     with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C reaches the whole group: the learner stops us
         core = ActorCore(actor_id, env_spec, hidden, unroll_length, num_envs, seed)
         while not stop.is_set() and not learner_gone():
-            if version.value != core.version:
-                with lock:
-                    core.set_weights(shared, version.value)
+            published = version.value  # −1 while the learner writes the weights
+            if published >= 0 and published != core.version:
+                core.set_weights(shared, published)
             item = core.unroll()
             while not stop.is_set() and not learner_gone():
                 try:
@@ -430,9 +431,13 @@ def resolve_start_method(requested: str) -> str:
 
 
 class LocalActors:
-    """Actors as local processes (the default backend): weights in shared memory with a
-    version counter (an actor reloads them between unrolls, the learner never waits for it),
-    unrolls through a bounded queue (``queue_size`` sends; a full queue makes actors wait)."""
+    """Actors as local processes (the default backend). The weights are in shared memory with a
+    version number, and each actor has its own bounded queue for its unrolls: no lock is shared
+    between processes, so an actor that dies at any moment (SIGKILL included) cannot leave the
+    learner or another actor waiting on a lock it held. The learner writes the version −1 while
+    it copies new weights in; an actor that saw the version change during its copy reloads."""
+
+    POLL_SECONDS = 0.001  # the learner's pause between looks at empty queues
 
     def __init__(self, spec, config: IMPALAConfig, seed_of) -> None:
         import torch.multiprocessing as mp
@@ -440,40 +445,51 @@ class LocalActors:
         self.start_method = resolve_start_method(config.start_method)
         self.ctx, self.spec, self.config, self.seed_of = mp.get_context(self.start_method), spec, config, seed_of
         self.shared: dict | None = None
-        self.version, self.lock, self.stop = self.ctx.Value("l", 0), self.ctx.Lock(), self.ctx.Event()
-        self.queue = self.ctx.Queue(maxsize=config.queue_size)
+        self.version, self.stop = self.ctx.Value("l", 0, lock=False), self.ctx.Event()
+        self.per_actor = -(-config.queue_size // config.num_actors)  # ceil: at least queue_size sends in all
+        self.queues: list = []
         self.processes: list = []
+        self.next_queue = 0
 
     def publish(self, state: dict, version: int) -> None:
-        with self.lock:
-            if self.shared is None:
-                self.shared = {k: v.clone().share_memory_() for k, v in state.items()}
-            for k, v in state.items():
-                self.shared[k].copy_(v)
-            self.version.value = version
+        if self.shared is None:
+            self.shared = {k: v.clone().share_memory_() for k, v in state.items()}
+        self.version.value = -1
+        for k, v in state.items():
+            self.shared[k].copy_(v)
+        self.version.value = version
 
     def _spawn(self, actor_id: int):
         c = self.config
         p = self.ctx.Process(target=_actor_main, name=f"rlcourse-impala-actor-{actor_id}", daemon=True,
                              args=(actor_id, self.spec, c.hidden, c.unroll_length, c.envs_per_actor,
-                                   self.seed_of(actor_id), self.shared, self.version, self.lock, self.queue,
+                                   self.seed_of(actor_id), self.shared, self.version, self.queues[actor_id],
                                    self.stop))
         p.start()
         return p
 
     def start(self) -> None:
+        self.queues = [self.ctx.Queue(maxsize=self.per_actor) for _ in range(self.config.num_actors)]
         self.processes = [self._spawn(i) for i in range(self.config.num_actors)]
 
     def get(self, timeout: float) -> dict | None:
-        try:
-            return self.queue.get(timeout=timeout)
-        except queue_module.Empty:
-            return None
+        """The next unroll from any actor, taking the queues in turn, or None after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while True:
+            for _ in range(len(self.queues)):
+                q = self.queues[self.next_queue]
+                self.next_queue = (self.next_queue + 1) % len(self.queues)
+                with contextlib.suppress(queue_module.Empty):
+                    return q.get_nowait()
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(self.POLL_SECONDS)
 
     def dead(self) -> list[tuple[int, str]]:
         return [(i, f"exit code {p.exitcode}") for i, p in enumerate(self.processes) if not p.is_alive()]
 
     def restart(self, actor_id: int) -> None:
+        self.queues[actor_id] = self.ctx.Queue(maxsize=self.per_actor)  # the dead one's may be left half-written
         self.processes[actor_id] = self._spawn(actor_id)
 
     def close(self) -> None:
@@ -483,11 +499,11 @@ class LocalActors:
             if p.is_alive():
                 p.kill()
                 p.join(timeout=5)
-        with contextlib.suppress(Exception):
-            while True:
-                self.queue.get_nowait()
-        self.queue.close()
-        self.queue.join_thread()
+        for q in self.queues:
+            with contextlib.suppress(Exception):
+                while True:
+                    q.get_nowait()
+            q.close()
 
 
 class RayActors:

@@ -13,8 +13,10 @@ the default grid spans only the steps where every run has data.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -33,6 +35,7 @@ __all__ = [
 ]
 
 Curve = tuple[Sequence[float], Sequence[float]]  # (steps, values) of one run
+_PANEL = (7, 4.2)  # inches, one plot
 
 
 def _axes(ax):
@@ -40,8 +43,37 @@ def _axes(ax):
         return ax
     import matplotlib.pyplot as plt
 
-    _, ax = plt.subplots(figsize=(7, 4.2), layout="constrained")
+    _, ax = plt.subplots(figsize=_PANEL, layout="constrained")
     return ax
+
+
+def _mean_and_band(ax, steps, mean, low, high, color, label, linestyle="-", alpha=0.25) -> None:
+    """The mean line and (unless ``low`` is None) the shaded CI band that every curve plot draws."""
+    ax.plot(steps, mean, linestyle, color=color, linewidth=2, label=label)
+    if low is not None:
+        ax.fill_between(steps, low, high, color=color, alpha=alpha, linewidth=0)
+
+
+def _finish(ax, xlabel: str, ylabel: str, legend: str = "best"):
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(loc=legend)
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def _write_png(path, draw: Callable, panels: Sequence = (None,)) -> Path:
+    """Save ``draw(ax, panel)`` for each of ``panels`` (three a row) as a PNG at ``path``, drawn on a
+    pyplot-free Figure, so any matplotlib backend (Agg included) works and no window opens."""
+    from matplotlib.figure import Figure
+
+    columns, rows = min(len(panels), 3), math.ceil(len(panels) / 3)
+    fig = Figure(figsize=(_PANEL[0] * columns, _PANEL[1] * rows), layout="constrained")
+    for index, panel in enumerate(panels):
+        draw(fig.add_subplot(rows, columns, index + 1), panel)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path
 
 
 def _curve(curve: Curve, index: int) -> tuple[np.ndarray, np.ndarray]:
@@ -67,18 +99,11 @@ def interpolate_curves(curves: Sequence[Curve], grid) -> np.ndarray:
     For run i with logged points (x_0 < … < x_k, y_0 … y_k), entry [i, j] is the linear
     interpolation of y at ``grid[j]`` when x_0 ≤ grid[j] ≤ x_k, and NaN otherwise (no
     extrapolation before the first or after the last logged step).
-
-    Args:
-        curves: one ``(steps, values)`` pair per run, steps strictly increasing.
-        grid: (G,) env steps to evaluate at.
     """
     grid = np.asarray(grid, dtype=float)
     if grid.ndim != 1:
         raise ValueError(f"grid must be 1-D, got shape {grid.shape}")
-    rows = []
-    for i, curve in enumerate(curves):
-        x, y = _curve(curve, i)
-        rows.append(np.interp(grid, x, y, left=np.nan, right=np.nan))
+    rows = [np.interp(grid, *_curve(c, i), left=np.nan, right=np.nan) for i, c in enumerate(curves)]
     if not rows:
         raise ValueError("no curves given")
     return np.vstack(rows)
@@ -93,12 +118,13 @@ def common_grid(curves: Sequence[Curve], n_points: int = 200, coverage: str = "a
     ranges = [(x[0], x[-1]) for x, _ in (_curve(c, i) for i, c in enumerate(curves))]
     if not ranges:
         raise ValueError("no curves given")
+    firsts, lasts = zip(*ranges, strict=True)
     if coverage == "all":
-        low, high = max(r[0] for r in ranges), min(r[1] for r in ranges)
+        low, high = max(firsts), min(lasts)
         if low > high:
             raise ValueError("the runs' logged step ranges do not overlap; use coverage='any'")
     elif coverage == "any":
-        low, high = min(r[0] for r in ranges), max(r[1] for r in ranges)
+        low, high = min(firsts), max(lasts)
     else:
         raise ValueError(f"coverage must be 'all' or 'any', got {coverage!r}")
     return np.linspace(low, high, int(n_points)) if high > low else np.array([low])
@@ -106,56 +132,35 @@ def common_grid(curves: Sequence[Curve], n_points: int = 200, coverage: str = "a
 
 @dataclass
 class CurveBand:
-    """Runs aggregated on a grid of steps.
+    """Runs aggregated on a grid of steps."""
 
-    Attributes:
-        steps: (G,) the grid.
-        mean: (G,) mean over the runs defined at each step (NaN where none is).
-        low, high: (G,) bootstrap CI of that mean (NaN where fewer than ``min_runs`` runs are defined).
-        n: (G,) number of runs defined at each step.
-        values: (runs, G) the interpolated runs.
-    """
-
-    steps: np.ndarray
-    mean: np.ndarray
+    steps: np.ndarray  # (G,) the grid
+    mean: np.ndarray  # (G,) mean over the runs defined at each step (NaN where none is)
+    # (G,) each: the bootstrap CI of that mean (NaN where fewer than min_runs runs are defined)
     low: np.ndarray
     high: np.ndarray
-    n: np.ndarray
-    values: np.ndarray
+    n: np.ndarray  # (G,) number of runs defined at each step
+    values: np.ndarray  # (runs, G) the interpolated runs
 
 
-def aggregate_curves(
-    curves: Sequence[Curve],
-    grid=None,
-    n_points: int = 200,
-    confidence: float = 0.95,
-    n_resamples: int = 2_000,
-    seed: int | np.random.Generator | None = 0,
-    min_runs: int = 2,
-    coverage: str = "all",
-) -> CurveBand:
+def aggregate_curves(curves: Sequence[Curve], grid=None, n_points: int = 200, confidence: float = 0.95,
+                     n_resamples: int = 2_000, seed: int | np.random.Generator | None = 0, min_runs: int = 2,
+                     coverage: str = "all") -> CurveBand:
     """Mean curve and pointwise bootstrap CI band of several runs, aligned on env steps.
 
     At each grid step the runs defined there (see :func:`interpolate_curves`) are averaged, and
     :func:`rlcourse.stats.bootstrap_ci` of their mean (percentile method) gives the band. With
     few runs (say 5) percentile intervals are somewhat too narrow; read the band as a guide.
 
-    Args:
-        curves: one ``(steps, values)`` per run.
-        grid: steps to evaluate at (default :func:`common_grid` with ``n_points`` and ``coverage``).
-        confidence, n_resamples, seed: bootstrap settings.
-        min_runs: fewest runs defined at a step to draw a band there (≥ 2).
-        coverage: for the default grid, "all" (steps where every run has data) or "any".
+    ``grid`` defaults to :func:`common_grid` with ``n_points`` and ``coverage``; ``min_runs`` is
+    the fewest runs defined at a step to draw a band there (at least 2).
     """
     if grid is None:
         grid = common_grid(curves, n_points, coverage)
     grid = np.asarray(grid, dtype=float)
     values = interpolate_curves(curves, grid)
     defined = np.isfinite(values)
-    n = defined.sum(axis=0)
-    mean = np.full(grid.shape, np.nan)
-    low = np.full(grid.shape, np.nan)
-    high = np.full(grid.shape, np.nan)
+    mean, low, high = (np.full(grid.shape, np.nan) for _ in range(3))
     rng = np.random.default_rng(seed)
     for j in range(grid.size):
         column = values[defined[:, j], j]
@@ -164,32 +169,19 @@ def aggregate_curves(
         if column.size >= max(2, min_runs):
             low[j], high[j] = stats.bootstrap_ci(column, np.mean, n_resamples=n_resamples, confidence=confidence,
                                                  seed=rng)
-    return CurveBand(steps=grid, mean=mean, low=low, high=high, n=n, values=values)
+    return CurveBand(steps=grid, mean=mean, low=low, high=high, n=defined.sum(axis=0), values=values)
 
 
-def plot_curves(
-    groups: Mapping[str, Sequence[Curve]],
-    ax=None,
-    n_points: int = 200,
-    confidence: float = 0.95,
-    n_resamples: int = 2_000,
-    seed: int = 0,
-    show_runs: bool = False,
-    xlabel: str = "env steps",
-    ylabel: str = "return",
-    coverage: str = "all",
-):
+def plot_curves(groups: Mapping[str, Sequence[Curve]], ax=None, n_points: int = 200, confidence: float = 0.95,
+                n_resamples: int = 2_000, seed: int = 0, show_runs: bool = False, xlabel: str = "env steps",
+                ylabel: str = "return", coverage: str = "all"):
     """Learning curves of several groups: per group one mean line and one CI band (and optionally each run).
 
-    Args:
-        groups: label -> list of ``(steps, values)``, one per run.
-        ax: Axes to draw on (default: a new pyplot figure).
-        n_points: grid size per group (the grid spans the steps where all that group's runs have data).
-        confidence, n_resamples, seed: bootstrap settings of the band (see :func:`aggregate_curves`).
-        show_runs: also draw every run's own interpolated curve, thin and faint.
-        xlabel, ylabel: axis labels.
-        coverage: "all" (default): each group's grid spans only the steps where all its runs have
-            data; "any": the union of their ranges (the mean is then over the runs defined at each step).
+    ``groups`` maps a label to the group's runs, one ``(steps, values)`` each. Each group gets its
+    own grid of ``n_points`` steps: with ``coverage="all"`` (default) over the steps where all its
+    runs have data, with ``"any"`` over the union of their ranges (the mean is then over the runs
+    defined at each step). The bands are :func:`aggregate_curves`'s, with ``confidence``,
+    ``n_resamples`` and ``seed``; ``show_runs`` also draws every run's interpolated curve, thin and faint.
 
     Returns:
         the Axes: ``len(groups)`` mean lines (+ one per run with ``show_runs``) and one band per
@@ -203,76 +195,44 @@ def plot_curves(
         if show_runs:
             for row in band.values:
                 ax.plot(band.steps, row, color=color, alpha=0.25, linewidth=0.8)
-        ax.plot(band.steps, band.mean, color=color, label=f"{label} (n={len(curves)})", linewidth=2)
-        ax.fill_between(band.steps, band.low, band.high, color=color, alpha=0.25, linewidth=0)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.legend(loc="best")
-    ax.grid(alpha=0.3)
-    return ax
+        _mean_and_band(ax, band.steps, band.mean, band.low, band.high, color, f"{label} (n={len(curves)})")
+    return _finish(ax, xlabel, ylabel)
 
 
-def plot_iqm_bars(
-    scores: Mapping[str, np.ndarray],
-    ax=None,
-    confidence: float = 0.95,
-    n_resamples: int = 2_000,
-    seed: int = 0,
-    ylabel: str = "IQM score",
-):
+def plot_iqm_bars(scores: Mapping[str, np.ndarray], ax=None, confidence: float = 0.95, n_resamples: int = 2_000,
+                  seed: int = 0, ylabel: str = "IQM score"):
     """One bar per algorithm: the interquartile mean with a stratified bootstrap CI (Agarwal et al. 2021).
 
-    Args:
-        scores: label -> (runs,) or (runs, tasks) scores (normalise scores across tasks first).
-        ax: Axes to draw on.
-        confidence, n_resamples, seed: bootstrap settings (:func:`rlcourse.stats.stratified_bootstrap_ci`).
-
-    Returns:
-        the Axes, with ``len(scores)`` bars and their error bars.
+    ``scores`` maps a label to (runs,) or (runs, tasks) scores (normalise them across tasks
+    first); the error bars are :func:`rlcourse.stats.stratified_bootstrap_ci`.
     """
     ax = _axes(ax)
-    labels = list(scores)
     rng = np.random.default_rng(seed)
-    centres, lows, highs = [], [], []
-    for label in labels:
-        x = np.asarray(scores[label], dtype=float)
+    centres, errors = [], []
+    for x in scores.values():
+        x = np.asarray(x, dtype=float)
         centre = stats.iqm(x)
         low, high = stats.stratified_bootstrap_ci(x, stats.iqm, n_resamples=n_resamples, confidence=confidence,
                                                   seed=rng)
         centres.append(centre)
-        lows.append(centre - low)
-        highs.append(high - centre)
-    positions = np.arange(len(labels))
-    ax.bar(positions, centres, yerr=[lows, highs], capsize=6, color=[f"C{i}" for i in range(len(labels))],
-           alpha=0.8)
-    ax.set_xticks(positions, labels)
+        errors.append((centre - low, high - centre))
+    positions = np.arange(len(scores))
+    ax.bar(positions, centres, yerr=np.transpose(errors), capsize=6, color=[f"C{i}" for i in positions], alpha=0.8)
+    ax.set_xticks(positions, list(scores))
     ax.set_ylabel(ylabel)
     ax.set_title(f"IQM with {100 * confidence:g}% stratified bootstrap CI")
     ax.grid(axis="y", alpha=0.3)
     return ax
 
 
-def plot_performance_profiles(
-    scores: Mapping[str, np.ndarray],
-    taus=None,
-    ax=None,
-    band: bool = True,
-    confidence: float = 0.95,
-    n_resamples: int = 2_000,
-    seed: int = 0,
-    xlabel: str = "score τ",
-):
+def plot_performance_profiles(scores: Mapping[str, np.ndarray], taus=None, ax=None, band: bool = True,
+                              confidence: float = 0.95, n_resamples: int = 2_000, seed: int = 0,
+                              xlabel: str = "score τ"):
     """Performance profiles: the fraction of runs scoring above τ, per algorithm (Agarwal et al. 2021).
 
-    Args:
-        scores: label -> (runs,) or (runs, tasks) scores.
-        taus: thresholds (default: 101 points from the lowest to the highest score).
-        ax: Axes to draw on.
-        band: draw each profile's pointwise stratified-bootstrap band.
-        confidence, n_resamples, seed: bootstrap settings.
-
-    Returns:
-        the Axes: one line (and with ``band`` one ``fill_between`` band) per algorithm.
+    ``scores`` maps a label to (runs,) or (runs, tasks) scores; ``taus`` defaults to 101 points
+    from the lowest to the highest score; ``band`` draws each profile's pointwise
+    stratified-bootstrap band (:func:`rlcourse.stats.performance_profile`).
     """
     ax = _axes(ax)
     arrays = {k: np.asarray(v, dtype=float) for k, v in scores.items()}
@@ -283,35 +243,19 @@ def plot_performance_profiles(
     for index, (label, x) in enumerate(arrays.items()):
         profile = stats.performance_profile(x, taus, band=band, n_resamples=n_resamples, confidence=confidence,
                                             seed=rng)
-        ax.plot(profile.taus, profile.fraction, color=f"C{index}", label=label, linewidth=2)
-        if band:
-            ax.fill_between(profile.taus, profile.low, profile.high, color=f"C{index}", alpha=0.25, linewidth=0)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel("fraction of runs with score > τ")
+        _mean_and_band(ax, profile.taus, profile.fraction, profile.low, profile.high, f"C{index}", label)
     ax.set_ylim(-0.02, 1.02)
-    ax.legend(loc="best")
-    ax.grid(alpha=0.3)
-    return ax
+    return _finish(ax, xlabel, "fraction of runs with score > τ")
 
 
-def plot_power_curve(
-    epsilon: float | Sequence[float],
-    std_a: float,
-    std_b: float,
-    ns: Sequence[int] = tuple(range(2, 31)),
-    alpha: float = 0.05,
-    power: float = 0.8,
-    method: str = "nct",
-    ax=None,
-):
+def plot_power_curve(epsilon: float | Sequence[float], std_a: float, std_b: float,
+                     ns: Sequence[int] = tuple(range(2, 31)), alpha: float = 0.05, power: float = 0.8,
+                     method: str = "nct", ax=None):
     """Power of a one-sided Welch test against the number of seeds per group (Colas et al. 2018).
 
     One line per effect size ``epsilon`` (from :func:`rlcourse.stats.welch_power`), a dashed
     horizontal line at the target ``power``, and a dot where each line first reaches it
     (:func:`rlcourse.stats.seeds_needed`), when that is within ``ns``.
-
-    Returns:
-        the Axes: ``len(epsilons)`` power lines plus the target line.
     """
     ax = _axes(ax)
     epsilons = [float(epsilon)] if np.ndim(epsilon) == 0 else [float(e) for e in epsilon]
@@ -328,13 +272,9 @@ def plot_power_curve(
             ax.annotate(f"n = {needed}", (needed, power), textcoords="offset points", xytext=(4, -14),
                         color=f"C{index}")
     ax.axhline(power, color="grey", linestyle="--", linewidth=1, label=f"target power {power:g}")
-    ax.set_xlabel("seeds per group")
-    ax.set_ylabel(f"power of one-sided Welch test (α = {alpha:g})")
     ax.set_ylim(0, 1.02)
     ax.set_title(f"σ_A = {std_a:g}, σ_B = {std_b:g}")
-    ax.legend(loc="lower right")
-    ax.grid(alpha=0.3)
-    return ax
+    return _finish(ax, "seeds per group", f"power of one-sided Welch test (α = {alpha:g})", legend="lower right")
 
 
 def _value_columns(run, index: int) -> dict:
@@ -348,16 +288,8 @@ def _value_columns(run, index: int) -> dict:
         ) from None
 
 
-def plot_value_estimates(
-    groups: Mapping[str, Sequence],
-    ax=None,
-    n_points: int = 100,
-    confidence: float = 0.95,
-    n_resamples: int = 2_000,
-    seed: int = 0,
-    xlabel: str = "env steps",
-    ylabel: str = "value",
-):
+def plot_value_estimates(groups: Mapping[str, Sequence], ax=None, n_points: int = 100, confidence: float = 0.95,
+                         n_resamples: int = 2_000, seed: int = 0, xlabel: str = "env steps", ylabel: str = "value"):
     """The critic's estimate against the true value over training (Fujimoto et al. 2018, Fig. 1).
 
     Per group: the mean critic estimate Q(s, π(s)) on the run's fixed states (solid) and the
@@ -365,10 +297,9 @@ def plot_value_estimates(
     each with a bootstrap CI band over the group's runs. A solid line above its dashed line is
     overestimation.
 
-    Args:
-        groups: label -> list of runs, each a :class:`rlcourse.run.Run` (its ``values``) or a
-            mapping with arrays ``step``, ``q_estimate`` and ``mc_return``.
-        other arguments: as :func:`plot_curves`.
+    ``groups`` maps a label to runs, each a :class:`rlcourse.run.Run` (its ``values``) or a
+    mapping with arrays ``step``, ``q_estimate`` and ``mc_return``; the other arguments are as in
+    :func:`plot_curves`.
     """
     ax = _axes(ax)
     for index, (label, runs) in enumerate(groups.items()):
@@ -376,11 +307,6 @@ def plot_value_estimates(
         for key, style, name in (("q_estimate", "-", "estimate"), ("mc_return", "--", "true (Monte-Carlo)")):
             band = aggregate_curves([(c["step"], c[key]) for c in columns], n_points=n_points,
                                     confidence=confidence, n_resamples=n_resamples, seed=seed)
-            ax.plot(band.steps, band.mean, style, color=f"C{index}", linewidth=2,
-                    label=f"{label} {name} (n={len(runs)})")
-            ax.fill_between(band.steps, band.low, band.high, color=f"C{index}", alpha=0.2, linewidth=0)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.legend(loc="best")
-    ax.grid(alpha=0.3)
-    return ax
+            _mean_and_band(ax, band.steps, band.mean, band.low, band.high, f"C{index}",
+                           f"{label} {name} (n={len(runs)})", linestyle=style, alpha=0.2)
+    return _finish(ax, xlabel, ylabel)

@@ -1,10 +1,9 @@
 """Statistics for comparing RL algorithms: a thin, validated layer over :mod:`scipy.stats`.
 
 Deep-RL results are a handful of noisy numbers per algorithm (one score per random seed), so
-every comparison needs a test, an interval or an aggregate that respects that noise. This
-module collects the ones the course uses; the numerical work is done by scipy, and what is
-added here is input checking (shapes, NaNs, too few seeds, bad levels), the RL conventions,
-and docstrings that say which formula is used.
+every comparison needs a test, an interval or an aggregate that respects that noise. scipy does
+the numerical work; this module adds input checking (shapes, NaNs, too few seeds, bad levels),
+the RL conventions, and docstrings that say which formula is used.
 
 Two-sample tests on per-seed scores ``a`` (n_a,) and ``b`` (n_b,):
     :func:`welch_ttest` (unequal variances; the default choice, Colas et al. 2018),
@@ -45,6 +44,7 @@ References
 from __future__ import annotations
 
 import inspect
+import math
 import numbers
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -77,54 +77,41 @@ PowerMethod = Literal["nct", "shifted-t"]
 Seed = int | np.random.Generator | None
 
 _ALTERNATIVES = ("two-sided", "less", "greater")
-_BOOTSTRAP_METHODS = {"percentile": "percentile", "basic": "basic", "bca": "BCa"}
-_POWER_METHODS = ("nct", "shifted-t")
+_BOOTSTRAP_METHODS = {"percentile": "percentile", "basic": "basic", "bca": "BCa"}  # lower case → scipy's name
 # Elements per vectorised statistic call in the stratified bootstrap (bounds memory).
 _STRATIFIED_BATCH_ELEMENTS = 2**21
+# scipy ≥ 1.15 names the generator argument `rng`; older releases call it `random_state`.
+_RNG_KEYWORD = "rng" if "rng" in inspect.signature(scipy.stats.bootstrap).parameters else "random_state"
 
 
-# ----------------------------------------------------------------------------------------
-# Result types
-# ----------------------------------------------------------------------------------------
+# --- Result types ------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
-class TTestResult:
-    """Result of a two-sample t-test.
-
-    Attributes:
-        statistic: the t statistic, (mean(a) − mean(b)) / standard error.
-        pvalue: p-value for the requested alternative.
-        df: degrees of freedom of the reference t distribution (Welch–Satterthwaite for
-            Welch's test, n_a + n_b − 2 for Student's).
-
-    Unpacks like scipy's result: ``t, p = welch_ttest(a, b)``.
-    """
+class _TestResult:
+    """A test's ``statistic`` and ``pvalue`` (for the requested alternative); unpacks like scipy's results."""
 
     statistic: float
     pvalue: float
+
+    def __iter__(self) -> Iterator[float]:
+        return iter((self.statistic, self.pvalue))
+
+
+@dataclass(frozen=True)
+class TTestResult(_TestResult):
+    """Result of a two-sample t-test, ``t, p = welch_ttest(a, b)``: ``statistic`` t = (mean(a) − mean(b)) / SE.
+
+    ``df`` holds the degrees of freedom of the reference t distribution (Welch–Satterthwaite for
+    Welch's test, n_a + n_b − 2 for Student's).
+    """
+
     df: float
 
-    def __iter__(self) -> Iterator[float]:
-        return iter((self.statistic, self.pvalue))
-
 
 @dataclass(frozen=True)
-class KSTestResult:
-    """Result of a two-sample Kolmogorov–Smirnov test.
-
-    Attributes:
-        statistic: the KS distance D between the two empirical CDFs (in [0, 1]).
-        pvalue: p-value for the requested alternative.
-
-    Unpacks as ``d, p = ks_test(a, b)``.
-    """
-
-    statistic: float
-    pvalue: float
-
-    def __iter__(self) -> Iterator[float]:
-        return iter((self.statistic, self.pvalue))
+class KSTestResult(_TestResult):
+    """Result of a two-sample Kolmogorov–Smirnov test, ``d, p = ks_test(a, b)``: ``statistic`` D in [0, 1]."""
 
 
 @dataclass(frozen=True)
@@ -143,12 +130,11 @@ class PerformanceProfile:
     high: np.ndarray | None = None
 
 
-# ----------------------------------------------------------------------------------------
-# Validation helpers: each raises one ValueError saying what is needed and how to fix it
-# ----------------------------------------------------------------------------------------
+# --- Validation helpers: each raises one ValueError saying what is needed and how to fix it ---
 
 
-def _as_float_array(x: Any, name: str) -> np.ndarray:
+def _finite_floats(x: Any, name: str) -> np.ndarray:
+    """``x`` as a float array of finite real numbers."""
     try:
         arr = np.asarray(x)
     except Exception as exc:  # ragged lists and the like
@@ -158,10 +144,6 @@ def _as_float_array(x: Any, name: str) -> np.ndarray:
             f"`{name}` must hold real numbers, got dtype {arr.dtype}; convert it, "
             f"e.g. np.asarray({name}, dtype=float), after removing missing entries"
         )
-    return arr.astype(float, copy=False)
-
-
-def _check_finite(arr: np.ndarray, name: str) -> None:
     bad = ~np.isfinite(arr)
     if bad.any():
         where = np.argwhere(bad)[:5].tolist()
@@ -169,29 +151,27 @@ def _check_finite(arr: np.ndarray, name: str) -> None:
             f"`{name}` contains {int(bad.sum())} NaN/inf value(s) (first at index {where}); "
             f"drop or repair those runs first, e.g. {name} = {name}[np.isfinite({name})]"
         )
+    return arr.astype(float, copy=False)
 
 
-def _samples(x: Any, name: str, min_n: int = 2) -> np.ndarray:
-    """Validate one group of per-seed scores → 1-D float array with ≥ ``min_n`` finite values."""
-    arr = _as_float_array(x, name)
+def _samples(x: Any, name: str) -> np.ndarray:
+    """One group of per-seed scores → 1-D float array with ≥ 2 finite values."""
+    arr = _finite_floats(x, name)
     if arr.ndim != 1:
         raise ValueError(
-            f"`{name}` must be 1-D (one score per seed), got shape {arr.shape}; pass one number per run, "
-            "e.g. each seed's final return, or reduce the other axes first (for a (runs, tasks) matrix "
-            "use the stratified functions)"
+            f"`{name}` must be 1-D (one score per seed, e.g. its final return), got shape {arr.shape}; reduce "
+            "the other axes first, or for a (runs, tasks) matrix use the stratified functions"
         )
-    if arr.size < min_n:
+    if arr.size < 2:
         raise ValueError(
-            f"`{name}` needs at least {min_n} values (one per seed) to estimate its spread, got {arr.size}; "
-            "run more seeds"
+            f"`{name}` needs at least 2 values (one per seed) to estimate its spread, got {arr.size}; run more seeds"
         )
-    _check_finite(arr, name)
     return arr
 
 
 def _score_matrix(x: Any, name: str, min_runs: int) -> np.ndarray:
-    """Validate a (runs, tasks) score matrix; a 1-D input is one task, shape (runs, 1)."""
-    arr = _as_float_array(x, name)
+    """A (runs, tasks) score matrix with ≥ ``min_runs`` runs; a 1-D input is one task, shape (runs, 1)."""
+    arr = _finite_floats(x, name)
     if arr.ndim == 1:
         arr = arr[:, None]
     if arr.ndim != 2 or arr.shape[1] == 0:
@@ -205,12 +185,16 @@ def _score_matrix(x: Any, name: str, min_runs: int) -> np.ndarray:
             f"`{name}` needs at least {min_runs} {what} per task on axis 0, got shape {arr.shape}; "
             "run more seeds (check that runs are on axis 0, tasks on axis 1)"
         )
-    _check_finite(arr, name)
     return arr
 
 
+def _finite_real(value: Any) -> bool:
+    """Whether ``value`` is a finite real number; bools are refused (True would pass as 1)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _open_unit(value: Any, name: str, meaning: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.0 < float(value) < 1.0:
+    if not (_finite_real(value) and 0.0 < value < 1.0):
         raise ValueError(f"`{name}` must be a number strictly between 0 and 1 ({meaning}), got {value!r}")
     return float(value)
 
@@ -222,6 +206,7 @@ def _positive_int(value: Any, name: str, minimum: int, hint: str) -> int:
 
 
 def _check_alternative(alternative: Any) -> str:
+    # Needed: scipy's ks_2samp reads only the first letter, so it would accept e.g. "two_sided" or "gt".
     if alternative not in _ALTERNATIVES:
         raise ValueError(
             f"`alternative` must be one of {', '.join(map(repr, _ALTERNATIVES))}, got {alternative!r}; "
@@ -230,28 +215,14 @@ def _check_alternative(alternative: Any) -> str:
     return alternative
 
 
-def _check_bootstrap_method(method: Any, allowed: Sequence[str] = ("percentile", "basic", "BCa")) -> str:
-    canonical = _BOOTSTRAP_METHODS.get(method.lower()) if isinstance(method, str) else None
-    if canonical not in allowed:
-        raise ValueError(
-            f"`method` must be one of {', '.join(map(repr, allowed))}, got {method!r}; "
-            "'basic' is the reverse-percentile (pivotal) interval"
-        )
-    return canonical
-
-
-def _rng(seed: Any) -> np.random.Generator:
-    try:
-        return np.random.default_rng(seed)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(
-            f"`seed` must be None, a non-negative int or a numpy.random.Generator, got {seed!r} ({exc})"
-        ) from None
-
-
-def _check_statistic(statistic: Any) -> None:
+def _check_statistic(statistic: Any, data: np.ndarray, what: str) -> None:
     if not callable(statistic):
         raise ValueError(f"`statistic` must be a callable such as np.mean or rlcourse.stats.iqm, got {statistic!r}")
+    if np.ndim(statistic(data)) != 0:
+        raise ValueError(
+            f"`statistic` must return a scalar for {what}; for vector-valued statistics call "
+            "scipy.stats.bootstrap directly"
+        )
 
 
 def _accepts_axis(func: Callable[..., Any]) -> bool:
@@ -268,37 +239,42 @@ def _along_axis(statistic: Callable[..., Any]) -> Callable[..., Any]:
     return lambda x, axis: np.apply_along_axis(statistic, axis, x)
 
 
-# scipy ≥ 1.15 names the generator argument `rng`; older releases call it `random_state`.
-_RNG_KEYWORD = "rng" if "rng" in inspect.signature(scipy.stats.bootstrap).parameters else "random_state"
+def _bootstrap_settings(
+    n_resamples: Any, confidence: Any, seed: Any, method: Any, methods: Sequence[str] = ("percentile", "basic", "BCa")
+) -> dict[str, Any]:
+    """Check the arguments all bootstrap functions share → keyword arguments for ``scipy.stats.bootstrap``."""
+    n_resamples = _positive_int(n_resamples, "n_resamples", 1, "e.g. 10_000 for a final figure, 2_000 for a quick look")
+    confidence = _open_unit(confidence, "confidence", "e.g. 0.95 for a 95% interval")
+    canonical = _BOOTSTRAP_METHODS.get(method.lower()) if isinstance(method, str) else None
+    if canonical not in methods:
+        raise ValueError(
+            f"`method` must be one of {', '.join(map(repr, methods))}, got {method!r}; "
+            "'basic' is the reverse-percentile (pivotal) interval"
+        )
+    try:
+        rng = np.random.default_rng(seed)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(
+            f"`seed` must be None, a non-negative int or a numpy.random.Generator, got {seed!r} ({exc})"
+        ) from None
+    return {"n_resamples": n_resamples, "confidence_level": confidence, "method": canonical, _RNG_KEYWORD: rng}
 
 
-def _scipy_bootstrap(
+def _bootstrap(
     data: tuple[np.ndarray, ...],
     statistic: Callable[..., Any],
-    *,
-    n_resamples: int,
-    confidence: float,
-    seed: Any,
-    method: str,
+    settings: dict[str, Any],
     vectorized: bool | None,
     batch: int | None = None,
 ) -> tuple[Any, Any]:
-    if method == "BCa" and all(np.ptp(sample) == 0 for sample in data):
+    """``scipy.stats.bootstrap`` of independent samples, with a clear error where the interval is undefined."""
+    method = settings["method"]
+    if method == "BCa" and all(np.ptp(sample) == 0 for sample in data):  # before scipy warns and returns NaN
         raise ValueError(
             "method='BCa' is undefined when every value is equal (the jackknife acceleration is 0/0); "
             "use method='percentile', or check why all seeds scored the same"
         )
-    res = scipy.stats.bootstrap(
-        data,
-        statistic,
-        n_resamples=n_resamples,
-        confidence_level=confidence,
-        method=method,
-        vectorized=vectorized,
-        paired=False,
-        batch=batch,
-        **{_RNG_KEYWORD: _rng(seed)},
-    )
+    res = scipy.stats.bootstrap(data, statistic, vectorized=vectorized, paired=False, batch=batch, **settings)
     low, high = res.confidence_interval
     if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
         raise ValueError(
@@ -309,21 +285,7 @@ def _scipy_bootstrap(
     return low, high
 
 
-def _bootstrap_args(
-    n_resamples: Any, confidence: Any, seed: Any, method: Any, allowed: Sequence[str] = ("percentile", "basic", "BCa")
-) -> tuple[int, float, str]:
-    n_resamples = _positive_int(
-        n_resamples, "n_resamples", 1, "use e.g. 10_000 for a final figure, 2_000 for a quick look"
-    )
-    confidence = _open_unit(confidence, "confidence", "e.g. 0.95 for a 95% interval")
-    method = _check_bootstrap_method(method, allowed)
-    _rng(seed)  # validate early, before any work
-    return n_resamples, confidence, method
-
-
-# ----------------------------------------------------------------------------------------
-# Two-sample tests
-# ----------------------------------------------------------------------------------------
+# --- Two-sample tests --------------------------------------------------------------------
 
 
 def welch_satterthwaite_df(var_a: float, var_b: float, n_a: int, n_b: int) -> float:
@@ -343,7 +305,7 @@ def welch_satterthwaite_df(var_a: float, var_b: float, n_a: int, n_b: int) -> fl
     n_a = _positive_int(n_a, "n_a", 2, "each group needs at least 2 seeds")
     n_b = _positive_int(n_b, "n_b", 2, "each group needs at least 2 seeds")
     for name, v in (("var_a", var_a), ("var_b", var_b)):
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v) or v < 0:
+        if not (_finite_real(v) and v >= 0):
             raise ValueError(f"`{name}` must be a finite variance ≥ 0, got {v!r}")
     if var_a == 0 and var_b == 0:
         raise ValueError(
@@ -353,19 +315,14 @@ def welch_satterthwaite_df(var_a: float, var_b: float, n_a: int, n_b: int) -> fl
     return (ua + ub) ** 2 / (ua**2 / (n_a - 1) + ub**2 / (n_b - 1))
 
 
-def _check_spread(a: np.ndarray, b: np.ndarray) -> None:
+def _ttest(a: Any, b: Any, alternative: Any, equal_var: bool) -> TTestResult:
+    a, b = _samples(a, "a"), _samples(b, "b")
+    alternative = _check_alternative(alternative)
     if np.ptp(a) == 0 and np.ptp(b) == 0:
         raise ValueError(
             "both `a` and `b` are constant (zero variance), so the t statistic is undefined; check that the "
             "seeds really differ (e.g. the seed reaches the environment and the network initialisation)"
         )
-
-
-def _ttest(a: Any, b: Any, alternative: Any, equal_var: bool) -> TTestResult:
-    a = _samples(a, "a")
-    b = _samples(b, "b")
-    alternative = _check_alternative(alternative)
-    _check_spread(a, b)
     res = scipy.stats.ttest_ind(a, b, equal_var=equal_var, alternative=alternative)
     df = getattr(res, "df", None)  # scipy ≥ 1.11 reports it
     if df is None:
@@ -386,12 +343,8 @@ def welch_ttest(a: Any, b: Any, alternative: Alternative = "two-sided") -> TTest
     Student's test for RL because algorithms rarely share a variance.
 
     Args:
-        a: (n_a,) per-seed scores of algorithm A, n_a ≥ 2, finite.
-        b: (n_b,) per-seed scores of algorithm B, n_b ≥ 2, finite.
+        a, b: (n_a,) and (n_b,) per-seed scores of algorithms A and B, each ≥ 2 finite values.
         alternative: "two-sided" (means differ), "greater" (mean(a) > mean(b)) or "less".
-
-    Returns:
-        :class:`TTestResult` with ``statistic``, ``pvalue``, ``df`` (floats).
     """
     return _ttest(a, b, alternative, equal_var=False)
 
@@ -401,15 +354,8 @@ def student_ttest(a: Any, b: Any, alternative: Alternative = "two-sided") -> TTe
 
     t = (ā − b̄) / (s_p sqrt(1/n_a + 1/n_b)), df = n_a + n_b − 2, via
     ``scipy.stats.ttest_ind(a, b, equal_var=True)``. Provided to replicate analyses that used it,
-    such as Henderson et al. (2018); prefer :func:`welch_ttest` for new comparisons.
-
-    Args:
-        a: (n_a,) per-seed scores, n_a ≥ 2, finite.
-        b: (n_b,) per-seed scores, n_b ≥ 2, finite.
-        alternative: "two-sided", "greater" (mean(a) > mean(b)) or "less".
-
-    Returns:
-        :class:`TTestResult` with ``statistic``, ``pvalue``, ``df``.
+    such as Henderson et al. (2018); prefer :func:`welch_ttest` for new comparisons. Arguments and
+    result as in :func:`welch_ttest`.
     """
     return _ttest(a, b, alternative, equal_var=True)
 
@@ -422,24 +368,16 @@ def ks_test(a: Any, b: Any, alternative: Alternative = "two-sided") -> KSTestRes
     is sensitive to differences in shape, not only in mean.
 
     Args:
-        a: (n_a,) per-seed scores, n_a ≥ 2, finite.
-        b: (n_b,) per-seed scores, n_b ≥ 2, finite.
+        a, b: per-seed scores as in :func:`welch_ttest`.
         alternative: "two-sided", "less" or "greater" (scipy's convention: "less" means the CDF
             of a lies below that of b somewhere, i.e. a tends to be larger).
-
-    Returns:
-        :class:`KSTestResult` with ``statistic`` (D) and ``pvalue``.
     """
-    a = _samples(a, "a")
-    b = _samples(b, "b")
-    alternative = _check_alternative(alternative)
-    res = scipy.stats.ks_2samp(a, b, alternative=alternative)
+    a, b = _samples(a, "a"), _samples(b, "b")
+    res = scipy.stats.ks_2samp(a, b, alternative=_check_alternative(alternative))
     return KSTestResult(statistic=float(res.statistic), pvalue=float(res.pvalue))
 
 
-# ----------------------------------------------------------------------------------------
-# Bootstrap confidence intervals
-# ----------------------------------------------------------------------------------------
+# --- Bootstrap confidence intervals ------------------------------------------------------
 
 
 def bootstrap_ci(
@@ -450,10 +388,10 @@ def bootstrap_ci(
     seed: Seed = None,
     method: BootstrapMethod = "percentile",
 ) -> tuple[float, float]:
-    """Bootstrap confidence interval of ``statistic(x)`` (Efron & Tibshirani 1993).
+    """Bootstrap confidence interval (low, high) of ``statistic(x)`` (Efron & Tibshirani 1993).
 
-    Resamples x with replacement ``n_resamples`` times via ``scipy.stats.bootstrap`` and forms
-    the interval by
+    Resamples x with replacement ``n_resamples`` (≥ 1) times via ``scipy.stats.bootstrap`` and
+    forms the interval by ``method`` (case-insensitive):
 
     - "percentile": the (1−c)/2 and (1+c)/2 quantiles of the resampled statistics θ*;
     - "basic" (reverse percentile, pivotal): (2θ̂ − q_(1+c)/2, 2θ̂ − q_(1−c)/2);
@@ -464,25 +402,13 @@ def bootstrap_ci(
         x: (n,) per-seed scores, n ≥ 2, finite.
         statistic: maps a 1-D sample to a scalar. If it takes an ``axis`` keyword (np.mean,
             np.median, :func:`iqm`) all resamples are evaluated in one vectorised call.
-        n_resamples: number of bootstrap resamples (≥ 1).
-        confidence: confidence level in (0, 1).
+        confidence: confidence level c in (0, 1).
         seed: int for a reproducible interval, a numpy Generator, or None for fresh entropy.
-        method: "percentile", "basic" or "BCa" (case-insensitive).
-
-    Returns:
-        (low, high) as floats.
     """
     x = _samples(x, "x")
-    _check_statistic(statistic)
-    n_resamples, confidence, method = _bootstrap_args(n_resamples, confidence, seed, method)
-    if np.ndim(statistic(x)) != 0:
-        raise ValueError(
-            "`statistic` must return a scalar for a 1-D sample; for vector-valued statistics call "
-            "scipy.stats.bootstrap directly"
-        )
-    low, high = _scipy_bootstrap(
-        (x,), statistic, n_resamples=n_resamples, confidence=confidence, seed=seed, method=method, vectorized=None
-    )
+    _check_statistic(statistic, x, "a 1-D sample")
+    settings = _bootstrap_settings(n_resamples, confidence, seed, method)
+    low, high = _bootstrap((x,), statistic, settings, vectorized=None)
     return float(low), float(high)
 
 
@@ -496,7 +422,7 @@ def bootstrap_diff_ci(
     method: BootstrapMethod = "percentile",
     relative: bool = False,
 ) -> tuple[float, float]:
-    """Bootstrap CI of the difference statistic(a) − statistic(b) between two independent groups.
+    """Bootstrap CI (low, high) of the difference statistic(a) − statistic(b) of two independent groups.
 
     Each group is resampled independently (``scipy.stats.bootstrap`` with two samples,
     ``paired=False``), as for two algorithms run on unrelated seeds; this is the bootstrap
@@ -504,31 +430,23 @@ def bootstrap_diff_ci(
     level 1 − c when the interval excludes 0.
 
     Args:
-        a: (n_a,) per-seed scores of A, n_a ≥ 2, finite.
-        b: (n_b,) per-seed scores of B, n_b ≥ 2, finite.
-        statistic: per-group summary (default the mean); see :func:`bootstrap_ci`.
-        n_resamples, confidence, seed, method: as in :func:`bootstrap_ci`.
-        relative: if True, the CI of the percent difference 100·(θ_a − θ_b)/|θ_b|, with θ_b
-            resampled too; needs statistic(b) ≠ 0.
-
-    Returns:
-        (low, high) as floats (in percent when ``relative``).
+        a, b: per-seed scores as in :func:`welch_ttest`.
+        statistic, n_resamples, confidence, seed, method: as in :func:`bootstrap_ci`.
+        relative: if True, the CI (in percent) of the percent difference 100·(θ_a − θ_b)/|θ_b|,
+            with θ_b resampled too; needs statistic(b) ≠ 0.
     """
-    a = _samples(a, "a")
-    b = _samples(b, "b")
-    _check_statistic(statistic)
-    n_resamples, confidence, method = _bootstrap_args(n_resamples, confidence, seed, method)
+    a, b = _samples(a, "a"), _samples(b, "b")
+    for name, sample in (("a", a), ("b", b)):
+        _check_statistic(statistic, sample, f"the 1-D sample `{name}`")
+    settings = _bootstrap_settings(n_resamples, confidence, seed, method)
     if not isinstance(relative, bool):
         raise ValueError(f"`relative` must be True or False, got {relative!r}")
-    stat = _along_axis(statistic)
-    for name, sample in (("a", a), ("b", b)):
-        if np.ndim(stat(sample, -1)) != 0:
-            raise ValueError(f"`statistic` must return a scalar for the 1-D sample `{name}`")
-    if relative and stat(b, -1) == 0:
+    if relative and statistic(b) == 0:
         raise ValueError(
             "`relative=True` divides by |statistic(b)|, which is 0 here; report the absolute difference "
             "(relative=False) or compare against a baseline with a non-zero score"
         )
+    stat = _along_axis(statistic)
 
     def difference(sample_a: np.ndarray, sample_b: np.ndarray, axis: int = -1) -> np.ndarray:
         theta_a, theta_b = stat(sample_a, axis), stat(sample_b, axis)
@@ -537,60 +455,32 @@ def bootstrap_diff_ci(
                 return 100.0 * (theta_a - theta_b) / np.abs(theta_b)
         return theta_a - theta_b
 
-    low, high = _scipy_bootstrap(
-        (a, b), difference, n_resamples=n_resamples, confidence=confidence, seed=seed, method=method, vectorized=True
-    )
+    low, high = _bootstrap((a, b), difference, settings, vectorized=True)
     return float(low), float(high)
 
 
-def _matrix_statistic(statistic: Callable[..., Any], m: np.ndarray) -> np.ndarray:
-    """Apply a (runs, tasks) → scalar statistic to ``m`` of shape (..., runs, tasks) → (...)."""
-    if m.ndim == 2:
-        return np.asarray(statistic(m))
-    batch_shape = m.shape[:-2]
-    if _accepts_axis(statistic):
-        try:
-            out = np.asarray(statistic(m, axis=(-2, -1)))
-        except Exception:  # e.g. a statistic whose axis takes only an int: fall back to the loop
-            out = None
-        if out is not None and out.shape == batch_shape:
-            return out
-    flat = m.reshape((-1, *m.shape[-2:]))
-    return np.array([statistic(s) for s in flat], dtype=float).reshape(batch_shape)
+def _reduces_matrix_batches(statistic: Callable[..., Any], scores: np.ndarray) -> bool:
+    """Whether ``statistic(m, axis=(-2, -1))`` maps a (batch, runs, tasks) array to one value per matrix."""
+    if not _accepts_axis(statistic):
+        return False
+    try:
+        return np.shape(statistic(scores[None], axis=(-2, -1))) == (1,)
+    except Exception:  # e.g. an `axis` that takes only an int: evaluate one resample at a time
+        return False
 
 
 def _stratified_bootstrap(
-    scores: np.ndarray,
-    matrix_fn: Callable[[np.ndarray], np.ndarray],
-    *,
-    n_resamples: int,
-    confidence: float,
-    seed: Any,
-    method: str,
-    vector_output: bool,
+    scores: np.ndarray, matrix_statistic: Callable[[np.ndarray], Any], settings: dict[str, Any]
 ) -> tuple[Any, Any]:
-    """Resample runs independently within each task (one scipy sample per task column).
+    """Resample runs within each task (one scipy sample per task column); ``matrix_statistic`` maps
+    (..., runs, tasks) to one value per matrix, shape (...), or to K values, shape (K, ...)."""
 
-    ``matrix_fn`` maps (..., runs, tasks) to (...) or, with ``vector_output``, to (..., T).
-    """
-    columns = tuple(np.ascontiguousarray(scores[:, j]) for j in range(scores.shape[1]))
+    def stacked(*columns: np.ndarray, axis: int = -1) -> Any:
+        return matrix_statistic(np.stack([np.moveaxis(c, axis, -1) for c in columns], axis=-1))
 
-    def stacked(*cols: np.ndarray, axis: int = -1) -> np.ndarray:
-        m = np.stack([np.moveaxis(c, axis, -1) for c in cols], axis=-1)  # (..., runs, tasks)
-        out = matrix_fn(m)
-        return np.moveaxis(out, -1, 0) if vector_output else out  # scipy wants the output dims first
-
+    columns = tuple(np.ascontiguousarray(scores.T))
     batch = max(1, _STRATIFIED_BATCH_ELEMENTS // scores.size)
-    return _scipy_bootstrap(
-        columns,
-        stacked,
-        n_resamples=n_resamples,
-        confidence=confidence,
-        seed=seed,
-        method=method,
-        vectorized=True,
-        batch=batch,
-    )
+    return _bootstrap(columns, stacked, settings, vectorized=True, batch=batch)
 
 
 def stratified_bootstrap_ci(
@@ -601,7 +491,7 @@ def stratified_bootstrap_ci(
     seed: Seed = None,
     method: Literal["percentile", "basic"] = "percentile",
 ) -> tuple[float, float]:
-    """Stratified bootstrap CI of an aggregate over a (runs, tasks) score matrix (Agarwal et al. 2021).
+    """Stratified bootstrap CI (low, high) of an aggregate of a (runs, tasks) score matrix (Agarwal et al. 2021).
 
     Each resample draws, independently for every task, ``runs`` runs with replacement from that
     task's runs, then applies ``statistic`` to the resampled (runs, tasks) matrix; this is
@@ -614,61 +504,50 @@ def stratified_bootstrap_ci(
         statistic: (runs, tasks) array → scalar; default :func:`iqm`. If it accepts
             ``axis=(-2, -1)`` like numpy reductions, batches of resamples are evaluated in one
             call; otherwise it is called once per resample (slower).
-        n_resamples: number of bootstrap resamples (≥ 1).
-        confidence: confidence level in (0, 1).
-        seed: int for a reproducible interval, a numpy Generator, or None.
+        n_resamples, confidence, seed: as in :func:`bootstrap_ci`.
         method: "percentile" (rliable's default) or "basic".
-
-    Returns:
-        (low, high) as floats.
     """
     scores = _score_matrix(scores, "scores", min_runs=2)
     statistic = iqm if statistic is None else statistic
-    _check_statistic(statistic)
-    n_resamples, confidence, method = _bootstrap_args(
-        n_resamples, confidence, seed, method, allowed=("percentile", "basic")
-    )
-    if np.ndim(statistic(scores)) != 0:
-        raise ValueError("`statistic` must map the (runs, tasks) score matrix to a scalar")
-    low, high = _stratified_bootstrap(
-        scores,
-        lambda m: _matrix_statistic(statistic, m),
-        n_resamples=n_resamples,
-        confidence=confidence,
-        seed=seed,
-        method=method,
-        vector_output=False,
-    )
+    _check_statistic(statistic, scores, "the (runs, tasks) score matrix")
+    settings = _bootstrap_settings(n_resamples, confidence, seed, method, methods=("percentile", "basic"))
+
+    def one_call_per_matrix(m: np.ndarray) -> np.ndarray:  # ~10× faster than scipy's vectorized=False wrapper
+        flat = m.reshape(-1, *m.shape[-2:])
+        return np.array([statistic(matrix) for matrix in flat], dtype=float).reshape(m.shape[:-2])
+
+    if _reduces_matrix_batches(statistic, scores):
+        low, high = _stratified_bootstrap(scores, lambda m: statistic(m, axis=(-2, -1)), settings)
+    else:
+        low, high = _stratified_bootstrap(scores, one_call_per_matrix, settings)
     return float(low), float(high)
 
 
-# ----------------------------------------------------------------------------------------
-# Power analysis (Colas, Sigaud & Oudeyer 2018)
-# ----------------------------------------------------------------------------------------
+# --- Power analysis (Colas, Sigaud & Oudeyer 2018) ---------------------------------------
 
 
 def _check_power_inputs(
     epsilon: Any, std_a: Any, std_b: Any, alpha: Any, method: Any
 ) -> tuple[float, float, float, float]:
-    if isinstance(epsilon, bool) or not isinstance(epsilon, numbers.Real) or not (np.isfinite(epsilon) and epsilon > 0):
+    if not (_finite_real(epsilon) and epsilon > 0):
         raise ValueError(
             f"`epsilon` must be a finite difference > 0 in score units, got {epsilon!r}; pass the absolute "
             "size of the effect to detect (the one-sided test looks in its direction)"
         )
     for name, s in (("std_a", std_a), ("std_b", std_b)):
-        if isinstance(s, bool) or not isinstance(s, numbers.Real) or not (np.isfinite(s) and s >= 0):
+        if not (_finite_real(s) and s >= 0):
             raise ValueError(f"`{name}` must be a finite standard deviation ≥ 0 (e.g. from pilot seeds), got {s!r}")
     if std_a == 0 and std_b == 0:
         raise ValueError("`std_a` and `std_b` are both 0: with no noise any difference is detected with 1 seed")
     alpha = _open_unit(alpha, "alpha", "the significance level, e.g. 0.05")
-    if method not in _POWER_METHODS:
+    if method not in ("nct", "shifted-t"):
         raise ValueError(
             f"`method` must be 'nct' (noncentral t) or 'shifted-t' (Colas et al.'s formula), got {method!r}"
         )
     return float(epsilon), float(std_a), float(std_b), alpha
 
 
-def _welch_power(epsilon: float, std_a: float, std_b: float, n: np.ndarray, alpha: float, method: str) -> np.ndarray:
+def _welch_power(epsilon: float, std_a: float, std_b: float, n: Any, alpha: float, method: str) -> np.ndarray:
     n = np.asarray(n, dtype=float)
     var_a, var_b = std_a**2, std_b**2
     nu = (n - 1) * (var_a + var_b) ** 2 / (var_a**2 + var_b**2)  # Welch–Satterthwaite, n per group
@@ -713,18 +592,17 @@ def welch_power(
     estimated df is smaller than ν; "shifted-t" too low when the σ's differ).
 
     Args:
-        epsilon: true difference of means to detect, > 0, in score units.
-        std_a, std_b: standard deviations of the two algorithms' scores, ≥ 0 (not both 0).
-        n: seeds per group, integer ≥ 2.
-        alpha: significance level of the one-sided test, in (0, 1).
-        method: "nct" or "shifted-t" (see above).
+        epsilon: true difference of means ε to detect, > 0, in score units.
+        std_a, std_b: σ_a, σ_b ≥ 0, not both 0.
+        n: seeds per group, ≥ 2.
+        alpha: significance level α of the one-sided test, in (0, 1).
 
     Returns:
-        power 1 − β in [α, 1) as a float.
+        power 1 − β, in [α, 1).
     """
     epsilon, std_a, std_b, alpha = _check_power_inputs(epsilon, std_a, std_b, alpha, method)
     n = _positive_int(n, "n", 2, "a t-test needs at least 2 seeds per group")
-    return float(_welch_power(epsilon, std_a, std_b, np.asarray(n), alpha, method))
+    return float(_welch_power(epsilon, std_a, std_b, n, alpha, method))
 
 
 def seeds_needed(
@@ -745,9 +623,6 @@ def seeds_needed(
         epsilon, std_a, std_b, alpha, method: as in :func:`welch_power`.
         power: required power 1 − β, in (0, 1).
         max_n: give up (ValueError) beyond this many seeds per group.
-
-    Returns:
-        n as an int.
     """
     epsilon, std_a, std_b, alpha = _check_power_inputs(epsilon, std_a, std_b, alpha, method)
     power = _open_unit(power, "power", "the required probability of detecting the effect, e.g. 0.8")
@@ -766,9 +641,7 @@ def seeds_needed(
     )
 
 
-# ----------------------------------------------------------------------------------------
-# Aggregates over runs and tasks (Agarwal et al. 2021)
-# ----------------------------------------------------------------------------------------
+# --- Aggregates over runs and tasks (Agarwal et al. 2021) --------------------------------
 
 
 def iqm(scores: Any, axis: int | tuple[int, ...] | None = None) -> float | np.ndarray:
@@ -784,27 +657,24 @@ def iqm(scores: Any, axis: int | tuple[int, ...] | None = None) -> float | np.nd
             returns an array over the rest (so iqm works as a vectorised bootstrap statistic).
 
     Returns:
-        the IQM (float when axis is None or the result is 0-d, else an array).
+        the IQM (a float when the result is 0-d, else an array).
     """
-    arr = _as_float_array(scores, "scores")
-    _check_finite(arr, "scores")
+    arr = _finite_floats(scores, "scores")
+    # scipy < 1.12's trim_mean takes one int axis, so the pooled axes are moved to the end and flattened.
     if axis is None:
-        if arr.size == 0:
-            raise ValueError("`scores` is empty; the IQM needs at least one score")
-        return float(scipy.stats.trim_mean(arr, 0.25, axis=None))
+        axis = tuple(range(arr.ndim))
     axes = (axis,) if isinstance(axis, numbers.Integral) else axis
     if not isinstance(axes, tuple) or not all(isinstance(a, numbers.Integral) for a in axes):
         raise ValueError(f"`axis` must be None, an int or a tuple of ints, got {axis!r}")
-    for a in axes:
-        if not -arr.ndim <= a < arr.ndim:
-            raise ValueError(f"`axis` {a!r} is out of range for scores with {arr.ndim} dimension(s)")
+    if not all(-arr.ndim <= a < arr.ndim for a in axes):
+        raise ValueError(f"`axis` {axis!r} is out of range for scores with {arr.ndim} dimension(s)")
     axes = tuple(int(a) % arr.ndim for a in axes)
     if len(set(axes)) != len(axes):
         raise ValueError(f"`axis` repeats an axis: {axis!r}")
     moved = np.moveaxis(arr, axes, tuple(range(arr.ndim - len(axes), arr.ndim)))
     pooled = moved.reshape((*moved.shape[: arr.ndim - len(axes)], -1))
     if pooled.shape[-1] == 0:
-        raise ValueError("`scores` has no entries along `axis`; the IQM needs at least one score")
+        raise ValueError("`scores` has no entries to pool; the IQM needs at least one score")
     out = scipy.stats.trim_mean(pooled, 0.25, axis=-1)
     return float(out) if np.ndim(out) == 0 else out
 
@@ -821,7 +691,7 @@ def probability_of_improvement(x: Any, y: Any) -> float:
         y: (runs_y, tasks) scores of Y, runs_y ≥ 1, with the same tasks (columns) as x.
 
     Returns:
-        the average probability of improvement, in [0, 1]; 0.5 means no difference.
+        the average probability of improvement in [0, 1]; 0.5 means no difference.
     """
     x = _score_matrix(x, "x", min_runs=1)
     y = _score_matrix(y, "y", min_runs=1)
@@ -855,37 +725,21 @@ def performance_profile(
         scores: (runs, tasks) normalised scores, or (runs,) for one task; runs ≥ 1 (≥ 2 with a band).
         taus: (T,) thresholds (a scalar is one threshold), finite.
         band: also return the bootstrap band ``low``, ``high``.
-        n_resamples, confidence, seed: bootstrap settings (used only with ``band``).
-        method: "percentile" or "basic" (used only with ``band``).
-
-    Returns:
-        :class:`PerformanceProfile` with ``taus`` (T,), ``fraction`` (T,) and ``low``/``high``
-        (T,) or None.
+        n_resamples, confidence, seed, method: as in :func:`stratified_bootstrap_ci`, used only with ``band``.
     """
     if not isinstance(band, bool):
         raise ValueError(f"`band` must be True or False, got {band!r}")
     scores = _score_matrix(scores, "scores", min_runs=2 if band else 1)
-    taus = np.atleast_1d(_as_float_array(taus, "taus"))
+    taus = np.atleast_1d(_finite_floats(taus, "taus"))
     if taus.ndim != 1 or taus.size == 0:
         raise ValueError(f"`taus` must be a non-empty 1-D array of thresholds, got shape {taus.shape}")
-    _check_finite(taus, "taus")
 
-    def fraction_above(m: np.ndarray) -> np.ndarray:  # (..., runs, tasks) → (..., T)
-        return (m[..., None] > taus).mean(axis=(-3, -2))
+    def fraction_above(m: np.ndarray) -> np.ndarray:  # (..., runs, tasks) → (T, ...): τ first, as scipy wants
+        return np.moveaxis((m[..., None] > taus).mean(axis=(-3, -2)), -1, 0)
 
     fraction = fraction_above(scores)
     if not band:
         return PerformanceProfile(taus=taus, fraction=fraction)
-    n_resamples, confidence, method = _bootstrap_args(
-        n_resamples, confidence, seed, method, allowed=("percentile", "basic")
-    )
-    low, high = _stratified_bootstrap(
-        scores,
-        fraction_above,
-        n_resamples=n_resamples,
-        confidence=confidence,
-        seed=seed,
-        method=method,
-        vector_output=True,
-    )
+    settings = _bootstrap_settings(n_resamples, confidence, seed, method, methods=("percentile", "basic"))
+    low, high = _stratified_bootstrap(scores, fraction_above, settings)
     return PerformanceProfile(taus=taus, fraction=fraction, low=np.asarray(low), high=np.asarray(high))

@@ -31,6 +31,7 @@ once); :class:`SweepInterrupted` then says what was saved, and rerunning the swe
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
 import multiprocessing as mp
@@ -41,7 +42,7 @@ import sys
 import time
 import traceback
 from collections.abc import Iterable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import ALL_COMPLETED, FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,6 +55,9 @@ BACKENDS = ("local", "ray")
 STOP_GRACE_SECONDS = 30.0
 _POLL_SECONDS = 1.0
 _NO_RAY = "--backend ray needs Ray, which is not installed: pip install 'ray[default]' (or use --backend local)"
+_SEED_SYNTAX = "seeds must be like 0-9, 0,2,5 or 3"
+_WORKER_DIED = ("its worker process died without a Python error (out of memory? a crash in native code?); "
+                "train this seed alone with `rlcourse train` to see why")
 _FORKSERVER_PRELOAD = ["torch", "torch._dynamo", "rlcourse.run", "rlcourse.dqn"]
 
 
@@ -71,26 +75,23 @@ def parse_seeds(seeds: str | int | Iterable[int]) -> list[int]:
 
     Ints and iterables of ints are accepted too. Duplicates are dropped, order is kept.
     """
-    if isinstance(seeds, bool):
-        raise SweepError(f"seeds must be like 0-9, 0,2,5 or 3, got {seeds!r}")
-    if isinstance(seeds, int):
-        values = [seeds]
-    elif isinstance(seeds, str):
+    if isinstance(seeds, str):
         values = []
-        parts = [p.strip() for p in seeds.split(",")]
-        for part in parts:
+        for part in (p.strip() for p in seeds.split(",")):
             match = re.fullmatch(r"(\d+)(?:\s*-\s*(\d+))?", part)
             if not match:
-                raise SweepError(f"seeds must be like 0-9, 0,2,5 or 3 (non-negative integers), got {seeds!r}")
-            low, high = int(match[1]), int(match[2] if match[2] is not None else match[1])
+                raise SweepError(f"{_SEED_SYNTAX} (non-negative integers), got {seeds!r}")
+            low, high = int(match[1]), int(match[2] or match[1])
             if high < low:
                 raise SweepError(f"seed range {part!r} runs backwards; write {high}-{low}")
             values.extend(range(low, high + 1))
+    elif isinstance(seeds, int) and not isinstance(seeds, bool):
+        values = [seeds]
     else:
         try:
-            values = list(seeds)
+            values = list(seeds)  # True is an int, but no seed: it fails here, as not iterable
         except TypeError:
-            raise SweepError(f"seeds must be like 0-9, 0,2,5 or 3, got {seeds!r}") from None
+            raise SweepError(f"{_SEED_SYNTAX}, got {seeds!r}") from None
         for s in values:
             if isinstance(s, bool) or not isinstance(s, int):
                 raise SweepError(f"seeds must be integers, got {s!r}")
@@ -185,11 +186,8 @@ class SweepInterrupted(KeyboardInterrupt):
 # --------------------------------------------------------------------------- planning
 
 
-def _canonical(value: Any) -> Any:
-    return json.loads(json.dumps(value, default=str))
-
-
 def _mismatch(saved: dict[str, Any], expected: dict[str, Any]) -> list[str]:
+    """What differs between a run's config.json and the sweep: ``key (theirs there, ours asked)``."""
     out = []
     for key, value in expected.items():
         if key == "hyperparameters":
@@ -201,24 +199,19 @@ def _mismatch(saved: dict[str, Any], expected: dict[str, Any]) -> list[str]:
     return out
 
 
-def _read_config(path: Path) -> dict[str, Any] | None:
-    file = path / "config.json"
-    if not file.exists():
-        return None
-    return json.loads(file.read_text())
+def _check_positive(name: str, value) -> int:
+    if isinstance(value, bool) or int(value) != value or value < 1:
+        raise SweepError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
 
 
 def _resolve_steps(steps: int | None, out: Path) -> int:
     if steps is not None:
-        if isinstance(steps, bool) or int(steps) != steps or steps < 1:
-            raise SweepError(f"steps must be a positive integer, got {steps!r}")
-        return int(steps)
+        return _check_positive("steps", steps)
     found = set()
-    for config_file in sorted(out.glob("seed_*/config.json")):
-        try:
+    for config_file in out.glob("seed_*/config.json"):
+        with contextlib.suppress(OSError, ValueError):  # an unreadable run does not count
             found.add(json.loads(config_file.read_text()).get("total_steps"))
-        except (OSError, ValueError):
-            continue
     found.discard(None)
     if len(found) == 1:
         return int(found.pop())
@@ -251,7 +244,7 @@ def _check_env(algo: str, env: str, config, steps: int) -> None:
 # --------------------------------------------------------------------------- workers
 
 _STOP_REQUESTED = False
-_EVENTS = None  # a multiprocessing SimpleQueue in pool workers: ("start", seed, pid)
+_EVENTS = None  # a multiprocessing SimpleQueue in pool workers: (seed, pid) as each seed starts
 
 
 def _note_stop(signum, frame) -> None:
@@ -285,13 +278,16 @@ def _init_worker(events, environ: dict[str, str], cwd: str, path: list[str]) -> 
 
 
 def _run_seed(task: dict[str, Any]) -> dict[str, Any]:
-    """Train one seed (resuming its run directory if there is one); never raises."""
+    """Train one seed (resuming its run directory if there is one); never raises.
+
+    Returns the keyword arguments of its :class:`SeedResult`, less ``path`` and ``resumed``.
+    """
     global _STOP_REQUESTED
     seed = task["seed"]
     if _STOP_REQUESTED:
         return {"seed": seed, "status": "pending"}
     if _EVENTS is not None:
-        _EVENTS.put(("start", seed, os.getpid()))
+        _EVENTS.put((seed, os.getpid()))
     start = time.perf_counter()
     result: dict[str, Any] = {"seed": seed}
     try:
@@ -320,16 +316,14 @@ def _run_seed_ray(task: dict[str, Any]) -> dict[str, Any]:
 
 def _last_logged_step(path: Path) -> int:
     """Env step of the last row of ``path/metrics.csv`` (0 when none): progress of a running seed."""
-    file = path / "metrics.csv"
     try:
-        with open(file, "rb") as f:
-            f.seek(0, os.SEEK_END)
-            size = f.tell()
+        with open(path / "metrics.csv", "rb") as f:
+            size = f.seek(0, os.SEEK_END)
             f.seek(max(0, size - 4096))
             lines = f.read().decode(errors="replace").splitlines()
     except OSError:
         return 0
-    for line in reversed(lines[1:] if size <= 4096 else lines):
+    for line in reversed(lines[1:] if size <= 4096 else lines):  # the header, or a cut first line, is no row
         try:
             return int(float(line.split(",", 1)[0]))
         except ValueError:
@@ -337,48 +331,7 @@ def _last_logged_step(path: Path) -> int:
     return 0
 
 
-class _Progress:
-    """A tqdm bar over seeds (done / total, and how far the running ones are); messages that
-    cannot wait for the listing at the end (Ctrl-C) as lines."""
-
-    def __init__(self, total: int, done: int, steps: int, mode: bool | str, desc: str) -> None:
-        from tqdm.auto import tqdm
-
-        self.enabled = mode is True  # the bar; "lines" keeps only the status lines
-        self.lines = bool(mode)
-        self.steps = steps
-        self.count, self.total = done, total
-        self.bar = tqdm(total=total, initial=done, unit="seed", desc=desc, disable=not self.enabled,
-                        dynamic_ncols=True, file=sys.stderr)
-
-    def line(self, text: str) -> None:
-        if self.lines:
-            self.bar.write(text, file=sys.stderr)
-
-    def done(self, result: SeedResult) -> None:
-        self.bar.update(1)
-        self.count += 1
-        if not self.enabled:  # a log, not a terminal: how far the sweep is (results come in the listing)
-            self.line(f"[{self.count}/{self.total} seeds] seed {result.seed} {result.status}")
-
-    def running(self, paths: dict[int, Path]) -> None:
-        if not self.enabled:
-            return
-        parts = [f"{seed}:{min(100, 100 * _last_logged_step(p) // self.steps)}%" for seed, p in sorted(paths.items())]
-        self.bar.set_postfix_str(("running seeds " + " ".join(parts)) if parts else "", refresh=True)
-
-    def close(self) -> None:
-        self.bar.close()
-
-
 # --------------------------------------------------------------------------- backends
-
-
-def _drain(events, running: dict[int, int]) -> None:
-    while not events.empty():
-        kind, seed, pid = events.get()
-        if kind == "start":
-            running[seed] = pid
 
 
 def _signal_all(pids: Iterable[int], sig: int) -> None:
@@ -390,25 +343,49 @@ def _signal_all(pids: Iterable[int], sig: int) -> None:
 
 
 class _Executor:
-    """Runs the planned seeds on one backend; ``results`` (seed -> outcome dict) fills as they end."""
+    """Trains the planned seeds on one backend; ``outcomes`` (seed -> ``_run_seed``'s dict) fills as they end.
 
-    def __init__(self, tasks: list[dict], results: dict[int, dict], progress: _Progress, record) -> None:
-        self.tasks = tasks
-        self.results = results
-        self.progress = progress
-        self.record = record
-        self.started: set[int] = set()
+    Progress, on stderr: on a terminal (``mode`` True) a tqdm bar over seeds (done / total, and how far
+    the running ones are); in a log (``"lines"``) a line per seed as it ends. Messages that cannot wait
+    for the listing at the end (Ctrl-C, a dead worker) are lines in both.
+    """
+
+    def __init__(self, tasks: list[dict], outcomes: dict[int, dict], steps: int, total: int, mode: bool | str,
+                 desc: str) -> None:
+        from rlcourse.common.session import progress_bar
+
+        self.tasks, self.outcomes, self.steps, self.total = tasks, outcomes, steps, total
+        self.paths = {t["seed"]: Path(t["path"]) for t in tasks}
+        self.started: set[int] = set()  # on Ctrl-C these are interrupted, the others pending
+        self.show_bar, self.show_lines = mode is True, bool(mode)
+        self.count = len(outcomes)  # seeds settled, before any training too
+        self.bar = progress_bar(total, self.count, self.show_bar, desc, unit="seed")
+
+    def record(self, outcome: dict) -> None:
+        if outcome["status"] == "pending":  # a stopping worker did not start it
+            return
+        self.outcomes[outcome["seed"]] = outcome
+        self.bar.update(1)
+        self.count += 1
+        if not self.show_bar:  # a log, not a terminal: how far the sweep is (results come in the listing)
+            self.line(f"[{self.count}/{self.total} seeds] seed {outcome['seed']} {outcome['status']}")
+
+    def line(self, text: str) -> None:
+        if self.show_lines:
+            self.bar.write(text, file=sys.stderr)
 
     def show_running(self, seeds: Iterable[int]) -> None:
-        paths = {t["seed"]: Path(t["path"]) for t in self.tasks}
-        self.progress.running({s: paths[s] for s in seeds if s not in self.results})
+        if self.show_bar:
+            running = sorted(s for s in seeds if s not in self.outcomes)
+            parts = [f"{s}:{min(100, 100 * _last_logged_step(self.paths[s]) // self.steps)}%" for s in running]
+            self.bar.set_postfix_str(("running seeds " + " ".join(parts)) if parts else "", refresh=True)
 
     # ---- local, jobs=1: one seed after another in this process (the run loop handles Ctrl-C)
 
-    def in_process(self) -> None:
+    def in_process(self, show_bars: bool) -> None:
         for task in self.tasks:
             self.started.add(task["seed"])
-            outcome = _run_seed(task)
+            outcome = _run_seed({**task, "progress": show_bars})
             self.record(outcome)
             if outcome["status"] == "interrupted":
                 raise KeyboardInterrupt
@@ -427,25 +404,18 @@ class _Executor:
         while remaining:
             isolated = [t for t in remaining if t["seed"] in suspects]
             batch = isolated[:1] if isolated else remaining
-            workers = 1 if isolated else min(jobs, len(batch))
-            running_at_break = self._pool_pass(ctx, batch, workers)
-            if running_at_break is not None:
-                if workers == 1:
-                    culprit = next(t for t in batch if t["seed"] not in self.results)
-                    self.record({
-                        "seed": culprit["seed"], "status": "failed",
-                        "error": "its worker process died without a Python error (out of memory? a crash in "
-                                 "native code?); train this seed alone with `rlcourse train` to see why",
-                    })
-                else:
-                    stuck = running_at_break or [t["seed"] for t in batch if t["seed"] not in self.results]
-                    suspects.update(stuck)
-                    self.progress.line(
-                        f"a worker process died while seeds {', '.join(map(str, sorted(stuck)))} were running; "
-                        "rerunning them one at a time to find which one"
-                    )
-            suspects -= set(self.results)
-            remaining = [t for t in remaining if t["seed"] not in self.results]
+            running_at_break = self._pool_pass(ctx, batch, min(jobs, len(batch)))
+            if running_at_break is not None and len(batch) == 1:  # alone in its pool: the culprit
+                self.record({"seed": batch[0]["seed"], "status": "failed", "error": _WORKER_DIED})
+            elif running_at_break is not None:
+                stuck = running_at_break or [t["seed"] for t in batch if t["seed"] not in self.outcomes]
+                suspects.update(stuck)
+                self.line(
+                    f"a worker process died while seeds {', '.join(map(str, sorted(stuck)))} were running; "
+                    "rerunning them one at a time to find which one"
+                )
+            suspects -= set(self.outcomes)
+            remaining = [t for t in remaining if t["seed"] not in self.outcomes]
 
     def _pool_pass(self, ctx, tasks: list[dict], workers: int) -> list[int] | None:
         """Run ``tasks`` in one pool. Returns None, or the seeds that were running when a worker died."""
@@ -455,73 +425,68 @@ class _Executor:
             initargs=(events, dict(os.environ), os.getcwd(), list(sys.path)),
         )
         futures = {executor.submit(_run_seed, task): task["seed"] for task in tasks}
+        pending = set(futures)  # not yet collected
         running: dict[int, int] = {}  # seed -> worker pid, for the seeds started and not yet done
-        state = {"broken": False}
+        broken = False
 
-        def drain() -> None:
-            _drain(events, running)
-            self.started.update(running)
+        def note_started() -> None:
+            while not events.empty():
+                seed, pid = events.get()
+                running[seed] = pid
+                self.started.add(seed)
 
-        handled: set = set()
-
-        def collect(done) -> None:
+        def collect(timeout: float, until=FIRST_COMPLETED) -> None:
+            """Wait up to ``timeout`` for seeds to end; record the ended ones."""
+            nonlocal broken
+            done, _ = wait(pending, timeout=timeout, return_when=until)
+            note_started()
             for future in done:
-                if future in handled or future.cancelled():
+                pending.discard(future)
+                if future.cancelled():
                     continue
-                handled.add(future)
                 try:
                     outcome = future.result()
                 except BrokenProcessPool:
-                    state["broken"] = True
+                    broken = True
                     continue
                 running.pop(futures[future], None)
-                if outcome["status"] != "pending":
-                    self.record(outcome)
+                self.record(outcome)
 
         interrupted = False
         try:
-            pending = set(futures)
             while pending:
-                done, pending = wait(pending, timeout=_POLL_SECONDS, return_when=FIRST_COMPLETED)
-                drain()
-                collect(done)
+                collect(_POLL_SECONDS)
                 self.show_running(running)
-            if state["broken"]:
-                drain()
-                return [s for s in running if s not in self.results]
+            if broken:
+                note_started()
+                return [s for s in running if s not in self.outcomes]
             return None
         except KeyboardInterrupt:
             interrupted = True
-            self._stop_pool(futures, drain, running, collect)
+            # Ctrl-C: cancel the queued seeds, ask the running ones to checkpoint (SIGINT), kill stragglers.
+            for future in futures:
+                future.cancel()
+            self.line(
+                f"stopping: asking the running seeds to save a checkpoint (up to {STOP_GRACE_SECONDS:.0f} s; "
+                "Ctrl-C again to kill them now)"
+            )
+            deadline = time.monotonic() + STOP_GRACE_SECONDS
+            try:
+                while pending and time.monotonic() < deadline:
+                    note_started()
+                    # Repeated: a worker still setting up its run has not installed the loop's handler yet.
+                    _signal_all(running.values(), signal.SIGINT)
+                    collect(_POLL_SECONDS, until=ALL_COMPLETED)
+            except KeyboardInterrupt:
+                pass
+            collect(0)
+            _signal_all(running.values(), signal.SIGKILL)
             raise
         finally:
             executor.shutdown(wait=not interrupted, cancel_futures=True)
             if not interrupted:
                 events.close()
-            self.progress.running({})
-
-    def _stop_pool(self, futures, drain, running: dict[int, int], collect) -> None:
-        """Ctrl-C: cancel queued seeds, ask running ones to checkpoint (SIGINT), kill stragglers."""
-        for future in futures:
-            future.cancel()
-        self.progress.line(
-            f"stopping: asking the running seeds to save a checkpoint (up to {STOP_GRACE_SECONDS:.0f} s; "
-            "Ctrl-C again to kill them now)"
-        )
-        deadline = time.monotonic() + STOP_GRACE_SECONDS
-        not_done = {f for f in futures if not f.done()}
-        try:
-            while not_done and time.monotonic() < deadline:
-                drain()
-                # Repeated: a worker still setting up its run has not installed the loop's handler yet.
-                _signal_all(running.values(), signal.SIGINT)
-                done, not_done = wait(not_done, timeout=_POLL_SECONDS)
-                collect(done)
-        except KeyboardInterrupt:
-            pass
-        collect({f for f in futures if f.done()})
-        drain()
-        _signal_all(running.values(), signal.SIGKILL)
+            self.show_running(())
 
     # ---- ray
 
@@ -540,15 +505,12 @@ class _Executor:
         def settle(ref) -> None:
             seed = inflight.pop(ref)
             try:
-                outcome = ray.get(ref)
+                self.record(ray.get(ref))
             except ray.exceptions.TaskCancelledError:
-                outcome = {"seed": seed, "status": "interrupted", "error": "cancelled by Ctrl-C"}
+                self.record({"seed": seed, "status": "interrupted", "error": "cancelled by Ctrl-C"})
             except ray.exceptions.RayError as exc:
-                text = str(exc).strip()
-                first = text.splitlines()[0] if text else ""
-                outcome = {"seed": seed, "status": "failed", "error": f"{type(exc).__name__}: {first}"}
-            if outcome["status"] != "pending":
-                self.record(outcome)
+                first = (str(exc).strip().splitlines() or [""])[0]
+                self.record({"seed": seed, "status": "failed", "error": f"{type(exc).__name__}: {first}"})
 
         try:
             while queue or inflight:
@@ -561,7 +523,7 @@ class _Executor:
                     settle(ref)
                 self.show_running(inflight.values())
         except KeyboardInterrupt:
-            self.progress.line("stopping: cancelling the running Ray tasks (each saves a checkpoint first)")
+            self.line("stopping: cancelling the running Ray tasks (each saves a checkpoint first)")
             for ref in inflight:
                 ray.cancel(ref)  # force=False raises KeyboardInterrupt in the task, whose loop checkpoints
             try:
@@ -574,23 +536,14 @@ class _Executor:
                 ray.cancel(ref, force=True)
             raise
         finally:
-            self.progress.running({})
+            self.show_running(())
 
 
 # --------------------------------------------------------------------------- sweep
 
 
-def sweep(
-    algo: str,
-    env: str,
-    seeds: str | int | Iterable[int],
-    out,
-    steps: int | None = None,
-    jobs: int | None = None,
-    backend: str = "local",
-    overrides=None,
-    progress: bool | str = True,
-) -> SweepResult:
+def sweep(algo: str, env: str, seeds: str | int | Iterable[int], out, steps: int | None = None, jobs: int | None = None,
+          backend: str = "local", overrides=None, progress: bool | str = True) -> SweepResult:
     """Train ``algo`` on ``env`` once per seed, each run in ``out/seed_<seed>/``; resumable.
 
     Args:
@@ -627,38 +580,39 @@ def sweep(
         raise SweepError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}")
     if backend == "ray" and importlib.util.find_spec("ray") is None:
         raise SweepError(_NO_RAY)
-    if jobs is not None and (isinstance(jobs, bool) or int(jobs) != jobs or jobs < 1):
-        raise SweepError(f"jobs must be a positive integer, got {jobs!r}")
+    jobs = None if jobs is None else _check_positive("jobs", jobs)
     out = Path(out).absolute()
     if out.exists() and not out.is_dir():
         raise SweepError(f"{out} is a file; --out must be a folder for the seeds' run directories")
     if (out / "config.json").exists():
         raise SweepError(f"{out} is a single run directory; give the sweep its own folder")
     config = make_config(algo, overrides, env)  # with its tuned settings, as train() makes it
-    hyperparameters = _canonical(config.to_dict())
     steps = _resolve_steps(steps, out)
+    # The hyperparameters as a run's config.json holds them (JSON), to compare with the runs already there.
+    hyperparameters = json.loads(json.dumps(config.to_dict(), default=str))
     expected = {"algo": algo, "env_id": env, "total_steps": steps, "hyperparameters": hyperparameters}
 
-    results: dict[int, dict] = {}
+    outcomes: dict[int, dict] = {}  # seed -> _run_seed's dict, for the seeds settled (now or before)
     tasks: list[dict] = []
     resumed: set[int] = set()
     for seed in seeds:
         path = seed_dir(out, seed)
+        config_file = path / "config.json"
         try:
-            saved = _read_config(path)
+            saved = json.loads(config_file.read_text()) if config_file.exists() else None
         except (OSError, ValueError) as exc:
-            results[seed] = {"seed": seed, "status": "failed", "error": f"cannot read {path / 'config.json'}: {exc}"}
+            outcomes[seed] = {"seed": seed, "status": "failed", "error": f"cannot read {config_file}: {exc}"}
             continue
         if saved is not None:
             differs = _mismatch(saved, expected)
             if differs:
                 state = "finished" if saved.get("finished") else "interrupted"
-                results[seed] = {"seed": seed, "status": "failed",
-                                 "error": f"{path} holds a {state} run with a different {'; '.join(differs)}; "
-                                          "use another --out (or delete that folder)"}
+                outcomes[seed] = {"seed": seed, "status": "failed",
+                                  "error": f"{path} holds a {state} run with a different {'; '.join(differs)}; "
+                                           "use another --out (or delete that folder)"}
                 continue
             if saved.get("finished"):
-                results[seed] = {"seed": seed, "status": "skipped", "summary": saved.get("summary")}
+                outcomes[seed] = {"seed": seed, "status": "skipped", "summary": saved.get("summary")}
                 continue
             if (path / "checkpoint.pt").exists():
                 resumed.add(seed)
@@ -668,39 +622,25 @@ def sweep(
         _check_env(algo, env, config, steps)
         out.mkdir(parents=True, exist_ok=True)
 
-    def as_result(outcome: dict) -> SeedResult:
-        seed = outcome["seed"]
-        return SeedResult(seed=seed, path=seed_dir(out, seed), status=outcome["status"], resumed=seed in resumed,
-                          error=outcome.get("error"), traceback=outcome.get("traceback"),
-                          summary=outcome.get("summary"), seconds=outcome.get("seconds"))
-
-    bar = _Progress(len(seeds), len(results), steps, progress,
-                    desc=f"{algo} {env} {len(seeds)} seed{'s' if len(seeds) > 1 else ''}")
-
-    def record(outcome: dict) -> None:
-        results[outcome["seed"]] = outcome
-        bar.done(as_result(outcome))
-
     def final() -> SweepResult:
-        ordered = [as_result(results.get(s, {"seed": s, "status": "pending"})) for s in seeds]
-        return SweepResult(out=out, results=ordered)
+        return SweepResult(out=out, results=[
+            SeedResult(path=seed_dir(out, s), resumed=s in resumed, **outcomes.get(s, {"seed": s, "status": "pending"}))
+            for s in seeds
+        ])
 
-    executor = _Executor(tasks, results, bar, record)
+    executor = _Executor(tasks, outcomes, steps, len(seeds), progress,
+                         desc=f"{algo} {env} {len(seeds)} seed{'s' if len(seeds) > 1 else ''}")
     try:
-        if not tasks:
-            pass
-        elif backend == "ray":
+        if tasks and backend == "ray":
             executor.ray(jobs)
-        elif (jobs or 1) == 1:
-            for task in tasks:
-                task["progress"] = progress is True
-            executor.in_process()
+        elif tasks and (jobs or 1) > 1:
+            executor.local_pool(jobs)
         else:
-            executor.local_pool(int(jobs))
+            executor.in_process(show_bars=progress is True)
     except KeyboardInterrupt:
-        for seed in executor.started - set(results):  # killed after the grace period: last periodic checkpoint
-            results[seed] = {"seed": seed, "status": "interrupted", "error": "stopped"}
+        for seed in executor.started - set(outcomes):  # killed after the grace period: last periodic checkpoint
+            outcomes[seed] = {"seed": seed, "status": "interrupted", "error": "stopped"}
         raise SweepInterrupted(final()) from None
     finally:
-        bar.close()
+        executor.bar.close()
     return final()

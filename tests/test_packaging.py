@@ -104,3 +104,9 @@ def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     assert re.search(r"^make test$", ci, re.M)
 
+
+def test_a_hung_test_fails_instead_of_holding_ci(pytestconfig):
+    # pytest-timeout is active in this run (make test installs it) with the project's limit
+    assert pytestconfig.pluginmanager.hasplugin("timeout")
+    assert 0 < float(pytestconfig.getini("timeout")) <= 900
+    assert pytestconfig.getini("timeout_method") == "thread"

@@ -126,8 +126,7 @@ def _collect_unrolls(n_unrolls, env_id="CartPole-v1", num_envs=3, unroll_length=
             if len(sent) == n_unrolls:
                 stop.set()
 
-    _actor_main(0, env_id, (16,), unroll_length, num_envs, seed, shared, mp.Value("l", 5), mp.Lock(), Queue(),
-                stop)
+    _actor_main(0, env_id, (16,), unroll_length, num_envs, seed, shared, mp.Value("l", 5, lock=False), Queue(), stop)
     return sent, policy
 
 
@@ -312,6 +311,38 @@ def test_a_crashed_actor_is_restarted_and_the_learner_goes_on(tmp_path):
     assert run.config["summary"]["actor_restarts"] >= 1
     assert run.config["summary"]["steps"] >= 60_000
     assert run.metrics["actor_restarts"].max() >= 1
+
+
+def test_an_actor_killed_holding_its_queues_lock_blocks_nothing_after_its_restart():
+    """A SIGKILL can land while an actor's queue feeder holds the queue's write lock (or a
+    slot of its capacity): with one queue per actor, the restarted actor gets a fresh one."""
+    import os
+    import signal
+    import time
+
+    from rlcourse.impala import IMPALAConfig, LocalActors, _networks
+
+    config = IMPALAConfig(num_actors=2, envs_per_actor=1, unroll_length=8, queue_size=2, batch_size=2,
+                          start_method="fork")
+    pool = LocalActors("CartPole-v1", config, seed_of=lambda i: i)
+    pool.publish(_networks(4, 2, config.hidden)[0].state_dict(), 0)
+    pool.start()
+    try:
+        first = pool.queues[0]
+        first._wlock.acquire()  # as a writer killed mid-send leaves it (multiprocessing.Queue's own lock)
+        os.kill(pool.processes[0].pid, signal.SIGKILL)
+        pool.processes[0].join(timeout=10)
+        assert pool.dead() == [(0, "exit code -9")]
+        pool.restart(0)
+        assert pool.queues[0] is not first
+        seen, deadline = set(), time.monotonic() + 60
+        while seen != {0, 1} and time.monotonic() < deadline:
+            item = pool.get(timeout=1.0)
+            if item is not None:
+                seen.add(item["actor"])
+        assert seen == {0, 1}  # both actors deliver, the restarted one included
+    finally:
+        pool.close()
 
 
 def test_impala_bad_configuration_is_one_clear_error(tmp_path):
