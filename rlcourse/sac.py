@@ -87,12 +87,14 @@ def alpha_loss(log_alpha: torch.Tensor, log_prob, target_entropy: float) -> torc
 class SACConfig(ActorCriticConfig):
     """SAC hyperparameters; defaults follow Haarnoja et al. 2018b, Table 1 (256-256, Adam
     3e-4, batch 256, τ = 0.005, one update per step, target entropy −|A|) except
-    ``learning_starts``, smaller so that CPU budgets leave room to learn. The shared ones
+    ``learning_starts``, smaller so that CPU budgets leave room to learn, and the initial
+    temperature, which the papers do not state (α₀ = 1, as stable-baselines3). The shared ones
     are :class:`ActorCriticConfig`'s; evaluation uses the deterministic policy tanh(μ(s))."""
 
     learning_rate: float = hp(3e-4, "Adam step size of actor, critics and temperature.", positive)
     learn_alpha: bool = hp(True, "Learn the temperature α towards the target entropy (else fixed).")
-    alpha: float = hp(0.2, "Initial α when learned, the fixed α otherwise.", positive)
+    alpha: float = hp(1.0, "Initial α when learned (1, as stable-baselines3 and CleanRL: on Pendulum-v1 it "
+                      "reached −200 sooner than 0.2, docs/benchmarks.md), the fixed α otherwise.", positive)
     target_entropy: float | None = hp(None, "H̄ for learned α (default −|A|).")
 
     def validate(self) -> None:
