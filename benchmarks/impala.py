@@ -150,35 +150,41 @@ def throughput_verdict(results: dict) -> str:
     return "\n".join(f"- {line}" for line in lines)
 
 
-def scaling(args) -> None:
-    """Where the design stops scaling: one actor process's frames/s and the learner's
-    frames/s, each measured alone on one core, for the sizes that matter."""
+
+def actor_frames_per_s(envs: int, frames: int) -> float:
+    """Env frames per second of one actor (the real actor loop, CartPole-v1, unrolls of 16
+    steps, a 64-64 policy) stepping ``envs`` envs, its unrolls going into a list."""
     import multiprocessing as mp
     import threading
 
+    from rlcourse.impala import _actor_main, _networks
+
+    policy, _ = _networks(4, 2, (64, 64))
+    shared = {k: v.clone() for k, v in policy.state_dict().items()}
+    stop, sent = threading.Event(), []
+
+    class Queue:
+        def put(self, item, timeout=None):
+            sent.append(item)
+            if len(sent) * 16 * envs >= frames:
+                stop.set()
+
+    start = time.perf_counter()
+    _actor_main(0, "CartPole-v1", (64, 64), 16, envs, 0, shared, mp.Value("l", 0, lock=False), Queue(), stop)
+    return len(sent) * 16 * envs / (time.perf_counter() - start)
+
+
+def scaling(args) -> None:
+    """Where the design stops scaling: one actor process's frames/s and the learner's
+    frames/s, each measured alone on one core, for the sizes that matter."""
     import gymnasium as gym
     import torch
 
     from rlcourse.common.seeding import set_torch_threads
-    from rlcourse.impala import IMPALAConfig, IMPALALearner, _actor_main, _networks
+    from rlcourse.impala import IMPALAConfig, IMPALALearner
 
     set_torch_threads()
-    actor_rows = []
-    for envs in (1, 8, 32):
-        frames = 40_000
-        policy, _ = _networks(4, 2, (64, 64))
-        shared = {k: v.clone() for k, v in policy.state_dict().items()}
-        stop, sent = threading.Event(), []
-
-        class Queue:
-            def put(self, item, timeout=None, sent=sent, stop=stop, envs=envs, frames=frames):
-                sent.append(item)
-                if len(sent) * 16 * envs >= frames:
-                    stop.set()
-
-        start = time.perf_counter()
-        _actor_main(0, "CartPole-v1", (64, 64), 16, envs, 0, shared, mp.Value("l", 0), mp.Lock(), Queue(), stop)
-        actor_rows.append((envs, len(sent) * 16 * envs / (time.perf_counter() - start)))
+    actor_rows = [(envs, actor_frames_per_s(envs, 40_000)) for envs in (1, 8, 32)]
     env = gym.make("CartPole-v1")
     learner_rows = []
     rng = np.random.default_rng(0)

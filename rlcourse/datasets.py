@@ -4,13 +4,9 @@ Batch RL learns from a buffer gathered once by some *behaviour policy*, with no 
 interaction (Fujimoto, Meger & Precup 2019, "Off-Policy Deep Reinforcement Learning without
 Exploration", ICML). This module makes such buffers and runs the offline training loop:
 
-* :func:`collect_dataset` steps one env with a behaviour policy: a trained agent's run
-  directory (its greedy policy, rebuilt by :func:`rlcourse.registry.load_agent`), ``"random"``
-  (uniform over the action box) or a Python callable, with Gaussian noise of std σ added to
-  each action and, with probability p, a uniformly random action instead. σ is in
-  normalised units (a fraction of each dimension's half-range, as every noise scale of the
-  continuous agents, :mod:`rlcourse.common.continuous`). Noise σ > 0 with p > 0 is the
-  paper's "imperfect demonstrations" mixture; p = 1 is the random policy.
+* :func:`collect_dataset` steps one env with a behaviour policy (a trained agent's run
+  directory, ``"random"`` or a callable) plus Gaussian noise of std σ and, with probability p,
+  a uniformly random action: σ > 0 with p > 0 is the paper's "imperfect demonstrations" mixture.
 * Transitions are stored as the replay buffer stores them (:mod:`rlcourse.common.replay`):
   ``terminated`` apart from ``truncated``, the real final observation of a truncated episode
   as ``next_obs``, and no transition across a reset (the env is reset explicitly). A target
@@ -23,19 +19,16 @@ Exploration", ICML). This module makes such buffers and runs the offline trainin
   σ, p, steps, seed, episode returns, package versions, time, command). A copy of the
   metadata is written next to the file as ``FILE.json`` for reading; loading uses the copy
   inside, so the ``.npz`` alone is complete.
-* :func:`run_offline` is the training loop of offline runs (``rlcourse train ALGO --dataset
-  FILE``): it replaces :func:`rlcourse.common.runner.run_off_policy` and counts gradient
-  updates where the online loop counts env steps. See its docstring for the logs.
+* :func:`run_offline`, the loop of ``rlcourse train ALGO --dataset FILE``, replaces
+  :func:`rlcourse.common.runner.run_off_policy`: it counts gradient updates, not env steps.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
 import hashlib
 import json
 import math
 import os
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +39,7 @@ import numpy as np
 FORMAT = "rlcourse-dataset"
 FORMAT_VERSION = 1
 ARRAYS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated")
+_FLAGS = ("terminated", "truncated")  # the boolean arrays; the others are float32
 MONITOR_SEED_TAG = 4_000_037  # seeds of the monitoring episodes: SeedSequence((tag, seed, row))
 
 
@@ -70,14 +64,9 @@ class Dataset:
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.obs = np.asarray(self.obs, dtype=np.float32)
-        self.next_obs = np.asarray(self.next_obs, dtype=np.float32)
-        self.actions = np.asarray(self.actions, dtype=np.float32)
-        self.rewards = np.asarray(self.rewards, dtype=np.float32)
-        self.terminated = np.asarray(self.terminated, dtype=bool)
-        self.truncated = np.asarray(self.truncated, dtype=bool)
-        n = len(self.obs)
-        if n == 0:
+        for name in ARRAYS:
+            setattr(self, name, np.asarray(getattr(self, name), dtype=bool if name in _FLAGS else np.float32))
+        if len(self.obs) == 0:
             raise DatasetError("a dataset needs at least one transition")
         lengths = {name: len(getattr(self, name)) for name in ARRAYS}
         if len(set(lengths.values())) != 1:
@@ -110,9 +99,7 @@ class Dataset:
         out = {"transitions": len(self), "sha256": self.fingerprint(), "env_id": self.env_id,
                "behaviour": meta.get("behaviour"), "seed": meta.get("seed"),
                "episodes": meta.get("episodes"), "episode_return_mean": meta.get("episode_return_mean")}
-        if path is not None:
-            out = {"path": str(Path(path).resolve()), **out}
-        return out
+        return out if path is None else {"path": str(Path(path).resolve()), **out}
 
 
 def _space_description(space) -> dict[str, Any]:
@@ -126,23 +113,18 @@ def _space_description(space) -> dict[str, Any]:
 
 
 def save_dataset(dataset: Dataset, path, overwrite: bool = False) -> Path:
-    """Write ``dataset`` to ``path`` (one ``.npz``, name kept as given) and ``path.json``.
-
-    Atomic: the file appears complete or not at all. Refuses to replace an existing file
-    unless ``overwrite``.
-    """
+    """Write ``dataset`` to ``path`` (one ``.npz``, name kept as given) and ``path.json``, atomically:
+    the file appears complete or not at all. An existing file is an error unless ``overwrite``."""
     path = Path(path)
     if path.exists() and not overwrite:
         raise DatasetError(f"{path} already exists; choose another --out or delete it")
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-    metadata = json.dumps(dataset.metadata, sort_keys=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:  # a file object: numpy would append ".npz" to a bare name
-        np.savez(f, metadata=np.array(metadata), **{name: getattr(dataset, name) for name in ARRAYS})
+        np.savez(f, metadata=np.array(json.dumps(dataset.metadata, sort_keys=True)),
+                 **{name: getattr(dataset, name) for name in ARRAYS})
     os.replace(tmp, path)
-    side = path.with_name(path.name + ".json")
-    side.write_text(json.dumps(dataset.metadata, indent=2, sort_keys=True) + "\n")
+    path.with_name(path.name + ".json").write_text(json.dumps(dataset.metadata, indent=2, sort_keys=True) + "\n")
     return path
 
 
@@ -154,14 +136,13 @@ def load_dataset(path) -> Dataset:
     try:
         with np.load(path, allow_pickle=False) as data:
             missing = [name for name in (*ARRAYS, "metadata") if name not in data.files]
-            if missing:
-                raise DatasetError(f"{path} is not an rlcourse dataset (missing {', '.join(missing)})")
-            arrays = {name: data[name] for name in ARRAYS}
-            metadata = json.loads(str(data["metadata"]))
-    except DatasetError:
-        raise
+            if not missing:
+                arrays = {name: data[name] for name in ARRAYS}
+                metadata = json.loads(str(data["metadata"]))
     except (OSError, ValueError, EOFError) as exc:
         raise DatasetError(f"cannot read the dataset {path}: {exc}") from None
+    if missing:
+        raise DatasetError(f"{path} is not an rlcourse dataset (missing {', '.join(missing)})")
     if metadata.get("format") != FORMAT or metadata.get("format_version") != FORMAT_VERSION:
         raise DatasetError(f"{path}: unknown dataset format {metadata.get('format')!r} version "
                            f"{metadata.get('format_version')!r} (expected {FORMAT!r} version {FORMAT_VERSION})")
@@ -222,8 +203,7 @@ def _behaviour(policy, env) -> tuple[Callable[[np.ndarray], np.ndarray] | None, 
     summary = config.get("summary") or {}
     return agent.greedy, {"policy": "run", "run_dir": str(path.resolve()), "algo": config.get("algo"),
                           "run_env_id": config.get("env_id"), "run_seed": config.get("seed"),
-                          "run_total_steps": config.get("total_steps"),
-                          "run_finished": bool(config.get("finished")),
+                          "run_total_steps": config.get("total_steps"), "run_finished": bool(config.get("finished")),
                           "run_mean_recent_return": summary.get("mean_recent_return")}
 
 
@@ -233,19 +213,21 @@ def collect_dataset(policy, env, steps: int, noise: float = 0.0, random_prob: fl
     save) the transitions.
 
     Args:
-        policy: a run directory of a continuous-action agent (its greedy policy), ``"random"``
-            (uniform over the action box), or a callable obs → env action.
+        policy: a run directory of a continuous-action agent (its greedy policy, rebuilt by
+            :func:`rlcourse.registry.load_agent`), ``"random"`` (uniform over the action box), or
+            a callable obs → env action.
         env: a gymnasium env id or instance with a bounded ``Box`` action space.
-        steps: transitions to collect.
-        noise: σ of the Gaussian noise added to each behaviour action, in normalised units
-            (fraction of each dimension's half-range); the result is clipped to the bounds.
-        random_prob: probability of a uniformly random action instead (per step).
+        noise: σ of the Gaussian noise added to each behaviour action, in normalised units (a
+            fraction of each dimension's half-range, as every noise scale of the continuous
+            agents); the result is clipped to the bounds.
+        random_prob: probability p of a uniformly random action instead (per step); 1 is the
+            random policy.
         seed: seeds the env (first reset) and the noise; one seed gives one dataset.
         out: where to save the ``.npz`` (refuses to overwrite); ``None`` saves nothing.
-        progress: a progress bar.
     """
     from rlcourse.common.continuous import ActionScaler
-    from rlcourse.common.runs import package_versions
+    from rlcourse.common.runs import provenance
+    from rlcourse.common.session import progress_bar
     from rlcourse.registry import TrainError, make_env
 
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
@@ -272,14 +254,12 @@ def collect_dataset(policy, env, steps: int, noise: float = 0.0, random_prob: fl
         rng = np.random.default_rng(seed)
         obs_dim = int(np.prod(env.observation_space.shape))
         steps = int(steps)
-        arrays = {"obs": np.zeros((steps, obs_dim), np.float32), "next_obs": np.zeros((steps, obs_dim), np.float32),
-                  "actions": np.zeros((steps, scaler.dim), np.float32), "rewards": np.zeros(steps, np.float32),
-                  "terminated": np.zeros(steps, bool), "truncated": np.zeros(steps, bool)}
+        widths = {"obs": (obs_dim,), "next_obs": (obs_dim,), "actions": (scaler.dim,)}
+        arrays = {name: np.zeros((steps, *widths.get(name, ())), bool if name in _FLAGS else np.float32)
+                  for name in ARRAYS}
         returns: list[float] = []
         obs, _ = env.reset(seed=int(seed))
         ep_return = 0.0
-        from rlcourse.common.session import progress_bar
-
         bar = progress_bar(steps, 0, progress, f"collect {env_id}")
         for t in range(steps):
             # One draw of each kind per step, whichever is used, so that σ and p change the
@@ -291,12 +271,10 @@ def collect_dataset(policy, env, steps: int, noise: float = 0.0, random_prob: fl
                 normalised = np.clip(scaler.from_env(greedy(obs)) + noise * gauss, -1.0, 1.0)
             action = scaler.to_env(normalised)
             next_obs, reward, terminated, truncated, _ = env.step(action)
-            arrays["obs"][t] = np.ravel(obs)
-            arrays["actions"][t] = action
-            arrays["rewards"][t] = reward
-            arrays["next_obs"][t] = np.ravel(next_obs)  # the real final observation on truncation
-            arrays["terminated"][t] = terminated
-            arrays["truncated"][t] = truncated
+            # In the order of ARRAYS; next_obs is the real final observation on truncation.
+            transition = (np.ravel(obs), action, reward, np.ravel(next_obs), terminated, truncated)
+            for name, value in zip(ARRAYS, transition, strict=True):
+                arrays[name][t] = value
             ep_return += float(reward)
             if terminated or truncated:
                 returns.append(ep_return)
@@ -317,8 +295,7 @@ def collect_dataset(policy, env, steps: int, noise: float = 0.0, random_prob: fl
                       "noise_units": "fraction of each action dimension's half-range"},
         "steps": steps, "seed": int(seed), "episodes": len(returns),
         "episode_returns": returns, "episode_return_mean": float(np.mean(returns)) if returns else None,
-        "versions": package_versions(), "created": _dt.datetime.now().isoformat(timespec="seconds"),
-        "command": " ".join(sys.argv),
+        **provenance(),
     }
     dataset = Dataset(**arrays, metadata=metadata)
     if out is not None:
@@ -391,12 +368,11 @@ def describe(dataset: Dataset, path=None) -> str:
     if b.get("algo"):
         policy = f"{policy} ({b['algo']}, seed {b.get('run_seed')}, {b.get('run_total_steps')} steps)"
     mean = meta.get("episode_return_mean")
-    lines = [
+    return "\n".join([
         f"{path if path is not None else 'dataset'}: {len(dataset):,} transitions on {dataset.env_id}",
         f"  behaviour: {policy}; noise σ = {b.get('noise')}, random-action probability {b.get('random_prob')}",
         f"  seed {meta.get('seed')}; {meta.get('episodes')} complete episodes, mean return "
         f"{'—' if mean is None else f'{mean:.2f}'}",
         f"  terminated {int(dataset.terminated.sum())}, truncated {int(dataset.truncated.sum())}; "
         f"sha256 {dataset.fingerprint()[:16]}…; created {meta.get('created')}",
-    ]
-    return "\n".join(lines)
+    ])

@@ -57,15 +57,11 @@ def _policy_of(policy: Any) -> Callable[[np.ndarray], Any]:
 
 
 def evaluate_policy(policy, env, n_episodes: int = 10, seed: int = 0) -> Evaluation:
-    """Evaluate ``policy`` for ``n_episodes`` on ``env``.
+    """Evaluate ``policy`` for ``n_episodes`` on ``env`` (a gymnasium env id or instance).
 
-    Args:
-        policy: a callable obs → action, an rlcourse agent (its greedy policy is used) or the
-            path of a run directory (its trained agent).
-        env: a gymnasium env id or instance.
-        n_episodes: episodes to run; episode i starts from a fixed seed derived from ``seed``
-            and i, as the evaluations during training do.
-        seed: the seed of the evaluation episodes.
+    ``policy`` is a callable obs → action, an rlcourse agent (its greedy policy is used) or the
+    path of a run directory (its trained agent). Episode i starts from a fixed seed derived from
+    ``seed`` and i, as the evaluations during training do.
     """
     from rlcourse.run import make_env
 

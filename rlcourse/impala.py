@@ -1,12 +1,10 @@
 """IMPALA (Espeholt et al. 2018): V-trace, the off-policy correction of its learner.
 
-Reads top to bottom: the pure functions a lesson asks for (importance weights, V-trace),
-the config, the actor process, the learner, then ``train()``. Backend: local processes
+Reads top to bottom: the pure functions a lesson asks for (importance weights, V-trace, the
+loss), the config, the actor process, the learner, then ``train()``. Backend: local processes
 (``torch.multiprocessing``, forked or spawned; :class:`LocalActors`) or Ray actors (``backend="ray"``;
-:class:`RayActors`), one learner loop for both.
-Each actor steps several envs in lock-step (one batched forward pass per step: acting with
-a small MLP costs about as much as a CartPole step, so batching it is what makes actors
-fast) and sends their unrolls together; the learner joins sends into a [T, B] batch.
+:class:`RayActors`), one learner loop for both. Each actor steps several envs in lock-step
+(:class:`ActorCore`) and sends their unrolls together; the learner joins sends into a [T, B] batch.
 
 Actors run a behaviour policy μ (a lagging copy of the learner's policy π) and send
 unrolls x_s, a_s, r_s of length n. With truncated importance weights
@@ -28,10 +26,13 @@ target v_{s+1} of the next state, not V(x_{s+1}) (section 4.2).
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import functools
+import multiprocessing
 import queue as queue_module
 import signal
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -40,13 +41,16 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 import torch
+import torch.multiprocessing as mp
 from torch import nn
+from tqdm import TMonitor
 
-from rlcourse.common.config import Config, ConfigError, hp, non_negative, one_of, positive, positive_int, unit_interval
+from rlcourse.common.config import ConfigError, hp, non_negative, one_of, positive, positive_int, unit_interval
 from rlcourse.common.networks import mlp
 from rlcourse.common.runs import RunDir
 from rlcourse.common.session import Session
-from rlcourse.pg import _CategoricalAgent
+from rlcourse.pg import _CategoricalAgent, _check_rate, _NetworkConfig, _step
+from rlcourse.registry import TrainError
 
 __all__ = ["ActorCore", "IMPALAConfig", "IMPALALearner", "LocalActors", "RayActors", "importance_weights",
            "train", "vtrace"]
@@ -65,33 +69,22 @@ def vtrace(behaviour_log_probs, target_log_probs, rewards, discounts, values, bo
            clip_rho: float = 1.0, clip_pg_rho: float = 1.0, lambda_: float = 1.0, clip_c: float = 1.0):
     """V-trace targets and policy-gradient advantages (Espeholt et al. 2018, eq. 1, Remarks 1–2).
 
-    Args:
-        behaviour_log_probs, target_log_probs: [T, B] log μ(a_t|x_t) and log π(a_t|x_t).
-        rewards: [T, B].
-        discounts: [T, B], γ·(1 − terminated_t): 0 cuts the trace after step t.
-        values: [T, B] V(x_t) of the learner's critic.
-        bootstrap_value: [B] V(x_T), the state after the last step.
-        clip_rho: ρ̄ of the value target; clip_pg_rho: ρ̄ of the advantage; clip_c: c̄.
-        lambda_: λ ∈ [0, 1] of the traces c_i = λ·min(c̄, π/μ).
-    Returns:
-        ``(vs, pg_advantages)``, both [T, B], without gradient.
+    Time-major [T, B]: ``behaviour_log_probs`` log μ(a_t|x_t), ``target_log_probs`` log π(a_t|x_t),
+    ``rewards``, ``discounts`` γ·(1 − terminated_t) (a 0 cuts the trace after step t) and ``values``
+    V(x_t) of the learner's critic; ``bootstrap_value`` [B] is V(x_T), the state after the last step.
+    ``clip_rho`` is ρ̄ of the value target, ``clip_pg_rho`` ρ̄_pg of the advantage, ``clip_c`` c̄ and
+    ``lambda_`` λ ∈ [0, 1] of the traces c_i = λ·min(c̄, π/μ). Returns ``(vs, pg_advantages)``,
+    both [T, B], without gradient.
     """
-    as_t = {"dtype": torch.float32}
     with torch.no_grad():
-        log_mu = torch.as_tensor(behaviour_log_probs, **as_t)
-        log_pi = torch.as_tensor(target_log_probs, **as_t)
-        rewards = torch.as_tensor(rewards, **as_t)
-        discounts = torch.as_tensor(discounts, **as_t)
-        values = torch.as_tensor(values, **as_t)
-        bootstrap_value = torch.as_tensor(bootstrap_value, **as_t)
+        log_mu, log_pi, rewards, discounts, values, bootstrap_value = (
+            torch.as_tensor(x, dtype=torch.float32)
+            for x in (behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value))
         shapes = {t.shape for t in (log_mu, log_pi, rewards, discounts, values)}
         if len(shapes) != 1 or values.ndim != 2 or bootstrap_value.shape != values.shape[1:]:
-            raise ValueError(
-                "vtrace expects time-major [T, B] log-probs, rewards, discounts and values and a [B] "
-                f"bootstrap_value; got {[tuple(s) for s in shapes]} and {tuple(bootstrap_value.shape)}"
-            )
-        if not 0.0 <= lambda_ <= 1.0:
-            raise ValueError(f"lambda_ must be in [0, 1], got {lambda_}")
+            raise ValueError("vtrace expects time-major [T, B] log-probs, rewards, discounts and values and a [B] "
+                             f"bootstrap_value; got {[tuple(s) for s in shapes]} and {tuple(bootstrap_value.shape)}")
+        _check_rate("lambda_", lambda_)
         if min(clip_rho, clip_pg_rho, clip_c) <= 0:
             raise ValueError("clip_rho, clip_pg_rho and clip_c must be > 0")
         ratio = torch.exp(log_pi - log_mu)
@@ -127,7 +120,7 @@ def impala_loss(target_log_probs, entropy, values, vs, pg_advantages, value_coef
 
 
 @dataclass
-class IMPALAConfig(Config):
+class IMPALAConfig(_NetworkConfig):
     """IMPALA hyperparameters (Espeholt et al. 2018, scaled down to CartPole on a laptop).
 
     The knobs against the reward collapse the seed report found are all here: learning-rate
@@ -142,9 +135,8 @@ class IMPALAConfig(Config):
     unroll_length: int = hp(16, "Env steps per unroll (the trace length n).", positive_int)
     batch_size: int = hp(8, "Unrolls per learner update, taken in arrival order (a multiple of "
                          "envs_per_actor).", positive_int)
-    queue_size: int = hp(2, "Sends (envs_per_actor unrolls each) buffered between actors and learner, "
-                         "split evenly between the actors' queues; an actor waits when its queue is full.",
-                         positive_int)
+    queue_size: int = hp(2, "Sends (envs_per_actor unrolls each) buffered between actors and learner, split evenly "
+                         "between the actors' queues; an actor waits when its queue is full.", positive_int)
     optimizer: str = hp("rmsprop", "'rmsprop' (α = 0.99, no momentum, as Espeholt et al. 2018) or 'adam'.",
                         one_of("adam", "rmsprop"))
     optimizer_eps: float = hp(0.01, "ε of the optimizer's denominator √v + ε. Large (the paper's 0.01) damps "
@@ -160,19 +152,17 @@ class IMPALAConfig(Config):
     clip_pg_rho: float = hp(1.0, "ρ̄_pg: truncation in the policy-gradient advantage.", positive)
     clip_c: float = hp(1.0, "c̄: truncation of the trace coefficients c_i = λ·min(c̄, π/μ).", positive)
     vtrace_lambda: float = hp(1.0, "λ of the traces c_i = λ·min(c̄, π/μ).", unit_interval)
-    normalize_advantages: bool = hp(False, "Standardise the advantages of each batch (part of STABLE: a "
-                                           "failure's large advantages then move the policy no more "
-                                           "than any other batch's).")
+    normalize_advantages: bool = hp(False, "Standardise the advantages of each batch (part of STABLE: a failure's "
+                                           "large advantages then move the policy no more than any other batch's).")
     off_policy_correction: bool = hp(True, "Correct for the lag with V-trace's importance weights; False "
                                      "treats every unroll as on-policy (π/μ taken as 1: n-step returns).")
     max_policy_lag: int = hp(0, "Drop unrolls from policies more than this many updates old (0 = keep all).",
                              non_negative)
     backend: str = hp("local", "Where actors run: 'local' (processes on this machine) or 'ray' (Ray actors).")
-    start_method: str = hp("auto", "backend=local: how actor processes start. 'fork' is instant; 'spawn' "
-                           "makes each actor import torch first (about 2 s here); 'auto' forks where "
-                           "the OS can (Linux) and this process runs no other thread (forking a "
-                           "threaded process, e.g. a notebook kernel, can deadlock), else spawns.",
-                           one_of("auto", "fork", "spawn", "forkserver"))
+    start_method: str = hp("auto", "backend=local: how actor processes start. 'fork' is instant; 'spawn' makes each "
+                           "actor import torch first (about 2 s here); 'auto' forks where the OS can (Linux) and "
+                           "this process runs no other thread (forking a threaded process, e.g. a notebook kernel, "
+                           "can deadlock), else spawns.", one_of("auto", "fork", "spawn", "forkserver"))
     ray_address: str = hp("", "backend=ray: '' uses the running Ray or starts a local one; 'auto' joins the "
                           "cluster of this machine; or a cluster address.")
     hidden: tuple = hp((64, 64), "Hidden layer widths of the policy and value networks.")
@@ -184,24 +174,18 @@ class IMPALAConfig(Config):
         if self.backend not in ("local", "ray"):
             raise ConfigError(f"backend must be 'local' or 'ray', got {self.backend!r}")
         if self.batch_size % self.envs_per_actor:
-            raise ConfigError(
-                f"batch_size ({self.batch_size}) must be a multiple of envs_per_actor ({self.envs_per_actor}): "
-                "an actor sends the unrolls of all its envs together"
-            )
+            raise ConfigError(f"batch_size ({self.batch_size}) must be a multiple of envs_per_actor "
+                              f"({self.envs_per_actor}): an actor sends the unrolls of all its envs together")
         if self.batch_size > self.queue_size * self.envs_per_actor:
-            raise ConfigError(
-                f"batch_size ({self.batch_size}) must not exceed queue_size × envs_per_actor "
-                f"({self.queue_size} × {self.envs_per_actor}): a batch is taken from the unrolls waiting in the queue"
-            )
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
+            raise ConfigError(f"batch_size ({self.batch_size}) must not exceed queue_size × envs_per_actor "
+                              f"({self.queue_size} × {self.envs_per_actor}): a batch is taken from the unrolls "
+                              "waiting in the queue")
+        super().validate()
 
 
-# The configuration against the collapse (docs/benchmarks.md, "IMPALA: the reward collapse":
-# seeds that held 475 over 500k frames): the defaults plus advantage normalisation, with
-# their learning-rate decay. It learns more slowly than the defaults (the frames to 475 are
-# in the same table), which is why it is not the default: lesson 09 and short runs want the
-# fast learner. Use: IMPALAConfig(**STABLE), or --set normalize_advantages=true.
+# Against the collapse (docs/benchmarks.md, "IMPALA: the reward collapse"): the defaults plus
+# advantage normalisation. Not the default: it learns more slowly (same table), and lesson 09 and
+# short runs want the fast learner. Use: IMPALAConfig(**STABLE), or --set normalize_advantages=true.
 STABLE = {"normalize_advantages": True}
 
 
@@ -213,28 +197,18 @@ def _networks(obs_dim: int, n_actions: int, hidden) -> tuple[nn.Module, nn.Modul
     return (mlp(obs_dim, n_actions, hidden, activation=nn.Tanh), mlp(obs_dim, 1, hidden, activation=nn.Tanh))
 
 
-def _name_process(name: bytes) -> None:
-    """Name this process for ps/top (Linux PR_SET_NAME; 15 bytes), so actors can be told apart."""
-    import ctypes
-    import sys
-
+def _prctl(option: int, arg) -> None:
+    """Linux's prctl(2) for this process (15: PR_SET_NAME, 1: PR_SET_PDEATHSIG); elsewhere nothing."""
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None).prctl(15, name[:15], 0, 0, 0)
+            ctypes.CDLL(None).prctl(option, arg, 0, 0, 0)
 
 
 def _die_with_parent() -> Callable[[], bool]:
     """Make this actor end when its learner does, even if the learner was killed outright
     (SIGKILL, OOM) and never set ``stop``: Linux delivers SIGTERM on the parent's death
     (PR_SET_PDEATHSIG); everywhere, the returned check says whether the parent is gone."""
-    import ctypes
-    import multiprocessing
-    import signal
-    import sys
-
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None).prctl(1, int(signal.SIGTERM), 0, 0, 0)
+    _prctl(1, int(signal.SIGTERM))
     parent = multiprocessing.parent_process()
     return lambda: parent is not None and not parent.is_alive()
 
@@ -305,7 +279,7 @@ def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, num_envs: i
                 version, unrolls, stop) -> None:
     """A local actor process: an :class:`ActorCore` that reloads the shared weights whenever
     the learner published a new version and puts its unrolls on its own queue."""
-    _name_process(b"rlcourse-impala")
+    _prctl(15, b"rlcourse-impala")  # PR_SET_NAME (15 bytes at most): ps/top tell actors apart by it
     # A forked actor inherits the learner's SIGINT handler (which defers Ctrl-C); the default
     # one makes Ctrl-C end the actor's loop below, as in a spawned actor.
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -318,11 +292,9 @@ def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, num_envs: i
                 core.set_weights(shared, published)
             item = core.unroll()
             while not stop.is_set() and not learner_gone():
-                try:
+                with contextlib.suppress(queue_module.Full):
                     unrolls.put(item, timeout=0.5)
                     break
-                except queue_module.Full:
-                    continue
         core.close()
 
 
@@ -335,22 +307,15 @@ class IMPALALearner(_CategoricalAgent):
     """The learner's policy and value networks, its optimiser, and the V-trace update."""
 
     NAME = "impala"
-    METRIC_COLUMNS = ["policy_loss", "value_loss", "entropy", "grad_norm", "updates", "policy_lag",
-                      "frames_per_s", "actor_restarts"]
+    METRIC_COLUMNS = [*_CategoricalAgent.METRIC_COLUMNS, "policy_lag", "frames_per_s", "actor_restarts"]
 
     def __init__(self, obs_space, action_space, config: IMPALAConfig, total_steps: int, seed: int,
                  vtrace_fn=None, loss_fn=None) -> None:
-        super().__init__(obs_space, action_space, config.hidden, seed)
-        self.config = config
+        super().__init__(obs_space, action_space, config, seed, value=True)
         self.vtrace_fn = vtrace_fn or vtrace  # a student's vtrace and impala_loss plug in here
         self.loss_fn = loss_fn or impala_loss
-        self.value = self._value_net()
-        self.params = list(self.policy.parameters()) + list(self.value.parameters())
-        if config.optimizer == "rmsprop":
-            self.optimizer = torch.optim.RMSprop(self.params, lr=config.learning_rate, alpha=0.99,
-                                                 eps=config.optimizer_eps)
-        else:
-            self.optimizer = torch.optim.Adam(self.params, lr=config.learning_rate, eps=config.optimizer_eps)
+        self.params = [*self.policy.parameters(), *self.value.parameters()]
+        self.optimizer = self._optimizer(rmsprop_eps=config.optimizer_eps, adam_eps=config.optimizer_eps)
         self.total_steps = int(total_steps)
 
     def update(self, batch: list[dict], frames: int) -> None:
@@ -361,20 +326,15 @@ class IMPALALearner(_CategoricalAgent):
                 group["lr"] = c.learning_rate * max(0.0, 1.0 - frames / self.total_steps)
         stack = {k: torch.as_tensor(np.concatenate([u[k] for u in batch], axis=1)) for k in
                  ("obs", "actions", "rewards", "terminated", "truncated", "final_obs", "log_probs")}
-        T, B = stack["actions"].shape
-        obs = stack["obs"]  # [T+1, B, obs_dim]
-        logits = self.policy(obs[:-1])
-        dist = torch.distributions.Categorical(logits=logits)
+        dist = self._distribution(stack["obs"][:-1])  # obs are [T+1, B, obs_dim]
         target_log_probs = dist.log_prob(stack["actions"])
-        values = self.value(obs).squeeze(-1)  # [T+1, B]
-        ended = (stack["terminated"] | stack["truncated"]).float()
-        rewards = stack["rewards"].float()
+        values = self.value(stack["obs"]).squeeze(-1)  # [T+1, B]
         with torch.no_grad():
             # A truncation cuts the trace (the next state in the unroll is a reset) but is not
             # terminal: its bootstrap value γ·V(real last state) moves into the reward.
             truncated = (stack["truncated"] & ~stack["terminated"]).float()
-            rewards = rewards + c.gamma * truncated * self.value(stack["final_obs"]).squeeze(-1)
-        discounts = c.gamma * (1.0 - ended)
+            rewards = stack["rewards"].float() + c.gamma * truncated * self.value(stack["final_obs"]).squeeze(-1)
+        discounts = c.gamma * (1.0 - (stack["terminated"] | stack["truncated"]).float())
         pi_log_probs = target_log_probs.detach()
         # Without the correction μ is taken to be π: every weight is 1 and V-trace reduces to
         # the on-policy n-step return (Espeholt et al. 2018, Remark 2; their "no correction").
@@ -387,43 +347,20 @@ class IMPALALearner(_CategoricalAgent):
             pg_adv = (pg_adv - pg_adv.mean()) / (pg_adv.std() + 1e-8)
         entropy = dist.entropy()
         loss = self.loss_fn(target_log_probs, entropy, values[:-1], vs, pg_adv, c.value_coef, c.entropy_coef)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, c.max_grad_norm if c.max_grad_norm > 0 else 1e12)
-        self.optimizer.step()
+        grad_norm = _step(self.optimizer, loss, self.params, c.max_grad_norm or 1e12)  # 0 = off (a bound of 1e12)
         self.updates += 1
         with torch.no_grad():  # the loss's parts, for metrics.csv
             self.last = {"policy_loss": float(-(target_log_probs * pg_adv).mean()),
                          "value_loss": float(0.5 * ((vs - values[:-1]) ** 2).mean()),
-                         "entropy": float(entropy.mean()), "grad_norm": grad_norm.item()}
-
-    def state_dict(self) -> dict:
-        return {**self._base_state(), "value": self.value.state_dict(), "optimizer": self.optimizer.state_dict()}
-
-    def load_state_dict(self, state: dict) -> None:
-        self._load_base_state(state)
-        self.value.load_state_dict(state["value"])
-        self.optimizer.load_state_dict(state["optimizer"])
-
-
-def _spec_of(env):
-    spec = env.spec
-    if spec is None:
-        raise ValueError("impala needs an env id or an env made by gymnasium.make (actors re-make it by its spec)")
-    return spec
+                         "entropy": float(entropy.mean()), "grad_norm": grad_norm}
 
 
 def resolve_start_method(requested: str) -> str:
     """The multiprocessing start method for ``start_method`` (see :class:`IMPALAConfig`)."""
-    import multiprocessing
-    import threading
-
     if requested != "auto":
         return requested
     # tqdm's monitor thread (started by any progress bar, even a disabled one) does not count:
     # it sleeps between checks of tqdm's own bars, which an actor never touches.
-    from tqdm import TMonitor
-
     others = [t for t in threading.enumerate() if t is not threading.current_thread() and not isinstance(t, TMonitor)]
     if "fork" in multiprocessing.get_all_start_methods() and sys.platform.startswith("linux") and not others:
         return "fork"
@@ -440,14 +377,12 @@ class LocalActors:
     POLL_SECONDS = 0.001  # the learner's pause between looks at empty queues
 
     def __init__(self, spec, config: IMPALAConfig, seed_of) -> None:
-        import torch.multiprocessing as mp
-
         self.start_method = resolve_start_method(config.start_method)
         self.ctx, self.spec, self.config, self.seed_of = mp.get_context(self.start_method), spec, config, seed_of
         self.shared: dict | None = None
         self.version, self.stop = self.ctx.Value("l", 0, lock=False), self.ctx.Event()
         self.per_actor = -(-config.queue_size // config.num_actors)  # ceil: at least queue_size sends in all
-        self.queues: list = []
+        self.queues: list = []  # one bounded queue per actor
         self.processes: list = []
         self.next_queue = 0
 
@@ -463,8 +398,7 @@ class LocalActors:
         c = self.config
         p = self.ctx.Process(target=_actor_main, name=f"rlcourse-impala-actor-{actor_id}", daemon=True,
                              args=(actor_id, self.spec, c.hidden, c.unroll_length, c.envs_per_actor,
-                                   self.seed_of(actor_id), self.shared, self.version, self.queues[actor_id],
-                                   self.stop))
+                                   self.seed_of(actor_id), self.shared, self.version, self.queues[actor_id], self.stop))
         p.start()
         return p
 
@@ -527,8 +461,8 @@ class RayActors:
             ray.init(address=config.ray_address or None, include_dashboard=False, log_to_driver=False,
                      ignore_reinit_error=True)
         self.remote_core = ray.remote(num_cpus=1, max_restarts=0)(ActorCore)
-        self.actors: list = []
-        self.sent_version: list[int] = []
+        self.actors: list = [None] * config.num_actors
+        self.sent_version = [-1] * config.num_actors
         self.in_flight: dict = {}  # object ref → actor id
         self.starting: dict = {}  # ref of a new actor's first set_weights → actor id
         self.failed: dict[int, str] = {}
@@ -544,21 +478,16 @@ class RayActors:
             self.sent_version[actor_id] = self.version
         self.in_flight[actor.unroll.remote()] = actor_id
 
-    def _create(self, actor_id: int):
-        c = self.config
-        return self.remote_core.remote(actor_id, self.spec, c.hidden, c.unroll_length,
-                                        c.envs_per_actor, self.seed_of(actor_id))
-
     def _launch(self, actor_id: int) -> None:
         # Unrolls are queued only once the actor is up: queued behind a start-up of seconds,
         # they would carry weights hundreds of updates old.
-        self.actors[actor_id] = self._create(actor_id)
+        c = self.config
+        self.actors[actor_id] = self.remote_core.remote(actor_id, self.spec, c.hidden, c.unroll_length,
+                                                        c.envs_per_actor, self.seed_of(actor_id))
         self.sent_version[actor_id] = self.version
         self.starting[self.actors[actor_id].set_weights.remote(self.weights, self.version)] = actor_id
 
     def start(self) -> None:
-        self.actors = [None] * self.config.num_actors
-        self.sent_version = [-1] * len(self.actors)
         for i in range(len(self.actors)):
             self._launch(i)
 
@@ -566,26 +495,17 @@ class RayActors:
         ready, _ = self.ray.wait([*self.in_flight, *self.starting], num_returns=1, timeout=timeout)
         if not ready:
             return None
-        if ready[0] in self.starting:
-            actor_id = self.starting.pop(ready[0])
-            try:
-                self.ray.get(ready[0])
-            except self.ray.exceptions.RayError as exc:
-                self.failed[actor_id] = type(exc).__name__
-                return None
-            for _ in range(self.IN_FLIGHT):
-                self._submit(actor_id)
-            return None
-        actor_id = self.in_flight.pop(ready[0])
+        first = ready[0] in self.starting  # a new actor's first set_weights: it is up, or failed to start
+        actor_id = (self.starting if first else self.in_flight).pop(ready[0])
         try:
             item = self.ray.get(ready[0])
         except self.ray.exceptions.RayError as exc:
             self.failed[actor_id] = type(exc).__name__
-            for ref in [r for r, i in self.in_flight.items() if i == actor_id]:
-                del self.in_flight[ref]
+            self.in_flight = {ref: i for ref, i in self.in_flight.items() if i != actor_id}  # its other calls fail too
             return None
-        self._submit(actor_id)
-        return item
+        for _ in range(self.IN_FLIGHT if first else 1):
+            self._submit(actor_id)
+        return None if first else item
 
     def dead(self) -> list[tuple[int, str]]:
         return list(self.failed.items())
@@ -619,7 +539,9 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
         def seed_of(actor_id: int) -> int:
             return seed * 1000 + actor_id + 100 * restarts + 7919 * learner.updates
 
-        pool = (RayActors if c.backend == "ray" else LocalActors)(_spec_of(env), c, seed_of)
+        if env.spec is None:
+            raise ValueError("impala needs an env id or an env made by gymnasium.make (actors re-make it by its spec)")
+        pool = (RayActors if c.backend == "ray" else LocalActors)(env.spec, c, seed_of)
         pool.publish(learner.policy.state_dict(), learner.updates)
         failed_starts = 0  # restarts since the last unroll arrived: a crash loop is an error
         lags: deque[int] = deque(maxlen=100)
@@ -637,13 +559,9 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
                     restarts += 1
                     failed_starts += 1
                     if failed_starts > MAX_FAILED_STARTS * c.num_actors:
-                        from rlcourse.registry import TrainError
-
-                        raise TrainError(
-                            f"impala: actors keep dying before sending anything ({failed_starts} restarts, "
-                            f"last: {why}). From a script, the code that trains must sit under "
-                            "`if __name__ == '__main__':` (spawned actors import it)"
-                        )
+                        raise TrainError(f"impala: actors keep dying before sending anything ({failed_starts} "
+                                         f"restarts, last: {why}). From a script, the code that trains must sit "
+                                         "under `if __name__ == '__main__':` (spawned actors import it)")
                     print(f"impala: actor {i} died ({why}); restarted", flush=True)
                     pool.restart(i)
                 before = session.step
@@ -680,8 +598,7 @@ def train(env, steps: int, seed: int = 0, out=None, config: IMPALAConfig | None 
     :class:`rlcourse.run.Run`. Asynchronous: one seed does not give identical metrics.
 
     ``vtrace_fn`` and ``loss_fn`` plug in custom (e.g. a student's) :func:`vtrace` and
-    :func:`impala_loss`, with the same signatures; they run in the learner, in this process.
-    """
+    :func:`impala_loss`, with the same signatures; they run in the learner, in this process."""
     from rlcourse.run import train_agent
 
     return train_agent("impala", env, steps, seed, out, config or IMPALAConfig(), resume, progress,

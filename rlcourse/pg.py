@@ -21,9 +21,6 @@ Pitfalls this module handles, and its tests check:
   and is masked out of every loss (see :mod:`rlcourse.common.onpolicy`).
 * Like nearly every implementation (Spinning Up, stable-baselines3), the γ^t factor of the
   exact discounted-objective gradient is dropped (Nota & Thomas 2020 discuss the bias).
-
-Only ``Discrete`` action spaces are supported (a categorical policy); a ``Box`` action space
-is rejected with a ``ValueError`` pointing to ddpg, td3 and sac.
 """
 
 from __future__ import annotations
@@ -36,43 +33,37 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from rlcourse.common.config import (
-    Config,
-    ConfigError,
-    hp,
-    non_negative,
-    one_of,
-    positive,
-    positive_int,
-    unit_interval,
-)
+from rlcourse.common.config import Config, ConfigError, hp, non_negative, one_of, positive, positive_int, unit_interval
 from rlcourse.common.networks import mlp
 
 # --- pure functions ----------------------------------------------------------------------
 
 
-def _as_array(x, name: str) -> np.ndarray:
+def _numpy(x) -> np.ndarray:
     if isinstance(x, torch.Tensor):
         x = x.detach().cpu().numpy()
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim not in (1, 2):
-        raise ValueError(f"{name} must be 1-D [T] or time-major [T, N], got shape {x.shape}")
-    return x
+    return np.asarray(x, dtype=np.float64)
+
+
+def _as_arrays(**arrays) -> list[np.ndarray]:
+    """The inputs as float64 numpy arrays, checked to share one shape: [T] or time-major [T, N]."""
+    out = {}
+    for name, x in arrays.items():
+        out[name] = _numpy(x)
+        if out[name].ndim not in (1, 2):
+            raise ValueError(f"{name} must be 1-D [T] or time-major [T, N], got shape {out[name].shape}")
+    if len({a.shape for a in out.values()}) != 1:
+        raise ValueError("expected equal shapes [T] or [T, N]; got "
+                         + ", ".join(f"{name} {a.shape}" for name, a in out.items()))
+    return list(out.values())
 
 
 def _like(result: np.ndarray, reference):
-    """Return ``result`` as the caller's kind: a torch tensor (of the reference's float dtype)
-    for torch input, else a float64 numpy array."""
+    """``result`` as the caller's kind: for torch input a tensor (its float dtype), else numpy."""
     if isinstance(reference, torch.Tensor):
         dtype = reference.dtype if reference.is_floating_point() else torch.float32
         return torch.as_tensor(result, dtype=dtype, device=reference.device)
     return result
-
-
-def _check_shapes(**arrays: np.ndarray) -> None:
-    shapes = {name: a.shape for name, a in arrays.items()}
-    if len(set(shapes.values())) != 1:
-        raise ValueError("expected equal shapes [T] or [T, N]; got " + ", ".join(f"{k} {v}" for k, v in shapes.items()))
 
 
 def _check_rate(name: str, value: float) -> None:
@@ -93,30 +84,18 @@ def discounted_returns(rewards, terminated, gamma: float, bootstrap_value=0.0):
     bootstrap from); split the sequence there, or use :func:`gae` with λ = 1, whose advantages
     plus values are these returns with bootstrapping at every truncation.
 
-    Args:
-        rewards: [T] (or time-major [T, N]) rewards, numpy / torch / list.
-        terminated: same shape, bools or 0/1.
-        gamma: discount in [0, 1].
-        bootstrap_value: scalar, or [N] for [T, N] input: the value of the state after step T − 1.
-    Returns:
-        Same shape as ``rewards``: a torch tensor (no grad) for torch input, else float64 numpy.
+    ``rewards`` and ``terminated`` (bools or 0/1) are [T] or time-major [T, N] (numpy, torch or
+    list), γ = ``gamma`` is in [0, 1] and ``bootstrap_value`` is a scalar, or [N] for [T, N] input.
+    The result has their shape: a torch tensor (no grad) for torch input, else float64 numpy.
     """
-    r = _as_array(rewards, "rewards")
-    d = _as_array(terminated, "terminated")
-    _check_shapes(rewards=r, terminated=d)
+    r, d = _as_arrays(rewards=rewards, terminated=terminated)
     _check_rate("gamma", gamma)
-    running = np.broadcast_to(_as_array_or_scalar(bootstrap_value), r.shape[1:]).astype(np.float64)
+    running = np.broadcast_to(_numpy(bootstrap_value), r.shape[1:]).astype(np.float64)
     out = np.empty_like(r)
     for t in range(r.shape[0] - 1, -1, -1):
         running = r[t] + gamma * (1.0 - d[t]) * running
         out[t] = running
     return _like(out, rewards)
-
-
-def _as_array_or_scalar(x) -> np.ndarray:
-    if isinstance(x, torch.Tensor):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x, dtype=np.float64)
 
 
 def gae(rewards, values, next_values, terminated, truncated, gamma: float, lam: float):
@@ -132,19 +111,12 @@ def gae(rewards, values, next_values, terminated, truncated, gamma: float, lam: 
     λ = 0 gives the one-step TD error δ_t; λ = 1 gives G_t − V(s_t), the bootstrapped
     Monte-Carlo advantage. The value targets are ``advantages + values`` (the λ-returns).
 
-    Args:
-        rewards, values, next_values: [T] or time-major [T, N] (numpy / torch / list).
-        terminated, truncated: same shape, bools or 0/1.
-        gamma, lam: discount γ and trace parameter λ, both in [0, 1].
-    Returns:
-        Advantages, same shape: a torch tensor (no grad) for torch input, else float64 numpy.
+    The five sequences are [T] or time-major [T, N] (numpy, torch or list; the flags bools or
+    0/1), γ = ``gamma`` and λ = ``lam`` are in [0, 1]. The advantages have the sequences' shape:
+    a torch tensor (no grad) for torch input, else float64 numpy.
     """
-    r = _as_array(rewards, "rewards")
-    v = _as_array(values, "values")
-    v_next = _as_array(next_values, "next_values")
-    term = _as_array(terminated, "terminated")
-    trunc = _as_array(truncated, "truncated")
-    _check_shapes(rewards=r, values=v, next_values=v_next, terminated=term, truncated=trunc)
+    r, v, v_next, term, trunc = _as_arrays(rewards=rewards, values=values, next_values=next_values,
+                                           terminated=terminated, truncated=truncated)
     _check_rate("gamma", gamma)
     _check_rate("lam", lam)
     delta = r + gamma * (1.0 - term) * v_next - v
@@ -167,13 +139,10 @@ def normalize(x: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
 def reinforce_loss(log_probs: torch.Tensor, returns, baseline=None, normalize_weights: bool = False) -> torch.Tensor:
     """−mean_t log π(a_t|s_t)·(G_t − b(s_t)): the REINFORCE surrogate (Williams 1992).
 
-    Args:
-        log_probs: [B] log π_θ(a_t|s_t), with grad.
-        returns: [B] returns-to-go G_t.
-        baseline: optional [B] b(s_t); detached here, so the baseline is fitted by its own loss.
-        normalize_weights: standardise G_t − b(s_t) over the batch (a common variance reduction).
-    Returns:
-        Scalar loss whose gradient is the negative policy-gradient estimate.
+    ``log_probs`` [B] (with grad), ``returns`` [B] G_t, an optional ``baseline`` [B] b(s_t),
+    detached here so that the baseline is fitted by its own loss; ``normalize_weights``
+    standardises G_t − b(s_t) over the batch (a common variance reduction). The gradient of
+    the scalar loss is the negative policy-gradient estimate.
     """
     weights = torch.as_tensor(returns, dtype=log_probs.dtype).detach()
     if baseline is not None:
@@ -189,13 +158,10 @@ def a2c_loss(log_probs: torch.Tensor, entropy: torch.Tensor, values: torch.Tenso
              value_coef: float, entropy_coef: float) -> tuple[torch.Tensor, dict[str, float]]:
     """L = −mean(log π(a|s)·Â) + c_v·mean((V(s) − R)²) − c_H·mean(H[π(·|s)])  (Mnih et al. 2016).
 
-    Args:
-        log_probs, entropy, values: [B], with grad (the valid transitions only).
-        advantages: [B] Â_t (detached here; normalise beforehand if wanted).
-        returns: [B] value targets R_t = Â_t + V_old(s_t) (detached here).
-        value_coef, entropy_coef: c_v and c_H.
-    Returns:
-        ``(loss, {"policy_loss", "value_loss", "entropy"})``, the parts as floats.
+    ``log_probs``, ``entropy`` and ``values`` are [B] with grad (the valid transitions only);
+    ``advantages`` Â_t (normalised beforehand if wanted) and the value targets ``returns``
+    R_t = Â_t + V_old(s_t) are [B], detached here; c_v = ``value_coef``, c_H = ``entropy_coef``.
+    Returns ``(loss, {"policy_loss", "value_loss", "entropy"})``, the parts as floats.
     """
     advantages = torch.as_tensor(advantages, dtype=log_probs.dtype).detach()
     returns = torch.as_tensor(returns, dtype=values.dtype).detach()
@@ -206,20 +172,22 @@ def a2c_loss(log_probs: torch.Tensor, entropy: torch.Tensor, values: torch.Tenso
     value_loss = (values - returns).pow(2).mean()
     mean_entropy = entropy.mean()
     loss = policy_loss + value_coef * value_loss - entropy_coef * mean_entropy
-    return loss, {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(),
-                  "entropy": mean_entropy.item()}
+    return loss, {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(), "entropy": mean_entropy.item()}
 
 
 # --- configuration -----------------------------------------------------------------------
 
 
-def _check_hidden(hidden) -> None:
-    if not hidden or any(int(h) < 1 for h in hidden):
-        raise ConfigError(f"hidden must be a non-empty list of positive widths, got {hidden!r}")
+class _NetworkConfig(Config):
+    """The check the configs of this module and of IMPALA share: ``hidden`` lists positive widths."""
+
+    def validate(self) -> None:
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
 
 
 @dataclass
-class REINFORCEConfig(Config):
+class REINFORCEConfig(_NetworkConfig):
     """REINFORCE hyperparameters (one environment, updates after whole episodes). The
     defaults first reach a 20-episode mean of 475 on CartPole-v1 after about 50k env steps
     (see docs/benchmarks.md); like most REINFORCE agents it can dip again afterwards."""
@@ -240,12 +208,9 @@ class REINFORCEConfig(Config):
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
 
-    def validate(self) -> None:
-        _check_hidden(self.hidden)
-
 
 @dataclass
-class A2CConfig(Config):
+class A2CConfig(_NetworkConfig):
     """A2C hyperparameters: N synchronous envs, n-step rollouts, GAE, one update per rollout.
     The defaults are stable-baselines3's (its zoo's CartPole-v1 settings, ent_coef = 0); they
     reach a 20-episode mean of 475 on CartPole-v1 after about 120k env steps."""
@@ -266,38 +231,33 @@ class A2CConfig(Config):
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
 
-    def validate(self) -> None:
-        _check_hidden(self.hidden)
-
 
 # --- agents ------------------------------------------------------------------------------
 
 
 class _CategoricalAgent:
-    """What REINFORCE and A2C share: space checks, a categorical policy network, sampling from
-    a seeded generator, the greedy action, and the columns of a metrics row."""
+    """What REINFORCE, A2C and IMPALA's learner share: space checks, a categorical policy
+    network and (``value=True``) a state-value network V(s), sampling from a seeded generator,
+    the greedy action, the columns of a metrics row, and checkpoints."""
 
     NAME = "policy gradient"
     METRIC_COLUMNS = ["policy_loss", "value_loss", "entropy", "grad_norm", "updates"]
 
-    def __init__(self, obs_space: gym.Space, action_space: gym.Space, hidden, seed: int) -> None:
+    def __init__(self, obs_space: gym.Space, action_space: gym.Space, config, seed: int, value: bool) -> None:
         if not isinstance(action_space, gym.spaces.Discrete):
-            raise ValueError(
-                f"{self.NAME} here needs a Discrete action space (a categorical policy), got "
-                f"{type(action_space).__name__}; for continuous actions use ddpg, td3 or sac"
-            )
+            raise ValueError(f"{self.NAME} here needs a Discrete action space (a categorical policy), got "
+                             f"{type(action_space).__name__}; for continuous actions use ddpg, td3 or sac")
         if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
             raise ValueError(f"{self.NAME} here needs a flat Box observation space, got {obs_space}")
+        self.config = config
         self.obs_dim = int(obs_space.shape[0])
         self.n_actions = int(action_space.n)
-        self.hidden = [int(h) for h in hidden]
+        self.hidden = [int(h) for h in config.hidden]
         self.policy = mlp(self.obs_dim, self.n_actions, self.hidden, activation=nn.Tanh)
+        self.value = mlp(self.obs_dim, 1, self.hidden, activation=nn.Tanh) if value else None
         self.rng = np.random.default_rng(int(seed) + 1)
         self.updates = 0
         self.last: dict[str, float | str] = {}
-
-    def _value_net(self) -> nn.Module:
-        return mlp(self.obs_dim, 1, self.hidden, activation=nn.Tanh)
 
     def act(self, obs) -> np.ndarray:
         """Sample a ~ π(·|s) for each row of ``obs`` [N, obs_dim] → [N] ints, by inverse CDF
@@ -317,16 +277,28 @@ class _CategoricalAgent:
     def _distribution(self, obs: torch.Tensor) -> Categorical:
         return Categorical(logits=self.policy(obs))
 
+    def _optimizer(self, rmsprop_eps: float, adam_eps: float = 1e-8) -> torch.optim.Optimizer:
+        """One optimizer of ``params``, as ``config.optimizer`` says: RMSprop (α = 0.99, no momentum) or Adam."""
+        if self.config.optimizer == "rmsprop":
+            return torch.optim.RMSprop(self.params, lr=self.config.learning_rate, alpha=0.99, eps=rmsprop_eps)
+        return torch.optim.Adam(self.params, lr=self.config.learning_rate, eps=adam_eps)
+
     def metrics(self) -> dict:
         return {**{k: self.last.get(k, "") for k in ("policy_loss", "value_loss", "entropy", "grad_norm")},
                 "updates": self.updates}
 
-    def _base_state(self) -> dict:
-        return {"policy": self.policy.state_dict(), "rng": self.rng.bit_generator.state,
-                "updates": self.updates, "last": dict(self.last)}
+    def _parts(self) -> dict:
+        """The networks and optimisers the agent has, by name (REINFORCE without a baseline has no value net)."""
+        return {name: getattr(self, name) for name in ("policy", "value", "optimizer", "value_optimizer")
+                if getattr(self, name, None) is not None}
 
-    def _load_base_state(self, state: dict) -> None:
-        self.policy.load_state_dict(state["policy"])
+    def state_dict(self) -> dict:
+        return {**{name: part.state_dict() for name, part in self._parts().items()},
+                "rng": self.rng.bit_generator.state, "updates": self.updates, "last": dict(self.last)}
+
+    def load_state_dict(self, state: dict) -> None:
+        for name, part in self._parts().items():
+            part.load_state_dict(state[name])
         self.rng.bit_generator.state = state["rng"]
         self.updates, self.last = state["updates"], dict(state["last"])
 
@@ -341,16 +313,9 @@ def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, params, max_grad
 
 
 def _tensors(rollout) -> dict[str, torch.Tensor]:
-    a = rollout.arrays()
-    return {
-        "obs": torch.as_tensor(a["obs"], dtype=torch.float32),
-        "next_obs": torch.as_tensor(a["next_obs"], dtype=torch.float32),
-        "actions": torch.as_tensor(a["actions"], dtype=torch.int64),
-        "rewards": torch.as_tensor(a["rewards"], dtype=torch.float32),
-        "terminated": torch.as_tensor(a["terminated"]),
-        "truncated": torch.as_tensor(a["truncated"]),
-        "valid": torch.as_tensor(a["valid"]),
-    }
+    """The rollout's arrays as tensors: observations and rewards float32, actions int64, flags bool."""
+    dtypes = {"obs": torch.float32, "next_obs": torch.float32, "actions": torch.int64, "rewards": torch.float32}
+    return {name: torch.as_tensor(a, dtype=dtypes.get(name)) for name, a in rollout.arrays().items()}
 
 
 class REINFORCEAgent(_CategoricalAgent):
@@ -367,12 +332,10 @@ class REINFORCEAgent(_CategoricalAgent):
 
     def __init__(self, obs_space, action_space, config: REINFORCEConfig, total_steps: int, seed: int,
                  returns_fn=None, loss_fn=None) -> None:
-        super().__init__(obs_space, action_space, config.hidden, seed)
-        self.config = config
+        super().__init__(obs_space, action_space, config, seed, value=config.baseline)
         self.returns_fn = returns_fn or discounted_returns  # a student's functions plug in here
         self.loss_fn = loss_fn or reinforce_loss
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.learning_rate)
-        self.value = self._value_net() if config.baseline else None
         self.value_optimizer = (torch.optim.Adam(self.value.parameters(), lr=config.value_learning_rate)
                                 if self.value is not None else None)
 
@@ -411,19 +374,6 @@ class REINFORCEAgent(_CategoricalAgent):
             self.last["value_loss"] = value_loss.item()
         self.updates += 1
 
-    def state_dict(self) -> dict:
-        state = {**self._base_state(), "optimizer": self.optimizer.state_dict()}
-        if self.value is not None:
-            state |= {"value": self.value.state_dict(), "value_optimizer": self.value_optimizer.state_dict()}
-        return state
-
-    def load_state_dict(self, state: dict) -> None:
-        self._load_base_state(state)
-        self.optimizer.load_state_dict(state["optimizer"])
-        if self.value is not None:
-            self.value.load_state_dict(state["value"])
-            self.value_optimizer.load_state_dict(state["value_optimizer"])
-
 
 class A2CAgent(_CategoricalAgent):
     """Synchronous advantage actor-critic (Mnih et al. 2016, algorithm S3, with GAE).
@@ -441,17 +391,12 @@ class A2CAgent(_CategoricalAgent):
 
     def __init__(self, obs_space, action_space, config: A2CConfig, total_steps: int, seed: int, gae_fn=None,
                  loss_fn=None) -> None:
-        super().__init__(obs_space, action_space, config.hidden, seed)
-        self.config = config
+        super().__init__(obs_space, action_space, config, seed, value=True)
         self.gae_fn = gae_fn or gae  # a student's functions plug in here
         self.loss_fn = loss_fn or a2c_loss
         self.num_envs = config.num_envs
-        self.value = self._value_net()
         self.params = [*self.policy.parameters(), *self.value.parameters()]
-        if config.optimizer == "rmsprop":
-            self.optimizer = torch.optim.RMSprop(self.params, lr=config.learning_rate, alpha=0.99, eps=1e-5)
-        else:
-            self.optimizer = torch.optim.Adam(self.params, lr=config.learning_rate)
+        self.optimizer = self._optimizer(rmsprop_eps=1e-5)
 
     def ready(self, rollout) -> bool:
         return len(rollout) >= self.config.n_steps
@@ -475,14 +420,6 @@ class A2CAgent(_CategoricalAgent):
         grad_norm = _step(self.optimizer, loss, self.params, c.max_grad_norm)
         self.last = {**parts, "grad_norm": grad_norm}
         self.updates += 1
-
-    def state_dict(self) -> dict:
-        return {**self._base_state(), "value": self.value.state_dict(), "optimizer": self.optimizer.state_dict()}
-
-    def load_state_dict(self, state: dict) -> None:
-        self._load_base_state(state)
-        self.value.load_state_dict(state["value"])
-        self.optimizer.load_state_dict(state["optimizer"])
 
 
 # --- training ------------------------------------------------------------------------------

@@ -15,32 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
-from rlcourse.common.evaluation import EVAL_SEED_OFFSET
-
-
-def _frames(policy: Callable, env, seed: int, max_steps: int) -> tuple[list[np.ndarray], float]:
-    obs, _ = env.reset(seed=EVAL_SEED_OFFSET + seed * 1000)
-    frames, total = [env.render()], 0.0
-    for _ in range(max_steps):
-        obs, reward, terminated, truncated, _ = env.step(policy(obs))
-        total += float(reward)
-        frames.append(env.render())
-        if terminated or truncated:
-            break
-    return frames, total
+from rlcourse.common.evaluation import evaluate_policy
 
 
 def record_policy(policy: Callable, env, path, seed: int = 0, max_steps: int = 1000, fps: int | None = None,
                   size: int = 320) -> dict:
-    """Run one episode of ``policy`` (obs → action) and write it to ``path`` as a GIF.
+    """Run one episode of ``policy`` (obs → action) and write it to ``path`` as a GIF; returns
+    ``{"path", "frames", "return"}``.
 
-    Args:
-        env: a gymnasium env id, or an env with a spec (re-made with ``render_mode="rgb_array"``).
-        seed: the episode's seed (the first evaluation episode of that seed).
-        fps: frames per second (default: the env's ``render_fps``).
-        size: width and height in pixels for MuJoCo envs.
-    Returns:
-        ``{"path", "frames", "return"}``.
+    ``env`` is a gymnasium env id, or an env with a spec (re-made with ``render_mode="rgb_array"``);
+    ``seed`` picks the episode (the first evaluation episode of that seed); ``fps`` defaults to
+    the env's ``render_fps``; ``size`` is the width and height in pixels of MuJoCo frames.
     """
     import gymnasium as gym
     from PIL import Image
@@ -52,13 +37,14 @@ def record_policy(policy: Callable, env, path, seed: int = 0, max_steps: int = 1
     if spec is None:
         raise ValueError("record_policy needs an env id or an env made with gymnasium.make (it has a spec)")
     kwargs = {"render_mode": "rgb_array"}
-    spec_id = spec if isinstance(spec, str) else spec.id
-    entry = gym.spec(spec_id).entry_point
+    entry = gym.spec(spec if isinstance(spec, str) else spec.id).entry_point
     if isinstance(entry, str) and "mujoco" in entry:
         kwargs.update(width=size, height=size)
-    render_env = gym.make(spec, **kwargs)
+    # RenderCollection keeps the frame of the reset and of every step; the env's own time limit still applies.
+    render_env = gym.wrappers.RenderCollection(gym.wrappers.TimeLimit(gym.make(spec, **kwargs), int(max_steps)))
     try:
-        frames, total = _frames(policy, render_env, seed, max_steps)
+        total = float(evaluate_policy(render_env, policy, 1, seed)[0])
+        frames = render_env.render()
         fps = fps or render_env.metadata.get("render_fps") or 30
     finally:
         render_env.close()

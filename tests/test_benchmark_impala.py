@@ -18,3 +18,9 @@ def test_throughput_verdict_compares_with_a2c_and_names_configurations_that_neve
         "- Median wall time to 475, IMPALA, 2 actors, fast: 3.0 s against A2C's 8.0 s (lower; reached on 4 seeds).",
         "- Median wall time to 475, IMPALA, 2 actors, slow: 9.5 s against A2C's 8.0 s (not lower; reached on 5 seeds).",
     ]
+
+
+def test_actor_frames_per_s_runs_the_real_actor_loop():
+    from benchmarks.impala import actor_frames_per_s
+
+    assert actor_frames_per_s(envs=2, frames=64) > 0

@@ -13,6 +13,7 @@ strings from the command line; an unknown key fails with the list of known ones.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
@@ -34,31 +35,20 @@ def hp(default: Any, help: str, check: Check | None = None) -> Any:
     return dataclasses.field(default=default, metadata={"help": help, "check": check})
 
 
-def positive(x) -> str | None:
-    return None if x > 0 else "must be > 0"
+def _rule(problem: str, valid: Callable[[Any], bool]) -> Check:
+    """A check that answers ``problem`` for the values ``valid`` rejects."""
+    return lambda x: None if valid(x) else problem
 
 
-def non_negative(x) -> str | None:
-    return None if x >= 0 else "must be >= 0"
-
-
-def unit_interval(x) -> str | None:
-    return None if 0 <= x <= 1 else "must be in [0, 1]"
-
-
-def open_unit_interval(x) -> str | None:
-    return None if 0 < x <= 1 else "must be in (0, 1]"
-
-
-def positive_int(x) -> str | None:
-    return None if isinstance(x, int) and x >= 1 else "must be an integer >= 1"
+positive = _rule("must be > 0", lambda x: x > 0)
+non_negative = _rule("must be >= 0", lambda x: x >= 0)
+unit_interval = _rule("must be in [0, 1]", lambda x: 0 <= x <= 1)
+open_unit_interval = _rule("must be in (0, 1]", lambda x: 0 < x <= 1)
+positive_int = _rule("must be an integer >= 1", lambda x: isinstance(x, int) and x >= 1)
 
 
 def one_of(*choices: str) -> Check:
-    def check(x) -> str | None:
-        return None if x in choices else f"must be one of {', '.join(map(repr, choices))}"
-
-    return check
+    return _rule(f"must be one of {', '.join(map(repr, choices))}", lambda x: x in choices)
 
 
 @functools.cache
@@ -68,36 +58,28 @@ def _type_hints(cls) -> dict:
     return typing.get_type_hints(cls)
 
 
-def _optional(cls, f: dataclasses.Field) -> bool:
-    """True for fields annotated ``X | None`` (None means "the default rule", e.g. −|A|)."""
-    t = _type_hints(cls).get(f.name, str)
-    union = isinstance(t, types.UnionType) or typing.get_origin(t) is typing.Union
-    return union and type(None) in typing.get_args(t)
-
-
-def _field_type(cls, f: dataclasses.Field) -> type:
-    t = _type_hints(cls).get(f.name, str)
+def _field_type(cls, name: str) -> tuple[type, bool]:
+    """A field's type, and whether it is ``X | None`` (None means "the default rule", e.g. −|A|)."""
+    t = _type_hints(cls).get(name, str)
     if isinstance(t, types.UnionType) or typing.get_origin(t) is typing.Union:
-        t = next(a for a in typing.get_args(t) if a is not type(None))
-    return t
+        args = typing.get_args(t)
+        return next(a for a in args if a is not type(None)), type(None) in args
+    return t, False
+
+
+_BOOLEANS = {"1": True, "true": True, "yes": True, "on": True, "0": False, "false": False, "no": False, "off": False}
 
 
 def _parse(value: str, target: type, name: str):
     if target is bool:
-        lowered = value.strip().lower()
-        if lowered in {"1", "true", "yes", "on"}:
-            return True
-        if lowered in {"0", "false", "no", "off"}:
-            return False
-        raise ConfigError(f"{name}: expected true or false, got {value!r}")
+        if value.strip().lower() not in _BOOLEANS:
+            raise ConfigError(f"{name}: expected true or false, got {value!r}")
+        return _BOOLEANS[value.strip().lower()]
     if target is int:
-        try:
-            number = float(value)
-        except ValueError:
-            raise ConfigError(f"{name}: expected an integer, got {value!r}") from None
-        if not number.is_integer():
-            raise ConfigError(f"{name}: expected an integer, got {value!r}")
-        return int(number)
+        with contextlib.suppress(ValueError):
+            if float(value).is_integer():
+                return int(float(value))
+        raise ConfigError(f"{name}: expected an integer, got {value!r}")
     if target is float:
         if value.strip().lower() == "none":
             return None
@@ -117,9 +99,9 @@ class Config:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if value is None and _optional(type(self), f):
+            target, optional = _field_type(type(self), f.name)
+            if value is None and optional:
                 continue
-            target = _field_type(type(self), f)
             # Accept ints for float fields; reject bools pretending to be numbers.
             if target is float and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
@@ -129,10 +111,9 @@ class Config:
             if target is float and not math.isfinite(value):
                 raise ConfigError(f"{f.name} must be finite, got {value!r}")
             check = f.metadata.get("check")
-            if check is not None:
-                problem = check(value)
-                if problem:
-                    raise ConfigError(f"{f.name} {problem}, got {value!r}")
+            problem = check(value) if check is not None else None
+            if problem:
+                raise ConfigError(f"{f.name} {problem}, got {value!r}")
         self.validate()
 
     def validate(self) -> None:
@@ -155,16 +136,13 @@ class Config:
                     raise ConfigError(f"--set expects key=value, got {item!r}")
                 key, value = item.split("=", 1)
                 items.append((key.strip(), value.strip()))
-        fields = {f.name: f for f in dataclasses.fields(self)}
+        known = self.field_names()
         changes = {}
         for key, value in items:
-            if key not in fields:
-                raise ConfigError(
-                    f"unknown hyperparameter {key!r} for {type(self).__name__}; known: {', '.join(fields)}"
-                )
-            if isinstance(value, str):
-                value = _parse(value, _field_type(type(self), fields[key]), key)
-            changes[key] = value
+            if key not in known:
+                raise ConfigError(f"unknown hyperparameter {key!r} for {type(self).__name__}; "
+                                  f"known: {', '.join(known)}")
+            changes[key] = _parse(value, _field_type(type(self), key)[0], key) if isinstance(value, str) else value
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -172,16 +150,12 @@ class Config:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]):
-        known = set(cls.field_names())
-        unknown = set(data) - known
+        unknown = set(data) - set(cls.field_names())
         if unknown:
             raise ConfigError(f"unknown hyperparameters for {cls.__name__}: {', '.join(sorted(unknown))}")
-        data = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-        return cls(**data)
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
     @classmethod
     def help_text(cls) -> str:
-        lines = []
-        for f in dataclasses.fields(cls):
-            lines.append(f"  {f.name} = {f.default!r}\n      {f.metadata.get('help', '')}")
-        return "\n".join(lines)
+        return "\n".join(f"  {f.name} = {f.default!r}\n      {f.metadata.get('help', '')}"
+                         for f in dataclasses.fields(cls))

@@ -20,7 +20,6 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import functools
-import io
 import json
 import os
 import platform
@@ -58,6 +57,12 @@ def _installed_versions() -> dict[str, str]:
     return versions
 
 
+def provenance() -> dict[str, Any]:
+    """Where a result comes from: package versions, the time and the command line."""
+    return {"versions": package_versions(), "created": _dt.datetime.now().isoformat(timespec="seconds"),
+            "command": " ".join(sys.argv)}
+
+
 class CSVLog:
     """An append-only CSV file, flushed after every row so a kill loses nothing written.
     ``mirror(row)``, when given, also gets every row (the TensorBoard scalars of a run)."""
@@ -67,10 +72,9 @@ class CSVLog:
         self.columns = list(columns)
         self.mirror = mirror
         self.last_row: dict[str, Any] | None = None
-        new = not self.path.exists() or self.path.stat().st_size == 0
         self._file = open(self.path, "a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=self.columns, extrasaction="raise")
-        if new:
+        if self._file.tell() == 0:  # a new or empty file
             self._writer.writeheader()
             self._file.flush()
 
@@ -107,12 +111,11 @@ def _truncate_csv_after(path: Path, step: int) -> None:
         reader = csv.DictReader(f)
         columns = reader.fieldnames or []
         rows = [r for r in reader if int(float(r["step"])) <= step]
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=columns)
-    writer.writeheader()
-    writer.writerows(rows)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(buffer.getvalue())
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
     os.replace(tmp, path)
 
 
@@ -132,8 +135,7 @@ def trailing_returns(steps, returns, at, window: float):
         at: (G,) the env steps to evaluate at.
         window: the width of the window, in env steps.
     """
-    steps = np.asarray(steps, dtype=float)
-    returns = np.asarray(returns, dtype=float)
+    steps, returns = np.asarray(steps, dtype=float), np.asarray(returns, dtype=float)
     at = np.atleast_1d(np.asarray(at, dtype=float))
     totals = np.concatenate([[0.0], np.cumsum(returns)])
     last = np.searchsorted(steps, at, side="right")  # episodes ended at or before g: [0, last)
@@ -159,7 +161,6 @@ class RunDir:
     """Creates or resumes a run directory and owns its files.
 
     Args:
-        path: the directory.
         config: everything that defines the run (algorithm, env, seed, steps, hyperparameters).
         metric_columns: columns of metrics.csv after the four standard ones.
         resume: continue an interrupted run; without it an existing run is an error.
@@ -174,50 +175,41 @@ class RunDir:
     def __init__(self, path, config: dict[str, Any], metric_columns: list[str], resume: bool = False,
                  extra_logs: dict[str, list[str]] | None = None, check_state=None, tensorboard: bool = False) -> None:
         self.path = Path(path)
-        extra_logs = dict(extra_logs or {})
         self.config_path = self.path / "config.json"
+        logs = {"metrics": ["step", "episode_return", "episode_length", "wall_time", *metric_columns],
+                "eval": ["step", "eval_return", "wall_time"],
+                **{name: ["step", *columns, "wall_time"] for name, columns in (extra_logs or {}).items()}}
         self._lock = _lock(self.path, self.LOCK)
         try:
-            self._open(config, metric_columns, resume, extra_logs, check_state, tensorboard)
+            self._open(config, logs, resume, check_state, tensorboard)
         except BaseException:
             self._lock.close()
             raise
 
-    def _open(self, config, metric_columns, resume, extra_logs, check_state, tensorboard) -> None:
+    def _open(self, config, logs: dict[str, list[str]], resume, check_state, tensorboard) -> None:
         exists = self.config_path.exists()
         if exists and not resume:
-            raise RunDirError(
-                f"{self.path} already holds a run; pass --resume to continue it or choose another --out"
-            )
+            raise RunDirError(f"{self.path} already holds a run; pass --resume to continue it or choose another --out")
         if resume and exists:
             saved = json.loads(self.config_path.read_text())
-            mismatched = [
-                k for k in ("algo", "env_id", "seed", "hyperparameters")
-                if k in config and saved.get(k) != json.loads(json.dumps(config[k]))
-            ]
+            # As config.json holds them: tuples become lists.
+            now = json.loads(json.dumps({k: config[k] for k in ("algo", "env_id", "seed", "hyperparameters")
+                                         if k in config}))
+            mismatched = [k for k in now if saved.get(k) != now[k]]
             if mismatched:
                 detail = ""
                 if "hyperparameters" in mismatched:
-                    before = saved.get("hyperparameters") or {}
-                    now = json.loads(json.dumps(config["hyperparameters"]))
-                    changed = [f"{key}: saved {before.get(key, '(none)')!r}, now {now.get(key, '(none)')!r}"
-                               for key in sorted(set(before) | set(now)) if before.get(key) != now.get(key)]
+                    before, after = saved.get("hyperparameters") or {}, now["hyperparameters"]
+                    changed = [f"{key}: saved {before.get(key, '(none)')!r}, now {after.get(key, '(none)')!r}"
+                               for key in sorted(set(before) | set(after)) if before.get(key) != after.get(key)]
                     detail = f" ({'; '.join(changed)})"
-                raise RunDirError(
-                    f"cannot resume {self.path}: {', '.join(mismatched)} differ from the saved config.json"
-                    f"{detail}; a run started by another rlcourse version must be resumed with that version, "
-                    "or start a new run in another --out"
-                )
-            self.config = saved
-            self.config["total_steps"] = config.get("total_steps", saved.get("total_steps"))
+                raise RunDirError(f"cannot resume {self.path}: {', '.join(mismatched)} differ from the saved "
+                                  f"config.json{detail}; a run started by another rlcourse version must be resumed "
+                                  "with that version, or start a new run in another --out")
+            self.config = {**saved, "total_steps": config.get("total_steps", saved.get("total_steps"))}
         else:
             self.path.mkdir(parents=True, exist_ok=True)
-            self.config = {
-                **config,
-                "versions": package_versions(),
-                "created": _dt.datetime.now().isoformat(timespec="seconds"),
-                "command": " ".join(sys.argv),
-            }
+            self.config = {**config, **provenance()}
         self.checkpoint_path = self.path / self.CHECKPOINT
         self.resumed_state = None
         self.elapsed_before = 0.0
@@ -232,38 +224,28 @@ class RunDir:
                     check_state(self.resumed_state["agent"])
                 except (KeyError, ValueError, RuntimeError, TypeError) as exc:
                     reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-                    raise RunDirError(
-                        f"cannot resume {self.path}: its checkpoint does not fit this agent ({reason[:200]}); "
-                        "it was probably written by another rlcourse version: resume it with that version, "
-                        "or start a new run in another --out"
-                    ) from None
+                    raise RunDirError(f"cannot resume {self.path}: its checkpoint does not fit this agent "
+                                      f"({reason[:200]}); it was probably written by another rlcourse version: "
+                                      "resume it with that version, or start a new run in another --out") from None
             step = int(self.resumed_state["step"])
             total = int(self.config.get("total_steps") or step)
             if step > total:
                 raise RunDirError(f"cannot resume {self.path}: it has already run {step} steps, more than the "
                                   f"{total} asked for now; give --steps {step} or more")
             self.elapsed_before = float(self.resumed_state["wall_time"])
-            for name in ("metrics", "eval", *extra_logs):
+            for name in logs:
                 _truncate_csv_after(self.path / f"{name}.csv", step)
         elif resume:
             # Nothing to resume from: start over, keeping no partial logs.
-            for name in ("metrics", "eval", *extra_logs):
+            for name in logs:
                 (self.path / f"{name}.csv").unlink(missing_ok=True)
         self._write_config()  # after the checkpoint check: a refused resume leaves config.json as it was
         self._board = _tensorboard(self.path) if tensorboard else None
-
-        def mirror(name):
-            return None if self._board is None else lambda row: _scalars(self._board, name, row)
-
-        self.metrics = CSVLog(
-            self.path / "metrics.csv", ["step", "episode_return", "episode_length", "wall_time", *metric_columns],
-            mirror("metrics"),
-        )
-        self.eval = CSVLog(self.path / "eval.csv", ["step", "eval_return", "wall_time"], mirror("eval"))
-        self._extra = {name: CSVLog(self.path / f"{name}.csv", ["step", *columns, "wall_time"], mirror(name))
-                       for name, columns in extra_logs.items()}
-        for name, log in self._extra.items():
-            setattr(self, name, log)
+        self._logs = {}
+        for name, columns in logs.items():
+            mirror = None if self._board is None else functools.partial(_scalars, self._board, name)
+            self._logs[name] = CSVLog(self.path / f"{name}.csv", columns, mirror)
+            setattr(self, name, self._logs[name])  # run.metrics, run.eval, run.values ...
         self._start = time.perf_counter()
 
     def _write_config(self) -> None:
@@ -293,7 +275,7 @@ class RunDir:
         self.close()
 
     def close(self) -> None:
-        for log in (self.metrics, self.eval, *self._extra.values()):
+        for log in self._logs.values():
             log.close()
         if self._board is not None:
             self._board.close()

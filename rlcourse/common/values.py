@@ -36,25 +36,11 @@ def default_horizon(gamma: float, tail: float = 0.005) -> int:
     return max(1, math.ceil(math.log(tail) / math.log(gamma)))
 
 
-def _is_mujoco(env) -> bool:
-    from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
-
-    return isinstance(env, MujocoEnv)
-
-
 class ValueTracker:
-    """Mean critic estimate vs Monte-Carlo return of the current policy on fixed states.
-
-    Args:
-        env: an env of the task (gets reset and stepped; not the training env).
-        n_states: how many fixed states.
-        gamma: the agent's discount.
-        seed: picks the states.
-        horizon: rollout length (default :func:`default_horizon`).
-        random_steps: up to this many uniformly random actions after each reset, so the
-            states are not all start states.
-        rollouts: Monte-Carlo rollouts per state.
-    """
+    """Mean critic estimate vs Monte-Carlo return of the current policy on ``n_states`` fixed
+    states, picked by ``seed``: up to ``random_steps`` uniformly random actions after each reset,
+    so they are not all start states. ``env`` is an env of the task, not the training env (it gets
+    reset and stepped); ``horizon`` defaults to :func:`default_horizon`."""
 
     def __init__(self, env, n_states: int, gamma: float, seed: int, horizon: int | None = None,
                  random_steps: int = 50, rollouts: int = 1) -> None:
@@ -64,33 +50,28 @@ class ValueTracker:
         self.gamma = float(gamma)
         self.horizon = int(horizon or default_horizon(gamma))
         self.rollouts = int(rollouts)
-        self.mujoco = _is_mujoco(self.env)
+        from gymnasium.envs.mujoco.mujoco_env import MujocoEnv  # not at the top: it loads mujoco
+
+        self.mujoco = isinstance(self.env, MujocoEnv)
         rng = np.random.default_rng(VALUE_SEED_OFFSET + seed)
         env.action_space.seed(int(rng.integers(2**31)))
         self.snapshots: list = []
         observations = []
         while len(self.snapshots) < n_states:
             obs, _ = env.reset(seed=VALUE_SEED_OFFSET + seed * 1000 + len(self.snapshots))
-            terminated = False
             for _ in range(int(rng.integers(0, random_steps + 1))):
                 obs, _, terminated, _, _ = env.step(env.action_space.sample())
                 if terminated:
                     break
-            if terminated:
-                continue
-            observations.append(np.array(obs, dtype=np.float32))
-            self.snapshots.append(self._snapshot())
+            else:  # not terminated: a state to keep
+                observations.append(np.array(obs, dtype=np.float32))
+                self.snapshots.append((self.env.data.qpos.copy(), self.env.data.qvel.copy()) if self.mujoco
+                                      else copy.deepcopy(self.env))
         self.observations = np.stack(observations)
-
-    def _snapshot(self):
-        if self.mujoco:
-            return self.env.data.qpos.copy(), self.env.data.qvel.copy()
-        return copy.deepcopy(self.env)
 
     def _restored(self, i: int, rollout: int):
         if self.mujoco:
-            qpos, qvel = self.snapshots[i]
-            self.env.set_state(qpos, qvel)
+            self.env.set_state(*self.snapshots[i])  # (qpos, qvel)
             return self.env
         env = copy.deepcopy(self.snapshots[i])
         if rollout:
