@@ -4,13 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from rlcourse.envs.gridworld import (
-    ACTION_ARROWS,
-    ACTION_NAMES,
-    GridWorldEnv,
-    gridworld_4x4,
-    gridworld_5x5,
-)
+from rlcourse.envs.gridworld import ACTION_ARROWS, ACTION_NAMES, GridWorldEnv, gridworld_4x4, gridworld_5x5
 from rlcourse.envs.maximization_bias import MaximizationBiasEnv
 
 _REGISTRATIONS = {

@@ -12,9 +12,11 @@ Actions: 0 = up, 1 = right, 2 = down, 3 = left.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from functools import cached_property
 
 import gymnasium as gym
 import numpy as np
+import scipy.sparse as sp
 from gymnasium import spaces
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
@@ -74,65 +76,44 @@ class GridWorldEnv(gym.Env):
         self.observation_space = spaces.Discrete(n_states)
         self.action_space = spaces.Discrete(4)
         self._next_state, self._reward = self._deterministic_model()
-        self._terminated = np.zeros(n_states, dtype=bool)
-        self._terminated[list(self.terminal_states)] = True
+        self._terminated = np.isin(np.arange(n_states), list(self.terminal_states))
         self._state = int(self.start_states[0])
 
     # -- the model -------------------------------------------------------------------------
     def _deterministic_model(self) -> tuple[np.ndarray, np.ndarray]:
         """Next state and reward for every (s, a), vectorised over the grid."""
-        n_states = self.n_rows * self.n_cols
-        rows, cols = np.divmod(np.arange(n_states), self.n_cols)
-        next_state = np.empty((n_states, 4), dtype=np.int64)
-        reward = np.empty((n_states, 4), dtype=np.float64)
-        for a, (dr, dc) in enumerate(_MOVES):
-            r2, c2 = rows + dr, cols + dc
-            inside = (r2 >= 0) & (r2 < self.n_rows) & (c2 >= 0) & (c2 < self.n_cols)
-            next_state[:, a] = np.where(inside, r2 * self.n_cols + c2, np.arange(n_states))
-            reward[:, a] = np.where(inside, self.step_reward, self.wall_reward)
+        states = np.arange(self.n_rows * self.n_cols)
+        rows, cols = np.divmod(states, self.n_cols)
+        # (S, 4) arrays: column a holds the cell that action a aims at.
+        r2, c2 = rows[:, None] + _MOVES[:, 0], cols[:, None] + _MOVES[:, 1]
+        inside = (r2 >= 0) & (r2 < self.n_rows) & (c2 >= 0) & (c2 < self.n_cols)
+        next_state = np.where(inside, r2 * self.n_cols + c2, states[:, None])
+        reward = np.where(inside, self.step_reward, self.wall_reward)
         for s, (target, r) in self.jumps.items():
-            next_state[s, :] = target
-            reward[s, :] = r
-        # Terminal cells are absorbing with zero reward (the episode has ended).
-        for s in self.terminal_states:
-            next_state[s, :] = s
-            reward[s, :] = 0.0
+            next_state[s], reward[s] = target, r
+        for s in self.terminal_states:  # absorbing with zero reward (the episode has ended)
+            next_state[s], reward[s] = s, 0.0
         return next_state, reward
 
-    @property
+    @cached_property
     def P(self) -> dict[int, dict[int, list[tuple[float, int, float, bool]]]]:
         """Toy-text model: ``P[s][a] = [(1.0, next_state, reward, terminated)]``."""
-        if not hasattr(self, "_P"):
-            self._P = {
-                s: {
-                    a: [
-                        (
-                            1.0,
-                            int(self._next_state[s, a]),
-                            float(self._reward[s, a]),
-                            bool(self._terminated[self._next_state[s, a]]),
-                        )
-                    ]
-                    for a in range(4)
-                }
-                for s in range(self.observation_space.n)
-            }
-        return self._P
+        model = {}
+        for s in range(self.observation_space.n):
+            model[s] = {}
+            for a in range(4):
+                s_next = int(self._next_state[s, a])
+                model[s][a] = [(1.0, s_next, float(self._reward[s, a]), bool(self._terminated[s_next]))]
+        return model
 
     def transition_matrix(self, sparse: bool = True):
         """The model as ``(P, R)``: P of shape (S·A, S) (scipy.sparse CSR) or (S, A, S)."""
-        import scipy.sparse as sp
-
-        n_states, n_actions = self.observation_space.n, 4
-        rows = np.arange(n_states * n_actions)
-        P = sp.csr_matrix(
-            (np.ones(rows.size), (rows, self._next_state.ravel())),
-            shape=(n_states * n_actions, n_states),
-        )
-        R = self._reward.copy()
+        n_states = self.observation_space.n
+        rows = np.arange(n_states * 4)  # row s·4 + a: a single 1, in the column of the next state
+        P = sp.csr_matrix((np.ones(rows.size), (rows, self._next_state.ravel())), shape=(rows.size, n_states))
         if not sparse:
-            P = P.toarray().reshape(n_states, n_actions, n_states)
-        return P, R
+            P = P.toarray().reshape(n_states, 4, n_states)
+        return P, self._reward.copy()
 
     # -- gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -157,14 +138,10 @@ class GridWorldEnv(gym.Env):
     def render(self):
         if self.render_mode != "ansi":
             return None
-        lines = []
-        for r in range(self.n_rows):
-            row = []
-            for c in range(self.n_cols):
-                s = r * self.n_cols + c
-                row.append("@" if s == self._state else ("T" if s in self.terminal_states else "."))
-            lines.append(" ".join(row))
-        return "\n".join(lines) + "\n"
+        cells = np.full(self.n_rows * self.n_cols, ".")
+        cells[list(self.terminal_states)] = "T"
+        cells[self._state] = "@"
+        return "".join(" ".join(row) + "\n" for row in cells.reshape(self.n_rows, self.n_cols))
 
 
 def gridworld_4x4(**kwargs) -> GridWorldEnv:
@@ -176,12 +153,4 @@ def gridworld_5x5(**kwargs) -> GridWorldEnv:
     """Sutton & Barto Example 3.5: from A (0,1) every action jumps to A′ (4,1) with +10,
     from B (0,3) to B′ (2,3) with +5; leaving the grid costs −1; all else 0. Continuing
     task: episodes end only by the time limit given at registration."""
-    return GridWorldEnv(
-        5,
-        5,
-        terminal_states=(),
-        step_reward=0.0,
-        wall_reward=-1.0,
-        jumps={1: (21, 10.0), 3: (13, 5.0)},
-        **kwargs,
-    )
+    return GridWorldEnv(5, 5, step_reward=0.0, wall_reward=-1.0, jumps={1: (21, 10.0), 3: (13, 5.0)}, **kwargs)

@@ -26,11 +26,7 @@ class MaximizationBiasEnv(gym.Env):
     metadata = {"render_modes": [], "render_fps": 4}
 
     def __init__(
-        self,
-        n_b_actions: int = 10,
-        b_reward_mean: float = -0.1,
-        b_reward_std: float = 1.0,
-        strict: bool = False,
+        self, n_b_actions: int = 10, b_reward_mean: float = -0.1, b_reward_std: float = 1.0, strict: bool = False
     ):
         if int(n_b_actions) != n_b_actions or n_b_actions < 1:
             raise ValueError(f"n_b_actions must be a positive integer, got {n_b_actions!r}")
@@ -55,16 +51,13 @@ class MaximizationBiasEnv(gym.Env):
     @property
     def P(self):
         """Toy-text model; B's rewards enter as their expectation."""
-        n = self.action_space.n
-        P = {STATE_A: {}, STATE_B: {}, TERMINAL: {}}
-        for a in range(n):
-            P[STATE_A][a] = (
-                [(1.0, STATE_B, 0.0, False)] if a == LEFT else [(1.0, TERMINAL, 0.0, True)]
-            )
+        actions = range(self.action_space.n)
+        return {
             # Invalid actions in A act as "right" (see the module docstring).
-            P[STATE_B][a] = [(1.0, TERMINAL, self.b_reward_mean, True)]
-            P[TERMINAL][a] = [(1.0, TERMINAL, 0.0, True)]
-        return P
+            STATE_A: {a: [(1.0, STATE_B, 0.0, False)] if a == LEFT else [(1.0, TERMINAL, 0.0, True)] for a in actions},
+            STATE_B: {a: [(1.0, TERMINAL, self.b_reward_mean, True)] for a in actions},
+            TERMINAL: {a: [(1.0, TERMINAL, 0.0, True)] for a in actions},
+        }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -73,9 +66,7 @@ class MaximizationBiasEnv(gym.Env):
 
     def step(self, action):
         if not self.action_space.contains(action):
-            raise ValueError(
-                f"action must be an int in [0, {self.action_space.n}), got {action!r}"
-            )
+            raise ValueError(f"action must be an int in [0, {self.action_space.n}), got {action!r}")
         a = int(action)
         if self._state == TERMINAL:
             raise RuntimeError("the episode has ended: call reset() before step()")
@@ -84,12 +75,9 @@ class MaximizationBiasEnv(gym.Env):
                 f"action {a} is not valid in state A: only 0 (left) and 1 (right) are; "
                 "use info['action_mask'] to choose among valid actions"
             )
-        if self._state == STATE_A:
-            if a == LEFT:  # any other action, valid or not, goes right
-                self._state, reward, terminated = STATE_B, 0.0, False
-            else:
-                self._state, reward, terminated = TERMINAL, 0.0, True
+        if self._state == STATE_A:  # left goes to B; any other action, valid or not, goes right
+            self._state, reward = (STATE_B if a == LEFT else TERMINAL), 0.0
         else:
-            reward = float(self.np_random.normal(self.b_reward_mean, self.b_reward_std))
-            self._state, terminated = TERMINAL, True
+            self._state, reward = TERMINAL, float(self.np_random.normal(self.b_reward_mean, self.b_reward_std))
+        terminated = self._state == TERMINAL
         return self._state, reward, terminated, False, {"action_mask": self.action_mask(self._state)}

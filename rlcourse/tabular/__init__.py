@@ -1,12 +1,6 @@
 """Tabular RL: dynamic programming on known MDPs and TD control from experience."""
 
-from rlcourse.tabular.dp import (
-    bellman_backup,
-    greedy_policy,
-    policy_evaluation,
-    policy_iteration,
-    value_iteration,
-)
+from rlcourse.tabular.dp import bellman_backup, greedy_policy, policy_evaluation, policy_iteration, value_iteration
 from rlcourse.tabular.mdp import mdp_from_env, policy_matrix, validate_mdp
 from rlcourse.tabular.td import (
     TDResult,

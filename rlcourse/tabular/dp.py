@@ -27,24 +27,10 @@ from rlcourse.tabular.mdp import (
 DEFAULT_MAX_SWEEPS = 100_000
 
 
-def _improper_policy_error(what: str, n_bad: int) -> ValueError:
-    return ValueError(
-        f"{what} with gamma=1 diverges: from {n_bad} state(s) the policy never reaches a terminal "
-        "(absorbing, zero-reward) state, so returns are unbounded; use gamma < 1 or a policy "
-        "that terminates"
-    )
-
-
 def bellman_backup(P, R, gamma: float, V) -> np.ndarray:
-    """One-step look-ahead q(s, a) = r(s, a) + γ Σ_s' p(s'|s, a) V(s').
+    """One-step look-ahead q(s, a) = r(s, a) + γ Σ_s' p(s'|s, a) V(s') for state values V (S,).
 
-    Args:
-        P: (S, A, S) or sparse (S·A, S) transition probabilities.
-        R: (S, A) expected rewards.
-        gamma: discount in [0, 1].
-        V: (S,) state values.
-    Returns:
-        Q of shape (S, A). Value iteration's backup is ``bellman_backup(...).max(axis=1)``.
+    Returns Q of shape (S, A). Value iteration's backup is ``bellman_backup(...).max(axis=1)``.
     """
     P2d, R, n_states, n_actions = validate_mdp(P, R, gamma)
     V = np.asarray(V, dtype=np.float64)
@@ -64,18 +50,11 @@ def greedy_policy(P, R, gamma: float, V) -> np.ndarray:
 
 
 def policy_evaluation(
-    P,
-    R,
-    gamma: float,
-    policy,
-    tol: float = 1e-10,
-    method: str = "exact",
-    max_sweeps: int = DEFAULT_MAX_SWEEPS,
+    P, R, gamma: float, policy, tol: float = 1e-10, method: str = "exact", max_sweeps: int = DEFAULT_MAX_SWEEPS
 ) -> np.ndarray:
-    """State values v_π of a policy.
+    """State values v_π (S,) of a policy.
 
     Args:
-        P, R, gamma: the MDP.
         policy: (S,) actions or (S, A) probabilities π(a|s).
         tol: for the iterative methods, stop when max_s |V_{k+1}(s) − V_k(s)| < tol.
         method: ``"exact"`` solves (I − γ P_π) v = r_π (dense LAPACK or sparse LU);
@@ -83,37 +62,36 @@ def policy_evaluation(
             ``"inplace"`` sweeps the states in order, using new values as soon as they are
             computed (S&B p. 75; converges in fewer sweeps, one Python step per state).
         max_sweeps: iterative methods raise ``ValueError`` if not converged by then.
-    Returns:
-        V of shape (S,).
     """
-    P2d, R, n_states, n_actions = validate_mdp(P, R, gamma)
+    P2d, R, n_states, n_actions = validate_mdp(P, R)
+    gamma = check_gamma(gamma)
     probs = policy_matrix(policy, n_states, n_actions)
     if method not in {"exact", "iterative", "inplace"}:
         raise ValueError(f"method must be 'exact', 'iterative' or 'inplace', got {method!r}")
     if not tol > 0:
         raise ValueError(f"tol must be > 0, got {tol!r}")
-    return _evaluate(P2d, R, check_gamma(gamma), probs, tol, method, max_sweeps)
+    return _evaluate(P2d, R, gamma, probs, tol, method, max_sweeps)
 
 
-def _evaluate(
-    P2d, R: np.ndarray, gamma: float, probs: np.ndarray, tol: float, method: str, max_sweeps: int
-) -> np.ndarray:
+def _evaluate(P2d, R, gamma, probs, tol=1e-10, method="exact", max_sweeps=DEFAULT_MAX_SWEEPS) -> np.ndarray:
     """policy_evaluation on validated inputs (P2d of shape (S·A, S), probs (S, A))."""
-    n_states = R.shape[0]
     P_pi, r_pi = policy_model(P2d, R, probs)
-
-    free = np.ones(n_states, dtype=bool)
+    free = np.ones(R.shape[0], dtype=bool)
     if gamma == 1.0:
         absorbing = absorbing_states(P2d, R)
         ok = reaches_absorbing(P_pi, absorbing)
         if not ok.all():
-            raise _improper_policy_error("policy evaluation", int((~ok).sum()))
+            raise ValueError(
+                f"policy evaluation with gamma=1 diverges: from {int((~ok).sum())} state(s) the policy never "
+                "reaches a terminal (absorbing, zero-reward) state, so returns are unbounded; use gamma < 1 or "
+                "a policy that terminates"
+            )
         # Terminal values are 0 by definition; solving for them would make I − P_π singular.
         free = ~absorbing
+    idx = np.flatnonzero(free)
+    V = np.zeros(R.shape[0])
 
     if method == "exact":
-        V = np.zeros(n_states)
-        idx = np.flatnonzero(free)
         if sp.issparse(P_pi):
             A = sp.identity(idx.size, format="csc") - gamma * P_pi[idx][:, idx].tocsc()
             V[idx] = spla.spsolve(A, r_pi[idx])
@@ -122,28 +100,22 @@ def _evaluate(
             V[idx] = np.linalg.solve(A, r_pi[idx])
         return V
 
-    V = np.zeros(n_states)
-    if method == "iterative":
-        for _ in range(max_sweeps):
+    P_rows = sp.csr_matrix(P_pi)  # for the in-place sweep: row s holds p(.|s) under π
+    for _ in range(max_sweeps):
+        if method == "iterative":  # synchronous: V_{k+1} = r_π + γ P_π V_k
             V_new = r_pi + gamma * np.asarray(P_pi @ V).ravel()
             V_new[~free] = 0.0
             delta = np.max(np.abs(V_new - V))
             V = V_new
-            if delta < tol:
-                return V
-    else:
-        P_rows = sp.csr_matrix(P_pi)
-        indptr, indices, data = P_rows.indptr, P_rows.indices, P_rows.data
-        free_states = np.flatnonzero(free)
-        for _ in range(max_sweeps):
+        else:  # in place: V(s) is overwritten as soon as it is computed
             delta = 0.0
-            for s in free_states:
-                lo, hi = indptr[s], indptr[s + 1]
-                v = r_pi[s] + gamma * float(data[lo:hi] @ V[indices[lo:hi]])
+            for s in idx:
+                row = slice(P_rows.indptr[s], P_rows.indptr[s + 1])
+                v = r_pi[s] + gamma * float(P_rows.data[row] @ V[P_rows.indices[row]])
                 delta = max(delta, abs(v - V[s]))
                 V[s] = v
-            if delta < tol:
-                return V
+        if delta < tol:
+            return V
     raise ValueError(
         f"policy evaluation did not converge to tol={tol} in max_sweeps={max_sweeps}; "
         "raise max_sweeps or tol, or use method='exact'"
@@ -151,12 +123,7 @@ def _evaluate(
 
 
 def value_iteration(
-    P,
-    R,
-    gamma: float,
-    tol: float = 1e-10,
-    max_sweeps: int = DEFAULT_MAX_SWEEPS,
-    V0=None,
+    P, R, gamma: float, tol: float = 1e-10, max_sweeps: int = DEFAULT_MAX_SWEEPS, V0=None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Value iteration (S&B section 4.4): V_{k+1}(s) = max_a [r(s,a) + γ Σ p(s'|s,a) V_k(s')].
 
@@ -165,26 +132,22 @@ def value_iteration(
     for episodic MDPs in which every policy worth following terminates; otherwise
     ``max_sweeps`` is reached and a ``ValueError`` explains why.
 
-    Returns:
-        ``(V, pi)``: V (S,) and the greedy policy pi (S,) of ints with respect to V.
+    Returns ``(V, pi)``: V (S,) and the greedy policy pi (S,) of ints with respect to V.
     """
-    P2d, R, n_states, _ = validate_mdp(P, R, gamma)
+    P2d, R, n_states, n_actions = validate_mdp(P, R)
     gamma = check_gamma(gamma)
     if not tol > 0:
         raise ValueError(f"tol must be > 0, got {tol!r}")
     V = np.zeros(n_states) if V0 is None else np.array(V0, dtype=np.float64)
     if V.shape != (n_states,):
         raise ValueError(f"V0 must have shape (S,) = ({n_states},), got {V.shape}")
-    n_actions = R.shape[1]
     # Action-major copy of the model, rows a·S + s: the max over actions then runs over
     # contiguous (S,) rows, about 30x faster than numpy's max along a short last axis.
-    order = (np.arange(n_states)[None, :] * n_actions + np.arange(n_actions)[:, None]).ravel()
-    P_am = P2d[order]
+    P_am = P2d[np.arange(n_states * n_actions).reshape(n_states, n_actions).T.ravel()]
     R_am = np.ascontiguousarray(R.T)
     for _ in range(max_sweeps):
-        Q = np.asarray(P_am @ V)
-        Q *= gamma
-        Q = Q.reshape(n_actions, n_states)
+        Q = np.asarray(P_am @ V).reshape(n_actions, n_states)
+        Q *= gamma  # in place: several times faster than gamma * Q + R_am on large models
         Q += R_am
         V_new = Q.max(axis=0)
         delta = np.max(np.abs(V_new - V))
@@ -198,9 +161,7 @@ def value_iteration(
     )
 
 
-def policy_iteration(
-    P, R, gamma: float, max_iterations: int = 10_000
-) -> tuple[np.ndarray, np.ndarray]:
+def policy_iteration(P, R, gamma: float, max_iterations: int = 10_000) -> tuple[np.ndarray, np.ndarray]:
     """Policy iteration (S&B section 4.3): exact evaluation, then greedy improvement, until
     the policy is stable.
 
@@ -208,25 +169,22 @@ def policy_iteration(
     works for episodic tasks). Improvement switches an action only when it is better by more
     than a rounding margin, so ties never make the loop cycle.
 
-    Returns:
-        ``(V, pi)``: v_π of the final policy and the policy (S,) of ints.
+    Returns ``(V, pi)``: v_π of the final policy and the policy (S,) of ints.
     """
-    P2d, R, n_states, n_actions = validate_mdp(P, R, gamma)
+    P2d, R, n_states, n_actions = validate_mdp(P, R)
     gamma = check_gamma(gamma)
-    policy = np.full((n_states, n_actions), 1.0 / n_actions)
+    probs = np.full((n_states, n_actions), 1.0 / n_actions)  # the first policy: uniformly random
     pi = None
     for _ in range(max_iterations):
-        probs = policy if pi is None else policy_matrix(pi, n_states, n_actions)
-        V = _evaluate(P2d, R, gamma, probs, 1e-10, "exact", DEFAULT_MAX_SWEEPS)
+        V = _evaluate(P2d, R, gamma, probs)
         Q = _backup(P2d, R, gamma, V)
         best = np.argmax(Q, axis=1)
-        if pi is None:
-            new_pi = best
-        else:
+        if pi is not None:
             margin = 1e-12 * max(1.0, float(np.max(np.abs(Q))))
             improves = Q[np.arange(n_states), best] > Q[np.arange(n_states), pi] + margin
-            new_pi = np.where(improves, best, pi)
             if not improves.any():
                 return V, pi
-        pi = new_pi
+            best = np.where(improves, best, pi)
+        pi = best
+        probs = policy_matrix(pi, n_states, n_actions)
     raise ValueError(f"policy iteration did not stabilise in max_iterations={max_iterations}")

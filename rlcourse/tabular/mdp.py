@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
 
 # Rows of P must sum to one up to this tolerance (models built from floats).
 _ROW_SUM_TOL = 1e-8
@@ -28,7 +29,7 @@ def check_gamma(gamma: float) -> float:
         g = float(gamma)
     except (TypeError, ValueError):
         raise ValueError(f"gamma must be a number in [0, 1], got {gamma!r}") from None
-    if not 0.0 <= g <= 1.0 or np.isnan(g):
+    if not 0.0 <= g <= 1.0:  # NaN fails this too
         raise ValueError(f"gamma must be in [0, 1], got {gamma!r}; use e.g. gamma=0.9")
     return g
 
@@ -53,9 +54,6 @@ def validate_mdp(P, R, gamma: float | None = None) -> tuple[object, np.ndarray, 
                 f"match R of shape {R.shape}, got {P.shape}; row s*A+a holds p(.|s,a)"
             )
         P2d = sp.csr_matrix(P, dtype=np.float64)
-        if P2d.nnz and P2d.data.min() < 0:
-            raise ValueError("P has negative transition probabilities; every entry must be >= 0")
-        row_sums = np.asarray(P2d.sum(axis=1)).ravel()
     else:
         P = np.asarray(P, dtype=np.float64)
         if P.shape != (n_states, n_actions, n_states):
@@ -63,18 +61,18 @@ def validate_mdp(P, R, gamma: float | None = None) -> tuple[object, np.ndarray, 
                 f"P must have shape (S, A, S) = ({n_states}, {n_actions}, {n_states}) to match R "
                 f"of shape {R.shape}, got {P.shape}; P[s, a, s'] = p(s'|s,a)"
             )
-        if (P < 0).any():
-            bad = tuple(int(i) for i in np.argwhere(P < 0)[0])
-            raise ValueError(f"P has a negative transition probability at P{list(bad)}; entries must be >= 0")
         P2d = P.reshape(n_states * n_actions, n_states)
-        row_sums = P2d.sum(axis=1)
+    rows, cols = (P2d < 0).nonzero()  # works for an array and a sparse matrix alike
+    if rows.size:
+        s, a = divmod(int(rows[0]), n_actions)
+        raise ValueError(f"P has a negative transition probability at P[{s}, {a}, {cols[0]}]; entries must be >= 0")
+    row_sums = np.asarray(P2d.sum(axis=1)).ravel()
     bad_rows = np.flatnonzero(np.abs(row_sums - 1.0) > _ROW_SUM_TOL)
     if bad_rows.size:
         s, a = divmod(int(bad_rows[0]), n_actions)
         raise ValueError(
             f"P[{s}, {a}, :] sums to {row_sums[bad_rows[0]]:.6g}, not 1 ({bad_rows.size} such rows); "
-            "each p(.|s,a) must be a probability distribution (make terminal states absorbing: "
-            "P[s, a, s] = 1)"
+            "each p(.|s,a) must be a probability distribution (make terminal states absorbing: P[s, a, s] = 1)"
         )
     if gamma is not None:
         check_gamma(gamma)
@@ -82,21 +80,16 @@ def validate_mdp(P, R, gamma: float | None = None) -> tuple[object, np.ndarray, 
 
 
 def policy_matrix(policy, n_states: int, n_actions: int) -> np.ndarray:
-    """A policy as an (S, A) array of action probabilities.
-
-    Accepts (S,) integer actions (deterministic) or (S, A) probabilities.
-    """
+    """A policy as an (S, A) array of action probabilities, from (S,) integer actions
+    (deterministic) or (S, A) probabilities."""
     policy = np.asarray(policy)
     if policy.shape == (n_states,):
-        if not np.issubdtype(policy.dtype, np.integer):
-            if not np.all(np.equal(np.mod(policy, 1), 0)):
-                raise ValueError("a deterministic policy must hold integer actions, shape (S,)")
-            policy = policy.astype(np.int64)
+        if np.any(policy % 1 != 0):
+            raise ValueError("a deterministic policy must hold integer actions, shape (S,)")
+        policy = policy.astype(np.int64)
         if policy.min(initial=0) < 0 or policy.max(initial=0) >= n_actions:
             raise ValueError(f"policy actions must be in [0, {n_actions}), got {policy.min()}..{policy.max()}")
-        probs = np.zeros((n_states, n_actions))
-        probs[np.arange(n_states), policy] = 1.0
-        return probs
+        return np.eye(n_actions)[policy]
     if policy.shape == (n_states, n_actions):
         probs = policy.astype(np.float64)
         if (probs < 0).any() or np.any(np.abs(probs.sum(axis=1) - 1.0) > _ROW_SUM_TOL):
@@ -110,45 +103,31 @@ def policy_matrix(policy, n_states: int, n_actions: int) -> np.ndarray:
 
 def policy_model(P2d, R: np.ndarray, probs: np.ndarray):
     """The Markov chain a policy induces: ``(P_pi, r_pi)`` with P_pi (S, S), r_pi (S,)."""
-    n_states, n_actions = R.shape
     r_pi = (probs * R).sum(axis=1)
-    # W[s, s*A + a] = pi(a|s): P_pi = W @ P2d mixes the rows of P by the policy.
-    weights = sp.csr_matrix(
-        (probs.ravel(), (np.repeat(np.arange(n_states), n_actions), np.arange(n_states * n_actions))),
-        shape=(n_states, n_states * n_actions),
-    )
-    P_pi = weights @ P2d
-    if sp.issparse(P_pi):
-        P_pi = sp.csr_matrix(P_pi)
-    return P_pi, r_pi
+    # W[s, s·A + a] = π(a|s): P_π = W @ P2d mixes the rows of P by the policy.
+    cols = np.arange(R.size)
+    weights = sp.csr_matrix((probs.ravel(), (cols // R.shape[1], cols)), shape=(R.shape[0], R.size))
+    return weights @ P2d, r_pi
 
 
 def absorbing_states(P2d, R: np.ndarray) -> np.ndarray:
     """Boolean (S,): states that every action keeps in place with zero reward (terminals)."""
-    n_states, n_actions = R.shape
-    idx = np.arange(n_states * n_actions)
-    self_prob = np.asarray(P2d[idx, np.repeat(np.arange(n_states), n_actions)]).ravel()
-    stays = np.isclose(self_prob, 1.0).reshape(n_states, n_actions).all(axis=1)
+    rows = np.arange(R.size)  # row s·A + a of P2d is p(.|s, a), so its column s holds p(s|s, a)
+    self_prob = np.asarray(P2d[rows, rows // R.shape[1]]).ravel()
+    stays = np.isclose(self_prob, 1.0).reshape(R.shape).all(axis=1)
     return stays & (R == 0).all(axis=1)
 
 
 def reaches_absorbing(P_pi, absorbing: np.ndarray) -> np.ndarray:
     """Boolean (S,): states from which the chain reaches an absorbing state with positive
     probability. With γ = 1, values are finite only where this holds everywhere."""
-    graph = sp.csr_matrix(P_pi) if not sp.issparse(P_pi) else P_pi.tocsr()
-    reverse = (graph.T > 0).tocsr()
-    reached = absorbing.copy()
-    frontier = np.flatnonzero(absorbing)
-    while frontier.size:
-        preds = reverse[frontier].indices
-        new = preds[~reached[preds]]
-        reached[new] = True
-        frontier = np.unique(new)
-    return reached
+    # A graph search backwards along the edges s -> s' with p(s'|s) > 0, from every absorbing state.
+    reverse = (sp.csr_matrix(P_pi) > 0).T
+    return np.isfinite(dijkstra(reverse, indices=np.flatnonzero(absorbing), unweighted=True, min_only=True))
 
 
 def mdp_from_env(env, sparse: bool | None = None) -> tuple[object, np.ndarray]:
-    """The model ``(P, R)`` of a gymnasium toy-text environment.
+    """The model ``(P, R)`` of a gymnasium toy-text environment (wrappers are looked through).
 
     Works for FrozenLake, CliffWalking, Taxi and the rlcourse gridworlds, which expose
     ``env.unwrapped.P[s][a] = [(prob, next_state, reward, terminated), ...]``.
@@ -158,12 +137,8 @@ def mdp_from_env(env, sparse: bool | None = None) -> tuple[object, np.ndarray]:
     Taxi's drop-off are handled this way. CliffWalking's cliff sends the agent back to the
     start without terminating and is kept as is.)
 
-    Args:
-        env: a gymnasium env (wrappers are looked through).
-        sparse: return P as scipy.sparse (S·A, S) instead of dense (S, A, S); default: sparse
-            only when the dense array would exceed 4 million entries.
-    Returns:
-        ``(P, R)`` with R the expected reward of each (s, a).
+    ``sparse=True`` returns P as scipy.sparse (S·A, S) instead of dense (S, A, S); by default P is
+    sparse only when the dense array would exceed 4 million entries.
     """
     base = getattr(env, "unwrapped", env)
     model = getattr(base, "P", None)
@@ -176,30 +151,20 @@ def mdp_from_env(env, sparse: bool | None = None) -> tuple[object, np.ndarray]:
     if sparse is None:
         sparse = n_states * n_actions * n_states > _DENSE_LIMIT
 
+    transitions = {(s, a): model[s][a] for s in range(n_states) for a in range(n_actions)}
+    terminal = {int(s_next) for outcomes in transitions.values() for _, s_next, _, done in outcomes if done}
     rows, cols, vals = [], [], []
     R = np.zeros((n_states, n_actions))
-    terminal = np.zeros(n_states, dtype=bool)
-    for s in range(n_states):
-        for a in range(n_actions):
-            for prob, s_next, reward, done in model[s][a]:
-                rows.append(s * n_actions + a)
-                cols.append(int(s_next))
-                vals.append(float(prob))
-                R[s, a] += float(prob) * float(reward)
-                if done:
-                    terminal[int(s_next)] = True
+    for (s, a), outcomes in transitions.items():
+        if s in terminal:  # made absorbing with zero reward; its outgoing model is unused
+            outcomes = [(1.0, s, 0.0, True)]
+        for prob, s_next, reward, _ in outcomes:
+            rows.append(s * n_actions + a)
+            cols.append(int(s_next))
+            vals.append(float(prob))
+            R[s, a] += float(prob) * float(reward)
+    # Duplicate (row, col) entries, several outcomes with the same next state, are summed.
     P = sp.csr_matrix((vals, (rows, cols)), shape=(n_states * n_actions, n_states))
-    P.sum_duplicates()
-    if terminal.any():
-        # Make terminal states absorbing with zero reward (their outgoing model is unused).
-        keep = ~np.repeat(terminal, n_actions)
-        P = sp.diags(keep.astype(float)) @ P
-        t_rows = np.flatnonzero(~keep)
-        P = P + sp.csr_matrix(
-            (np.ones(t_rows.size), (t_rows, t_rows // n_actions)), shape=P.shape
-        )
-        R[terminal] = 0.0
-    P = sp.csr_matrix(P)
     if not sparse:
         P = P.toarray().reshape(n_states, n_actions, n_states)
     validate_mdp(P, R)

@@ -20,11 +20,12 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from rlcourse.envs.maximization_bias import LEFT, MaximizationBiasEnv
 from rlcourse.tabular.mdp import check_gamma
 
 
 def epsilon_greedy(q_values, epsilon: float, rng: np.random.Generator) -> int:
-    """Choose an action ε-greedily.
+    """Choose an action, an ``int`` in [0, A), ε-greedily from the (A,) values of the current state.
 
     With probability ε a uniformly random action, otherwise a greedy one; ties among the
     maximal values are broken uniformly at random (a fixed tie-break would make an agent
@@ -32,13 +33,6 @@ def epsilon_greedy(q_values, epsilon: float, rng: np.random.Generator) -> int:
 
     Draw order, so that a seed gives one sequence: ``rng.random()`` decides explore vs
     exploit, then one ``rng.integers`` picks the random or tied action.
-
-    Args:
-        q_values: (A,) action values of the current state.
-        epsilon: exploration probability in [0, 1].
-        rng: a ``numpy.random.Generator``.
-    Returns:
-        The action, an ``int`` in [0, A).
     """
     q_values = np.asarray(q_values, dtype=np.float64)
     if q_values.ndim != 1 or q_values.size == 0:
@@ -76,14 +70,8 @@ def double_q_learning_update(Q1, Q2, s, a, r, s_next, terminated, alpha, gamma, 
     Selecting with one table and evaluating with the other removes the upward bias of
     max_a′ Q(s′, a′). Ties in the argmax go to the lowest action. Returns the TD error δ.
     """
-    if rng.random() < 0.5:
-        learner, evaluator = Q1, Q2
-    else:
-        learner, evaluator = Q2, Q1
-    if terminated:
-        target = r
-    else:
-        target = r + gamma * evaluator[s_next, int(np.argmax(learner[s_next]))]
+    learner, evaluator = (Q1, Q2) if rng.random() < 0.5 else (Q2, Q1)
+    target = r if terminated else r + gamma * evaluator[s_next, int(np.argmax(learner[s_next]))]
     td_error = float(target - learner[s, a])
     learner[s, a] += alpha * td_error
     return td_error
@@ -116,18 +104,12 @@ class TDResult:
     Q2: np.ndarray | None = None
 
 
-def _make_env(env) -> gym.Env:
-    if isinstance(env, str):
-        import rlcourse.envs  # noqa: F401  (registers the rlcourse/ ids)
-
+def _make_env(env) -> tuple[gym.Env, int, int]:
+    if isinstance(env, str):  # importing rlcourse has registered the rlcourse/ ids
         try:
-            return gym.make(env)
+            env = gym.make(env)
         except gym.error.Error as exc:
             raise ValueError(f"unknown environment id {env!r}: {exc}") from None
-    return env
-
-
-def _check_discrete(env: gym.Env) -> tuple[int, int]:
     obs, act = env.observation_space, env.action_space
     if not isinstance(obs, gym.spaces.Discrete) or not isinstance(act, gym.spaces.Discrete):
         raise ValueError(
@@ -135,7 +117,7 @@ def _check_discrete(env: gym.Env) -> tuple[int, int]:
             f"{type(obs).__name__} observations and {type(act).__name__} actions; "
             "use a toy-text env (FrozenLake, CliffWalking, Taxi) or an rlcourse gridworld"
         )
-    return int(obs.n), int(act.n)
+    return env, int(obs.n), int(act.n)
 
 
 def td_control(
@@ -165,11 +147,7 @@ def td_control(
             ``double_q_learning_update``), e.g. a student's implementation.
         select_action: replaces :func:`epsilon_greedy` (same signature).
     """
-    defaults = {
-        "q_learning": q_learning_update,
-        "sarsa": sarsa_update,
-        "double_q": double_q_learning_update,
-    }
+    defaults = {"q_learning": q_learning_update, "sarsa": sarsa_update, "double_q": double_q_learning_update}
     if algorithm not in defaults:
         raise ValueError(f"algorithm must be one of {sorted(defaults)}, got {algorithm!r}")
     if int(n_episodes) != n_episodes or n_episodes < 1:
@@ -181,16 +159,11 @@ def td_control(
     gamma = check_gamma(gamma)
     update = update or defaults[algorithm]
 
-    env = _make_env(env)
-    n_states, n_actions = _check_discrete(env)
-    from rlcourse.envs.maximization_bias import LEFT, MaximizationBiasEnv
-
-    track_left = isinstance(env.unwrapped, MaximizationBiasEnv)
+    env, n_states, n_actions = _make_env(env)
     rng = np.random.default_rng(seed)
     env.action_space.seed(seed)
-    tables = [np.full((n_states, n_actions), float(q_init))]
-    if algorithm == "double_q":
-        tables.append(np.full((n_states, n_actions), float(q_init)))
+    double = algorithm == "double_q"
+    tables = [np.full((n_states, n_actions), float(q_init)) for _ in range(2 if double else 1)]
     masked = np.zeros(n_states, dtype=bool)
 
     def valid_actions(state: int, info: dict) -> np.ndarray | None:
@@ -206,7 +179,7 @@ def td_control(
         return valid
 
     def act(state: int, info: dict) -> int:
-        q = tables[0][state] if len(tables) == 1 else tables[0][state] + tables[1][state]
+        q = tables[0][state] + tables[1][state] if double else tables[0][state]
         valid = valid_actions(state, info)
         if valid is None:
             return int(select_action(q, epsilon, rng))
@@ -215,15 +188,15 @@ def td_control(
     returns = np.zeros(n_episodes)
     lengths = np.zeros(n_episodes, dtype=np.int64)
     first_actions = np.zeros(n_episodes, dtype=np.int64)
+    coin = (rng,) if double else ()  # Double Q-learning's update also takes the generator, for its coin flip
     for episode in range(n_episodes):
         state, info = env.reset(seed=seed if episode == 0 else None)
-        action = act(state, info)
-        first_actions[episode] = action
-        total, steps, done = 0.0, 0, False
+        action = first_actions[episode] = act(state, info)
+        done = False
         while not done:
             next_state, reward, terminated, truncated, info = env.step(action)
-            total += reward
-            steps += 1
+            returns[episode] += reward
+            lengths[episode] += 1
             done = terminated or truncated
             if algorithm == "sarsa":
                 # The next action is needed for the target; after termination it is unused.
@@ -231,23 +204,18 @@ def td_control(
                 update(tables[0], state, action, reward, next_state, next_action, terminated, alpha, gamma)
             else:
                 valid_actions(next_state, info)  # mask s′ before it is bootstrapped from
-                if algorithm == "q_learning":
-                    update(tables[0], state, action, reward, next_state, terminated, alpha, gamma)
-                else:
-                    update(*tables, state, action, reward, next_state, terminated, alpha, gamma, rng)
+                update(*tables, state, action, reward, next_state, terminated, alpha, gamma, *coin)
                 next_action = act(next_state, info) if not done else 0
             state, action = next_state, next_action
-        returns[episode], lengths[episode] = total, steps
 
-    Q = tables[0] if len(tables) == 1 else (tables[0] + tables[1]) / 2
     return TDResult(
-        Q=Q,
+        Q=(tables[0] + tables[1]) / 2 if double else tables[0],
         episode_returns=returns,
         episode_lengths=lengths,
         first_actions=first_actions,
-        left_from_a=(first_actions == LEFT) if track_left else None,
-        Q1=tables[0] if len(tables) == 2 else None,
-        Q2=tables[1] if len(tables) == 2 else None,
+        left_from_a=(first_actions == LEFT) if isinstance(env.unwrapped, MaximizationBiasEnv) else None,
+        Q1=tables[0] if double else None,
+        Q2=tables[1] if double else None,
     )
 
 
