@@ -244,9 +244,10 @@ class BCQAgent(ActorCriticAgent):
         self.critic = EnsembleMLP(2, obs_dim + act_dim, 1, hidden)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.vae_optimizer = torch.optim.Adam(self.vae.parameters(), lr=c.vae_lr)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr)
+        # fused=True: one kernel steps every parameter (Adam's arithmetic, fewer calls on a CPU)
+        self.vae_optimizer = torch.optim.Adam(self.vae.parameters(), lr=c.vae_lr, fused=True)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, fused=True)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
         self.target_fn = target_fn or bcq_target
         self.perturb_fn = perturb_fn or perturb_actions
         self.vae_loss_fn = vae_loss_fn or vae_loss

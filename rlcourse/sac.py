@@ -129,11 +129,13 @@ class SACAgent(ActorCriticAgent):
         self.actor = mlp(obs_dim, 2 * act_dim, hidden)
         self.critic = EnsembleMLP(2, obs_dim + act_dim, 1, hidden)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=c.learning_rate)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.learning_rate)
+        # fused=True: one kernel steps every parameter (Adam's arithmetic, fewer calls on a CPU)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=c.learning_rate, fused=True)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.learning_rate, fused=True)
         self.log_alpha = torch.tensor(math.log(c.alpha), requires_grad=c.learn_alpha)
         self.target_entropy = float(-act_dim if c.target_entropy is None else c.target_entropy)
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=c.learning_rate) if c.learn_alpha else None
+        self.alpha_optimizer = (torch.optim.Adam([self.log_alpha], lr=c.learning_rate, fused=True)
+                                if c.learn_alpha else None)
         self.target_fn = target_fn or soft_q_target
         self.sample_fn = sample_fn or sample_squashed_gaussian
         self.alpha_loss_fn = alpha_loss_fn or alpha_loss

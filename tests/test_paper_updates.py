@@ -218,6 +218,71 @@ def test_sac_update_is_the_papers() -> None:
     assert abs(float(log_alpha.detach()) - np.log(0.5)) > 1e-3  # the temperature did move
 
 
+def test_bcq_update_is_the_papers() -> None:
+    """BCQ (Fujimoto, Meger & Precup 2019, Algorithm 1 and the authors' code): the VAE on
+    recon MSE + ½·KL; critics on y = r + γ(1 − d)·max_i [λ min_j + (1 − λ) max_j] Q′_j(s′, ã_i)
+    over n decoded, perturbed samples ã_i; the perturbation network ascends Q₁(s, a + Φ tanh ξ);
+    Polyak targets every update."""
+    from rlcourse.bcq import BCQAgent, BCQConfig
+
+    n, phi, lmbda = 4, 0.1, 0.75
+    config = BCQConfig(**SHARED, vae_hidden=(16, 16), n_action_samples=n, phi=phi, lmbda=lmbda, actor_lr=1e-3,
+                       critic_lr=2e-3, vae_lr=1.5e-3)
+    agent, batches = filled_agent(BCQAgent, config)
+    latent = 4  # 2|A|
+    encoder = plain_copy(agent.vae.encoder, mlp(5, 2 * latent, [16, 16]))
+    decoder = plain_copy(agent.vae.decoder, nn.Sequential(*mlp(3 + latent, 2, [16, 16]), nn.Tanh()))
+    actor = plain_copy(agent.actor, mlp(5, 2, [16, 16]))
+    actor_target = copy.deepcopy(actor)
+    critics = plain_critics(agent.critic)
+    critic_targets = [copy.deepcopy(q) for q in critics]
+    vae_opt = torch.optim.Adam([*encoder.parameters(), *decoder.parameters()], lr=config.vae_lr)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=config.actor_lr)
+    critic_opt = torch.optim.Adam([p for q in critics for p in q.parameters()], lr=config.critic_lr)
+    noise = torch.Generator().manual_seed(0)
+    noise.set_state(agent.generator.get_state())
+
+    def decode(s):  # a prior sample z ~ N(0, I) clipped to ±0.5
+        return decoder(torch.cat([s, torch.randn((len(s), latent), generator=noise).clamp(-0.5, 0.5)], 1))
+
+    def perturbed(s, a, net):  # a + Φ·tanh(ξ_φ(s, a)), kept in the action bounds
+        return (a + phi * torch.tanh(net(torch.cat([s, a], 1)))).clamp(-1.0, 1.0)
+
+    for _ in range(UPDATES):
+        agent.gradient_step()
+        s, a, r, s2, d = batches[-1]
+        out = encoder(torch.cat([s, a], 1))
+        mu, log_std = out[:, :latent], out[:, latent:].clamp(-4.0, 15.0)
+        recon = decoder(torch.cat([s, mu + log_std.exp() * torch.randn(mu.shape, generator=noise)], 1))
+        kl = -0.5 * (1 + 2 * log_std - mu.pow(2) - (2 * log_std).exp()).mean()
+        vae_opt.zero_grad()
+        (F.mse_loss(recon, a) + 0.5 * kl).backward()
+        vae_opt.step()
+        with torch.no_grad():
+            s_rep = s2.repeat_interleave(n, 0)
+            a2 = perturbed(s_rep, decode(s_rep), actor_target)
+            q1, q2 = [q(torch.cat([s_rep, a2], 1)).reshape(len(s2), n) for q in critic_targets]
+            soft = lmbda * torch.minimum(q1, q2) + (1 - lmbda) * torch.maximum(q1, q2)
+            y = r + config.gamma * (1 - d) * soft.max(1).values
+        critic_loss = sum(F.mse_loss(q(torch.cat([s, a], 1)).squeeze(1), y) for q in critics)
+        critic_opt.zero_grad()
+        critic_loss.backward()
+        critic_opt.step()
+        with torch.no_grad():
+            sampled = decode(s)
+        actor_loss = -critics[0](torch.cat([s, perturbed(s, sampled, actor)], 1)).mean()
+        actor_opt.zero_grad()
+        actor_loss.backward()
+        actor_opt.step()
+        for target, online in [*zip(critic_targets, critics, strict=True), (actor_target, actor)]:
+            polyak(target, online, config.tau)
+    for ours, theirs in [(agent.vae.encoder, encoder), (agent.vae.decoder, decoder), (agent.actor, actor),
+                         (agent.actor_target, actor_target)]:
+        assert_same(ours, theirs)
+    assert_same_critics(agent.critic, critics)
+    assert_same_critics(agent.critic_target, critic_targets)
+
+
 def test_td3_passes_sigma_and_c_to_the_smoothing_in_their_places() -> None:
     seen = []
 
