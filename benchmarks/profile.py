@@ -105,7 +105,7 @@ def instrumented(agent, timer: PhaseTimer):
         patches.append((obj, attr, original, attr in vars(obj)))
         setattr(obj, attr, timer.wrap(phase, original))
 
-    patch(agent, "_gradient_step", "gradient steps")  # counts the updates; not a phase
+    patch(agent, "gradient_step", "gradient steps")  # counts the updates; not a phase
     patch(agent.buffer, "sample", "replay sampling")
     for net in _networks(agent).values():
         patch(net, "forward", "forward passes")

@@ -284,7 +284,7 @@ class BCQAgent(ActorCriticAgent):
         return self._select(obs_batch)[1]
 
     # -- learning ------------------------------------------------------------------------
-    def _gradient_step(self) -> None:
+    def gradient_step(self) -> None:
         c = self.config
         obs, actions, rewards, next_obs, terminated = self._batch()
         # 1. The generative model of the dataset's actions.

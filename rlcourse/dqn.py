@@ -219,11 +219,11 @@ class DQNAgent:
             return
         if step % c.train_freq == 0:
             for _ in range(c.gradient_steps):
-                self._gradient_step()
+                self.gradient_step()
         if step % c.target_update_interval == 0:
             soft_update(self.q_target, self.q, c.tau)
 
-    def _gradient_step(self) -> None:
+    def gradient_step(self) -> None:
         """One Adam step on the TD loss of a minibatch (:func:`td_loss` against
         :func:`dqn_target` or :func:`double_dqn_target`, or ``target_fn``)."""
         c = self.config

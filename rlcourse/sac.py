@@ -173,7 +173,7 @@ class SACAgent(ActorCriticAgent):
         return self.critic(torch.cat([obs, action], 1), member=0).squeeze(1).numpy()
 
     # -- learning ------------------------------------------------------------------------
-    def _gradient_step(self) -> None:
+    def gradient_step(self) -> None:
         """One update of the critics, the actor, α and the target critics (Haarnoja et al.
         2018b, Algorithm 1)."""
         c = self.config

@@ -188,7 +188,7 @@ class TD3Agent(ActorCriticAgent):
             return self.critic(torch.cat([obs, self.actor(obs)], 1), member=0).squeeze(1).numpy()
 
     # -- learning ------------------------------------------------------------------------
-    def _gradient_step(self) -> None:
+    def gradient_step(self) -> None:
         """One critic update and, every ``policy_delay`` updates, one actor and target update
         (Fujimoto et al. 2018, Algorithm 1)."""
         c = self.config

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 from _envs import Bandit2D
+from _hooks import counting
 from torch.distributions import Normal, kl_divergence
 
 import rlcourse
@@ -280,11 +281,7 @@ def test_students_functions_plug_into_bcq(pendulum_dataset, tmp_path):
 
     calls = {}
 
-    def counted(fn):
-        def wrapper(*args, **kwargs):
-            calls[fn.__name__] = calls.get(fn.__name__, 0) + 1
-            return fn(*args, **kwargs)
-        return wrapper
+    counted = counting(calls)
 
     config = BCQConfig(**{**TINY_BCQ, "value_every": 0, "eval_every": 1000})
     plain = bcq.train("Pendulum-v1", 30, seed=0, out=tmp_path / "a", config=config, dataset=pendulum_dataset,

@@ -191,13 +191,13 @@ def test_bare_update_loop_runs_the_agents_update_on_one_fixed_batch(algo, monkey
     from rlcourse.td3 import TD3Agent
 
     cls = {"td3": TD3Agent, "sac": SACAgent}[algo]
-    step, batches = cls._gradient_step, []
+    step, batches = cls.gradient_step, []
 
     def counted(self):
         batches.append(self.buffer.sample(self.config.batch_size))
         step(self)
 
-    monkeypatch.setattr(cls, "_gradient_step", counted)
+    monkeypatch.setattr(cls, "gradient_step", counted)
     threads = torch.get_num_threads()
     try:
         rate = bc.bare_update_loop(algo, 3, 1, n_updates=5)

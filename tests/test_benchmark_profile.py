@@ -24,7 +24,7 @@ def test_instrumentation_is_undone() -> None:
             rlcourse.dqn.soft_update) == originals
     assert "sample" not in vars(agent.buffer) and "forward" not in vars(agent.q)
     assert "forward" not in vars(agent.q_target) and "step" not in vars(agent.optimizer)
-    assert "_gradient_step" not in vars(agent)
+    assert "gradient_step" not in vars(agent)
     env.close()
     # TD3's networks (an EnsembleMLP for the critics) and the soft_update_fn it holds likewise.
     agent, env = build("td3", "Pendulum-v1", {"hidden": (16, 16), "batch_size": 8}, fill=50)
@@ -77,11 +77,11 @@ def test_phases_add_up_to_the_update() -> None:
 
 def test_td3_and_sac_profiles_time_their_adam_and_polyak_steps() -> None:
     agent, env = build("td3", "Pendulum-v1", {"hidden": (16, 16), "batch_size": 8, "policy_delay": 1}, fill=50)
-    agent._gradient_step()  # the first Adam steps create their state through optimizer.step()
+    agent.gradient_step()  # the first Adam steps create their state through optimizer.step()
     timer = PhaseTimer()
     with instrumented(agent, timer):
         for _ in range(3):
-            agent._gradient_step()
+            agent.gradient_step()
     assert timer.calls["optimizer steps"] == 6  # critic and actor, each optimizer's step()
     assert timer.calls["target update"] == 6  # soft_update_fn for the critics' target and the actor's
     assert timer.calls["backward"] == 6 and timer.calls["gradient clipping"] == 0  # TD3 does not clip
@@ -89,11 +89,11 @@ def test_td3_and_sac_profiles_time_their_adam_and_polyak_steps() -> None:
     env.close()
     # SAC calls its module's soft_update once per update, and steps three optimizers (α's too).
     agent, env = build("sac", "Pendulum-v1", {"hidden": (16, 16), "batch_size": 8}, fill=50)
-    agent._gradient_step()
+    agent.gradient_step()
     timer = PhaseTimer()
     with instrumented(agent, timer):
         for _ in range(3):
-            agent._gradient_step()
+            agent.gradient_step()
     assert timer.calls["optimizer steps"] == 9 and timer.calls["target update"] == 3
     assert timer.calls["backward"] == 9
     env.close()

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 from _envs import Bandit2D, ForeverContinuous, TruncationAsTermination
+from _hooks import counting
 from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
 import rlcourse
@@ -132,7 +133,7 @@ def test_updates_move_the_networks_and_their_targets_by_polyak(algo):
     for _ in range(3):
         actor_before = agent.actor(obs).detach()
         targets_before = [[p.detach().clone() for p in target.parameters()] for target, _ in pairs]
-        agent._gradient_step()
+        agent.gradient_step()
         assert not torch.allclose(agent.actor(obs), actor_before)  # the actor module sees its steps
         for (target, online), before in zip(pairs, targets_before, strict=True):
             for b, t, o in zip(before, target.parameters(), online.parameters(), strict=True):
@@ -436,11 +437,7 @@ def test_students_functions_plug_into_training(tmp_path):
 
     calls = {}
 
-    def counted(fn):
-        def wrapper(*args, **kwargs):
-            calls[fn.__name__] = calls.get(fn.__name__, 0) + 1
-            return fn(*args, **kwargs)
-        return wrapper
+    counted = counting(calls)
 
     over = td3.TD3Config(**{**FAST_PENDULUM, "hidden": (16, 16)})
     plain = td3.train("Pendulum-v1", 300, seed=0, out=tmp_path / "a", config=over, progress=False)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 from _envs import Forever, TruncationAsTermination
+from _hooks import counting
 
 import rlcourse
 from rlcourse.common.config import ConfigError
@@ -375,11 +376,7 @@ def test_students_functions_plug_into_training(algo, tmp_path):
 
     calls = {}
 
-    def counted(fn):
-        def wrapper(*args, **kwargs):
-            calls[fn.__name__] = calls.get(fn.__name__, 0) + 1
-            return fn(*args, **kwargs)
-        return wrapper
+    counted = counting(calls)
 
     config = make_config(algo, FAST[algo])
     hooks = ({"returns_fn": counted(pg.discounted_returns), "loss_fn": counted(pg.reinforce_loss)}

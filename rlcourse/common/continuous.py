@@ -119,10 +119,11 @@ class ActorCriticAgent:
     """Replay, the update schedule, episode logging and checkpoints of an off-policy
     actor-critic with an :class:`~rlcourse.common.networks.EnsembleMLP` critic ``self.critic``.
 
-    Subclasses build their networks after :meth:`_setup` and define ``_gradient_step``,
-    ``act``, ``greedy``, ``q_estimate``, ``_networks()`` (the modules and optimizers a
-    checkpoint holds, by name) and ``_LOSSES`` (per-update values averaged into the metrics
-    row by :meth:`_episode_row`). ``updates`` counts gradient steps.
+    Subclasses build their networks after :meth:`_setup` and define ``gradient_step`` (one
+    update from a minibatch; an offline run calls it once per step), ``act``, ``greedy``,
+    ``q_estimate``, ``_networks()`` (the modules and optimizers a checkpoint holds, by name)
+    and ``_LOSSES`` (per-update values averaged into the metrics row by :meth:`_episode_row`).
+    ``updates`` counts gradient steps.
 
     Offline (batch) training, :func:`rlcourse.datasets.run_offline`, uses the same agent:
     :meth:`load_dataset` makes a fixed dataset the replay buffer, :meth:`gradient_step`
@@ -206,10 +207,6 @@ class ActorCriticAgent:
         replay buffer, actions normalised to [−1, 1] as :meth:`observe` stores them, sampled
         with the buffer's own seeded generator."""
         self.buffer = DatasetBuffer(dataset, self.scaler, rng=self.buffer.rng)
-
-    def gradient_step(self) -> None:
-        """One update from a minibatch of the buffer; an offline run calls it once per step."""
-        self._gradient_step()
 
     def monitor_act(self, obs) -> np.ndarray:
         """The policy's own action (:meth:`greedy`) at ``obs``, remembered for the metrics row
