@@ -87,7 +87,7 @@ def perturb_actions(actions, raw_perturbation, phi: float) -> torch.Tensor:
     return (actions + phi * torch.tanh(raw_perturbation)).clamp(-1.0, 1.0)
 
 
-def bcq_target(reward, terminated, next_q1, next_q2, lmbda: float, gamma: float) -> torch.Tensor:
+def bcq_target(reward, terminated, next_q1, next_q2, lam: float, gamma: float) -> torch.Tensor:
     """The soft clipped double-Q target (Fujimoto et al. 2019, eq. 13):
 
         y = r + γ(1 − terminated)·max_i [λ·min(Q′₁(s′, a_i), Q′₂(s′, a_i)) + (1 − λ)·max(Q′₁, Q′₂)].
@@ -96,7 +96,7 @@ def bcq_target(reward, terminated, next_q1, next_q2, lmbda: float, gamma: float)
         reward, terminated: [B]; ``terminated`` bools or 0/1 floats (a truncation is not a
             termination and bootstraps).
         next_q1, next_q2: [B, n] target-critic values at the n perturbed samples a_i of s′.
-        lmbda: λ in [0, 1] (1: TD3's minimum; 0.75 in the paper).
+        lam: λ in [0, 1] (1: TD3's minimum; 0.75 in the paper).
         gamma: discount.
     Returns:
         [B] targets, detached.
@@ -108,10 +108,10 @@ def bcq_target(reward, terminated, next_q1, next_q2, lmbda: float, gamma: float)
     if next_q1.ndim != 2 or next_q1.shape != next_q2.shape or next_q1.shape[0] != reward.shape[0]:
         raise ValueError(f"expected next_q1 and next_q2 [B, n] with B = {reward.shape[0]}, got "
                          f"{tuple(next_q1.shape)} and {tuple(next_q2.shape)}")
-    if not 0.0 <= lmbda <= 1.0:
-        raise ValueError(f"lmbda must be in [0, 1], got {lmbda}")
+    if not 0.0 <= lam <= 1.0:
+        raise ValueError(f"lam must be in [0, 1], got {lam}")
     with torch.no_grad():
-        soft = lmbda * torch.minimum(next_q1, next_q2) + (1.0 - lmbda) * torch.maximum(next_q1, next_q2)
+        soft = lam * torch.minimum(next_q1, next_q2) + (1.0 - lam) * torch.maximum(next_q1, next_q2)
         return reward + gamma * (1.0 - terminated) * soft.max(dim=1).values
 
 
@@ -203,7 +203,7 @@ class BCQConfig(ActorCriticConfig):
     phi: float = hp(0.05, "Φ: the perturbation ξ_φ(s, a, Φ) is bounded to [−Φ, Φ] (normalised units).",
                     non_negative)
     n_action_samples: int = hp(10, "n: VAE samples per state in the target and in action selection.", positive_int)
-    lmbda: float = hp(0.75, "λ of the soft clipped double-Q target (1 = TD3's minimum).", unit_interval)
+    target_lambda: float = hp(0.75, "λ of the soft clipped double-Q target (1 = TD3's minimum).", unit_interval)
     vae_hidden: tuple = hp((750, 750), "Hidden layer widths of the VAE's encoder and decoder.")
     latent_dim: int | None = hp(None, "Latent dimension of the VAE (default 2|A|).", positive_int)
     kl_weight: float = hp(0.5, "Weight of the KL term in the VAE loss.", non_negative)
@@ -299,7 +299,8 @@ class BCQAgent(ActorCriticAgent):
             sampled = self.vae.decode(states, generator=self.generator)
             next_actions = self.perturb_fn(sampled, self.actor_target(torch.cat([states, sampled], 1)), c.phi)
             next_q = self.critic_target(torch.cat([states, next_actions], 1)).reshape(2, batch, n)
-            targets = torch.as_tensor(self.target_fn(rewards, terminated, next_q[0], next_q[1], c.lmbda, c.gamma))
+            targets = torch.as_tensor(self.target_fn(rewards, terminated, next_q[0], next_q[1], c.target_lambda,
+                                                     c.gamma))
         q = self.critic(torch.cat([obs, actions], 1)).squeeze(2)
         critic_loss = td3_critic_loss(q[0], q[1], targets)
         self._descend(critic_loss, self.critic_optimizer)

@@ -66,14 +66,14 @@ def importance_weights(behaviour_log_probs, target_log_probs, clip: float | None
 
 
 def vtrace(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value,
-           clip_rho: float = 1.0, clip_pg_rho: float = 1.0, lambda_: float = 1.0, clip_c: float = 1.0):
+           clip_rho: float = 1.0, clip_pg_rho: float = 1.0, lam: float = 1.0, clip_c: float = 1.0):
     """V-trace targets and policy-gradient advantages (Espeholt et al. 2018, eq. 1, Remarks 1–2).
 
     Time-major [T, B]: ``behaviour_log_probs`` log μ(a_t|x_t), ``target_log_probs`` log π(a_t|x_t),
     ``rewards``, ``discounts`` γ·(1 − terminated_t) (a 0 cuts the trace after step t) and ``values``
     V(x_t) of the learner's critic; ``bootstrap_value`` [B] is V(x_T), the state after the last step.
     ``clip_rho`` is ρ̄ of the value target, ``clip_pg_rho`` ρ̄_pg of the advantage, ``clip_c`` c̄ and
-    ``lambda_`` λ ∈ [0, 1] of the traces c_i = λ·min(c̄, π/μ). Returns ``(vs, pg_advantages)``,
+    ``lam`` λ ∈ [0, 1] of the traces c_i = λ·min(c̄, π/μ). Returns ``(vs, pg_advantages)``,
     both [T, B], without gradient.
     """
     with torch.no_grad():
@@ -84,12 +84,12 @@ def vtrace(behaviour_log_probs, target_log_probs, rewards, discounts, values, bo
         if len(shapes) != 1 or values.ndim != 2 or bootstrap_value.shape != values.shape[1:]:
             raise ValueError("vtrace expects time-major [T, B] log-probs, rewards, discounts and values and a [B] "
                              f"bootstrap_value; got {[tuple(s) for s in shapes]} and {tuple(bootstrap_value.shape)}")
-        _check_rate("lambda_", lambda_)
+        _check_rate("lam", lam)
         if min(clip_rho, clip_pg_rho, clip_c) <= 0:
             raise ValueError("clip_rho, clip_pg_rho and clip_c must be > 0")
         ratio = torch.exp(log_pi - log_mu)
         rho = torch.clamp(ratio, max=clip_rho)
-        cs = lambda_ * torch.clamp(ratio, max=clip_c)
+        cs = lam * torch.clamp(ratio, max=clip_c)
         next_values = torch.cat([values[1:], bootstrap_value[None]], 0)
         deltas = rho * (rewards + discounts * next_values - values)
         corrections = torch.empty_like(values)  # v_s − V(x_s)

@@ -48,19 +48,19 @@ def test_perturb_actions_is_bounded_by_phi_and_clipped_to_the_box():
         perturb_actions(actions, raw[:, :2], 0.05)
 
 
-@pytest.mark.parametrize("lmbda", [0.0, 0.75, 1.0])
-def test_bcq_target_against_a_loop_over_samples(lmbda):
+@pytest.mark.parametrize("lam", [0.0, 0.75, 1.0])
+def test_bcq_target_against_a_loop_over_samples(lam):
     torch.manual_seed(1)
     batch, n, gamma = 6, 10, 0.9
     reward, terminated = torch.randn(batch), torch.tensor([0.0, 1.0, 0.0, 0.0, 1.0, 0.0])
     q1, q2 = torch.randn(batch, n), torch.randn(batch, n)
-    y = bcq_target(reward, terminated, q1, q2, lmbda, gamma)
+    y = bcq_target(reward, terminated, q1, q2, lam, gamma)
     assert y.shape == (batch,) and not y.requires_grad
     for b in range(batch):
         best = -math.inf
         for i in range(n):
             low, high = min(q1[b, i].item(), q2[b, i].item()), max(q1[b, i].item(), q2[b, i].item())
-            best = max(best, lmbda * low + (1 - lmbda) * high)
+            best = max(best, lam * low + (1 - lam) * high)
         expected = reward[b].item() + (0.0 if terminated[b] else gamma * best)
         assert math.isclose(y[b].item(), expected, rel_tol=1e-6, abs_tol=1e-6)
 
@@ -73,7 +73,7 @@ def test_bcq_target_by_hand_and_bad_shapes():
         bcq_target(torch.zeros(3), torch.zeros(3), torch.zeros(3), torch.zeros(3), 0.75, 0.99)
     with pytest.raises(ValueError, match=r"\[B, n\]"):
         bcq_target(torch.zeros(3), torch.zeros(3), torch.zeros(2, 4), torch.zeros(2, 4), 0.75, 0.99)
-    with pytest.raises(ValueError, match="lmbda"):
+    with pytest.raises(ValueError, match="lam"):
         bcq_target(torch.zeros(2), torch.zeros(2), torch.zeros(2, 4), torch.zeros(2, 4), 1.5, 0.99)
 
 
@@ -108,10 +108,11 @@ def test_prior_samples_are_clipped_to_half():
 
 def test_config_defaults_are_the_papers_and_validate():
     c = BCQConfig()
-    assert (c.n_action_samples, c.lmbda, c.phi, c.tau, c.gamma, c.kl_weight) == (10, 0.75, 0.05, 0.005, 0.99, 0.5)
+    assert (c.n_action_samples, c.target_lambda, c.phi, c.tau, c.gamma, c.kl_weight) == (
+        10, 0.75, 0.05, 0.005, 0.99, 0.5)
     assert c.latent_dim is None and c.batch_size == 100 and c.hidden == (400, 300) and c.vae_hidden == (750, 750)
-    with pytest.raises(Exception, match="lmbda must be in"):
-        BCQConfig(lmbda=1.5)
+    with pytest.raises(Exception, match="target_lambda must be in"):
+        BCQConfig(target_lambda=1.5)
     with pytest.raises(Exception, match="vae_hidden"):
         BCQConfig(vae_hidden=())
 

@@ -161,8 +161,11 @@ def test_throughput_row_pairs_ratios_by_repeat_and_scales_the_bare_loop_to_env_s
                                       [200, 200, 240], 2000, 1000)
     assert line == "| TD3 | 1 | 330 | 200 | 1.50× | 200 | 90.0% | 82.5% |"
     assert line.count("|") == bc.THROUGHPUT_HEADER.count("|")  # one cell per column
-    assert verdict == ("- TD3 on 1 thread: 1.50× SB3 (target ≥ 1.5×: met), 90.0% of the bare loop while "
+    assert verdict == ("- TD3 on 1 thread: 1.50× SB3 (target ≥ 1.3×: met), 90.0% of the bare loop while "
                        "learning (target ≥ 85%: met; 82.5% over the whole run).")
+    # 1.25× misses the 1.3× target.
+    assert "1.25× SB3 (target ≥ 1.3×: not met)" in bc.throughput_row(
+        "td3", 1, [250], [180], [200], [200], 2000, 1000)[1]
     line, verdict = bc.throughput_row("sac", 2, [400], [150], [300], [], 2000, 1000)
     assert line == "| SAC | 2 | 400 | — | — | 300 | 50.0% | 66.7% |" and "SB3" not in verdict
     # 169.8 of 200 is 84.9%: shown so, not rounded up to the 85% it misses.

@@ -109,13 +109,13 @@ def _ref(*args, **kwargs):
 
 
 def vtrace_float64_loop(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value,
-                        clip_rho=1.0, clip_pg_rho=1.0, lambda_=1.0):
+                        clip_rho=1.0, clip_pg_rho=1.0, lam=1.0):
     """Correct: the backward recursion in float64, on detached inputs, step by step."""
     log_mu, log_pi, r, g, v = (x.detach().double() for x in (behaviour_log_probs, target_log_probs, rewards,
                                                               discounts, values))
     boot = bootstrap_value.detach().double()
     ratio = torch.exp(log_pi - log_mu)
-    rho, c = ratio.clamp(max=clip_rho), lambda_ * ratio.clamp(max=1.0)
+    rho, c = ratio.clamp(max=clip_rho), lam * ratio.clamp(max=1.0)
     T = v.shape[0]
     vs = torch.empty_like(v)
     next_vs, next_v = boot, boot
@@ -127,20 +127,20 @@ def vtrace_float64_loop(behaviour_log_probs, target_log_probs, rewards, discount
 
 
 def vtrace_from_checks(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value,
-                       clip_rho=1.0, clip_pg_rho=1.0, lambda_=1.0):
+                       clip_rho=1.0, clip_pg_rho=1.0, lam=1.0):
     """Correct: the checks' double sum, as torch tensors."""
     vs, adv = checks.vtrace_double_sum(*(x.detach().numpy() for x in (behaviour_log_probs, target_log_probs, rewards,
                                                                       discounts, values, bootstrap_value)),
-                                       clip_rho, clip_pg_rho, lambda_)
+                                       clip_rho, clip_pg_rho, lam)
     return torch.as_tensor(vs, dtype=torch.float32), torch.as_tensor(adv, dtype=torch.float32)
 
 
 def _variant(**switches):
     def fn(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value, clip_rho=1.0,
-           clip_pg_rho=1.0, lambda_=1.0):
+           clip_pg_rho=1.0, lam=1.0):
         args = [x.detach().numpy() for x in (behaviour_log_probs, target_log_probs, rewards, discounts, values,
                                              bootstrap_value)]
-        kwargs = dict(clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lambda_=lambda_)
+        kwargs = dict(clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lam=lam)
         kwargs.update({k: v(kwargs) if callable(v) else v for k, v in switches.items()})
         vs, adv = checks.vtrace_double_sum(*args, **kwargs)
         return torch.as_tensor(vs, dtype=torch.float32), torch.as_tensor(adv, dtype=torch.float32)
@@ -149,22 +149,22 @@ def _variant(**switches):
 
 
 def vtrace_no_bootstrap(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value,
-                        clip_rho=1.0, clip_pg_rho=1.0, lambda_=1.0):
+                        clip_rho=1.0, clip_pg_rho=1.0, lam=1.0):
     return _ref(behaviour_log_probs, target_log_probs, rewards, discounts, values, torch.zeros_like(bootstrap_value),
-                clip_rho, clip_pg_rho, lambda_)
+                clip_rho, clip_pg_rho, lam)
 
 
 def vtrace_with_grad(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value,
-                     clip_rho=1.0, clip_pg_rho=1.0, lambda_=1.0):
+                     clip_rho=1.0, clip_pg_rho=1.0, lam=1.0):
     vs, adv = _ref(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value, clip_rho,
-                   clip_pg_rho, lambda_)
+                   clip_pg_rho, lam)
     return vs + 0 * values, adv
 
 
 def vtrace_in_place(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value,
-                    clip_rho=1.0, clip_pg_rho=1.0, lambda_=1.0):
+                    clip_rho=1.0, clip_pg_rho=1.0, lam=1.0):
     vs, adv = _ref(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value, clip_rho,
-                   clip_pg_rho, lambda_)
+                   clip_pg_rho, lam)
     with torch.no_grad():
         rewards.mul_(1.0)
         rewards.add_(0.0)
@@ -182,10 +182,10 @@ def vtrace_flat(*args, **kwargs):
 
 
 def vtrace_forward(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value,
-                   clip_rho=1.0, clip_pg_rho=1.0, lambda_=1.0):
+                   clip_rho=1.0, clip_pg_rho=1.0, lam=1.0):
     with torch.no_grad():
         ratio = torch.exp(target_log_probs - behaviour_log_probs)
-        rho, c = ratio.clamp(max=clip_rho), lambda_ * ratio.clamp(max=1.0)
+        rho, c = ratio.clamp(max=clip_rho), lam * ratio.clamp(max=1.0)
         next_values = torch.cat([values[1:], bootstrap_value[None]])
         deltas = rho * (rewards + discounts * next_values - values)
         acc, out = torch.zeros_like(bootstrap_value), torch.empty_like(values)
@@ -207,7 +207,7 @@ VTRACE_MISTAKES = [
     (_variant(return_corrections=True), ["v_s − V(x_s), the correction"]),
     (_variant(discount_in_trace=False), ["missing the discount", "cuts the trace"]),
     (_variant(lambda_on_rho=True), ["not in ρ_t"]),
-    (_variant(lambda_=1.0), ["multiply the truncated ratio by lambda_"]),
+    (_variant(lam=1.0), ["multiply the truncated ratio by lam"]),
     (_variant(clip_c=lambda kw: kw["clip_rho"]), ["c̄ = 1, not at clip_rho"]),
     (_variant(truncate_delta=False), ["not the raw ratio"]),
     (_variant(pg_next="values"), ["v_{s+1}, not from V(x_{s+1})"]),
@@ -236,7 +236,7 @@ def test_double_sum_matches_the_reference_on_random_traces():
         for clip_rho, clip_pg_rho, lam in [(1.0, 1.0, 1.0), (0.5, 2.0, 0.7), (3.0, 1.0, 0.0)]:
             want = impala.vtrace(*(torch.as_tensor(v, dtype=torch.float32) for v in case.values()), clip_rho,
                                  clip_pg_rho, lam)
-            got = checks.vtrace_double_sum(**case, clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lambda_=lam)
+            got = checks.vtrace_double_sum(**case, clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lam=lam)
             for g, w in zip(got, want, strict=True):
                 np.testing.assert_allclose(g, w.numpy(), rtol=1e-5, atol=1e-5)
 

@@ -118,64 +118,64 @@ def test_perturb_closed_forms_match_the_reference_and_autograd():
 # --- bcq_target --------------------------------------------------------------------------------------
 
 
-def target_stacked(reward, terminated, next_q1, next_q2, lmbda, gamma):
+def target_stacked(reward, terminated, next_q1, next_q2, lam, gamma):
     """Correct: both critics stacked, min/max over that axis, targets detached afterwards."""
     q = torch.stack([next_q1, next_q2])
-    soft = lmbda * q.min(0).values + (1 - lmbda) * q.max(0).values
+    soft = lam * q.min(0).values + (1 - lam) * q.max(0).values
     return (reward + gamma * (1 - terminated) * soft.max(1).values).detach()
 
 
-def target_amax(reward, terminated, next_q1, next_q2, lmbda, gamma):
+def target_amax(reward, terminated, next_q1, next_q2, lam, gamma):
     """Correct: torch.amax, and a boolean mask for terminal transitions."""
     with torch.no_grad():
-        soft = lmbda * torch.minimum(next_q1, next_q2) + (1 - lmbda) * torch.maximum(next_q1, next_q2)
+        soft = lam * torch.minimum(next_q1, next_q2) + (1 - lam) * torch.maximum(next_q1, next_q2)
         boot = torch.where(terminated.bool(), torch.zeros_like(reward), gamma * torch.amax(soft, dim=1))
         return reward + boot
 
 
-def _soft(q1, q2, lmbda):
-    return lmbda * torch.minimum(q1, q2) + (1 - lmbda) * torch.maximum(q1, q2)
+def _soft(q1, q2, lam):
+    return lam * torch.minimum(q1, q2) + (1 - lam) * torch.maximum(q1, q2)
 
 
-def target_swapped(reward, terminated, next_q1, next_q2, lmbda, gamma):
-    return bcq_target(reward, terminated, next_q1, next_q2, 1 - lmbda, gamma)
+def target_swapped(reward, terminated, next_q1, next_q2, lam, gamma):
+    return bcq_target(reward, terminated, next_q1, next_q2, 1 - lam, gamma)
 
 
-def target_max_per_critic(reward, terminated, next_q1, next_q2, lmbda, gamma):
+def target_max_per_critic(reward, terminated, next_q1, next_q2, lam, gamma):
     m1, m2 = next_q1.max(1).values, next_q2.max(1).values
-    soft = lmbda * torch.minimum(m1, m2) + (1 - lmbda) * torch.maximum(m1, m2)
+    soft = lam * torch.minimum(m1, m2) + (1 - lam) * torch.maximum(m1, m2)
     return (reward + gamma * (1 - terminated) * soft).detach()
 
 
-def target_mean_samples(reward, terminated, next_q1, next_q2, lmbda, gamma):
-    return (reward + gamma * (1 - terminated) * _soft(next_q1, next_q2, lmbda).mean(1)).detach()
+def target_mean_samples(reward, terminated, next_q1, next_q2, lam, gamma):
+    return (reward + gamma * (1 - terminated) * _soft(next_q1, next_q2, lam).mean(1)).detach()
 
 
-def target_min_only(reward, terminated, next_q1, next_q2, lmbda, gamma):
+def target_min_only(reward, terminated, next_q1, next_q2, lam, gamma):
     return bcq_target(reward, terminated, next_q1, next_q2, 1.0, gamma)
 
 
-def target_no_terminal(reward, terminated, next_q1, next_q2, lmbda, gamma):
-    return bcq_target(reward, torch.zeros_like(terminated), next_q1, next_q2, lmbda, gamma)
+def target_no_terminal(reward, terminated, next_q1, next_q2, lam, gamma):
+    return bcq_target(reward, torch.zeros_like(terminated), next_q1, next_q2, lam, gamma)
 
 
-def target_no_gamma(reward, terminated, next_q1, next_q2, lmbda, gamma):
-    return bcq_target(reward, terminated, next_q1, next_q2, lmbda, 1.0)
+def target_no_gamma(reward, terminated, next_q1, next_q2, lam, gamma):
+    return bcq_target(reward, terminated, next_q1, next_q2, lam, 1.0)
 
 
-def target_batch_dim(reward, terminated, next_q1, next_q2, lmbda, gamma):
-    return _soft(next_q1, next_q2, lmbda).max(0).values.detach()
+def target_batch_dim(reward, terminated, next_q1, next_q2, lam, gamma):
+    return _soft(next_q1, next_q2, lam).max(0).values.detach()
 
 
-def target_keepdim(reward, terminated, next_q1, next_q2, lmbda, gamma):
-    return bcq_target(reward, terminated, next_q1, next_q2, lmbda, gamma).unsqueeze(1)
+def target_keepdim(reward, terminated, next_q1, next_q2, lam, gamma):
+    return bcq_target(reward, terminated, next_q1, next_q2, lam, gamma).unsqueeze(1)
 
 
-def target_with_grad(reward, terminated, next_q1, next_q2, lmbda, gamma):
-    return reward + gamma * (1 - terminated) * _soft(next_q1, next_q2, lmbda).max(1).values
+def target_with_grad(reward, terminated, next_q1, next_q2, lam, gamma):
+    return reward + gamma * (1 - terminated) * _soft(next_q1, next_q2, lam).max(1).values
 
 
-def target_fixed_lambda(reward, terminated, next_q1, next_q2, lmbda, gamma):
+def target_fixed_lambda(reward, terminated, next_q1, next_q2, lam, gamma):
     return bcq_target(reward, terminated, next_q1, next_q2, 0.75, gamma)
 
 
@@ -198,20 +198,20 @@ def test_target_check_accepts_correct_implementations(fn, capsys):
         (target_batch_dim, ["dimension 0", "dim=1"]),
         (target_keepdim, ["shape (3, 1)", "shape [B]"]),
         (target_with_grad, ["carries gradient", "torch.no_grad()"]),
-        (target_fixed_lambda, ["(λ = 1.0)", "lmbda"]),
+        (target_fixed_lambda, ["(λ = 1.0)", "lam"]),
     ],
 )
 def test_target_check_rejects_mistakes(fn, words):
     _rejects(checks.check_bcq_target, fn, words)
 
 
-@pytest.mark.parametrize("lmbda", [0.0, 0.3, 0.75, 1.0])
-def test_soft_target_loop_matches_the_reference(lmbda):
+@pytest.mark.parametrize("lam", [0.0, 0.3, 0.75, 1.0])
+def test_soft_target_loop_matches_the_reference(lam):
     rng = np.random.default_rng(1)
     r, d = rng.normal(size=20), (rng.random(20) < 0.3).astype(float)
     q1, q2 = rng.normal(size=(20, 7)), rng.normal(size=(20, 7))
-    want = bcq_target(*(torch.tensor(x, dtype=torch.float64) for x in (r, d, q1, q2)), lmbda, 0.97).numpy()
-    assert np.allclose(checks.soft_target_loop(r, d, q1, q2, lmbda, 0.97), want)
+    want = bcq_target(*(torch.tensor(x, dtype=torch.float64) for x in (r, d, q1, q2)), lam, 0.97).numpy()
+    assert np.allclose(checks.soft_target_loop(r, d, q1, q2, lam, 0.97), want)
     ex = checks.TARGET_EXAMPLE
     for lam, want in checks.TARGET_WANT.items():
         assert np.allclose(checks.soft_target_loop(*ex.values(), lam, 0.9), want)

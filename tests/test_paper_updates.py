@@ -225,8 +225,8 @@ def test_bcq_update_is_the_papers() -> None:
     Polyak targets every update."""
     from rlcourse.bcq import BCQAgent, BCQConfig
 
-    n, phi, lmbda = 4, 0.1, 0.75
-    config = BCQConfig(**SHARED, vae_hidden=(16, 16), n_action_samples=n, phi=phi, lmbda=lmbda, actor_lr=1e-3,
+    n, phi, lam = 4, 0.1, 0.75
+    config = BCQConfig(**SHARED, vae_hidden=(16, 16), n_action_samples=n, phi=phi, target_lambda=lam, actor_lr=1e-3,
                        critic_lr=2e-3, vae_lr=1.5e-3)
     agent, batches = filled_agent(BCQAgent, config)
     latent = 4  # 2|A|
@@ -262,7 +262,7 @@ def test_bcq_update_is_the_papers() -> None:
             s_rep = s2.repeat_interleave(n, 0)
             a2 = perturbed(s_rep, decode(s_rep), actor_target)
             q1, q2 = [q(torch.cat([s_rep, a2], 1)).reshape(len(s2), n) for q in critic_targets]
-            soft = lmbda * torch.minimum(q1, q2) + (1 - lmbda) * torch.maximum(q1, q2)
+            soft = lam * torch.minimum(q1, q2) + (1 - lam) * torch.maximum(q1, q2)
             y = r + config.gamma * (1 - d) * soft.max(1).values
         critic_loss = sum(F.mse_loss(q(torch.cat([s, a], 1)).squeeze(1), y) for q in critics)
         critic_opt.zero_grad()

@@ -98,8 +98,8 @@ def test_no_gradient_and_clear_errors():
     assert not vs.requires_grad and not adv.requires_grad
     with pytest.raises(ValueError, match=r"time-major \[T, B\]"):
         vtrace(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)), np.zeros(3))
-    with pytest.raises(ValueError, match="lambda_"):
-        vtrace(*random_trace(0), lambda_=1.5)
+    with pytest.raises(ValueError, match="lam"):
+        vtrace(*random_trace(0), lam=1.5)
     w = importance_weights(np.log([0.5, 0.5]), np.log([0.25, 1.0]), clip=1.0)
     np.testing.assert_allclose(w.numpy(), [0.5, 1.0])
 

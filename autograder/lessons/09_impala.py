@@ -110,7 +110,7 @@ def vtrace_cases() -> list[Case]:
         want_vs, want_adv = vs.double().numpy(), adv.double().numpy()
         label = (f"a random trace ([T, B] = [{T}, {B}], {'on' if on_policy else 'off'}-policy, "
                  f"{'episode ends, ' if p_end else ''}gamma={gamma:g}, clip_rho={clip_rho:g}, "
-                 f"clip_pg_rho={clip_pg_rho:g}, lambda_={lam:g})")
+                 f"clip_pg_rho={clip_pg_rho:g}, lam={lam:g})")
 
         def check(case: Case, out: Output, want_vs=want_vs, want_adv=want_adv, label=label) -> None:
             vs, adv, carries_grad, modified = _parts(out, 4, label, "return the pair (vs, pg_advantages)")

@@ -101,11 +101,11 @@ def target_cases() -> list[Case]:
         scale = float(rng.choice([1.0, 10.0, 100.0]))
         q1 = scale * rng.normal(size=(B, n))
         q2 = q1 + scale * rng.normal(scale=0.5, size=(B, n))  # correlated critics, as twins are
-        lmbda = float([0.0, 0.25, 0.75, 1.0][(k // 4) % 4])
+        lam = float([0.0, 0.25, 0.75, 1.0][(k // 4) % 4])
         gamma = float(rng.choice([0.0, 0.9, 0.99, 1.0]))
         args32 = [torch.as_tensor(_f32(x), dtype=torch.float32) for x in (reward, terminated, q1, q2)]
-        want = reference(*args32, lmbda, gamma).double().numpy()
-        label = f"a random batch (B={B}, n={n}, {int(terminated.sum())} terminal, lmbda={lmbda:g}, gamma={gamma:g})"
+        want = reference(*args32, lam, gamma).double().numpy()
+        label = f"a random batch (B={B}, n={n}, {int(terminated.sum())} terminal, lam={lam:g}, gamma={gamma:g})"
 
         def check(case: Case, out: Output, want=want, label=label, scale=scale) -> None:
             value, carries = _parts(out, 2, label)
@@ -114,7 +114,7 @@ def target_cases() -> list[Case]:
             if carries is not False:
                 raise Mismatch(f"{label}: the target carries gradient (compute it under torch.no_grad() or detach it)")
 
-        cases.append(Case(label, (reward, terminated, q1, q2, lmbda, gamma), check))
+        cases.append(Case(label, (reward, terminated, q1, q2, lam, gamma), check))
     return cases
 
 

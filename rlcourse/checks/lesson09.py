@@ -62,7 +62,7 @@ def expose_to_grader(namespace: dict[str, Any]) -> None:
     - ``grader_importance_weights(behaviour_log_probs, target_log_probs, clip)`` →
       ``[weights, carries_grad]``;
     - ``grader_vtrace(behaviour_log_probs, target_log_probs, rewards, discounts, values,
-      bootstrap_value, clip_rho, clip_pg_rho, lambda_)`` → ``[vs, pg_advantages, carries_grad,
+      bootstrap_value, clip_rho, clip_pg_rho, lam)`` → ``[vs, pg_advantages, carries_grad,
       modified_inputs]`` (or the single returned value when it is not a pair);
     - ``grader_impala_loss(target_log_probs, entropy, values, vs, pg_advantages, value_coef,
       entropy_coef)`` → ``[loss, d/d target_log_probs, d/d entropy, d/d values, d/d vs,
@@ -89,11 +89,11 @@ def expose_to_grader(namespace: dict[str, Any]) -> None:
 
     def grader_vtrace(behaviour_log_probs: Any, target_log_probs: Any, rewards: Any, discounts: Any, values: Any,
                       bootstrap_value: Any, clip_rho: float = 1.0, clip_pg_rho: float = 1.0,
-                      lambda_: float = 1.0) -> list[Any]:
+                      lam: float = 1.0) -> list[Any]:
         args = [tensor(behaviour_log_probs), tensor(target_log_probs, grad=True), tensor(rewards),
                 tensor(discounts), tensor(values, grad=True), tensor(bootstrap_value, grad=True)]
         before = [a.detach().clone() for a in args]
-        out = student("vtrace")(*args, clip_rho, clip_pg_rho, lambda_)
+        out = student("vtrace")(*args, clip_rho, clip_pg_rho, lam)
         modified = any(not bool((a.detach() == b).all()) for a, b in zip(args, before, strict=True))
         if isinstance(out, (tuple, list)) and len(out) == 2:
             return [_plain(out[0]), _plain(out[1]), _requires_grad(*out), modified]
@@ -225,7 +225,7 @@ def check_importance_weights(importance_weights: Callable) -> None:
 
 
 def vtrace_double_sum(log_mu, log_pi, rewards, discounts, values, bootstrap_value, clip_rho=1.0, clip_pg_rho=1.0,
-                      lambda_=1.0, *, clip_c=1.0, invert=False, lambda_on_rho=False, discount_in_trace=True,
+                      lam=1.0, *, clip_c=1.0, invert=False, lambda_on_rho=False, discount_in_trace=True,
                       truncate_delta=True, pg_next="vs", pg_clip="pg", return_corrections=False):
     """V-trace targets and advantages in float64, one explicit sum per s (Espeholt et al. 2018, eq. 1):
 
@@ -244,8 +244,8 @@ def vtrace_double_sum(log_mu, log_pi, rewards, discounts, values, bootstrap_valu
     ratio = np.exp((log_mu - log_pi) if invert else (log_pi - log_mu))
     rho = np.minimum(clip_rho, ratio) if truncate_delta else ratio
     if lambda_on_rho:
-        rho = lambda_ * rho
-    c = lambda_ * np.minimum(clip_c, ratio)
+        rho = lam * rho
+    c = lam * np.minimum(clip_c, ratio)
     v_next = np.concatenate([v[1:], boot[None]], 0)
     vs = np.zeros((T, B))
     for b in range(B):
@@ -279,7 +279,7 @@ def _vtrace_mistakes(case: dict) -> tuple[list[tuple[str, Any]], list[tuple[str,
         ("the traces are missing the discount: v_s − V(x_s) = δ_s + γ_s c_s (v_{s+1} − V(x_{s+1})), with "
          "γ_s = discounts[s] (a 0 there cuts the trace at an episode end).", variant(discount_in_trace=False)[0]),
         ("λ belongs in the traces c_i = λ·min(1, π/μ) only, not in ρ_t.", variant(lambda_on_rho=True)[0]),
-        ("c_i = λ·min(1, π/μ): multiply the truncated ratio by lambda_.", variant(lambda_=1.0)[0]),
+        ("c_i = λ·min(1, π/μ): multiply the truncated ratio by lam.", variant(lam=1.0)[0]),
         ("the traces c_i are truncated at c̄ = 1, not at clip_rho: ρ̄ (clip_rho) only truncates the ρ_t in δ_t "
          "(Remark 1 of the paper: ρ̄ chooses the fixed point, c̄ the speed of convergence).",
          variant(clip_c=case["clip_rho"])[0]),
@@ -333,7 +333,7 @@ VTRACE_HAND_CASES = [
      [[1.9], [1.0], [5.5]], [[-3.1], [-4.0], [0.5]]),
 ]
 
-#: (label, case, clip_rho, clip_pg_rho, lambda_) checked against vtrace_double_sum.
+#: (label, case, clip_rho, clip_pg_rho, lam) checked against vtrace_double_sum.
 VTRACE_LOOP_CASES = [
     ("the same two steps with λ = 0.5 (c_0 = 0.5: v_0 = 2 + 0.8 + 0.9·0.5·0.4 = 2.98)",
      dict(VTRACE_HAND_CASES[1][1]), 1.0, 1.0, 0.5),
@@ -348,7 +348,7 @@ VTRACE_LOOP_CASES = [
 ]
 
 
-def _vtrace_call(vtrace: Callable, case: dict, clip_rho: float, clip_pg_rho: float, lambda_: float, label: str):
+def _vtrace_call(vtrace: Callable, case: dict, clip_rho: float, clip_pg_rho: float, lam: float, label: str):
     """Call the student's vtrace on ``case``; returns (vs, adv, call) after the generic checks."""
     name = "vtrace"
     T, B = np.shape(case["values"])
@@ -356,8 +356,8 @@ def _vtrace_call(vtrace: Callable, case: dict, clip_rho: float, clip_pg_rho: flo
                "rewards": _tensor(case["rewards"]), "discounts": _tensor(case["discounts"]),
                "values": _tensor(case["values"], True), "bootstrap_value": _tensor(case["bootstrap_value"], True)}
     before = {k: t.detach().double().numpy().copy() for k, t in tensors.items()}
-    call = f"{name}(<{label}>, clip_rho={clip_rho:g}, clip_pg_rho={clip_pg_rho:g}, lambda_={lambda_:g})"
-    out = call_student(vtrace, *tensors.values(), clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lambda_=lambda_,
+    call = f"{name}(<{label}>, clip_rho={clip_rho:g}, clip_pg_rho={clip_pg_rho:g}, lam={lam:g})"
+    out = call_student(vtrace, *tensors.values(), clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lam=lam,
                        name=name)
     if not isinstance(out, (tuple, list)) or len(out) != 2:
         raise CheckFailed(f"{call} returned {type(out).__name__}; expected a pair (vs, pg_advantages).\nHint: "
@@ -380,8 +380,8 @@ def _explain(case: dict) -> str:
             f", values = {_fmt(case['values'])}, bootstrap_value = {_fmt(case['bootstrap_value'])}.")
 
 
-def _compare_vtrace(vs, adv, want_vs, want_adv, case, clip_rho, clip_pg_rho, lambda_, call) -> None:
-    full = dict(case, clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lambda_=lambda_)
+def _compare_vtrace(vs, adv, want_vs, want_adv, case, clip_rho, clip_pg_rho, lam, call) -> None:
+    full = dict(case, clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lam=lam)
     vs_mistakes, adv_mistakes = _vtrace_mistakes(full)
     shown = _explain(case) if np.size(vs) <= 4 else ""
     hint = _first_hint(vs, vs_mistakes, "v_s − V(x_s) = δ_s + γ_s c_s (v_{s+1} − V(x_{s+1})) from the last step "
@@ -403,12 +403,12 @@ def check_vtrace(vtrace: Callable) -> None:
     for label, case, want_vs, want_adv in VTRACE_HAND_CASES:
         vs, adv, call = _vtrace_call(vtrace, case, 1.0, 1.0, 1.0, label)
         _compare_vtrace(vs, adv, want_vs, want_adv, case, 1.0, 1.0, 1.0, call)
-    for label, case, clip_rho, clip_pg_rho, lambda_ in VTRACE_LOOP_CASES:
-        want_vs, want_adv = vtrace_double_sum(**case, clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lambda_=lambda_)
-        vs, adv, call = _vtrace_call(vtrace, case, clip_rho, clip_pg_rho, lambda_, label)
-        _compare_vtrace(vs, adv, want_vs, want_adv, case, clip_rho, clip_pg_rho, lambda_, call)
+    for label, case, clip_rho, clip_pg_rho, lam in VTRACE_LOOP_CASES:
+        want_vs, want_adv = vtrace_double_sum(**case, clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lam=lam)
+        vs, adv, call = _vtrace_call(vtrace, case, clip_rho, clip_pg_rho, lam, label)
+        _compare_vtrace(vs, adv, want_vs, want_adv, case, clip_rho, clip_pg_rho, lam, call)
     # The hand-worked λ and ρ̄_pg variants, asserted so that the comments stay true.
-    assert np.allclose(vtrace_double_sum(**VTRACE_LOOP_CASES[0][1], lambda_=0.5)[0], [[2.98], [2.4]])
+    assert np.allclose(vtrace_double_sum(**VTRACE_LOOP_CASES[0][1], lam=0.5)[0], [[2.98], [2.4]])
     assert np.allclose(vtrace_double_sum(**VTRACE_LOOP_CASES[1][1], clip_pg_rho=2.0)[1], [[2.32], [0.4]])
     passed("vtrace: eq. 1 of Espeholt et al. with ρ̄, c̄ = 1, λ and a separate ρ̄_pg; episode ends cut the "
            "trace; no gradient")

@@ -58,7 +58,7 @@ def expose_to_grader(namespace: dict[str, Any]) -> None:
 
     - ``grader_perturb_actions(actions, raw_perturbation, phi)`` → ``[perturbed, d Σperturbed /
       d raw_perturbation, inputs_modified]`` (``raw_perturbation`` requires grad);
-    - ``grader_bcq_target(reward, terminated, next_q1, next_q2, lmbda, gamma)`` → ``[targets,
+    - ``grader_bcq_target(reward, terminated, next_q1, next_q2, lam, gamma)`` → ``[targets,
       carries_grad]`` (``next_q1`` and ``next_q2`` require grad, as if computed with it);
     - ``grader_vae_loss(reconstruction, actions, mean, log_std, kl_weight)`` → ``[loss,
       d loss/d reconstruction, d loss/d mean, d loss/d log_std]`` (zeros where no gradient
@@ -88,12 +88,12 @@ def expose_to_grader(namespace: dict[str, Any]) -> None:
         modified = not (torch.equal(a.detach(), before[0]) and torch.equal(raw.detach(), before[1]))
         return [_plain(out), grad, bool(modified)]
 
-    def grader_bcq_target(reward: Any, terminated: Any, next_q1: Any, next_q2: Any, lmbda: float,
+    def grader_bcq_target(reward: Any, terminated: Any, next_q1: Any, next_q2: Any, lam: float,
                           gamma: float) -> list[Any]:
         import torch
 
         q1, q2 = tensor(next_q1, grad=True), tensor(next_q2, grad=True)
-        out = student("bcq_target")(tensor(reward), tensor(terminated), q1, q2, float(lmbda), float(gamma))
+        out = student("bcq_target")(tensor(reward), tensor(terminated), q1, q2, float(lam), float(gamma))
         carries = bool(isinstance(out, torch.Tensor) and out.requires_grad)
         return [_plain(out), carries]
 
@@ -125,7 +125,7 @@ def perturb_grad_np(actions, raw_perturbation, phi: float) -> np.ndarray:
     return np.where(inside, phi * (1.0 - np.tanh(raw) ** 2), 0.0)
 
 
-def soft_target_loop(reward, terminated, next_q1, next_q2, lmbda: float, gamma: float) -> np.ndarray:
+def soft_target_loop(reward, terminated, next_q1, next_q2, lam: float, gamma: float) -> np.ndarray:
     """Eq. 13 of Fujimoto et al. (2019), one transition and one sample at a time (float64).
 
     For transition b: the best over samples i of λ·min(Q1′, Q2′) + (1 − λ)·max(Q1′, Q2′),
@@ -138,7 +138,7 @@ def soft_target_loop(reward, terminated, next_q1, next_q2, lmbda: float, gamma: 
         best = -math.inf
         for i in range(q1.shape[1]):
             low, high = min(q1[b, i], q2[b, i]), max(q1[b, i], q2[b, i])
-            best = max(best, lmbda * low + (1.0 - lmbda) * high)
+            best = max(best, lam * low + (1.0 - lam) * high)
         out[b] = reward[b] + gamma * (1.0 - terminated[b]) * best
     return out
 
@@ -285,24 +285,24 @@ TARGET_EXAMPLE = dict(
 TARGET_WANT = {0.75: [2.8, -1.31, 2.0], 1.0: [2.8, -1.4, 2.0], 0.0: [4.6, -0.5, 2.0]}
 
 
-def _target_mistakes(ex: dict, lmbda: float, gamma: float) -> dict[str, np.ndarray]:
+def _target_mistakes(ex: dict, lam: float, gamma: float) -> dict[str, np.ndarray]:
     r, d = np.asarray(ex["reward"], dtype=float), np.asarray(ex["terminated"], dtype=float)
     q1, q2 = np.asarray(ex["next_q1"], dtype=float), np.asarray(ex["next_q2"], dtype=float)
     lo, hi = np.minimum(q1, q2), np.maximum(q1, q2)
     boot = gamma * (1 - d)
-    soft = lmbda * lo + (1 - lmbda) * hi
+    soft = lam * lo + (1 - lam) * hi
     return {
         ("λ weights the MINIMUM of the two critics: λ·min + (1 − λ)·max (λ = 1 is TD3's clipped target); "
-         "you swapped the weights."): r + boot * ((1 - lmbda) * lo + lmbda * hi).max(1),
+         "you swapped the weights."): r + boot * ((1 - lam) * lo + lam * hi).max(1),
         ("the maximum over the samples was taken for each critic separately; eq. 13 first combines the two "
          "critics at EACH sample a_i, λ·min_j Q′_j(s′, a_i) + (1 − λ)·max_j Q′_j(s′, a_i), then takes the best "
-         "sample: soft.max(dim=1)."): r + boot * (lmbda * np.minimum(q1.max(1), q2.max(1))
-                                                  + (1 - lmbda) * np.maximum(q1.max(1), q2.max(1))),
+         "sample: soft.max(dim=1)."): r + boot * (lam * np.minimum(q1.max(1), q2.max(1))
+                                                  + (1 - lam) * np.maximum(q1.max(1), q2.max(1))),
         ("that is the mean over the n samples; BCQ's target takes the best of them (max over dim 1): the "
          "policy acts with the best perturbed sample, and the target values that choice."): r + boot * soft.mean(1),
         ("that uses only the minimum of the critics (λ = 1); weight it by λ and add (1 − λ)·max(Q′₁, Q′₂)."):
             r + boot * lo.max(1),
-        ("that is the mean of the two critics (λ = ½); use the given lmbda: λ·min + (1 − λ)·max."):
+        ("that is the mean of the two critics (λ = ½); use the given lam: λ·min + (1 − λ)·max."):
             r + boot * (0.5 * (q1 + q2)).max(1),
         ("the third transition is terminal (terminated = 1): its target is just r = 2; multiply the bootstrap by "
          "(1 − terminated)."): r + gamma * soft.max(1),
@@ -318,12 +318,12 @@ def check_bcq_target(bcq_target: Callable) -> None:
     name = "bcq_target"
     ex = TARGET_EXAMPLE
     gamma = 0.9
-    for lmbda in (0.75, 1.0, 0.0):
+    for lam in (0.75, 1.0, 0.0):
         inputs = {k: _tensor(v) for k, v in ex.items()}
         originals = {k: v.clone() for k, v in inputs.items()}
         call = (f"{name}(reward={_fmt(ex['reward'])}, terminated={_fmt(ex['terminated'])}, "
-                f"next_q1={_fmt(ex['next_q1'])}, next_q2={_fmt(ex['next_q2'])}, lmbda={lmbda}, gamma={gamma})")
-        got = call_student(bcq_target, *inputs.values(), lmbda, gamma, name=name)
+                f"next_q1={_fmt(ex['next_q1'])}, next_q2={_fmt(ex['next_q2'])}, lam={lam}, gamma={gamma})")
+        got = call_student(bcq_target, *inputs.values(), lam, gamma, name=name)
         arr = _as_numpy(got, call, "a torch tensor of shape [3]")
         _check_unchanged(inputs, originals, call)
         if arr.shape != (3,):
@@ -337,15 +337,15 @@ def check_bcq_target(bcq_target: Callable) -> None:
             else:
                 hint = "one target per transition: shape [B]."
             raise CheckFailed(f"{call} returned shape {arr.shape}; expected (3,).\nHint: {hint}")
-        hint = _first_matching(arr, _target_mistakes(ex, lmbda, gamma)) or (
+        hint = _first_matching(arr, _target_mistakes(ex, lam, gamma)) or (
             "y = r + γ(1 − terminated)·max_i [λ·min(Q′₁, Q′₂) + (1 − λ)·max(Q′₁, Q′₂)] at each sample i, with "
-            "the lmbda and gamma passed in.")
-        expect_close(arr, TARGET_WANT[lmbda], what=f"the target (λ = {lmbda})", inputs=call, hint=hint,
+            "the lam and gamma passed in.")
+        expect_close(arr, TARGET_WANT[lam], what=f"the target (λ = {lam})", inputs=call, hint=hint,
                      atol=1e-5, rtol=1e-5)
 
     # A regression label: the target critics get no gradient from it.
     q1, q2 = _tensor(ex["next_q1"], grad=True), _tensor(ex["next_q2"], grad=True)
-    call = f"{name}(reward, terminated, next_q1 and next_q2 that require grad, lmbda=0.75, gamma=0.9)"
+    call = f"{name}(reward, terminated, next_q1 and next_q2 that require grad, lam=0.75, gamma=0.9)"
     out = call_student(bcq_target, _tensor(ex["reward"]), _tensor(ex["terminated"]), q1, q2, 0.75, gamma, name=name)
     if isinstance(out, torch.Tensor) and out.requires_grad:
         raise CheckFailed(f"{call}: the target carries gradient.\nHint: y is a regression label for the critics, "
