@@ -81,7 +81,7 @@ def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[flo
 
 # Sections are kept grouped by topic, in this order: the first of these words in a section's
 # name is its topic; a name with none of them goes last.
-TOPICS = ("Tabular", "Learning curves", "DQN", "Seed study", "Policy gradient", "Overestimation", "TD3",
+TOPICS = ("Tabular", "Learning curves", "DQN", "Seed study", "Policy gradient", "PPO", "Overestimation", "TD3",
           "Where an update", "BCQ", "IMPALA", "Grading")
 
 

@@ -61,7 +61,7 @@ def run_rlcourse(algo, env_id, steps, seed, overrides):
 
 def sb3_model(algo, env_id, seed, hp):
     import gymnasium as gym
-    from stable_baselines3 import SAC, TD3
+    from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
     env = gym.make(env_id)
@@ -71,7 +71,7 @@ def sb3_model(algo, env_id, seed, hp):
     if "noise_std" in kwargs:
         dim = env.action_space.shape[0]
         kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), kwargs.pop("noise_std") * np.ones(dim))
-    cls = {"td3": TD3, "sac": SAC}[algo]
+    cls = {"td3": TD3, "sac": SAC, "ppo": PPO}[algo]
     return cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
 
 

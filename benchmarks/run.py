@@ -16,6 +16,8 @@ BENCHMARKS = {
     "tabular": ("benchmarks.tabular", []),
     "curves": ("benchmarks.curves", []),
     "pg": ("benchmarks.pg", []),
+    "ppo_learning": ("benchmarks.ppo", ["learning"]),
+    "ppo_throughput": ("benchmarks.ppo", ["throughput"]),
     "dqn": ("benchmarks.dqn", []),
     "dqn_defaults": ("benchmarks.dqn", ["--defaults"]),
     "dqn_fast_variants": ("benchmarks.dqn", ["--fast-variants"]),

@@ -312,9 +312,9 @@ def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, params, max_grad
     return float(norm)
 
 
-def _tensors(rollout) -> dict[str, torch.Tensor]:
-    """The rollout's arrays as tensors: observations and rewards float32, actions int64, flags bool."""
-    dtypes = {"obs": torch.float32, "next_obs": torch.float32, "actions": torch.int64, "rewards": torch.float32}
+def _tensors(rollout, action_dtype=torch.int64) -> dict[str, torch.Tensor]:
+    """The rollout's arrays as tensors: observations and rewards float32, actions ``action_dtype``, flags bool."""
+    dtypes = {"obs": torch.float32, "next_obs": torch.float32, "actions": action_dtype, "rewards": torch.float32}
     return {name: torch.as_tensor(a, dtype=dtypes.get(name)) for name, a in rollout.arrays().items()}
 
 

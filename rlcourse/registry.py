@@ -44,6 +44,7 @@ ALGORITHMS: dict[str, Algorithm] = {
     "ddqn": Algorithm("rlcourse.dqn", "DQNConfig", "DQNAgent", fixed={"double": True}),
     "reinforce": Algorithm("rlcourse.pg", "REINFORCEConfig", "REINFORCEAgent", ON_POLICY),
     "a2c": Algorithm("rlcourse.pg", "A2CConfig", "A2CAgent", ON_POLICY),
+    "ppo": Algorithm("rlcourse.ppo", "PPOConfig", "PPOAgent", ON_POLICY),
     "ddpg": Algorithm("rlcourse.ddpg", "DDPGConfig", "DDPGAgent", offline="also"),
     "td3": Algorithm("rlcourse.td3", "TD3Config", "TD3Agent", offline="also"),
     "sac": Algorithm("rlcourse.sac", "SACConfig", "SACAgent"),

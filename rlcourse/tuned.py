@@ -18,6 +18,9 @@ TUNED: dict[tuple[str, str], tuple[dict[str, Any], str]] = {
                              "benchmarks.continuous pendulum, section 'TD3 and SAC on Pendulum-v1'"),
     ("sac", "Pendulum-v1"): ({"hidden": (64, 64), "learning_rate": 1e-3},
                              "benchmarks.continuous pendulum, section 'TD3 and SAC on Pendulum-v1'"),
+    ("ppo", "CartPole-v1"): ({"num_envs": 8, "n_steps": 32, "batch_size": 256, "n_epochs": 20, "gamma": 0.98,
+                              "gae_lambda": 0.8, "learning_rate": 1e-3},
+                             "RL Zoo's CartPole-v1 settings; checked by benchmarks.ppo, section 'PPO on CartPole-v1'"),
 }
 
 

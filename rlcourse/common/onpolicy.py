@@ -1,4 +1,4 @@
-"""The training loop shared by on-policy agents (REINFORCE and A2C now; PPO later).
+"""The training loop shared by on-policy agents (REINFORCE, A2C and PPO).
 
 The loop is visible here once: step N copies of the environment in lock-step
 (``gymnasium.vector.SyncVectorEnv``), store what happened in a time-major :class:`Rollout`,
@@ -7,6 +7,8 @@ intervals, checkpoint. Algorithm modules supply an agent with this interface:
 
 * ``num_envs``: how many sub-environments to run;
 * ``act(obs [N, ...]) -> actions [N]`` (sampled) and ``greedy(obs) -> action`` (evaluation);
+* ``to_env(actions)``, optional: what the envs receive instead (PPO clips its Gaussian
+  samples to the action box there; the rollout keeps the samples);
 * ``ready(rollout) -> bool`` — whether to learn now (A2C: every n steps; REINFORCE: after
   whole episodes); after ``update(rollout)`` the loop empties the rollout;
 * ``metrics() -> dict`` — algorithm columns for a metrics row (the latest update's losses);
@@ -134,10 +136,11 @@ def run_on_policy(agent, env, eval_env, run: RunDir, total_steps: int, seed: int
             return {"envs": env_snapshot(envs), "obs": obs, "resetting": resetting, "ep_return": ep_return,
                     "ep_length": ep_length, "rollout": rollout.state_dict()}
 
+        to_env = getattr(agent, "to_env", None) or (lambda actions: actions)
         try:
             while session.step < total_steps:
                 actions = agent.act(obs)
-                next_obs, rewards, terminated, truncated, _ = envs.step(actions)
+                next_obs, rewards, terminated, truncated, _ = envs.step(to_env(actions))
                 valid = ~resetting
                 rollout.add(obs, actions, rewards, next_obs, terminated, truncated, valid)
                 before = session.step
