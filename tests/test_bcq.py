@@ -14,6 +14,7 @@ import pytest
 import torch
 from _envs import Bandit2D
 from _hooks import counting
+from _runs import metric_rows
 from torch.distributions import Normal, kl_divergence
 
 import rlcourse
@@ -202,12 +203,6 @@ def pendulum_dataset(tmp_path_factory):
 TINY_PENDULUM = {"hidden": (16, 16), "batch_size": 32, "eval_every": 100, "log_every": 50, "checkpoint_every": 100,
                  "eval_episodes": 1, "value_every": 100, "value_states": 2, "gamma": 0.9}
 TINY_BCQ = {**TINY_PENDULUM, "vae_hidden": (16, 16)}
-
-
-def metric_rows(path, name="metrics.csv"):
-    rows = (path / name).read_text().splitlines()
-    wall = rows[0].split(",").index("wall_time")
-    return [[v for i, v in enumerate(r.split(",")) if i != wall] for r in rows]
 
 
 @pytest.mark.parametrize("algo", ["bcq", "ddpg"])

@@ -13,6 +13,7 @@ import pytest
 import torch
 from _envs import Bandit2D, ForeverContinuous, TruncationAsTermination
 from _hooks import counting
+from _runs import metric_rows
 from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
 import rlcourse
@@ -245,12 +246,6 @@ def _load_agent(algo, out, env):
 
 
 FAST_PENDULUM = {**SMALL, "learning_starts": 100, "checkpoint_every": 300}
-
-
-def metric_rows(path, name="metrics.csv"):
-    rows = (path / name).read_text().splitlines()
-    wall = rows[0].split(",").index("wall_time")
-    return [[v for i, v in enumerate(r.split(",")) if i != wall] for r in rows]
 
 
 @pytest.mark.parametrize("algo", ALGOS)

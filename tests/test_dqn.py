@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 from _envs import Forever, TruncationAsTermination
+from _runs import metric_rows
 
 import rlcourse
 from rlcourse.dqn import DQNAgent, double_dqn_target, dqn_target, td_loss
@@ -133,13 +134,6 @@ def test_truncation_bootstraps_infinite_horizon_value(tmp_path):
 
 FAST_CARTPOLE = {**SMALL, "gamma": 0.99, "learning_starts": 100, "train_freq": 4, "eval_every": 500,
                  "checkpoint_every": 300}
-
-
-def metric_rows(path):
-    rows = (path / "metrics.csv").read_text().splitlines()
-    header = rows[0].split(",")
-    wall = header.index("wall_time")
-    return [[v for i, v in enumerate(r.split(",")) if i != wall] for r in rows]
 
 
 def test_same_seed_gives_identical_metrics(tmp_path):

@@ -10,6 +10,7 @@ import pytest
 import torch
 from _envs import Forever, TruncationAsTermination
 from _hooks import counting
+from _runs import metric_rows
 
 import rlcourse
 from rlcourse.common.config import ConfigError
@@ -348,13 +349,6 @@ FAST = {
     "a2c": {"eval_every": 1000, "eval_episodes": 2, "checkpoint_every": 700},
     "reinforce": {"eval_every": 1000, "eval_episodes": 2, "checkpoint_every": 700},
 }
-
-
-def metric_rows(path, name="metrics.csv"):
-    rows = (path / name).read_text().splitlines()
-    header = rows[0].split(",")
-    wall = header.index("wall_time")
-    return [[v for i, v in enumerate(r.split(",")) if i != wall] for r in rows]
 
 
 @pytest.mark.parametrize("algo", ["a2c", "reinforce"])

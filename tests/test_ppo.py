@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 from _hooks import counting
+from _runs import metric_rows
 
 import rlcourse
 from rlcourse import ppo
@@ -221,12 +222,6 @@ class _Unbounded(gym.Env):
 FAST = {"num_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2, "hidden": (16,), "eval_every": 500}
 
 
-def _rows(path, name="metrics.csv"):
-    rows = (path / name).read_text().splitlines()
-    wall = rows[0].split(",").index("wall_time")
-    return [[v for i, v in enumerate(r.split(",")) if i != wall] for r in rows]
-
-
 @pytest.mark.parametrize("env_id,overrides", [("CartPole-v1", {}),
                                               ("Pendulum-v1", {"normalize_observations": True,
                                                                "normalize_rewards": True})])
@@ -234,9 +229,9 @@ def test_same_seed_gives_identical_metrics(env_id, overrides, tmp_path):
     for name, seed in (("a", 3), ("b", 3), ("c", 4)):
         rlcourse.train("ppo", env_id, 1000, seed=seed, out=tmp_path / name, overrides={**FAST, **overrides},
                        progress=False, tuned=False)
-    assert _rows(tmp_path / "a") == _rows(tmp_path / "b") and len(_rows(tmp_path / "a")) > 3
-    assert _rows(tmp_path / "a", "eval.csv") == _rows(tmp_path / "b", "eval.csv")
-    assert _rows(tmp_path / "a") != _rows(tmp_path / "c")
+    assert metric_rows(tmp_path / "a") == metric_rows(tmp_path / "b") and len(metric_rows(tmp_path / "a")) > 3
+    assert metric_rows(tmp_path / "a", "eval.csv") == metric_rows(tmp_path / "b", "eval.csv")
+    assert metric_rows(tmp_path / "a") != metric_rows(tmp_path / "c")
 
 
 def test_students_loss_plugs_into_training(tmp_path):
@@ -246,7 +241,7 @@ def test_students_loss_plugs_into_training(tmp_path):
     plugged = ppo.train("CartPole-v1", 600, seed=0, out=tmp_path / "b", config=config, progress=False,
                         loss_fn=counting(calls)(ppo_clip_loss))
     assert int(plugged.metrics["updates"][-1]) >= 3 and calls["ppo_clip_loss"] >= 3 * 2 * 2
-    assert _rows(tmp_path / "a") == _rows(tmp_path / "b")
+    assert metric_rows(tmp_path / "a") == metric_rows(tmp_path / "b")
 
 
 def test_resume_after_ctrl_c_matches_an_uninterrupted_run(tmp_path, monkeypatch):
@@ -267,8 +262,8 @@ def test_resume_after_ctrl_c_matches_an_uninterrupted_run(tmp_path, monkeypatch)
     monkeypatch.setattr(PPOAgent, "act", original)
     run = rlcourse.train("ppo", "Pendulum-v1", 1500, seed=1, out=tmp_path / "cut", overrides=overrides,
                          resume=True, progress=False)
-    assert _rows(tmp_path / "cut") == _rows(tmp_path / "full")
-    assert _rows(tmp_path / "cut", "eval.csv") == _rows(tmp_path / "full", "eval.csv")
+    assert metric_rows(tmp_path / "cut") == metric_rows(tmp_path / "full")
+    assert metric_rows(tmp_path / "cut", "eval.csv") == metric_rows(tmp_path / "full", "eval.csv")
     assert run.config["finished"] is True
 
 
