@@ -268,8 +268,8 @@ def test_resume_after_ctrl_c_matches_an_uninterrupted_run(tmp_path, monkeypatch)
 
 
 def test_learns_cartpole_with_the_tuned_settings(tmp_path):
-    """RL Zoo's CartPole-v1 settings (rlcourse.tuned); seeds 0-2 pass 475 in the last 20 episodes
-    at about 50k steps (benchmarks.pg has 10 seeds); here the bar is 30k steps and a mean of 200."""
+    """RL Zoo's CartPole-v1 settings (rlcourse.tuned): in benchmarks.ppo, 10/10 seeds pass 475 in the
+    last 20 episodes within 100k steps (median 30k); here the bar is a mean of 200 by 30k steps."""
     run = rlcourse.train("ppo", "CartPole-v1", 30_000, seed=0, out=tmp_path, overrides={"eval_every": 30_000},
                          progress=False)
     assert run.config["tuned"]["settings"]["n_steps"] == 32
