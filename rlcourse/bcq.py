@@ -29,14 +29,9 @@ actions that resemble the batch's at that state:
 
 Paper settings: n = 10, λ = 0.75, Φ = 0.05, τ = 0.005 (target networks θ′, φ′). Everything
 works in the normalised action space [−1, 1]^A of :class:`rlcourse.common.continuous.ActionScaler`
-(the paper's max_action = 1), so Φ is a fraction of each dimension's half-range.
-
-BCQ learns from a dataset only (:mod:`rlcourse.datasets`): ``steps`` counts gradient updates,
-and the env is used only to measure the policy (eval.csv, values.csv and the monitoring
-episodes of metrics.csv). The run directory deviates from :mod:`rlcourse.common.runs`'s format in that its
-``step`` columns are updates and metrics.csv holds one row per ``log_every`` updates, a
-monitoring episode of the current policy, not training episodes (see
-:func:`rlcourse.datasets.run_offline`).
+(the paper's max_action = 1), so Φ is a fraction of each dimension's half-range. BCQ learns
+from a dataset only (:mod:`rlcourse.datasets`): ``steps`` counts gradient updates, and the env
+only measures the policy (:func:`rlcourse.datasets.run_offline`).
 """
 
 from __future__ import annotations
@@ -61,26 +56,19 @@ LATENT_CLIP = 0.5  # prior samples z ~ N(0, I) are clipped to [−0.5, 0.5] when
 # --- pure functions ----------------------------------------------------------------------
 
 
-def _as_float(x) -> torch.Tensor:
-    return torch.as_tensor(x, dtype=torch.float32)
+def _floats(*xs) -> list[torch.Tensor]:
+    return [torch.as_tensor(x, dtype=torch.float32) for x in xs]
 
 
 def perturb_actions(actions, raw_perturbation, phi: float) -> torch.Tensor:
-    """a + ξ_φ(s, a, Φ) = clip(a + Φ·tanh(raw), −1, 1) in normalised action units.
-
-    ``raw_perturbation`` is the perturbation network's unbounded output; tanh bounds the
-    perturbation to [−Φ, Φ] per dimension (Fujimoto et al. 2019, §4.1) and the clip keeps the
-    result a valid action. Gradients flow to ``raw_perturbation`` (and ``actions``), except
-    where the clip is active.
-
-    Args:
-        actions: [..., A] actions in [−1, 1], e.g. decoded by the VAE.
-        raw_perturbation: same shape.
-        phi: Φ ≥ 0.
-    """
+    """a + ξ_φ(s, a, Φ) = clip(a + Φ·tanh(raw), −1, 1) in normalised action units, for ``actions``
+    [..., A] in [−1, 1] (e.g. decoded by the VAE), ``raw_perturbation`` of the same shape (the
+    perturbation network's unbounded output) and ``phi`` Φ ≥ 0. tanh bounds the perturbation to
+    [−Φ, Φ] per dimension (Fujimoto et al. 2019, §4.1) and the clip keeps a valid action. Gradients
+    flow to ``raw_perturbation`` (and ``actions``), except where the clip is active."""
     if phi < 0:
         raise ValueError(f"phi must be >= 0, got {phi}")
-    actions, raw_perturbation = _as_float(actions), _as_float(raw_perturbation)
+    actions, raw_perturbation = _floats(actions, raw_perturbation)
     if actions.shape != raw_perturbation.shape:
         raise ValueError(f"actions and raw_perturbation differ in shape: {tuple(actions.shape)} vs "
                          f"{tuple(raw_perturbation.shape)}")
@@ -88,21 +76,14 @@ def perturb_actions(actions, raw_perturbation, phi: float) -> torch.Tensor:
 
 
 def bcq_target(reward, terminated, next_q1, next_q2, lam: float, gamma: float) -> torch.Tensor:
-    """The soft clipped double-Q target (Fujimoto et al. 2019, eq. 13):
+    """The soft clipped double-Q target (Fujimoto et al. 2019, eq. 13), [B], detached:
 
-        y = r + γ(1 − terminated)·max_i [λ·min(Q′₁(s′, a_i), Q′₂(s′, a_i)) + (1 − λ)·max(Q′₁, Q′₂)].
+        y = r + γ(1 − terminated)·max_i [λ·min(Q′₁(s′, a_i), Q′₂(s′, a_i)) + (1 − λ)·max(Q′₁, Q′₂)],
 
-    Args:
-        reward, terminated: [B]; ``terminated`` bools or 0/1 floats (a truncation is not a
-            termination and bootstraps).
-        next_q1, next_q2: [B, n] target-critic values at the n perturbed samples a_i of s′.
-        lam: λ in [0, 1] (1: TD3's minimum; 0.75 in the paper).
-        gamma: discount.
-    Returns:
-        [B] targets, detached.
-    """
-    reward, terminated = _as_float(reward), _as_float(terminated)
-    next_q1, next_q2 = _as_float(next_q1), _as_float(next_q2)
+    from ``reward`` and ``terminated`` [B] (bools or 0/1; a truncation is not a termination and
+    bootstraps), ``next_q1`` and ``next_q2`` [B, n] (the target critics at the n perturbed samples
+    a_i of s′), ``lam`` λ ∈ [0, 1] (1: TD3's minimum; 0.75 in the paper) and the discount ``gamma``."""
+    reward, terminated, next_q1, next_q2 = _floats(reward, terminated, next_q1, next_q2)
     if reward.ndim != 1 or terminated.shape != reward.shape:
         raise ValueError(f"expected reward and terminated [B], got {tuple(reward.shape)}, {tuple(terminated.shape)}")
     if next_q1.ndim != 2 or next_q1.shape != next_q2.shape or next_q1.shape[0] != reward.shape[0]:
@@ -117,22 +98,15 @@ def bcq_target(reward, terminated, next_q1, next_q2, lam: float, gamma: float) -
 
 def vae_loss(reconstruction, actions, mean, log_std, kl_weight: float = 0.5) -> torch.Tensor:
     """L(ω) = mean (ã − a)² + w·mean D_KL(N(μ, σ²) ‖ N(0, 1)) (Fujimoto et al. 2019, §4.1 and
-    the supplementary material, w = ½), the negative evidence lower bound of a conditional VAE
-    (Kingma & Welling 2014) with a weighted KL term.
+    the supplementary material, w = ½): the negative evidence lower bound of a conditional VAE
+    (Kingma & Welling 2014) with a weighted KL term, differentiable.
 
-    Per latent dimension D_KL = ½(μ² + σ² − 1 − log σ²), closed form. Both terms are means
-    over their elements (the squared error over batch × action dimensions, the KL over
-    batch × latent dimensions), as in the authors' code, so w trades them off per dimension.
-
-    Args:
-        reconstruction, actions: [B, A] decoded and dataset actions.
-        mean, log_std: [B, L] the encoder's μ and log σ.
-        kl_weight: w ≥ 0.
-    Returns:
-        The scalar loss (differentiable).
+    Per latent dimension D_KL = ½(μ² + σ² − 1 − log σ²), closed form. Both terms are means over
+    their elements (batch × action, batch × latent dimensions), as in the authors' code, so w
+    trades them off per dimension. Shapes: ``reconstruction`` and ``actions`` [B, A] (decoded and
+    dataset actions), ``mean`` and ``log_std`` [B, L] (the encoder's μ and log σ); w ≥ 0.
     """
-    reconstruction, actions = _as_float(reconstruction), _as_float(actions)
-    mean, log_std = _as_float(mean), _as_float(log_std)
+    reconstruction, actions, mean, log_std = _floats(reconstruction, actions, mean, log_std)
     if reconstruction.shape != actions.shape or mean.shape != log_std.shape:
         raise ValueError(f"expected reconstruction and actions of one shape and mean and log_std of one shape, got "
                          f"{tuple(reconstruction.shape)}, {tuple(actions.shape)}, {tuple(mean.shape)}, "
@@ -140,9 +114,6 @@ def vae_loss(reconstruction, actions, mean, log_std, kl_weight: float = 0.5) -> 
     reconstruction_error = F.mse_loss(reconstruction, actions)
     kl = 0.5 * (mean.pow(2) + torch.exp(2.0 * log_std) - 1.0 - 2.0 * log_std).mean()
     return reconstruction_error + kl_weight * kl
-
-
-# --- networks ------------------------------------------------------------------------------
 
 
 class ConditionalVAE(nn.Module):
@@ -173,23 +144,14 @@ class ConditionalVAE(nn.Module):
         return self.decode(obs, z), mean, log_std
 
 
-# --- configuration -----------------------------------------------------------------------
-
 _UNUSED = "Unused by BCQ, which learns from its dataset only"
 
 
 @dataclass
 class BCQConfig(ActorCriticConfig):
-    """BCQ hyperparameters; defaults follow Fujimoto et al. 2019 (the supplementary material and
-    the authors' code): n = 10, λ = 0.75, Φ = 0.05, τ = 0.005, γ = 0.99, Adam 1e-3 for every
-    network, batch 100, 400-300 perturbation network and critics, 750-750 VAE with latent
-    dimension 2|A| and KL weight ½. Small tasks train faster with smaller networks
-    (benchmarks/bcq.py uses 64-64 and 128-128 on Pendulum-v1).
-
-    Offline: every interval below counts gradient updates. The online schedule of
-    :class:`ActorCriticConfig` (``buffer_size``, ``learning_starts``, ``train_freq``,
-    ``gradient_steps``) is inherited but unused.
-    """
+    """BCQ hyperparameters: the defaults below (and the inherited τ = 0.005, γ = 0.99) follow Fujimoto
+    et al. 2019, the supplementary material and the authors' code; benchmarks/bcq.py trains
+    Pendulum-v1 faster with 64-64 and 128-128 networks. Every interval counts gradient updates."""
 
     batch_size: int = hp(100, "Minibatch size (transitions sampled from the dataset per update).", positive_int)
     hidden: tuple = hp((400, 300), "Hidden layer widths of the perturbation network and the critics.")
@@ -217,17 +179,11 @@ class BCQConfig(ActorCriticConfig):
             raise ConfigError(f"vae_hidden must be a non-empty list of positive widths, got {self.vae_hidden!r}")
 
 
-# --- agent -------------------------------------------------------------------------------
-
-
 class BCQAgent(ActorCriticAgent):
     """Conditional VAE G_ω, perturbation network ξ_φ and its target, twin critics Q_θ (one
-    :class:`EnsembleMLP`) and their targets; the dataset is the replay buffer
-    (:meth:`load_dataset`). Logging and checkpoints: :class:`ActorCriticAgent`.
-
-    ``target_fn`` replaces :func:`bcq_target`, ``perturb_fn`` :func:`perturb_actions` and
-    ``vae_loss_fn`` :func:`vae_loss` (same signatures), e.g. with a student's.
-    """
+    :class:`EnsembleMLP`) and their targets; the dataset is the replay buffer (:meth:`load_dataset`).
+    ``target_fn``, ``perturb_fn`` and ``vae_loss_fn`` replace :func:`bcq_target`,
+    :func:`perturb_actions` and :func:`vae_loss` (same signatures), e.g. with a student's."""
 
     NAME = "bcq"
     METRIC_COLUMNS = ["critic_loss", "actor_loss", "vae_loss", "q_mean", "return_mean", "updates"]
@@ -252,21 +208,20 @@ class BCQAgent(ActorCriticAgent):
         self.perturb_fn = perturb_fn or perturb_actions
         self.vae_loss_fn = vae_loss_fn or vae_loss
 
-    # -- acting --------------------------------------------------------------------------
+    def _perturbed(self, actor: nn.Module, obs: torch.Tensor, sampled: torch.Tensor) -> torch.Tensor:
+        """a + ξ(s, a, Φ) for VAE samples a at states s, by ``actor`` (ξ_φ or the target ξ_φ′)."""
+        return torch.as_tensor(self.perturb_fn(sampled, actor(torch.cat([obs, sampled], 1)), self.config.phi))
+
     @torch.no_grad()
     def _select(self, obs_batch) -> tuple[np.ndarray, np.ndarray]:
-        """BCQ's policy for each of N states: n prior samples of the VAE, perturbed, and the
-        one with the highest Q₁. Returns (normalised actions [N, A], their Q₁ [N]).
-
-        The samples draw from ``self.rng`` (numpy, checkpointed), not from the generator of
-        the updates, so evaluating does not change what training samples."""
-        c = self.config
+        """BCQ's policy (item 4 of the module docstring) for N states: (normalised actions [N, A], Q₁ [N]).
+        The samples draw from ``self.rng`` (numpy, checkpointed), not from the generator of the
+        updates, so evaluating does not change what training samples."""
         obs = torch.as_tensor(np.asarray(obs_batch, dtype=np.float32).reshape(-1, self.obs_dim))
-        n_states, n = obs.shape[0], c.n_action_samples
+        n_states, n = obs.shape[0], self.config.n_action_samples
         states = obs.repeat_interleave(n, 0)
         z = np.clip(self.rng.standard_normal((n_states * n, self.vae.latent_dim)), -LATENT_CLIP, LATENT_CLIP)
-        sampled = self.vae.decode(states, torch.as_tensor(z, dtype=torch.float32))
-        actions = torch.as_tensor(self.perturb_fn(sampled, self.actor(torch.cat([states, sampled], 1)), c.phi))
+        actions = self._perturbed(self.actor, states, self.vae.decode(states, torch.as_tensor(z, dtype=torch.float32)))
         q1 = self.critic(torch.cat([states, actions], 1), member=0).reshape(n_states, n)
         best = q1.argmax(1)
         rows = torch.arange(n_states)
@@ -283,7 +238,6 @@ class BCQAgent(ActorCriticAgent):
         """Q₁(s, π(s)) for a batch of observations, π the BCQ policy (the action it would take)."""
         return self._select(obs_batch)[1]
 
-    # -- learning ------------------------------------------------------------------------
     def gradient_step(self) -> None:
         c = self.config
         obs, actions, rewards, next_obs, terminated = self._batch()
@@ -296,8 +250,7 @@ class BCQAgent(ActorCriticAgent):
         batch, n = next_obs.shape[0], c.n_action_samples
         with torch.no_grad():
             states = next_obs.repeat_interleave(n, 0)  # [B·n, obs], each s′ n times in a row
-            sampled = self.vae.decode(states, generator=self.generator)
-            next_actions = self.perturb_fn(sampled, self.actor_target(torch.cat([states, sampled], 1)), c.phi)
+            next_actions = self._perturbed(self.actor_target, states, self.vae.decode(states, generator=self.generator))
             next_q = self.critic_target(torch.cat([states, next_actions], 1)).reshape(2, batch, n)
             targets = torch.as_tensor(self.target_fn(rewards, terminated, next_q[0], next_q[1], c.target_lambda,
                                                      c.gamma))
@@ -308,7 +261,7 @@ class BCQAgent(ActorCriticAgent):
         # 3. The perturbation network: ascend Q₁(s, a + ξ_φ(s, a, Φ)) at VAE samples a ~ G_ω(s).
         with torch.no_grad():
             sampled = self.vae.decode(obs, generator=self.generator)
-        perturbed = self.perturb_fn(sampled, self.actor(torch.cat([obs, sampled], 1)), c.phi)
+        perturbed = self._perturbed(self.actor, obs, sampled)
         actor_loss = deterministic_actor_loss(self.critic(torch.cat([obs, perturbed], 1), member=0))
         self._descend(actor_loss, self.actor_optimizer)  # the perturbation network's weights only
 
@@ -322,9 +275,7 @@ class BCQAgent(ActorCriticAgent):
         raise RuntimeError("BCQ learns from a dataset only: train it with rlcourse.train('bcq', ..., dataset=PATH)")
 
     def end_episode(self) -> dict:
-        """Metrics columns: mean losses since the last row, the mean critic estimate Q₁(s_t, a_t)
-        over the monitoring episode's steps, the mean discounted return realised from them, and
-        the number of updates so far."""
+        """The metrics columns: :meth:`_episode_row` and the number of updates so far."""
         return {**self._episode_row(), "updates": self.updates}
 
     def _networks(self) -> dict:
@@ -333,18 +284,13 @@ class BCQAgent(ActorCriticAgent):
                 "actor_optimizer": self.actor_optimizer, "critic_optimizer": self.critic_optimizer}
 
 
-# --- training ------------------------------------------------------------------------------
-
-
 def train(env, steps: int, seed: int = 0, out=None, config: BCQConfig | None = None, resume: bool = False,
           progress: bool = True, dataset=None, target_fn=None, perturb_fn=None, vae_loss_fn=None,
           video: bool = False, tensorboard: bool = False):
     """Train BCQ on ``dataset`` (a file of :mod:`rlcourse.datasets`) for ``steps`` gradient
-    updates and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`); ``env``
-    (the dataset's) is used only for evaluation and value tracking.
-
-    ``target_fn``, ``perturb_fn`` and ``vae_loss_fn`` plug in custom (e.g. a student's) pure
-    functions."""
+    updates and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`); ``env`` (the
+    dataset's) only evaluates. ``target_fn``, ``perturb_fn`` and ``vae_loss_fn`` plug in custom
+    (e.g. a student's) pure functions."""
     from rlcourse.run import train_agent
 
     return train_agent("bcq", env, steps, seed, out, config or BCQConfig(), resume, progress,

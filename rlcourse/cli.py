@@ -1,10 +1,8 @@
 """The ``rlcourse`` command line: one entry point, one subcommand per task.
 
-Each subcommand is a ``(register, run)`` pair: ``register`` adds its argparse subparser,
-``run`` takes the parsed arguments and returns the exit code. To add a command (``train``,
-``sweep``, ``compare``), write a ``_register_<name>`` function that calls
-``subparsers.add_parser(...)`` and ``set_defaults(run=...)``, and append it to
-:data:`SUBCOMMANDS`. Heavy imports (nbgrader, torch) belong inside ``run`` so that
+To add a subcommand, write ``_register_<name>(subparsers)``, which adds its parser with
+``set_defaults(run=...)`` (``run`` takes the parsed arguments and returns the exit code), and
+append it to :data:`SUBCOMMANDS`. Heavy imports (nbgrader, torch) belong inside ``run`` so that
 ``rlcourse --help`` stays instant.
 
 Exit codes: 0 success; 1 the command ran and found a problem (``release --check`` out of
@@ -14,13 +12,26 @@ date, a source notebook nbgrader refuses); 2 bad input (unknown lesson, missing 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import re
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
+import yaml
+
+from autograder.config import DEFAULT_CELL_TIMEOUT, DEFAULT_STUDENT_TIMEOUT, default_course_root
 from rlcourse import __version__
+from rlcourse.common.config import ConfigError
+from rlcourse.common.runs import RunDirError, load_run
+from rlcourse.datasets import DatasetError, collect_dataset, describe, load_dataset
+from rlcourse.evaluate import evaluate_policy
+from rlcourse.run import ALGORITHMS, TrainError, config_class, load_agent, make_config, train
+from rlcourse.sweep import SweepError, SweepInterrupted, sweep
+from rlcourse.tuned import tuned_settings
+from rlcourse.video import record_policy
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -62,28 +73,19 @@ def _require(args: argparse.Namespace, *names: str) -> None:
         raise CommandError(f"missing {', '.join(missing)}", EXIT_USAGE)
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
+def _int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse type: a whole number, ``minimum`` or more."""
 
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be {minimum} or more, got {value}")
+        return value
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
-    return value
-
-
-def _usable_cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # macOS, Windows
-        return max(1, os.cpu_count() or 1)
+    return parse
 
 
 def _course_root_argument(parser: argparse.ArgumentParser) -> None:
@@ -94,8 +96,6 @@ def _course_root_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def _say_course_root(args: argparse.Namespace) -> None:
-    from autograder.config import default_course_root
-
     root = Path(args.course_root).resolve() if args.course_root is not None else default_course_root()
     print(f"course: {root}")
 
@@ -104,17 +104,12 @@ def _print_grading_files(out_dir: Path) -> None:
     print(f"grades:   {out_dir / 'grades.csv'}\ntotals:   {out_dir / 'totals.csv'}\nfeedback: {out_dir / 'feedback'}/")
 
 
-# --------------------------------------------------------------------------- release
-
-
 def _register_release(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "release",
-        help="regenerate lessons/ from solutions/ (nbgrader generate_assignment)",
+        "release", help="regenerate lessons/ from solutions/ (nbgrader generate_assignment)",
         description="Regenerate the student notebooks lessons/<id>/<id>.ipynb from the nbgrader source notebooks "
         "solutions/<id>/<id>.ipynb: solutions become stubs, hidden tests are removed. Output is deterministic, so "
-        "committed lessons/ can be checked against a fresh release (--check).",
-    )
+        "committed lessons/ can be checked against a fresh release (--check).")
     p.add_argument("lesson", nargs="?", metavar="LESSON", help="lesson id (default: every lesson)")
     p.add_argument("--check", action="store_true",
                    help="write nothing; exit 1 and list the lessons whose lessons/ copy is out of date")
@@ -130,35 +125,25 @@ def _run_release(args: argparse.Namespace) -> int:
         report = release_lessons(args.course_root, args.lesson, check=args.check)
     for message in report.errors.values():
         print(f"rlcourse release: error: {message}", file=sys.stderr)
-    code = EXIT_FAILED if report.errors else EXIT_OK
-    if args.check:
-        if report.outdated:
-            print("out of date (run `rlcourse release`): " + ", ".join(report.outdated))
-            return EXIT_FAILED
-        if report.unchanged:
-            print(f"up to date: {', '.join(report.unchanged)}")
-        return code
+    if report.outdated:  # only with --check, which writes nothing
+        print("out of date (run `rlcourse release`): " + ", ".join(report.outdated))
+        return EXIT_FAILED
     for name in report.written:
         print(f"released {name}")
     if report.unchanged:
-        print(f"unchanged: {', '.join(report.unchanged)}")
-    if not (report.written or report.unchanged or report.errors):
+        print(f"{'up to date' if args.check else 'unchanged'}: {', '.join(report.unchanged)}")
+    if not (args.check or report.written or report.unchanged or report.errors):
         print("no lessons found")
-    return code
-
-
-# --------------------------------------------------------------------------- grade
+    return EXIT_FAILED if report.errors else EXIT_OK
 
 
 def _register_feedback(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "feedback",
-        help="after grading by hand in the formgrader: rebuild feedback, grades.csv and totals.csv",
+        "feedback", help="after grading by hand in the formgrader: rebuild feedback, grades.csv and totals.csv",
         description="Rebuild OUT/feedback/<student>.html, OUT/grades.csv and OUT/totals.csv from OUT's "
         "records and its gradebook, grading nothing: the scores and comments entered by hand in the "
         "formgrader (`nbgrader formgrader`, run in OUT) are then in every student's feedback and in "
-        "the totals (status graded_by_hand). Rerunning `rlcourse grade` does the same.",
-    )
+        "the totals (status graded_by_hand). Rerunning `rlcourse grade` does the same.")
     p.add_argument("lesson", metavar="LESSON", help="lesson id, e.g. 01_value_iteration")
     p.add_argument("--out", type=Path, required=True, metavar="OUT", help="the results folder of `rlcourse grade`")
     p.set_defaults(run=_run_feedback)
@@ -176,11 +161,10 @@ def _run_feedback(args: argparse.Namespace) -> int:
 
 
 def _register_grade(subparsers: argparse._SubParsersAction) -> None:
-    from autograder.config import DEFAULT_CELL_TIMEOUT, DEFAULT_STUDENT_TIMEOUT
-
+    # the cores this process may use (no affinity on macOS and Windows)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     p = subparsers.add_parser(
-        "grade",
-        help="autograde a lesson's submissions; write grades.csv and feedback",
+        "grade", help="autograde a lesson's submissions; write grades.csv and feedback",
         description="Grade every student of one lesson: student code runs in a sandbox (--sandbox) and "
         "is scored outside it against the lesson's grading spec (autograder/lessons/LESSON.py); lessons "
         "without a spec are graded by plain nbgrader (autograde + generate_feedback). SUBMISSIONS holds "
@@ -193,25 +177,22 @@ def _register_grade(subparsers: argparse._SubParsersAction) -> None:
         "entered by hand in the formgrader into the feedback (as `rlcourse feedback` does).",
         epilog="Exit status is 0 once grading finished, even when some submissions could not "
         "be graded (their rows say why: missing_notebook, malformed_notebook, link_refused, too_large, "
-        "timeout, error...; docs/instructors.md lists them), 2 when SUBMISSIONS holds no submission.",
-    )
+        "timeout, error...; docs/instructors.md lists them), 2 when SUBMISSIONS holds no submission.")
     p.add_argument("lesson", metavar="LESSON", help="lesson id, e.g. 01_value_iteration")
     p.add_argument("submissions", type=Path, metavar="SUBMISSIONS", help="folder of student folders, or a zip of them")
     p.add_argument("--out", type=Path, required=True, metavar="OUT", help="results folder")
-    p.add_argument("--jobs", type=_positive_int, default=_usable_cores(), metavar="N",
+    p.add_argument("--jobs", type=_int_at_least(1), default=cores, metavar="N",
                    help="students graded in parallel (default: the usable cores, here %(default)s)")
     p.add_argument(
         "--sandbox", choices=("auto", "bwrap", "none"), default="auto",
-        help="isolation of student code, for lessons with a grading spec (others run in plain nbgrader): "
-        "bwrap = bubblewrap namespaces (only a scratch folder writable; solutions/, the gradebook and other "
-        "submissions invisible; no network), an error if bwrap is missing; none = no namespaces, only "
-        "rlimits, a process group, another uid when run as root and no network where the kernel allows, "
-        "with course files readable to student code; auto (default) = bwrap when it works, else none "
-        "with a warning",
-    )
-    p.add_argument("--timeout", type=_positive_int, default=DEFAULT_CELL_TIMEOUT, metavar="SECONDS",
+        help="isolation of student code, for lessons with a grading spec (others run in plain nbgrader): bwrap = "
+        "bubblewrap namespaces (only a scratch folder writable; solutions/, the gradebook and other submissions "
+        "invisible; no network), an error if bwrap is missing; none = no namespaces, only rlimits, a process group, "
+        "another uid when run as root and no network where the kernel allows, with course files readable to student "
+        "code; auto (default) = bwrap when it works, else none with a warning")
+    p.add_argument("--timeout", type=_int_at_least(1), default=DEFAULT_CELL_TIMEOUT, metavar="SECONDS",
                    help=f"limit per notebook cell (default {DEFAULT_CELL_TIMEOUT})")
-    p.add_argument("--student-timeout", type=_positive_int, default=DEFAULT_STUDENT_TIMEOUT, metavar="SECONDS",
+    p.add_argument("--student-timeout", type=_int_at_least(1), default=DEFAULT_STUDENT_TIMEOUT, metavar="SECONDS",
                    help=f"limit for one student's whole grading (default {DEFAULT_STUDENT_TIMEOUT})")
     p.add_argument("--force", action="store_true",
                    help="regrade unchanged submissions too; if the lesson source changed since OUT was graded, "
@@ -220,8 +201,7 @@ def _register_grade(subparsers: argparse._SubParsersAction) -> None:
         "--backend", choices=("local", "ray"), default="local",
         help="local (default): worker processes on this machine; ray: the same workers as Ray actors on "
         "the cluster named by RAY_ADDRESS (e.g. auto), else a local Ray. On a multi-node cluster the "
-        "course folder and OUT must be on a filesystem shared by all nodes, at the same paths",
-    )
+        "course folder and OUT must be on a filesystem shared by all nodes, at the same paths")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _course_root_argument(p)
     p.set_defaults(run=_run_grade)
@@ -250,30 +230,22 @@ def _run_grade(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-# --------------------------------------------------------------------------- train
-
-
 def _register_train(subparsers: argparse._SubParsersAction) -> None:
-    from rlcourse.run import ALGORITHMS
-
     p = subparsers.add_parser(
-        "train",
-        help="train a reference agent; writes a run directory",
-        description="Train ALGO on a gymnasium environment and write the run directory DIR: "
-        "config.json (hyperparameters, seed, package versions), metrics.csv (one row per "
-        "training episode), eval.csv (deterministic policy at intervals) and a checkpoint. "
-        "Ctrl-C saves a checkpoint; --resume continues from it. With --dataset FILE the agent learns "
-        "offline, from the dataset only (bcq needs one; ddpg and td3 accept one): --steps and every "
-        "interval count gradient updates, the env only measures the policy, and metrics.csv holds one "
-        "monitoring episode of the current policy per log_every updates.",
+        "train", help="train a reference agent; writes a run directory",
+        description="Train ALGO on a gymnasium environment and write the run directory DIR: config.json "
+        "(hyperparameters, seed, package versions), metrics.csv (one row per training episode), eval.csv "
+        "(deterministic policy at intervals) and a checkpoint, which Ctrl-C saves too (--resume continues from it). "
+        "With --dataset FILE the agent learns offline, from the dataset only (bcq needs one; ddpg and td3 accept "
+        "one): --steps and every interval count gradient updates, the env only measures the policy, and metrics.csv "
+        "holds one monitoring episode of the current policy per log_every updates.",
         epilog="Hyperparameters of an algorithm: rlcourse train ALGO --show-config. "
-        "Datasets: rlcourse dataset collect --help",
-    )
+        "Datasets: rlcourse dataset collect --help")
     p.add_argument("algo", metavar="ALGO", nargs="?", help=", ".join(ALGORITHMS) + " (or from --config)")
     p.add_argument("--env", metavar="ENV", help="gymnasium env id, e.g. CartPole-v1")
-    p.add_argument("--steps", type=_positive_int, metavar="N",
+    p.add_argument("--steps", type=_int_at_least(1), metavar="N",
                    help="environment steps to train for; with --dataset, gradient updates")
-    p.add_argument("--seed", type=_non_negative_int, default=None, metavar="S",
+    p.add_argument("--seed", type=_int_at_least(0), default=None, metavar="S",
                    help="seed for everything (default 0, or the --config file's)")
     p.add_argument("--out", type=Path, metavar="DIR", help="run directory to create (or resume)")
     p.add_argument("--config", type=Path, metavar="FILE",
@@ -300,10 +272,6 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_train(args: argparse.Namespace) -> int:
-    from rlcourse.common.config import ConfigError
-    from rlcourse.common.runs import RunDirError
-    from rlcourse.run import ALGORITHMS, TrainError, config_class, make_config, train
-
     if args.config is not None:
         _apply_config_file(args)
     if args.algo is None:
@@ -311,8 +279,6 @@ def _run_train(args: argparse.Namespace) -> int:
     if args.algo not in ALGORITHMS:
         raise CommandError(f"unknown algorithm {args.algo!r}; choose one of: {', '.join(ALGORITHMS)}", EXIT_USAGE)
     if args.show_config:
-        from rlcourse.tuned import tuned_settings
-
         print(f"{args.algo} hyperparameters (name = default):")
         print(config_class(args.algo).help_text())
         tuned = tuned_settings(args.algo, args.env) if not args.no_tuned else None
@@ -345,16 +311,15 @@ def _run_train(args: argparse.Namespace) -> int:
                     tensorboard=args.tensorboard, tuned=not args.no_tuned)
     summary = run.config.get("summary", {})
     last_eval = f"{run.eval['eval_return'][-1]:.2f}" if run.eval else "none"
+    trained = f"{args.algo} on {run.config['env_id']} seed {args.seed}"
     if summary.get("offline"):
-        print(f"{args.algo} on {run.config['env_id']} seed {args.seed}: {summary.get('updates')} gradient updates "
-              f"from {run.config['dataset']['transitions']} transitions of {args.dataset}, last evaluation return: "
-              f"{last_eval}")
+        print(f"{trained}: {summary.get('updates')} gradient updates from {run.config['dataset']['transitions']} "
+              f"transitions of {args.dataset}, last evaluation return: {last_eval}")
     else:
         final = summary.get("final_return")
         final = f"{final:.2f}" if isinstance(final, (int, float)) else "none (no episode finished)"
-        print(f"{args.algo} on {run.config['env_id']} seed {args.seed}: {summary.get('steps')} steps, "
-              f"{summary.get('episodes')} episodes; final return (training episodes of the last 10% of steps, "
-              f"as compare's `final`): {final}; last evaluation return: {last_eval}")
+        print(f"{trained}: {summary.get('steps')} steps, {summary.get('episodes')} episodes; final return (training "
+              f"episodes of the last 10% of steps, as compare's `final`): {final}; last evaluation return: {last_eval}")
     print(f"run directory: {run.path}")
     if args.video:
         print(f"video: {run.path / 'video.gif'}")
@@ -362,13 +327,8 @@ def _run_train(args: argparse.Namespace) -> int:
 
 
 def _apply_config_file(args: argparse.Namespace) -> None:
-    """Fill ALGO, --env, --steps and --seed (where not given) and the base hyperparameters from
-    --config: a run's config.json, or a YAML/JSON mapping of hyperparameters with, optionally,
-    ``algo``, ``env`` (or ``env_id``), ``steps`` (or ``total_steps``) and ``seed``."""
-    import json
-
-    import yaml
-
+    """Fill ALGO, --env, --steps and --seed (where not given) and the base hyperparameters from --config:
+    a run's config.json, or a YAML/JSON mapping of hyperparameters, maybe with algo, env, steps, seed."""
     path = args.config
     try:
         text = path.read_text(encoding="utf-8")
@@ -379,8 +339,8 @@ def _apply_config_file(args: argparse.Namespace) -> None:
         raise CommandError(f"--config {path} must hold a mapping (a run's config.json or hyperparameters)",
                            EXIT_USAGE)
     record = {k: data[k] for k in ("algo", "env", "env_id", "steps", "total_steps", "seed") if k in data}
-    hyperparameters = data.get("hyperparameters", None if record else data)
-    if hyperparameters is None:
+    hyperparameters = data.get("hyperparameters")
+    if hyperparameters is None:  # a file of hyperparameters, maybe with algo, env, steps, seed
         hyperparameters = {k: v for k, v in data.items() if k not in record}
     if args.algo is not None and record.get("algo") not in (None, args.algo):
         raise CommandError(f"--config {path} is a run of {record['algo']}, not {args.algo}", EXIT_USAGE)
@@ -392,72 +352,52 @@ def _apply_config_file(args: argparse.Namespace) -> None:
     args.base_hyperparameters = dict(hyperparameters)
 
 
-# --------------------------------------------------------------------------- evaluate
-
-
 def _register_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "evaluate",
-        help="evaluate a trained run's greedy policy: mean return with a 95%% CI",
-        description="Load the agent of run directory RUN (its config.json and checkpoint), run its greedy policy "
-        "for --episodes episodes with fixed seeds and print the mean return with a 95% bootstrap confidence "
-        "interval; --video renders one episode to RUN/evaluate.gif. --env evaluates on another env with the "
-        "same spaces (e.g. a variant with other physics).",
-    )
+        "evaluate", help="evaluate a trained run's greedy policy: mean return with a 95%% CI",
+        description="Load the agent of run directory RUN (its config.json and checkpoint), run its greedy policy for "
+        "--episodes episodes with fixed seeds and print the mean return with a 95% bootstrap confidence interval.")
     p.add_argument("run_dir", type=Path, metavar="RUN", help="a run directory of rlcourse train")
-    p.add_argument("--episodes", type=_positive_int, default=10, metavar="N", help="episodes (default 10)")
-    p.add_argument("--env", metavar="ENV", help="env id to evaluate on (default: the run's)")
-    p.add_argument("--seed", type=_non_negative_int, default=0, metavar="S",
+    p.add_argument("--episodes", type=_int_at_least(1), default=10, metavar="N", help="episodes (default 10)")
+    p.add_argument("--env", metavar="ENV",
+                   help="env id to evaluate on (default: the run's); another one needs the same spaces, e.g. a "
+                   "variant with other physics")
+    p.add_argument("--seed", type=_int_at_least(0), default=0, metavar="S",
                    help="seed of the evaluation episodes (default 0)")
     p.add_argument("--video", action="store_true", help="also render one episode to RUN/evaluate.gif")
     p.set_defaults(run=_run_evaluate)
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    from rlcourse.common.runs import RunDirError, load_run
-    from rlcourse.evaluate import evaluate_policy
-    from rlcourse.run import TrainError, load_agent
-
     with _one_line_errors(usage=(TrainError, RunDirError, ValueError)):
         env = args.env or load_run(args.run_dir)["config"]["env_id"]
         agent = load_agent(args.run_dir, env)
         result = evaluate_policy(agent, env, args.episodes, args.seed)
     print(result.summary())
     if args.video:
-        from rlcourse.video import record_policy
-
         shown = record_policy(agent.greedy, env, args.run_dir / "evaluate.gif", seed=args.seed)
         print(f"video: {shown['path']} ({shown['frames']} frames, return {shown['return']:.2f})")
     return EXIT_OK
 
 
-# --------------------------------------------------------------------------- dataset
-
-
 def _register_dataset(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "dataset",
-        help="collect or inspect a fixed dataset of transitions for offline (batch) RL",
-        description="Fixed datasets of transitions for offline RL (rlcourse train bcq|ddpg|td3 --dataset FILE).",
-    )
+        "dataset", help="collect or inspect a fixed dataset of transitions for offline (batch) RL",
+        description="Fixed datasets of transitions for offline RL (rlcourse train bcq|ddpg|td3 --dataset FILE).")
     actions = p.add_subparsers(dest="dataset_action", metavar="ACTION", required=True)
     c = actions.add_parser(
-        "collect",
-        help="run a behaviour policy and save its transitions to one .npz file",
-        description="Step ENV --steps times with a behaviour policy and save the transitions (obs, actions, "
-        "rewards, next_obs, terminated, truncated; the real final observation on truncation) to FILE, with "
-        "their provenance (policy and its run, noise, steps, seed, env, package versions) inside it and in "
-        "FILE.json. The behaviour policy is the greedy policy of a trained continuous-action agent (a run "
-        "directory of rlcourse train) or uniform random actions; --noise adds Gaussian noise of std SIGMA to "
-        "each action, in units of each dimension's half-range, and --random-prob replaces an action by a "
-        "uniformly random one with probability P (σ = 0.3 with P = 0.3: the 'imperfect demonstrations' of "
-        "Fujimoto et al. 2019).",
+        "collect", help="run a behaviour policy and save its transitions to one .npz file",
+        description="Step ENV --steps times with a behaviour policy and save the transitions (obs, actions, rewards, "
+        "next_obs, terminated, truncated; the real final observation on truncation) to FILE, with their provenance "
+        "(policy and its run, noise, steps, seed, env, package versions) inside it and in FILE.json. The behaviour "
+        "policy is the greedy policy of a trained continuous-action agent (a run directory of rlcourse train) or "
+        "uniform random actions, each action perturbed as --noise and --random-prob say (--noise 0.3 --random-prob "
+        "0.3: the 'imperfect demonstrations' of Fujimoto et al. 2019).",
         epilog="Exit status: 0 when saved, 2 for bad input (no such run, an existing FILE, noise < 0, P outside "
-        "[0, 1]). Train on it: rlcourse train bcq --env ENV --dataset FILE --steps UPDATES --out DIR",
-    )
+        "[0, 1]). Train on it: rlcourse train bcq --env ENV --dataset FILE --steps UPDATES --out DIR")
     c.add_argument("--policy", metavar="RUN_DIR|random", help="a run directory (its greedy policy) or 'random'")
     c.add_argument("--env", metavar="ENV", help="gymnasium env id (default: the run directory's env)")
-    c.add_argument("--steps", type=_positive_int, metavar="N", help="transitions to collect")
+    c.add_argument("--steps", type=_int_at_least(1), metavar="N", help="transitions to collect")
     c.add_argument("--noise", type=float, default=0.0, metavar="SIGMA",
                    help="std of the Gaussian action noise, fraction of each dimension's half-range (default 0)")
     c.add_argument("--random-prob", type=float, default=0.0, metavar="P",
@@ -473,10 +413,6 @@ def _register_dataset(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_dataset_collect(args: argparse.Namespace) -> int:
-    import json
-
-    from rlcourse.datasets import DatasetError, collect_dataset, describe
-
     _require(args, "policy", "steps", "out")
     env = args.env
     if env is None:
@@ -495,35 +431,28 @@ def _run_dataset_collect(args: argparse.Namespace) -> int:
 
 
 def _run_dataset_info(args: argparse.Namespace) -> int:
-    from rlcourse.datasets import DatasetError, describe, load_dataset
-
     with _one_line_errors(usage=DatasetError):
         print(describe(load_dataset(args.file), args.file))
     return EXIT_OK
 
 
-# --------------------------------------------------------------------------- sweep
-
-
 def _register_sweep(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "sweep",
-        help="train one algorithm over many seeds; one run directory per seed",
+        "sweep", help="train one algorithm over many seeds; one run directory per seed",
         description="Train ALGO on ENV once per seed, each run in DIR/seed_<seed>/ (the run directory of "
         "`rlcourse train`). Resumable: rerunning the same command skips finished seeds, resumes interrupted "
         "ones from their checkpoint and starts the missing ones. A seed that fails is reported with its error "
         "and the others carry on. Ctrl-C asks the running seeds to save a checkpoint and stop.",
         epilog="Exit status: 0 when every seed has a finished run, 1 when some seed failed, 2 for bad input, "
-        "130 when interrupted. Compare two sweeps with `rlcourse compare DIR_A DIR_B`.",
-    )
+        "130 when interrupted. Compare two sweeps with `rlcourse compare DIR_A DIR_B`.")
     p.add_argument("algo", metavar="ALGO", help="an algorithm of `rlcourse train` (dqn, ddqn, ...)")
     p.add_argument("--env", required=True, metavar="ENV", help="gymnasium env id, e.g. CartPole-v1")
     p.add_argument("--seeds", required=True, metavar="SEEDS",
                    help="0-9 (both ends included), 0,2,5, 3, or a mix such as 0-4,10")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="sweep folder (one subfolder per seed)")
-    p.add_argument("--steps", type=_positive_int, metavar="N",
+    p.add_argument("--steps", type=_int_at_least(1), metavar="N",
                    help="environment steps per seed (default: the budget of the runs already in DIR)")
-    p.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
+    p.add_argument("--jobs", type=_int_at_least(1), default=None, metavar="N",
                    help="seeds trained at once: local default 1 (in this process), N > 1 a pool of N worker "
                    "processes; ray default: as many as the cluster's CPUs allow")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
@@ -541,11 +470,6 @@ def _print_sweep(result) -> None:
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
-    from rlcourse.common.config import ConfigError
-    from rlcourse.common.runs import RunDirError
-    from rlcourse.run import TrainError
-    from rlcourse.sweep import SweepError, SweepInterrupted, sweep
-
     progress = False if args.no_progress else (True if sys.stderr.isatty() else "lines")
     try:
         with _one_line_errors(usage=(SweepError, TrainError, ConfigError, RunDirError)):
@@ -558,16 +482,12 @@ def _run_sweep(args: argparse.Namespace) -> int:
     return EXIT_OK if not result.failed else EXIT_FAILED
 
 
-# --------------------------------------------------------------------------- compare
-
-
 COMPARE_METRICS = ("final", "auc", "eval")  # rlcourse.compare.METRICS, kept here so --help stays instant
 
 
 def _register_compare(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "compare",
-        help="compare groups of runs (sweeps): table, Welch test, CIs, power; IQM and profiles over tasks",
+        "compare", help="compare groups of runs (sweeps): table, Welch test, CIs, power; IQM and profiles over tasks",
         description="Compare the finished runs in DIR_A, DIR_B, ... (folders of run directories, such as the "
         "--out of `rlcourse sweep`, or folders of such folders, one per task), one score per run. Two groups "
         "on one task: per group n, mean, std, 95% bootstrap CI; between them the difference and its CI, Welch "
@@ -575,12 +495,10 @@ def _register_compare(subparsers: argparse._SubParsersAction) -> None:
         "one setting. More groups, or runs on several tasks: per task and group the same table, and over "
         "tasks the IQM with a stratified bootstrap CI and P(group > DIR_A), with performance profiles. The "
         "report goes to REPORT_DIR/report.md with its plots (curves.png: the metric against env steps).",
-        epilog="Metrics: final = mean training episode return over the last 10% of env steps (what `rlcourse "
-        "train` and `sweep` print as the final return); auc = average of the training-return curve over the "
-        "steps (normalised area under it); eval = the last evaluation return of the deterministic policy. "
-        "Exit status: 0 when compared, 2 for bad input (a group with fewer than 2 finished runs, a missing "
-        "folder).",
-    )
+        epilog="Metrics: final = mean training episode return over the last 10% of env steps (what `rlcourse train` "
+        "and `sweep` print as the final return); auc = average of the training-return curve over the steps (normalised "
+        "area under it); eval = the last evaluation return of the deterministic policy. Exit status: 0 when compared, "
+        "2 for bad input (a group with fewer than 2 finished runs, a missing folder).")
     p.add_argument("dirs", type=Path, nargs="+", metavar="DIR", help="folders of runs, one per group (two or more)")
     p.add_argument("--metric", choices=COMPARE_METRICS, default="final", help="per-run score (default final)")
     p.add_argument("--out", type=Path, default=None, metavar="REPORT_DIR",
@@ -592,51 +510,38 @@ def _register_compare(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_compare(args: argparse.Namespace) -> int:
-    import re
-
     from rlcourse.compare import CompareError, Comparison, compare_folders, group_labels
 
     if len(args.dirs) < 2:
         raise CommandError("compare needs at least two folders of runs (one per group)", EXIT_USAGE)
     with _one_line_errors(usage=CompareError):
         names = group_labels(args.dirs, args.labels)
-        out = args.out
-        if out is None:
-            out = Path("compare_" + "_vs_".join(re.sub(r"[^\w.-]+", "-", n).strip("-") or "group" for n in names))
+        slugs = (re.sub(r"[^\w.-]+", "-", n).strip("-") or "group" for n in names)
+        out = args.out or Path("compare_" + "_vs_".join(slugs))
         result = compare_folders(args.dirs, metric=args.metric, out=out, labels=names, seed=args.seed)
     for warning in result.warnings:
         print(f"rlcourse compare: warning: {warning}", file=sys.stderr)
-    if isinstance(result, Comparison):
-        print(result.to_markdown(include_warnings=False), end="")  # the warnings went to stderr
-    else:
-        print(result.to_markdown(), end="")
+    markdown = result.to_markdown(include_warnings=False) if isinstance(result, Comparison) else result.to_markdown()
+    print(markdown, end="")  # a Comparison's warnings went to stderr, not into its table
     print(f"\nreport: {out / 'report.md'}\nplots:  {', '.join(str(p) for p in sorted(out.glob('*.png')))}")
     return EXIT_OK
 
 
-# --------------------------------------------------------------------------- check
-
-
 def _register_check(subparsers: argparse._SubParsersAction) -> None:
-    from autograder.config import DEFAULT_CELL_TIMEOUT
-
     p = subparsers.add_parser(
-        "check",
-        help="students: run a lesson notebook's visible checks the way the grader does",
-        description="Run the visible checks of NOTEBOOK (your lessons/<id>/<id>.ipynb, or a copy named "
-        "<id>.ipynb) the way `rlcourse grade` runs them: the lesson's setup and test cells with your answer "
-        "cells, in a fresh process with the grader's limits and small budgets (experiment cells are not "
-        "run). Prints per question its points, passed/FAILED and the check's message. Needs the released "
-        "lessons/ only, not solutions/.",
+        "check", help="students: run a lesson notebook's visible checks the way the grader does",
+        description="Run the visible checks of NOTEBOOK (your lessons/<id>/<id>.ipynb, or a copy named <id>.ipynb) the "
+        "way `rlcourse grade` runs them: the lesson's setup and test cells with your answer cells, in a fresh process "
+        "with the grader's limits and small budgets (experiment cells are not run). Prints per question its points, "
+        "passed/FAILED and the check's message. Needs the released lessons/ only, not solutions/.",
         epilog="Exit status: 0 when the checks ran (even if some failed), 1 when the notebook could not be "
         "run at all, 2 for bad input (missing file, not a notebook, unknown lesson). The hidden tests of "
-        "the grader use other inputs: passing the visible checks is necessary, not sufficient.",
-    )
+        "the grader use other inputs: passing the visible checks is necessary, not sufficient.")
     p.add_argument("notebook", type=Path, metavar="NOTEBOOK",
                    help="e.g. lessons/01_value_iteration/01_value_iteration.ipynb")
     p.add_argument("--sandbox", choices=("auto", "bwrap", "none"), default="none",
                    help="isolation as in `rlcourse grade --sandbox` (default none: it is your own code)")
-    p.add_argument("--timeout", type=_positive_int, default=DEFAULT_CELL_TIMEOUT, metavar="SECONDS",
+    p.add_argument("--timeout", type=_int_at_least(1), default=DEFAULT_CELL_TIMEOUT, metavar="SECONDS",
                    help=f"limit per cell, as the grader's (default {DEFAULT_CELL_TIMEOUT})")
     _course_root_argument(p)
     p.set_defaults(run=_run_check)
@@ -652,8 +557,6 @@ def _run_check(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-# --------------------------------------------------------------------------- main
-
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_release, _register_grade, _register_feedback, _register_train, _register_evaluate, _register_dataset,
     _register_sweep, _register_compare, _register_check,
@@ -662,11 +565,9 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="rlcourse",
-        description="rlcourse: reinforcement-learning courseware. Instructors release lessons "
+        prog="rlcourse", description="rlcourse: reinforcement-learning courseware. Instructors release lessons "
         "and grade submissions; everyone can train and compare the reference agents.",
-        epilog="Run `rlcourse COMMAND --help` for the options of a command.",
-    )
+        epilog="Run `rlcourse COMMAND --help` for the options of a command.")
     parser.add_argument("--version", action="version", version=f"rlcourse {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for register in SUBCOMMANDS:

@@ -1,42 +1,32 @@
 """Compare two groups of runs (two sweeps) honestly: per-seed scores, a test, intervals, power.
 
-A *group* is a folder whose subfolders are run directories, e.g. the ``--out`` of
-``rlcourse sweep``. Each finished run gives one score (its *metric*); the groups' scores are
-then compared with :mod:`rlcourse.stats`:
+A *group* is a folder whose subfolders are run directories, e.g. the ``--out`` of ``rlcourse sweep``. Each
+finished run gives one score (its *metric*); the groups' scores are then compared with :mod:`rlcourse.stats`:
 
 * per group: n, mean, standard deviation (ddof = 1), 95% percentile-bootstrap CI of the mean;
-* between groups: the difference of means A − B with its bootstrap CI (each group resampled on
-  its own), Welch's t-test (two-sided), the probability of improvement P(A > B) (Agarwal et al.
-  2021), the power of a one-sided Welch test at the groups' size, and the seeds per group needed
-  for 80% power at the observed difference and standard deviations (Colas et al. 2018).
+* between groups: the difference of means A − B with its bootstrap CI (each group resampled on its own),
+  Welch's t-test (two-sided), the probability of improvement P(A > B) (Agarwal et al. 2021), the power of a
+  one-sided Welch test at the groups' size, and the seeds per group needed for 80% power at the observed
+  difference and standard deviations (Colas et al. 2018).
 
 Metrics (one number per run; all in units of episode return, so they can be read side by side):
 
 ``final``
-    The mean ``episode_return`` of the training episodes that end in the last 10% of the run's
-    env steps, i.e. with ``step > 0.9 · total_steps`` (``total_steps`` from config.json). If no
-    episode ends there (episodes longer than the window), the return of the last finished
-    episode. Measures where training got to.
+    The mean ``episode_return`` of the training episodes that end in the last 10% of the run's env steps,
+    i.e. with ``step > 0.9 · total_steps`` (from config.json); if none ends there, the return of the last
+    finished episode. Measures where training got to.
 ``auc``
-    The normalised area under the learning curve: r(s), the training return as a function of env
-    steps, interpolated linearly between the episodes' end steps s₁ < … < s_k, integrated by the
-    trapezoid rule and divided by the steps covered, (1/(s_k − s₁)) ∫ r(s) ds over [s₁, s_k].
-    The average return over training (a run with one episode scores that episode's return).
-    Measures sample efficiency: it rewards learning early, not only ending high.
+    The normalised area under the learning curve r(s), the training return interpolated linearly between
+    the episodes' end steps s₁ < … < s_k: (1/(s_k − s₁)) ∫ r(s) ds over [s₁, s_k] by the trapezoid rule, the
+    average return over training (one episode: its return). Measures sample efficiency: it rewards learning
+    early, not only ending high.
 ``eval``
-    The last ``eval_return`` in eval.csv: the mean return of the deterministic (greedy) policy
-    over ``eval_episodes`` episodes at the end of training (the run loop evaluates at the final
-    step). Free of exploration noise, but one evaluation per run.
+    The last ``eval_return`` in eval.csv: the mean return of the deterministic (greedy) policy over
+    ``eval_episodes`` episodes at the final step. Free of exploration noise, but one evaluation per run.
 
-Only finished runs count (config.json has ``finished: true``); unfinished ones are listed and
-left out. Groups need at least 2 finished runs.
-
-The hyperparameter check: settings that are constant within each group but differ between the
-groups are what is being compared. One such setting (or only the algorithm, with the settings
-it fixes) is a clean comparison; anything else is warned about, listing keys and values: more
-than one differing setting (the effect cannot be pinned on one), a setting that varies within a
-group, a different environment or step budget, and the same seeds with the same settings on
-both sides (copies, not independent samples).
+Only finished runs count (config.json has ``finished: true``); unfinished ones are listed and left out.
+Groups need at least 2 finished runs. :func:`hyperparameter_warnings` checks that the groups differ in one
+setting only.
 """
 
 from __future__ import annotations
@@ -56,22 +46,9 @@ from rlcourse.common import runs as run_files
 from rlcourse.common.runs import FINAL_FRACTION, RunDirError
 
 __all__ = [
-    "METRICS",
-    "Aggregate",
-    "CompareError",
-    "Comparison",
-    "Group",
-    "GroupStats",
-    "compare",
-    "compare_folders",
-    "compare_groups",
-    "compare_many",
-    "compare_scores",
-    "hyperparameter_warnings",
-    "learning_curve",
-    "load_group",
-    "metric_curve",
-    "run_score",
+    "METRICS", "Aggregate", "CompareError", "Comparison", "Group", "GroupStats", "compare", "compare_folders",
+    "compare_groups", "compare_many", "compare_scores", "hyperparameter_warnings", "learning_curve", "load_group",
+    "metric_curve", "run_score",
 ]
 
 METRICS = ("final", "auc", "eval")
@@ -87,8 +64,6 @@ class CompareError(ValueError):
 
 
 # --------------------------------------------------------------------------- loading
-
-
 @dataclass
 class Group:
     """The finished runs of one folder."""
@@ -117,22 +92,17 @@ def _tasks(groups: Sequence[Group]) -> list[str]:
 
 
 def load_group(path, name: str | None = None, min_runs: int = 2) -> Group:
-    """Load the run directories inside ``path`` (a sweep folder), or one level further down
-    (a folder of sweeps, e.g. one per task).
-
-    Raises:
-        CompareError: ``path`` is missing, is itself a run directory, or holds fewer than
-            ``min_runs`` finished runs.
-    """
+    """Load the run directories inside ``path`` (a sweep folder), or one level further down (a folder of
+    sweeps, e.g. one per task). Raises CompareError if ``path`` is missing, is itself a run directory, or
+    holds fewer than ``min_runs`` finished runs."""
     from rlcourse.run import Run
 
     path = Path(path)
     if not path.is_dir():
         raise CompareError(f"{path} is not a folder; pass a folder of run directories (the --out of rlcourse sweep)")
     if (path / "config.json").exists():
-        raise CompareError(
-            f"{path} is a single run directory; compare takes folders of runs, e.g. the --out of rlcourse sweep"
-        )
+        raise CompareError(f"{path} is a single run directory; compare takes folders of runs, e.g. the --out of "
+                           "rlcourse sweep")
     folders, ignored = [], []
     for sub in sorted(p for p in path.iterdir() if p.is_dir()):
         if (sub / "config.json").exists():
@@ -155,16 +125,14 @@ def load_group(path, name: str | None = None, min_runs: int = 2) -> Group:
     if len(runs) < min_runs:
         extra = f" ({len(unfinished)} unfinished: {', '.join(unfinished)}; resume them with rlcourse sweep)" \
             if unfinished else ""
-        raise CompareError(
-            f"{path} holds {len(runs)} finished run{'s' if len(runs) != 1 else ''}{extra}; "
-            f"a comparison needs at least {min_runs} per group: run more seeds with rlcourse sweep"
-        )
+        raise CompareError(f"{path} holds {len(runs)} finished run{'s' if len(runs) != 1 else ''}{extra}; "
+                           f"a comparison needs at least {min_runs} per group: run more seeds with rlcourse sweep")
     return Group(name=name or path.name or str(path), path=path, runs=runs, unfinished=unfinished, ignored=ignored)
 
 
 def group_labels(paths: Sequence[Path], labels: Sequence[str] | None = None) -> list[str]:
-    """Names for the groups: ``labels`` when given (one per folder, all different), else the
-    folders' names, else their paths."""
+    """Names for the groups: ``labels`` when given (one per folder, all different), else the folders' names,
+    else their paths."""
     if labels is not None:
         if len(labels) != len(paths) or len(set(labels)) != len(labels):
             raise CompareError(f"labels must be {len(paths)} different names, one per folder, got {list(labels)!r}")
@@ -181,8 +149,6 @@ def _load_groups(dirs, labels: Sequence[str] | None) -> list[Group]:
 
 
 # --------------------------------------------------------------------------- metrics
-
-
 def _train_points(run) -> tuple[np.ndarray, np.ndarray]:
     steps = np.asarray(run.metrics.get("step", []), dtype=float)
     returns = np.asarray(run.metrics.get("episode_return", []), dtype=float)
@@ -203,8 +169,7 @@ def _total_steps(run, steps: np.ndarray) -> int:
 
 
 def final_return(run) -> float:
-    """Metric ``final``: mean training return of the episodes ending in the last 10% of the steps
-    (:func:`rlcourse.common.runs.final_return`, the number ``train`` and ``sweep`` print too)."""
+    """Metric ``final`` (:func:`rlcourse.common.runs.final_return`, the number ``train`` and ``sweep`` print)."""
     steps, returns = _train_points(run)
     return run_files.final_return(steps, returns, _total_steps(run, steps))
 
@@ -246,10 +211,8 @@ def run_score(run, metric: str = "final") -> float:
 
 def learning_curve(run, source: str = "train", smooth: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """``(steps, values)`` of one run: training returns (``source="train"``) or evaluations (``"eval"``).
-
-    ``smooth`` > 1 replaces each training return by the mean of the last ``smooth`` episodes
-    (fewer at the start), the usual trailing moving average; evaluations are not smoothed.
-    """
+    ``smooth`` > 1 replaces each training return by the trailing mean of the last ``smooth`` episodes (fewer at
+    the start); evaluations are not smoothed."""
     if source == "eval":
         steps = np.asarray(run.eval.get("step", []), dtype=float)
         return steps, np.asarray(run.eval.get("eval_return", []), dtype=float)
@@ -264,10 +227,9 @@ def learning_curve(run, source: str = "train", smooth: int = 1) -> tuple[np.ndar
 
 
 def final_return_curve(run, grid) -> np.ndarray:
-    """What metric ``final`` would have said had the run stopped at each step of ``grid``: the
-    mean training return over the trailing 10% of the run's budget (NaN before the first episode
-    ended, and after the run's last step). The curve ``compare`` plots, so that its right end is
-    the table's number."""
+    """What metric ``final`` would have said had the run stopped at each step of ``grid``: the mean training
+    return over the trailing 10% of the run's budget (NaN before the first episode ended, and after the run's
+    last step)."""
     steps, returns = _train_points(run)
     total = _total_steps(run, steps)
     grid = np.asarray(grid, dtype=float)
@@ -276,9 +238,9 @@ def final_return_curve(run, grid) -> np.ndarray:
 
 
 def auc_curve(run, grid) -> np.ndarray:
-    """What metric ``auc`` would have said had the run stopped at each step of ``grid``: the
-    average of the training-return curve from the first episode's end to that step (NaN before
-    it; after the last episode, the whole run's ``auc``)."""
+    """What metric ``auc`` would have said had the run stopped at each step of ``grid``: the average of the
+    training-return curve from the first episode's end to that step (NaN before it; after the last episode,
+    the whole run's ``auc``)."""
     steps, returns = _train_points(run)
     grid = np.asarray(grid, dtype=float)
     areas = scipy.integrate.cumulative_trapezoid(returns, steps, initial=0)  # up to each episode's end
@@ -291,13 +253,10 @@ def auc_curve(run, grid) -> np.ndarray:
 
 
 def metric_curve(run, metric: str, grid=None) -> tuple[np.ndarray, np.ndarray]:
-    """``(steps, values)``: the run's score under ``metric`` as if it had stopped at each step,
-    so that a curve's right end is the number in the table.
-
-    ``final`` and ``auc`` are evaluated on ``grid`` (default: 100 steps up to the run's
-    budget; NaN where the run has no data yet), ``eval`` at the steps where the policy was
-    evaluated (``grid`` is ignored): each point is one evaluation, nothing in between.
-    """
+    """``(steps, values)``: the run's score under ``metric`` as if it had stopped at each step, so that a
+    curve's right end is the number in the table. ``final`` and ``auc`` are evaluated on ``grid`` (default:
+    100 steps up to the run's budget; NaN where the run has no data yet), ``eval`` at the steps where the
+    policy was evaluated (``grid`` is ignored)."""
     _check_metric(metric)
     if metric == "eval":
         return _eval_points(run)
@@ -316,9 +275,9 @@ CURVE_LABELS = {
 
 def plot_metric_curves(groups: Sequence[Group], ax, metric: str = "final", confidence: float = 0.95, seed: int = 0,
                        n_resamples: int = 2_000):
-    """Each group's :func:`metric_curve` on ``ax``: the mean over its runs with a pointwise
-    bootstrap CI. ``final``/``auc``: a line and a band on a common grid of steps; ``eval``:
-    points with error bars at the evaluation steps, so a single evaluation still shows."""
+    """Each group's :func:`metric_curve` on ``ax``: the mean over its runs with a pointwise bootstrap CI.
+    ``final``/``auc``: a line and a band on a common grid of steps; ``eval``: points with error bars at the
+    evaluation steps, so a single evaluation still shows."""
     rng = np.random.default_rng(seed)
     budget = max(int(r.config.get("total_steps") or 1) for g in groups for r in g.runs)
     grid = np.linspace(0, budget, 101)[1:]
@@ -343,9 +302,8 @@ def plot_metric_curves(groups: Sequence[Group], ax, metric: str = "final", confi
 
 def plot_curves_png(groups: Sequence[Group], path, metric: str = "final", confidence: float = 0.95, seed: int = 0,
                     n_resamples: int = 2_000) -> Path:
-    """The groups' metric curves (:func:`plot_metric_curves`) as a PNG at ``path``, one panel per
-    task when the runs cover several environments. Drawn on a pyplot-free Figure, so any
-    matplotlib backend (Agg included) works."""
+    """The groups' metric curves (:func:`plot_metric_curves`) as a PNG at ``path``, one panel per task when
+    the runs cover several environments (drawn without pyplot, so any matplotlib backend works)."""
 
     def draw(ax, task: str) -> None:
         on_task = [Group(g.name, g.path, [r for r in g.runs if _task(r) == task]) for g in groups]
@@ -356,16 +314,11 @@ def plot_curves_png(groups: Sequence[Group], path, metric: str = "final", confid
 
 
 # --------------------------------------------------------------------------- hyperparameters
-
-
 def _settings(run) -> dict[str, str]:
     """Canonical JSON strings of the settings that define a run (not its seed)."""
-    config = run.config
-    out = {key: json.dumps(config.get(key), sort_keys=True) for key in RUN_KEYS}
-    for key, value in (config.get("hyperparameters") or {}).items():
-        if key not in IGNORED_KEYS:
-            out[key] = json.dumps(value, sort_keys=True)
-    return out
+    hyperparameters = run.config.get("hyperparameters") or {}
+    settings = {**{key: run.config.get(key) for key in RUN_KEYS}, **hyperparameters}
+    return {key: json.dumps(value, sort_keys=True) for key, value in settings.items() if key not in IGNORED_KEYS}
 
 
 def _show(value: str) -> str:
@@ -381,41 +334,37 @@ def _unfinished_warnings(groups: Sequence[Group]) -> list[str]:
 
 
 def hyperparameter_warnings(a: Group, b: Group) -> tuple[list[str], list[str]]:
-    """``(compared, warnings)``: the settings that separate the groups, and what looks wrong.
-
-    ``compared`` lists ``"key: A=value, B=value"`` for every setting constant within each
-    group and different between them. ``warnings`` are one-line messages (see the module
-    docstring for the rules).
-    """
+    """``(compared, warnings)``: the settings that separate the groups, and what looks wrong (one line each).
+    ``compared`` lists ``"key: A=value, B=value"`` for every setting constant within each group but different
+    between them, i.e. what is being compared. One such setting (or only the algorithm, with the settings it
+    fixes) is a clean comparison; warned about are more than one differing setting (the effect cannot be pinned
+    on one), a setting that varies within a group, a different environment or step budget, and the same seeds
+    with the same settings on both sides (copies, not independent samples)."""
     from rlcourse.registry import ALGORITHMS
 
     groups = (a, b)
-    settings = [[(run.path.name, _settings(run)) for run in g.runs] for g in groups]
-    keys = sorted({key for runs in settings for _, s in runs for key in s})
-    values = {key: [{} for _ in groups] for key in keys}  # key -> per group: value -> the runs that have it
-    for key, per_group in values.items():
-        for by_value, runs in zip(per_group, settings, strict=True):
-            for run_name, s in runs:
-                by_value.setdefault(s.get(key, _ABSENT), []).append(run_name)
+    settings = [[(run, _settings(run)) for run in g.runs] for g in groups]
     warnings: list[str] = []
-    between = []
-    for key, per_group in values.items():
-        for g, by_value in zip(groups, per_group, strict=True):
+    values, between = {}, []  # values: key -> per group: value -> the names of the runs that have it
+    for key in sorted({key for runs in settings for _, s in runs for key in s}):
+        values[key] = [{} for _ in groups]
+        for g, by_value, runs in zip(groups, values[key], settings, strict=True):
+            for run, s in runs:
+                by_value.setdefault(s.get(key, _ABSENT), []).append(run.path.name)
             if len(by_value) > 1:
                 listed = "; ".join(f"{_show(v)} ({', '.join(r)})" for v, r in by_value.items())
                 warnings.append(f"{key} varies within {g.name}: {listed}")
-        if all(len(v) == 1 for v in per_group) and per_group[0].keys() != per_group[1].keys():
+        if all(len(v) == 1 for v in values[key]) and values[key][0].keys() != values[key][1].keys():
             between.append(key)
 
     def pair(key: str) -> str:
         va, vb = (next(iter(v)) for v in values[key])
         return f"{key}: {a.name}={_show(va)}, {b.name}={_show(vb)}"
 
-    compared = [pair(k) for k in between]
-    if "env_id" in between:
-        warnings.append(f"the groups ran on different environments ({pair('env_id')})")
-    if "total_steps" in between:
-        warnings.append(f"the groups trained for different numbers of steps ({pair('total_steps')})")
+    for key, what in (("env_id", "ran on different environments"),
+                      ("total_steps", "trained for different numbers of steps")):
+        if key in between:
+            warnings.append(f"the groups {what} ({pair(key)})")
     others = [k for k in between if k not in ("env_id", "total_steps")]
     if "algo" in others:
         algos = [json.loads(next(iter(v))) for v in values["algo"]]
@@ -423,22 +372,17 @@ def hyperparameter_warnings(a: Group, b: Group) -> tuple[list[str], list[str]]:
         one_sided = {k for k in others if any(_ABSENT in v for v in values[k])}
         extra = [k for k in others if k != "algo" and k not in implied and k not in one_sided]
         if extra:
-            warnings.append(
-                f"besides the algorithm ({pair('algo')}), the groups differ in: " + "; ".join(pair(k) for k in extra)
-            )
+            warnings.append(f"besides the algorithm ({pair('algo')}), the groups differ in: "
+                            + "; ".join(pair(k) for k in extra))
     elif len(others) > 1:
-        warnings.append(
-            f"the groups differ in {len(others)} settings, so a difference in scores cannot be pinned on one: "
-            + "; ".join(pair(k) for k in others)
-        )
-    by_seed = [{_seed(r): _settings(r) for r in g.runs} for g in groups]
+        warnings.append(f"the groups differ in {len(others)} settings, so a difference in scores cannot be pinned "
+                        "on one: " + "; ".join(pair(k) for k in others))
+    by_seed = [{_seed(run): s for run, s in runs} for runs in settings]
     copies = sorted(s for s in set(by_seed[0]) & set(by_seed[1]) if by_seed[0][s] == by_seed[1][s])
     if copies:
-        warnings.append(
-            f"both groups hold runs with the same settings and seeds ({', '.join(map(str, copies))}): "
-            "those runs are copies of each other (training is deterministic), not independent samples"
-        )
-    return compared, warnings + _unfinished_warnings(groups)
+        warnings.append(f"both groups hold runs with the same settings and seeds ({', '.join(map(str, copies))}): "
+                        "those runs are copies of each other (training is deterministic), not independent samples")
+    return [pair(k) for k in between], warnings + _unfinished_warnings(groups)
 
 
 def _num(x: float) -> str:
@@ -470,8 +414,6 @@ def _warnings_section(warnings: Sequence[str]) -> list[str]:
 
 
 # --------------------------------------------------------------------------- statistics
-
-
 @dataclass
 class GroupStats:
     """Summary of one group's per-run scores."""
@@ -502,8 +444,7 @@ class Comparison:
     welch: stats.TTestResult | None  # two-sided Welch t-test, or None when both groups are constant
     prob_improvement: float  # P(A > B): the chance that a random run of A beats one of B (ties ½)
     # The power of a one-sided Welch test at level alpha with min(n_A, n_B) seeds, and the seeds per group for
-    # target_power, if the observed difference and standard deviations were the true ones (None when undefined:
-    # no difference, or no spread).
+    # target_power, if the observed difference and std's were the true ones (None: no difference, or no spread).
     power: float | None
     seeds_needed: int | None
     confidence: float = 0.95
@@ -577,16 +518,12 @@ def compare_scores(a, b, names: tuple[str, str] = ("A", "B"), metric: str = "sco
                    seeds: tuple[Sequence[int] | None, Sequence[int] | None] = (None, None), confidence: float = 0.95,
                    alpha: float = 0.05, power: float = 0.8, n_resamples: int = 10_000,
                    seed: int | np.random.Generator | None = 0) -> Comparison:
-    """Compare two groups of per-run scores (the statistics behind ``rlcourse compare``).
-
-    ``a`` and ``b`` hold one finite score per run, at least 2 each; ``names``, ``metric`` and
-    ``seeds`` only label the report. ``confidence`` is the level of the bootstrap intervals,
-    ``alpha`` that of the Welch test (two-sided for p, one-sided in the power analysis), and
-    ``power`` the power that ``seeds_needed`` is sized for; ``seed`` makes the bootstrap
-    reproducible (an int, a Generator or None).
-    """
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
+    """Compare two groups of per-run scores (the statistics behind ``rlcourse compare``): ``a`` and ``b`` hold
+    one finite score per run, at least 2 each; ``names``, ``metric`` and ``seeds`` only label the report.
+    ``confidence`` is the level of the bootstrap intervals, ``alpha`` that of the Welch test (two-sided for p,
+    one-sided in the power analysis), and ``power`` the power that ``seeds_needed`` is sized for; ``seed`` makes
+    the bootstrap reproducible (an int, a Generator or None)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     for name, x in zip(names, (a, b), strict=True):
         if x.ndim != 1 or x.size < 2:
             raise CompareError(f"group {name} needs at least 2 scores (one per finished run), got {x.size}")
@@ -618,46 +555,27 @@ def compare_groups(a: Group, b: Group, metric: str = "final", **kwargs: Any) -> 
     """Score every run of two loaded groups under ``metric`` and compare (kwargs: :func:`compare_scores`)."""
     _check_metric(metric)
     scores = [np.array([run_score(r, metric) for r in g.runs]) for g in (a, b)]
-    result = compare_scores(scores[0], scores[1], names=(a.name, b.name), metric=metric,
-                            seeds=(a.seeds, b.seeds), **kwargs)
+    result = compare_scores(*scores, names=(a.name, b.name), metric=metric, seeds=(a.seeds, b.seeds), **kwargs)
     result.compared, result.warnings = hyperparameter_warnings(a, b)
-    return result
-
-
-def _report_folder(out, groups: Sequence[Group], metric: str, confidence: float, seed: int) -> Path:
-    """Create ``out`` and draw the groups' curves.png in it."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    plot_curves_png(groups, out / "curves.png", metric=metric, confidence=confidence, seed=seed)
-    return out
-
-
-def _compare_two(a: Group, b: Group, metric: str, out, confidence: float, n_resamples: int, seed: int) -> Comparison:
-    result = compare_groups(a, b, metric=metric, confidence=confidence, n_resamples=n_resamples, seed=seed)
-    if out is not None:
-        out = _report_folder(out, [a, b], metric, confidence, seed)
-        (out / "report.md").write_text(result.to_markdown(plot="curves.png"))
     return result
 
 
 def compare(dir_a, dir_b, metric: str = "final", out=None, labels: Sequence[str] | None = None,
             confidence: float = 0.95, n_resamples: int = 10_000, seed: int = 0) -> Comparison:
-    """Compare the runs in ``dir_a`` with those in ``dir_b`` (two sweep folders: their subfolders
-    are run directories) under ``metric`` (``final``, ``auc`` or ``eval``; see the module docstring).
-
-    With ``out``, writes ``report.md`` and ``curves.png`` (both groups' curves of the metric
-    against env steps, mean with a bootstrap CI: see :func:`metric_curve`) into that folder.
-    ``labels`` name the two groups (default: the folders' names); the bootstrap is seeded, so
-    the report is reproducible. ``result.to_markdown()`` is the report.
-    """
+    """Compare the runs in ``dir_a`` with those in ``dir_b`` (two sweep folders) under ``metric`` (``final``,
+    ``auc`` or ``eval``; see the module docstring); ``labels`` name the two groups (default: the folders' names).
+    With ``out``, writes ``report.md`` (``result.to_markdown()``) and ``curves.png`` (both groups' curves of the
+    metric against env steps, mean with a bootstrap CI: see :func:`metric_curve`) into that folder. The
+    bootstrap is seeded, so the report is reproducible."""
     _check_metric(metric)
     a, b = _load_groups([dir_a, dir_b], labels)
-    return _compare_two(a, b, metric, out, confidence, n_resamples, seed)
+    result = compare_groups(a, b, metric=metric, confidence=confidence, n_resamples=n_resamples, seed=seed)
+    if out is not None:
+        _write_report(out, [a, b], result, confidence, seed)
+    return result
 
 
 # --------------------------------------------------------------------------- several groups and tasks
-
-
 @dataclass
 class Aggregate:
     """Several groups compared over one or more tasks (Agarwal et al. 2021's aggregates)."""
@@ -666,16 +584,13 @@ class Aggregate:
     groups: list[str]  # the groups' names, the first being the baseline of `improvement`
     tasks: list[str]  # the environments, in column order
     scores: dict[str, np.ndarray]  # group -> (runs, tasks) raw scores (runs ordered by seed within each task)
-    # group -> (runs, tasks) scores the aggregates use: with one task the raw scores; with several, min–max
-    # normalised per task over every run compared there (0 = the worst run on that task, 1 = the best), so no
-    # task dominates by its scale.
+    # group -> the (runs, tasks) scores the aggregates use: with several tasks min–max normalised per task over
+    # every run compared there (0 = the worst run on that task, 1 = the best), so no task dominates by its scale
     normalised: dict[str, np.ndarray]
     per_task: dict[str, dict[str, GroupStats]]  # task -> group -> GroupStats of the raw scores
-    # group -> (IQM, (low, high)): interquartile mean of `normalised` over runs and tasks, with a stratified
-    # bootstrap CI (runs resampled within each task).
+    # group -> (IQM, (low, high)) of `normalised` over runs and tasks, with a stratified bootstrap CI
     iqm: dict[str, tuple[float, tuple[float, float]]]
-    # group -> P(group > baseline), the probability of improvement averaged over tasks (every group but the first)
-    improvement: dict[str, float]
+    improvement: dict[str, float]  # group -> P(group > baseline) averaged over tasks (every group but the first)
     confidence: float = 0.95  # level of the intervals
     warnings: list[str] = field(default_factory=list)  # unfinished runs left out, different step budgets
 
@@ -762,33 +677,42 @@ def compare_many(groups: Sequence[Group], metric: str = "final", confidence: flo
                      per_task=per_task, iqm=iqm, improvement=improvement, confidence=confidence, warnings=warnings)
 
 
+def _write_report(out, groups: Sequence[Group], result: Comparison | Aggregate, confidence: float, seed: int) -> None:
+    """Write report.md and its plots into ``out``: curves.png, and for an Aggregate iqm.png and profiles.png."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_curves_png(groups, out / "curves.png", metric=result.metric, confidence=confidence, seed=seed)
+    if isinstance(result, Comparison):
+        (out / "report.md").write_text(result.to_markdown(plot="curves.png"))
+        return
+    over = f"over {len(result.tasks)} task(s), {100 * confidence:g}% CI"
+    scale = "score" if len(result.tasks) == 1 else "normalised score"
+
+    def iqm(ax, _) -> None:
+        plotting.plot_iqm_bars(result.normalised, ax=ax, confidence=confidence, seed=seed).set_title(f"IQM {over}")
+
+    def profiles(ax, _) -> None:
+        plotting.plot_performance_profiles(result.normalised, ax=ax, confidence=confidence, seed=seed,
+                                           xlabel=f"{scale} τ").set_title(f"performance profiles {over}")
+
+    plotting._write_png(out / "iqm.png", iqm)
+    plotting._write_png(out / "profiles.png", profiles)
+    plots = [("curves", "curves.png"), ("IQM", "iqm.png"), ("performance profiles", "profiles.png")]
+    (out / "report.md").write_text(result.to_markdown(plots=plots))
+
+
 def compare_folders(dirs, metric: str = "final", out=None, labels: Sequence[str] | None = None,
                     confidence: float = 0.95, n_resamples: int = 10_000, seed: int = 0):
-    """``rlcourse compare``: two groups on one task get :func:`compare` (Welch test, CIs, power);
-    more groups, or runs on several tasks, get :func:`compare_many` (IQM, probability of
-    improvement, performance profiles). With ``out``, writes report.md and its plots there.
-
-    A group folder holds run directories, or folders of them (e.g. one sweep per task).
-    """
+    """``rlcourse compare``: two groups on one task get :func:`compare` (Welch test, CIs, power); more groups,
+    or runs on several tasks, get :func:`compare_many` (IQM, probability of improvement, performance profiles).
+    A group folder holds run directories, or folders of them (e.g. one sweep per task). With ``out``, writes
+    report.md and its plots there."""
     _check_metric(metric)
     groups = _load_groups(dirs, labels)
     if len(groups) == 2 and len(_tasks(groups)) == 1:
-        return _compare_two(*groups, metric, out, confidence, n_resamples, seed)
-    result = compare_many(groups, metric=metric, confidence=confidence, n_resamples=n_resamples, seed=seed)
+        result = compare_groups(*groups, metric=metric, confidence=confidence, n_resamples=n_resamples, seed=seed)
+    else:
+        result = compare_many(groups, metric=metric, confidence=confidence, n_resamples=n_resamples, seed=seed)
     if out is not None:
-        out = _report_folder(out, groups, metric, confidence, seed)
-        over = f"over {len(result.tasks)} task(s), {100 * confidence:g}% CI"
-        scale = "score" if len(result.tasks) == 1 else "normalised score"
-
-        def iqm(ax, _) -> None:
-            plotting.plot_iqm_bars(result.normalised, ax=ax, confidence=confidence, seed=seed).set_title(f"IQM {over}")
-
-        def profiles(ax, _) -> None:
-            plotting.plot_performance_profiles(result.normalised, ax=ax, confidence=confidence, seed=seed,
-                                               xlabel=f"{scale} τ").set_title(f"performance profiles {over}")
-
-        plotting._write_png(out / "iqm.png", iqm)
-        plotting._write_png(out / "profiles.png", profiles)
-        plots = [("curves", "curves.png"), ("IQM", "iqm.png"), ("performance profiles", "profiles.png")]
-        (out / "report.md").write_text(result.to_markdown(plots=plots))
+        _write_report(out, groups, result, confidence, seed)
     return result

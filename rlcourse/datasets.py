@@ -2,25 +2,12 @@
 
 Batch RL learns from a buffer gathered once by some *behaviour policy*, with no further
 interaction (Fujimoto, Meger & Precup 2019, "Off-Policy Deep Reinforcement Learning without
-Exploration", ICML). This module makes such buffers and runs the offline training loop:
-
-* :func:`collect_dataset` steps one env with a behaviour policy (a trained agent's run
-  directory, ``"random"`` or a callable) plus Gaussian noise of std σ and, with probability p,
-  a uniformly random action: σ > 0 with p > 0 is the paper's "imperfect demonstrations" mixture.
-* Transitions are stored as the replay buffer stores them (:mod:`rlcourse.common.replay`):
-  ``terminated`` apart from ``truncated``, the real final observation of a truncated episode
-  as ``next_obs``, and no transition across a reset (the env is reset explicitly). A target
-  bootstraps through a truncation, never through a termination. The last transition of the
-  buffer may end mid-episode (neither flag set); its ``next_obs`` is still real.
-* The file is one ``.npz`` (numpy's zip of arrays, read without pickle) holding ``obs``,
-  ``actions`` (env units, as the env received them), ``rewards``, ``next_obs``,
-  ``terminated``, ``truncated`` and ``metadata``: the provenance as JSON, in the spirit of a
-  run directory's config.json (format version, env id, spaces, behaviour policy and its run,
-  σ, p, steps, seed, episode returns, package versions, time, command). A copy of the
-  metadata is written next to the file as ``FILE.json`` for reading; loading uses the copy
-  inside, so the ``.npz`` alone is complete.
-* :func:`run_offline`, the loop of ``rlcourse train ALGO --dataset FILE``, replaces
-  :func:`rlcourse.common.runner.run_off_policy`: it counts gradient updates, not env steps.
+Exploration", ICML): :func:`collect_dataset` makes one, :func:`run_offline` (the loop of
+``rlcourse train ALGO --dataset FILE``) learns from it. Transitions are stored as the replay buffer
+stores them (:mod:`rlcourse.common.replay`): ``terminated`` apart from ``truncated`` (a target
+bootstraps through a truncation, never through a termination), the real final observation of a
+truncated episode as ``next_obs``, and no transition across a reset. The last transition may end
+mid-episode (neither flag set); its ``next_obs`` is still real.
 """
 
 from __future__ import annotations
@@ -113,8 +100,10 @@ def _space_description(space) -> dict[str, Any]:
 
 
 def save_dataset(dataset: Dataset, path, overwrite: bool = False) -> Path:
-    """Write ``dataset`` to ``path`` (one ``.npz``, name kept as given) and ``path.json``, atomically:
-    the file appears complete or not at all. An existing file is an error unless ``overwrite``."""
+    """Write ``dataset`` to ``path`` atomically (it appears complete or not at all; an existing file
+    is an error unless ``overwrite``): one ``.npz`` (numpy's zip of arrays, read without pickle, name
+    kept as given) of :data:`ARRAYS` (actions in env units) and ``metadata``, the provenance as JSON,
+    in the spirit of a run's config.json. ``path.json`` holds a copy to read; the ``.npz`` is complete."""
     path = Path(path)
     if path.exists() and not overwrite:
         raise DatasetError(f"{path} already exists; choose another --out or delete it")
@@ -209,35 +198,29 @@ def _behaviour(policy, env) -> tuple[Callable[[np.ndarray], np.ndarray] | None, 
 
 def collect_dataset(policy, env, steps: int, noise: float = 0.0, random_prob: float = 0.0, seed: int = 0,
                     out=None, progress: bool = False) -> Dataset:
-    """Step ``env`` ``steps`` times with a behaviour policy and return (and, with ``out``,
-    save) the transitions.
+    """Step ``env`` (an id or instance with a bounded ``Box`` action space) ``steps`` times with a
+    behaviour ``policy`` and return the transitions, also saved to ``out`` (a new ``.npz``) if given.
 
-    Args:
-        policy: a run directory of a continuous-action agent (its greedy policy, rebuilt by
-            :func:`rlcourse.registry.load_agent`), ``"random"`` (uniform over the action box), or
-            a callable obs → env action.
-        env: a gymnasium env id or instance with a bounded ``Box`` action space.
-        noise: σ of the Gaussian noise added to each behaviour action, in normalised units (a
-            fraction of each dimension's half-range, as every noise scale of the continuous
-            agents); the result is clipped to the bounds.
-        random_prob: probability p of a uniformly random action instead (per step); 1 is the
-            random policy.
-        seed: seeds the env (first reset) and the noise; one seed gives one dataset.
-        out: where to save the ``.npz`` (refuses to overwrite); ``None`` saves nothing.
+    ``policy``: a continuous-action agent's run directory (its greedy policy, rebuilt by
+    :func:`rlcourse.registry.load_agent`), ``"random"`` (uniform over the action box) or a callable
+    obs → env action. ``noise``: σ of the Gaussian noise on each behaviour action, in normalised
+    units (a fraction of each dimension's half-range, as every noise scale of the continuous agents),
+    clipped to the bounds. ``random_prob``: the probability p of a uniformly random action instead
+    (1: the random policy); σ > 0 with p > 0 is the paper's "imperfect demonstrations" mixture. One
+    ``seed`` (the env's first reset and the noise) gives one dataset.
     """
     from rlcourse.common.continuous import ActionScaler
     from rlcourse.common.runs import provenance
     from rlcourse.common.session import progress_bar
     from rlcourse.registry import TrainError, make_env
 
-    if isinstance(steps, bool) or int(steps) != steps or steps < 1:
-        raise DatasetError(f"steps must be a positive integer, got {steps!r}")
+    for name, value, least, kind in (("steps", steps, 1, "a positive"), ("seed", seed, 0, "a non-negative")):
+        if isinstance(value, bool) or int(value) != value or value < least:
+            raise DatasetError(f"{name} must be {kind} integer, got {value!r}")
     if not (math.isfinite(noise) and noise >= 0):
         raise DatasetError(f"noise (σ) must be a finite number >= 0, got {noise!r}")
     if not 0.0 <= random_prob <= 1.0:
         raise DatasetError(f"random_prob must be in [0, 1], got {random_prob!r}")
-    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
-        raise DatasetError(f"seed must be a non-negative integer, got {seed!r}")
     if out is not None and Path(out).exists():
         raise DatasetError(f"{out} already exists; choose another --out or delete it")
     try:
@@ -287,16 +270,13 @@ def collect_dataset(policy, env, steps: int, noise: float = 0.0, random_prob: fl
         bar.close()
     finally:
         env.close()
-    metadata = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "env_id": env_id,
-        "observation_space": _space_description(env.observation_space),
-        "action_space": _space_description(env.action_space),
-        "behaviour": {**behaviour, "noise": float(noise), "random_prob": float(random_prob),
-                      "noise_units": "fraction of each action dimension's half-range"},
-        "steps": steps, "seed": int(seed), "episodes": len(returns),
-        "episode_returns": returns, "episode_return_mean": float(np.mean(returns)) if returns else None,
-        **provenance(),
-    }
+    metadata = {"format": FORMAT, "format_version": FORMAT_VERSION, "env_id": env_id,
+                "observation_space": _space_description(env.observation_space),
+                "action_space": _space_description(env.action_space),
+                "behaviour": {**behaviour, "noise": float(noise), "random_prob": float(random_prob),
+                              "noise_units": "fraction of each action dimension's half-range"},
+                "steps": steps, "seed": int(seed), "episodes": len(returns), "episode_returns": returns,
+                "episode_return_mean": float(np.mean(returns)) if returns else None, **provenance()}
     dataset = Dataset(**arrays, metadata=metadata)
     if out is not None:
         save_dataset(dataset, out)
@@ -326,24 +306,14 @@ def _monitoring_episode(agent, env, seed: int, row: int) -> tuple[float, int]:
 def run_offline(agent, env, eval_env, run, total_steps: int, seed: int, eval_every: int, eval_episodes: int,
                 checkpoint_every: int, progress: bool = True, desc: str = "train", value_tracker=None,
                 value_every: int = 0, log_every: int = 1000) -> dict[str, Any]:
-    """Train ``agent`` (already holding its dataset, :meth:`load_dataset`) for ``total_steps``
-    gradient updates, logging into ``run``; the env is used only to measure the policy.
-
-    The run directory is :mod:`rlcourse.common.runs`'s with one change of meaning: every ``step``
-    column counts gradient updates, not env steps, and metrics.csv has no training episodes to
-    log. Instead, every ``log_every`` updates (and after the last one) the current policy
-    plays one *monitoring episode* (its greedy action, a fresh start state per row:
-    :func:`monitor_seed`) and the row holds its ``episode_return`` and ``episode_length``,
-    the losses averaged over the updates since the last row, the critic's estimate
-    ``q_mean`` = mean Q₁(s_t, a_t) over that episode's steps and the discounted return
-    realised from them, ``return_mean``, as an online row does. So compare's ``final`` and
-    ``auc`` metrics read the same columns; a monitoring episode is never learnt from. eval.csv
-    (``eval_every`` updates) and values.csv (``value_every``) are as online. Resumable
-    exactly: a checkpoint holds the update count, the agent and the random states.
-
-    The agent interface: ``gradient_step()``, ``monitor_act(obs)``, ``monitor_reward(r)``,
-    ``end_episode()``, ``greedy(obs)``, ``q_estimate(obs_batch)``, ``state_dict()`` /
-    ``load_state_dict()`` (:class:`rlcourse.common.continuous.ActorCriticAgent` has them).
+    """Train ``agent`` (holding its dataset: :meth:`load_dataset`) for ``total_steps`` gradient
+    updates, logging into ``run``; the env only measures the policy. This replaces
+    :func:`rlcourse.common.runner.run_off_policy`, and its run directory differs in two ways: every
+    ``step`` column counts updates, and a metrics row (every ``log_every`` updates and after the
+    last) is one *monitoring episode* of the greedy policy, not a training episode (a fresh start
+    state per row, :func:`monitor_seed`; never learnt from), with the losses averaged since the
+    last row, so compare reads the same columns. Resumable exactly. The agent interface is that of
+    :class:`rlcourse.common.continuous.ActorCriticAgent` (``gradient_step``, ``monitor_act`` ...).
     """
     from rlcourse.common.session import Session
 

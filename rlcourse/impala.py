@@ -1,10 +1,8 @@
 """IMPALA (Espeholt et al. 2018): V-trace, the off-policy correction of its learner.
 
 Reads top to bottom: the pure functions a lesson asks for (importance weights, V-trace, the
-loss), the config, the actor process, the learner, then ``train()``. Backend: local processes
-(``torch.multiprocessing``, forked or spawned; :class:`LocalActors`) or Ray actors (``backend="ray"``;
-:class:`RayActors`), one learner loop for both. Each actor steps several envs in lock-step
-(:class:`ActorCore`) and sends their unrolls together; the learner joins sends into a [T, B] batch.
+loss), the config, the actors (:class:`ActorCore`, hosted by :class:`LocalActors` processes or
+:class:`RayActors`), the learner and its loop, then ``train()``.
 
 Actors run a behaviour policy μ (a lagging copy of the learner's policy π) and send
 unrolls x_s, a_s, r_s of length n. With truncated importance weights
@@ -35,7 +33,6 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -67,15 +64,12 @@ def importance_weights(behaviour_log_probs, target_log_probs, clip: float | None
 
 def vtrace(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value,
            clip_rho: float = 1.0, clip_pg_rho: float = 1.0, lam: float = 1.0, clip_c: float = 1.0):
-    """V-trace targets and policy-gradient advantages (Espeholt et al. 2018, eq. 1, Remarks 1–2).
-
-    Time-major [T, B]: ``behaviour_log_probs`` log μ(a_t|x_t), ``target_log_probs`` log π(a_t|x_t),
-    ``rewards``, ``discounts`` γ·(1 − terminated_t) (a 0 cuts the trace after step t) and ``values``
-    V(x_t) of the learner's critic; ``bootstrap_value`` [B] is V(x_T), the state after the last step.
-    ``clip_rho`` is ρ̄ of the value target, ``clip_pg_rho`` ρ̄_pg of the advantage, ``clip_c`` c̄ and
-    ``lam`` λ ∈ [0, 1] of the traces c_i = λ·min(c̄, π/μ). Returns ``(vs, pg_advantages)``,
-    both [T, B], without gradient.
-    """
+    """V-trace targets and policy-gradient advantages (Espeholt et al. 2018, eq. 1, Remarks 1–2):
+    ``(vs, pg_advantages)``, both [T, B], without gradient. Time-major [T, B] inputs:
+    ``behaviour_log_probs`` log μ(a_t|x_t), ``target_log_probs`` log π(a_t|x_t), ``rewards``,
+    ``discounts`` γ·(1 − terminated_t) (a 0 cuts the trace after step t) and the critic's ``values``
+    V(x_t); ``bootstrap_value`` [B] is V(x_T), the state after the last step. ``clip_rho`` is ρ̄,
+    ``clip_pg_rho`` ρ̄_pg, ``clip_c`` c̄ and ``lam`` λ ∈ [0, 1]."""
     with torch.no_grad():
         log_mu, log_pi, rewards, discounts, values, bootstrap_value = (
             torch.as_tensor(x, dtype=torch.float32)
@@ -116,32 +110,24 @@ def impala_loss(target_log_probs, entropy, values, vs, pg_advantages, value_coef
     return policy_loss + value_coef * value_loss - entropy_coef * entropy.mean()
 
 
-# --- configuration -----------------------------------------------------------------------
-
-
 @dataclass
 class IMPALAConfig(_NetworkConfig):
-    """IMPALA hyperparameters (Espeholt et al. 2018, scaled down to CartPole on a laptop).
-
-    The knobs against the reward collapse the seed report found are all here: learning-rate
-    decay, gradient-norm clipping, entropy regularisation, advantage normalisation, V-trace
-    clipping (ρ̄, ρ̄_pg, λ) and a bound on the policy lag. The defaults learn CartPole fast
-    but can still fall back after reaching 475; :data:`STABLE` holds (docs/benchmarks.md).
-    """
+    """IMPALA hyperparameters (Espeholt et al. 2018, scaled down to CartPole on a laptop): the
+    defaults learn CartPole fast but can fall back after reaching 475; :data:`STABLE` holds."""
 
     num_actors: int = hp(2, "Actor processes, each with its own envs and policy copy.", positive_int)
     envs_per_actor: int = hp(8, "Envs each actor steps in lock-step (one batched forward pass per step); "
                              "an actor sends their unrolls together.", positive_int)
     unroll_length: int = hp(16, "Env steps per unroll (the trace length n).", positive_int)
-    batch_size: int = hp(8, "Unrolls per learner update, taken in arrival order (a multiple of "
-                         "envs_per_actor).", positive_int)
+    batch_size: int = hp(8, "Unrolls per update, taken in arrival order (a multiple of envs_per_actor).",
+                         positive_int)
     queue_size: int = hp(2, "Sends (envs_per_actor unrolls each) buffered between actors and learner, split evenly "
                          "between the actors' queues; an actor waits when its queue is full.", positive_int)
     optimizer: str = hp("rmsprop", "'rmsprop' (α = 0.99, no momentum, as Espeholt et al. 2018) or 'adam'.",
                         one_of("adam", "rmsprop"))
-    optimizer_eps: float = hp(0.01, "ε of the optimizer's denominator √v + ε. Large (the paper's 0.01) damps "
-                              "the steps that follow a long stretch of tiny gradients (every episode at the "
-                              "time limit), which is where Adam with ε = 1e-8 blew up.", positive)
+    optimizer_eps: float = hp(0.01, "ε of the optimizer's √v + ε. The paper's large 0.01 damps the steps after a "
+                              "stretch of tiny gradients (episodes at the time limit), where Adam's 1e-8 blew up.",
+                              positive)
     learning_rate: float = hp(2e-3, "Step size (initial, with lr_decay).", positive)
     lr_decay: bool = hp(True, "Decay the learning rate linearly to 0 over the run.")
     gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
@@ -156,13 +142,12 @@ class IMPALAConfig(_NetworkConfig):
                                            "large advantages then move the policy no more than any other batch's).")
     off_policy_correction: bool = hp(True, "Correct for the lag with V-trace's importance weights; False "
                                      "treats every unroll as on-policy (π/μ taken as 1: n-step returns).")
-    max_policy_lag: int = hp(0, "Drop unrolls from policies more than this many updates old (0 = keep all).",
-                             non_negative)
+    max_policy_lag: int = hp(0, "Drop unrolls of policies over this many updates old (0 = keep all).", non_negative)
     backend: str = hp("local", "Where actors run: 'local' (processes on this machine) or 'ray' (Ray actors).")
-    start_method: str = hp("auto", "backend=local: how actor processes start. 'fork' is instant; 'spawn' makes each "
-                           "actor import torch first (about 2 s here); 'auto' forks where the OS can (Linux) and "
-                           "this process runs no other thread (forking a threaded process, e.g. a notebook kernel, "
-                           "can deadlock), else spawns.", one_of("auto", "fork", "spawn", "forkserver"))
+    start_method: str = hp("auto", "backend=local: how actors start. 'fork' is instant, 'spawn' imports torch first "
+                           "(about 2 s); 'auto' forks on Linux if this process runs no other thread (forking a "
+                           "threaded one, e.g. a notebook kernel, can deadlock), else spawns.",
+                           one_of("auto", "fork", "spawn", "forkserver"))
     ray_address: str = hp("", "backend=ray: '' uses the running Ray or starts a local one; 'auto' joins the "
                           "cluster of this machine; or a cluster address.")
     hidden: tuple = hp((64, 64), "Hidden layer widths of the policy and value networks.")
@@ -204,21 +189,10 @@ def _prctl(option: int, arg) -> None:
             ctypes.CDLL(None).prctl(option, arg, 0, 0, 0)
 
 
-def _die_with_parent() -> Callable[[], bool]:
-    """Make this actor end when its learner does, even if the learner was killed outright
-    (SIGKILL, OOM) and never set ``stop``: Linux delivers SIGTERM on the parent's death
-    (PR_SET_PDEATHSIG); everywhere, the returned check says whether the parent is gone."""
-    _prctl(1, int(signal.SIGTERM))
-    parent = multiprocessing.parent_process()
-    return lambda: parent is not None and not parent.is_alive()
-
-
 class ActorCore:
-    """What an actor does, whichever backend hosts it: steps ``num_envs`` copies of its env in
-    lock-step with its own copy of the policy (one batched forward pass per step, which is
-    what makes an actor cheap) and returns them as ``num_envs`` unrolls of ``unroll_length``
-    steps, time-major [T, E], with the behaviour log-probabilities μ(a|x) and the policy
-    version that produced them."""
+    """An actor, whichever backend hosts it: steps ``num_envs`` envs in lock-step with its own policy
+    copy (one batched forward pass per step makes an actor cheap) and returns their unrolls,
+    time-major [T, E], with the behaviour log-probabilities μ(a|x) and the policy version."""
 
     def __init__(self, actor_id: int, env_spec, hidden, unroll_length: int, num_envs: int, seed: int) -> None:
         torch.set_num_threads(1)
@@ -280,25 +254,30 @@ def _actor_main(actor_id: int, env_spec, hidden, unroll_length: int, num_envs: i
     """A local actor process: an :class:`ActorCore` that reloads the shared weights whenever
     the learner published a new version and puts its unrolls on its own queue."""
     _prctl(15, b"rlcourse-impala")  # PR_SET_NAME (15 bytes at most): ps/top tell actors apart by it
+    # End with the learner even if it was killed outright (SIGKILL, OOM) and never set ``stop``:
+    # Linux sends SIGTERM on the parent's death (PR_SET_PDEATHSIG); everywhere, running() looks.
+    _prctl(1, int(signal.SIGTERM))
+    parent = multiprocessing.parent_process()  # None when run inside the learner's process
     # A forked actor inherits the learner's SIGINT handler (which defers Ctrl-C); the default
     # one makes Ctrl-C end the actor's loop below, as in a spawned actor.
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    learner_gone = _die_with_parent()
+
+    def running() -> bool:
+        return not stop.is_set() and (parent is None or parent.is_alive())
+
     with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C reaches the whole group: the learner stops us
         core = ActorCore(actor_id, env_spec, hidden, unroll_length, num_envs, seed)
-        while not stop.is_set() and not learner_gone():
+        while running():
             published = version.value  # −1 while the learner writes the weights
             if published >= 0 and published != core.version:
                 core.set_weights(shared, published)
             item = core.unroll()
-            while not stop.is_set() and not learner_gone():
+            while running():
                 with contextlib.suppress(queue_module.Full):
                     unrolls.put(item, timeout=0.5)
                     break
         core.close()
 
-
-MAX_FAILED_STARTS = 3  # per actor, without a single unroll in between
 
 # --- the learner ---------------------------------------------------------------------------
 
@@ -441,13 +420,11 @@ class LocalActors:
 
 
 class RayActors:
-    """Actors as Ray actors (``backend="ray"``), same semantics as :class:`LocalActors`: each
-    actor has up to ``IN_FLIGHT`` unroll calls queued, so it never idles waiting for the
-    learner; the learner takes whichever finishes first (``ray.wait``), and new weights go
-    out with an actor's next call (one ``ray.put`` per version, shared by all actors), so
-    publishing never blocks. Uses the running Ray (``ray.init`` already called), else
-    ``ray.init(address=config.ray_address or None)``: "" starts a local Ray, "auto" joins the
-    cluster this machine belongs to (rlcourse must be installed on its nodes)."""
+    """Actors as Ray actors (``backend="ray"``), as :class:`LocalActors`: each has up to
+    ``IN_FLIGHT`` unroll calls queued, so it never idles waiting for the learner, which takes
+    whichever finishes first (``ray.wait``); new weights go out with an actor's next call (one
+    ``ray.put`` per version), so publishing never blocks. Uses the running Ray, else
+    ``ray.init(address=config.ray_address or None)`` (a cluster's nodes need rlcourse installed)."""
 
     IN_FLIGHT = 2  # one unroll running, one queued behind it: the queue of the local backend
 
@@ -524,13 +501,15 @@ class RayActors:
         self.starting.clear()
 
 
+MAX_FAILED_STARTS = 3  # per actor, without a single unroll in between
+
+
 def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: int, seed: int, eval_every: int,
                eval_episodes: int, checkpoint_every: int, progress: bool = True, desc: str = "impala") -> dict:
-    """The learner loop: start the actors, consume unrolls as they arrive (no waiting for a
-    slow actor), update, publish weights, log; restart crashed actors; stop every actor on
-    the way out (normal end, Ctrl-C or error). ``total_steps`` counts env frames produced by
-    all actors. Resuming restores the learner (networks, optimiser, frame count); actors
-    restart from fresh envs with the restored weights."""
+    """The learner loop: consume unrolls as they arrive (no waiting for a slow actor), update,
+    publish weights, log; restart crashed actors; stop every actor on the way out (end, Ctrl-C or
+    error). ``total_steps`` counts env frames of all actors. A resume restores the learner (networks,
+    optimiser, frame count); actors restart from fresh envs with the restored weights."""
     c = learner.config
     with Session(learner, run, eval_env, total_steps, seed, eval_every, eval_episodes, checkpoint_every, progress,
                  desc, unit="frame", refresh_every=1) as session:
@@ -589,14 +568,10 @@ def run_impala(learner: IMPALALearner, env, eval_env, run: RunDir, total_steps: 
                           start_method=getattr(pool, "start_method", None))
 
 
-# --- training ------------------------------------------------------------------------------
-
-
 def train(env, steps: int, seed: int = 0, out=None, config: IMPALAConfig | None = None, resume: bool = False,
           progress: bool = True, vtrace_fn=None, loss_fn=None, video: bool = False, tensorboard: bool = False):
     """Train IMPALA for ``steps`` env frames (all actors together) and return the
-    :class:`rlcourse.run.Run`. Asynchronous: one seed does not give identical metrics.
-
+    :class:`rlcourse.run.Run`; asynchronous, so one seed does not give identical metrics.
     ``vtrace_fn`` and ``loss_fn`` plug in custom (e.g. a student's) :func:`vtrace` and
     :func:`impala_loss`, with the same signatures; they run in the learner, in this process."""
     from rlcourse.run import train_agent

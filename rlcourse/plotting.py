@@ -1,14 +1,9 @@
 """Plots for honest comparisons: learning curves with CI bands, IQM bars, performance profiles, power.
 
-Every function draws on ``ax`` when given (any matplotlib backend, Agg included) and otherwise
-on a new ``matplotlib.pyplot`` figure (shown by notebooks), and returns the Axes. The numbers
-come from :mod:`rlcourse.stats`.
-
-Learning curves of different runs are logged at different env steps (an episode ends when it
-ends), so before averaging they are put on a common grid of steps by :func:`interpolate_curves`:
-linear interpolation *between* a run's logged points, and NaN outside them. A run says nothing
-about steps before its first or after its last logged point, so it is never extrapolated there;
-the default grid spans only the steps where every run has data.
+Every function draws on ``ax`` when given (any matplotlib backend, Agg included) and otherwise on a new
+``matplotlib.pyplot`` figure (shown by notebooks), and returns the Axes. The numbers come from
+:mod:`rlcourse.stats`. Learning curves of different runs are logged at different env steps (an episode ends
+when it ends), so before averaging they are put on a common grid of steps by :func:`interpolate_curves`.
 """
 
 from __future__ import annotations
@@ -23,15 +18,8 @@ import numpy as np
 from rlcourse import stats
 
 __all__ = [
-    "CurveBand",
-    "aggregate_curves",
-    "common_grid",
-    "interpolate_curves",
-    "plot_curves",
-    "plot_iqm_bars",
-    "plot_performance_profiles",
-    "plot_power_curve",
-    "plot_value_estimates",
+    "CurveBand", "aggregate_curves", "common_grid", "interpolate_curves", "plot_curves", "plot_iqm_bars",
+    "plot_performance_profiles", "plot_power_curve", "plot_value_estimates",
 ]
 
 Curve = tuple[Sequence[float], Sequence[float]]  # (steps, values) of one run
@@ -63,8 +51,8 @@ def _finish(ax, xlabel: str, ylabel: str, legend: str = "best"):
 
 
 def _write_png(path, draw: Callable, panels: Sequence = (None,)) -> Path:
-    """Save ``draw(ax, panel)`` for each of ``panels`` (three a row) as a PNG at ``path``, drawn on a
-    pyplot-free Figure, so any matplotlib backend (Agg included) works and no window opens."""
+    """Save ``draw(ax, panel)`` for each of ``panels`` (three a row) as a PNG at ``path``, drawn on a pyplot-free
+    Figure, so any matplotlib backend (Agg included) works and no window opens."""
     from matplotlib.figure import Figure
 
     columns, rows = min(len(panels), 3), math.ceil(len(panels) / 3)
@@ -76,49 +64,46 @@ def _write_png(path, draw: Callable, panels: Sequence = (None,)) -> Path:
     return path
 
 
-def _curve(curve: Curve, index: int) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        x, y = curve
-    except (TypeError, ValueError):
-        raise ValueError(f"curve {index} must be a pair (steps, values), got {type(curve).__name__}") from None
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
-    if x.ndim != 1 or x.shape != y.shape or x.size == 0:
-        raise ValueError(f"curve {index}: steps and values must be 1-D, non-empty and of equal length, "
-                         f"got shapes {x.shape} and {y.shape}")
-    if not (np.isfinite(x).all() and np.isfinite(y).all()):
-        raise ValueError(f"curve {index} contains NaN or inf")
-    if np.any(np.diff(x) <= 0):
-        raise ValueError(f"curve {index}: steps must be strictly increasing")
-    return x, y
+def _curves(curves: Sequence[Curve]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The runs' ``(steps, values)`` as float arrays, checked: at least one run, each 1-D and finite, with
+    strictly increasing steps."""
+    checked = []
+    for index, curve in enumerate(curves):
+        try:
+            x, y = curve
+        except (TypeError, ValueError):
+            raise ValueError(f"curve {index} must be a pair (steps, values), got {type(curve).__name__}") from None
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        if x.ndim != 1 or x.shape != y.shape or x.size == 0:
+            raise ValueError(f"curve {index}: steps and values must be 1-D, non-empty and of equal length, "
+                             f"got shapes {x.shape} and {y.shape}")
+        if not (np.isfinite(x).all() and np.isfinite(y).all()):
+            raise ValueError(f"curve {index} contains NaN or inf")
+        if np.any(np.diff(x) <= 0):
+            raise ValueError(f"curve {index}: steps must be strictly increasing")
+        checked.append((x, y))
+    if not checked:
+        raise ValueError("no curves given")
+    return checked
 
 
 def interpolate_curves(curves: Sequence[Curve], grid) -> np.ndarray:
-    """Put runs logged at different steps on one grid: (runs, len(grid)), NaN where a run has no data.
-
-    For run i with logged points (x_0 < … < x_k, y_0 … y_k), entry [i, j] is the linear
-    interpolation of y at ``grid[j]`` when x_0 ≤ grid[j] ≤ x_k, and NaN otherwise (no
-    extrapolation before the first or after the last logged step).
-    """
+    """Put runs logged at different steps on one grid: (runs, len(grid)), NaN where a run has no data. For run i
+    with logged points (x_0 < … < x_k, y_0 … y_k), entry [i, j] is the linear interpolation of y at ``grid[j]``
+    when x_0 ≤ grid[j] ≤ x_k, and NaN otherwise: a run says nothing about steps before its first or after its
+    last logged point, so it is never extrapolated there."""
     grid = np.asarray(grid, dtype=float)
     if grid.ndim != 1:
         raise ValueError(f"grid must be 1-D, got shape {grid.shape}")
-    rows = [np.interp(grid, *_curve(c, i), left=np.nan, right=np.nan) for i, c in enumerate(curves)]
-    if not rows:
-        raise ValueError("no curves given")
-    return np.vstack(rows)
+    return np.vstack([np.interp(grid, x, y, left=np.nan, right=np.nan) for x, y in _curves(curves)])
 
 
 def common_grid(curves: Sequence[Curve], n_points: int = 200, coverage: str = "all") -> np.ndarray:
-    """``n_points`` evenly spaced steps over the range where ``coverage`` of the runs have data.
-
-    ``coverage="all"`` (default): from the latest first step to the earliest last step, where
-    every run is defined; ``"any"``: from the earliest first step to the latest last step.
-    """
-    ranges = [(x[0], x[-1]) for x, _ in (_curve(c, i) for i, c in enumerate(curves))]
-    if not ranges:
-        raise ValueError("no curves given")
-    firsts, lasts = zip(*ranges, strict=True)
+    """``n_points`` evenly spaced steps over the range where ``coverage`` of the runs have data: with ``"all"``
+    (default) from the latest first step to the earliest last step, where every run is defined; with
+    ``"any"`` from the earliest first step to the latest last step."""
+    checked = _curves(curves)
+    firsts, lasts = [x[0] for x, _ in checked], [x[-1] for x, _ in checked]
     if coverage == "all":
         low, high = max(firsts), min(lasts)
         if low > high:
@@ -136,8 +121,7 @@ class CurveBand:
 
     steps: np.ndarray  # (G,) the grid
     mean: np.ndarray  # (G,) mean over the runs defined at each step (NaN where none is)
-    # (G,) each: the bootstrap CI of that mean (NaN where fewer than min_runs runs are defined)
-    low: np.ndarray
+    low: np.ndarray  # (G,) and `high`: the bootstrap CI of that mean (NaN where fewer than min_runs are defined)
     high: np.ndarray
     n: np.ndarray  # (G,) number of runs defined at each step
     values: np.ndarray  # (runs, G) the interpolated runs
@@ -146,15 +130,11 @@ class CurveBand:
 def aggregate_curves(curves: Sequence[Curve], grid=None, n_points: int = 200, confidence: float = 0.95,
                      n_resamples: int = 2_000, seed: int | np.random.Generator | None = 0, min_runs: int = 2,
                      coverage: str = "all") -> CurveBand:
-    """Mean curve and pointwise bootstrap CI band of several runs, aligned on env steps.
-
-    At each grid step the runs defined there (see :func:`interpolate_curves`) are averaged, and
-    :func:`rlcourse.stats.bootstrap_ci` of their mean (percentile method) gives the band. With
-    few runs (say 5) percentile intervals are somewhat too narrow; read the band as a guide.
-
-    ``grid`` defaults to :func:`common_grid` with ``n_points`` and ``coverage``; ``min_runs`` is
-    the fewest runs defined at a step to draw a band there (at least 2).
-    """
+    """Mean curve and pointwise bootstrap CI band of several runs, aligned on env steps: at each grid step the
+    runs defined there (see :func:`interpolate_curves`) are averaged, and :func:`rlcourse.stats.bootstrap_ci` of
+    their mean (percentile method) gives the band. With few runs (say 5) percentile intervals are somewhat too
+    narrow; read the band as a guide. ``grid`` defaults to :func:`common_grid` with ``n_points`` and
+    ``coverage``; ``min_runs`` is the fewest runs defined at a step to draw a band there (at least 2)."""
     if grid is None:
         grid = common_grid(curves, n_points, coverage)
     grid = np.asarray(grid, dtype=float)
@@ -177,16 +157,11 @@ def plot_curves(groups: Mapping[str, Sequence[Curve]], ax=None, n_points: int = 
                 ylabel: str = "return", coverage: str = "all"):
     """Learning curves of several groups: per group one mean line and one CI band (and optionally each run).
 
-    ``groups`` maps a label to the group's runs, one ``(steps, values)`` each. Each group gets its
-    own grid of ``n_points`` steps: with ``coverage="all"`` (default) over the steps where all its
-    runs have data, with ``"any"`` over the union of their ranges (the mean is then over the runs
-    defined at each step). The bands are :func:`aggregate_curves`'s, with ``confidence``,
-    ``n_resamples`` and ``seed``; ``show_runs`` also draws every run's interpolated curve, thin and faint.
-
-    Returns:
-        the Axes: ``len(groups)`` mean lines (+ one per run with ``show_runs``) and one band per
-        group (a ``PolyCollection`` from ``fill_between``).
-    """
+    ``groups`` maps a label to the group's runs, one ``(steps, values)`` each. Each group gets its own grid of
+    ``n_points`` steps: with ``coverage="all"`` (default) over the steps where all its runs have data, with
+    ``"any"`` over the union of their ranges (the mean is then over the runs defined at each step). The bands
+    are :func:`aggregate_curves`'s; ``show_runs`` also draws every run's interpolated curve, thin and faint.
+    Returns the Axes: ``len(groups)`` mean lines (+ one per run with ``show_runs``) and one band per group."""
     ax = _axes(ax)
     for index, (label, curves) in enumerate(groups.items()):
         color = f"C{index}"
@@ -202,10 +177,8 @@ def plot_curves(groups: Mapping[str, Sequence[Curve]], ax=None, n_points: int = 
 def plot_iqm_bars(scores: Mapping[str, np.ndarray], ax=None, confidence: float = 0.95, n_resamples: int = 2_000,
                   seed: int = 0, ylabel: str = "IQM score"):
     """One bar per algorithm: the interquartile mean with a stratified bootstrap CI (Agarwal et al. 2021).
-
-    ``scores`` maps a label to (runs,) or (runs, tasks) scores (normalise them across tasks
-    first); the error bars are :func:`rlcourse.stats.stratified_bootstrap_ci`.
-    """
+    ``scores`` maps a label to (runs,) or (runs, tasks) scores (normalise them across tasks first); the error
+    bars are :func:`rlcourse.stats.stratified_bootstrap_ci`."""
     ax = _axes(ax)
     rng = np.random.default_rng(seed)
     centres, errors = [], []
@@ -229,11 +202,9 @@ def plot_performance_profiles(scores: Mapping[str, np.ndarray], taus=None, ax=No
                               confidence: float = 0.95, n_resamples: int = 2_000, seed: int = 0,
                               xlabel: str = "score τ"):
     """Performance profiles: the fraction of runs scoring above τ, per algorithm (Agarwal et al. 2021).
-
-    ``scores`` maps a label to (runs,) or (runs, tasks) scores; ``taus`` defaults to 101 points
-    from the lowest to the highest score; ``band`` draws each profile's pointwise
-    stratified-bootstrap band (:func:`rlcourse.stats.performance_profile`).
-    """
+    ``scores`` maps a label to (runs,) or (runs, tasks) scores; ``taus`` defaults to 101 points from the lowest
+    to the highest score; ``band`` draws each profile's pointwise stratified-bootstrap band
+    (:func:`rlcourse.stats.performance_profile`)."""
     ax = _axes(ax)
     arrays = {k: np.asarray(v, dtype=float) for k, v in scores.items()}
     if taus is None:
@@ -251,12 +222,9 @@ def plot_performance_profiles(scores: Mapping[str, np.ndarray], taus=None, ax=No
 def plot_power_curve(epsilon: float | Sequence[float], std_a: float, std_b: float,
                      ns: Sequence[int] = tuple(range(2, 31)), alpha: float = 0.05, power: float = 0.8,
                      method: str = "nct", ax=None):
-    """Power of a one-sided Welch test against the number of seeds per group (Colas et al. 2018).
-
-    One line per effect size ``epsilon`` (from :func:`rlcourse.stats.welch_power`), a dashed
-    horizontal line at the target ``power``, and a dot where each line first reaches it
-    (:func:`rlcourse.stats.seeds_needed`), when that is within ``ns``.
-    """
+    """Power of a one-sided Welch test against the number of seeds per group (Colas et al. 2018): one line per
+    effect size ``epsilon`` (:func:`rlcourse.stats.welch_power`), a dashed line at the target ``power``, and a
+    dot where each line first reaches it (:func:`rlcourse.stats.seeds_needed`), when that is within ``ns``."""
     ax = _axes(ax)
     epsilons = [float(epsilon)] if np.ndim(epsilon) == 0 else [float(e) for e in epsilon]
     ns = np.asarray(list(ns), dtype=int)
@@ -282,25 +250,19 @@ def _value_columns(run, index: int) -> dict:
     try:
         return {key: np.asarray(values[key], dtype=float) for key in ("step", "q_estimate", "mc_return")}
     except (KeyError, TypeError):
-        raise ValueError(
-            f"run {index} has no value measurements (step, q_estimate, mc_return); train it with "
-            "value_every > 0 (e.g. --set value_every=1000)"
-        ) from None
+        raise ValueError(f"run {index} has no value measurements (step, q_estimate, mc_return); train it with "
+                         "value_every > 0 (e.g. --set value_every=1000)") from None
 
 
 def plot_value_estimates(groups: Mapping[str, Sequence], ax=None, n_points: int = 100, confidence: float = 0.95,
                          n_resamples: int = 2_000, seed: int = 0, xlabel: str = "env steps", ylabel: str = "value"):
     """The critic's estimate against the true value over training (Fujimoto et al. 2018, Fig. 1).
 
-    Per group: the mean critic estimate Q(s, π(s)) on the run's fixed states (solid) and the
-    Monte-Carlo discounted return of the policy from the same states (dashed, same colour),
-    each with a bootstrap CI band over the group's runs. A solid line above its dashed line is
-    overestimation.
-
-    ``groups`` maps a label to runs, each a :class:`rlcourse.run.Run` (its ``values``) or a
-    mapping with arrays ``step``, ``q_estimate`` and ``mc_return``; the other arguments are as in
-    :func:`plot_curves`.
-    """
+    Per group: the mean critic estimate Q(s, π(s)) on the run's fixed states (solid) and the Monte-Carlo
+    discounted return of the policy from the same states (dashed, same colour), each with a bootstrap CI band
+    over the group's runs. A solid line above its dashed line is overestimation. ``groups`` maps a label to
+    runs, each a :class:`rlcourse.run.Run` (its ``values``) or a mapping with arrays ``step``, ``q_estimate`` and
+    ``mc_return``; the other arguments are as in :func:`plot_curves`."""
     ax = _axes(ax)
     for index, (label, runs) in enumerate(groups.items()):
         columns = [_value_columns(run, i) for i, run in enumerate(runs)]

@@ -8,16 +8,20 @@ from __future__ import annotations
 
 import contextvars
 import importlib
+import json
 import tempfile
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from rlcourse.common.runs import RunDir, RunDirError, load_run
+from rlcourse.common.runs import RunDir, load_run
 from rlcourse.common.seeding import seed_everything, set_torch_threads
+from rlcourse.common.values import ValueTracker
+from rlcourse.datasets import DatasetError, check_dataset_matches, load_dataset, run_offline
 from rlcourse.registry import (  # noqa: F401  (TrainError, load_agent, agent_class: part of this module's API)
     ALGORITHMS,
     OFFLINE,
@@ -29,21 +33,16 @@ from rlcourse.registry import (  # noqa: F401  (TrainError, load_agent, agent_cl
     make_env,
     training_loop,
 )
+from rlcourse.tuned import tuned_settings
+from rlcourse.video import record_policy
 
 
 @dataclass
 class Run:
-    """A finished (or interrupted) run, read back from its directory.
-
-    Attributes:
-        path: the run directory.
-        config: the content of config.json.
-        metrics: column name -> numpy array, one entry per finished training episode.
-        eval: column name -> numpy array, one entry per evaluation.
-        values: column name -> numpy array, one entry per value measurement (``step``,
-            ``q_estimate``, ``mc_return``; actor-critic agents with ``value_every`` > 0),
-            else empty.
-    """
+    """A finished (or interrupted) run, read back from its directory ``path``. ``config`` is its
+    config.json; ``metrics`` (one entry per finished training episode), ``eval`` (one per evaluation)
+    and ``values`` (one per value measurement: ``step``, ``q_estimate``, ``mc_return``; actor-critic
+    agents with ``value_every`` > 0, else empty) map each column name to a numpy array."""
 
     path: Path
     config: dict[str, Any]
@@ -59,10 +58,8 @@ class Run:
 
 
 def _columns(rows: list[dict[str, str]]) -> dict[str, np.ndarray]:
-    if not rows:
-        return {}
     out = {}
-    for key in rows[0]:
+    for key in rows[0] if rows else []:
         values = [r[key] for r in rows]
         try:
             out[key] = np.array([float(v) if v != "" else np.nan for v in values])
@@ -74,17 +71,14 @@ def _columns(rows: list[dict[str, str]]) -> dict[str, np.ndarray]:
 def make_config(algo: str, overrides=None, env_id: str | None = None):
     """The algorithm's default config, with the tuned settings for ``env_id`` when there are
     some (:mod:`rlcourse.tuned`), then ``overrides`` (``key=value`` strings or a dict)."""
-    from rlcourse.tuned import tuned_settings
-
-    cls = config_class(algo)
+    cls = config_class(algo)  # a TrainError for an unknown algorithm
     fixed = ALGORITHMS[algo].fixed
     config = cls().with_overrides(fixed)
     tuned = tuned_settings(algo, env_id)
     if tuned is not None:
         config = config.with_overrides(tuned[0])
     config = config.with_overrides(overrides)
-    clash = {k: v for k, v in fixed.items() if getattr(config, k) != v}
-    if clash:
+    if any(getattr(config, k) != v for k, v in fixed.items()):
         raise TrainError(f"{algo} fixes {', '.join(f'{k}={v}' for k, v in fixed.items())}; do not override it")
     return config
 
@@ -105,9 +99,8 @@ def eval_interval(config, steps: int) -> int:
 
 
 def describe_env(env) -> dict[str, Any]:
-    """How a run's env was made: its id, and for an env instance passed in, the wrappers around
-    it (outermost first) and the keyword arguments of its spec, so that config.json says what
-    was trained on."""
+    """How a run's env was made, for config.json: its id, and for an env instance passed in, the
+    wrappers around it (outermost first) and the keyword arguments of its spec."""
     if isinstance(env, str):
         return {"id": env}
     wrappers = []
@@ -123,15 +116,12 @@ def describe_env(env) -> dict[str, Any]:
 
 def train_agent(algo, env, steps, seed, out, config, resume, progress, agent_kwargs=None, video: bool = False,
                 dataset=None, tensorboard: bool = False) -> Run:
-    """Shared body of every ``train()``: the agent and the training loop are ``algo``'s
-    (:mod:`rlcourse.registry`). With ``config.value_every`` > 0 the loop also measures value
-    estimates (:mod:`rlcourse.common.values`) into values.csv; ``video`` renders the final
-    greedy policy to ``out/video.gif``.
+    """Shared body of every ``train()`` (see :func:`train`), with ``algo``'s agent and training loop.
 
-    With a ``dataset`` (a file of :mod:`rlcourse.datasets`) the agent learns from it only:
-    it must match the env (id and spaces), becomes the agent's buffer, ``steps`` counts
-    gradient updates and the loop is :func:`rlcourse.datasets.run_offline`; config.json
-    records the dataset (path, fingerprint, behaviour policy) under ``dataset``."""
+    With ``config.value_every`` > 0 the loop also measures value estimates into values.csv. A ``dataset``
+    must match the env (id and spaces) and becomes the agent's buffer; the loop is then
+    :func:`rlcourse.datasets.run_offline`, and config.json records the dataset (path, fingerprint,
+    behaviour policy) under ``dataset``."""
     check_dataset_use(algo, dataset)
     agent_cls, loop = agent_class(algo), training_loop(algo)
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
@@ -140,96 +130,70 @@ def train_agent(algo, env, steps, seed, out, config, resume, progress, agent_kwa
         raise TrainError(f"seed must be a non-negative integer, got {seed!r}")
     data = None
     if dataset is not None:
-        from rlcourse.datasets import DatasetError, load_dataset
-
         try:
             data = load_dataset(dataset)
         except DatasetError as exc:
             raise TrainError(str(exc)) from None
     train_env, eval_env, env_id = make_env(env)
-    threads = set_torch_threads(getattr(config, "torch_threads", None))
-    seed_everything(seed, train_env)
+    envs = [train_env, eval_env]  # all closed at the end, whatever happens
     try:
+        threads = set_torch_threads(getattr(config, "torch_threads", None))
+        seed_everything(seed, train_env)
+        try:
+            if data is not None:
+                check_dataset_matches(data, train_env, env_id)
+            agent = agent_cls(train_env.observation_space, train_env.action_space, config, int(steps), int(seed),
+                              **(agent_kwargs or {}))
+        except ValueError as exc:  # DatasetError is one
+            raise TrainError(f"{algo} cannot train on {env_id}: {exc}") from None
+        out = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix=f"rlcourse-{algo}-"))
+        eval_every = eval_interval(config, steps)
+        tuned = _TUNED.get()
+        run_config = {
+            "algo": algo, "env_id": env_id, "env": describe_env(env), "seed": int(seed), "total_steps": int(steps),
+            "hyperparameters": config.to_dict(), "torch_threads": threads, "eval_every": eval_every,
+        }
+        if tuned is not None:  # the tuned settings rlcourse.train started from (a --set may have replaced some)
+            run_config["tuned"] = {"settings": {k: list(v) if isinstance(v, tuple) else v for k, v in tuned[0].items()},
+                                   "source": tuned[1]}
         if data is not None:
-            from rlcourse.datasets import check_dataset_matches
-
-            check_dataset_matches(data, train_env, env_id)
-        agent = agent_cls(train_env.observation_space, train_env.action_space, config, int(steps), int(seed),
-                          **(agent_kwargs or {}))
-    except ValueError as exc:  # DatasetError is one
-        train_env.close()
-        eval_env.close()
-        raise TrainError(f"{algo} cannot train on {env_id}: {exc}") from None
-    out = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix=f"rlcourse-{algo}-"))
-    eval_every = eval_interval(config, steps)
-    tuned = _TUNED.get()
-    run_config = {
-        "algo": algo, "env_id": env_id, "env": describe_env(env), "seed": int(seed), "total_steps": int(steps),
-        "hyperparameters": config.to_dict(), "torch_threads": threads, "eval_every": eval_every,
-    }
-    if tuned is not None:  # the tuned settings rlcourse.train started from (a --set may have replaced some)
-        run_config["tuned"] = {"settings": {k: list(v) if isinstance(v, tuple) else v for k, v in tuned[0].items()},
-                               "source": tuned[1]}
-    if data is not None:
-        from functools import partial
-
-        from rlcourse.datasets import run_offline
-
-        agent.load_dataset(data)
-        run_config["dataset"] = data.summary(dataset)
-        loop = partial(run_offline, log_every=int(config.log_every))
-    try:
+            agent.load_dataset(data)
+            run_config["dataset"] = data.summary(dataset)
+            loop = partial(run_offline, log_every=int(config.log_every))
         _check_resumed_dataset(out, resume, run_config.get("dataset"))
-    except TrainError:
-        train_env.close()
-        eval_env.close()
-        raise
-    value_every = int(getattr(config, "value_every", 0))
-    tracker = value_env = None
-    if value_every > 0:
-        from rlcourse.common.values import ValueTracker
-
-        value_env = make_env(env)[1]
-        tracker = ValueTracker(value_env, config.value_states, config.gamma, int(seed),
-                               rollouts=config.value_rollouts)
-    extra_logs = {"values": ["q_estimate", "mc_return"]} if tracker else None
-    try:
+        value_every = int(getattr(config, "value_every", 0))
+        loop_kwargs = {}
+        if value_every > 0:
+            value_env = make_env(env)[1]
+            envs.append(value_env)
+            tracker = ValueTracker(value_env, config.value_states, config.gamma, int(seed),
+                                   rollouts=config.value_rollouts)
+            loop_kwargs = {"value_tracker": tracker, "value_every": value_every}
+        extra_logs = {"values": ["q_estimate", "mc_return"]} if loop_kwargs else None
         run = RunDir(out, run_config, agent_cls.METRIC_COLUMNS, resume=resume, extra_logs=extra_logs,
                      check_state=agent.load_state_dict, tensorboard=tensorboard)
-    except RunDirError:
-        for made in (train_env, eval_env, value_env):
-            if made is not None:
-                made.close()
-        raise
-    import torch
+        import torch
 
-    # Adam's moments decay into subnormal floats where a ReLU unit is dead; CPUs compute on them many times slower.
-    flushing = torch.set_flush_denormal(True)
-    try:
-        kwargs = {"value_tracker": tracker, "value_every": value_every} if tracker else {}
-        loop(
-            agent, train_env, eval_env, run, int(steps), int(seed), eval_every, config.eval_episodes,
-            config.checkpoint_every, progress=progress, desc=f"{algo} {env_id} seed {seed}", **kwargs,
-        )
-        if video:
-            from rlcourse.video import record_policy
-
-            record_policy(agent.greedy, env_id if isinstance(env, str) else env, out / "video.gif",
-                          seed=int(seed))
+        # Adam's moments decay into subnormal floats where a ReLU unit is dead; CPUs compute on them many times slower.
+        flushing = torch.set_flush_denormal(True)
+        try:
+            loop(agent, train_env, eval_env, run, int(steps), int(seed), eval_every, config.eval_episodes,
+                 config.checkpoint_every, progress=progress, desc=f"{algo} {env_id} seed {seed}", **loop_kwargs)
+            if video:
+                record_policy(agent.greedy, env_id if isinstance(env, str) else env, out / "video.gif",
+                              seed=int(seed))
+        finally:
+            if flushing:
+                torch.set_flush_denormal(False)
+            run.close()  # whatever happened: the run directory is free again (closing twice is harmless)
     finally:
-        if flushing:
-            torch.set_flush_denormal(False)
-        run.close()  # whatever happened: the run directory is free again (closing twice is harmless)
-        for made in (train_env, eval_env, value_env):
-            if made is not None:
-                made.close()
+        for made in envs:
+            made.close()
     return Run.load(out)
 
 
 def _check_resumed_dataset(out: Path, resume: bool, dataset: dict | None) -> None:
     """A resumed run must learn from the data it started with (or, online, from none)."""
-    import json
-
     config_path = out / "config.json"
     if not (resume and config_path.exists()):
         return
@@ -255,32 +219,26 @@ def train(algo: str, env, steps: int, seed: int = 0, out=None, overrides=None, r
         resume: continue the interrupted run in ``out`` from its last checkpoint.
         progress: show a tqdm progress bar (terminal or notebook).
         video: at the end, render one episode of the greedy policy to ``out/video.gif``.
-        dataset: a dataset file (:mod:`rlcourse.datasets`, ``rlcourse dataset collect``) to
-            learn from *offline*, with no env steps for training (``env`` then only measures
-            the policy): required by ``bcq``, accepted by ``ddpg`` and ``td3`` (see
-            :data:`OFFLINE`).
-        tensorboard: also write every row of metrics.csv, eval.csv and values.csv as
-            TensorBoard scalars into ``out/tensorboard`` (needs the ``tensorboard`` package).
+        dataset: a dataset file (:mod:`rlcourse.datasets`, ``rlcourse dataset collect``) to learn from
+            *offline*, with no env steps for training (``env`` then only measures the policy):
+            required by ``bcq``, accepted by ``ddpg`` and ``td3`` (see :data:`OFFLINE`).
+        tensorboard: also write every row of metrics.csv, eval.csv and values.csv as TensorBoard scalars
+            into ``out/tensorboard`` (needs the ``tensorboard`` package).
         tuned: start from the settings :mod:`rlcourse.tuned` holds for this algorithm and env
             (``overrides`` still win); config.json records them under ``tuned``.
 
-    The greedy policy is evaluated every ``eval_every`` steps; unless that was set, more often
-    in a short run, so that there are at least :data:`MIN_EVALUATIONS` points (config.json
-    records the interval used).
+    The greedy policy is evaluated every ``eval_every`` steps, more often in a short run unless that
+    was set (:func:`eval_interval`); config.json records the interval used.
     """
-    from rlcourse.tuned import tuned_settings
-
     env_id = env if isinstance(env, str) else getattr(getattr(env, "spec", None), "id", None)
     config = make_config(algo, overrides, env_id if tuned else None)
     applied = tuned_settings(algo, env_id) if tuned else None
     check_dataset_use(algo, dataset)
     module = importlib.import_module(ALGORITHMS[algo].module)
-    kwargs = {"dataset": dataset} if dataset is not None else {}
-    if tensorboard:
-        kwargs["tensorboard"] = True
+    kwargs = {"dataset": dataset} if dataset is not None else {}  # only the offline algorithms take one
     token = _TUNED.set(applied)  # for train_agent's record in config.json (module.train is in between)
     try:
         return module.train(env, steps, seed=seed, out=out, config=config, resume=resume, progress=progress,
-                            video=video, **kwargs)
+                            video=video, tensorboard=tensorboard, **kwargs)
     finally:
         _TUNED.reset(token)

@@ -1,32 +1,12 @@
-"""Seed sweeps: one algorithm, one environment, many seeds, one run directory per seed.
+"""Seed sweeps: one algorithm, one environment, many seeds, one run directory per seed
+(``DIR/seed_0/``, ``DIR/seed_1/``, ...: config.json, metrics.csv, eval.csv, checkpoint.pt), trained
+in this process, in a pool of worker processes (one torch thread each) or as Ray tasks.
 
-::
-
-    DIR/seed_0/   a run directory (config.json, metrics.csv, eval.csv, checkpoint.pt)
-    DIR/seed_1/
-    ...
-
-A sweep is resumable: rerunning the same command skips the seeds whose ``config.json`` says
-``finished``, resumes the interrupted ones from their last checkpoint (``train(...,
-resume=True)``) and starts the missing ones. A seed folder that holds a run with a different
-algorithm, environment, step budget or hyperparameters is never overwritten: that seed fails
-with a message saying what differs.
-
-Backends:
-
-* ``local`` (default): ``jobs=1`` trains the seeds one after another in this process (so
-  environments registered in a notebook work); ``jobs=N`` uses a pool of N worker processes
-  (``concurrent.futures.ProcessPoolExecutor``, forkserver start method where the platform has
-  it, else spawn), each with one torch thread. A seed that raises is reported with its error
-  and the others carry on; a worker that dies outright (out of memory, a native crash) breaks
-  the pool, so the unfinished seeds are rerun in a fresh one, the seeds that were running at
-  the time one at a time, until the one that kills its worker is found and reported.
-* ``ray``: the same work as Ray tasks (one CPU each), on a local Ray instance or the cluster
-  named by ``RAY_ADDRESS``. Needs ``pip install 'ray[default]'``; on a multi-node cluster
-  ``out`` must be on a filesystem every node sees, and rlcourse must be installed on the nodes.
-
-Ctrl-C asks every running seed to save a checkpoint and stop (a second Ctrl-C kills them at
-once); :class:`SweepInterrupted` then says what was saved, and rerunning the sweep resumes.
+A sweep is resumable: rerunning it skips the seeds whose ``config.json`` says ``finished``,
+resumes the interrupted ones from their last checkpoint and starts the missing ones. A seed
+folder that holds a run with a different algorithm, environment, step budget or
+hyperparameters is never overwritten: that seed fails with a message saying what differs.
+Ctrl-C asks every running seed to save a checkpoint and stop (a second Ctrl-C kills them at once).
 """
 
 from __future__ import annotations
@@ -48,6 +28,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+
+from rlcourse.common.session import progress_bar
+from rlcourse.run import TrainError, agent_class, make_config, train
+
 __all__ = ["SeedResult", "SweepError", "SweepInterrupted", "SweepResult", "parse_seeds", "seed_dir", "sweep"]
 
 BACKENDS = ("local", "ray")
@@ -58,7 +43,6 @@ _NO_RAY = "--backend ray needs Ray, which is not installed: pip install 'ray[def
 _SEED_SYNTAX = "seeds must be like 0-9, 0,2,5 or 3"
 _WORKER_DIED = ("its worker process died without a Python error (out of memory? a crash in native code?); "
                 "train this seed alone with `rlcourse train` to see why")
-_FORKSERVER_PRELOAD = ["torch", "torch._dynamo", "rlcourse.run", "rlcourse.dqn"]
 
 
 class SweepError(ValueError):
@@ -71,10 +55,8 @@ def seed_dir(out, seed: int) -> Path:
 
 
 def parse_seeds(seeds: str | int | Iterable[int]) -> list[int]:
-    """Seeds from ``"0-9"`` (both ends included), ``"0,2,5"``, ``"3"`` or a mix (``"0-4,10"``).
-
-    Ints and iterables of ints are accepted too. Duplicates are dropped, order is kept.
-    """
+    """Seeds from ``"0-9"`` (both ends included), ``"0,2,5"``, ``"3"``, a mix (``"0-4,10"``), an int or an
+    iterable of ints. Duplicates are dropped, order is kept."""
     if isinstance(seeds, str):
         values = []
         for part in (p.strip() for p in seeds.split(",")):
@@ -104,19 +86,14 @@ def parse_seeds(seeds: str | int | Iterable[int]) -> list[int]:
 
 @dataclass
 class SeedResult:
-    """What happened to one seed.
+    """What happened to one seed, whose run directory is ``path``.
 
-    Attributes:
-        seed: the seed.
-        path: its run directory.
-        status: ``finished`` (trained to the end now), ``skipped`` (already finished),
-            ``failed`` (an error, see ``error``), ``interrupted`` (stopped by Ctrl-C; rerun to
-            resume) or ``pending`` (not started because the sweep was interrupted).
-        resumed: training continued from a checkpoint left by an earlier, interrupted sweep.
-        error: one line for ``failed`` and ``interrupted`` seeds.
-        traceback: the full traceback of a seed that raised.
-        summary: ``config.json``'s summary (steps, episodes, final return) when finished.
-        seconds: wall time of this attempt.
+    ``status``: ``finished`` (trained to the end now), ``skipped`` (already finished), ``failed``,
+    ``interrupted`` (stopped by Ctrl-C; rerun to resume) or ``pending`` (not started because the sweep
+    was interrupted). ``error``: one line for failed and interrupted seeds; ``traceback``: the full one
+    of a seed that raised. ``resumed``: training continued from a checkpoint left by an earlier,
+    interrupted sweep. ``summary``: config.json's summary (steps, episodes, final return) when
+    finished. ``seconds``: wall time of this attempt.
     """
 
     seed: int
@@ -148,12 +125,7 @@ class SeedResult:
 
 @dataclass
 class SweepResult:
-    """All seeds of a sweep, in the order asked for.
-
-    Attributes:
-        out: the sweep folder.
-        results: one :class:`SeedResult` per seed.
-    """
+    """The sweep folder ``out`` and one :class:`SeedResult` per seed, in the order asked for."""
 
     out: Path
     results: list[SeedResult]
@@ -181,9 +153,6 @@ class SweepInterrupted(KeyboardInterrupt):
     def __init__(self, result: SweepResult) -> None:
         self.result = result
         super().__init__(f"sweep stopped: {result.counts()}; rerun the same command to resume")
-
-
-# --------------------------------------------------------------------------- planning
 
 
 def _mismatch(saved: dict[str, Any], expected: dict[str, Any]) -> list[str]:
@@ -221,14 +190,8 @@ def _resolve_steps(steps: int | None, out: Path) -> int:
 
 
 def _check_env(algo: str, env: str, config, steps: int) -> None:
-    """The env exists and ``algo`` can train on its spaces (the agent is built once, here),
-    before any seed folder is made: a discrete-action algorithm on a continuous task fails
-    as one error, not once per seed."""
-    import gymnasium as gym
-
-    import rlcourse.envs  # noqa: F401  (registers the rlcourse/ ids)
-    from rlcourse.run import TrainError, agent_class
-
+    """The env exists and ``algo`` can train on its spaces (the agent is built once, here), before any seed
+    folder is made: a discrete-action algorithm on a continuous task fails as one error, not once per seed."""
     try:
         made = gym.make(env)
     except (gym.error.Error, ModuleNotFoundError) as exc:
@@ -241,8 +204,7 @@ def _check_env(algo: str, env: str, config, steps: int) -> None:
         made.close()
 
 
-# --------------------------------------------------------------------------- workers
-
+# The state of a pool worker process.
 _STOP_REQUESTED = False
 _EVENTS = None  # a multiprocessing SimpleQueue in pool workers: (seed, pid) as each seed starts
 
@@ -261,12 +223,9 @@ def _limit_threads() -> None:
 
 
 def _init_worker(events, environ: dict[str, str], cwd: str, path: list[str]) -> None:
-    """Pool-worker initializer: the parent's environment, cwd and sys.path; Ctrl-C noted, not fatal.
-
-    A forkserver child inherits the state of the fork server (started once, maybe long ago),
-    so the parent's current ``os.environ``, working directory and ``sys.path`` are reapplied.
-    During training the loop's own SIGINT handler takes over (checkpoint, then stop).
-    """
+    """Pool-worker initializer. A forkserver child inherits the state of the fork server (started once,
+    maybe long ago), so the parent's current environment, cwd and sys.path are reapplied. Ctrl-C is
+    noted, not fatal; during training the loop's own SIGINT handler takes over (checkpoint, then stop)."""
     global _EVENTS
     _EVENTS = events
     os.environ.clear()
@@ -278,10 +237,8 @@ def _init_worker(events, environ: dict[str, str], cwd: str, path: list[str]) -> 
 
 
 def _run_seed(task: dict[str, Any]) -> dict[str, Any]:
-    """Train one seed (resuming its run directory if there is one); never raises.
-
-    Returns the keyword arguments of its :class:`SeedResult`, less ``path`` and ``resumed``.
-    """
+    """Train one seed (resuming its run directory if there is one); never raises. Returns the keyword
+    arguments of its :class:`SeedResult`, less ``path`` and ``resumed``."""
     global _STOP_REQUESTED
     seed = task["seed"]
     if _STOP_REQUESTED:
@@ -289,29 +246,22 @@ def _run_seed(task: dict[str, Any]) -> dict[str, Any]:
     if _EVENTS is not None:
         _EVENTS.put((seed, os.getpid()))
     start = time.perf_counter()
-    result: dict[str, Any] = {"seed": seed}
     try:
-        from rlcourse.run import train
-
         run = train(task["algo"], task["env"], task["steps"], seed=seed, out=task["path"],
                     overrides=task["overrides"], resume=True, progress=task["progress"])
-        result.update(status="finished", summary=run.config.get("summary"))
+        result = {"status": "finished", "summary": run.config.get("summary")}
     except KeyboardInterrupt as exc:
         if _EVENTS is not None:  # a pool worker (it ends with its pool): a seed queued on it must not start,
             _STOP_REQUESTED = True  # though the run loop, not _note_stop, took the SIGINT
-        result.update(status="interrupted", error=str(exc) or "stopped before its first checkpoint")
+        result = {"status": "interrupted", "error": str(exc) or "stopped before its first checkpoint"}
     except Exception as exc:  # noqa: BLE001 - a failing seed is reported, the others carry on
-        result.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
-    result["seconds"] = time.perf_counter() - start
-    return result
+        result = {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+    return {"seed": seed, **result, "seconds": time.perf_counter() - start}
 
 
 def _run_seed_ray(task: dict[str, Any]) -> dict[str, Any]:
     _limit_threads()
     return _run_seed(task)
-
-
-# --------------------------------------------------------------------------- progress
 
 
 def _last_logged_step(path: Path) -> int:
@@ -331,44 +281,31 @@ def _last_logged_step(path: Path) -> int:
     return 0
 
 
-# --------------------------------------------------------------------------- backends
-
-
 def _signal_all(pids: Iterable[int], sig: int) -> None:
     for pid in pids:
-        try:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
             os.kill(pid, sig)
-        except (ProcessLookupError, PermissionError):
-            pass
 
 
 class _Executor:
-    """Trains the planned seeds on one backend; ``outcomes`` (seed -> ``_run_seed``'s dict) fills as they end.
-
-    Progress, on stderr: on a terminal (``mode`` True) a tqdm bar over seeds (done / total, and how far
-    the running ones are); in a log (``"lines"``) a line per seed as it ends. Messages that cannot wait
-    for the listing at the end (Ctrl-C, a dead worker) are lines in both.
-    """
+    """Trains the planned seeds on one backend, with the progress of :func:`sweep`'s ``progress`` (``mode``);
+    ``outcomes`` (seed -> ``_run_seed``'s dict) fills as they end."""
 
     def __init__(self, tasks: list[dict], outcomes: dict[int, dict], steps: int, total: int, mode: bool | str,
                  desc: str) -> None:
-        from rlcourse.common.session import progress_bar
-
         self.tasks, self.outcomes, self.steps, self.total = tasks, outcomes, steps, total
         self.paths = {t["seed"]: Path(t["path"]) for t in tasks}
         self.started: set[int] = set()  # on Ctrl-C these are interrupted, the others pending
         self.show_bar, self.show_lines = mode is True, bool(mode)
-        self.count = len(outcomes)  # seeds settled, before any training too
-        self.bar = progress_bar(total, self.count, self.show_bar, desc, unit="seed")
+        self.bar = progress_bar(total, len(outcomes), self.show_bar, desc, unit="seed")  # some settled already
 
     def record(self, outcome: dict) -> None:
         if outcome["status"] == "pending":  # a stopping worker did not start it
             return
         self.outcomes[outcome["seed"]] = outcome
         self.bar.update(1)
-        self.count += 1
         if not self.show_bar:  # a log, not a terminal: how far the sweep is (results come in the listing)
-            self.line(f"[{self.count}/{self.total} seeds] seed {outcome['seed']} {outcome['status']}")
+            self.line(f"[{len(self.outcomes)}/{self.total} seeds] seed {outcome['seed']} {outcome['status']}")
 
     def line(self, text: str) -> None:
         if self.show_lines:
@@ -380,25 +317,25 @@ class _Executor:
             parts = [f"{s}:{min(100, 100 * _last_logged_step(self.paths[s]) // self.steps)}%" for s in running]
             self.bar.set_postfix_str(("running seeds " + " ".join(parts)) if parts else "", refresh=True)
 
-    # ---- local, jobs=1: one seed after another in this process (the run loop handles Ctrl-C)
-
-    def in_process(self, show_bars: bool) -> None:
+    def in_process(self) -> None:
+        """Local, jobs=1: one seed after another in this process, so that environments registered in a
+        notebook work (the run loop handles Ctrl-C)."""
         for task in self.tasks:
             self.started.add(task["seed"])
-            outcome = _run_seed({**task, "progress": show_bars})
+            outcome = _run_seed({**task, "progress": self.show_bar})  # on a terminal, the seed's own bar too
             self.record(outcome)
             if outcome["status"] == "interrupted":
                 raise KeyboardInterrupt
 
-    # ---- local, jobs>1: a process pool
-
     def local_pool(self, jobs: int) -> None:
-        methods = mp.get_all_start_methods()
-        ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+        """Local, jobs>1: a pool of worker processes. A worker that dies outright (out of memory, a native
+        crash) breaks the pool, so the unfinished seeds are rerun in a fresh one, those that were running
+        one at a time, until the one that kills its worker is found and reported."""
+        ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
         if ctx.get_start_method() == "forkserver":
             # Workers fork from a server that has imported torch already: fast starts. (torch._dynamo
             # is what the first optimizer imports, ~2 s; the fork server skips a module that fails.)
-            ctx.set_forkserver_preload(_FORKSERVER_PRELOAD)
+            ctx.set_forkserver_preload(["torch", "torch._dynamo", "rlcourse.run", "rlcourse.dqn"])
         suspects: set[int] = set()  # seeds running when a worker died, not yet cleared
         remaining = list(self.tasks)
         while remaining:
@@ -410,20 +347,16 @@ class _Executor:
             elif running_at_break is not None:
                 stuck = running_at_break or [t["seed"] for t in batch if t["seed"] not in self.outcomes]
                 suspects.update(stuck)
-                self.line(
-                    f"a worker process died while seeds {', '.join(map(str, sorted(stuck)))} were running; "
-                    "rerunning them one at a time to find which one"
-                )
+                self.line(f"a worker process died while seeds {', '.join(map(str, sorted(stuck)))} were running; "
+                          "rerunning them one at a time to find which one")
             suspects -= set(self.outcomes)
             remaining = [t for t in remaining if t["seed"] not in self.outcomes]
 
     def _pool_pass(self, ctx, tasks: list[dict], workers: int) -> list[int] | None:
         """Run ``tasks`` in one pool. Returns None, or the seeds that were running when a worker died."""
         events = ctx.SimpleQueue()
-        executor = ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=_init_worker,
-            initargs=(events, dict(os.environ), os.getcwd(), list(sys.path)),
-        )
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                       initargs=(events, dict(os.environ), os.getcwd(), list(sys.path)))
         futures = {executor.submit(_run_seed, task): task["seed"] for task in tasks}
         pending = set(futures)  # not yet collected
         running: dict[int, int] = {}  # seed -> worker pid, for the seeds started and not yet done
@@ -444,13 +377,11 @@ class _Executor:
                 pending.discard(future)
                 if future.cancelled():
                     continue
-                try:
-                    outcome = future.result()
-                except BrokenProcessPool:
+                if isinstance(future.exception(), BrokenProcessPool):
                     broken = True
-                    continue
-                running.pop(futures[future], None)
-                self.record(outcome)
+                else:
+                    running.pop(futures[future], None)
+                    self.record(future.result())
 
         interrupted = False
         try:
@@ -466,19 +397,15 @@ class _Executor:
             # Ctrl-C: cancel the queued seeds, ask the running ones to checkpoint (SIGINT), kill stragglers.
             for future in futures:
                 future.cancel()
-            self.line(
-                f"stopping: asking the running seeds to save a checkpoint (up to {STOP_GRACE_SECONDS:.0f} s; "
-                "Ctrl-C again to kill them now)"
-            )
+            self.line(f"stopping: asking the running seeds to save a checkpoint (up to {STOP_GRACE_SECONDS:.0f} s; "
+                      "Ctrl-C again to kill them now)")
             deadline = time.monotonic() + STOP_GRACE_SECONDS
-            try:
+            with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: no more waiting
                 while pending and time.monotonic() < deadline:
                     note_started()
                     # Repeated: a worker still setting up its run has not installed the loop's handler yet.
                     _signal_all(running.values(), signal.SIGINT)
                     collect(_POLL_SECONDS, until=ALL_COMPLETED)
-            except KeyboardInterrupt:
-                pass
             collect(0)
             _signal_all(running.values(), signal.SIGKILL)
             raise
@@ -488,9 +415,9 @@ class _Executor:
                 events.close()
             self.show_running(())
 
-    # ---- ray
-
     def ray(self, jobs: int | None) -> None:
+        """Ray tasks, one CPU each, on the cluster named by RAY_ADDRESS, else a local Ray. On a multi-node
+        cluster the sweep folder must be on a filesystem every node sees, and rlcourse installed on the nodes."""
         try:
             import ray
         except ImportError:
@@ -526,10 +453,9 @@ class _Executor:
             self.line("stopping: cancelling the running Ray tasks (each saves a checkpoint first)")
             for ref in inflight:
                 ray.cancel(ref)  # force=False raises KeyboardInterrupt in the task, whose loop checkpoints
-            try:
+            ready = []
+            with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: no more waiting
                 ready, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=STOP_GRACE_SECONDS)
-            except KeyboardInterrupt:
-                ready = []
             for ref in ready:
                 settle(ref)
             for ref in list(inflight):
@@ -537,9 +463,6 @@ class _Executor:
             raise
         finally:
             self.show_running(())
-
-
-# --------------------------------------------------------------------------- sweep
 
 
 def sweep(algo: str, env: str, seeds: str | int | Iterable[int], out, steps: int | None = None, jobs: int | None = None,
@@ -553,25 +476,20 @@ def sweep(algo: str, env: str, seeds: str | int | Iterable[int], out, steps: int
         seeds: ``"0-9"``, ``"0,2,5"``, ``3`` or an iterable of ints.
         out: the sweep folder (created if needed).
         steps: env steps per seed; may be left out when ``out`` already holds runs (their budget).
-        jobs: seeds trained at once. Local default 1 (in this process); Ray default: all, as the
-            cluster's CPUs allow.
+        jobs: seeds trained at once. Local default 1 (in this process); Ray default: all the cluster's CPUs allow.
         backend: ``"local"`` or ``"ray"``.
         overrides: hyperparameters, ``["key=value", ...]`` or a dict, the same for every seed.
-        progress: True: a progress bar over seeds (with each running seed's %) and a status line per
-            seed as it ends, on stderr (with ``jobs=1`` also the seed's own training bar);
-            ``"lines"``: only the status lines (for logs); False: quiet.
+        progress: on stderr. True (a terminal): a bar over seeds with how far each running one is
+            (with ``jobs=1`` also the seed's own training bar); ``"lines"`` (a log): a line per seed
+            as it ends; False: quiet. Both print the notices that cannot wait (Ctrl-C, a dead worker).
 
     Returns:
-        :class:`SweepResult`, one :class:`SeedResult` per seed. A failed seed does not raise;
-        check ``result.failed`` (or ``result.ok``).
+        :class:`SweepResult`. A failed seed does not raise: check ``result.failed`` (or ``result.ok``).
 
     Raises:
-        SweepError, rlcourse.run.TrainError, rlcourse.common.config.ConfigError: bad input,
-            before any training.
+        SweepError, rlcourse.run.TrainError, rlcourse.common.config.ConfigError: bad input, before any training.
         SweepInterrupted: Ctrl-C; running seeds saved a checkpoint, rerun to resume.
     """
-    from rlcourse.run import make_config
-
     seeds = parse_seeds(seeds)
     if not isinstance(env, str):
         raise SweepError(f"env must be a gymnasium env id (a string) so that every worker can build it, got "
@@ -636,7 +554,7 @@ def sweep(algo: str, env: str, seeds: str | int | Iterable[int], out, steps: int
         elif tasks and (jobs or 1) > 1:
             executor.local_pool(jobs)
         else:
-            executor.in_process(show_bars=progress is True)
+            executor.in_process()
     except KeyboardInterrupt:
         for seed in executor.started - set(outcomes):  # killed after the grace period: last periodic checkpoint
             outcomes[seed] = {"seed": seed, "status": "interrupted", "error": "stopped"}

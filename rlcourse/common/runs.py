@@ -30,8 +30,6 @@ from typing import Any
 
 import numpy as np
 
-TIMING_COLUMNS = ("wall_time",)
-
 
 class RunDirError(ValueError):
     """A run directory that cannot be used as asked (exists, or is not a run)."""
@@ -124,17 +122,10 @@ FINAL_FRACTION = 0.1
 
 
 def trailing_returns(steps, returns, at, window: float):
-    """The training return as a function of env steps, smoothed over a window of steps: at each
-    step g in ``at``, the mean return of the episodes that ended in (g − window, g], or the
-    return of the last episode that ended before that when none did; NaN before the first
-    episode ended. A step function of the logged episodes: nothing is interpolated.
-
-    Args:
-        steps: (E,) the env steps at which the training episodes ended, increasing.
-        returns: (E,) their returns.
-        at: (G,) the env steps to evaluate at.
-        window: the width of the window, in env steps.
-    """
+    """The training return at each env step g in ``at`` (G,): the mean return of the episodes that
+    ended in (g − window, g], else the return of the last one that ended before g; NaN before the
+    first ended. ``steps`` (E,), increasing, are the env steps at which the episodes ended and
+    ``returns`` (E,) their returns: a step function of the logged episodes, nothing interpolated."""
     steps, returns = np.asarray(steps, dtype=float), np.asarray(returns, dtype=float)
     at = np.atleast_1d(np.asarray(at, dtype=float))
     totals = np.concatenate([[0.0], np.cumsum(returns)])
@@ -149,25 +140,19 @@ def trailing_returns(steps, returns, at, window: float):
 
 def final_return(steps, returns, total_steps: int) -> float | None:
     """The *final* return of a run, as ``rlcourse train``, ``sweep`` and ``compare`` all report it:
-    the mean return of the training episodes that end in the last 10% of the env steps
-    (step > 0.9 · total_steps), or the last finished episode's return when none ends there;
-    None when no episode finished. It is :func:`trailing_returns` at the last step."""
+    :func:`trailing_returns` at the last step over the last 10% of the env steps (step > 0.9 ·
+    total_steps); None when no episode finished."""
     if len(steps) == 0:
         return None
     return float(trailing_returns(steps, returns, [total_steps], FINAL_FRACTION * total_steps)[0])
 
 
 class RunDir:
-    """Creates or resumes a run directory and owns its files.
-
-    Args:
-        config: everything that defines the run (algorithm, env, seed, steps, hyperparameters).
-        metric_columns: columns of metrics.csv after the four standard ones.
-        resume: continue an interrupted run; without it an existing run is an error.
-        extra_logs: more CSV files, name -> columns between ``step`` and ``wall_time``
-            (e.g. ``{"values": ["q_estimate", "mc_return"]}`` writes values.csv); each is an
-            attribute of the same name.
-    """
+    """Creates or resumes a run directory and owns its files. ``config`` is everything that defines
+    the run (algorithm, env, seed, steps, hyperparameters); ``metric_columns`` follow the four
+    standard ones of metrics.csv; without ``resume`` an existing run is an error; ``extra_logs``
+    are more CSV files, name -> columns between ``step`` and ``wall_time`` (``{"values": [...]}``
+    writes values.csv), each an attribute of that name; ``check_state(agent_state)`` vets a resume."""
 
     CHECKPOINT = "checkpoint.pt"
     LOCK = ".rlcourse.lock"
@@ -207,8 +192,7 @@ class RunDir:
                                   f"config.json{detail}; a run started by another rlcourse version must be resumed "
                                   "with that version, or start a new run in another --out")
             self.config = {**saved, "total_steps": config.get("total_steps", saved.get("total_steps"))}
-        else:
-            self.path.mkdir(parents=True, exist_ok=True)
+        else:  # _lock made the directory
             self.config = {**config, **provenance()}
         self.checkpoint_path = self.path / self.CHECKPOINT
         self.resumed_state = None
@@ -315,15 +299,13 @@ def _tensorboard(path: Path):
 
 def _scalars(writer, name: str, row: dict[str, Any]) -> None:
     """The numbers of one CSV row as TensorBoard scalars ``<file>/<column>`` at its step."""
-    step = int(row["step"])
     for key, value in row.items():
-        if key == "step":
-            continue
         try:
             number = float(value)
         except (TypeError, ValueError):
-            continue
-        writer.add_scalar(f"{name}/{key}", number, global_step=step)
+            continue  # not a number (an empty cell, a text column)
+        if key != "step":
+            writer.add_scalar(f"{name}/{key}", number, global_step=int(row["step"]))
 
 
 def load_run(path) -> dict[str, Any]:
