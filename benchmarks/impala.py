@@ -38,6 +38,8 @@ UNSTABLE = {"optimizer": "adam", "optimizer_eps": 1e-8, "learning_rate": 2e-3, "
             "max_grad_norm": 0.0, "entropy_coef": 0.0, "clip_pg_rho": 100.0}
 # The defaults with the optimiser swapped: the stabiliser that matters most here.
 ADAM = {"optimizer": "adam", "optimizer_eps": 1e-8}
+# The report's fix for the collapse, alone: no stabiliser but a learning rate decaying to 0.
+LR_DECAY_ONLY = {**UNSTABLE, "lr_decay": True}
 
 
 def running_mean(returns, window: int = WINDOW) -> np.ndarray:
@@ -256,10 +258,11 @@ def collapse(args) -> None:
 
     from rlcourse.impala import STABLE
 
-    configs = {"without stabilisers": UNSTABLE, "rlcourse defaults": {}, "STABLE (ours)": STABLE}
+    configs = {"without stabilisers": UNSTABLE, "rlcourse defaults": {}, "STABLE (ours)": STABLE,
+               "without stabilisers, learning rate decayed": LR_DECAY_ONLY}
     if args.with_adam:
         configs = {"without stabilisers": UNSTABLE, "defaults, but Adam (ε = 1e-8)": ADAM, **configs}
-    fig, axes = plt.subplots(1, len(configs), figsize=(15, 4), sharey=True, layout="constrained")
+    fig, axes = plt.subplots(1, len(configs), figsize=(3.8 * len(configs), 4), sharey=True, layout="constrained")
     lines, median_reach = [], {}
     for ax, (name, over) in zip(axes, configs.items(), strict=True):
         verdicts, reach = [], []
@@ -294,8 +297,9 @@ targets are met almost exactly (value loss ≈ 0, gradient norm ≈ 0.01) for te
 frames, and what gradient is left is noise. Adam's per-parameter step lr·m̂/(√v̂ + ε) with ε = 1e-8
 is about lr in size whatever the gradient's scale, so the policy random-walks on that noise until
 episodes start to fail; the failures bring large advantages against a value function fitted to a
-constant, the value loss jumps by orders of magnitude and the policy collapses (the defaults
-with Adam held 1/5 in the run of 09:50 the same day; `--with-adam` adds that panel).
+constant, the value loss jumps by orders of magnitude and the policy collapses (`--with-adam` adds a
+panel of the defaults with Adam instead of RMSProp). The last panel is the report's own fix on its
+own: the learner without stabilisers, its learning rate decayed linearly to 0.
 With RMSProp and the paper's ε = 0.01 ≫ √v̂, the step is ≈ lr·g/ε, proportional to the tiny
 gradient: while nothing goes wrong, the policy stays put.
 
