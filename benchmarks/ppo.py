@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import tempfile
-import time
 
 from benchmarks.common import map_jobs, pin_to_one_core, write_section
 from benchmarks.continuous import have_sb3, run_sb3
@@ -32,15 +31,16 @@ def learning(args) -> None:
 
 
 def ours(env_id: str, steps: int, seed: int) -> float:
-    """rlcourse PPO's env steps/s at SB3's defaults (constant step size, as SB3's)."""
+    """rlcourse PPO's env steps/s at SB3's defaults (constant step size, as SB3's): the training
+    loop's, from the wall time of the run's last episode row, as SB3's clock covers its learn()
+    only (no set-up, imports or model construction)."""
     import rlcourse
-    import rlcourse.ppo  # noqa: F401  (imported before the clock starts, as SB3 is by run_sb3)
 
     overrides = {"anneal_lr": False, "eval_every": 10**9, "eval_episodes": 1, "checkpoint_every": steps}
     with tempfile.TemporaryDirectory() as out:
-        start = time.perf_counter()
-        rlcourse.train("ppo", env_id, steps, seed=seed, out=out, overrides=overrides, progress=False, tuned=False)
-        return steps / (time.perf_counter() - start)
+        run = rlcourse.train("ppo", env_id, steps, seed=seed, out=out, overrides=overrides, progress=False,
+                             tuned=False)
+    return float(run.metrics["step"][-1] / run.metrics["wall_time"][-1])
 
 
 def throughput(args) -> None:
@@ -66,8 +66,9 @@ def throughput(args) -> None:
                f"--envs {' '.join(args.envs)}")
     body = "\n".join([
         f"SB3's PPO defaults (one env, n_steps 2,048, 10 epochs, minibatch 64, 64-64 tanh networks), "
-        f"{args.steps:,} env steps per run including set-up and the final evaluation episode (ours), "
-        f"{args.repeats} runs each, one torch thread, medians of the paired ratios.", "",
+        f"{args.steps:,} env steps per run, {args.repeats} runs each, one torch thread, medians of the paired "
+        "ratios. Both clocks cover training only: SB3's its learn(), ours the training loop up to the last "
+        "finished episode (metrics.csv's wall time), without set-up or model construction.", "",
         "| env | rlcourse env steps/s | SB3 env steps/s | ratio |", "|---|---|---|---|", *rows, "",
         *verdicts, "", f"Reproduce: `{command}`."])
     write_section("PPO throughput", body)
