@@ -281,8 +281,9 @@ def throughput(args) -> None:
             # keeps that extra work to 200 env steps.
             over = {**SB3_ARCH, "learning_starts": learning_starts, "eval_every": 10**9, "eval_episodes": 1,
                     "torch_threads": threads}
-            run, t_ours = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
-            ours.append(args.steps / t_ours)
+            run, _ = run_rlcourse(algo, "Pendulum-v1", args.steps, rep, over)
+            # The training loop's rate (metrics.csv's clock starts after set-up), as SB3's clock covers learn() only.
+            ours.append(float(run.metrics["step"][-1] / run.metrics["wall_time"][-1]))
             learning.append(learning_phase_rate(run, learning_starts))
             bare.append(bare_update_loop(algo, 3, 1, args.steps - learning_starts, threads))
             if have_sb3():
@@ -307,9 +308,10 @@ medians. Both libraries run on the same number of torch threads in a row (ours t
 (no env, replay sampling or logging; subnormal floats flushed to zero, as in training). "Of
 ceiling while learning" is our env steps/s from step {learning_starts:,} to the end (one update per
 step; from the wall times in the run's own metrics.csv) over the bare loop's updates/s: the target.
-"Whole run" also charges the set-up and the {learning_starts:,} random steps, counting the bare loop's
-random steps as free. Our runs end with the runner's one evaluation episode (200 env steps),
-which SB3's runs do not have. Load average at the end: {os.getloadavg()[0]:.1f}.
+"Whole run" also charges the {learning_starts:,} random steps, counting the bare loop's random steps as
+free. Both clocks cover training only, without set-up or model construction: SB3's its learn(), ours
+the training loop up to the last finished episode (metrics.csv's wall time). Load average at the end:
+{os.getloadavg()[0]:.1f}.
 
 {THROUGHPUT_HEADER}
 |---|---|---|---|---|---|---|---|
