@@ -73,8 +73,7 @@ class DDPGAgent(TD3Agent):
 
 def train(env, steps: int, seed: int = 0, out=None, config: DDPGConfig | None = None, resume: bool = False,
           progress: bool = True, target_fn=None, video: bool = False, tensorboard: bool = False, dataset=None):
-    """Train DDPG and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
-
+    """Train DDPG and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`);
     ``target_fn`` replaces :func:`ddpg_target` (with ``twin_critics`` on, the signature of
     :func:`rlcourse.td3.clipped_double_q_target`). With ``dataset`` DDPG learns offline from it
     alone for ``steps`` gradient updates: Fujimoto et al. (2019)'s example of extrapolation

@@ -43,16 +43,10 @@ from rlcourse.common.replay import ReplayBuffer
 
 
 def dqn_target(reward, terminated, next_q_target, gamma: float) -> torch.Tensor:
-    """y = r + γ(1 − terminated)·max_a′ Q′(s′, a′).
+    """y = r + γ(1 − terminated)·max_a′ Q′(s′, a′): [B] targets, detached from any graph.
 
-    Args:
-        reward: [B] rewards.
-        terminated: [B] bools or 0/1 floats; true where s′ is terminal.
-        next_q_target: [B, A] target-network values Q(s′, ·; θ⁻).
-        gamma: discount.
-    Returns:
-        [B] targets, detached from any graph.
-    """
+    ``reward`` and ``terminated`` are [B] (``terminated`` bools or 0/1 floats, true where s′ is
+    terminal), ``next_q_target`` the [B, A] target-network values Q(s′, ·; θ⁻)."""
     reward, terminated, next_q_target = _as_float(reward), _as_float(terminated), _as_float(next_q_target)
     _check_batch(reward, terminated, next_q_target)
     with torch.no_grad():
@@ -62,12 +56,8 @@ def dqn_target(reward, terminated, next_q_target, gamma: float) -> torch.Tensor:
 def double_dqn_target(reward, terminated, next_q_online, next_q_target, gamma: float) -> torch.Tensor:
     """y = r + γ(1 − terminated)·Q′(s′, argmax_a′ Q(s′, a′)): online selects, target evaluates.
 
-    Args:
-        next_q_online: [B, A] online-network values Q(s′, ·; θ).
-        next_q_target: [B, A] target-network values Q(s′, ·; θ⁻).
-    Returns:
-        [B] targets, detached.
-    """
+    As :func:`dqn_target`, with the [B, A] online-network values ``next_q_online`` = Q(s′, ·; θ)
+    besides the target network's ``next_q_target`` = Q(s′, ·; θ⁻); [B] targets, detached."""
     reward, terminated = _as_float(reward), _as_float(terminated)
     next_q_online, next_q_target = _as_float(next_q_online), _as_float(next_q_target)
     _check_batch(reward, terminated, next_q_target)
@@ -104,10 +94,8 @@ def _as_float(x) -> torch.Tensor:
 
 def _check_batch(reward: torch.Tensor, terminated: torch.Tensor, next_q: torch.Tensor) -> None:
     if next_q.ndim != 2 or reward.shape != (next_q.shape[0],) or terminated.shape != reward.shape:
-        raise ValueError(
-            "expected reward [B], terminated [B] and next-state values [B, A]; got "
-            f"{tuple(reward.shape)}, {tuple(terminated.shape)}, {tuple(next_q.shape)}"
-        )
+        raise ValueError("expected reward [B], terminated [B] and next-state values [B, A]; got "
+                         f"{tuple(reward.shape)}, {tuple(terminated.shape)}, {tuple(next_q.shape)}")
 
 
 # --- configuration -----------------------------------------------------------------------
@@ -115,14 +103,11 @@ def _check_batch(reward: torch.Tensor, terminated: torch.Tensor, next_q: torch.T
 
 @dataclass
 class DQNConfig(Config):
-    """DQN hyperparameters.
-
-    Defaults were chosen here on CartPole-v1 (docs/benchmarks.md, "DQN and Double DQN defaults
-    on CartPole-v1" and "DQN: variants of FAST on held-out seeds"): one gradient step every 4 env steps (a gradient step
-    costs about fifteen env steps on a CPU), Adam 2.5e-3, a Polyak-averaged target moved every
-    4 steps by τ = 0.05, MSE loss, ε decaying over the first 10% of the run.
-    stable-baselines3's RL-Zoo settings are ``benchmarks.dqn.ZOO_CARTPOLE``.
-    """
+    """DQN hyperparameters, with defaults chosen here on CartPole-v1 (docs/benchmarks.md, "DQN and
+    Double DQN defaults on CartPole-v1" and "DQN: variants of FAST on held-out seeds"): one gradient
+    step every 4 env steps (a gradient step costs about fifteen env steps on a CPU), Adam 2.5e-3, a
+    Polyak-averaged target moved every 4 steps by τ = 0.05, MSE loss, ε decaying over the first 10%
+    of the run. stable-baselines3's RL-Zoo settings are ``benchmarks.dqn.ZOO_CARTPOLE``."""
 
     double: bool = hp(False, "Double DQN targets (online net selects, target net evaluates).")
     learning_rate: float = hp(2.5e-3, "Adam step size.", positive)
@@ -147,9 +132,7 @@ class DQNConfig(Config):
 
     def validate(self) -> None:
         if self.batch_size > self.buffer_size:
-            raise ConfigError(
-                f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})"
-            )
+            raise ConfigError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
             raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
 
@@ -161,16 +144,15 @@ class DQNAgent:
     """Online and target Q-networks, a replay buffer, ε-greedy exploration.
 
     ``target_fn`` replaces the target computation (same signature as :func:`dqn_target`, or
-    :func:`double_dqn_target` when ``config.double``), e.g. with a student's function.
-    """
+    :func:`double_dqn_target` when ``config.double``), e.g. with a student's function."""
+
+    METRIC_COLUMNS = ["epsilon", "loss", "q_mean", "return_mean", "updates"]
 
     def __init__(self, obs_space: gym.Space, action_space: gym.Space, config: DQNConfig, total_steps: int,
                  seed: int, target_fn=None) -> None:
         if not isinstance(action_space, gym.spaces.Discrete):
-            raise ValueError(
-                f"DQN needs a Discrete action space, got {type(action_space).__name__}; "
-                "for continuous actions use ddpg, td3 or sac"
-            )
+            raise ValueError(f"DQN needs a Discrete action space, got {type(action_space).__name__}; "
+                             "for continuous actions use ddpg, td3 or sac")
         if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
             raise ValueError(f"DQN here needs a flat Box observation space, got {obs_space}")
         self.config = config
@@ -186,10 +168,8 @@ class DQNAgent:
         self.decay_steps = int(config.exploration_fraction * total_steps)
         self.epsilon = config.exploration_initial_eps
         self.updates = 0
-        self._episode_obs: list[np.ndarray] = []
-        self._episode_actions: list[int] = []
-        self._episode_rewards: list[float] = []
-        self._losses: list[float] = []
+        # The episode's s_t, a_t and r_t and the losses since the last episode, by checkpoint key
+        self._episode: dict[str, list] = {"episode_obs": [], "episode_actions": [], "episode_rewards": [], "losses": []}
 
     @torch.no_grad()
     def _q_values(self, obs) -> torch.Tensor:
@@ -202,8 +182,8 @@ class DQNAgent:
             action = int(self.rng.integers(self.n_actions))
         else:
             action = int(self._q_values(obs).argmax())
-        self._episode_obs.append(np.array(obs, dtype=np.float32))  # envs may reuse obs buffers
-        self._episode_actions.append(action)
+        self._episode["episode_obs"].append(np.array(obs, dtype=np.float32))  # envs may reuse obs buffers
+        self._episode["episode_actions"].append(action)
         return action
 
     def greedy(self, obs) -> int:
@@ -211,7 +191,7 @@ class DQNAgent:
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
         self.buffer.add(obs, action, reward, next_obs, terminated, truncated)
-        self._episode_rewards.append(float(reward))
+        self._episode["episode_rewards"].append(float(reward))
 
     def update(self, step: int) -> None:
         c = self.config
@@ -244,40 +224,29 @@ class DQNAgent:
             torch.nn.utils.clip_grad_norm_(self.q.parameters(), c.max_grad_norm)
         self.optimizer.step()
         self.updates += 1
-        self._losses.append(loss.item())
+        self._episode["losses"].append(loss.item())
 
     def end_episode(self) -> dict:
         """Metrics columns: ε, mean loss since the last episode, the mean estimate
         Q(s_t, a_t) over the episode's steps (by the current network, in one batch), and the
         mean discounted return actually realised from those steps."""
-        realised = discounted_returns_to_go(self._episode_rewards, self.config.gamma)
+        ep = self._episode
+        realised = discounted_returns_to_go(ep["episode_rewards"], self.config.gamma)
         q_mean = ""
-        if self._episode_obs:
+        if ep["episode_obs"]:
             with torch.no_grad():
-                q = self.q(torch.as_tensor(np.asarray(self._episode_obs), dtype=torch.float32))
-                taken = torch.as_tensor(self._episode_actions).view(-1, 1)
-                q_mean = float(q.gather(1, taken).mean())
-        row = {
-            "epsilon": self.epsilon,
-            "loss": float(np.mean(self._losses)) if self._losses else "",
-            "q_mean": q_mean,
-            "return_mean": float(realised.mean()) if realised.size else "",
-            "updates": self.updates,
-        }
-        self._episode_obs, self._episode_actions, self._episode_rewards, self._losses = [], [], [], []
+                q = self.q(torch.as_tensor(np.asarray(ep["episode_obs"]), dtype=torch.float32))
+                q_mean = float(q.gather(1, torch.as_tensor(ep["episode_actions"]).view(-1, 1)).mean())
+        row = {"epsilon": self.epsilon, "loss": float(np.mean(ep["losses"])) if ep["losses"] else "", "q_mean": q_mean,
+               "return_mean": float(realised.mean()) if realised.size else "", "updates": self.updates}
+        self._episode = {key: [] for key in ep}
         return row
 
-    METRIC_COLUMNS = ["epsilon", "loss", "q_mean", "return_mean", "updates"]
-
     def state_dict(self) -> dict:
-        return {
-            "q": self.q.state_dict(), "q_target": self.q_target.state_dict(),
-            "optimizer": self.optimizer.state_dict(), "buffer": self.buffer.state_dict(),
-            "rng": self.rng.bit_generator.state, "updates": self.updates, "epsilon": self.epsilon,
-            "episode_obs": list(self._episode_obs), "episode_actions": list(self._episode_actions),
-            "episode_rewards": list(self._episode_rewards),
-            "losses": list(self._losses),
-        }
+        return {"q": self.q.state_dict(), "q_target": self.q_target.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "buffer": self.buffer.state_dict(),
+                "rng": self.rng.bit_generator.state, "updates": self.updates, "epsilon": self.epsilon,
+                **{key: list(values) for key, values in self._episode.items()}}
 
     def load_state_dict(self, state: dict) -> None:
         self.q.load_state_dict(state["q"])
@@ -286,10 +255,7 @@ class DQNAgent:
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
         self.updates, self.epsilon = state["updates"], state["epsilon"]
-        self._episode_obs = list(state["episode_obs"])
-        self._episode_actions = list(state["episode_actions"])
-        self._episode_rewards = list(state["episode_rewards"])
-        self._losses = list(state["losses"])
+        self._episode = {key: list(state[key]) for key in self._episode}
 
 
 # --- training ------------------------------------------------------------------------------
@@ -298,15 +264,12 @@ class DQNAgent:
 def train(env, steps: int, seed: int = 0, out=None, config: DQNConfig | None = None, resume: bool = False,
           progress: bool = True, target_fn=None, double: bool | None = None, video: bool = False,
           tensorboard: bool = False):
-    """Train DQN (or Double DQN with ``double=True``) and return the :class:`rlcourse.run.Run`.
-
-    See :func:`rlcourse.train` for the arguments; ``target_fn`` plugs in a custom target.
-    """
+    """Train DQN (or Double DQN with ``double=True``) and return the :class:`rlcourse.run.Run`
+    (see :func:`rlcourse.train`); ``target_fn`` plugs in a custom target."""
     from rlcourse.run import train_agent
 
     config = config or DQNConfig()
     if double is not None:
         config = config.with_overrides({"double": double})
-    return train_agent(
-        "ddqn" if config.double else "dqn", env, steps, seed, out, config, resume, progress,
-        agent_kwargs={"target_fn": target_fn}, video=video, tensorboard=tensorboard)
+    return train_agent("ddqn" if config.double else "dqn", env, steps, seed, out, config, resume, progress,
+                       agent_kwargs={"target_fn": target_fn}, video=video, tensorboard=tensorboard)

@@ -7,10 +7,8 @@ return with a 95% bootstrap confidence interval (:func:`rlcourse.stats.bootstrap
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -43,19 +41,6 @@ class Evaluation:
                 f"(95% CI {low:.2f} to {high:.2f}; min {self.returns.min():.2f}, max {self.returns.max():.2f})")
 
 
-def _policy_of(policy: Any) -> Callable[[np.ndarray], Any]:
-    if isinstance(policy, (str, Path)):
-        from rlcourse.run import load_agent
-
-        return load_agent(policy).greedy
-    if hasattr(policy, "greedy"):  # an agent of rlcourse
-        return policy.greedy
-    if callable(policy):
-        return policy
-    raise TypeError(f"policy must be a callable obs -> action, an rlcourse agent or a run directory, got "
-                    f"{type(policy).__name__}")
-
-
 def evaluate_policy(policy, env, n_episodes: int = 10, seed: int = 0) -> Evaluation:
     """Evaluate ``policy`` for ``n_episodes`` on ``env`` (a gymnasium env id or instance).
 
@@ -63,11 +48,19 @@ def evaluate_policy(policy, env, n_episodes: int = 10, seed: int = 0) -> Evaluat
     path of a run directory (its trained agent). Episode i starts from a fixed seed derived from
     ``seed`` and i, as the evaluations during training do.
     """
-    from rlcourse.run import make_env
+    from rlcourse.run import load_agent, make_env
 
     if isinstance(n_episodes, bool) or int(n_episodes) != n_episodes or n_episodes < 1:
         raise ValueError(f"n_episodes must be a positive integer, got {n_episodes!r}")
-    act = _policy_of(policy)
+    if isinstance(policy, (str, Path)):
+        act = load_agent(policy).greedy
+    elif hasattr(policy, "greedy"):  # an agent of rlcourse
+        act = policy.greedy
+    elif callable(policy):
+        act = policy
+    else:
+        raise TypeError(f"policy must be a callable obs -> action, an rlcourse agent or a run directory, got "
+                        f"{type(policy).__name__}")
     train_env, eval_env, env_id = make_env(env)  # eval_env is a fresh copy: a passed-in env is left as it was
     if isinstance(env, str):
         train_env.close()

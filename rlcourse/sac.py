@@ -111,11 +111,9 @@ class SACAgent(ActorCriticAgent):
     :class:`EnsembleMLP`, their targets, learned log α. Replay, schedule, logging and
     checkpoints: :class:`ActorCriticAgent`.
 
-    ``target_fn`` replaces :func:`soft_q_target`, ``sample_fn``
+    ``target_fn``, ``sample_fn`` and ``alpha_loss_fn`` replace :func:`soft_q_target`,
     :func:`sample_squashed_gaussian` (every action the agent samples, acting and learning, goes
-    through it) and ``alpha_loss_fn`` :func:`alpha_loss` (same signatures), e.g. with a
-    student's.
-    """
+    through it) and :func:`alpha_loss` (same signatures), e.g. with a student's."""
 
     NAME = "sac"
     METRIC_COLUMNS = ["critic_loss", "actor_loss", "alpha", "entropy", "q_mean", "return_mean", "updates"]
@@ -160,17 +158,10 @@ class SACAgent(ActorCriticAgent):
         return self._record(obs, action)
 
     @torch.no_grad()
-    def greedy(self, obs) -> np.ndarray:
-        """The deterministic policy tanh(μ(s)) (Haarnoja et al. 2018a evaluate with the mean)."""
-        mean, _ = self._mean_log_std(torch.as_tensor(obs, dtype=torch.float32))
-        return self.scaler.to_env(torch.tanh(mean).numpy())
-
-    @torch.no_grad()
-    def q_estimate(self, obs_batch) -> np.ndarray:
-        """Q₁(s, tanh(μ(s))) for a batch of observations."""
-        obs = torch.as_tensor(np.asarray(obs_batch), dtype=torch.float32)
-        action = torch.tanh(self._mean_log_std(obs)[0])
-        return self.critic(torch.cat([obs, action], 1), member=0).squeeze(1).numpy()
+    def _policy(self, obs) -> torch.Tensor:
+        """The deterministic policy tanh(μ(s)), which :meth:`greedy` and :meth:`q_estimate` follow
+        (Haarnoja et al. 2018a evaluate with the mean)."""
+        return torch.tanh(self._mean_log_std(torch.as_tensor(obs, dtype=torch.float32))[0])
 
     # -- learning ------------------------------------------------------------------------
     def gradient_step(self) -> None:
@@ -229,12 +220,10 @@ class SACAgent(ActorCriticAgent):
 def train(env, steps: int, seed: int = 0, out=None, config: SACConfig | None = None, resume: bool = False,
           progress: bool = True, target_fn=None, sample_fn=None, alpha_loss_fn=None, video: bool = False,
           tensorboard: bool = False):
-    """Train SAC and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
-
-    ``target_fn``, ``sample_fn`` and ``alpha_loss_fn`` plug in custom (e.g. a student's)
-    pure functions."""
+    """Train SAC and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`);
+    ``target_fn``, ``sample_fn`` and ``alpha_loss_fn`` plug in custom (e.g. a student's) pure functions."""
     from rlcourse.run import train_agent
 
-    return train_agent("sac", env, steps, seed, out, config or SACConfig(), resume, progress,
-                       agent_kwargs={"target_fn": target_fn, "sample_fn": sample_fn,
-                                     "alpha_loss_fn": alpha_loss_fn}, video=video, tensorboard=tensorboard)
+    hooks = {"target_fn": target_fn, "sample_fn": sample_fn, "alpha_loss_fn": alpha_loss_fn}
+    return train_agent("sac", env, steps, seed, out, config or SACConfig(), resume, progress, agent_kwargs=hooks,
+                       video=video, tensorboard=tensorboard)

@@ -42,23 +42,16 @@ def _as_float(x) -> torch.Tensor:
 def clipped_double_q_target(reward, terminated, next_q1, next_q2, gamma: float) -> torch.Tensor:
     """y = r + γ(1 − terminated)·min(Q′₁(s′, ã), Q′₂(s′, ã)) (Fujimoto et al. 2018, eq. 10).
 
-    Args:
-        reward, terminated: [B]; ``terminated`` bools or 0/1 floats (truncation is not
-            termination, so a time-limit cut still bootstraps).
-        next_q1, next_q2: [B] (or [B, 1]) target-critic values at (s′, ã).
-        gamma: discount.
-    Returns:
-        [B] targets, detached.
-    """
+    ``reward`` and ``terminated`` are [B] (``terminated`` bools or 0/1 floats: truncation is not
+    termination, so a time-limit cut still bootstraps), ``next_q1`` and ``next_q2`` the target
+    critics' values at (s′, ã), [B] (or [B, 1]). Returns [B] targets, detached."""
     reward, terminated = _as_float(reward), _as_float(terminated)
     next_q1, next_q2 = _as_float(next_q1), _as_float(next_q2)
     next_q1 = next_q1.reshape(reward.shape) if next_q1.numel() == reward.numel() else next_q1
     next_q2 = next_q2.reshape(reward.shape) if next_q2.numel() == reward.numel() else next_q2
     if reward.ndim != 1 or not (terminated.shape == next_q1.shape == next_q2.shape == reward.shape):
-        raise ValueError(
-            "expected reward, terminated, next_q1 and next_q2 of one shape [B]; got "
-            f"{tuple(reward.shape)}, {tuple(terminated.shape)}, {tuple(next_q1.shape)}, {tuple(next_q2.shape)}"
-        )
+        shapes = ", ".join(str(tuple(x.shape)) for x in (reward, terminated, next_q1, next_q2))
+        raise ValueError(f"expected reward, terminated, next_q1 and next_q2 of one shape [B]; got {shapes}")
     with torch.no_grad():
         return reward + gamma * (1.0 - terminated) * torch.minimum(next_q1, next_q2)
 
@@ -67,15 +60,10 @@ def target_policy_smoothing(next_action, noise_std: float, noise_clip: float, lo
                             generator: torch.Generator | None = None) -> torch.Tensor:
     """ã = clip(a′ + clip(ε, −c, c), low, high), ε ~ N(0, σ̃²) drawn per sample and dimension.
 
-    Args:
-        next_action: [B, A] target-actor actions μ_{φ′}(s′), in the env's action units.
-        noise_std: σ̃, and ``noise_clip``: c, both in the same units as the actions (the
-            agent scales them by the half-range of each dimension).
-        low, high: scalars or [A] per-dimension bounds.
-        generator: optional ``torch.Generator`` for the noise.
-    Returns:
-        [B, A] smoothed actions, detached.
-    """
+    ``next_action`` [B, A] are the target actor's actions μ_{φ′}(s′); ``noise_std`` σ̃ and
+    ``noise_clip`` c are in their units (the agent scales them by the half-range of each
+    dimension); ``low`` and ``high`` are scalars or [A] per-dimension bounds; the noise draws
+    from ``generator`` if given. Returns [B, A] smoothed actions, detached."""
     next_action = _as_float(next_action)
     if noise_clip < 0 or noise_std < 0:
         raise ValueError(f"noise_std and noise_clip must be >= 0, got {noise_std} and {noise_clip}")
@@ -115,10 +103,8 @@ class TD3Config(ActorCriticConfig):
     """TD3 hyperparameters; defaults follow Fujimoto et al. 2018 (the authors' updated code:
     256-256 networks, Adam 3e-4, batch 256) except ``learning_starts``, smaller here so that
     small CPU budgets (Pendulum-v1 in 20k steps) leave room to learn. The shared ones (γ, τ,
-    buffer, batch, schedule, evaluation, value tracking) are :class:`ActorCriticConfig`'s.
-
-    Noise scales are fractions of each action dimension's half-range.
-    """
+    buffer, batch, schedule, evaluation, value tracking) are :class:`ActorCriticConfig`'s. Noise
+    scales are fractions of each action dimension's half-range."""
 
     twin_critics: bool = hp(True, "Clipped double-Q: two critics, the target uses their minimum.")
     policy_delay: int = hp(2, "Critic updates per actor and target update (1 = no delay).", positive_int)
@@ -137,11 +123,9 @@ class TD3Agent(ActorCriticAgent):
     target copies, a replay buffer of normalised actions, Gaussian exploration. Replay,
     schedule, logging and checkpoints: :class:`ActorCriticAgent`.
 
-    ``target_fn`` replaces the critic target (signature of :func:`clipped_double_q_target`,
-    or of :func:`rlcourse.ddpg.ddpg_target` with one critic), ``smoothing_fn`` the target
-    policy smoothing (signature of :func:`target_policy_smoothing`), ``soft_update_fn`` the
-    Polyak update (signature of :func:`soft_update`), e.g. with a student's.
-    """
+    ``target_fn``, ``smoothing_fn`` and ``soft_update_fn`` replace :func:`clipped_double_q_target`
+    (with one critic: :func:`rlcourse.ddpg.ddpg_target`), :func:`target_policy_smoothing` and
+    :func:`soft_update` (same signatures), e.g. with a student's."""
 
     NAME = "td3"
     METRIC_COLUMNS = ["critic_loss", "actor_loss", "q_mean", "return_mean", "updates"]
@@ -158,16 +142,15 @@ class TD3Agent(ActorCriticAgent):
         # fused=True: one kernel steps every parameter (Adam's arithmetic, fewer calls on a CPU)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, fused=True)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=True)
-        if target_fn is None:
-            target_fn = clipped_double_q_target if c.twin_critics else _single_critic_target
-        self.target_fn = target_fn
+        self.target_fn = target_fn or (clipped_double_q_target if c.twin_critics else _single_critic_target)
         self.smoothing_fn = smoothing_fn or target_policy_smoothing
         self.soft_update_fn = soft_update_fn or soft_update
 
     # -- acting --------------------------------------------------------------------------
     @torch.no_grad()
-    def _policy(self, obs) -> np.ndarray:
-        return self.actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+    def _policy(self, obs) -> torch.Tensor:
+        """μ_φ(s) in [−1, 1]: the deterministic policy, which :meth:`greedy` and :meth:`q_estimate` follow."""
+        return self.actor(torch.as_tensor(obs, dtype=torch.float32))
 
     def act(self, obs, step: int) -> np.ndarray:
         c = self.config
@@ -175,17 +158,8 @@ class TD3Agent(ActorCriticAgent):
             action = self.rng.uniform(-1.0, 1.0, self.scaler.dim)
         else:
             noise = c.exploration_noise * self.rng.standard_normal(self.scaler.dim)
-            action = np.clip(self._policy(obs) + noise, -1.0, 1.0)
+            action = np.clip(self._policy(obs).numpy() + noise, -1.0, 1.0)
         return self._record(obs, action)
-
-    def greedy(self, obs) -> np.ndarray:
-        return self.scaler.to_env(self._policy(obs))
-
-    def q_estimate(self, obs_batch) -> np.ndarray:
-        """Q₁(s, μ(s)) for a batch of observations (the value the actor believes in)."""
-        with torch.no_grad():
-            obs = torch.as_tensor(np.asarray(obs_batch), dtype=torch.float32)
-            return self.critic(torch.cat([obs, self.actor(obs)], 1), member=0).squeeze(1).numpy()
 
     # -- learning ------------------------------------------------------------------------
     def gradient_step(self) -> None:
@@ -213,12 +187,6 @@ class TD3Agent(ActorCriticAgent):
             self.soft_update_fn(self.critic_target, self.critic, c.tau)
             self.soft_update_fn(self.actor_target, self.actor, c.tau)
 
-    def end_episode(self) -> dict:
-        """Metrics columns: mean losses since the last episode, the mean critic estimate
-        Q₁(s_t, a_t) over the episode's steps, the mean discounted return realised from them,
-        and the number of critic updates so far."""
-        return {**self._episode_row(), "updates": self.updates}
-
     def _networks(self) -> dict:
         return {"actor": self.actor, "critic": self.critic, "actor_target": self.actor_target,
                 "critic_target": self.critic_target, "actor_optimizer": self.actor_optimizer,
@@ -236,16 +204,13 @@ def _single_critic_target(reward, terminated, next_q, gamma: float) -> torch.Ten
 def train(env, steps: int, seed: int = 0, out=None, config: TD3Config | None = None, resume: bool = False,
           progress: bool = True, target_fn=None, smoothing_fn=None, soft_update_fn=None, video: bool = False,
           tensorboard: bool = False, dataset=None):
-    """Train TD3 and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`).
-
+    """Train TD3 and return the :class:`rlcourse.run.Run` (see :func:`rlcourse.train`);
     ``target_fn``, ``smoothing_fn`` and ``soft_update_fn`` plug in custom (e.g. a student's)
     functions. With ``dataset`` (a file of :mod:`rlcourse.datasets`) TD3 learns offline from it
     alone for ``steps`` gradient updates (:func:`rlcourse.datasets.run_offline`): the baseline
-    whose extrapolation error BCQ avoids (:mod:`rlcourse.bcq`).
-    """
+    whose extrapolation error BCQ avoids (:mod:`rlcourse.bcq`)."""
     from rlcourse.run import train_agent
 
-    return train_agent("td3", env, steps, seed, out, config or TD3Config(), resume, progress,
-                       agent_kwargs={"target_fn": target_fn, "smoothing_fn": smoothing_fn,
-                                     "soft_update_fn": soft_update_fn}, video=video, dataset=dataset,
-                       tensorboard=tensorboard)
+    hooks = {"target_fn": target_fn, "smoothing_fn": smoothing_fn, "soft_update_fn": soft_update_fn}
+    return train_agent("td3", env, steps, seed, out, config or TD3Config(), resume, progress, agent_kwargs=hooks,
+                       video=video, dataset=dataset, tensorboard=tensorboard)

@@ -1,9 +1,8 @@
 """Render a policy to an animated GIF and show it in a notebook.
 
-GIF, written with Pillow (already a matplotlib dependency), rather than mp4: mp4 needs an
-ffmpeg binary, which this project does not install. MuJoCo renders offscreen; on a machine
-without a display set ``MUJOCO_GL=egl`` (or ``osmesa``) before importing mujoco — done here
-when nothing else chose a backend.
+GIF, written with Pillow (already a matplotlib dependency), rather than mp4: mp4 needs an ffmpeg binary, which
+this project does not install. MuJoCo renders offscreen; on a machine without a display set ``MUJOCO_GL=egl``
+(or ``osmesa``) before importing mujoco — done here when nothing else chose a backend.
 """
 
 from __future__ import annotations

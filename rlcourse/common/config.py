@@ -51,11 +51,8 @@ def one_of(*choices: str) -> Check:
     return _rule(f"must be one of {', '.join(map(repr, choices))}", lambda x: x in choices)
 
 
-@functools.cache
-def _type_hints(cls) -> dict:
-    """``typing.get_type_hints(cls)``, once per class: it evaluates every annotation string,
-    about 1 ms a call, and a config checks each of its fields."""
-    return typing.get_type_hints(cls)
+# Once per class: get_type_hints evaluates every annotation string, about 1 ms a call, and a config checks each field.
+_type_hints = functools.cache(typing.get_type_hints)
 
 
 def _field_type(cls, name: str) -> tuple[type, bool]:

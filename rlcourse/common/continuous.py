@@ -32,8 +32,7 @@ from rlcourse.common.replay import DatasetBuffer, ReplayBuffer
 class ActionScaler:
     """Maps normalised actions in [−1, 1]^A to a ``Box``'s bounds and back.
 
-    Raises ``ValueError`` with the fix for anything but a 1-D ``Box`` with finite bounds.
-    """
+    Raises ``ValueError`` with the fix for anything but a 1-D ``Box`` with finite bounds."""
 
     def __init__(self, action_space: gym.Space, algo: str) -> None:
         if not isinstance(action_space, gym.spaces.Box):
@@ -84,8 +83,7 @@ def check_flat_box_observations(obs_space: gym.Space, algo: str) -> int:
 
 @dataclass
 class ActorCriticConfig(Config):
-    """Hyperparameters every off-policy actor-critic here shares (TD3Config and SACConfig
-    add their own)."""
+    """Hyperparameters every off-policy actor-critic here shares (TD3Config and SACConfig add their own)."""
 
     gamma: float = hp(0.99, "Discount factor γ.", unit_interval)
     tau: float = hp(0.005, "Polyak rate of the target networks.", open_unit_interval)
@@ -120,16 +118,16 @@ class ActorCriticAgent:
     actor-critic with an :class:`~rlcourse.common.networks.EnsembleMLP` critic ``self.critic``.
 
     Subclasses build their networks after :meth:`_setup` and define ``gradient_step`` (one
-    update from a minibatch; an offline run calls it once per step), ``act``, ``greedy``,
-    ``q_estimate``, ``_networks()`` (the modules and optimizers a checkpoint holds, by name)
-    and ``_LOSSES`` (per-update values averaged into the metrics row by :meth:`_episode_row`).
-    ``updates`` counts gradient steps.
+    update from a minibatch; an offline run calls it once per step), ``act``, ``_policy`` (the
+    deterministic policy that :meth:`greedy` and :meth:`q_estimate` follow, unless overridden),
+    ``_networks()`` (the modules and optimizers a checkpoint holds, by name) and ``_LOSSES``
+    (per-update values averaged into the metrics row by :meth:`_episode_row`). ``updates``
+    counts gradient steps.
 
     Offline (batch) training, :func:`rlcourse.datasets.run_offline`, uses the same agent:
     :meth:`load_dataset` makes a fixed dataset the replay buffer, :meth:`gradient_step`
     learns from it, and :meth:`monitor_act` / :meth:`monitor_reward` play the episodes that
-    stand in for training episodes in metrics.csv.
-    """
+    stand in for training episodes in metrics.csv."""
 
     NAME = ""
     _LOSSES: tuple[str, ...] = ()
@@ -163,6 +161,16 @@ class ActorCriticAgent:
         self._episode["obs"].append(np.array(obs, dtype=np.float32))  # envs may reuse obs buffers
         self._episode["actions"].append(normalised_action.astype(np.float32))
         return self.scaler.to_env(normalised_action)
+
+    def greedy(self, obs) -> np.ndarray:
+        """The deterministic policy's action at ``obs``, in the env's units."""
+        return self.scaler.to_env(self._policy(obs).numpy())
+
+    @torch.no_grad()
+    def q_estimate(self, obs_batch) -> np.ndarray:
+        """Q₁(s, π(s)) for a batch of observations, π the deterministic policy (the value the actor believes in)."""
+        obs = torch.as_tensor(np.asarray(obs_batch), dtype=torch.float32)
+        return self.critic(torch.cat([obs, self._policy(obs)], 1), member=0).squeeze(1).numpy()
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
         self.buffer.add(obs, self.scaler.from_env(action), reward, next_obs, terminated, truncated)
@@ -201,6 +209,10 @@ class ActorCriticAgent:
         self._episode = {key: [] for key in ep}
         return row
 
+    def end_episode(self) -> dict:
+        """Metrics columns: :meth:`_episode_row` and the number of updates so far."""
+        return {**self._episode_row(), "updates": self.updates}
+
     # -- offline training (rlcourse.datasets.run_offline) ------------------------------------
     def load_dataset(self, dataset) -> None:
         """Learn from ``dataset`` (a :class:`rlcourse.datasets.Dataset`) only: it becomes the
@@ -210,8 +222,7 @@ class ActorCriticAgent:
 
     def monitor_act(self, obs) -> np.ndarray:
         """The policy's own action (:meth:`greedy`) at ``obs``, remembered for the metrics row
-        the way :meth:`act` remembers an exploratory one: an offline run has no training
-        episodes, so each metrics row plays one monitoring episode instead."""
+        the way :meth:`act` remembers an exploratory one."""
         action = self.greedy(obs)
         self._record(obs, self.scaler.from_env(action))
         return action
@@ -220,15 +231,10 @@ class ActorCriticAgent:
         """The reward of the last :meth:`monitor_act` (nothing is stored for learning)."""
         self._episode["rewards"].append(float(reward))
 
-    def _networks(self) -> dict:
-        raise NotImplementedError
-
     def state_dict(self) -> dict:
-        return {
-            **{name: net.state_dict() for name, net in self._networks().items()},
-            "updates": self.updates, "buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
-            "generator": self.generator.get_state(), "episode": copy.deepcopy(self._episode),
-        }
+        return {**{name: net.state_dict() for name, net in self._networks().items()}, "updates": self.updates,
+                "buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
+                "generator": self.generator.get_state(), "episode": copy.deepcopy(self._episode)}
 
     def load_state_dict(self, state: dict) -> None:
         for name, net in self._networks().items():

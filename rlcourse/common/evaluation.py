@@ -12,10 +12,8 @@ EVAL_SEED_OFFSET = 1_000_003
 
 
 def evaluate_policy(env, act: Callable[[np.ndarray], object], n_episodes: int, seed: int) -> np.ndarray:
-    """Undiscounted returns of ``n_episodes`` episodes of a deterministic policy.
-
-    Episode i starts from ``env.reset(seed=EVAL_SEED_OFFSET + seed * 1000 + i)``.
-    """
+    """Undiscounted returns of ``n_episodes`` episodes of a deterministic policy; episode i starts from
+    ``env.reset(seed=EVAL_SEED_OFFSET + seed * 1000 + i)``."""
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     returns = np.zeros(n_episodes)

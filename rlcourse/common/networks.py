@@ -38,8 +38,7 @@ class EnsembleMLP(nn.Module):
 
     TD3 and SAC keep two critics that see the same inputs; stacking their weights as
     [n, in, out] runs both with one ``torch.baddbmm`` per layer instead of two ``nn.Linear``
-    calls. Each member is initialised as ``nn.Linear`` would be, U(−1/√in, 1/√in).
-    """
+    calls. Each member is initialised as ``nn.Linear`` would be, U(−1/√in, 1/√in)."""
 
     def __init__(self, n: int, in_dim: int, out_dim: int, hidden: Sequence[int], activation=nn.ReLU) -> None:
         super().__init__()

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# The arrays of a transition, in the order of Batch's fields.
+_FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated")
+
 
 @dataclass
 class Batch:
@@ -26,24 +29,12 @@ class Batch:
 
 
 class ReplayBuffer:
-    """A ring buffer of transitions, sampled uniformly with its own seeded generator.
+    """A ring buffer of at most ``capacity`` transitions (the oldest are overwritten), sampled uniformly with a
+    generator seeded by ``seed``. The shapes and dtypes are those of one observation and one action (shape ``()``
+    for discrete actions)."""
 
-    Args:
-        capacity: the most transitions kept; the oldest are overwritten.
-        obs_shape, obs_dtype: shape and dtype of one observation.
-        action_shape, action_dtype: shape (``()`` for discrete) and dtype of one action.
-        seed: seeds the sampling generator.
-    """
-
-    def __init__(
-        self,
-        capacity: int,
-        obs_shape: tuple[int, ...],
-        action_shape: tuple[int, ...] = (),
-        obs_dtype=np.float32,
-        action_dtype=np.int64,
-        seed: int | None = None,
-    ) -> None:
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], action_shape: tuple[int, ...] = (),
+                 obs_dtype=np.float32, action_dtype=np.int64, seed: int | None = None) -> None:
         if int(capacity) != capacity or capacity < 1:
             raise ValueError(f"capacity must be a positive integer, got {capacity!r}")
         self.capacity = int(capacity)
@@ -78,25 +69,19 @@ class ReplayBuffer:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = self.rng.integers(0, self.size, size=batch_size)
         # take() rather than fancy indexing: the same rows, with less dispatch per array.
-        return Batch(*(a.take(idx, axis=0) for a in (
-            self.obs, self.actions, self.rewards, self.next_obs, self.terminated, self.truncated)))
+        return Batch(*(getattr(self, name).take(idx, axis=0) for name in _FIELDS))
 
     # -- checkpoints ------------------------------------------------------------------
     def state_dict(self) -> dict:
-        n = self.size
-        return {
-            "capacity": self.capacity, "position": self.position, "size": n,
-            "obs": self.obs[:n].copy(), "next_obs": self.next_obs[:n].copy(),
-            "actions": self.actions[:n].copy(), "rewards": self.rewards[:n].copy(),
-            "terminated": self.terminated[:n].copy(), "truncated": self.truncated[:n].copy(),
-            "rng": self.rng.bit_generator.state,
-        }
+        arrays = {name: getattr(self, name)[:self.size].copy() for name in _FIELDS}
+        return {"capacity": self.capacity, "position": self.position, "size": self.size, **arrays,
+                "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, state: dict) -> None:
         if state["capacity"] != self.capacity:
             raise ValueError(f"checkpoint buffer capacity {state['capacity']} != {self.capacity}")
         n = state["size"]
-        for name in ("obs", "next_obs", "actions", "rewards", "terminated", "truncated"):
+        for name in _FIELDS:
             getattr(self, name)[:n] = state[name]
         self.position, self.size = state["position"], n
         self.rng.bit_generator.state = state["rng"]

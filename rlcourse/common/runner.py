@@ -1,7 +1,6 @@
-"""The training loop shared by off-policy agents (DQN, DDPG, TD3, SAC).
-
-The loop is visible here once: act, step the env, store, update, log finished episodes,
-evaluate at intervals, checkpoint. Algorithm modules supply an agent with this interface:
+"""The training loop shared by off-policy agents (DQN, DDPG, TD3, SAC): act, step the env,
+store, update, log finished episodes, evaluate at intervals, checkpoint. Algorithm modules
+supply an agent with this interface:
 
 * ``act(obs, step) -> action`` (exploratory) and ``greedy(obs) -> action`` (evaluation);
 * ``observe(obs, action, reward, next_obs, terminated, truncated)``;

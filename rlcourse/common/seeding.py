@@ -11,9 +11,8 @@ import numpy as np
 def set_torch_threads(n: int | None = None) -> int:
     """Set torch's intra-op thread count (default ``RLCOURSE_TORCH_THREADS`` or 1).
 
-    Small MLPs run fastest on one thread: the per-op threading overhead dominates the tiny
-    matrix products (see docs/benchmarks.md), and one thread also keeps CPU runs bitwise
-    reproducible.
+    Small MLPs run fastest on one thread: the per-op threading overhead dominates the tiny matrix products
+    (see docs/benchmarks.md), and one thread also keeps CPU runs bitwise reproducible.
     """
     import torch
 

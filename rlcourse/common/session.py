@@ -122,11 +122,10 @@ class Session:
                                 **columns})
 
     def tick(self, before: int, loop_state: Callable[[], dict] = dict, **shown: str) -> bool:
-        """What is owed after ``step`` moved on from ``before``: an evaluation every
-        ``eval_every``, value estimates every ``value_every``, a checkpoint (with
-        ``loop_state()``) every ``checkpoint_every``, all three after the last step; the
-        progress bar, with ``shown`` beside it. True when the loop must stop (Ctrl-C: a
-        checkpoint is saved)."""
+        """What is owed after ``step`` moved on from ``before``: an evaluation every ``eval_every``, value
+        estimates every ``value_every``, a checkpoint (with ``loop_state()``) every ``checkpoint_every``, all
+        three after the last step; the progress bar, with ``shown`` beside it. True when the loop must stop
+        (Ctrl-C: a checkpoint is saved)."""
         step, last = self.step, self.step >= self.total_steps
         if crossed(before, step, self.eval_every) or last:
             returns = evaluate_policy(self.eval_env, self.agent.greedy, self.eval_episodes, self.seed)

@@ -37,10 +37,9 @@ def default_horizon(gamma: float, tail: float = 0.005) -> int:
 
 
 class ValueTracker:
-    """Mean critic estimate vs Monte-Carlo return of the current policy on ``n_states`` fixed
-    states, picked by ``seed``: up to ``random_steps`` uniformly random actions after each reset,
-    so they are not all start states. ``env`` is an env of the task, not the training env (it gets
-    reset and stepped); ``horizon`` defaults to :func:`default_horizon`."""
+    """Mean critic estimate vs Monte-Carlo return of the current policy on ``n_states`` fixed states, picked by
+    ``seed`` (up to ``random_steps`` random actions after each reset, so they are not all start states). ``env``
+    is an env of the task, not the training env (it gets reset and stepped)."""
 
     def __init__(self, env, n_states: int, gamma: float, seed: int, horizon: int | None = None,
                  random_steps: int = 50, rollouts: int = 1) -> None:

@@ -26,11 +26,6 @@ def register_envs() -> None:
 register_envs()
 
 __all__ = [
-    "ACTION_ARROWS",
-    "ACTION_NAMES",
-    "GridWorldEnv",
-    "MaximizationBiasEnv",
-    "gridworld_4x4",
-    "gridworld_5x5",
+    "ACTION_ARROWS", "ACTION_NAMES", "GridWorldEnv", "MaximizationBiasEnv", "gridworld_4x4", "gridworld_5x5",
     "register_envs",
 ]

@@ -1,9 +1,8 @@
 """Gridworlds from Sutton & Barto (2018), as gymnasium environments with a known model.
 
-Each environment exposes the toy-text model convention ``env.unwrapped.P[s][a] =
-[(probability, next_state, reward, terminated), ...]`` so that
-:func:`rlcourse.tabular.mdp_from_env` treats it exactly like FrozenLake or Taxi, and a
-vectorised :meth:`GridWorldEnv.transition_matrix` for grids too large for Python dicts.
+Each environment exposes the toy-text model ``env.unwrapped.P[s][a] = [(prob, next_state, reward, terminated), ...]``
+so that :func:`rlcourse.tabular.mdp_from_env` treats it exactly like FrozenLake or Taxi, and a vectorised
+:meth:`GridWorldEnv.transition_matrix` for grids too large for Python dicts.
 
 States are numbered row-major, ``s = row * n_cols + col``, with row 0 at the top.
 Actions: 0 = up, 1 = right, 2 = down, 3 = left.
@@ -31,9 +30,8 @@ class GridWorldEnv(gym.Env):
     Args:
         n_rows, n_cols: grid size.
         terminal_states: cells (state indices) that end the episode on arrival.
-        step_reward: reward of an ordinary move (also of a move into the wall).
-        wall_reward: reward for trying to leave the grid (the agent stays put);
-            ``None`` means ``step_reward``.
+        step_reward: reward of an ordinary move.
+        wall_reward: reward for trying to leave the grid (the agent stays put); ``None`` means ``step_reward``.
         jumps: ``{state: (next_state, reward)}``; every action in ``state`` moves the agent
             to ``next_state`` with that reward (S&B Example 3.5's A→A′ and B→B′).
         start_states: where episodes start (uniformly); default: every non-terminal state.
@@ -42,17 +40,9 @@ class GridWorldEnv(gym.Env):
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}
 
-    def __init__(
-        self,
-        n_rows: int = 4,
-        n_cols: int = 4,
-        terminal_states: Iterable[int] = (),
-        step_reward: float = -1.0,
-        wall_reward: float | None = None,
-        jumps: Mapping[int, tuple[int, float]] | None = None,
-        start_states: Iterable[int] | None = None,
-        render_mode: str | None = None,
-    ) -> None:
+    def __init__(self, n_rows: int = 4, n_cols: int = 4, terminal_states: Iterable[int] = (), step_reward: float = -1.0,
+                 wall_reward: float | None = None, jumps: Mapping[int, tuple[int, float]] | None = None,
+                 start_states: Iterable[int] | None = None, render_mode: str | None = None) -> None:
         if n_rows < 1 or n_cols < 1:
             raise ValueError(f"n_rows and n_cols must be >= 1, got {n_rows}x{n_cols}")
         self.n_rows, self.n_cols = int(n_rows), int(n_cols)
@@ -98,12 +88,9 @@ class GridWorldEnv(gym.Env):
     @cached_property
     def P(self) -> dict[int, dict[int, list[tuple[float, int, float, bool]]]]:
         """Toy-text model: ``P[s][a] = [(1.0, next_state, reward, terminated)]``."""
-        model = {}
-        for s in range(self.observation_space.n):
-            model[s] = {}
-            for a in range(4):
-                s_next = int(self._next_state[s, a])
-                model[s][a] = [(1.0, s_next, float(self._reward[s, a]), bool(self._terminated[s_next]))]
+        model = {s: {} for s in range(self.observation_space.n)}
+        for (s, a), s_next in np.ndenumerate(self._next_state):
+            model[s][a] = [(1.0, int(s_next), float(self._reward[s, a]), bool(self._terminated[s_next]))]
         return model
 
     def transition_matrix(self, sparse: bool = True):

@@ -25,9 +25,8 @@ LEFT, RIGHT = 0, 1
 class MaximizationBiasEnv(gym.Env):
     metadata = {"render_modes": [], "render_fps": 4}
 
-    def __init__(
-        self, n_b_actions: int = 10, b_reward_mean: float = -0.1, b_reward_std: float = 1.0, strict: bool = False
-    ):
+    def __init__(self, n_b_actions: int = 10, b_reward_mean: float = -0.1, b_reward_std: float = 1.0,
+                 strict: bool = False):
         if int(n_b_actions) != n_b_actions or n_b_actions < 1:
             raise ValueError(f"n_b_actions must be a positive integer, got {n_b_actions!r}")
         if not b_reward_std >= 0:
@@ -71,10 +70,8 @@ class MaximizationBiasEnv(gym.Env):
         if self._state == TERMINAL:
             raise RuntimeError("the episode has ended: call reset() before step()")
         if self.strict and not self._masks[self._state, a]:
-            raise ValueError(
-                f"action {a} is not valid in state A: only 0 (left) and 1 (right) are; "
-                "use info['action_mask'] to choose among valid actions"
-            )
+            raise ValueError(f"action {a} is not valid in state A: only 0 (left) and 1 (right) are; "
+                             "use info['action_mask'] to choose among valid actions")
         if self._state == STATE_A:  # left goes to B; any other action, valid or not, goes right
             self._state, reward = (STATE_B if a == LEFT else TERMINAL), 0.0
         else:

@@ -15,21 +15,7 @@ from rlcourse.tabular.td import (
 )
 
 __all__ = [
-    "TDResult",
-    "bellman_backup",
-    "double_q_learning",
-    "double_q_learning_update",
-    "epsilon_greedy",
-    "greedy_policy",
-    "mdp_from_env",
-    "policy_evaluation",
-    "policy_iteration",
-    "policy_matrix",
-    "q_learning",
-    "q_learning_update",
-    "sarsa",
-    "sarsa_update",
-    "td_control",
-    "validate_mdp",
-    "value_iteration",
+    "TDResult", "bellman_backup", "double_q_learning", "double_q_learning_update", "epsilon_greedy", "greedy_policy",
+    "mdp_from_env", "policy_evaluation", "policy_iteration", "policy_matrix", "q_learning", "q_learning_update",
+    "sarsa", "sarsa_update", "td_control", "validate_mdp", "value_iteration",
 ]

@@ -49,9 +49,8 @@ def greedy_policy(P, R, gamma: float, V) -> np.ndarray:
     return np.argmax(bellman_backup(P, R, gamma, V), axis=1)
 
 
-def policy_evaluation(
-    P, R, gamma: float, policy, tol: float = 1e-10, method: str = "exact", max_sweeps: int = DEFAULT_MAX_SWEEPS
-) -> np.ndarray:
+def policy_evaluation(P, R, gamma: float, policy, tol: float = 1e-10, method: str = "exact",
+                      max_sweeps: int = DEFAULT_MAX_SWEEPS) -> np.ndarray:
     """State values v_π (S,) of a policy.
 
     Args:
@@ -81,11 +80,9 @@ def _evaluate(P2d, R, gamma, probs, tol=1e-10, method="exact", max_sweeps=DEFAUL
         absorbing = absorbing_states(P2d, R)
         ok = reaches_absorbing(P_pi, absorbing)
         if not ok.all():
-            raise ValueError(
-                f"policy evaluation with gamma=1 diverges: from {int((~ok).sum())} state(s) the policy never "
-                "reaches a terminal (absorbing, zero-reward) state, so returns are unbounded; use gamma < 1 or "
-                "a policy that terminates"
-            )
+            raise ValueError(f"policy evaluation with gamma=1 diverges: from {int((~ok).sum())} state(s) the policy "
+                             "never reaches a terminal (absorbing, zero-reward) state, so returns are unbounded; "
+                             "use gamma < 1 or a policy that terminates")
         # Terminal values are 0 by definition; solving for them would make I − P_π singular.
         free = ~absorbing
     idx = np.flatnonzero(free)
@@ -116,21 +113,17 @@ def _evaluate(P2d, R, gamma, probs, tol=1e-10, method="exact", max_sweeps=DEFAUL
                 V[s] = v
         if delta < tol:
             return V
-    raise ValueError(
-        f"policy evaluation did not converge to tol={tol} in max_sweeps={max_sweeps}; "
-        "raise max_sweeps or tol, or use method='exact'"
-    )
+    raise ValueError(f"policy evaluation did not converge to tol={tol} in max_sweeps={max_sweeps}; "
+                     "raise max_sweeps or tol, or use method='exact'")
 
 
-def value_iteration(
-    P, R, gamma: float, tol: float = 1e-10, max_sweeps: int = DEFAULT_MAX_SWEEPS, V0=None
-) -> tuple[np.ndarray, np.ndarray]:
+def value_iteration(P, R, gamma: float, tol: float = 1e-10, max_sweeps: int = DEFAULT_MAX_SWEEPS,
+                    V0=None) -> tuple[np.ndarray, np.ndarray]:
     """Value iteration (S&B section 4.4): V_{k+1}(s) = max_a [r(s,a) + γ Σ p(s'|s,a) V_k(s')].
 
-    Synchronous sweeps from ``V0`` (default zeros) until max_s |V_{k+1} − V_k| < ``tol``.
-    With γ < 1 the result is within tol·γ/(1−γ) of v*. With γ = 1 the sweeps converge
-    for episodic MDPs in which every policy worth following terminates; otherwise
-    ``max_sweeps`` is reached and a ``ValueError`` explains why.
+    Synchronous sweeps from ``V0`` (default zeros) until max_s |V_{k+1} − V_k| < ``tol``. With γ < 1 the result
+    is within tol·γ/(1−γ) of v*. With γ = 1 the sweeps converge for episodic MDPs in which every policy worth
+    following terminates; otherwise ``max_sweeps`` is reached and a ``ValueError`` explains why.
 
     Returns ``(V, pi)``: V (S,) and the greedy policy pi (S,) of ints with respect to V.
     """
@@ -155,15 +148,12 @@ def value_iteration(
         if delta < tol:
             return V, np.argmax(_backup(P2d, R, gamma, V), axis=1)
     hint = " (with gamma=1 some policy may never terminate)" if gamma == 1.0 else ""
-    raise ValueError(
-        f"value iteration did not converge to tol={tol} in max_sweeps={max_sweeps}{hint}; "
-        "raise max_sweeps or tol, or use gamma < 1"
-    )
+    raise ValueError(f"value iteration did not converge to tol={tol} in max_sweeps={max_sweeps}{hint}; "
+                     "raise max_sweeps or tol, or use gamma < 1")
 
 
 def policy_iteration(P, R, gamma: float, max_iterations: int = 10_000) -> tuple[np.ndarray, np.ndarray]:
-    """Policy iteration (S&B section 4.3): exact evaluation, then greedy improvement, until
-    the policy is stable.
+    """Policy iteration (S&B section 4.3): exact evaluation, then greedy improvement, until the policy is stable.
 
     The first policy is uniformly random (it terminates whenever any policy can, so γ = 1
     works for episodic tasks). Improvement switches an action only when it is better by more
@@ -173,7 +163,7 @@ def policy_iteration(P, R, gamma: float, max_iterations: int = 10_000) -> tuple[
     """
     P2d, R, n_states, n_actions = validate_mdp(P, R)
     gamma = check_gamma(gamma)
-    probs = np.full((n_states, n_actions), 1.0 / n_actions)  # the first policy: uniformly random
+    probs = np.full((n_states, n_actions), 1.0 / n_actions)
     pi = None
     for _ in range(max_iterations):
         V = _evaluate(P2d, R, gamma, probs)

@@ -35,11 +35,8 @@ def check_gamma(gamma: float) -> float:
 
 
 def validate_mdp(P, R, gamma: float | None = None) -> tuple[object, np.ndarray, int, int]:
-    """Check an MDP's shapes and probabilities and return ``(P2d, R, S, A)``.
-
-    ``P2d`` is ``P`` viewed as a 2-D (S·A, S) array or CSR matrix, which every solver uses.
-    Raises ``ValueError`` naming the argument and the fix.
-    """
+    """Check an MDP's shapes and probabilities and return ``(P2d, R, S, A)``, with ``P2d`` the (S·A, S) array or
+    CSR matrix every solver uses. Raises ``ValueError`` naming the argument and the fix."""
     R = np.asarray(R, dtype=np.float64)
     if R.ndim != 2:
         raise ValueError(f"R must have shape (S, A) (expected reward of each state-action), got {R.shape}")
@@ -49,18 +46,14 @@ def validate_mdp(P, R, gamma: float | None = None) -> tuple[object, np.ndarray, 
 
     if sp.issparse(P):
         if P.shape != (n_states * n_actions, n_states):
-            raise ValueError(
-                f"sparse P must have shape (S*A, S) = ({n_states * n_actions}, {n_states}) to "
-                f"match R of shape {R.shape}, got {P.shape}; row s*A+a holds p(.|s,a)"
-            )
+            raise ValueError(f"sparse P must have shape (S*A, S) = ({n_states * n_actions}, {n_states}) to "
+                             f"match R of shape {R.shape}, got {P.shape}; row s*A+a holds p(.|s,a)")
         P2d = sp.csr_matrix(P, dtype=np.float64)
     else:
         P = np.asarray(P, dtype=np.float64)
         if P.shape != (n_states, n_actions, n_states):
-            raise ValueError(
-                f"P must have shape (S, A, S) = ({n_states}, {n_actions}, {n_states}) to match R "
-                f"of shape {R.shape}, got {P.shape}; P[s, a, s'] = p(s'|s,a)"
-            )
+            raise ValueError(f"P must have shape (S, A, S) = ({n_states}, {n_actions}, {n_states}) to match R "
+                             f"of shape {R.shape}, got {P.shape}; P[s, a, s'] = p(s'|s,a)")
         P2d = P.reshape(n_states * n_actions, n_states)
     rows, cols = (P2d < 0).nonzero()  # works for an array and a sparse matrix alike
     if rows.size:
@@ -70,10 +63,9 @@ def validate_mdp(P, R, gamma: float | None = None) -> tuple[object, np.ndarray, 
     bad_rows = np.flatnonzero(np.abs(row_sums - 1.0) > _ROW_SUM_TOL)
     if bad_rows.size:
         s, a = divmod(int(bad_rows[0]), n_actions)
-        raise ValueError(
-            f"P[{s}, {a}, :] sums to {row_sums[bad_rows[0]]:.6g}, not 1 ({bad_rows.size} such rows); "
-            "each p(.|s,a) must be a probability distribution (make terminal states absorbing: P[s, a, s] = 1)"
-        )
+        raise ValueError(f"P[{s}, {a}, :] sums to {row_sums[bad_rows[0]]:.6g}, not 1 ({bad_rows.size} such rows); "
+                         "each p(.|s,a) must be a probability distribution (make terminal states absorbing: "
+                         "P[s, a, s] = 1)")
     if gamma is not None:
         check_gamma(gamma)
     return P2d, R, n_states, n_actions
@@ -95,10 +87,8 @@ def policy_matrix(policy, n_states: int, n_actions: int) -> np.ndarray:
         if (probs < 0).any() or np.any(np.abs(probs.sum(axis=1) - 1.0) > _ROW_SUM_TOL):
             raise ValueError("a stochastic policy (S, A) must have non-negative rows that sum to 1")
         return probs
-    raise ValueError(
-        f"policy must have shape (S,) of actions or (S, A) of probabilities = ({n_states},) or "
-        f"({n_states}, {n_actions}), got {policy.shape}"
-    )
+    raise ValueError(f"policy must have shape (S,) of actions or (S, A) of probabilities = ({n_states},) or "
+                     f"({n_states}, {n_actions}), got {policy.shape}")
 
 
 def policy_model(P2d, R: np.ndarray, probs: np.ndarray):
@@ -127,15 +117,12 @@ def reaches_absorbing(P_pi, absorbing: np.ndarray) -> np.ndarray:
 
 
 def mdp_from_env(env, sparse: bool | None = None) -> tuple[object, np.ndarray]:
-    """The model ``(P, R)`` of a gymnasium toy-text environment (wrappers are looked through).
+    """The model ``(P, R)`` of a toy-text env (FrozenLake, CliffWalking, Taxi, the rlcourse gridworlds; wrappers
+    are looked through), read from ``env.unwrapped.P[s][a] = [(prob, next_state, reward, terminated), ...]``.
 
-    Works for FrozenLake, CliffWalking, Taxi and the rlcourse gridworlds, which expose
-    ``env.unwrapped.P[s][a] = [(prob, next_state, reward, terminated), ...]``.
-
-    Transitions flagged ``terminated`` lead into their next state as usual, and that state
-    is made absorbing with zero reward, so V(terminal) = 0. (FrozenLake's holes and goal and
-    Taxi's drop-off are handled this way. CliffWalking's cliff sends the agent back to the
-    start without terminating and is kept as is.)
+    A transition flagged ``terminated`` leads into its next state as usual, and that state is made absorbing with
+    zero reward, so V(terminal) = 0: FrozenLake's holes and goal, Taxi's drop-off. (CliffWalking's cliff sends the
+    agent back to the start without terminating and is kept as is.)
 
     ``sparse=True`` returns P as scipy.sparse (S·A, S) instead of dense (S, A, S); by default P is
     sparse only when the dense array would exceed 4 million entries.
@@ -143,10 +130,9 @@ def mdp_from_env(env, sparse: bool | None = None) -> tuple[object, np.ndarray]:
     base = getattr(env, "unwrapped", env)
     model = getattr(base, "P", None)
     if model is None or not hasattr(base, "observation_space") or not hasattr(base.observation_space, "n"):
-        raise ValueError(
-            f"mdp_from_env needs a toy-text env with a Discrete observation space and a model "
-            f"env.unwrapped.P (FrozenLake, CliffWalking, Taxi, rlcourse gridworlds); got {type(base).__name__}"
-        )
+        raise ValueError("mdp_from_env needs a toy-text env with a Discrete observation space and a model "
+                         "env.unwrapped.P (FrozenLake, CliffWalking, Taxi, rlcourse gridworlds); got "
+                         f"{type(base).__name__}")
     n_states, n_actions = int(base.observation_space.n), int(base.action_space.n)
     if sparse is None:
         sparse = n_states * n_actions * n_states > _DENSE_LIMIT

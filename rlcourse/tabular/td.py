@@ -1,8 +1,7 @@
 """Temporal-difference control with tables (Sutton & Barto 2018, chapter 6).
 
-First the single-step pure functions a lesson asks for (ε-greedy, the Q-learning, Sarsa and
-Double Q-learning updates), then seeded training loops over any gymnasium environment with
-discrete observations and actions.
+First the single-step functions a lesson asks for (ε-greedy, the Q-learning, Sarsa and Double
+Q-learning updates), then seeded training loops over any env with discrete observations and actions.
 
 Update rules, with step size α and discount γ (no bootstrap when s′ is terminal):
 
@@ -54,8 +53,7 @@ def q_learning_update(Q, s, a, r, s_next, terminated, alpha, gamma) -> float:
 
 
 def sarsa_update(Q, s, a, r, s_next, a_next, terminated, alpha, gamma) -> float:
-    """One Sarsa step on ``Q`` (S, A), in place, with the next action ``a_next`` actually
-    taken. Returns the TD error δ."""
+    """One Sarsa step on ``Q`` (S, A) in place, towards ``a_next``, the next action taken. Returns the TD error δ."""
     target = r if terminated else r + gamma * Q[s_next, a_next]
     td_error = float(target - Q[s, a])
     Q[s, a] += alpha * td_error
@@ -63,12 +61,11 @@ def sarsa_update(Q, s, a, r, s_next, a_next, terminated, alpha, gamma) -> float:
 
 
 def double_q_learning_update(Q1, Q2, s, a, r, s_next, terminated, alpha, gamma, rng) -> float:
-    """One Double Q-learning step (van Hasselt 2010; S&B section 6.7), in place.
+    """One Double Q-learning step (van Hasselt 2010; S&B section 6.7), in place. Returns the TD error δ.
 
-    With probability ½ (``rng.random() < 0.5``) ``Q1`` is updated towards
-    r + γ Q2(s′, argmax_a′ Q1(s′, a′)); otherwise ``Q2`` towards r + γ Q1(s′, argmax Q2(s′)).
-    Selecting with one table and evaluating with the other removes the upward bias of
-    max_a′ Q(s′, a′). Ties in the argmax go to the lowest action. Returns the TD error δ.
+    With probability ½ (``rng.random() < 0.5``) ``Q1`` is updated towards r + γ Q2(s′, argmax_a′ Q1(s′, a′));
+    otherwise ``Q2`` towards r + γ Q1(s′, argmax Q2(s′)). Selecting with one table and evaluating with the
+    other removes the upward bias of max_a′ Q(s′, a′). Ties in the argmax go to the lowest action.
     """
     learner, evaluator = (Q1, Q2) if rng.random() < 0.5 else (Q2, Q1)
     target = r if terminated else r + gamma * evaluator[s_next, int(np.argmax(learner[s_next]))]
@@ -82,16 +79,15 @@ def double_q_learning_update(Q1, Q2, s, a, r, s_next, terminated, alpha, gamma, 
 
 @dataclass
 class TDResult:
-    """What a tabular TD run returns.
+    """What a tabular TD run returns; the per-episode arrays have shape (n_episodes,).
 
     Attributes:
-        Q: (S, A) final action values (Double Q: the mean of the two tables). Actions that
+        Q: (S, A) final action values (Double Q: the mean of the two tables); actions that
             ``info["action_mask"]`` marked invalid hold −inf.
-        episode_returns: (n_episodes,) undiscounted sum of rewards of each episode.
-        episode_lengths: (n_episodes,) steps of each episode.
-        first_actions: (n_episodes,) the first action of each episode.
-        left_from_a: (n_episodes,) bool, for ``rlcourse/MaximizationBias-v0`` whether the
-            agent went left from A; ``None`` for other environments.
+        episode_returns, episode_lengths, first_actions: each episode's undiscounted sum of
+            rewards, number of steps and first action.
+        left_from_a: bool, for ``rlcourse/MaximizationBias-v0`` whether the agent went left
+            from A; ``None`` for other environments.
         Q1, Q2: the two tables of Double Q-learning (``None`` otherwise).
     """
 
@@ -104,47 +100,19 @@ class TDResult:
     Q2: np.ndarray | None = None
 
 
-def _make_env(env) -> tuple[gym.Env, int, int]:
-    if isinstance(env, str):  # importing rlcourse has registered the rlcourse/ ids
-        try:
-            env = gym.make(env)
-        except gym.error.Error as exc:
-            raise ValueError(f"unknown environment id {env!r}: {exc}") from None
-    obs, act = env.observation_space, env.action_space
-    if not isinstance(obs, gym.spaces.Discrete) or not isinstance(act, gym.spaces.Discrete):
-        raise ValueError(
-            "tabular TD control needs Discrete observation and action spaces, got "
-            f"{type(obs).__name__} observations and {type(act).__name__} actions; "
-            "use a toy-text env (FrozenLake, CliffWalking, Taxi) or an rlcourse gridworld"
-        )
-    return env, int(obs.n), int(act.n)
-
-
-def td_control(
-    env,
-    algorithm: str,
-    n_episodes: int,
-    alpha: float = 0.1,
-    gamma: float = 1.0,
-    epsilon: float = 0.1,
-    seed: int = 0,
-    q_init: float = 0.0,
-    update: Callable | None = None,
-    select_action: Callable = epsilon_greedy,
-) -> TDResult:
+def td_control(env, algorithm: str, n_episodes: int, alpha: float = 0.1, gamma: float = 1.0, epsilon: float = 0.1,
+               seed: int = 0, q_init: float = 0.0, update: Callable | None = None,
+               select_action: Callable = epsilon_greedy) -> TDResult:
     """Train a tabular agent online with ε-greedy behaviour.
 
     Args:
         env: a gymnasium env or env id with Discrete observation and action spaces.
         algorithm: ``"q_learning"``, ``"sarsa"`` or ``"double_q"``.
         n_episodes: number of episodes (each ends by termination or the env's time limit).
-        alpha, gamma, epsilon: step size, discount, exploration probability.
-        seed: seeds the env's first reset, its action space and the agent's generator, so a
-            seed gives identical results.
-        q_init: initial value of every Q entry.
-        update: replaces the update rule, with the same signature as the algorithm's
-            reference function (``q_learning_update``, ``sarsa_update`` or
-            ``double_q_learning_update``), e.g. a student's implementation.
+        alpha, gamma, epsilon, q_init: step size, discount, exploration probability, initial value of every Q entry.
+        seed: seeds the env's first reset, its action space and the agent's generator.
+        update: replaces the update rule (e.g. with a student's implementation); same signature as
+            ``q_learning_update``, ``sarsa_update`` or ``double_q_learning_update``.
         select_action: replaces :func:`epsilon_greedy` (same signature).
     """
     defaults = {"q_learning": q_learning_update, "sarsa": sarsa_update, "double_q": double_q_learning_update}
@@ -159,7 +127,17 @@ def td_control(
     gamma = check_gamma(gamma)
     update = update or defaults[algorithm]
 
-    env, n_states, n_actions = _make_env(env)
+    if isinstance(env, str):  # importing rlcourse has registered the rlcourse/ ids
+        try:
+            env = gym.make(env)
+        except gym.error.Error as exc:
+            raise ValueError(f"unknown environment id {env!r}: {exc}") from None
+    obs_space, action_space = env.observation_space, env.action_space
+    if not isinstance(obs_space, gym.spaces.Discrete) or not isinstance(action_space, gym.spaces.Discrete):
+        raise ValueError("tabular TD control needs Discrete observation and action spaces, got "
+                         f"{type(obs_space).__name__} observations and {type(action_space).__name__} actions; "
+                         "use a toy-text env (FrozenLake, CliffWalking, Taxi) or an rlcourse gridworld")
+    n_states, n_actions = int(obs_space.n), int(action_space.n)
     rng = np.random.default_rng(seed)
     env.action_space.seed(seed)
     double = algorithm == "double_q"
@@ -208,15 +186,10 @@ def td_control(
                 next_action = act(next_state, info) if not done else 0
             state, action = next_state, next_action
 
-    return TDResult(
-        Q=(tables[0] + tables[1]) / 2 if double else tables[0],
-        episode_returns=returns,
-        episode_lengths=lengths,
-        first_actions=first_actions,
-        left_from_a=(first_actions == LEFT) if isinstance(env.unwrapped, MaximizationBiasEnv) else None,
-        Q1=tables[0] if double else None,
-        Q2=tables[1] if double else None,
-    )
+    return TDResult(Q=(tables[0] + tables[1]) / 2 if double else tables[0],
+                    episode_returns=returns, episode_lengths=lengths, first_actions=first_actions,
+                    left_from_a=(first_actions == LEFT) if isinstance(env.unwrapped, MaximizationBiasEnv) else None,
+                    Q1=tables[0] if double else None, Q2=tables[1] if double else None)
 
 
 def q_learning(env, n_episodes: int, **kwargs) -> TDResult:
