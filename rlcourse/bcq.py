@@ -45,7 +45,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from rlcourse.common.config import ConfigError, hp, non_negative, positive, positive_int, unit_interval
+from rlcourse.common.config import hp, layer_widths, non_negative, positive, positive_int, unit_interval
 from rlcourse.common.continuous import ActorCriticAgent, ActorCriticConfig
 from rlcourse.common.networks import EnsembleMLP, mlp, soft_update
 from rlcourse.td3 import deterministic_actor_loss, td3_critic_loss
@@ -154,7 +154,8 @@ class BCQConfig(ActorCriticConfig):
     Pendulum-v1 faster with 64-64 and 128-128 networks. Every interval counts gradient updates."""
 
     batch_size: int = hp(100, "Minibatch size (transitions sampled from the dataset per update).", positive_int)
-    hidden: tuple = hp((400, 300), "Hidden layer widths of the perturbation network and the critics.")
+    hidden: tuple = hp((400, 300), "Hidden layer widths of the perturbation network and the critics.",
+                       layer_widths)
     buffer_size: int = hp(1_000_000, f"{_UNUSED} (its size is the dataset's).", positive_int)
     learning_starts: int = hp(1_000, f"{_UNUSED}.", non_negative)
     train_freq: int = hp(1, f"{_UNUSED}.", positive_int)
@@ -166,17 +167,12 @@ class BCQConfig(ActorCriticConfig):
                     non_negative)
     n_action_samples: int = hp(10, "n: VAE samples per state in the target and in action selection.", positive_int)
     target_lambda: float = hp(0.75, "λ of the soft clipped double-Q target (1 = TD3's minimum).", unit_interval)
-    vae_hidden: tuple = hp((750, 750), "Hidden layer widths of the VAE's encoder and decoder.")
+    vae_hidden: tuple = hp((750, 750), "Hidden layer widths of the VAE's encoder and decoder.", layer_widths)
     latent_dim: int | None = hp(None, "Latent dimension of the VAE (default 2|A|).", positive_int)
     kl_weight: float = hp(0.5, "Weight of the KL term in the VAE loss.", non_negative)
     actor_lr: float = hp(1e-3, "Adam step size of the perturbation network.", positive)
     critic_lr: float = hp(1e-3, "Adam step size of the critics.", positive)
     vae_lr: float = hp(1e-3, "Adam step size of the VAE.", positive)
-
-    def validate(self) -> None:
-        super().validate()
-        if not self.vae_hidden or any(int(h) < 1 for h in self.vae_hidden):
-            raise ConfigError(f"vae_hidden must be a non-empty list of positive widths, got {self.vae_hidden!r}")
 
 
 class BCQAgent(ActorCriticAgent):

@@ -28,6 +28,7 @@ from rlcourse.common.config import (
     Config,
     ConfigError,
     hp,
+    layer_widths,
     non_negative,
     one_of,
     open_unit_interval,
@@ -125,7 +126,7 @@ class DQNConfig(Config):
     exploration_fraction: float = hp(0.1, "Fraction of the run over which ε decays linearly.", unit_interval)
     loss: str = hp("mse", "TD loss: 'huber' or 'mse'.", one_of("huber", "mse"))
     max_grad_norm: float = hp(10.0, "Clip the gradient norm to this (0 disables clipping).", non_negative)
-    hidden: tuple = hp((128, 128), "Hidden layer widths of the Q-network.")
+    hidden: tuple = hp((128, 128), "Hidden layer widths of the Q-network.", layer_widths)
     eval_every: int = hp(5_000, "Env steps between evaluations of the greedy policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
@@ -133,8 +134,6 @@ class DQNConfig(Config):
     def validate(self) -> None:
         if self.batch_size > self.buffer_size:
             raise ConfigError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
 
 
 # --- agent -------------------------------------------------------------------------------

@@ -42,11 +42,21 @@ import torch.multiprocessing as mp
 from torch import nn
 from tqdm import TMonitor
 
-from rlcourse.common.config import ConfigError, hp, non_negative, one_of, positive, positive_int, unit_interval
+from rlcourse.common.config import (
+    Config,
+    ConfigError,
+    hp,
+    layer_widths,
+    non_negative,
+    one_of,
+    positive,
+    positive_int,
+    unit_interval,
+)
 from rlcourse.common.networks import mlp
 from rlcourse.common.runs import RunDir
 from rlcourse.common.session import Session
-from rlcourse.pg import _CategoricalAgent, _check_rate, _NetworkConfig, _step
+from rlcourse.pg import _CategoricalAgent, _check_rate, _step
 from rlcourse.registry import TrainError
 
 __all__ = ["ActorCore", "IMPALAConfig", "IMPALALearner", "LocalActors", "RayActors", "importance_weights",
@@ -111,7 +121,7 @@ def impala_loss(target_log_probs, entropy, values, vs, pg_advantages, value_coef
 
 
 @dataclass
-class IMPALAConfig(_NetworkConfig):
+class IMPALAConfig(Config):
     """IMPALA hyperparameters (Espeholt et al. 2018, scaled down to CartPole on a laptop): the
     defaults learn CartPole fast but can fall back after reaching 475; :data:`STABLE` holds."""
 
@@ -150,7 +160,7 @@ class IMPALAConfig(_NetworkConfig):
                            one_of("auto", "fork", "spawn", "forkserver"))
     ray_address: str = hp("", "backend=ray: '' uses the running Ray or starts a local one; 'auto' joins the "
                           "cluster of this machine; or a cluster address.")
-    hidden: tuple = hp((64, 64), "Hidden layer widths of the policy and value networks.")
+    hidden: tuple = hp((64, 64), "Hidden layer widths of the policy and value networks.", layer_widths)
     eval_every: int = hp(20_000, "Env frames between evaluations of the greedy policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(50_000, "Env frames between learner checkpoints.", positive_int)

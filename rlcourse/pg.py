@@ -33,7 +33,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from rlcourse.common.config import Config, ConfigError, hp, non_negative, one_of, positive, positive_int, unit_interval
+from rlcourse.common.config import Config, hp, layer_widths, non_negative, one_of, positive, positive_int, unit_interval
 from rlcourse.common.networks import mlp
 
 # --- pure functions ----------------------------------------------------------------------
@@ -178,16 +178,8 @@ def a2c_loss(log_probs: torch.Tensor, entropy: torch.Tensor, values: torch.Tenso
 # --- configuration -----------------------------------------------------------------------
 
 
-class _NetworkConfig(Config):
-    """The check the configs of this module and of IMPALA share: ``hidden`` lists positive widths."""
-
-    def validate(self) -> None:
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
-
-
 @dataclass
-class REINFORCEConfig(_NetworkConfig):
+class REINFORCEConfig(Config):
     """REINFORCE hyperparameters (one environment, updates after whole episodes). The
     defaults first reach a 20-episode mean of 475 on CartPole-v1 after about 50k env steps
     (see docs/benchmarks.md); like most REINFORCE agents it can dip again afterwards."""
@@ -203,14 +195,14 @@ class REINFORCEConfig(_NetworkConfig):
         True, "For an episode cut by a time limit, complete the returns with γ·V(final obs) (needs baseline).")
     entropy_coef: float = hp(0.0, "Weight of the entropy bonus.", non_negative)
     max_grad_norm: float = hp(0.0, "Clip each network's gradient norm to this (0 disables clipping).", non_negative)
-    hidden: tuple = hp((64, 64), "Hidden layer widths of the policy and baseline networks (tanh).")
+    hidden: tuple = hp((64, 64), "Hidden layer widths of the policy and baseline networks (tanh).", layer_widths)
     eval_every: int = hp(10_000, "Env steps between evaluations of the greedy policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
 
 
 @dataclass
-class A2CConfig(_NetworkConfig):
+class A2CConfig(Config):
     """A2C hyperparameters: N synchronous envs, n-step rollouts, GAE, one update per rollout.
     The defaults are stable-baselines3's (its zoo's CartPole-v1 settings, ent_coef = 0); they
     reach a 20-episode mean of 475 on CartPole-v1 after about 120k env steps."""
@@ -226,7 +218,8 @@ class A2CConfig(_NetworkConfig):
     entropy_coef: float = hp(0.0, "Weight c_H of the entropy bonus.", non_negative)
     max_grad_norm: float = hp(0.5, "Clip the gradient norm to this (0 disables clipping).", non_negative)
     normalize_advantages: bool = hp(False, "Standardise the advantages over each rollout.")
-    hidden: tuple = hp((64, 64), "Hidden layer widths of the separate policy and value networks (tanh).")
+    hidden: tuple = hp((64, 64), "Hidden layer widths of the separate policy and value networks (tanh).",
+                       layer_widths)
     eval_every: int = hp(10_000, "Env steps between evaluations of the greedy policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)

@@ -41,7 +41,7 @@ from gymnasium.wrappers.utils import RunningMeanStd
 from torch import nn
 from torch.distributions import Categorical, Independent, Normal
 
-from rlcourse.common.config import Config, ConfigError, hp, non_negative, positive, positive_int, unit_interval
+from rlcourse.common.config import Config, hp, layer_widths, non_negative, positive, positive_int, unit_interval
 from rlcourse.common.networks import mlp
 from rlcourse.pg import _step, _tensors, gae, normalize
 
@@ -124,14 +124,11 @@ class PPOConfig(Config):
     normalize_observations: bool = hp(False, "Standardise observations by running statistics (MuJoCo).")
     normalize_rewards: bool = hp(False, "Scale rewards by the running std of the discounted return (MuJoCo).")
     log_std_init: float = hp(0.0, "Initial log σ of the Gaussian policy (Box actions).")
-    hidden: tuple = hp((64, 64), "Hidden layer widths of the separate policy and value networks (tanh).")
+    hidden: tuple = hp((64, 64), "Hidden layer widths of the separate policy and value networks (tanh).",
+                       layer_widths)
     eval_every: int = hp(10_000, "Env steps between evaluations of the greedy policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
-
-    def validate(self) -> None:
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
 
 
 # --- agent -------------------------------------------------------------------------------

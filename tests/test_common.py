@@ -53,6 +53,16 @@ def test_dqn_config_cross_field_checks():
     assert "learning_rate" in DQNConfig.help_text()
 
 
+@pytest.mark.parametrize("algo", ["dqn", "reinforce", "a2c", "ppo", "ddpg", "td3", "sac", "impala", "bcq"])
+def test_every_algorithms_layer_widths_are_checked_by_one_rule(algo):
+    from rlcourse.run import make_config
+
+    for bad in ((), (64, 0)):
+        with pytest.raises(ConfigError, match=r"hidden must be a non-empty list of positive widths, got \("):
+            make_config(algo, {"hidden": bad})
+    assert make_config(algo, {"hidden": (16, 8)}).hidden == (16, 8)
+
+
 def test_replay_buffer_ring_flags_and_seeded_sampling():
     buf = ReplayBuffer(3, (2,), seed=0)
     for i in range(5):

@@ -45,6 +45,7 @@ non_negative = _rule("must be >= 0", lambda x: x >= 0)
 unit_interval = _rule("must be in [0, 1]", lambda x: 0 <= x <= 1)
 open_unit_interval = _rule("must be in (0, 1]", lambda x: 0 < x <= 1)
 positive_int = _rule("must be an integer >= 1", lambda x: isinstance(x, int) and x >= 1)
+layer_widths = _rule("must be a non-empty list of positive widths", lambda x: len(x) > 0 and min(map(int, x)) >= 1)
 
 
 def one_of(*choices: str) -> Check:

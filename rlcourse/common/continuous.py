@@ -20,6 +20,7 @@ from rlcourse.common.config import (
     Config,
     ConfigError,
     hp,
+    layer_widths,
     non_negative,
     open_unit_interval,
     positive_int,
@@ -92,7 +93,7 @@ class ActorCriticConfig(Config):
     learning_starts: int = hp(1_000, "Env steps of uniformly random actions before learning.", non_negative)
     train_freq: int = hp(1, "Env steps between training phases.", positive_int)
     gradient_steps: int = hp(1, "Critic updates per training phase.", positive_int)
-    hidden: tuple = hp((256, 256), "Hidden layer widths of actor and critics.")
+    hidden: tuple = hp((256, 256), "Hidden layer widths of actor and critics.", layer_widths)
     eval_every: int = hp(5_000, "Env steps between evaluations of the deterministic policy.", positive_int)
     eval_episodes: int = hp(5, "Episodes per evaluation.", positive_int)
     checkpoint_every: int = hp(10_000, "Env steps between checkpoints.", positive_int)
@@ -109,8 +110,6 @@ class ActorCriticConfig(Config):
     def validate(self) -> None:
         if self.batch_size > self.buffer_size:
             raise ConfigError(f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise ConfigError(f"hidden must be a non-empty list of positive widths, got {self.hidden!r}")
 
 
 class ActorCriticAgent:
