@@ -315,10 +315,6 @@ one batch can take: a failure's advantages, however large against a value functi
 100, move the policy no more than a calm batch's. The price is speed: early on, when the
 advantages are large *and* informative, they are scaled down too, so STABLE needs more frames
 to reach 475 (table), and by then the decayed learning rate is about a third of its start.
-Other settings tried, 5 seeds each at the same budget (`--set`): normalisation at a constant
-learning rate reached 475 sooner (median 264k frames) and held 5/5 in one run and 4/5 in
-another; normalisation with learning rate 4e-3 held 4/5;
-16 unrolls per batch 3/5; learning rate 1e-3 reached 475 too late or not at all.
 
 | configuration | reached 475 | median frames to 475 | held ≥ 400 afterwards |
 |---|---|---|---|
