@@ -263,6 +263,9 @@ class _CategoricalAgent:
     def greedy(self, obs) -> int:
         return int(self._logits(np.asarray(obs)[None]).argmax())
 
+    def to_env(self, actions: np.ndarray) -> np.ndarray:
+        return actions  # a categorical sample is already an env action
+
     @torch.no_grad()
     def _logits(self, obs) -> np.ndarray:
         return self.policy(torch.as_tensor(obs, dtype=torch.float32)).numpy()

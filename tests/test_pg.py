@@ -234,6 +234,9 @@ class Recorder:
     def greedy(self, obs):
         return 0
 
+    def to_env(self, actions):
+        return actions
+
     def ready(self, rollout):
         return len(rollout) == self.n_steps
 

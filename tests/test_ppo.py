@@ -15,6 +15,7 @@ from _runs import metric_rows
 
 import rlcourse
 from rlcourse import ppo
+from rlcourse.common.config import ConfigError
 from rlcourse.common.onpolicy import Rollout
 from rlcourse.ppo import PPOAgent, PPOConfig, approx_kl, ppo_clip_loss, value_loss
 from rlcourse.run import TrainError, make_config
@@ -206,9 +207,9 @@ def test_box_actions_are_clipped_and_scaled_at_the_env_only():
 def test_wrong_spaces_and_bad_hyperparameters_are_clear_errors(tmp_path):
     with pytest.raises(TrainError, match="ppo cannot train on .*bounded 1-D Box"):
         rlcourse.train("ppo", _Unbounded(), 10, out=tmp_path / "u", progress=False)
-    with pytest.raises(Exception, match="clip_range must be"):
+    with pytest.raises(ConfigError, match="clip_range must be > 0"):
         make_config("ppo", ["clip_range=0"])
-    with pytest.raises(Exception, match="hidden must be a non-empty list"):
+    with pytest.raises(ConfigError, match="hidden must be a non-empty list"):
         make_config("ppo", {"hidden": ()})
 
 

@@ -7,8 +7,8 @@ intervals, checkpoint. Algorithm modules supply an agent with this interface:
 
 * ``num_envs``: how many sub-environments to run;
 * ``act(obs [N, ...]) -> actions [N]`` (sampled) and ``greedy(obs) -> action`` (evaluation);
-* ``to_env(actions)``, optional: what the envs receive instead (PPO clips its Gaussian
-  samples to the action box there; the rollout keeps the samples);
+* ``to_env(actions)``: what the envs receive (the actions themselves, except that PPO clips its
+  Gaussian samples to the action box; the rollout keeps the samples);
 * ``ready(rollout) -> bool`` — whether to learn now (A2C: every n steps; REINFORCE: after
   whole episodes); after ``update(rollout)`` the loop empties the rollout;
 * ``metrics() -> dict`` — algorithm columns for a metrics row (the latest update's losses);
@@ -136,11 +136,10 @@ def run_on_policy(agent, env, eval_env, run: RunDir, total_steps: int, seed: int
             return {"envs": env_snapshot(envs), "obs": obs, "resetting": resetting, "ep_return": ep_return,
                     "ep_length": ep_length, "rollout": rollout.state_dict()}
 
-        to_env = getattr(agent, "to_env", None) or (lambda actions: actions)
         try:
             while session.step < total_steps:
                 actions = agent.act(obs)
-                next_obs, rewards, terminated, truncated, _ = envs.step(to_env(actions))
+                next_obs, rewards, terminated, truncated, _ = envs.step(agent.to_env(actions))
                 valid = ~resetting
                 rollout.add(obs, actions, rewards, next_obs, terminated, truncated, valid)
                 before = session.step
