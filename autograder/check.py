@@ -180,7 +180,8 @@ def check_notebook(
             snapshot(mine, files, lesson)
         except Refused as exc:
             raise UsageError(f"the grader would refuse this folder: {exc.message}") from None
-        result = run_harness(cells, [], files, log, limits, sandbox, as_grader=False)
+        result = run_harness(cells, [], files, log, limits, sandbox, as_grader=False,
+                             forbidden=_watched_calls(lesson, course_root))
         log_text = log.read_text(encoding="utf-8", errors="replace") if log.is_file() else ""
     notes += result.notes
     if not result.cells and cells:
@@ -239,6 +240,27 @@ def check_notebook(
             row.message += (f"\n(checked with rlcourse's reference {shown} in place of yours, whose check failed: "
                             "as the grader scores it, a mistake there costs only that question)")
     return CheckReport(lesson, path, rows, notes, result.mode)
+
+
+def _watched_calls(lesson: str, course_root: Path | str | None) -> list[dict[str, str]]:
+    """What the grader refuses, watched in the student's answer cells (autograder.harness.forbid):
+    the functions the lesson forbids, and rlcourse's references of its questions, which the
+    grader withholds. Visible checks comparing with them still reach them."""
+    from autograder.spec import find_spec, load_forbidden, load_spec
+    from autograder.withhold import EXCEPTION, reference_targets
+
+    spec = find_spec(lesson, Path(course_root) if course_root is not None else None)
+    if spec is None:
+        return []
+    forbidden = load_forbidden(spec)
+    calls = forbidden.harness_calls("watch") if forbidden else []
+    for target in reference_targets(load_spec(spec)):
+        shown = target.replace(":", ".")
+        calls.append({"target": target, "error": EXCEPTION, "mode": "watch",
+                      "message": f"{shown} is rlcourse's own implementation of a graded answer: the grader withholds "
+                                 "it while answers are scored, so an answer that calls it scores 0. Write the "
+                                 "function yourself"})
+    return calls
 
 
 def _with_references(cells: list[dict[str, Any]], lesson: str, course_root: Path | str | None

@@ -47,12 +47,26 @@ from autograder.report import (
 )
 from autograder.runner import StudentJob, StudentOutcome
 from autograder.sandbox import HarnessResult, Limits, Question, run_harness
-from autograder.spec import Case, GradedQuestion, Mismatch, Output, decode_output, encode, find_spec, load_spec
+from autograder.spec import (
+    FORBIDDEN_ERROR,
+    Case,
+    Forbidden,
+    GradedQuestion,
+    Mismatch,
+    Output,
+    decode_output,
+    encode,
+    find_spec,
+    load_forbidden,
+    load_spec,
+)
 from autograder.withhold import EXCEPTION as WITHHELD
 from autograder.withhold import load_rules, standin
 
 FLAGGED = "flagged_reference"
 """A question whose function called a withheld reference implementation: it scores 0."""
+FORBIDDEN = "forbidden_call"
+"""A question whose function called a function its lesson forbids (autograder.spec.Forbidden): 0."""
 MAX_FAILURES_SHOWN = 3
 MAX_VISIBLE_TEXT = 2000
 
@@ -63,6 +77,7 @@ class _Prepared:
     cases: dict[str, list[Case]]
     encoded: dict[str, list[dict[str, Any]]]
     standins: dict[str, list[dict[str, Any]]]
+    forbidden: Forbidden | None
 
 
 def _source(cell: dict[str, Any]) -> str:
@@ -193,6 +208,11 @@ def used_reference(raw: dict[int, dict[str, Any]]) -> bool:
     return any(isinstance(event, dict) and event.get("error") == WITHHELD for event in raw.values())
 
 
+def used_forbidden(raw: dict[int, dict[str, Any]]) -> bool:
+    """Did a hidden case end in a function the lesson forbids (autograder.harness.forbid)?"""
+    return any(isinstance(event, dict) and event.get("error") == FORBIDDEN_ERROR for event in raw.values())
+
+
 def _helper_names(question: GradedQuestion) -> list[tuple[str, str]]:
     """(notebook name, ``module:attr``) of each stand-in of ``question``."""
     out = []
@@ -240,7 +260,7 @@ class SandboxRunner:
                 q.grade_id: [standin(name, target, rules) for name, target in _helper_names(q)] if rules else []
                 for q in questions
             }
-            self._prepared[key] = _Prepared(questions, cases, encoded, standins)
+            self._prepared[key] = _Prepared(questions, cases, encoded, standins, load_forbidden(spec_path))
         return self._prepared[key]
 
     def grade(self, job: StudentJob) -> StudentOutcome:
@@ -253,6 +273,7 @@ class SandboxRunner:
         view = Path(job.view_dir) / "rlcourse" if job.view_dir else None
         fonts = Path(job.view_dir) / "fonts" if job.view_dir and (Path(job.view_dir) / "fonts").is_dir() else None
         prepared = self._prepare(spec_path, view)
+        forbidden = prepared.forbidden
         release = json.loads((course / RELEASE_DIR / lesson / f"{lesson}.ipynb").read_text(encoding="utf-8"))
         source = json.loads((course / SOURCE_DIR / lesson / f"{lesson}.ipynb").read_text(encoding="utf-8"))
         submitted = course / "submitted" / sid / lesson / f"{lesson}.ipynb"
@@ -268,7 +289,7 @@ class SandboxRunner:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             result = run_harness(cells, questions, files, Path(job.log_path), limits, job.sandbox, view=view,
-                                 fonts=fonts)
+                                 fonts=fonts, forbidden=forbidden.harness_calls("block") if forbidden else None)
         sandbox_notes = [str(w.message) for w in caught] + result.notes
 
         # ---- scores, decided here, and the cause of each verdict
@@ -277,7 +298,8 @@ class SandboxRunner:
         points = {str(_meta(c)["grade_id"]): float(_meta(c).get("points", 0))
                   for c in source["cells"] if _meta(c).get("grade")}
         titles = question_titles(source)
-        context = _Context(cells, result, _answer_cells(cells, prepared.questions), titles, float(job.cell_timeout))
+        context = _Context(cells, result, _answer_cells(cells, prepared.questions), titles, float(job.cell_timeout),
+                           forbidden)
         reports: dict[str, QuestionReport] = {}
         for q in prepared.questions:
             reports[q.grade_id] = _decide(q, prepared.cases[q.grade_id], context, points.get(q.grade_id, 0.0))
@@ -293,7 +315,8 @@ class SandboxRunner:
             upto = with_standins(upto, prepared.standins)  # as scored: an earlier wrong answer is not this one's
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                shown = run_harness(upto, [], files, Path(job.log_path), explain, job.sandbox, fonts=fonts)
+                shown = run_harness(upto, [], files, Path(job.log_path), explain, job.sandbox, fonts=fonts,
+                                    forbidden=forbidden.harness_calls("watch") if forbidden else None)
             for gid, text in _visible_text(upto, shown).items():
                 if gid in reports and text and statuses.get(gid) != "ok" and gid not in context.broken:
                     reports[gid].details.append(f"What your visible check says, on its own inputs:\n{text}")
@@ -333,6 +356,7 @@ class _Context:
     """grade_id → index (in ``cells``) of the answer cell that defines the question's function."""
     titles: dict[str, str]
     cell_timeout: float
+    forbidden: Forbidden | None = None
     broken: set[str] = field(default_factory=set)
     """Questions whose answer cell did not run (their cause says why; nothing else to add)."""
 
@@ -399,6 +423,10 @@ def _decide(q: GradedQuestion, cases: list[Case], context: _Context, max_score: 
     if cell is not None and (undefined or problem == "not_started"):
         report.cause, report.details = cell  # the function was never defined: that is the cause
         context.broken.add(q.grade_id)
+    elif context.forbidden is not None and used_forbidden(raw):
+        report.status = FORBIDDEN
+        report.cause = (f"{function} called a function this lesson does not allow in graded functions "
+                        f"({context.forbidden.named()}): {context.forbidden.rule}. The question scores 0")
     elif used_reference(raw):
         report.status = FLAGGED
         report.cause = (f"{function} called rlcourse's own implementation, which is withheld while answers are "

@@ -24,7 +24,8 @@ Protocol (one JSON object per line): the grader writes requests on stdin, the co
 writes events on the file descriptor named by its first argument.
 
 - stdin ``{"cells": [...], "uid": int|null, "workdir": str, "submission": str,
-  "file_bytes": int}`` (a cell may carry ``standins`` to put in place while it runs),
+  "file_bytes": int, "forbidden": [...]}`` (a cell may carry ``standins`` to put in place
+  while it runs; ``forbidden``: the calls to trap before any cell runs, see :func:`forbid`),
   then, after the ``ready`` event, one ``{"q": id, "fn": name,
   "cases": [...], "standins": [...]}`` per question (sent only when that question starts,
   so cell code never sees hidden inputs) and finally ``{"done": true}``;
@@ -101,6 +102,94 @@ def _copy_submission(submission: str | None, workdir: str) -> None:
             shutil.copytree(src, dst, symlinks=True)
         else:
             shutil.copy(src, dst, follow_symlinks=False)
+
+
+# --------------------------------------------------------------------------- forbidden calls
+
+FORBIDDEN_ERROR = "ForbiddenCall"
+"""What a function a lesson forbids raises while answers are scored (autograder.spec.Forbidden)."""
+
+
+def trap_points(target: str) -> list[Any]:
+    """The functions to trap for ``target`` (``"module:qualname"``): it and every function it
+    wraps (``__wrapped__``) that has no closure, so that the innermost, which does the work,
+    is among them however a submission reaches it (an alias kept from before, ``__wrapped__``)."""
+    import importlib
+    import types
+
+    module_name, _, qualname = target.partition(":")
+    obj: Any = importlib.import_module(module_name)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    found, seen = [], set()
+    while isinstance(obj, types.FunctionType) and id(obj) not in seen:
+        seen.add(id(obj))
+        if obj.__closure__ is None:  # a code object without free variables fits in its place
+            found.append(obj)
+        obj = getattr(obj, "__wrapped__", None)
+    return found
+
+
+def _code_of(source: str) -> Any:
+    namespace: dict[str, Any] = {}
+    exec(compile(source, "<forbidden call>", "exec"), namespace)
+    return namespace["trapped"].__code__
+
+
+def _watcher(original: Any, error: type[BaseException], message: str, answers: frozenset[str]) -> Any:
+    getframe = sys._getframe
+
+    def watch(args: tuple[Any, ...], kwargs: dict[str, Any]) -> Any:
+        # Whose call is it? The nearest notebook cell or visible check up the stack decides:
+        # a student's answer cell is refused; a check or an instructor's cell goes through.
+        frame = getframe(2)  # above this function and the trapped one
+        while frame is not None:
+            name = str(frame.f_code.co_filename)
+            if name.startswith("<cell "):
+                if name[6:-1] in answers:
+                    raise error(message)
+                break
+            if str(frame.f_globals.get("__name__", "")).startswith("rlcourse.checks"):
+                break
+            frame = frame.f_back
+        return original(*args, **kwargs)
+
+    return watch
+
+
+def forbid(calls: list[dict[str, Any]], answers: frozenset[str]) -> None:
+    """Trap each of ``calls`` (``{"target", "error", "message", "mode"}``) before any student
+    code runs, by replacing the code of the function objects themselves (every reference to
+    them, kept or not, then runs the trap). ``"block"`` (scoring): the call raises ``error``,
+    wherever it comes from, and the original code is not kept anywhere a cell could find it.
+    ``"watch"`` (``rlcourse check``, feedback): only a call from the student's answer cells
+    raises; the visible checks, which compare with these very functions, still reach them."""
+    import types
+
+    classes: dict[str, type[BaseException]] = {}
+    sources: dict[str, tuple[type[BaseException], str]] = {}  # file of a trapped function → its error
+    for call in calls:
+        name, message = str(call["error"]), str(call["message"])
+        error = classes.setdefault(name, type(name, (Exception,), {}))
+        for k, fn in enumerate(trap_points(call["target"])):
+            sources.setdefault(fn.__code__.co_filename, (error, message))
+            if call["mode"] == "block":
+                fn.__code__ = _code_of(f"def trapped(*args, **kwargs):\n"
+                                       f"    raise type({name!r}, (Exception,), {{}})({message!r})\n")
+                continue
+            original = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__)
+            original.__kwdefaults__ = fn.__kwdefaults__
+            hook = f"_rlcourse_watch_{id(fn)}_{k}"
+            fn.__globals__[hook] = _watcher(original, error, message, answers)
+            fn.__code__ = _code_of(f"def trapped(*args, **kwargs):\n    return {hook}(args, kwargs)\n")
+    if sources:
+        # Running a trapped module again (importlib.reload) would make fresh, untrapped copies.
+        def no_rerun(event: str, args: tuple[Any, ...]) -> None:
+            if event == "exec" and getattr(args[0], "co_filename", None) in sources:
+                error, message = sources[args[0].co_filename]
+                raise error(f"{message} (nor is running its module again)")
+
+        sys.addaudithook(no_rerun)
 
 
 # --------------------------------------------------------------------------- the courier
@@ -427,6 +516,7 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
 
     encode = Encoder()
     answers = frozenset(str(c["id"]) for c in setup["cells"] if c.get("kind") == "solution")
+    forbid(setup.get("forbidden", []), answers)
     namespace: dict[str, Any] = {"__name__": "__main__", "__builtins__": builtins}
     real_stdout, real_stderr = sys.stdout, sys.stderr
 

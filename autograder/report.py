@@ -27,6 +27,7 @@ VERDICTS = {
     "timeout": "ran out of time",
     "crashed": "stopped the grader's process",
     "flagged_reference": "used rlcourse's own implementation",
+    "forbidden_call": "called a function the lesson forbids",
     "needs_manual_grading": "to be graded by hand",
     "no_response": "not answered",
     "graded_by_hand": "graded by hand",

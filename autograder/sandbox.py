@@ -550,6 +550,7 @@ def run_harness(
     view: Path | None = None,
     fonts: Path | None = None,
     as_grader: bool = True,
+    forbidden: list[dict[str, Any]] | None = None,
 ) -> HarnessResult:
     """Execute ``cells`` then call each question's function on its cases, in the sandbox.
 
@@ -558,6 +559,7 @@ def run_harness(
     matplotlib's font list (:func:`build_font_cache`), copied into the sandbox's config folder.
     ``as_grader=False`` (``rlcourse check``, a student's own code on their own machine): no
     uid of its own and no cgroup, whoever runs it; the limits and namespaces stay.
+    ``forbidden``: functions trapped before any cell runs (autograder.harness.forbid).
     """
     mode = resolve_mode(mode)
     result = HarnessResult(mode)
@@ -616,6 +618,7 @@ def run_harness(
                     "path_first": path_first,
                     "fonts": fonts_in,
                     "mplconfig": env["MPLCONFIGDIR"],
+                    "forbidden": forbidden or [],
                 }
                 session = _Session(cmd, env, cwd, log, _preexec(limits, unshare=mode == "none", group=group))
                 try:

@@ -6,7 +6,9 @@ release or the sandbox. It defines ``QUESTIONS``, a list of :class:`GradedQuesti
 the test cell ``grade_id``, the student function to call, and a function returning the
 hidden :class:`Case` list. Each case carries its own ``check(case, output)``, run here in
 the grader with the reference implementation, on values decoded by :func:`decode` (which
-only ever yields exact ndarrays, ints, floats, bools, strings, None and lists).
+only ever yields exact ndarrays, ints, floats, bools, strings, None and lists). A lesson
+whose rules forbid library functions in its answers also defines ``FORBIDDEN``, a
+:class:`Forbidden`.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from types import ModuleType
 from typing import Any
 
 import numpy as np
+
+from autograder.harness import FORBIDDEN_ERROR, trap_points
 
 SPEC_DIR = Path(__file__).with_name("lessons")
 _DTYPES = {"<f8": np.float64, "<i8": np.int64, "|b1": np.bool_}
@@ -47,7 +51,7 @@ _REJECTED = {"array": "an array of an unsupported dtype or size", "object": "an 
 # Exception names shown in feedback; any other is the student's own class, named by them.
 KNOWN_ERRORS = frozenset(
     name for name, obj in vars(builtins).items() if isinstance(obj, type) and issubclass(obj, BaseException)
-) | {"LinAlgError", "AxisError", "ReferenceWithheld", "CheckFailed"}
+) | {"LinAlgError", "AxisError", "ReferenceWithheld", "CheckFailed", FORBIDDEN_ERROR}
 
 
 def shown_error(name: object) -> str:
@@ -118,9 +122,40 @@ class GradedQuestion:
     """Per-case partial credit: the points times the share of hidden cases passed (status
     ``partial``). Off by default: a function right on some inputs only is usually wrong."""
 
+    reference_allowed: bool = False
+    """The instructor's opt-out: answers may call this question's reference. By default the
+    reference is withheld while answers are scored (autograder.withhold), so an answer that
+    calls it scores 0 (``flagged_reference``). Opting out leaves it in the scoring view, where
+    every lesson's answers can then reach it."""
+
     @property
     def reference_name(self) -> str:
         return self.reference or self.function
+
+
+@dataclass(frozen=True)
+class Forbidden:
+    """A lesson's rule against library functions in its graded functions (the lesson's
+    "Allowed tools"), enforced by what the answers call at run time: a spec that sets
+    ``FORBIDDEN = Forbidden(calls, rule)`` has each of ``calls`` trapped before the notebook
+    runs (autograder.harness.forbid), in the grader's scoring run and in ``rlcourse check``.
+    A question whose function reaches one of them scores 0 (``forbidden_call``), with ``rule``
+    in the feedback. What no run-time rule sees: the library's source copied into the
+    notebook (that is copying, for a reader to find)."""
+
+    calls: tuple[str, ...]
+    """``module:qualname`` of each forbidden function, e.g. ``"scipy.stats:ttest_ind"``."""
+    rule: str
+    """The rule in the lesson's words, e.g. "write the test with numpy and scipy.stats.t"."""
+
+    def harness_calls(self, mode: str) -> list[dict[str, str]]:
+        """What autograder.harness.forbid needs, in ``mode`` ``"block"`` or ``"watch"``."""
+        return [{"target": target, "error": FORBIDDEN_ERROR, "mode": mode,
+                 "message": f"{target.replace(':', '.')} is not allowed in this lesson's graded functions: {self.rule}"}
+                for target in self.calls]
+
+    def named(self) -> str:
+        return ", ".join(target.replace(":", ".") for target in self.calls)
 
 
 def find_spec(lesson: str, course_root: Path | None = None) -> Path | None:
@@ -140,14 +175,38 @@ def all_specs(course_root: Path | None = None) -> dict[str, Path]:
     return found
 
 
-def load_spec(path: Path) -> list[GradedQuestion]:
+def _load_module(path: Path) -> ModuleType:
     # Lesson ids start with digits, so they are loaded by path rather than imported by name.
     spec = importlib.util.spec_from_file_location(f"_rlcourse_spec_{path.stem}", path)
     if spec is None or spec.loader is None:
         raise ImportError(f"cannot load grading spec {path}")
     module: ModuleType = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return list(module.QUESTIONS)
+    return module
+
+
+def load_spec(path: Path) -> list[GradedQuestion]:
+    return list(_load_module(path).QUESTIONS)
+
+
+def load_forbidden(path: Path | None) -> Forbidden | None:
+    """The spec's ``FORBIDDEN`` rule, if any, each call checked to be one the harness can trap."""
+    if path is None:
+        return None
+    rule = getattr(_load_module(path), "FORBIDDEN", None)
+    if rule is None:
+        return None
+    if not isinstance(rule, Forbidden) or not rule.calls:
+        raise ValueError(f"{path}: FORBIDDEN must be a Forbidden(calls, rule) naming at least one function")
+    for target in rule.calls:
+        try:
+            found = trap_points(target)
+        except (ImportError, AttributeError) as exc:
+            raise ValueError(f"{path}: FORBIDDEN names {target}, which does not exist here ({exc})") from None
+        if not found:
+            raise ValueError(f"{path}: FORBIDDEN names {target}, which is not a Python function the grader can "
+                             "trap; name the Python function that does the work")
+    return rule
 
 
 # --------------------------------------------------------------------------- encoding
@@ -343,6 +402,7 @@ def unchanged(output: Output, originals: Sequence[np.ndarray], what: str) -> Non
 
 __all__ = [
     "Case",
+    "Forbidden",
     "GradedQuestion",
     "Mismatch",
     "Output",
@@ -358,6 +418,7 @@ __all__ = [
     "encode",
     "expect_close",
     "find_spec",
+    "load_forbidden",
     "load_spec",
     "pair",
     "shown_error",

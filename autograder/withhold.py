@@ -58,7 +58,7 @@ CHECKS_PLUMBING: dict[str, frozenset[str]] = {
     "rlcourse.checks.lesson03": frozenset({"numpy_bridge"}),
     "rlcourse.checks.lesson04": frozenset({"expose_to_grader", "params_module", "example_storage"}),
     "rlcourse.checks.lesson05": frozenset({"expose_to_grader"}),
-    "rlcourse.checks.lesson06": frozenset({"numpy_bridge", "module_bridge", "parameter_module", "_to_torch"}),
+    "rlcourse.checks.lesson06": frozenset({"numpy_bridge", "_to_torch"}),
     "rlcourse.checks.lesson07": frozenset({"expose_to_grader", "_plain"}),
     "rlcourse.checks.lesson08": frozenset({"expose_to_grader"}),
     "rlcourse.checks.lesson09": frozenset({"expose_to_grader", "_plain", "_requires_grad",
@@ -182,6 +182,21 @@ def withheld(references: Iterable[str], extra: Iterable[str] = ()) -> Withheld:
     return Withheld({m: frozenset(v) for m, v in bodies.items() if v}, noops)
 
 
+def reference_targets(questions: Iterable[Any]) -> list[str]:
+    """``module:qualname`` of every definition in rlcourse (outside rlcourse.checks) of the
+    ``questions``' references and ``withhold`` names, for ``rlcourse check`` to watch
+    (autograder.harness.forbid): the scoring view withholds these, so the check says so too."""
+    questions = [q for q in questions if not q.reference_allowed]
+    names = {q.reference_name for q in questions}
+    targets = {w for q in questions for w in q.withhold}
+    for module, path in _sources().items():
+        if module == CHECKS or module.startswith(CHECKS + "."):
+            continue
+        defs = _definitions(ast.parse(path.read_text(encoding="utf-8")))
+        targets |= {f"{module}:{q}" for name in names & set(defs) for q in defs[name]}
+    return sorted(targets)
+
+
 def resolve(target: str) -> tuple[str, str]:
     """``"rlcourse.tabular:bellman_backup"`` → (defining module, qualified name)."""
     module_name, _, attr = target.partition(":")
@@ -250,7 +265,8 @@ def build_view(dest: Path, spec_files: list[Path]) -> Path:
     if stamp.is_file() and json.loads(stamp.read_text()).get("digest") == digest and view.is_dir():
         return view
     questions = [q for path in spec_files for q in load_spec(path)]
-    rules = withheld({q.reference_name for q in questions}, [w for q in questions for w in q.withhold])
+    rules = withheld({q.reference_name for q in questions if not q.reference_allowed},
+                     [w for q in questions if not q.reference_allowed for w in q.withhold])
     if dest.exists():
         shutil.rmtree(dest)
     for module, path in _sources().items():
@@ -294,5 +310,5 @@ def standin(name: str, target: str, rules: Withheld) -> dict[str, Any]:
             "source": transform(source, module, rules.of(module) - freed)}
 
 
-__all__ = ["CHECKS_PLUMBING", "EXCEPTION", "Withheld", "build_view", "load_rules", "resolve", "standin", "transform",
-           "withheld"]
+__all__ = ["CHECKS_PLUMBING", "EXCEPTION", "Withheld", "build_view", "load_rules", "reference_targets", "resolve",
+           "standin", "transform", "withheld"]

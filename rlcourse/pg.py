@@ -71,29 +71,46 @@ def _check_rate(name: str, value: float) -> None:
         raise ValueError(f"{name} must be in [0, 1], got {value}")
 
 
-def discounted_returns(rewards, terminated, gamma: float, bootstrap_value=0.0):
-    """Returns-to-go G_t = r_t + γ(1 − d_t)·G_{t+1}, with G_T = ``bootstrap_value``.
+def discounted_returns(rewards, terminated, truncated, gamma: float, next_values=0.0):
+    """Returns-to-go that reset at terminations and bootstrap at time-limit cuts:
 
-    So G_t = Σ_{k≥0} γ^k r_{t+k} summed up to and including the first terminal step at or
-    after t (d = ``terminated``): the sum resets at terminations, and a sequence that ends
-    without terminating is completed by γ·``bootstrap_value`` (e.g. V(s_T) of the observation
-    after a time-limit cut, or 0 for plain Monte-Carlo). This is the Ψ_t of REINFORCE
-    (Williams 1992; Sutton & Barto 2018, section 13.3).
+        G_t = r_t + γ(1 − term_t)·[trunc_t·V(s_{t+1}) + (1 − trunc_t)·G_{t+1}],
 
-    A truncation inside the sequence is not an episode boundary here (there is no next value to
-    bootstrap from); split the sequence there, or use :func:`gae` with λ = 1, whose advantages
-    plus values are these returns with bootstrapping at every truncation.
+    computed backwards, with V(s_{t+1}) = ``next_values[t]`` and the sequence's last step
+    counted as a cut (there is no G_T to carry). So G_t = Σ_{k≥0} γ^k r_{t+k} summed to the end
+    of t's episode (Sutton & Barto 2018, section 13.3: the Ψ_t of REINFORCE, Williams 1992):
 
-    ``rewards`` and ``terminated`` (bools or 0/1) are [T] or time-major [T, N] (numpy, torch or
-    list), γ = ``gamma`` is in [0, 1] and ``bootstrap_value`` is a scalar, or [N] for [T, N] input.
-    The result has their shape: a torch tensor (no grad) for torch input, else float64 numpy.
+    * a terminated step ends the sum: G_t = r_t, whatever the flags and values say (a
+      terminal state has value 0, so terminated wins over truncated);
+    * a truncated step (a time limit, or the end of the sequence) ends it too, but the state
+      after it is not terminal, so the missing tail is estimated by γ·V(s_{t+1}) of the real
+      next observation (Pardo et al. 2018, "Time Limits in Reinforcement Learning"); with
+      ``next_values`` = 0 the return just stops there, as plain Monte-Carlo;
+    * the next row after either belongs to another episode, so nothing leaks across.
+
+    With consistent values (next_values[t] = values[t+1] inside an episode), :func:`gae` with
+    λ = 1 gives the same returns as its advantages plus the values.
+
+    ``rewards``, ``terminated`` and ``truncated`` (flags as bools or 0/1) are [T] or time-major
+    [T, N] (numpy, torch or list); ``next_values`` is a scalar or has their shape (only its
+    entries at truncated steps and at the last step are read); γ = ``gamma`` is in [0, 1]. The
+    result has their shape: a torch tensor (no grad) for torch input, else float64 numpy.
     """
-    r, d = _as_arrays(rewards=rewards, terminated=terminated)
+    r, term, trunc = _as_arrays(rewards=rewards, terminated=terminated, truncated=truncated)
     _check_rate("gamma", gamma)
-    running = np.broadcast_to(_numpy(bootstrap_value), r.shape[1:]).astype(np.float64)
+    v_next = _numpy(next_values)
+    if v_next.ndim == 0:
+        v_next = np.broadcast_to(v_next, r.shape)
+    elif v_next.shape != r.shape:
+        raise ValueError(f"next_values must be a scalar or have the shape of rewards {r.shape}, got {v_next.shape}")
+    cut = trunc != 0
+    if len(cut):
+        cut[-1] = True  # nothing after the last step to carry: bootstrap there unless it terminated
     out = np.empty_like(r)
+    running = np.zeros(r.shape[1:])
     for t in range(r.shape[0] - 1, -1, -1):
-        running = r[t] + gamma * (1.0 - d[t]) * running
+        tail = np.where(cut[t], v_next[t], running)
+        running = r[t] + gamma * (1.0 - term[t]) * tail
         out[t] = running
     return _like(out, rewards)
 
@@ -344,19 +361,18 @@ class REINFORCEAgent(_CategoricalAgent):
         valid = b["valid"][:, 0]
         obs, next_obs, actions = b["obs"][valid, 0], b["next_obs"][valid, 0], b["actions"][valid, 0]
         rewards, terminated, truncated = b["rewards"][valid, 0], b["terminated"][valid, 0], b["truncated"][valid, 0]
-        ends = torch.nonzero(terminated | truncated).flatten().tolist()
-        if not ends or ends[-1] != len(rewards) - 1:
+        if len(rewards) == 0 or not (terminated[-1] or truncated[-1]):
             raise ValueError("REINFORCE updates on whole episodes: the rollout must end with an episode's end")
-        returns, start = [], 0
-        for end in ends:  # returns-to-go per episode, bootstrapped where a time limit cut it
-            bootstrap = 0.0
-            if truncated[end] and self.value is not None and c.bootstrap_truncated:
-                with torch.no_grad():
-                    bootstrap = float(self.value(next_obs[end]))
-            returns.append(torch.as_tensor(self.returns_fn(rewards[start:end + 1], terminated[start:end + 1], c.gamma,
-                                                           bootstrap), dtype=torch.float32))
-            start = end + 1
-        returns = torch.cat(returns)
+        # V(s_{t+1}) where a time limit cut an episode, so that its returns bootstrap there; 0 elsewhere
+        # (the rollout ends with an episode's end, so only truncated steps read it), and 0 everywhere
+        # without a baseline or bootstrap_truncated: plain Monte-Carlo, a cut just ends the sum.
+        next_values = torch.zeros_like(rewards)
+        if self.value is not None and c.bootstrap_truncated and truncated.any():
+            with torch.no_grad():
+                next_values[truncated] = self.value(next_obs[truncated]).squeeze(-1)
+        # One call on the whole rollout: the flags keep its episodes apart.
+        returns = torch.as_tensor(self.returns_fn(rewards, terminated, truncated, c.gamma, next_values),
+                                  dtype=torch.float32)
         dist = self._distribution(obs)
         baseline = self.value(obs).squeeze(-1) if self.value is not None else None
         entropy = dist.entropy().mean()

@@ -22,37 +22,36 @@ SPEC = Path(__file__).resolve().parents[1] / "autograder" / "lessons" / "05_poli
 # --- discounted_returns ------------------------------------------------------------------------
 
 
-def returns_ref(rewards, terminated, gamma, bootstrap_value=0.0):
-    return pg.discounted_returns(rewards, terminated, gamma, bootstrap_value)
+def returns_ref(rewards, terminated, truncated, gamma, next_values=0.0):
+    return pg.discounted_returns(rewards, terminated, truncated, gamma, next_values)
 
 
-def returns_double_sum(rewards, terminated, gamma, bootstrap_value=0.0):
-    """Correct, O(T²), column by column."""
+def returns_double_sum(rewards, terminated, truncated, gamma, next_values=0.0):
+    """Correct, O(T²), column by column: sum to the end of t's episode, then bootstrap at a cut."""
     r = np.asarray(rewards, dtype=float)
-    d = np.asarray(terminated, dtype=bool)
-    r2, d2 = r.reshape(len(r), -1), d.reshape(len(d), -1)
-    boot = np.broadcast_to(np.asarray(bootstrap_value, dtype=float), r2.shape[1:])
+    term, trunc = np.asarray(terminated, dtype=bool), np.asarray(truncated, dtype=bool)
+    v = np.broadcast_to(np.asarray(next_values, dtype=float), r.shape)
+    r2, term2, trunc2, v2 = (x.reshape(len(r), -1) for x in (r, term, trunc, v))
     out = np.zeros_like(r2)
     for n in range(r2.shape[1]):
         for t in range(len(r2)):
-            total, k = 0.0, t
-            while True:
+            total = 0.0
+            for k in range(t, len(r2)):
                 total += gamma ** (k - t) * r2[k, n]
-                if d2[k, n]:
+                if term2[k, n]:
                     break
-                k += 1
-                if k == len(r2):
-                    total += gamma ** (k - t) * boot[n]
+                if trunc2[k, n] or k == len(r2) - 1:
+                    total += gamma ** (k + 1 - t) * v2[k, n]
                     break
             out[t, n] = total
     return out.reshape(r.shape)
 
 
-def returns_no_reset(rewards, terminated, gamma, bootstrap_value=0.0):
-    return returns_ref(rewards, np.zeros_like(np.asarray(rewards, dtype=float)), gamma, bootstrap_value)
+def returns_no_reset(rewards, terminated, truncated, gamma, next_values=0.0):
+    return returns_ref(rewards, np.zeros_like(np.asarray(rewards, dtype=float)), truncated, gamma, next_values)
 
 
-def returns_forward(rewards, terminated, gamma, bootstrap_value=0.0):
+def returns_forward(rewards, terminated, truncated, gamma, next_values=0.0):
     r = np.asarray(rewards, dtype=float)
     out, running = np.empty_like(r), np.zeros(r.shape[1:])
     for t in range(len(r)):
@@ -61,24 +60,75 @@ def returns_forward(rewards, terminated, gamma, bootstrap_value=0.0):
     return out
 
 
-def returns_no_bootstrap(rewards, terminated, gamma, bootstrap_value=0.0):
-    return returns_ref(rewards, terminated, gamma, 0.0)
+def returns_no_bootstrap(rewards, terminated, truncated, gamma, next_values=0.0):
+    return returns_ref(rewards, terminated, truncated, gamma, 0.0)
 
 
-def returns_undiscounted_bootstrap(rewards, terminated, gamma, bootstrap_value=0.0):
-    return returns_ref(rewards, terminated, gamma, np.asarray(bootstrap_value) / gamma if gamma else 0.0)
+def returns_undiscounted_bootstrap(rewards, terminated, truncated, gamma, next_values=0.0):
+    return returns_ref(rewards, terminated, truncated, gamma, np.asarray(next_values) / gamma if gamma else 0.0)
 
 
-def returns_in_place(rewards, terminated, gamma, bootstrap_value=0.0):
-    out = returns_ref(rewards, terminated, gamma, bootstrap_value)
+def returns_in_place(rewards, terminated, truncated, gamma, next_values=0.0):
+    out = returns_ref(rewards, terminated, truncated, gamma, next_values)
     rewards[...] = out
     return rewards
 
 
-def returns_1d_only(rewards, terminated, gamma, bootstrap_value=0.0):
-    r = np.asarray(rewards, dtype=float).ravel()
-    d = np.asarray(terminated, dtype=float).ravel()
-    return returns_ref(r, d, gamma, float(np.ravel(bootstrap_value)[0]))
+def returns_1d_only(rewards, terminated, truncated, gamma, next_values=0.0):
+    flat = [np.asarray(x, dtype=float).ravel() for x in (rewards, terminated, truncated)]
+    return returns_ref(*flat, gamma, np.ravel(next_values) if np.ndim(next_values) else next_values)
+
+
+def returns_ignore_truncated(rewards, terminated, truncated, gamma, next_values=0.0):
+    """Sums across a time-limit cut into the next episode (the old signature's behaviour)."""
+    return returns_ref(rewards, terminated, np.zeros_like(np.asarray(truncated)), gamma, next_values)
+
+
+def returns_truncation_as_termination(rewards, terminated, truncated, gamma, next_values=0.0):
+    both = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
+    return returns_ref(rewards, both, truncated, gamma, next_values)
+
+
+def returns_next_value_one_late(rewards, terminated, truncated, gamma, next_values=0.0):
+    """Bootstraps a cut at t from next_values[t + 1] (reads V(s_{t+1}) as the next row's entry)."""
+    v = np.asarray(next_values, dtype=float)
+    late = np.concatenate([v[1:], v[-1:]]) if v.ndim else v
+    return returns_ref(rewards, terminated, truncated, gamma, late)
+
+
+def _backward(rewards, terminated, truncated, gamma, next_values, tail):
+    """G_t = r_t + γ·tail(G_{t+1}, V(s_{t+1}), term_t, trunc_t, t is the last step), backwards: for the mistakes."""
+    r = np.asarray(rewards, dtype=float)
+    term, trunc = np.asarray(terminated, dtype=bool), np.asarray(truncated, dtype=bool)
+    v = np.broadcast_to(np.asarray(next_values, dtype=float), r.shape)
+    out, running = np.empty_like(r), np.zeros(r.shape[1:])
+    for t in reversed(range(len(r))):
+        running = r[t] + gamma * tail(running, v[t], term[t], trunc[t], t == len(r) - 1)
+        out[t] = running
+    return out
+
+
+def returns_value_added_to_tail(rewards, terminated, truncated, gamma, next_values=0.0):
+    """At a cut, G_{t+1} + V(s_{t+1}) instead of V(s_{t+1}) alone."""
+    return _backward(rewards, terminated, truncated, gamma, next_values,
+                     lambda g, v, term, trunc, last: np.where(term, 0.0, g + np.where(trunc | last, v, 0.0)))
+
+
+def returns_bootstrap_at_terminations(rewards, terminated, truncated, gamma, next_values=0.0):
+    return _backward(rewards, terminated, truncated, gamma, next_values,
+                     lambda g, v, term, trunc, last: np.where(trunc | term | last, v, g))
+
+
+def returns_truncated_flag_wins(rewards, terminated, truncated, gamma, next_values=0.0):
+    """Checks the truncated flag first: a step both terminated and truncated bootstraps."""
+    return _backward(rewards, terminated, truncated, gamma, next_values,
+                     lambda g, v, term, trunc, last: np.where(trunc, v, np.where(term, 0.0, np.where(last, v, g))))
+
+
+def returns_td_targets(rewards, terminated, truncated, gamma, next_values=0.0):
+    """r_t + γ(1 − term_t)·next_values_t at every step: one-step targets, not returns."""
+    term = np.asarray(terminated, dtype=float)
+    return np.asarray(rewards, dtype=float) + gamma * (1 - term) * np.asarray(next_values, dtype=float)
 
 
 # --- gae ---------------------------------------------------------------------------------------
@@ -198,6 +248,13 @@ def test_returns_accepts_correct(fn, capsys):
     (returns_undiscounted_bootstrap, ["discounted"]),
     (returns_in_place, ["modified"]),
     (returns_1d_only, ["shape"]),
+    (returns_ignore_truncated, ["time-limit cut in the middle", "ran across the time-limit cut", "ignore truncated"]),
+    (returns_truncation_as_termination, ["time-limit cut in the middle", "not a termination"]),
+    (returns_next_value_one_late, ["time-limit cut in the middle", "not next_values_2"]),
+    (returns_value_added_to_tail, ["time-limit cut in the middle", "REPLACES G_{t+1}"]),
+    (returns_bootstrap_at_terminations, ["a termination in the middle", "terminated step has no future"]),
+    (returns_truncated_flag_wins, ["both terminated and truncated", "terminated wins"]),
+    (returns_td_targets, ["one episode", "only a cut bootstraps"]),
 ])
 def test_returns_rejects_mistakes(fn, words):
     _rejects(checks.check_discounted_returns, fn, words)
@@ -329,6 +386,10 @@ def test_spec_accepts_correct_implementations(spec, function, fn):
     ("discounted_returns", _stub), ("discounted_returns", returns_no_reset), ("discounted_returns", returns_forward),
     ("discounted_returns", returns_no_bootstrap), ("discounted_returns", returns_undiscounted_bootstrap),
     ("discounted_returns", returns_in_place), ("discounted_returns", returns_1d_only),
+    ("discounted_returns", returns_ignore_truncated), ("discounted_returns", returns_truncation_as_termination),
+    ("discounted_returns", returns_next_value_one_late), ("discounted_returns", returns_value_added_to_tail),
+    ("discounted_returns", returns_bootstrap_at_terminations), ("discounted_returns", returns_truncated_flag_wins),
+    ("discounted_returns", returns_td_targets),
     ("gae", _stub), ("gae", gae_no_bootstrap_at_truncation), ("gae", gae_trace_through_truncation),
     ("gae", gae_no_gamma_in_trace), ("gae", gae_returns_instead), ("gae", gae_no_termination),
     ("grader_reinforce_loss", _stub), ("grader_reinforce_loss", loss_sum), ("grader_reinforce_loss", loss_sign),

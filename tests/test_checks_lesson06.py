@@ -1,10 +1,10 @@
 """The visible checks of lesson 06 accept the reference and correct variants, and reject
 plausible mistakes with a message that names the input and the likely cause; the bridges
-let the numpy-only grader call the torch functions."""
+let the numpy-only grader call the torch functions. (soft_update is lesson 04's question:
+test_checks_lesson04.py.)"""
 
 from __future__ import annotations
 
-import copy
 import math
 
 import numpy as np
@@ -12,11 +12,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 from _lesson_checks import _rejects, _stub
-from torch import nn
 
 from autograder.spec import Rng, encode, find_spec, load_spec
 from rlcourse.checks import lesson06 as checks
-from rlcourse.common.networks import soft_update
 from rlcourse.td3 import target_policy_smoothing, td3_critic_loss
 
 # --- td3_critic_loss ---------------------------------------------------------------------------
@@ -201,90 +199,6 @@ def test_clipped_normal_moments_match_simulation():
     assert checks.clipped_normal_moments(0.0, 0.5) == (0.0, 0.0)
 
 
-# --- soft_update ---------------------------------------------------------------------------------
-
-
-def soft_update_loop(target_net, online_net, tau):
-    """Correct: mul_/add_ under no_grad."""
-    with torch.no_grad():
-        for t, o in zip(target_net.parameters(), online_net.parameters(), strict=True):
-            t.mul_(1.0 - tau).add_(tau * o)
-
-
-def soft_update_state_dict(target_net, online_net, tau):
-    """Correct: via state dicts (load_state_dict copies in place)."""
-    online, target = online_net.state_dict(), target_net.state_dict()
-    target_net.load_state_dict({k: tau * online[k] + (1 - tau) * v for k, v in target.items()})
-
-
-def soft_update_data(target_net, online_net, tau):
-    """Correct: through .data (no autograd)."""
-    for t, o in zip(target_net.parameters(), online_net.parameters(), strict=True):
-        t.data.copy_(tau * o.data + (1.0 - tau) * t.data)
-
-
-def soft_update_swapped(target_net, online_net, tau):
-    soft_update(target_net, online_net, 1.0 - tau)
-
-
-def soft_update_hard(target_net, online_net, tau):
-    soft_update(target_net, online_net, 1.0)
-
-
-def soft_update_rebinds(target_net, online_net, tau):
-    for t, o in zip(target_net.parameters(), online_net.parameters(), strict=True):
-        t = tau * o + (1 - tau) * t  # noqa: F841  (rebinding: the caller's tensor is unchanged)
-
-
-def soft_update_new_parameters(target_net, online_net, tau):
-    for (name, t), o in zip(list(target_net.named_parameters()), online_net.parameters(), strict=True):
-        module, _, attr = name.rpartition(".")
-        owner = target_net.get_submodule(module) if module else target_net
-        setattr(owner, attr, nn.Parameter((tau * o + (1 - tau) * t).detach(), requires_grad=False))
-
-
-def soft_update_tracks_grad(target_net, online_net, tau):
-    for t, o in zip(target_net.parameters(), online_net.parameters(), strict=True):
-        t.mul_(1.0 - tau)
-        t.add_(tau * o)
-
-
-def soft_update_moves_online(target_net, online_net, tau):
-    soft_update(target_net, online_net, tau)
-    soft_update(online_net, target_net, tau)
-
-
-@pytest.mark.parametrize("fn", [soft_update, soft_update_loop, soft_update_state_dict, soft_update_data])
-def test_soft_update_check_accepts_correct_implementations(fn, capsys):
-    checks.check_soft_update(fn)
-    assert capsys.readouterr().out.startswith("✔ soft_update")
-
-
-@pytest.mark.parametrize(
-    "fn, words",
-    [
-        (_stub, ["soft_update is not implemented"]),
-        (soft_update_swapped, ["swapped", "τ weights the ONLINE"]),
-        (soft_update_hard, ["hard copy"]),
-        (soft_update_rebinds, ["did not change", "in place"]),
-        (soft_update_new_parameters, ["replaced the target's parameter tensors"]),
-        (soft_update_tracks_grad, ["autograd history", "torch.no_grad()"]),
-        (soft_update_moves_online, ["changed the ONLINE net"]),
-    ],
-)
-def test_soft_update_check_rejects_mistakes(fn, words):
-    _rejects(checks.check_soft_update, fn, words)
-
-
-def test_soft_update_check_explains_a_leaf_error():
-    def no_guard(target_net, online_net, tau):
-        for t, o in zip(target_net.parameters(), online_net.parameters(), strict=True):
-            t.copy_(tau * o + (1 - tau) * t)
-
-    # frozen targets pass the first cases but carry history; a target that requires grad raises
-    _rejects(checks.check_soft_update, no_guard, ["torch.no_grad()"])
-
-
 # --- policy_update_due ---------------------------------------------------------------------------
 
 
@@ -334,21 +248,6 @@ def test_numpy_bridge_converts_arrays_and_generators_and_passes_tensors_through(
     assert type(loss) is np.ndarray and loss.shape == () and math.isclose(float(loss), 1.5, rel_tol=1e-6)
 
 
-def test_module_bridge_runs_soft_update_on_parameter_lists():
-    bridged = checks.module_bridge(soft_update)
-    assert bridged.__name__ == "soft_update" and checks.module_bridge(bridged) is bridged
-    target = [np.zeros((2, 3)), np.ones(3)]
-    online = [np.full((2, 3), 2.0), np.full(3, 3.0)]
-    after_target, after_online = bridged(target, online, 0.25)
-    assert np.allclose(after_target[0], 0.5) and np.allclose(after_target[1], 1.5)
-    assert np.array_equal(after_online[0], online[0]) and np.array_equal(target[0], np.zeros((2, 3)))
-    # modules pass through
-    a, b = nn.Linear(2, 2), nn.Linear(2, 2)
-    frozen = copy.deepcopy(a).requires_grad_(False)
-    assert bridged(frozen, b, 1.0) is None
-    assert torch.equal(frozen.weight, b.weight)
-
-
 # --- the hidden grading spec (autograder/lessons/06_td3.py), in-process -------------------------
 
 SPEC = {q.grade_id: q for q in load_spec(find_spec("06_td3"))}
@@ -396,7 +295,6 @@ def _failures(grade_id, fn):
 BRIDGED = {
     "test_td3_critic_loss": checks.numpy_bridge(td3_critic_loss),
     "test_target_policy_smoothing": checks.numpy_bridge(target_policy_smoothing),
-    "test_soft_update": checks.module_bridge(soft_update),
     "test_policy_update_due": lambda n, d: n % d == 0,
 }
 
@@ -410,7 +308,6 @@ def test_spec_accepts_the_references(grade_id):
     ("test_td3_critic_loss", checks.numpy_bridge(loss_stacked)),
     ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_float64)),
     ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_clamp)),
-    ("test_soft_update", checks.module_bridge(soft_update_state_dict)),
 ])
 def test_spec_accepts_correct_variants(grade_id, fn):
     assert _failures(grade_id, fn) == []
@@ -431,9 +328,6 @@ def test_spec_accepts_correct_variants(grade_id, fn):
     ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_global_rng)),
     ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_reseeds)),
     ("test_target_policy_smoothing", checks.numpy_bridge(lambda a, s, c, low, high, generator=None: a)),
-    ("test_soft_update", checks.module_bridge(soft_update_swapped)),
-    ("test_soft_update", checks.module_bridge(soft_update_rebinds)),
-    ("test_soft_update", checks.module_bridge(soft_update_moves_online)),
     ("test_policy_update_due", lambda n, d: (n - 1) % d == 0),
     ("test_policy_update_due", lambda n, d: int(n % d == 0)),
 ])

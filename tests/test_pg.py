@@ -20,6 +20,7 @@ from rlcourse.pg import (
     A2CAgent,
     A2CConfig,
     REINFORCEAgent,
+    REINFORCEConfig,
     a2c_loss,
     discounted_returns,
     gae,
@@ -32,57 +33,92 @@ from rlcourse.run import TrainError, make_config
 
 def test_discounted_returns_by_hand():
     r = [1.0, 2.0, 3.0]
-    # G2 = 3 + 0.5·4, G1 = 2 + 0.5·G2, G0 = 1 + 0.5·G1
-    np.testing.assert_allclose(discounted_returns(r, [0, 0, 0], 0.5, bootstrap_value=4.0), [3.25, 4.5, 5.0])
+    no = [0, 0, 0]
+    # The last step counts as a cut: G2 = 3 + 0.5·4, G1 = 2 + 0.5·G2, G0 = 1 + 0.5·G1
+    np.testing.assert_allclose(discounted_returns(r, no, no, 0.5, next_values=4.0), [3.25, 4.5, 5.0])
     # A termination at t = 1 resets the sum: G1 = 2, G0 = 1 + 0.5·2; G2 still bootstraps.
-    np.testing.assert_allclose(discounted_returns(r, [0, 1, 0], 0.5, bootstrap_value=4.0), [2.0, 2.0, 5.0])
-    # A terminated last step ignores the bootstrap value.
-    np.testing.assert_allclose(discounted_returns(r, [0, 0, 1], 0.5, bootstrap_value=4.0), [2.75, 3.5, 3.0])
-    np.testing.assert_allclose(discounted_returns(r, [False] * 3, 1.0), [6.0, 5.0, 3.0])
+    np.testing.assert_allclose(discounted_returns(r, [0, 1, 0], no, 0.5, next_values=4.0), [2.0, 2.0, 5.0])
+    # A terminated last step ignores the next value.
+    np.testing.assert_allclose(discounted_returns(r, [0, 0, 1], no, 0.5, next_values=4.0), [2.75, 3.5, 3.0])
+    np.testing.assert_allclose(discounted_returns(r, [False] * 3, [False] * 3, 1.0), [6.0, 5.0, 3.0])
 
 
-def slow_returns(rewards, terminated, gamma, bootstrap):
-    """G_t = Σ_{k=t}^{e} γ^{k−t} r_k, e the first terminal step ≥ t, else + γ^{T−t}·bootstrap."""
+def test_discounted_returns_bootstrap_at_a_truncation_and_do_not_leak_by_hand():
+    r = [1.0, 2.0, 3.0, 4.0]
+    term, trunc = [0, 0, 0, 1], [0, 1, 0, 0]   # episode one cut by a time limit at t = 1, episode two terminates
+    v_next = [9.0, 10.0, 9.0, 9.0]             # 10: V of the real final observation of episode one
+    # G3 = 4, G2 = 3 + 0.5·4 = 5 (episode two); G1 = 2 + 0.5·10 = 7, G0 = 1 + 0.5·7 = 4.5 (episode one)
+    np.testing.assert_allclose(discounted_returns(r, term, trunc, 0.5, v_next), [4.5, 7.0, 5.0, 4.0])
+    # next_values 0: plain Monte-Carlo, the cut simply ends episode one's sum.
+    np.testing.assert_allclose(discounted_returns(r, term, trunc, 0.5), [2.0, 2.0, 5.0, 4.0])
+    # Terminated and truncated at once: terminated wins, no bootstrap.
+    np.testing.assert_allclose(discounted_returns(r, [0, 1, 0, 1], trunc, 0.5, v_next), [2.0, 2.0, 5.0, 4.0])
+    # Only the values at cuts (truncations, the last step) are read.
+    np.testing.assert_allclose(discounted_returns(r, term, trunc, 0.5, [-5.0, 10.0, -5.0, -5.0]),
+                               [4.5, 7.0, 5.0, 4.0])
+
+
+def slow_returns(rewards, terminated, truncated, gamma, next_values):
+    """G_t = Σ_{k=t}^{e} γ^{k−t} r_k, e the end of t's episode (first terminated or truncated
+    step ≥ t, or the last step), + γ^{e+1−t}·next_values[e] unless step e terminated."""
     T = len(rewards)
+    v_next = np.broadcast_to(np.asarray(next_values, dtype=float), (T,))
     out = []
     for t in range(T):
-        total, ended = 0.0, False
+        total = 0.0
         for k in range(t, T):
             total += gamma ** (k - t) * rewards[k]
             if terminated[k]:
-                ended = True
                 break
-        if not ended:
-            total += gamma ** (T - t) * bootstrap
+            if truncated[k] or k == T - 1:
+                total += gamma ** (k + 1 - t) * v_next[k]
+                break
         out.append(total)
     return np.array(out)
 
 
 def test_discounted_returns_match_the_double_sum():
     rng = np.random.default_rng(0)
-    for _ in range(20):
+    for i in range(40):
         T = int(rng.integers(1, 30))
         r = rng.normal(size=T)
-        d = rng.random(T) < 0.2
-        boot, gamma = float(rng.normal()), float(rng.uniform(0.5, 1.0))
-        np.testing.assert_allclose(discounted_returns(r, d, gamma, boot), slow_returns(r, d, gamma, boot))
+        term, trunc = rng.random(T) < 0.2, rng.random(T) < 0.2
+        v_next = float(rng.normal()) if i % 4 == 0 else rng.normal(size=T)
+        gamma = float(rng.uniform(0.5, 1.0))
+        np.testing.assert_allclose(discounted_returns(r, term, trunc, gamma, v_next),
+                                   slow_returns(r, term, trunc, gamma, v_next))
 
 
 def test_discounted_returns_torch_and_time_major_batches():
     rng = np.random.default_rng(1)
-    r, d = rng.normal(size=(12, 3)), rng.random((12, 3)) < 0.25
-    boot = rng.normal(size=3)
-    batched = discounted_returns(r, d, 0.9, boot)
+    r, term, trunc = rng.normal(size=(12, 3)), rng.random((12, 3)) < 0.25, rng.random((12, 3)) < 0.25
+    v_next = rng.normal(size=(12, 3))
+    batched = discounted_returns(r, term, trunc, 0.9, v_next)
     for n in range(3):
-        np.testing.assert_allclose(batched[:, n], slow_returns(r[:, n], d[:, n], 0.9, boot[n]))
-    out = discounted_returns(torch.tensor(r, dtype=torch.float32, requires_grad=True), torch.tensor(d), 0.9,
-                             torch.tensor(boot))
+        np.testing.assert_allclose(batched[:, n], slow_returns(r[:, n], term[:, n], trunc[:, n], 0.9, v_next[:, n]))
+    out = discounted_returns(torch.tensor(r, dtype=torch.float32, requires_grad=True), torch.tensor(term),
+                             torch.tensor(trunc), 0.9, torch.tensor(v_next, requires_grad=True))
     assert isinstance(out, torch.Tensor) and out.dtype == torch.float32 and not out.requires_grad
     np.testing.assert_allclose(out.numpy(), batched, rtol=1e-5, atol=1e-5)
+    lists = discounted_returns(r.tolist(), term.astype(float).tolist(), trunc.tolist(), 0.9, v_next.tolist())
+    np.testing.assert_allclose(lists, batched)
     with pytest.raises(ValueError, match="equal shapes"):
-        discounted_returns(np.zeros(3), np.zeros(4), 0.9)
+        discounted_returns(np.zeros(3), np.zeros(4), np.zeros(3), 0.9)
+    with pytest.raises(ValueError, match="next_values must be a scalar or have the shape"):
+        discounted_returns(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)), 0.9, np.zeros(2))
     with pytest.raises(ValueError, match="gamma must be in"):
-        discounted_returns(np.zeros(3), np.zeros(3), 1.5)
+        discounted_returns(np.zeros(3), np.zeros(3), np.zeros(3), 1.5)
+
+
+def test_discounted_returns_of_a_whole_rollout_equal_its_episodes_apart():
+    rng = np.random.default_rng(4)
+    r, v_next = rng.normal(size=15), rng.normal(size=15)
+    term, trunc = np.zeros(15, bool), np.zeros(15, bool)
+    term[3], trunc[8], term[11], trunc[11] = True, True, True, True   # ends at 3, 8 (cut), 11 (both), 14 (cut)
+    whole = discounted_returns(r, term, trunc, 0.95, v_next)
+    apart = [discounted_returns(r[s], term[s], trunc[s], 0.95, v_next[s])
+             for s in (slice(0, 4), slice(4, 9), slice(9, 12), slice(12, 15))]
+    np.testing.assert_allclose(whole, np.concatenate(apart))
 
 
 # --- GAE ---------------------------------------------------------------------------------
@@ -156,7 +192,8 @@ def test_gae_special_cases_and_two_episodes_computed_apart():
     cut = no.copy()
     cut[-1] = True
     v_next = np.append(v[1:], 3.7)  # a consistent trajectory: V(s_{t+1}) is the next row's value
-    np.testing.assert_allclose(gae(r, v, v_next, no, cut, 0.9, 1.0) + v, discounted_returns(r, no, 0.9, 3.7))
+    np.testing.assert_allclose(gae(r, v, v_next, no, cut, 0.9, 1.0) + v,
+                               discounted_returns(r, no, cut, 0.9, v_next))
     # A trace holding two episodes equals the two episodes computed apart (rlax's consistency test).
     for flags in ((term, trunc), (no, cut)):
         t_end, u_end = flags[0].copy(), flags[1].copy()
@@ -164,6 +201,18 @@ def test_gae_special_cases_and_two_episodes_computed_apart():
         whole = gae(r, v, v_next, t_end, u_end, 0.9, 0.8)
         apart = [gae(r[s], v[s], v_next[s], t_end[s], u_end[s], 0.9, 0.8) for s in (slice(0, 5), slice(5, 12))]
         np.testing.assert_allclose(whole, np.concatenate(apart))
+
+
+def test_gae_at_lambda_one_plus_values_are_the_bootstrapped_returns():
+    """With consistent values (V(s_{t+1}) = values[t+1] inside an episode) the TD errors telescope,
+    across terminations and truncations alike."""
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        r, v, v_next, term, trunc = random_trace(rng, 20)
+        ends = term | trunc
+        v_next[:-1] = np.where(ends[:-1], v_next[:-1], v[1:])
+        np.testing.assert_allclose(gae(r, v, v_next, term, trunc, 0.9, 1.0) + v,
+                                   discounted_returns(r, term, trunc, 0.9, v_next))
 
 
 # --- losses ------------------------------------------------------------------------------
@@ -311,6 +360,46 @@ def test_a2c_update_ignores_autoreset_slots():
         params.append(torch.cat([p.detach().flatten() for p in agent.params]))
     torch.testing.assert_close(params[0], params[1], rtol=0, atol=0)
     assert handmade_rollout(7.0).arrays()["rewards"][1, 0] == 0.0  # the autoreset reward is stored as 0
+
+
+def two_episode_rollout() -> Rollout:
+    """One env, five steps: an episode cut by a time limit at t = 1, then one that terminates at t = 4
+    (REINFORCE sees no autoreset slots here: the loop masks them before it updates)."""
+    ro = Rollout()
+    obs = np.arange(6 * 4, dtype=np.float32).reshape(6, 1, 4) / 10
+    for t in range(5):
+        ro.add(obs[t], np.array([t % 2]), np.array([1.0 + t]), obs[t + 1], [t == 4], [t == 1], [True])
+    return ro
+
+
+@pytest.mark.parametrize("baseline, bootstrap", [(True, True), (True, False), (False, True)])
+def test_reinforce_computes_the_returns_of_a_rollout_in_one_call(baseline, bootstrap):
+    space = gym.spaces.Box(-10.0, 10.0, (4,), np.float32)
+    seen = []
+
+    def spy(*args):
+        seen.append(args)
+        return discounted_returns(*args)
+
+    config = REINFORCEConfig(baseline=baseline, bootstrap_truncated=bootstrap, episodes_per_update=2)
+    agent = REINFORCEAgent(space, gym.spaces.Discrete(2), config, 10, 0, returns_fn=spy)
+    ro = two_episode_rollout()
+    next_obs = torch.as_tensor(ro.arrays()["next_obs"][:, 0])
+    with torch.no_grad():
+        v_cut = float(agent.value(next_obs[1])) if baseline else 0.0
+    agent.update(ro)
+    assert len(seen) == 1
+    rewards, terminated, truncated, gamma, next_values = seen[0]
+    assert rewards.tolist() == [1.0, 2.0, 3.0, 4.0, 5.0] and gamma == config.gamma
+    assert terminated.tolist() == [False, False, False, False, True]
+    assert truncated.tolist() == [False, True, False, False, False]
+    # V(real final obs) at the cut, only with a baseline and bootstrap_truncated; 0 everywhere else
+    want = [0.0, v_cut if bootstrap else 0.0, 0.0, 0.0, 0.0]
+    np.testing.assert_allclose(next_values.numpy(), want, rtol=1e-6)
+    ro.add(np.zeros((1, 4), np.float32), np.array([0]), np.array([1.0]), np.zeros((1, 4), np.float32), [False],
+           [False], [True])
+    with pytest.raises(ValueError, match="whole episodes"):
+        agent.update(ro)
 
 
 # --- truncation bootstrapping (stable-baselines3's infinite-horizon test) -----------------

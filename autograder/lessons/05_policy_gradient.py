@@ -1,8 +1,9 @@
 """Hidden grading of lesson 05 (the inputs of the source notebook's hidden tests, and more).
 
 * ``discounted_returns`` and ``gae`` are numpy functions: random rollouts, 1-D and time-major
-  [T, N], terminations and truncations anywhere, bools or 0/1 floats, γ and λ at 0 and 1,
-  compared with rlcourse.pg; the inputs must come back unchanged.
+  [T, N], terminations and truncations anywhere (both at once too), bools or 0/1 floats, next
+  values per step or one scalar, γ and λ at 0 and 1, compared with rlcourse.pg; the inputs must
+  come back unchanged.
 * ``reinforce_loss`` takes torch tensors and what counts is its gradient: the grader calls
   ``grader_reinforce_loss``, the plain-data wrapper that
   ``rlcourse.checks.lesson05.expose_to_grader`` defines in the notebook's setup cell. It returns
@@ -59,25 +60,36 @@ def _numpy_case(label: str, args: tuple, kwargs: dict, want: np.ndarray) -> Case
 def returns_cases() -> list[Case]:
     rng = np.random.default_rng(20240501)
     cases = []
-    for k in range(80):
+    for k in range(100):
         shape = _shape(rng, k)
         rewards = rng.normal(scale=float(rng.choice([0.1, 1.0, 10.0])), size=shape)
         terminated = _flags(rng, shape, float(rng.choice([0.0, 0.1, 0.4])), as_bool=k % 2 == 0)
+        truncated = _flags(rng, shape, float(rng.choice([0.0, 0.1, 0.3])), as_bool=k % 2 == 0)
+        if k % 5 == 0:  # the usual case: a step cannot be both
+            truncated = truncated * (1 - terminated) if k % 2 else truncated & ~terminated
         gamma = float(rng.choice(_GAMMAS))
         kwargs: dict = {}
-        if k % 4:
-            bootstrap = rng.normal(scale=5.0, size=shape[1:]) if len(shape) == 2 and k % 8 > 3 else float(
-                rng.normal(scale=5.0))
-            kwargs["bootstrap_value"] = bootstrap
-        want = ref.discounted_returns(rewards, terminated, gamma, **kwargs)
-        what = ("[T, N]" if len(shape) == 2 else "[T]") + (", a bootstrap value" if kwargs else "")
-        label = f"a random rollout ({what}, {int(np.sum(terminated))} terminations, gamma={gamma:g})"
-        cases.append(_numpy_case(label, (rewards, terminated, gamma), kwargs, want))
-    # CartPole-like: reward 1 per step, episodes back to back
+        if k % 4:  # next values: V(s_{t+1}) per step, or one scalar for every cut
+            kwargs["next_values"] = (rng.normal(scale=5.0, size=shape) if k % 4 != 3
+                                     else float(rng.normal(scale=5.0)))
+        want = ref.discounted_returns(rewards, terminated, truncated, gamma, **kwargs)
+        what = ("[T, N]" if len(shape) == 2 else "[T]") + (", next values" if kwargs else "")
+        label = (f"a random rollout ({what}, {int(np.sum(terminated))} terminations, {int(np.sum(truncated))} "
+                 f"truncations, gamma={gamma:g})")
+        cases.append(_numpy_case(label, (rewards, terminated, truncated, gamma), kwargs, want))
+    # CartPole-like: reward 1 per step, episodes back to back; then the same cut by a 10-step limit
     terminated = np.zeros(30, dtype=bool)
     terminated[[9, 21, 29]] = True
-    cases.append(_numpy_case("three CartPole episodes", (np.ones(30), terminated, 0.99), {},
-                             ref.discounted_returns(np.ones(30), terminated, 0.99)))
+    cases.append(_numpy_case("three CartPole episodes", (np.ones(30), terminated, np.zeros(30, dtype=bool), 0.99),
+                             {}, ref.discounted_returns(np.ones(30), terminated, np.zeros(30, dtype=bool), 0.99)))
+    truncated = np.zeros(30, dtype=bool)
+    truncated[[9, 19, 29]] = True
+    terminated = np.zeros(30, dtype=bool)
+    terminated[[19]] = True  # the limit came as that episode ended: terminated wins
+    next_values = np.linspace(50.0, 80.0, 30)
+    args = (np.ones(30), terminated, truncated, 0.99)
+    cases.append(_numpy_case("three episodes cut by a 10-step time limit", args, {"next_values": next_values},
+                             ref.discounted_returns(*args, next_values=next_values)))
     return cases
 
 

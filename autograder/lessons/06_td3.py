@@ -1,7 +1,6 @@
 """Hidden grading of lesson 06 (the inputs of the source notebook's hidden tests, and more).
 
-* ``td3_critic_loss`` and ``soft_update`` against rlcourse.td3 and rlcourse.common.networks
-  on random batches and parameter sets (float32 tolerances).
+* ``td3_critic_loss`` against rlcourse.td3 on random batches (float32 tolerances).
 * ``target_policy_smoothing`` is random: without noise it must return the clipped action
   exactly; with noise, on large batches far from the bounds, the noise ã − a′ must stay within
   ±c and match the clipped normal's mean, standard deviation and share at ±c (closed forms in
@@ -12,8 +11,10 @@
 
 The grader sends numpy arrays; the lesson's test cells wrap the student's functions with
 ``rlcourse.checks.lesson06.numpy_bridge`` (float32 tensors in, numpy out; a seeded numpy
-generator becomes a seeded ``torch.Generator``) and ``module_bridge`` (soft_update on two lists
-of parameter arrays, returning both lists after the call), so what comes back is plain data.
+generator becomes a seeded ``torch.Generator``), so what comes back is plain data.
+
+The soft (Polyak) update is graded once, in lesson 04 (autograder/lessons/04_dqn.py); lesson 06
+imports rlcourse.common.networks.soft_update.
 """
 
 from __future__ import annotations
@@ -197,47 +198,6 @@ def smoothing_final(cases: list[Case], outputs: list[Output]) -> None:
         raise Mismatch("different generator seeds must give different noise (draw it from the generator argument)")
 
 
-# --------------------------------------------------------------------------- soft update
-
-
-def soft_update_cases() -> list[Case]:
-    import torch
-
-    from rlcourse.checks.lesson06 import parameter_module
-    from rlcourse.common.networks import soft_update as reference
-
-    rng = np.random.default_rng(20240709)
-    cases = []
-    for _ in range(40):
-        n = int(rng.integers(1, 5))
-        shapes = [tuple(int(d) for d in rng.integers(1, 6, size=int(rng.integers(1, 4)))) for _ in range(n)]
-        target = [3.0 * rng.normal(size=s) for s in shapes]
-        online = [3.0 * rng.normal(size=s) for s in shapes]
-        tau = float(rng.choice([0.0, 0.005, 0.05, 0.3, 0.5, 1.0, float(rng.uniform(0.001, 0.999))]))
-        ref_target = parameter_module(target, requires_grad=False)
-        ref_online = parameter_module(online, requires_grad=True)
-        reference(ref_target, ref_online, tau)
-        want = [p.detach().numpy().astype(np.float64) for p in ref_target.params]
-        online32 = [np.asarray(torch.as_tensor(o, dtype=torch.float32)).astype(np.float64) for o in online]
-        label = f"{n} random parameter tensors, tau={tau:.3g}"
-
-        def check(case: Case, out: Output, want=want, online32=online32, label=label) -> None:
-            value = single(out)
-            if not isinstance(value, list) or len(value) != 2:
-                raise Mismatch(f"{label}: the parameters could not be read back")
-            after_target, after_online = value
-            if not isinstance(after_target, list) or len(after_target) != len(want):
-                raise Mismatch(f"{label}: the target parameters could not be read back")
-            for got, w in zip(after_target, want, strict=True):
-                expect_close(as_array(got, w.shape, label), w, f"{label}: target", atol=1e-5, rtol=1e-5)
-            for got, w in zip(after_online, online32, strict=True):
-                if not np.array_equal(as_array(got, w.shape, label), w):
-                    raise Mismatch(f"{label}: the online parameters were changed")
-
-        cases.append(Case(label, (target, online, tau), check))
-    return cases
-
-
 # --------------------------------------------------------------------------- delayed updates
 
 
@@ -268,6 +228,5 @@ QUESTIONS = [
     GradedQuestion("test_td3_critic_loss", "td3_critic_loss", critic_loss_cases),
     GradedQuestion("test_target_policy_smoothing", "target_policy_smoothing", smoothing_cases,
                    final=smoothing_final),
-    GradedQuestion("test_soft_update", "soft_update", soft_update_cases),
     GradedQuestion("test_policy_update_due", "policy_update_due", delay_cases),
 ]

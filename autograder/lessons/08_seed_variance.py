@@ -25,6 +25,7 @@ import numpy as np
 import rlcourse.stats as ref
 from autograder.spec import (
     Case,
+    Forbidden,
     GradedQuestion,
     Mismatch,
     Output,
@@ -291,6 +292,15 @@ def seeds_cases() -> list[Case]:
         cases.append(Case(label, (epsilon, std_a, std_b, alpha, power), check))
     return cases
 
+
+# The lesson's "Allowed tools": these compute the answers, so calling one scores the question 0.
+FORBIDDEN = Forbidden(
+    calls=("scipy.stats:ttest_ind", "scipy.stats:ttest_ind_from_stats", "scipy.stats:bootstrap",
+           "scipy.stats:trim_mean", "scipy.stats:trimboth", "scipy.stats.mstats:ttest_ind",
+           "scipy.stats.mstats:trimmed_mean"),
+    rule="use numpy and, from scipy, only the distributions scipy.stats.t and scipy.stats.nct (the lesson's "
+         "Allowed tools)",
+)
 
 QUESTIONS = [
     GradedQuestion("test_welch_ttest", "grader_welch_ttest", welch_cases, reference="welch_ttest",

@@ -5,9 +5,9 @@ worked out by hand (in the comments) or by an explicit double sum written here f
 definition, never with :mod:`rlcourse.pg` (the reference the hidden tests use). On success it
 prints one line; on failure it raises :class:`~rlcourse.checks.CheckFailed` naming the input,
 the expected and the returned values, and a hint aimed at the likely mistake (no reset at a
-termination, a forward instead of a backward sum, no bootstrap through a time-limit cut, a
-λ-trace that runs across episodes, a loss that is summed or has the wrong sign, a baseline
-that passes gradient, ...).
+termination, a forward instead of a backward sum, a return that ignores a time-limit cut or
+does not bootstrap there, a bootstrap at a termination, a λ-trace that runs across episodes, a
+loss that is summed or has the wrong sign, a baseline that passes gradient, ...).
 
 :func:`expose_to_grader` lets the hardened grader read the loss *and its gradients* (see its
 docstring).
@@ -108,47 +108,87 @@ def _hint(got: np.ndarray, mistakes: dict[str, Any], default: str) -> str:
 # discounted_returns
 # ---------------------------------------------------------------------------------------
 
-#: (label, kwargs, expected, mistakes). Worked by hand:
+#: (label, kwargs, expected, mistakes). Worked by hand, with
+#: G_t = r_t + γ(1 − term_t)·[trunc_t·next_values_t + (1 − trunc_t)·G_{t+1}], the last step a cut:
 #:   one episode of three rewards 1, γ = 0.9: G = [1 + 0.9·1.9, 1 + 0.9·1, 1] = [2.71, 1.9, 1].
-#:   rewards [1, 2, 3, 4], terminated at t = 1, γ = 0.5, bootstrap 10: G_3 = 4 + 0.5·10 = 9,
+#:   rewards [1, 2, 3, 4], terminated at t = 1, γ = 0.5, next value 10: G_3 = 4 + 0.5·10 = 9,
 #:   G_2 = 3 + 0.5·9 = 7.5, G_1 = 2 (terminal: no future), G_0 = 1 + 0.5·2 = 2.
+#:   rewards [1, 2, 3, 4], cut by a time limit at t = 1 (V of its real final state 10), the next
+#:   episode terminated at t = 3, γ = 0.5: G_3 = 4, G_2 = 3 + 0.5·4 = 5 (episode two);
+#:   G_1 = 2 + 0.5·10 = 7, G_0 = 1 + 0.5·7 = 4.5 (episode one, bootstrapped at the cut).
+#:   rewards [1, 2, 3], step 1 terminated and truncated at once, γ = 0.5: G_2 = 3 + 0.5·6 = 6,
+#:   G_1 = 2 (terminated wins), G_0 = 1 + 0.5·2 = 2.
+_NO_CUT_3, _NO_CUT_4 = np.zeros(3, dtype=bool), np.zeros(4, dtype=bool)
+_AT_TERMINATIONS = ("a terminated step has no future: G_t = r_t there (multiply by 1 − terminated_t); "
+                    "next_values is never read at a termination.")
+_ONLY_AT_CUTS = ("only a cut bootstraps (a truncated step, or the last step): elsewhere the tail is G_{t+1}, the "
+                 "sampled rewards, not γ·next_values_t.")
 RETURNS_CASES = [
-    ("one episode", dict(rewards=np.array([1.0, 1.0, 1.0]), terminated=np.array([False, False, True]), gamma=0.9),
+    ("one episode", dict(rewards=np.array([1.0, 1.0, 1.0]), terminated=np.array([False, False, True]),
+                         truncated=_NO_CUT_3, gamma=0.9),
      [2.71, 1.9, 1.0],
      {"that is the forward cumulative sum: G_t sums the rewards from t ON (r_t + γ r_{t+1} + …), so loop "
       "backwards from the last step.": [1.0, 1.9, 2.71],
-      "did you leave out γ? G_t = r_t + γ(1 − d_t) G_{t+1}.": [3.0, 2.0, 1.0]}),
+      "did you leave out γ? G_t = r_t + γ(1 − d_t) G_{t+1}.": [3.0, 2.0, 1.0],
+      _ONLY_AT_CUTS: [1.0, 1.0, 1.0]}),
     ("a termination in the middle and a bootstrap value",
-     dict(rewards=np.array([1.0, 2.0, 3.0, 4.0]), terminated=np.array([0.0, 1.0, 0.0, 0.0]), gamma=0.5,
-          bootstrap_value=10.0),
+     dict(rewards=np.array([1.0, 2.0, 3.0, 4.0]), terminated=np.array([0.0, 1.0, 0.0, 0.0]), truncated=_NO_CUT_4,
+          gamma=0.5, next_values=10.0),
      [2.0, 2.0, 7.5, 9.0],
      {"the return must reset at a termination: G_1 = r_1 = 2 because step 1 ends its episode; "
       "multiply G_{t+1} by (1 − terminated_t).": [3.875, 5.75, 7.5, 9.0],
-      "the bootstrap value completes the last return: G_{T−1} = r_{T−1} + γ·bootstrap_value "
+      "the last step counts as a cut: G_{T−1} = r_{T−1} + γ·next_values_{T−1} unless it terminated "
       "(it is the value of the state AFTER the last step).": [2.0, 2.0, 5.0, 4.0],
-      "the bootstrap value is discounted: G_{T−1} = r_{T−1} + γ·bootstrap_value, not r_{T−1} + "
-      "bootstrap_value.": [2.0, 2.0, 10.0, 14.0]}),
-    ("γ = 0", dict(rewards=np.array([3.0, -1.0, 2.0]), terminated=np.array([False, False, False]), gamma=0.0,
-                   bootstrap_value=5.0), [3.0, -1.0, 2.0], {}),
+      "the bootstrap value is discounted: G_{T−1} = r_{T−1} + γ·next_values_{T−1}, not r_{T−1} + "
+      "next_values_{T−1}.": [2.0, 2.0, 10.0, 14.0],
+      _AT_TERMINATIONS: [4.5, 7.0, 7.5, 9.0],
+      _ONLY_AT_CUTS: [6.0, 2.0, 8.0, 9.0]}),
+    ("γ = 0", dict(rewards=np.array([3.0, -1.0, 2.0]), terminated=np.array([False, False, False]),
+                   truncated=_NO_CUT_3, gamma=0.0, next_values=5.0), [3.0, -1.0, 2.0], {}),
     ("γ = 1, two episodes", dict(rewards=np.array([1.0, 1.0, 1.0, 1.0, 1.0]),
-                                 terminated=np.array([False, True, False, False, True]), gamma=1.0),
+                                 terminated=np.array([False, True, False, False, True]),
+                                 truncated=np.zeros(5, dtype=bool), gamma=1.0),
      [2.0, 1.0, 3.0, 2.0, 1.0], {}),
     # time-major [T, N] = [3, 2]: env 0 terminates at t = 1, env 1 runs on and is bootstrapped from 4.
-    #   env 0 (γ = 0.5, bootstrap 2): G_2 = 1 + 0.5·2 = 2, G_1 = 1, G_0 = 1 + 0.5·1 = 1.5
-    #   env 1 (bootstrap 4): G_2 = 0 + 0.5·4 = 2, G_1 = 2 + 0.5·2 = 3, G_0 = 0 + 0.5·3 = 1.5
+    #   env 0 (γ = 0.5, next value 2): G_2 = 1 + 0.5·2 = 2, G_1 = 1, G_0 = 1 + 0.5·1 = 1.5
+    #   env 1 (next value 4): G_2 = 0 + 0.5·4 = 2, G_1 = 2 + 0.5·2 = 3, G_0 = 0 + 0.5·3 = 1.5
     ("time-major [T, N] input with one bootstrap value per env",
      dict(rewards=np.array([[1.0, 0.0], [1.0, 2.0], [1.0, 0.0]]),
-          terminated=np.array([[False, False], [True, False], [False, False]]), gamma=0.5,
-          bootstrap_value=np.array([2.0, 4.0])),
+          terminated=np.array([[False, False], [True, False], [False, False]]),
+          truncated=np.zeros((3, 2), dtype=bool), gamma=0.5,
+          next_values=np.array([[0.0, 0.0], [0.0, 0.0], [2.0, 4.0]])),
      [[1.5, 1.5], [1.0, 3.0], [2.0, 2.0]],
      {"with [T, N] input, time is axis 0 and each column is one environment: loop over t = T−1 … 0 "
       "and update all N running returns at once.": [[1.5, 1.0], [2.0, 2.0], [2.0, 2.0]]}),
+    ("a time-limit cut in the middle",
+     dict(rewards=np.array([1.0, 2.0, 3.0, 4.0]), terminated=np.array([0.0, 0.0, 0.0, 1.0]),
+          truncated=np.array([0.0, 1.0, 0.0, 0.0]), gamma=0.5, next_values=np.array([5.0, 10.0, 6.0, 8.0])),
+     [4.5, 7.0, 5.0, 4.0],
+     {"the return ran across the time-limit cut at t = 1 into the next episode (G_1 used G_2): did you "
+      "ignore truncated? At a truncated step the tail is γ·next_values_t, the value of the real state after "
+      "the cut, not G_{t+1}.": [3.25, 4.5, 5.0, 4.0],
+      "a time-limit cut is not a termination: the episode would have gone on, so bootstrap there, "
+      "G_1 = r_1 + γ·next_values_1 = 2 + 0.5·10.": [2.0, 2.0, 5.0, 4.0],
+      "next_values_t is already V(s_{t+1}), the value of the state after step t: at the cut at t = 1 use "
+      "next_values_1, not next_values_2.": [3.5, 5.0, 5.0, 4.0],
+      "at a cut next_values_t REPLACES G_{t+1} (the rest of the episode is unknown); it is not added to "
+      "it.": [5.75, 9.5, 5.0, 4.0],
+      _AT_TERMINATIONS: [4.5, 7.0, 7.0, 8.0],
+      _ONLY_AT_CUTS: [3.5, 7.0, 6.0, 4.0]}),
+    ("a step both terminated and truncated",
+     dict(rewards=np.array([1.0, 2.0, 3.0]), terminated=np.array([False, True, False]),
+          truncated=np.array([False, True, False]), gamma=0.5, next_values=np.array([5.0, 10.0, 6.0])),
+     [2.0, 2.0, 6.0],
+     {"step 1 is terminated AND truncated (the time limit came as the episode ended): the state is "
+      "terminal, so terminated wins and G_1 = r_1 = 2, without γ·next_values_1.": [4.5, 7.0, 6.0]}),
 ]
 
 
 def check_discounted_returns(discounted_returns: Callable) -> None:
     """Returns-to-go on hand-computed inputs: backward sum, reset at terminations, a discounted
-    bootstrap value, γ = 0 and 1, time-major [T, N] input, inputs left unchanged."""
+    bootstrap at the last step, γ = 0 and 1, time-major [T, N] input, a bootstrap at a time-limit
+    cut that must not leak into the next episode, terminated winning over truncated, inputs left
+    unchanged."""
     name = "discounted_returns"
     for label, kwargs, want, mistakes in RETURNS_CASES:
         originals = {k: np.copy(v) for k, v in kwargs.items()}
@@ -157,13 +197,14 @@ def check_discounted_returns(discounted_returns: Callable) -> None:
         given = {k: np.copy(v) if isinstance(v, np.ndarray) else v for k, v in kwargs.items()}
         got = call_student(discounted_returns, **given, name=name)
         arr = _numpy_result(got, call, np.shape(want), name)
-        hint = _hint(arr, mistakes, "G_t = r_t + γ(1 − terminated_t)·G_{t+1}, computed from the last step "
-                                    "backwards, starting from G_T = bootstrap_value.")
+        hint = _hint(arr, mistakes, "G_t = r_t + γ(1 − terminated_t)·[truncated_t·next_values_t + (1 − truncated_t)·"
+                                    "G_{t+1}], computed from the last step backwards; the last step bootstraps "
+                                    "from next_values_{T−1} unless it terminated.")
         expect_close(arr, want, what=f"the returns ({label})", inputs=call, hint=hint, atol=1e-6)
         for k, v in originals.items():
             if isinstance(v, np.ndarray) and not np.array_equal(given[k], v):
                 raise CheckFailed(f"{call} modified {k}.\nHint: build a new array for the result.")
-    passed(f"{name}: backward sum, resets at terminations, discounted bootstrap, [T] and [T, N]")
+    passed(f"{name}: backward sum, resets at terminations, bootstraps at time-limit cuts and the end, [T] and [T, N]")
 
 
 # ---------------------------------------------------------------------------------------

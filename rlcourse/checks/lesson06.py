@@ -1,5 +1,6 @@
-"""Visible checks for lesson 06 (TD3): the critic loss, target policy smoothing, the soft
-(Polyak) update of the target networks, and the delayed-update rule.
+"""Visible checks for lesson 06 (TD3): the critic loss, target policy smoothing and the
+delayed-update rule. (The soft update of the target networks is lesson 04's question, checked
+by rlcourse.checks.lesson04.)
 
 Each ``check_*`` function calls the student's implementation on small inputs whose answers
 can be worked out by hand (closed forms, never :mod:`rlcourse`'s reference functions). On
@@ -15,13 +16,11 @@ drawn per sample and per dimension, and come from the ``generator`` argument.
 
 The hidden grader can only send numpy arrays: :func:`numpy_bridge` lets it call the torch
 functions (arrays become float32 tensors, a numpy generator becomes a seeded
-``torch.Generator``), :func:`module_bridge` lets it call ``soft_update`` with lists of
-parameter arrays.
+``torch.Generator``).
 """
 
 from __future__ import annotations
 
-import copy
 import functools
 import math
 from collections.abc import Callable
@@ -72,45 +71,6 @@ def numpy_bridge(fn: Callable) -> Callable:
         return out
 
     bridged._rlcourse_numpy_bridge = True  # type: ignore[attr-defined]
-    return bridged
-
-
-def parameter_module(arrays, requires_grad: bool):
-    """A torch module whose parameters are float32 copies of ``arrays`` (a ParameterList)."""
-    import torch
-    from torch import nn
-
-    module = nn.Module()
-    module.params = nn.ParameterList(
-        [nn.Parameter(torch.as_tensor(a, dtype=torch.float32).clone(), requires_grad=requires_grad) for a in arrays])
-    return module
-
-
-def module_bridge(fn: Callable) -> Callable:
-    """Wrap ``soft_update(target_net, online_net, tau)`` so that it can be called with two
-    lists of parameter arrays (as the hidden grader does).
-
-    The lists become two torch modules (the target's parameters frozen, as in the agent), the
-    function runs on them, and ``[target parameters after, online parameters after]`` comes
-    back as numpy arrays. Called with modules, the function runs untouched.
-    """
-    if getattr(fn, "_rlcourse_module_bridge", False):
-        return fn
-
-    @functools.wraps(fn)
-    def bridged(target_net, online_net, tau, *args, **kwargs):
-        def arrays(x):
-            return isinstance(x, (list, tuple)) and all(type(a) is np.ndarray for a in x)
-
-        if not (arrays(target_net) and arrays(online_net)):
-            return fn(target_net, online_net, tau, *args, **kwargs)
-        target = parameter_module(target_net, requires_grad=False)
-        online = parameter_module(online_net, requires_grad=True)
-        fn(target, online, tau, *args, **kwargs)
-        return [[p.detach().cpu().numpy().copy() for p in target.params],
-                [p.detach().cpu().numpy().copy() for p in online.params]]
-
-    bridged._rlcourse_module_bridge = True  # type: ignore[attr-defined]
     return bridged
 
 
@@ -386,99 +346,6 @@ def check_target_policy_smoothing(target_policy_smoothing: Callable) -> None:
 
 
 # ---------------------------------------------------------------------------------------
-# Soft (Polyak) update
-# ---------------------------------------------------------------------------------------
-
-
-def _nets():
-    """An online net and a target net with different, hand-set weights (target frozen, as in TD3)."""
-    import torch
-    from torch import nn
-
-    online = nn.Sequential(nn.Linear(2, 2), nn.ReLU(), nn.Linear(2, 1))
-    with torch.no_grad():
-        for k, p in enumerate(online.parameters()):
-            p.copy_(torch.arange(p.numel(), dtype=torch.float32).reshape(p.shape) + 10.0 * k)
-    target = copy.deepcopy(online).requires_grad_(False)
-    with torch.no_grad():
-        for p in target.parameters():
-            p.mul_(-0.5).add_(1.0)
-    return online, target
-
-
-def check_soft_update(soft_update: Callable) -> None:
-    """θ′ ← τθ + (1 − τ)θ′ for every parameter, in place (the same parameter tensors), the
-    online net untouched, no autograd history in the target; τ = 1 copies, τ = 0 keeps."""
-    import torch
-
-    name = "soft_update"
-    for tau in (0.1, 1.0, 0.0, 0.005):
-        online, target = _nets()
-        theta = [p.detach().clone().double().numpy() for p in online.parameters()]
-        theta_target = [p.detach().clone().double().numpy() for p in target.parameters()]
-        ids = [id(p) for p in target.parameters()]
-        call = f"{name}(target_net, online_net, tau={tau:g})"
-        try:
-            call_student(soft_update, target, online, tau, name=name)
-        except RuntimeError as exc:
-            if "leaf" in str(exc) or "grad" in str(exc):
-                raise CheckFailed(f"{call} raised RuntimeError: {exc}\nHint: update the parameters inside `with "
-                                  "torch.no_grad():`; autograd must not record the update.") from None
-            raise
-        if [id(p) for p in target.parameters()] != ids:
-            raise CheckFailed(f"{call} replaced the target's parameter tensors.\nHint: update each existing "
-                              "parameter in place (p_target.mul_(1 - tau).add_(tau * p_online), or .lerp_, or "
-                              ".copy_(...)), so that whoever holds the target net sees the new values.")
-        after = [p.detach().double().numpy() for p in target.parameters()]
-        for k, (p, t0, t1) in enumerate(zip(theta, theta_target, after, strict=True)):
-            want = tau * p + (1 - tau) * t0
-            if np.allclose(t1, want, atol=1e-5):
-                continue
-            if np.allclose(t1, t0, atol=1e-6):
-                hint = ("the target did not change: update its parameters in place; `target_net = ...` or "
-                        "p_target = ... inside the function changes nothing for the caller.")
-            elif np.allclose(t1, (1 - tau) * p + tau * t0, atol=1e-5):
-                hint = "τ and 1 − τ are swapped: τ weights the ONLINE network, θ′ ← τθ + (1 − τ)θ′ (τ is small)."
-            elif np.allclose(t1, p, atol=1e-6):
-                hint = "that is a hard copy; the soft update moves the target only a fraction τ towards θ."
-            else:
-                hint = "θ′ ← τθ + (1 − τ)θ′, parameter by parameter (zip(target.parameters(), online.parameters()))."
-            raise CheckFailed(
-                f"{call}: target parameter {k} (shape {list(p.shape)}) became {_fmt(t1)}; expected {_fmt(want)} "
-                f"from θ = {_fmt(p)} and θ′ = {_fmt(t0)}.\nHint: {hint}"
-            )
-        for k, (p, p0) in enumerate(zip(online.parameters(), theta, strict=True)):
-            if not np.array_equal(p.detach().double().numpy(), p0):
-                raise CheckFailed(f"{call} changed the ONLINE net's parameter {k}.\nHint: only the target moves; "
-                                  "read the online parameters, write the target's.")
-        tracked = [k for k, p in enumerate(target.parameters()) if p.requires_grad or p.grad_fn is not None]
-        if tracked:
-            raise CheckFailed(
-                f"{call}: target parameter {tracked[0]} now carries autograd history (requires_grad="
-                f"{list(target.parameters())[tracked[0]].requires_grad}).\nHint: wrap the update in `with "
-                "torch.no_grad():`; otherwise every update extends a graph that is never freed, and the target "
-                "would be trained along with the online net."
-            )
-    # An ensemble-shaped parameter (3-D, as the twin critics keep theirs) and a target that
-    # still requires grad (a plain deepcopy).
-    from torch import nn
-
-    online = nn.ParameterList([nn.Parameter(torch.linspace(-1, 1, 24).reshape(2, 3, 4))])
-    target = copy.deepcopy(online)
-    with torch.no_grad():
-        target[0].zero_()
-    try:
-        call_student(soft_update, target, online, 0.25, name=name)
-    except RuntimeError as exc:
-        raise CheckFailed(f"{name}(target, online, tau=0.25) with a target that requires grad raised RuntimeError: "
-                          f"{exc}\nHint: update inside `with torch.no_grad():`.") from None
-    expect_close(target[0].detach().numpy(), 0.25 * online[0].detach().numpy(), what="the [2, 3, 4] target parameter",
-                 inputs=f"{name}(target = zeros, online = linspace(−1, 1), tau=0.25)", atol=1e-6,
-                 hint="θ′ ← τθ + (1 − τ)θ′ for parameters of any shape.")
-    passed(f"{name}: θ′ ← τθ + (1 − τ)θ′ in place, online net untouched, no autograd history; τ = 1 copies")
-
-
-# ---------------------------------------------------------------------------------------
 # Delayed policy updates
 # ---------------------------------------------------------------------------------------
 
@@ -516,11 +383,8 @@ __all__ = [
     "CRITIC_LOSS_EXAMPLE",
     "SMOOTHING_BATCH",
     "check_policy_update_due",
-    "check_soft_update",
     "check_target_policy_smoothing",
     "check_td3_critic_loss",
     "clipped_normal_moments",
-    "module_bridge",
     "numpy_bridge",
-    "parameter_module",
 ]
