@@ -36,6 +36,7 @@ from autograder.intake import (
 )
 from autograder.report import cause_elsewhere, cell_error, cell_names, function_of, question_titles
 from autograder.sandbox import Limits, run_harness
+from autograder.spec import find_spec
 
 MAX_MESSAGE_LINES = 25
 
@@ -180,8 +181,9 @@ def check_notebook(
             snapshot(mine, files, lesson)
         except Refused as exc:
             raise UsageError(f"the grader would refuse this folder: {exc.message}") from None
+        spec = find_spec(lesson, Path(course_root) if course_root is not None else None)
         result = run_harness(cells, [], files, log, limits, sandbox, as_grader=False,
-                             forbidden=_watched_calls(lesson, course_root))
+                             forbidden=_watched_calls(lesson, course_root), questions_file=spec)
         log_text = log.read_text(encoding="utf-8", errors="replace") if log.is_file() else ""
     notes += result.notes
     if not result.cells and cells:

@@ -77,7 +77,7 @@ from autograder.intake import (
 from autograder.report import Report, render
 from autograder.runner import DEFAULT_RUNNER, SANDBOX_RUNNER, StudentJob, StudentOutcome
 from autograder.sandbox import SANDBOX_MODES, build_font_cache, bwrap_works
-from autograder.spec import all_specs, find_spec
+from autograder.spec import DEFAULT_SECRET, SECRET_ENV, SECRET_FILE, all_specs, course_secret, find_spec
 from autograder.withhold import build_view
 from autograder.workers import GradingWorker, RayGradingWorker, ensure_ray
 
@@ -449,8 +449,14 @@ def grade_lesson(
             )
     if sandbox == "bwrap" and runner == SANDBOX_RUNNER and not bwrap_works():
         raise UsageError("--sandbox bwrap: bubblewrap (bwrap) is not installed or cannot create namespaces here")
+    secret, _ = course_secret(root)
     if spec_path is not None:
-        source_digest_extra = hashlib.sha256(spec_path.read_bytes()).hexdigest()
+        # a changed spec or secret changes the hidden cases
+        source_digest_extra = hashlib.sha256(spec_path.read_bytes() + b"\0" + secret.encode()).hexdigest()
+        if secret == DEFAULT_SECRET:
+            warnings.warn(f"grading with the public default secret: anyone with the repository can compute "
+                          f"these hidden inputs. For a class, set ${SECRET_ENV} or write a secret of your own "
+                          f"into {root / SECRET_FILE}", stacklevel=2)
     else:
         source_digest_extra = ""
     nb_root, source_digest = _prepare_course(root, lesson, out, force)
@@ -569,6 +575,7 @@ def grade_lesson(
                 str(spec_path or ""),
                 backend,
                 view_dir,
+                secret,
             )
     finally:
         bar.close()
@@ -627,6 +634,7 @@ def _grade_in_workers(
     spec_path: str = "",
     backend: str = "local",
     view_dir: str = "",
+    secret: str = "",
 ) -> None:
     n_workers = min(jobs, len(todo))
     worker_cls = RayGradingWorker if backend == "ray" else GradingWorker
@@ -662,6 +670,7 @@ def _grade_in_workers(
             spec_path=spec_path,
             view_dir=view_dir,
             outputs_path=str(outputs),
+            secret=secret,
         )
         worker = workers.get()
         try:

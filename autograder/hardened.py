@@ -24,6 +24,7 @@ grading worker process (trusted: no student code ever runs in it).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import time
@@ -48,6 +49,7 @@ from autograder.report import (
 from autograder.runner import StudentJob, StudentOutcome
 from autograder.sandbox import HarnessResult, Limits, Question, run_harness
 from autograder.spec import (
+    DEFAULT_SECRET,
     FORBIDDEN_ERROR,
     Case,
     Forbidden,
@@ -55,6 +57,7 @@ from autograder.spec import (
     Mismatch,
     Output,
     decode_output,
+    draw_cases,
     encode,
     find_spec,
     load_forbidden,
@@ -241,12 +244,12 @@ class SandboxRunner:
     def __init__(self) -> None:
         self._prepared: dict[str, _Prepared] = {}
 
-    def _prepare(self, spec_path: Path, view: Path | None) -> _Prepared:
-        key = f"{spec_path}:{spec_path.stat().st_mtime_ns}:{view}"
+    def _prepare(self, spec_path: Path, view: Path | None, secret: str, lesson: str) -> _Prepared:
+        key = f"{spec_path}:{spec_path.stat().st_mtime_ns}:{view}:{hashlib.sha256(secret.encode()).hexdigest()}"
         if key not in self._prepared:
             questions = load_spec(spec_path)
             check_helpers(questions)
-            cases = {q.grade_id: q.cases() for q in questions}
+            cases = {q.grade_id: draw_cases(q, secret, lesson) for q in questions}
             encoded = {
                 gid: [
                     {"args": encode(list(c.args)), "kwargs": encode(c.kwargs), "repeat": c.repeat,
@@ -272,7 +275,7 @@ class SandboxRunner:
             return StudentOutcome("error", f"no grading spec for {lesson}")
         view = Path(job.view_dir) / "rlcourse" if job.view_dir else None
         fonts = Path(job.view_dir) / "fonts" if job.view_dir and (Path(job.view_dir) / "fonts").is_dir() else None
-        prepared = self._prepare(spec_path, view)
+        prepared = self._prepare(spec_path, view, job.secret or DEFAULT_SECRET, lesson)
         forbidden = prepared.forbidden
         release = json.loads((course / RELEASE_DIR / lesson / f"{lesson}.ipynb").read_text(encoding="utf-8"))
         source = json.loads((course / SOURCE_DIR / lesson / f"{lesson}.ipynb").read_text(encoding="utf-8"))
@@ -316,7 +319,8 @@ class SandboxRunner:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 shown = run_harness(upto, [], files, Path(job.log_path), explain, job.sandbox, fonts=fonts,
-                                    forbidden=forbidden.harness_calls("watch") if forbidden else None)
+                                    forbidden=forbidden.harness_calls("watch") if forbidden else None,
+                                    questions_file=spec_path)
             for gid, text in _visible_text(upto, shown).items():
                 if gid in reports and text and statuses.get(gid) != "ok" and gid not in context.broken:
                     reports[gid].details.append(f"What your visible check says, on its own inputs:\n{text}")

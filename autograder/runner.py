@@ -49,6 +49,8 @@ class StudentJob:
     outputs_path: str = ""
     """The outputs the student's notebook held (autograder.intake.outputs_of), for the
     autograded notebook the formgrader shows."""
+    secret: str = ""
+    """The course secret the hidden cases are drawn from (autograder.spec.course_secret)."""
 
 
 @dataclass

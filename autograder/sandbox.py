@@ -83,6 +83,10 @@ _KEYCTL = {"x86_64": 250, "aarch64": 219, "arm64": 219}
 KEYCTL_CLEAR, KEY_SPEC_USER_KEYRING, KEY_SPEC_USER_SESSION_KEYRING = 7, -4, -5
 
 
+QUESTIONS_ENV = "RLCOURSE_QUESTIONS"
+"""Names the lesson's question file inside the sandbox (autograder.visible reads it)."""
+
+
 class SandboxWarning(UserWarning):
     """The sandbox is weaker than intended (no bubblewrap, no uid drop, no cgroup)."""
 
@@ -339,7 +343,8 @@ def _package_dir(name: str) -> Path:
     return Path(__import__(name).__file__).resolve().parent
 
 
-def _bwrap_command(submission: Path, limits: Limits, view: Path | None, fonts: Path | None) -> list[str]:
+def _bwrap_command(submission: Path, limits: Limits, view: Path | None, fonts: Path | None,
+                   questions_file: Path | None = None) -> list[str]:
     cmd = [shutil.which("bwrap") or "bwrap", *_unshare_flags(), "--die-with-parent", "--new-session"]
     for d in SYSTEM_DIRS:
         if Path(d).exists():
@@ -357,13 +362,18 @@ def _bwrap_command(submission: Path, limits: Limits, view: Path | None, fonts: P
     if view is not None:  # over the real package: the references are not there to be read
         cmd += ["--ro-bind", str(view), str(_package_dir("rlcourse"))]
     grading = _package_dir("autograder")
-    if any(grading.is_relative_to(b) for b in binds):  # a non-editable install: hide the specs
+    if questions_file is not None:  # the visible checks speak: the question file and its imports
+        if not any(grading.is_relative_to(b) for b in binds):
+            cmd += ["--ro-bind", str(grading), str(grading)]
+    elif any(grading.is_relative_to(b) for b in binds):  # a non-editable install: hide the specs
         cmd += ["--size", "4096", "--tmpfs", str(grading), "--remount-ro", str(grading)]
     cmd += ["--perms", "0755", "--dir", SANDBOX_ROOT]
     cmd += ["--ro-bind", str(HARNESS), f"{SANDBOX_ROOT}/harness.py"]
     cmd += ["--ro-bind", str(submission), f"{SANDBOX_ROOT}/submission"]
     if fonts is not None:
         cmd += ["--ro-bind", str(fonts), f"{SANDBOX_ROOT}/fonts"]
+    if questions_file is not None:
+        cmd += ["--ro-bind", str(Path(questions_file).resolve()), f"{SANDBOX_ROOT}/questions.py"]
     cmd += ["--perms", "1777", "--size", str(limits.scratch_bytes), "--tmpfs", f"{SANDBOX_ROOT}/work"]
     cmd += ["--perms", "1777", "--size", str(limits.scratch_bytes), "--tmpfs", "/home/student"]
     cmd += ["--chdir", f"{SANDBOX_ROOT}/work"]
@@ -551,6 +561,7 @@ def run_harness(
     fonts: Path | None = None,
     as_grader: bool = True,
     forbidden: list[dict[str, Any]] | None = None,
+    questions_file: Path | None = None,
 ) -> HarnessResult:
     """Execute ``cells`` then call each question's function on its cases, in the sandbox.
 
@@ -560,7 +571,13 @@ def run_harness(
     ``as_grader=False`` (``rlcourse check``, a student's own code on their own machine): no
     uid of its own and no cgroup, whoever runs it; the limits and namespaces stay.
     ``forbidden``: functions trapped before any cell runs (autograder.harness.forbid).
+    ``questions_file``: the lesson's question file, for runs whose test cells' ``check(name)``
+    should speak (``rlcourse check``, the feedback's rerun; never a scoring run, whose
+    ``rlcourse`` holds a silent ``checker``): readable in the sandbox, named in
+    ``$RLCOURSE_QUESTIONS`` (autograder.visible).
     """
+    if questions_file is not None and view is not None:
+        raise ValueError("a scoring run (with the scoring view) shows no visible checks")
     mode = resolve_mode(mode)
     result = HarnessResult(mode)
     started = time.monotonic()
@@ -579,9 +596,11 @@ def run_harness(
         path_first: str | None = None
         fonts_in = None
         if mode == "bwrap":
-            cmd = _bwrap_command(submission, limits, view, fonts)
+            cmd = _bwrap_command(submission, limits, view, fonts, questions_file)
             cmd += [sys.executable, "-I", "-W", "ignore", f"{SANDBOX_ROOT}/harness.py"]
             env = _environment("/home/student", "/tmp")
+            if questions_file is not None:
+                env[QUESTIONS_ENV] = f"{SANDBOX_ROOT}/questions.py"
             workdir, sub_in, cwd = f"{SANDBOX_ROOT}/work", f"{SANDBOX_ROOT}/submission", str(scratch)
             fonts_in = f"{SANDBOX_ROOT}/fonts" if fonts is not None else None
         else:
@@ -602,6 +621,8 @@ def run_harness(
                 os.chmod(path, 0o711 if path == scratch else 0o777)
             cmd = [sys.executable, "-I", "-W", "ignore", str(tool)]
             env = _environment(str(work), str(work))
+            if questions_file is not None:
+                env[QUESTIONS_ENV] = str(Path(questions_file).resolve())
             workdir, sub_in, cwd = str(work), str(submission), str(work)
             if fonts is not None:
                 shutil.copytree(fonts, scratch / "fonts")

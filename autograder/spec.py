@@ -15,8 +15,12 @@ from __future__ import annotations
 
 import base64
 import builtins
+import copy
+import hashlib
 import importlib.util
+import inspect
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,10 +98,28 @@ class Case:
 
 
 @dataclass
+class Example:
+    """A visible case, shown to the student by ``check(name)``: the function on ``args`` must
+    return ``expected`` (a number, or an array of that shape) within ``atol``. When it does not,
+    the message gives the hint of the first of ``mistakes`` (hint → a function making that
+    mistake) whose result the answer matches, else ``hint``. Work ``expected`` out by hand and
+    say how in a comment: the visible cases are the student's worked examples."""
+
+    args: tuple[Any, ...]
+    expected: Any
+    hint: str = ""
+    mistakes: dict[str, Callable[..., Any]] = field(default_factory=dict)
+    atol: float = 1e-8
+
+
+@dataclass
 class GradedQuestion:
     grade_id: str
     function: str
-    cases: Callable[[], list[Case]]
+    cases: Callable[[np.random.Generator], list[Case]]
+    """The hidden cases, drawn from the generator it is given (:func:`hidden_rng`: seeded by
+    the course secret, the lesson and the question), so that the public repository does not
+    tell which inputs a class is graded on. Fixed edge cases may be listed as they are."""
     final: Callable[[list[Case], list[Output]], None] | None = None
     """Optional check across all cases (e.g. "the same seed gives the same actions")."""
     hint: str = ""
@@ -113,6 +135,11 @@ class GradedQuestion:
     wrong helper costs only its own question (e.g. value iteration graded with a correct
     Bellman backup). Only functions of earlier questions: a stand-in must never be reachable
     before its own question is scored."""
+
+    visible: Callable[[Callable[..., Any]], None] | Sequence[Example] | None = None
+    """What the notebook's ``check(name)`` runs (autograder.visible): a list of
+    :class:`Example`, or a function of the student's function that raises
+    ``rlcourse.checks.CheckFailed`` with a hint (the older lessons' ``check_*``)."""
 
     withhold: tuple[str, ...] = ()
     """rlcourse functions (``module:qualname``) that compute this answer under another name,
@@ -156,6 +183,48 @@ class Forbidden:
 
     def named(self) -> str:
         return ", ".join(target.replace(":", ".") for target in self.calls)
+
+
+# --------------------------------------------------------------------------- the course secret
+
+SECRET_ENV = "RLCOURSE_SECRET"
+SECRET_FILE = ".rlcourse-secret"
+DEFAULT_SECRET = "rlcourse-public-default"
+"""The secret when none is set: fine for practice and for tests, but public, so anyone can
+compute the hidden inputs it gives. An instructor grading a class sets their own."""
+
+
+def course_secret(course_root: Path | None = None) -> tuple[str, str]:
+    """The course secret and where it came from: ``$RLCOURSE_SECRET``, else the first line of
+    ``<course root>/.rlcourse-secret`` (kept out of version control), else the public default."""
+    value = os.environ.get(SECRET_ENV, "").strip()
+    if value:
+        return value, f"${SECRET_ENV}"
+    if course_root is not None:
+        path = Path(course_root) / SECRET_FILE
+        if path.is_file():
+            lines = path.read_text(encoding="utf-8").splitlines()
+            if lines and lines[0].strip():
+                return lines[0].strip(), str(path)
+    return DEFAULT_SECRET, "the public default"
+
+
+def hidden_rng(secret: str, lesson: str, grade_id: str) -> np.random.Generator:
+    """The generator a question's hidden cases are drawn from: one stream per (secret, lesson,
+    question), so grades are reproducible given the secret and questions do not share inputs."""
+    digest = hashlib.sha256("\0".join((secret, lesson, grade_id)).encode()).digest()
+    return np.random.default_rng(int.from_bytes(digest, "little"))
+
+
+def draw_cases(question: GradedQuestion, secret: str, lesson: str) -> list[Case]:
+    """``question``'s hidden cases for this course secret."""
+    if len(inspect.signature(question.cases).parameters) != 1:
+        raise TypeError(f"{lesson}: the cases of {question.grade_id} must take one argument, the generator "
+                        "the hidden inputs are drawn from (def cases(rng): ...)")
+    cases = list(question.cases(hidden_rng(secret, lesson, question.grade_id)))
+    if not cases or not all(isinstance(c, Case) for c in cases):
+        raise TypeError(f"{lesson}: the cases of {question.grade_id} must be a non-empty list of Case")
+    return cases
 
 
 def find_spec(lesson: str, course_root: Path | None = None) -> Path | None:
@@ -392,6 +461,23 @@ def pair(output: Output, what: str) -> tuple[Any, Any]:
     return value[0], value[1]
 
 
+def same_as(reference: Callable[..., Any], inputs: Sequence[tuple[Any, ...]], label: str,
+            atol: float = 1e-8, rtol: float = 1e-8) -> list[Case]:
+    """Hidden cases for a function of plain inputs: each returns what ``reference`` returns on
+    the same inputs (a number, or an array of its shape), within the tolerances."""
+    cases = []
+    for k, args in enumerate(inputs):
+        want = np.asarray(reference(*copy.deepcopy(args)), dtype=np.float64)
+        what = f"{label} ({k + 1} of {len(inputs)})"
+
+        def check(case: Case, out: Output, want: np.ndarray = want, what: str = what) -> None:
+            got = as_array(single(out), want.shape, what)
+            expect_close(got, want, what, atol=atol, rtol=rtol)
+
+        cases.append(Case(what, tuple(args), check))
+    return cases
+
+
 def unchanged(output: Output, originals: Sequence[np.ndarray], what: str) -> None:
     if len(output.after) != len(originals):
         raise Mismatch(f"{what}: the inputs could not be read back after the call")
@@ -401,7 +487,9 @@ def unchanged(output: Output, originals: Sequence[np.ndarray], what: str) -> Non
 
 
 __all__ = [
+    "DEFAULT_SECRET",
     "Case",
+    "Example",
     "Forbidden",
     "GradedQuestion",
     "Mismatch",
@@ -417,10 +505,14 @@ __all__ = [
     "decode_output",
     "encode",
     "expect_close",
+    "course_secret",
+    "draw_cases",
     "find_spec",
+    "hidden_rng",
     "load_forbidden",
     "load_spec",
     "pair",
+    "same_as",
     "shown_error",
     "shown_shape",
     "single",

@@ -66,6 +66,12 @@ CHECKS_PLUMBING: dict[str, frozenset[str]] = {
     "rlcourse.checks.lesson10": frozenset({"expose_to_grader", "_plain"}),
 }
 
+SCORING_STUBS: dict[str, dict[str, str]] = {
+    # Plumbing whose result the setup cells keep and the test cells call: while answers are
+    # scored it returns this expression instead (the visible checks have nothing to say there).
+    "rlcourse.checks": {"checker": "lambda *args, **kwargs: None"},
+}
+
 
 # --------------------------------------------------------------------------- what is withheld
 
@@ -162,7 +168,7 @@ def withheld(references: Iterable[str], extra: Iterable[str] = ()) -> Withheld:
         tree = ast.parse(path.read_text(encoding="utf-8"))
         defs = _definitions(tree)
         if module == CHECKS or module.startswith(CHECKS + "."):
-            keep = CHECKS_PLUMBING.get(module, frozenset())
+            keep = CHECKS_PLUMBING.get(module, frozenset()) | set(SCORING_STUBS.get(module, {}))
             names = {q for name, qs in defs.items() if name not in keep for q in qs}
             noops[module] = frozenset(n for n in names if n.startswith("check_"))
             bodies[module] = names - noops[module]
@@ -223,11 +229,16 @@ _EXCEPTION_CLASS = ast.parse(
 
 
 def transform(source: str, module: str, bodies: frozenset[str], noops: frozenset[str] = frozenset()) -> str:
-    """``source`` of ``module`` with the named functions' bodies withheld (or made no-ops)."""
+    """``source`` of ``module`` with the named functions' bodies withheld (or made no-ops), and
+    the module's :data:`SCORING_STUBS` returning their stand-in."""
     tree = ast.parse(source)
+    stubs = SCORING_STUBS.get(module, {})
     for qualname, node in _functions(tree).items():
         if qualname in bodies or qualname in noops:
             node.body = _raise_body(node, f"{module}.{qualname}", noop=qualname in noops)
+        elif qualname in stubs:
+            keep = [node.body[0]] if ast.get_docstring(node) is not None else []
+            node.body = keep + [ast.Return(value=ast.parse(stubs[qualname], mode="eval").body)]
     # the exception class goes after the docstring and `from __future__` imports
     at = 0
     while at < len(tree.body) and (
@@ -273,7 +284,7 @@ def build_view(dest: Path, spec_files: list[Path]) -> Path:
         target = view / path.relative_to(PACKAGE)
         target.parent.mkdir(parents=True, exist_ok=True)
         text = path.read_text(encoding="utf-8")
-        if rules.of(module) or rules.noops.get(module):
+        if rules.of(module) or rules.noops.get(module) or module in SCORING_STUBS:
             text = transform(text, module, rules.of(module), rules.noops.get(module, frozenset()))
         target.write_text(text, encoding="utf-8")
     for path in PACKAGE.rglob("*"):  # data files, as they are
@@ -310,5 +321,5 @@ def standin(name: str, target: str, rules: Withheld) -> dict[str, Any]:
             "source": transform(source, module, rules.of(module) - freed)}
 
 
-__all__ = ["CHECKS_PLUMBING", "EXCEPTION", "Withheld", "build_view", "load_rules", "reference_targets", "resolve",
-           "standin", "transform", "withheld"]
+__all__ = ["CHECKS_PLUMBING", "EXCEPTION", "SCORING_STUBS", "Withheld", "build_view", "load_rules",
+           "reference_targets", "resolve", "standin", "transform", "withheld"]

@@ -2,6 +2,8 @@
 
 Each check must pass the reference implementation, and fail with an informative
 ``CheckFailed`` (naming the input and carrying a hint) for a stub and for plausible mistakes.
+The hidden cases of the grading spec, drawn from two course secrets, must do the same (pass
+or fail, without a message).
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ import numpy as np
 import pytest
 
 import rlcourse.tabular as ref
+from autograder.hidden import run_cases
+from autograder.spec import draw_cases, find_spec, load_spec
 from rlcourse.checks import CheckFailed
 from rlcourse.checks import lesson01 as checks
 
@@ -386,3 +390,80 @@ def test_other_exceptions_are_explained():
 
     msg = failure(checks.check_greedy_policy, lambda P, R, g, V: None)
     assert "returned None" in msg and "return" in msg
+
+
+# ---------------------------------------------------------------------------------------
+# The hidden cases (autograder/lessons/01_value_iteration.py), drawn from two course secrets:
+# whatever the secret, they pass correct implementations and catch the mistakes above
+# ---------------------------------------------------------------------------------------
+
+LESSON = "01_value_iteration"
+SECRETS = ["tests-a", "tests-b"]
+HIDDEN = {q.function: q for q in load_spec(find_spec(LESSON))}
+
+
+def hidden_failures(function: str, fn, secret: str) -> list[str]:
+    question = HIDDEN[function]
+    return run_cases(question, {function: fn}, draw_cases(question, secret, LESSON))
+
+
+@pytest.mark.parametrize("secret", SECRETS)
+@pytest.mark.parametrize(
+    "function, fn",
+    [
+        ("bellman_backup", ref.bellman_backup),
+        ("greedy_policy", ref.greedy_policy),
+        ("policy_evaluation", ref.policy_evaluation),
+        ("policy_evaluation", evaluation_loop),
+        ("value_iteration", ref.value_iteration),
+        ("value_iteration", vi_loop),
+        ("policy_iteration", ref.policy_iteration),
+        ("policy_iteration", pi_loop),
+    ],
+)
+def test_hidden_cases_pass_correct_implementations(secret, function, fn):
+    assert hidden_failures(function, fn, secret) == []
+
+
+def backup_that_modifies_V(P, R, gamma, V):
+    V[0] += 1.0
+    return ref.bellman_backup(P, R, gamma, V)
+
+
+@pytest.mark.parametrize("secret", SECRETS)
+@pytest.mark.parametrize(
+    "function, wrong",
+    [
+        pytest.param("bellman_backup", no_gamma_backup, id="backup-no-gamma"),
+        pytest.param("bellman_backup", lambda P, R, g, V: g * (P @ V), id="backup-no-reward"),
+        pytest.param("bellman_backup", lambda P, R, g, V: R + g * np.asarray(V)[:, None], id="backup-V(s)"),
+        pytest.param("bellman_backup", lambda P, R, g, V: R + g * np.einsum("sat,s->ta", P, V), id="backup-axis"),
+        pytest.param("bellman_backup", lambda P, R, g, V: (R + g * (P @ V)).max(axis=1), id="backup-max"),
+        pytest.param("bellman_backup", backup_that_modifies_V, id="backup-modifies-V"),
+        pytest.param("greedy_policy", lambda P, R, g, V: np.argmin(ref.bellman_backup(P, R, g, V), axis=1),
+                     id="greedy-argmin"),
+        pytest.param("greedy_policy", lambda P, R, g, V: np.argmax(R, axis=1), id="greedy-reward-only"),
+        pytest.param("greedy_policy", lambda P, R, g, V: ref.bellman_backup(P, R, g, V), id="greedy-returns-Q"),
+        pytest.param("greedy_policy", lambda P, R, g, V: np.argmax(ref.bellman_backup(P, R, g, V), axis=0),
+                     id="greedy-axis-0"),
+        pytest.param("policy_evaluation", lambda P, R, g, pi, tol=1e-10: (as_probs(pi, R.shape[1]) * R).sum(axis=1),
+                     id="evaluation-one-sweep"),
+        pytest.param("policy_evaluation", lambda P, R, g, pi, tol=1e-10: ref.value_iteration(P, R, g)[0],
+                     id="evaluation-v-star"),
+        pytest.param("policy_evaluation", lambda P, R, g, pi, tol=1e-10: ref.policy_evaluation(
+            P, R, g, np.asarray(pi) if np.ndim(pi) == 1 else np.argmax(pi, axis=1)), id="evaluation-argmax-pi"),
+        pytest.param("policy_evaluation", lambda P, R, g, pi, tol=1e-10: vi_like_evaluation_mean_stop(P, R, g, pi),
+                     id="evaluation-mean-stop"),
+        pytest.param("value_iteration", lambda P, R, g, tol=1e-10: ref.value_iteration(P, R, g)[::-1],
+                     id="vi-swapped"),
+        pytest.param("value_iteration", lambda P, R, g, tol=1e-10: vi_loop(
+            P, R, g, stop=lambda new, old: np.mean(np.abs(new - old)) < 1e-2), id="vi-mean-stop"),
+        pytest.param("value_iteration", lambda P, R, g, tol=1e-10: vi_loop(P, R, g, max_sweeps=1), id="vi-one-sweep"),
+        pytest.param("value_iteration", lambda P, R, g, tol=1e-10: (ref.value_iteration(P, R, g)[0],
+                                                                    np.argmax(R, axis=1)), id="vi-reward-policy"),
+        pytest.param("value_iteration", lambda P, R, g, tol=1e-10: ref.value_iteration(P, R, g)[0], id="vi-V-only"),
+        pytest.param("policy_iteration", lambda P, R, g: pi_loop(P, R, g, stop_after=1), id="pi-one-improvement"),
+    ],
+)
+def test_hidden_cases_fail_typical_mistakes(secret, function, wrong):
+    assert hidden_failures(function, wrong, secret)

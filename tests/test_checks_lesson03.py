@@ -1,5 +1,6 @@
 """The visible checks of lesson 03 accept the reference and correct variants, and reject
-plausible mistakes with a message that names the input and the likely cause."""
+plausible mistakes with a message that names the input and the likely cause. The hidden cases
+of the grading spec, drawn from two course secrets, accept and reject the same."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ import pytest
 import torch
 from _lesson_checks import _rejects, _stub
 
+from autograder.hidden import run_cases
+from autograder.spec import draw_cases, find_spec, load_spec
 from rlcourse.checks import lesson03 as checks
 from rlcourse.dqn import double_dqn_target, dqn_target
 from rlcourse.tabular import double_q_learning_update, q_learning_update
@@ -505,3 +508,69 @@ def test_numpy_bridge_converts_numpy_and_passes_tensors_through():
     tensors = tuple(torch.tensor(a) for a in args)
     out = bridged(*tensors, 0.5)
     assert isinstance(out, torch.Tensor) and seen[-1][0] is torch.Tensor
+
+
+# --- the hidden cases (autograder/lessons/03_overestimation.py) ----------------------------------
+# Drawn from two course secrets: whatever the secret, they pass correct implementations and
+# catch the mistakes above. The torch targets go through numpy_bridge, as in the lesson's test
+# cells; mistakes the bridge makes harmless (an in-place edit of a copy, a list) are left out.
+
+LESSON = "03_overestimation"
+SECRETS = ["tests-a", "tests-b"]
+HIDDEN = {q.function: q for q in load_spec(find_spec(LESSON))}
+BRIDGED = ("double_dqn_target", "clipped_double_q_target")
+
+
+def hidden_failures(function, fn, secret):
+    question = HIDDEN[function]
+    fn = checks.numpy_bridge(fn) if function in BRIDGED else fn
+    return run_cases(question, {function: fn}, draw_cases(question, secret, LESSON))
+
+
+@pytest.mark.parametrize("secret", SECRETS)
+@pytest.mark.parametrize(
+    "function, fn",
+    [
+        ("max_estimator_bias", max_bias),
+        ("double_estimator_bias", double_bias),
+        ("double_estimator_bias", double_bias_evaluate_first),
+        ("double_q_learning_update", double_q_learning_update),
+        ("double_q_learning_update", dq_integer_coin),
+        ("double_q_learning_update", dq_random_ties),
+        ("double_dqn_target", double_dqn_target),
+        ("double_dqn_target", ddqn_take_along),
+        ("double_dqn_target", ddqn_float64),
+        ("clipped_double_q_target", clipped_double_q_target),
+        ("clipped_double_q_target", clipped_stack),
+    ],
+)
+def test_hidden_cases_pass_correct_implementations(secret, function, fn):
+    assert hidden_failures(function, fn, secret) == []
+
+
+@pytest.mark.parametrize("secret", SECRETS)
+@pytest.mark.parametrize(
+    "function, wrong",
+    [
+        *[("max_estimator_bias", fn) for fn in (
+            max_no_subtraction, max_minus_mean, max_shared_noise, max_over_samples, max_scale_as_variance,
+            max_uniform_from_zero, max_always_normal, max_global_rng, max_returns_samples, max_modifies_input)],
+        *[("double_estimator_bias", fn) for fn in (
+            double_is_single, double_evaluator_max, double_global_rng, double_no_subtraction)],
+        *[("double_q_learning_update", fn) for fn in (
+            _dq(evaluate_with_other=False), _dq(select_with_learner=False, evaluate_with_other=False), dq_other_max,
+            _dq(bootstrap_terminal=True), _dq(coin=lambda: True),
+            _dq(coin=lambda: np.random.random() < 0.5),  # noqa: NPY002
+            _dq(coin=lambda: next(_counter) % 2 == 0),  # a fair share and "reproducible" at even offsets
+            _dq(coin=lambda: next(_counter) % 4 < 2),
+            dq_updates_both, dq_copies, dq_returns_nothing, dq_returns_new_value)],
+        *[("double_dqn_target", fn) for fn in (
+            ddqn_is_dqn, ddqn_swapped, ddqn_online_only, ddqn_bootstraps_terminal, ddqn_no_gamma, ddqn_keeps_dim,
+            ddqn_broadcasts, ddqn_returns_all_actions)],
+        *[("clipped_double_q_target", fn) for fn in (
+            clipped_max, clipped_mean, clipped_bootstraps_terminal, clipped_only_q1, clipped_only_q2,
+            clipped_no_gamma, clipped_broadcasts, clipped_keeps_column)],
+    ],
+)
+def test_hidden_cases_fail_typical_mistakes(secret, function, wrong):
+    assert hidden_failures(function, wrong, secret)

@@ -1,6 +1,7 @@
 """The visible checks of lesson 04 accept the reference and correct variants and reject
-plausible mistakes with a message that names the cause; the hidden spec's cases, run
-in-process through the harness's encoding, accept the references and reject mistakes."""
+plausible mistakes with a message that names the cause; the hidden spec's cases, drawn for
+two course secrets and run in-process through the harness's encoding, accept the references
+and reject mistakes."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from _lesson_checks import _rejects, _stub
 
-from autograder.spec import Rng, decode, encode, find_spec, load_spec
+from autograder.spec import Rng, decode, draw_cases, encode, find_spec, load_spec
 from rlcourse.checks import lesson04 as checks
 from rlcourse.common.networks import soft_update
 from rlcourse.common.replay import ReplayBuffer
@@ -375,11 +376,15 @@ def _plain(value):
     return encode(value)
 
 
-def _failures(question, ns):
-    """Run the question's cases in-process, with the spec's own encoding on the way back."""
+SECRETS = ["tests-a", "tests-b"]
+
+
+def _failures(question, ns, secret):
+    """Run the question's cases for ``secret`` in-process, with the spec's own encoding on the
+    way back."""
     from autograder.hardened import score_question
 
-    cases = question.cases()
+    cases = draw_cases(question, secret, "04_dqn")
     raw = {}
     for k, case in enumerate(cases):
         args, kwargs = _inputs(case.args), _inputs(case.kwargs)
@@ -394,9 +399,10 @@ def _failures(question, ns):
 QUESTIONS = {q.grade_id: q for q in load_spec(find_spec("04_dqn"))}
 
 
+@pytest.mark.parametrize("secret", SECRETS)
 @pytest.mark.parametrize("grade_id", sorted(QUESTIONS))
-def test_spec_accepts_the_references(grade_id):
-    assert _failures(QUESTIONS[grade_id], _namespace()) == []
+def test_spec_accepts_the_references(grade_id, secret):
+    assert _failures(QUESTIONS[grade_id], _namespace(), secret) == []
 
 
 @pytest.mark.parametrize("grade_id, name, wrong", [
@@ -412,10 +418,11 @@ def test_spec_accepts_the_references(grade_id):
     ("test_soft_update", "soft_update", soft_moves_online),
     ("test_linear_schedule", "linear_schedule", schedule_unclipped),
 ])
-def test_spec_rejects_mistakes(grade_id, name, wrong):
+@pytest.mark.parametrize("secret", SECRETS)
+def test_spec_rejects_mistakes(grade_id, name, wrong, secret):
     ns = _namespace()
     ns[name] = wrong
-    assert _failures(QUESTIONS[grade_id], ns) != []
+    assert _failures(QUESTIONS[grade_id], ns, secret) != []
 
 
 def test_sample_reference_agrees_with_the_replay_buffer():
@@ -442,4 +449,5 @@ def test_spec_accepts_a_float32_sampler():
 
     ns = _namespace()
     ns["sample_batch"] = sample_float32
-    assert _failures(QUESTIONS["test_sample_batch"], ns) == []
+    for secret in SECRETS:
+        assert _failures(QUESTIONS["test_sample_batch"], ns, secret) == []

@@ -1,6 +1,7 @@
 """The visible checks of lesson 05 accept the reference and correct variants and reject plausible
 mistakes with a message that names the likely cause; the hidden grading spec
-(autograder/lessons/05_policy_gradient.py) does the same on its own inputs."""
+(autograder/lessons/05_policy_gradient.py) does the same on its own inputs, drawn for two
+course secrets."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pytest
 import torch
 from _lesson_checks import _rejects, _stub
 
-from autograder.spec import Case, load_spec
+from autograder.spec import Case, draw_cases, load_spec
 from rlcourse import pg
 from rlcourse.checks import lesson05 as checks
 
@@ -347,9 +348,10 @@ def _json(value: Any) -> Any:
     return encode(value)
 
 
-@pytest.fixture(scope="module")
-def spec() -> dict[str, tuple[Any, list[Case]]]:
-    return {q.function: (q, q.cases()) for q in load_spec(SPEC)}
+@pytest.fixture(scope="module", params=["tests-a", "tests-b"])
+def spec(request) -> dict[str, tuple[Any, list[Case]]]:
+    """Each question and its hidden cases for one course secret."""
+    return {q.function: (q, draw_cases(q, request.param, "05_policy_gradient")) for q in load_spec(SPEC)}
 
 
 def _grade(spec, function: str, fn) -> list[str]:

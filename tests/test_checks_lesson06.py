@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from _lesson_checks import _rejects, _stub
 
-from autograder.spec import Rng, encode, find_spec, load_spec
+from autograder.spec import Rng, draw_cases, encode, find_spec, load_spec
 from rlcourse.checks import lesson06 as checks
 from rlcourse.td3 import target_policy_smoothing, td3_critic_loss
 
@@ -251,6 +251,8 @@ def test_numpy_bridge_converts_arrays_and_generators_and_passes_tensors_through(
 # --- the hidden grading spec (autograder/lessons/06_td3.py), in-process -------------------------
 
 SPEC = {q.grade_id: q for q in load_spec(find_spec("06_td3"))}
+# The hidden cases are drawn from the course secret: the spec must hold for any of them.
+SECRETS = ["tests-a", "tests-b"]
 
 
 def _inputs(value):
@@ -277,11 +279,11 @@ def _plain(value):
     return value
 
 
-def _failures(grade_id, fn):
+def _failures(grade_id, fn, secret):
     from autograder.hardened import score_question
 
     question = SPEC[grade_id]
-    cases = question.cases()
+    cases = draw_cases(question, secret, "06_td3")
     raw = {}
     for k, case in enumerate(cases):
         try:
@@ -299,9 +301,10 @@ BRIDGED = {
 }
 
 
+@pytest.mark.parametrize("secret", SECRETS)
 @pytest.mark.parametrize("grade_id", sorted(SPEC))
-def test_spec_accepts_the_references(grade_id):
-    assert _failures(grade_id, BRIDGED[grade_id]) == []
+def test_spec_accepts_the_references(grade_id, secret):
+    assert _failures(grade_id, BRIDGED[grade_id], secret) == []
 
 
 @pytest.mark.parametrize("grade_id, fn", [
@@ -309,8 +312,9 @@ def test_spec_accepts_the_references(grade_id):
     ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_float64)),
     ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_clamp)),
 ])
-def test_spec_accepts_correct_variants(grade_id, fn):
-    assert _failures(grade_id, fn) == []
+@pytest.mark.parametrize("secret", SECRETS)
+def test_spec_accepts_correct_variants(grade_id, fn, secret):
+    assert _failures(grade_id, fn, secret) == []
 
 
 @pytest.mark.parametrize("grade_id, fn", [
@@ -331,5 +335,6 @@ def test_spec_accepts_correct_variants(grade_id, fn):
     ("test_policy_update_due", lambda n, d: (n - 1) % d == 0),
     ("test_policy_update_due", lambda n, d: int(n % d == 0)),
 ])
-def test_spec_rejects_mistakes(grade_id, fn):
-    assert _failures(grade_id, fn) != []
+@pytest.mark.parametrize("secret", SECRETS)
+def test_spec_rejects_mistakes(grade_id, fn, secret):
+    assert _failures(grade_id, fn, secret) != []

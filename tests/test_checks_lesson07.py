@@ -14,11 +14,14 @@ import torch
 import torch.nn.functional as F
 from _lesson_checks import _rejects, _stub
 
-from autograder.spec import Output, encode
+from autograder.hidden import run_cases
+from autograder.spec import draw_cases
 from rlcourse.checks import lesson07 as checks
 from rlcourse.sac import alpha_loss, sample_squashed_gaussian, soft_q_target, squashed_gaussian_log_prob
 
 SPEC = Path(__file__).resolve().parents[1] / "autograder" / "lessons" / "07_sac.py"
+# The hidden cases are drawn from the course secret: the spec must hold for any of them.
+SECRETS = ["tests-a", "tests-b"]
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
 
@@ -282,51 +285,10 @@ def test_alpha_check_rejects_mistakes(fn, words):
 # --- the grading spec and the wrappers ------------------------------------------------------------------
 
 
-def _run(question, namespace):
-    """Call a spec question's function as the harness would (plain data in, plain data out)."""
-    fn = namespace[question.function]
-    outputs = []
-    for case in question.cases():
-        assert encode(list(case.args)) is not None
-        try:
-            value = fn(*case.args, **case.kwargs)
-            outputs.append(Output([_plain(value)], [], None))
-        except Exception as exc:  # noqa: BLE001
-            outputs.append(Output([], [], type(exc).__name__))
-    return outputs
-
-
-def _plain(value):
-    if isinstance(value, torch.Tensor):
-        return value.detach().double().numpy()
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.astype(np.float64)
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
-def _grade(namespace):
-    spec = _spec()
-    failures = {}
-    for question in spec.QUESTIONS:
-        cases = question.cases()
-        outputs = _run(question, namespace)
-        messages = []
-        for case, out in zip(cases, outputs, strict=True):
-            try:
-                case.check(case, out)
-            except Exception as exc:  # noqa: BLE001
-                messages.append(str(exc))
-        if not messages and question.final is not None:
-            try:
-                question.final(cases, outputs)
-            except Exception as exc:  # noqa: BLE001
-                messages.append(str(exc))
-        failures[question.grade_id] = messages
-    return failures
+def _grade(namespace, secret):
+    """grade_id → the failures of each spec question on the hidden cases of ``secret``, the
+    functions called on plain data as the harness calls them (autograder.hidden.run_cases)."""
+    return {q.grade_id: run_cases(q, namespace, draw_cases(q, secret, "07_sac")) for q in _spec().QUESTIONS}
 
 
 def _namespace(**overrides):
@@ -339,8 +301,10 @@ def _namespace(**overrides):
     return ns
 
 
-def test_spec_passes_the_reference():
-    assert all(not m for m in _grade(_namespace()).values()), _grade(_namespace())
+@pytest.mark.parametrize("secret", SECRETS)
+def test_spec_passes_the_reference(secret):
+    failures = _grade(_namespace(), secret)
+    assert all(not m for m in failures.values()), failures
 
 
 @pytest.mark.parametrize(
@@ -359,5 +323,6 @@ def test_spec_passes_the_reference():
         ({"alpha_loss": alpha_sum}, "test_alpha_loss"),
     ],
 )
-def test_spec_rejects_mistakes(overrides, question):
-    assert _grade(_namespace(**overrides))[question], f"{overrides} passed {question}"
+@pytest.mark.parametrize("secret", SECRETS)
+def test_spec_rejects_mistakes(overrides, question, secret):
+    assert _grade(_namespace(**overrides), secret)[question], f"{overrides} passed {question}"

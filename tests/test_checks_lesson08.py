@@ -14,7 +14,7 @@ import pytest
 import scipy.stats
 from _lesson_checks import _stub
 
-from autograder.spec import Case, Mismatch, Output, load_spec
+from autograder.spec import Case, Mismatch, Output, draw_cases, load_spec
 from rlcourse import stats
 from rlcourse.checks import CheckFailed
 from rlcourse.checks import lesson08 as checks
@@ -551,9 +551,10 @@ def _plain(value: Any) -> Any:
     return Rejected(type(value).__name__)
 
 
-@pytest.fixture(scope="module")
-def spec() -> dict[str, tuple[Any, list[Case]]]:
-    return {q.function: (q, q.cases()) for q in load_spec(SPEC)}
+@pytest.fixture(scope="module", params=["tests-a", "tests-b"])
+def spec(request) -> dict[str, tuple[Any, list[Case]]]:
+    """The hidden cases as two course secrets draw them (each mistake must fail both)."""
+    return {q.function: (q, draw_cases(q, request.param, "08_seed_variance")) for q in load_spec(SPEC)}
 
 
 def _grade(spec, function: str, fn) -> list[str]:

@@ -13,7 +13,7 @@ import pytest
 import torch
 from _lesson_checks import _rejects, _stub
 
-from autograder.spec import Case, Rejected, encode, load_spec
+from autograder.spec import Case, Rejected, draw_cases, encode, load_spec
 from rlcourse import impala
 from rlcourse.checks import lesson09 as checks
 
@@ -379,9 +379,10 @@ def _json(value: Any) -> Any:
     return encode(value)
 
 
-@pytest.fixture(scope="module")
-def spec() -> dict[str, tuple[Any, list[Case]]]:
-    return {q.grade_id: (q, q.cases()) for q in load_spec(SPEC)}
+@pytest.fixture(scope="module", params=["tests-a", "tests-b"])
+def spec(request) -> dict[str, tuple[Any, list[Case]]]:
+    """The hidden cases as two course secrets draw them (each mistake must fail both)."""
+    return {q.grade_id: (q, draw_cases(q, request.param, "09_impala")) for q in load_spec(SPEC)}
 
 
 def _grade(spec, grade_id: str, **functions) -> list[str]:

@@ -14,7 +14,8 @@ import torch.nn.functional as F
 from _lesson_checks import _rejects, _stub
 from torch.distributions import Normal, kl_divergence
 
-from autograder.spec import Output, encode, find_spec, load_spec
+from autograder.hidden import run_cases
+from autograder.spec import draw_cases, find_spec, load_spec
 from rlcourse.bcq import bcq_target, perturb_actions, vae_loss
 from rlcourse.checks import lesson10 as checks
 
@@ -331,40 +332,16 @@ def test_vae_closed_forms_match_the_reference_and_autograd():
 
 # --- the grading spec and the wrappers ---------------------------------------------------------------
 
-SPEC = load_spec(find_spec("10_batch_rl"))
+LESSON = "10_batch_rl"
+SPEC = load_spec(find_spec(LESSON))
+# the hidden inputs are drawn from the course secret: the spec must hold for any of them
+SECRETS = ["tests-a", "tests-b"]
 
 
-def _plain(value):
-    if isinstance(value, torch.Tensor):
-        return value.detach().double().numpy()
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.astype(np.float64)
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
-def _grade(namespace):
-    """Each question's failure messages, calling the wrappers as the harness would."""
-    failures = {}
-    for question in SPEC:
-        fn = namespace[question.function]
-        cases = question.cases()
-        messages = []
-        for case in cases:
-            assert encode(list(case.args)) is not None
-            try:
-                out = Output([_plain(fn(*case.args, **case.kwargs))], [], None)
-            except Exception as exc:  # noqa: BLE001
-                out = Output([], [], type(exc).__name__)
-            try:
-                case.check(case, out)
-            except Exception as exc:  # noqa: BLE001
-                messages.append(str(exc))
-        failures[question.grade_id] = messages
-    return failures
+def _grade(namespace, secret):
+    """Each question's failures on the hidden cases of ``secret``, calling the wrappers as the
+    grader would (plain data in and out, through the harness's encoding)."""
+    return {q.grade_id: run_cases(q, namespace, draw_cases(q, secret, LESSON)) for q in SPEC}
 
 
 def _namespace(**overrides):
@@ -381,10 +358,20 @@ def test_spec_names_the_wrappers_and_the_references():
     ]
 
 
-def test_spec_passes_the_reference_and_correct_variants():
-    failures = _grade(_namespace())
+def test_hidden_inputs_depend_on_the_secret():
+    for question in SPEC:
+        a, b = (draw_cases(question, secret, LESSON) for secret in SECRETS)
+        assert [c.label for c in a] != [c.label for c in b], question.grade_id
+        again = draw_cases(question, SECRETS[0], LESSON)
+        assert all(np.array_equal(x.args[1], y.args[1]) for x, y in zip(a, again, strict=True)), question.grade_id
+
+
+@pytest.mark.parametrize("secret", SECRETS)
+def test_spec_passes_the_reference_and_correct_variants(secret):
+    failures = _grade(_namespace(), secret)
     assert all(not m for m in failures.values()), failures
-    variants = _grade(_namespace(perturb_actions=perturb_min_max, bcq_target=target_amax, vae_loss=vae_distributions))
+    variants = _grade(_namespace(perturb_actions=perturb_min_max, bcq_target=target_amax, vae_loss=vae_distributions),
+                      secret)
     assert all(not m for m in variants.values()), variants
 
 
@@ -411,8 +398,9 @@ def test_spec_passes_the_reference_and_correct_variants():
         ({"vae_loss": vae_detached_kl}, "test_vae_loss"),
     ],
 )
-def test_spec_rejects_mistakes(overrides, question):
-    assert _grade(_namespace(**overrides))[question], f"{overrides} passed {question}"
+@pytest.mark.parametrize("secret", SECRETS)
+def test_spec_rejects_mistakes(overrides, question, secret):
+    assert _grade(_namespace(**overrides), secret)[question], f"{overrides} passed {question} (secret {secret!r})"
 
 
 def test_wrappers_return_plain_data():

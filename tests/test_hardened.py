@@ -471,11 +471,13 @@ def test_notebooks_and_names_that_break_parsers_are_that_students_status(run: tu
 
 
 def test_feedback_never_carries_text_the_student_made_from_hidden_inputs(run: tuple[GradeReport, Path]) -> None:
-    from autograder.spec import find_spec, load_spec
+    from autograder.spec import course_secret, draw_cases, find_spec, load_spec
 
     report, base = run
     spec = {q.function: q for q in load_spec(find_spec(L1))}
-    hidden = [f"{float(v):.6g}" for q in ("bellman_backup", "greedy_policy") for case in spec[q].cases()
+    secret, _ = course_secret(REPO)  # the secret the run was graded with
+    hidden = [f"{float(v):.6g}" for q in ("bellman_backup", "greedy_policy")
+              for case in draw_cases(spec[q], secret, L1)
               for v in case.args[3][:3]]  # the values of V in the hidden cases (random reals)
     hidden = [v for v in hidden if len(v) >= 6]
     assert len(hidden) > 10

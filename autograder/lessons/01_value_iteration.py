@@ -1,7 +1,9 @@
-"""Hidden grading of lesson 01 (the same inputs as the source notebook's hidden tests).
+"""Hidden grading of lesson 01.
 
-Every comparison runs in the grader against rlcourse.tabular; the sandbox only returns the
-student's outputs on these inputs.
+The inputs are drawn from the generator each ``cases`` function is given (the course
+secret's): random MDPs of random sizes, random value tables and policies, and the lesson's
+gridworlds and FrozenLake. Every comparison runs in the grader against rlcourse.tabular; the
+sandbox only returns the student's outputs on these inputs.
 """
 
 from __future__ import annotations
@@ -34,6 +36,21 @@ def _env_model(env_id: str) -> tuple[np.ndarray, np.ndarray]:
     return ref.mdp_from_env(gym.make(env_id))
 
 
+def _random_mdp(rng: np.random.Generator, min_actions: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """A random dense MDP of random size: 2 to 12 states, ``min_actions`` to 5 actions, each
+    p(·|s,a) on a random fraction of the states."""
+    n_states, n_actions = int(rng.integers(2, 13)), int(rng.integers(min_actions, 6))
+    return checks.random_mdp(int(rng.integers(2**31)), n_states=n_states, n_actions=n_actions,
+                             density=float(rng.uniform(0.2, 0.8)))
+
+
+def _discounts(rng: np.random.Generator, top: float) -> list[tuple[float, str]]:
+    """(γ, label) for γ = 0, two drawn in between, and ``top`` (the edges stay: no bootstrap,
+    and the slowest). Labels name the range, not the drawn value."""
+    return [(0.0, "gamma=0"), (float(rng.uniform(0.3, 0.7)), "gamma in (0.3, 0.7)"),
+            (float(rng.uniform(0.8, 0.95)), "gamma in (0.8, 0.95)"), (top, f"gamma={top}")]
+
+
 # --------------------------------------------------------------------------- bellman_backup
 
 
@@ -48,14 +65,15 @@ def _backup_case(label: str, P: np.ndarray, R: np.ndarray, gamma: float, V: np.n
     return Case(label, (P, R, gamma, V), check, report=(0, 3))
 
 
-def bellman_cases() -> list[Case]:
+def bellman_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
-    for seed, gamma in enumerate([0.0, 0.5, 0.9, 0.99, 1.0]):
-        P, R = checks.random_mdp(seed, n_states=7, n_actions=3)
-        V = 10.0 * np.random.default_rng(100 + seed).normal(size=7)
-        cases.append(_backup_case(f"random MDP (S=7, A=3, gamma={gamma})", P, R, gamma, V, 1e-8))
+    for gamma, text in [*_discounts(rng, 0.99), (1.0, "gamma=1")]:
+        P, R = _random_mdp(rng)
+        S, A = R.shape
+        V = 10.0 * rng.normal(size=S)
+        cases.append(_backup_case(f"random MDP (S={S}, A={A}, {text})", P, R, gamma, V, 1e-8))
     P5, R5 = _env_model("rlcourse/GridWorld5x5-v0")
-    cases.append(_backup_case("5x5 gridworld, gamma=0.9", P5, R5, 0.9, checks.SB_FIGURE_3_5_V_STAR.ravel(), 1e-8))
+    cases.append(_backup_case("5x5 gridworld, gamma=0.9, random V", P5, R5, 0.9, 10.0 * rng.normal(size=25), 1e-8))
     cases.append(_backup_case("1-state MDP", np.ones((1, 1, 1)), np.array([[2.0]]), 0.5, np.array([3.0]), 1e-8))
     return cases
 
@@ -71,26 +89,28 @@ def _optimal_actions(P: np.ndarray, R: np.ndarray, gamma: float, V: np.ndarray, 
         raise Mismatch(f"{label}: pi is not greedy")
 
 
-def greedy_cases() -> list[Case]:
+def greedy_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
-    for seed, gamma in enumerate([0.0, 0.5, 0.9, 0.99]):
-        P, R = checks.random_mdp(10 + seed, n_states=8, n_actions=4)
-        V = 10.0 * np.random.default_rng(200 + seed).normal(size=8)
-        label = f"random MDP (S=8, A=4, gamma={gamma})"
+    for gamma, text in _discounts(rng, 0.99):
+        P, R = _random_mdp(rng, min_actions=2)
+        S, A = R.shape
+        V = 10.0 * rng.normal(size=S)
+        label = f"random MDP (S={S}, A={A}, {text})"
 
         def check(case: Case, out: Output, P=P, R=R, gamma=gamma, V=V, label=label) -> None:
-            pi = as_array(single(out), (8,), label, integer=True)
+            pi = as_array(single(out), V.shape, label, integer=True)
             _optimal_actions(P, R, gamma, V, pi, label)
 
         cases.append(Case(label, (P, R, gamma, V), check))
     P5, R5 = _env_model("rlcourse/GridWorld5x5-v0")
-    v_star, _ = ref.value_iteration(P5, R5, 0.9)
+    gamma5 = float(rng.uniform(0.7, 0.95))
+    v_star, _ = ref.value_iteration(P5, R5, gamma5)
 
     def check5(case: Case, out: Output) -> None:
         pi = as_array(single(out), (25,), case.label, integer=True)
-        _optimal_actions(P5, R5, 0.9, v_star, pi, case.label)
+        _optimal_actions(P5, R5, gamma5, v_star, pi, case.label)
 
-    cases.append(Case("5x5 gridworld, greedy policy of v*", (P5, R5, 0.9, v_star), check5))
+    cases.append(Case("5x5 gridworld, greedy policy of v* (gamma in (0.7, 0.95))", (P5, R5, gamma5, v_star), check5))
     return cases
 
 
@@ -105,29 +125,39 @@ def _evaluation_case(label: str, P, R, gamma, policy, want, atol: float = 1e-6, 
     return Case(label, (P, R, gamma, policy), check, kwargs=kwargs)
 
 
-def evaluation_cases() -> list[Case]:
+def _random_optimal_policy(rng: np.random.Generator, P: np.ndarray, R: np.ndarray, gamma: float) -> np.ndarray:
+    """One of the optimal deterministic policies, ties between optimal actions broken at random."""
+    v_star, _ = ref.value_iteration(P, R, gamma)
+    q_star = ref.bellman_backup(P, R, gamma, v_star)
+    optimal = np.isclose(q_star, v_star[:, None], atol=1e-9)
+    return np.array([rng.choice(np.flatnonzero(row)) for row in optimal])
+
+
+def evaluation_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
-    rng = np.random.default_rng(300)
-    for seed, gamma in enumerate([0.0, 0.5, 0.9, 0.95]):
-        P, R = checks.random_mdp(20 + seed, n_states=7, n_actions=3)
-        pi = rng.integers(0, 3, size=7)
-        probs = rng.dirichlet(np.ones(3), size=7)
+    for gamma, text in _discounts(rng, 0.95):
+        P, R = _random_mdp(rng)
+        S, A = R.shape
+        pi, probs = rng.integers(0, A, size=S), rng.dirichlet(np.ones(A), size=S)
         for policy, kind in [(pi, "deterministic"), (probs, "stochastic")]:
             want = ref.policy_evaluation(P, R, gamma, policy)
-            cases.append(_evaluation_case(f"random MDP (gamma={gamma}), {kind} policy", P, R, gamma, policy, want))
+            cases.append(_evaluation_case(f"random MDP (S={S}, A={A}, {text}), {kind} policy", P, R,
+                                          gamma, policy, want))
     P5, R5 = _env_model("rlcourse/GridWorld5x5-v0")
-    uniform = np.full((25, 4), 0.25)
-    v5 = ref.policy_evaluation(P5, R5, 0.9, uniform)
-    cases.append(_evaluation_case("5x5 gridworld, random policy, gamma=0.9", P5, R5, 0.9, uniform, v5))
+    probs5 = rng.dirichlet(np.ones(4), size=25)
+    v5 = ref.policy_evaluation(P5, R5, 0.9, probs5)
+    cases.append(_evaluation_case("5x5 gridworld, a random stochastic policy, gamma=0.9", P5, R5, 0.9, probs5, v5))
+    # gamma = 1 needs a policy that reaches a terminal corner: an optimal one (any tie-break
+    # gives the book's v*)
     P4, R4 = _env_model("rlcourse/GridWorld4x4-v0")
-    _, pi4 = ref.policy_iteration(P4, R4, 1.0)
+    pi4 = _random_optimal_policy(rng, P4, R4, 1.0)
     cases.append(_evaluation_case("4x4 gridworld, gamma=1, optimal policy", P4, R4, 1.0, pi4,
                                   checks.SB_EXAMPLE_4_1_V_STAR.ravel()))
     Pf, Rf = _env_model("FrozenLake-v1")
-    uf = np.full((16, 4), 0.25)
-    cases.append(_evaluation_case("FrozenLake, random policy, gamma=0.99", Pf, Rf, 0.99, uf,
-                                  ref.policy_evaluation(Pf, Rf, 0.99, uf)))
-    cases.append(_evaluation_case("5x5 gridworld with tol=1e-3", P5, R5, 0.9, uniform, v5, atol=1e-2, tol=1e-3))
+    probs_f = rng.dirichlet(np.ones(4), size=16)
+    cases.append(_evaluation_case("FrozenLake, a random stochastic policy, gamma=0.99", Pf, Rf, 0.99, probs_f,
+                                  ref.policy_evaluation(Pf, Rf, 0.99, probs_f)))
+    cases.append(_evaluation_case("5x5 gridworld with tol=1e-3", P5, R5, 0.9, probs5, v5, atol=1e-2, tol=1e-3))
     return cases
 
 
@@ -157,11 +187,12 @@ def _solver_case(label: str, P, R, gamma, atol: float, evaluate_pi: bool, **kwar
     return Case(label, (P, R, gamma), check, kwargs=kwargs)
 
 
-def value_iteration_cases() -> list[Case]:
+def value_iteration_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
-    for seed, gamma in enumerate([0.0, 0.5, 0.9, 0.95]):
-        P, R = checks.random_mdp(30 + seed, n_states=9, n_actions=3)
-        cases.append(_solver_case(f"random MDP (S=9, gamma={gamma})", P, R, gamma, 1e-6, False))
+    for gamma, text in _discounts(rng, 0.95):
+        P, R = _random_mdp(rng)
+        S, A = R.shape
+        cases.append(_solver_case(f"random MDP (S={S}, A={A}, {text})", P, R, gamma, 1e-6, False))
     cases.append(_solver_case("FrozenLake-v1, gamma=0.99", *_env_model("FrozenLake-v1"), 0.99, 1e-6, False))
     cases.append(_solver_case("4x4 gridworld, gamma=1", *_env_model("rlcourse/GridWorld4x4-v0"), 1.0, 1e-6, False))
     cases.append(_solver_case("5x5 gridworld with tol=1e-3", *_env_model("rlcourse/GridWorld5x5-v0"), 0.9, 1e-2,
@@ -169,13 +200,16 @@ def value_iteration_cases() -> list[Case]:
     return cases
 
 
-def policy_iteration_cases() -> list[Case]:
+def policy_iteration_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
-    for seed, gamma in enumerate([0.0, 0.5, 0.9, 0.95]):
-        P, R = checks.random_mdp(40 + seed, n_states=9, n_actions=3)
-        cases.append(_solver_case(f"random MDP (S=9, gamma={gamma})", P, R, gamma, 1e-5, True))
+    for gamma, text in _discounts(rng, 0.95):
+        P, R = _random_mdp(rng)
+        S, A = R.shape
+        cases.append(_solver_case(f"random MDP (S={S}, A={A}, {text})", P, R, gamma, 1e-5, True))
     cases.append(_solver_case("FrozenLake-v1, gamma=0.99", *_env_model("FrozenLake-v1"), 0.99, 1e-5, True))
-    cases.append(_solver_case("5x5 gridworld, gamma=0.8", *_env_model("rlcourse/GridWorld5x5-v0"), 0.8, 1e-5, True))
+    gamma5 = float(rng.uniform(0.7, 0.9))
+    cases.append(_solver_case("5x5 gridworld, gamma in (0.7, 0.9)", *_env_model("rlcourse/GridWorld5x5-v0"), gamma5,
+                              1e-5, True))
     return cases
 
 
@@ -188,9 +222,13 @@ _HELPERS = (
 )
 
 QUESTIONS = [
-    GradedQuestion("bellman_backup_tests", "bellman_backup", bellman_cases),
-    GradedQuestion("greedy_policy_tests", "greedy_policy", greedy_cases, helpers=_HELPERS[:1]),
-    GradedQuestion("policy_evaluation_tests", "policy_evaluation", evaluation_cases, helpers=_HELPERS[:1]),
-    GradedQuestion("value_iteration_tests", "value_iteration", value_iteration_cases, helpers=_HELPERS[:2]),
-    GradedQuestion("policy_iteration_tests", "policy_iteration", policy_iteration_cases, helpers=_HELPERS),
+    GradedQuestion("bellman_backup_tests", "bellman_backup", bellman_cases, visible=checks.check_bellman_backup),
+    GradedQuestion("greedy_policy_tests", "greedy_policy", greedy_cases, helpers=_HELPERS[:1],
+                   visible=checks.check_greedy_policy),
+    GradedQuestion("policy_evaluation_tests", "policy_evaluation", evaluation_cases, helpers=_HELPERS[:1],
+                   visible=checks.check_policy_evaluation),
+    GradedQuestion("value_iteration_tests", "value_iteration", value_iteration_cases, helpers=_HELPERS[:2],
+                   visible=checks.check_value_iteration),
+    GradedQuestion("policy_iteration_tests", "policy_iteration", policy_iteration_cases, helpers=_HELPERS,
+                   visible=checks.check_policy_iteration),
 ]

@@ -1,7 +1,8 @@
-"""Hidden grading of lesson 02 (the inputs of the source notebook's hidden tests).
+"""Lesson 02's questions: the visible checks (rlcourse/checks/lesson02.py) and the hidden cases.
 
-``epsilon_greedy`` is checked statistically (action frequencies within at least five
-binomial standard errors) and for reproducibility; the two updates for their in-place
+The inputs are drawn from the generator each ``cases`` function is given (the course
+secret's). ``epsilon_greedy`` is checked statistically (action frequencies within more than
+five binomial standard errors) and for reproducibility; the two updates for their in-place
 effect on ``Q`` and the returned TD error, against rlcourse.tabular.
 """
 
@@ -25,18 +26,32 @@ from autograder.spec import (
     single,
     unchanged,
 )
+from rlcourse.checks import lesson02 as checks
 
-# (q_values, epsilon, draws, seed, expected frequencies, tolerance)
-_FREQUENCIES = [
-    ([0.5, 2.0, -1.0, 2.0, 2.0, 1.9], 0.0, 5000, 101, [0, 1 / 3, 0, 1 / 3, 1 / 3, 0], 0.04, "three-way tie, eps=0"),
-    ([-2.0, -1.0, -7.0, -1.5, -3.0], 0.4, 5000, 102, [0.08, 0.68, 0.08, 0.08, 0.08], 0.035, "eps=0.4, 5 actions"),
-    ([3.0, 3.0, 0.0], 0.6, 5000, 103, [0.4, 0.4, 0.2], 0.035, "tie with eps=0.6"),
-    ([1.0] * 8, 0.0, 8000, 104, [1 / 8] * 8, 0.02, "eight-way tie"),
-    ([1e9, 1e9 + 1e3, -1e9], 0.0, 200, 105, [0, 1, 0], 0.0, "greedy with large values"),
-    ([-0.25], 0.5, 50, 106, [1.0], 0.0, "a single action"),
-    ([0.0, 0.0, 0.0, 9.0], 1.0, 4000, 107, [0.25] * 4, 0.04, "eps=1"),
-]
 _SEQUENCE_Q = [0.0, 1.0, 1.0, 0.5]
+
+
+def _frequency_inputs(rng: np.random.Generator) -> list[tuple[np.ndarray, float, int, str]]:
+    """(q_values, epsilon, draws, label) of the frequency cases: random tables with ties of the
+    maximum, negative and huge values, a single action, ε at 0, in between and 1."""
+    out = []
+    for ties, eps, label in [(3, 0.0, "a three-way tie, eps=0"), (1, float(rng.uniform(0.2, 0.6)), "eps in (0, 1)"),
+                             (2, float(rng.uniform(0.4, 0.8)), "a tie with eps in (0, 1)"), (8, 0.0, "all tied"),
+                             (1, 1.0, "eps=1")]:
+        n = ties if label == "all tied" else int(rng.integers(ties + 1, 9))
+        q = rng.normal(scale=3.0, size=n) - 10.0
+        q[rng.choice(n, size=ties, replace=False)] = q.max() + float(rng.uniform(0.5, 5.0))
+        out.append((q, eps, 5000, label))
+    big = np.array([1e9, 1e9 + 1e3, -1e9])[rng.permutation(3)]
+    out.append((big, 0.0, 200, "greedy with large values"))
+    out.append((np.array([float(rng.normal())]), float(rng.uniform(0.0, 1.0)), 50, "a single action"))
+    return out
+
+
+def _probabilities(q: np.ndarray, eps: float) -> np.ndarray:
+    """π(a|s) of ε-greedy with ties split evenly (S&B section 5.4)."""
+    greedy = q == q.max()
+    return eps / q.size + (1.0 - eps) * greedy / greedy.sum()
 
 
 def _actions(out: Output, n_actions: int, label: str) -> np.ndarray:
@@ -48,10 +63,12 @@ def _actions(out: Output, n_actions: int, label: str) -> np.ndarray:
     return actions
 
 
-def epsilon_greedy_cases() -> list[Case]:
+def epsilon_greedy_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
-    for q, eps, n, seed, want, atol, label in _FREQUENCIES:
-        q_arr = np.array(q, dtype=float)
+    for q_arr, eps, n, label in _frequency_inputs(rng):
+        want = _probabilities(q_arr, eps)
+        # more than five binomial standard errors of every action's frequency
+        atol = 5.5 * float(np.sqrt(want * (1.0 - want) / n).max())
 
         def check(case: Case, out: Output, q_arr=q_arr, n=n, want=want, atol=atol, label=label) -> None:
             actions = _actions(out, q_arr.size, label)
@@ -59,17 +76,18 @@ def epsilon_greedy_cases() -> list[Case]:
                 raise Mismatch(f"{label}: {actions.size} of {n} calls returned")
             unchanged(out, [q_arr], f"{label}: epsilon_greedy must not modify q_values;")
             freq = np.bincount(actions, minlength=q_arr.size) / n
-            if not np.allclose(freq, want, atol=atol + 1e-12):
+            if not np.allclose(freq, want, atol=atol + 1e-12, rtol=0.0):
                 raise Mismatch(f"{label}: action frequencies are off (tie-breaking or exploration)")
 
-        cases.append(Case(label, (q_arr, eps, Rng(seed)), check, repeat=n, report=(0,)))
-    for seed in (7, 7, 8):
-        label = f"reproducibility (seed {seed})"
+        cases.append(Case(label, (q_arr, eps, Rng(int(rng.integers(2**31)))), check, repeat=n, report=(0,)))
+    seed = int(rng.integers(2**31))
+    for s in (seed, seed, seed + 1):
+        label = "reproducibility (one seed twice, then another)"
 
         def seq_check(case: Case, out: Output, label=label) -> None:
             _actions(out, len(_SEQUENCE_Q), label)
 
-        cases.append(Case(label, (np.array(_SEQUENCE_Q), 0.5, Rng(seed)), seq_check, repeat=300))
+        cases.append(Case(label, (np.array(_SEQUENCE_Q), 0.5, Rng(s)), seq_check, repeat=300))
     return cases
 
 
@@ -81,8 +99,7 @@ def epsilon_greedy_final(cases: list[Case], outputs: list[Output]) -> None:
         raise Mismatch("different seeds should give different actions (draw every random number from rng)")
 
 
-def _update_cases(seed: int, reference: Callable[..., float], sarsa: bool) -> list[Case]:
-    rng = np.random.default_rng(seed)
+def _update_cases(rng: np.random.Generator, reference: Callable[..., float], sarsa: bool) -> list[Case]:
     cases = []
     for _ in range(300):
         S, A = int(rng.integers(1, 7)), int(rng.integers(1, 6))
@@ -112,8 +129,11 @@ def _update_cases(seed: int, reference: Callable[..., float], sarsa: bool) -> li
 
 
 QUESTIONS = [
-    GradedQuestion("test_epsilon_greedy", "epsilon_greedy", epsilon_greedy_cases, final=epsilon_greedy_final),
+    GradedQuestion("test_epsilon_greedy", "epsilon_greedy", epsilon_greedy_cases, final=epsilon_greedy_final,
+                   visible=checks.check_epsilon_greedy),
     GradedQuestion("test_q_learning_update", "q_learning_update",
-                   lambda: _update_cases(20240602, ref.q_learning_update, sarsa=False)),
-    GradedQuestion("test_sarsa_update", "sarsa_update", lambda: _update_cases(20240603, ref.sarsa_update, sarsa=True)),
+                   lambda rng: _update_cases(rng, ref.q_learning_update, sarsa=False),
+                   visible=checks.check_q_learning_update),
+    GradedQuestion("test_sarsa_update", "sarsa_update", lambda rng: _update_cases(rng, ref.sarsa_update, sarsa=True),
+                   visible=checks.check_sarsa_update),
 ]

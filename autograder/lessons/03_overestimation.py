@@ -1,4 +1,5 @@
-"""Hidden grading of lesson 03 (the inputs of the source notebook's hidden tests, and more).
+"""Hidden grading of lesson 03. The inputs are drawn from the generator each ``cases``
+function is given (the course secret's).
 
 * ``max_estimator_bias`` and ``double_estimator_bias`` are Monte Carlo estimates: each is
   compared with its exact expectation, computed here by numerical integration, within six
@@ -35,6 +36,7 @@ from autograder.spec import (
     single,
     unchanged,
 )
+from rlcourse.checks import lesson03 as checks
 
 # --------------------------------------------------------------------------- exact moments
 
@@ -121,18 +123,29 @@ def double_moments(mu: tuple[float, ...], scale: float, noise: str) -> tuple[flo
 # --------------------------------------------------------------------------- estimators
 
 
-def _estimator_settings(seed: int) -> list[tuple[str, np.ndarray, float, str, int]]:
-    """(label, true values, noise scale, noise, n_samples) of the hidden estimator cases."""
-    rng = np.random.default_rng(seed)
+def _estimator_settings(rng: np.random.Generator) -> list[tuple[str, np.ndarray, float, str, int]]:
+    """(label, true values, noise scale, noise, n_samples) of the hidden estimator cases: the
+    kinds are fixed (ties, far apart, one action, no noise, many actions, close values), the
+    numbers drawn."""
+    def level() -> float:
+        return float(np.round(rng.normal(scale=5.0), 3))
+
+    def spread(lo: float, hi: float) -> float:
+        return float(np.round(rng.uniform(lo, hi), 3))
+
     settings = [
-        ("5 equal values, normal noise", np.full(5, 2.0), 1.0, "normal", 30_000),
-        ("10 equal values, uniform noise", np.zeros(10), 1.5, "uniform", 30_000),
-        ("2 equal negative values, sigma=0.3", np.full(2, -4.0), 0.3, "normal", 30_000),
-        ("well separated values", np.array([-50.0, 0.0, 50.0]), 1.0, "normal", 20_000),
-        ("one action", np.array([3.5]), 2.0, "uniform", 20_000),
-        ("no noise", np.array([0.5, -1.0, 2.0]), 0.0, "normal", 50),
-        ("40 equal values", np.zeros(40), 1.0, "normal", 5_000),
-        ("values 0.25 apart, uniform", np.array([0.0, 0.25, 0.5, 0.75]), 1.0, "uniform", 30_000),
+        ("equal values, normal noise", np.full(int(rng.integers(3, 9)), level()), spread(0.5, 2.0), "normal", 30_000),
+        ("equal values, uniform noise", np.full(int(rng.integers(5, 13)), level()), spread(0.5, 2.0), "uniform",
+         30_000),
+        ("2 equal values, small sigma", np.full(2, level()), spread(0.1, 0.5), "normal", 30_000),
+        # sigma at most 1.5 against gaps of 20 or more: the largest value wins almost always
+        ("well separated values", level() + spread(20.0, 60.0) * rng.permutation(3), spread(0.5, 1.5), "normal",
+         20_000),
+        ("one action", np.array([level()]), spread(0.5, 3.0), "uniform", 20_000),
+        ("no noise", np.round(rng.normal(scale=2.0, size=int(rng.integers(2, 6))), 3), 0.0, "normal", 50),
+        ("40 equal values", np.full(40, level()), spread(0.5, 2.0), "normal", 5_000),
+        ("close values, uniform noise", level() + spread(0.1, 0.4) * rng.permutation(int(rng.integers(3, 7))),
+         spread(0.5, 2.0), "uniform", 30_000),
     ]
     for k in range(8):
         m = int(rng.integers(2, 13))
@@ -143,9 +156,9 @@ def _estimator_settings(seed: int) -> list[tuple[str, np.ndarray, float, str, in
     return settings
 
 
-def _estimator_cases(seed: int, moments) -> list[Case]:
+def _estimator_cases(rng: np.random.Generator, moments) -> list[Case]:
     cases = []
-    for k, (label, mu, scale, noise, n) in enumerate(_estimator_settings(seed)):
+    for label, mu, scale, noise, n in _estimator_settings(rng):
         mean, sd = moments(tuple(float(v) for v in mu), scale, noise)
         want, tol = mean - float(mu.max()), 6.0 * sd / math.sqrt(n) + 1e-9
         original = mu.copy()
@@ -156,15 +169,18 @@ def _estimator_cases(seed: int, moments) -> list[Case]:
             if abs(value - want) > tol:
                 raise Mismatch(f"{label}: the estimated bias is off by more than six standard errors")
 
-        cases.append(Case(label, (mu.copy(), scale, n, Rng(seed * 100 + k)), check, kwargs={"noise": noise},
+        # without noise the noise kind cannot matter: called with the default, as the notebook does
+        kwargs = {} if scale == 0 else {"noise": noise}
+        cases.append(Case(label, (mu.copy(), scale, n, Rng(int(rng.integers(2**31)))), check, kwargs=kwargs,
                           report=(0,)))
-    # Reproducibility: the same seed twice, then another seed (checked in _reproducible).
-    for label, rng_seed in (("reproducibility", 7), ("reproducibility", 7), ("another seed", 8)):
+    # Reproducibility: the same seed twice, then another seed (checked in _reproducible), with
+    # the default noise.
+    seed = int(rng.integers(2**31))
+    for label, rng_seed in (("reproducibility", seed), ("reproducibility", seed), ("another seed", seed + 1)):
         def check(case: Case, out: Output, label=label) -> None:
             as_number(single(out), label)
 
-        cases.append(Case(label, (np.zeros(4), 1.0, 300, Rng(seed * 100 + rng_seed * 1000)), check,
-                          kwargs={"noise": "normal"}))
+        cases.append(Case(label, (np.zeros(4), 1.0, 300, Rng(rng_seed)), check))
     return cases
 
 
@@ -214,11 +230,9 @@ def _branch_of(out: Output, branches, label: str) -> int:
                    "Q1 (evaluated by Q2) nor that of Q2 (evaluated by Q1)")
 
 
-def double_q_cases() -> list[Case]:
-    rng = np.random.default_rng(20240703)
-    cases: list[Case] = []
+def double_q_cases(rng: np.random.Generator) -> list[Case]:
     inputs = []
-    for k in range(300):
+    for _ in range(300):
         S, A = int(rng.integers(1, 7)), int(rng.integers(1, 6))
         Q1, Q2 = 5.0 * rng.normal(size=(S, A)), 5.0 * rng.normal(size=(S, A))
         s, a, s2 = int(rng.integers(S)), int(rng.integers(A)), int(rng.integers(S))
@@ -226,35 +240,42 @@ def double_q_cases() -> list[Case]:
         term = bool(rng.random() < 0.3)
         alpha = float(rng.choice([1.0, float(rng.uniform(0.01, 1.0))]))
         gamma = float(rng.choice([0.0, 0.5, 0.9, 0.99, 1.0]))
-        inputs.append((Q1, Q2, (s, a, r, s2, term, alpha, gamma), 50_000 + k,
-                       f"a random {S}x{A} table pair (terminated={term}, s == s_next: {s == s2})"))
+        inputs.append((Q1, Q2, (s, a, r, s2, term, alpha, gamma), int(rng.integers(2**31)),
+                       f"a random {S}x{A} table pair (terminated={term}, s == s_next: {s == s2})", "main", None))
     # the same inputs and seed again: the same table must be picked
-    inputs += [(Q1, Q2, args, seed, "a repeated seed") for Q1, Q2, args, seed, _ in inputs[:30]]
+    inputs += [(Q1, Q2, args, seed, "a repeated seed", "repeat", k)
+               for k, (Q1, Q2, args, seed, *_) in enumerate(inputs[:30])]
     # one input, many seeds: both tables must be picked sometimes
-    Q1, Q2, args, _, _ = inputs[0]
-    inputs += [(Q1, Q2, args, 90_000 + k, "one input, many seeds") for k in range(40)]
-    for Q1, Q2, args, seed, label in inputs:
+    Q1, Q2, args, *_ = inputs[0]
+    inputs += [(Q1, Q2, args, int(seed), "one input, many seeds", "many", None)
+               for seed in rng.choice(2**31, size=40, replace=False)]
+    cases: list[Case] = []
+    # In an order drawn from the secret: a coin that follows a call counter instead of rng
+    # cannot know where a repeated seed comes back.
+    for i in rng.permutation(len(inputs)):
+        Q1, Q2, args, seed, label, kind, twin = inputs[i]
         branches = _branches(Q1, Q2, args)
 
         def check(case: Case, out: Output, branches=branches, label=label) -> None:
             _branch_of(out, branches, label)
 
         case = Case(label, (Q1.copy(), Q2.copy(), *args, Rng(seed)), check, report=(0, 1))
-        case.branches = branches  # type: ignore[attr-defined]
+        case.branches, case.kind, case.input, case.twin = branches, kind, int(i), twin  # type: ignore[attr-defined]
         cases.append(case)
     return cases
 
 
 def double_q_final(cases: list[Case], outputs: list[Output]) -> None:
-    picks = [_branch_of(o, c.branches, c.label) for c, o in zip(cases, outputs, strict=True)]  # type: ignore[attr-defined]
-    main = picks[:300]
+    picks = {c.input: (c.kind, c.twin, _branch_of(o, c.branches, c.label))  # type: ignore[attr-defined]
+             for c, o in zip(cases, outputs, strict=True)}
+    main = [pick for kind, _, pick in picks.values() if kind == "main"]
     share = main.count(1) / len(main)
     if abs(share - 0.5) > 5 * math.sqrt(0.25 / len(main)):
         raise Mismatch(f"Q1 was updated in {share:.0%} of the calls; the coin must pick each table with "
                        "probability 1/2")
-    if picks[300:330] != main[:30]:
+    if any(pick != picks[twin][2] for kind, twin, pick in picks.values() if kind == "repeat"):
         raise Mismatch("the same seed must pick the same table (draw the coin from rng)")
-    if len(set(picks[330:])) != 2:
+    if len({pick for kind, _, pick in picks.values() if kind == "many"}) != 2:
         raise Mismatch("with many seeds, both tables must be picked (draw the coin from rng)")
 
 
@@ -278,10 +299,9 @@ def _target_case(label: str, args: tuple, want: np.ndarray) -> Case:
     return Case(label, args, check)
 
 
-def double_dqn_cases() -> list[Case]:
+def double_dqn_cases(rng: np.random.Generator) -> list[Case]:
     from rlcourse.dqn import double_dqn_target as reference
 
-    rng = np.random.default_rng(20240704)
     cases = []
     for _ in range(60):
         B, A = int(rng.choice([1, 2, 5, 32])), int(rng.choice([1, 2, 3, 6]))
@@ -295,10 +315,9 @@ def double_dqn_cases() -> list[Case]:
     return cases
 
 
-def clipped_cases() -> list[Case]:
+def clipped_cases(rng: np.random.Generator) -> list[Case]:
     from rlcourse.td3 import clipped_double_q_target as reference
 
-    rng = np.random.default_rng(20240705)
     cases = []
     for k in range(60):
         B = int(rng.choice([1, 3, 16, 64]))
@@ -316,11 +335,15 @@ def clipped_cases() -> list[Case]:
 
 QUESTIONS = [
     GradedQuestion("test_max_estimator_bias", "max_estimator_bias",
-                   lambda: _estimator_cases(31, max_moments), final=_reproducible),
+                   lambda rng: _estimator_cases(rng, max_moments), final=_reproducible,
+                   visible=checks.check_max_estimator_bias),
     GradedQuestion("test_double_estimator_bias", "double_estimator_bias",
-                   lambda: _estimator_cases(32, double_moments), final=_reproducible),
+                   lambda rng: _estimator_cases(rng, double_moments), final=_reproducible,
+                   visible=checks.check_double_estimator_bias),
     GradedQuestion("test_double_q_learning_update", "double_q_learning_update", double_q_cases,
-                   final=double_q_final),
-    GradedQuestion("test_double_dqn_target", "double_dqn_target", double_dqn_cases),
-    GradedQuestion("test_clipped_double_q_target", "clipped_double_q_target", clipped_cases),
+                   final=double_q_final, visible=checks.check_double_q_learning_update),
+    GradedQuestion("test_double_dqn_target", "double_dqn_target", double_dqn_cases,
+                   visible=checks.check_double_dqn_target),
+    GradedQuestion("test_clipped_double_q_target", "clipped_double_q_target", clipped_cases,
+                   visible=checks.check_clipped_double_q_target),
 ]

@@ -1,4 +1,7 @@
-"""Hidden grading of lesson 04 (the inputs of the source notebook's hidden tests, and more).
+"""Hidden grading of lesson 04 (the source notebook's hidden tests run these cases).
+
+Every input is drawn from the generator each ``cases`` function is given (the course
+secret's), so the public spec does not tell which inputs a class is graded on.
 
 * ``sample_batch`` has no same-named function in rlcourse; its reference is written here:
   every returned row must be one whole stored transition (found by its unique observation),
@@ -37,6 +40,7 @@ from autograder.spec import (
     shown_shape,
     single,
 )
+from rlcourse.checks import lesson04 as checks
 from rlcourse.checks.lesson04 import FIELDS, params_module
 
 # --------------------------------------------------------------------------- sample_batch
@@ -90,37 +94,53 @@ def _rows(out: Output, storage: dict[str, np.ndarray], size: int, batch: int, la
     return rows
 
 
-def sample_cases() -> list[Case]:
-    rng = np.random.default_rng(20240804)
-    settings = [("a full buffer", 16, 16, 8), ("a buffer with 1 transition", 10, 1, 5),
-                ("a batch larger than the buffer", 20, 3, 12), ("a nearly empty buffer", 50, 2, 4)]
+def _seed(rng: np.random.Generator) -> Rng:
+    """A fresh generator for the student's function, seeded from the hidden stream."""
+    return Rng(int(rng.integers(2**31)))
+
+
+def sample_cases(rng: np.random.Generator) -> list[Case]:
+    # (label, capacity, size, batch): the edge cases first, their sizes drawn too
+    full = int(rng.integers(4, 33))
+    small = int(rng.integers(2, 7))
+    settings = [("a full buffer", full, full, int(rng.integers(1, 2 * full))),
+                ("a buffer with 1 transition", int(rng.integers(2, 21)), 1, int(rng.integers(2, 9))),
+                ("a batch larger than the buffer", small + int(rng.integers(0, 20)), small,
+                 int(rng.integers(small + 1, 4 * small + 1))),
+                ("a nearly empty buffer", int(rng.integers(30, 101)), 2, int(rng.integers(2, 9)))]
     for _ in range(16):
         capacity = int(rng.integers(4, 200))
         size = int(rng.integers(1, capacity + 1))
         settings.append((f"a random buffer ({'full' if size == capacity else 'partly filled'})", capacity, size,
                          int(rng.integers(1, 65))))
     cases = []
-    for k, (label, capacity, size, batch) in enumerate(settings):
+    for label, capacity, size, batch in settings:
         storage = _storage(rng, capacity, int(rng.choice([1, 4])))
 
         def check(case: Case, out: Output, storage=storage, size=size, batch=batch, label=label) -> None:
             _rows(out, storage, size, batch, label)
 
-        cases.append(Case(label, (storage, size, batch, Rng(4000 + k)), check))
-    # Uniformity (checked in _sample_final): one large batch from 7 of 12 rows.
-    big = _storage(rng, 12, 2)
+        cases.append(Case(label, (storage, size, batch, _seed(rng)), check))
+    # Uniformity (checked in _sample_final): one large batch, 5,000 draws per filled row on
+    # average, from a partly filled buffer.
+    big_size = int(rng.integers(5, 11))
+    big_capacity, big_batch = big_size + int(rng.integers(1, 9)), 5_000 * big_size
+    big = _storage(rng, big_capacity, 2)
 
     def big_check(case: Case, out: Output) -> None:
-        _rows(out, big, 7, 35_000, "a large batch")
+        _rows(out, big, big_size, big_batch, "a large batch")
 
-    cases.append(Case("a large batch", (big, 7, 35_000, Rng(4100)), big_check))
+    cases.append(Case("a large batch", (big, big_size, big_batch, _seed(rng)), big_check))
     # Reproducibility: the same seed twice, then another seed.
-    repro = _storage(rng, 30, 3)
-    for seed in (4200, 4200, 4201):
+    repro_capacity = int(rng.integers(20, 41))
+    repro_size = int(rng.integers(10, repro_capacity + 1))
+    repro = _storage(rng, repro_capacity, 3)
+    seed = int(rng.integers(2**31))
+    for s in (seed, seed, seed + 1):
         def repro_check(case: Case, out: Output) -> None:
-            _rows(out, repro, 25, 40, "reproducibility")
+            _rows(out, repro, repro_size, 40, "reproducibility")
 
-        cases.append(Case("reproducibility", (repro, 25, 40, Rng(seed)), repro_check))
+        cases.append(Case("reproducibility", (repro, repro_size, 40, Rng(s)), repro_check))
     return cases
 
 
@@ -141,10 +161,9 @@ def _sample_final(cases: list[Case], outputs: list[Output]) -> None:
 # --------------------------------------------------------------------------- dqn_target
 
 
-def dqn_target_cases() -> list[Case]:
+def dqn_target_cases(rng: np.random.Generator) -> list[Case]:
     from rlcourse.dqn import dqn_target as reference
 
-    rng = np.random.default_rng(20240805)
     cases = []
     for _ in range(60):
         B, A = int(rng.choice([1, 2, 5, 32])), int(rng.choice([1, 2, 3, 6]))
@@ -166,12 +185,11 @@ def dqn_target_cases() -> list[Case]:
 # --------------------------------------------------------------------------- td_loss
 
 
-def td_loss_cases() -> list[Case]:
+def td_loss_cases(rng: np.random.Generator) -> list[Case]:
     import torch
 
     from rlcourse.dqn import td_loss as reference
 
-    rng = np.random.default_rng(20240806)
     cases = []
     for k in range(60):
         B, A = int(rng.choice([1, 2, 7, 32])), int(rng.choice([1, 2, 3, 6]))
@@ -205,12 +223,11 @@ def td_loss_cases() -> list[Case]:
 # --------------------------------------------------------------------------- soft_update
 
 
-def soft_update_cases() -> list[Case]:
+def soft_update_cases(rng: np.random.Generator) -> list[Case]:
     import torch
 
     from rlcourse.common.networks import soft_update as reference
 
-    rng = np.random.default_rng(20240807)
     cases = []
     taus = [0.0, 1.0, 0.005, 0.1, 0.5, 0.9]
     for k in range(40):
@@ -245,14 +262,27 @@ def soft_update_cases() -> list[Case]:
 # --------------------------------------------------------------------------- linear_schedule
 
 
-def schedule_cases() -> list[Case]:
+def schedule_cases(rng: np.random.Generator) -> list[Case]:
     from rlcourse.dqn import linear_schedule as reference
 
-    rng = np.random.default_rng(20240808)
-    grid = [(1.0, 0.05, 1000, s) for s in (0, 1, 499, 500, 999, 1000, 1001, 50_000)]
-    grid += [(0.1, 0.9, 10, 3), (0.5, 0.5, 100, 20), (0.3, 0.01, 0, 0), (0.3, 0.01, 0, 12), (1.0, 0.0, 1, 1)]
+    def uniform(low: float, high: float) -> float:
+        return float(rng.uniform(low, high))
+
+    # The edge cases: the steps around the start, the middle and the end of a decay, far after
+    # it; an increasing schedule, start == end, duration 0 (at and after step 0), duration 1.
+    start, end, duration = uniform(0.5, 1.0), uniform(0.0, 0.1), 2 * int(rng.integers(100, 5_001))
+    half = duration // 2
+    grid = [(start, end, duration, s) for s in (0, 1, half - 1, half, duration - 1, duration, duration + 1,
+                                                50 * duration)]
+    same = uniform(0.0, 1.0)
+    increasing = int(rng.integers(2, 50))
+    grid += [(uniform(0.0, 0.5), uniform(0.5, 1.0), increasing, int(rng.integers(1, increasing))),
+             (same, same, int(rng.integers(2, 500)), int(rng.integers(0, 1_000))),
+             (uniform(0.0, 1.0), uniform(0.0, 1.0), 0, 0),
+             (uniform(0.0, 1.0), uniform(0.0, 1.0), 0, int(rng.integers(1, 100))),
+             (uniform(0.0, 1.0), uniform(0.0, 1.0), 1, 1)]
     for _ in range(30):
-        duration = int(rng.choice([1, 7, 100, 10_000]))
+        duration = int(rng.choice([0, 1, 7, 100, 10_000]))
         grid.append((float(rng.uniform(0, 1)), float(rng.uniform(0, 1)), duration,
                      int(rng.integers(0, 2 * duration + 1))))
     cases = []
@@ -272,11 +302,13 @@ def schedule_cases() -> list[Case]:
 
 QUESTIONS = [
     GradedQuestion("test_sample_batch", "grader_sample_batch", sample_cases, final=_sample_final,
-                   reference="ReplayBuffer"),
+                   reference="ReplayBuffer", visible=checks.check_sample_batch),
     # r + γ(1 − d)·x with one critic, as DDPG and TD3 without clipping compute it
     GradedQuestion("test_dqn_target", "dqn_target", dqn_target_cases,
-                   withhold=("rlcourse.ddpg:ddpg_target", "rlcourse.td3:_single_critic_target")),
-    GradedQuestion("test_td_loss", "grader_td_loss", td_loss_cases, reference="td_loss"),
-    GradedQuestion("test_soft_update", "grader_soft_update", soft_update_cases, reference="soft_update"),
-    GradedQuestion("test_linear_schedule", "linear_schedule", schedule_cases),
+                   withhold=("rlcourse.ddpg:ddpg_target", "rlcourse.td3:_single_critic_target"),
+                   visible=checks.check_dqn_target),
+    GradedQuestion("test_td_loss", "grader_td_loss", td_loss_cases, reference="td_loss", visible=checks.check_td_loss),
+    GradedQuestion("test_soft_update", "grader_soft_update", soft_update_cases, reference="soft_update",
+                   visible=checks.check_soft_update),
+    GradedQuestion("test_linear_schedule", "linear_schedule", schedule_cases, visible=checks.check_linear_schedule),
 ]

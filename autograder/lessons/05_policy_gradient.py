@@ -1,9 +1,12 @@
-"""Hidden grading of lesson 05 (the inputs of the source notebook's hidden tests, and more).
+"""Hidden grading of lesson 05 (the source notebook's hidden tests run these cases).
+
+Every input is drawn from the generator each ``cases`` function is given (the course
+secret's), so the public spec does not tell which inputs a class is graded on.
 
 * ``discounted_returns`` and ``gae`` are numpy functions: random rollouts, 1-D and time-major
-  [T, N], terminations and truncations anywhere (both at once too), bools or 0/1 floats, next
-  values per step or one scalar, γ and λ at 0 and 1, compared with rlcourse.pg; the inputs must
-  come back unchanged.
+  [T, N], terminations and truncations anywhere (both at once too), flags as bools or as 0/1
+  floats or integers, next values per step or one scalar, γ and λ at 0 and 1, compared with
+  rlcourse.pg; the inputs must come back unchanged.
 * ``reinforce_loss`` takes torch tensors and what counts is its gradient: the grader calls
   ``grader_reinforce_loss``, the plain-data wrapper that
   ``rlcourse.checks.lesson05.expose_to_grader`` defines in the notebook's setup cell. It returns
@@ -28,18 +31,25 @@ from autograder.spec import (
     single,
     unchanged,
 )
+from rlcourse.checks import lesson05 as checks
 
 _GAMMAS = [0.0, 0.5, 0.9, 0.99, 1.0]
+_FLAG_KINDS = (np.bool_, np.float64, np.int64)   # terminated/truncated as bools or 0/1 numbers
 
 
-def _flags(rng: np.random.Generator, shape, p: float, as_bool: bool) -> np.ndarray:
-    flags = rng.random(shape) < p
-    return flags if as_bool else flags.astype(np.float64)
+def _flag_pair(rng: np.random.Generator, shape, p_term: float, p_trunc: float, k: int) -> tuple[np.ndarray, ...]:
+    """(terminated, truncated), of one kind; every fifth rollout never has both at one step."""
+    terminated, truncated = rng.random(shape) < p_term, rng.random(shape) < p_trunc
+    if k % 5 == 0:  # the usual case: a step cannot be both
+        truncated &= ~terminated
+    kind = _FLAG_KINDS[(k // 3) % 3]  # with _shape's k % 3, every kind in [T] and in [T, N]
+    return terminated.astype(kind), truncated.astype(kind)
 
 
 def _shape(rng: np.random.Generator, k: int) -> tuple[int, ...]:
-    T = int(rng.choice([1, 2, 5, 17, 64]))
-    return (T,) if k % 3 else (T, int(rng.choice([1, 3, 8])))
+    """[T] or, every third rollout, [T, N]; T from one step to a long rollout."""
+    T = int(rng.choice([1, 2, int(rng.integers(3, 20)), int(rng.integers(20, 65))]))
+    return (T,) if k % 3 else (T, int(rng.integers(1, 9)))
 
 
 def _numpy_case(label: str, args: tuple, kwargs: dict, want: np.ndarray) -> Case:
@@ -57,16 +67,13 @@ def _numpy_case(label: str, args: tuple, kwargs: dict, want: np.ndarray) -> Case
 # --------------------------------------------------------------------------- discounted_returns
 
 
-def returns_cases() -> list[Case]:
-    rng = np.random.default_rng(20240501)
+def returns_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
     for k in range(100):
         shape = _shape(rng, k)
         rewards = rng.normal(scale=float(rng.choice([0.1, 1.0, 10.0])), size=shape)
-        terminated = _flags(rng, shape, float(rng.choice([0.0, 0.1, 0.4])), as_bool=k % 2 == 0)
-        truncated = _flags(rng, shape, float(rng.choice([0.0, 0.1, 0.3])), as_bool=k % 2 == 0)
-        if k % 5 == 0:  # the usual case: a step cannot be both
-            truncated = truncated * (1 - terminated) if k % 2 else truncated & ~terminated
+        terminated, truncated = _flag_pair(rng, shape, float(rng.choice([0.0, 0.1, 0.4])),
+                                           float(rng.choice([0.0, 0.1, 0.3])), k)
         gamma = float(rng.choice(_GAMMAS))
         kwargs: dict = {}
         if k % 4:  # next values: V(s_{t+1}) per step, or one scalar for every cut
@@ -77,18 +84,31 @@ def returns_cases() -> list[Case]:
         label = (f"a random rollout ({what}, {int(np.sum(terminated))} terminations, {int(np.sum(truncated))} "
                  f"truncations, gamma={gamma:g})")
         cases.append(_numpy_case(label, (rewards, terminated, truncated, gamma), kwargs, want))
-    # CartPole-like: reward 1 per step, episodes back to back; then the same cut by a 10-step limit
-    terminated = np.zeros(30, dtype=bool)
-    terminated[[9, 21, 29]] = True
-    cases.append(_numpy_case("three CartPole episodes", (np.ones(30), terminated, np.zeros(30, dtype=bool), 0.99),
-                             {}, ref.discounted_returns(np.ones(30), terminated, np.zeros(30, dtype=bool), 0.99)))
-    truncated = np.zeros(30, dtype=bool)
-    truncated[[9, 19, 29]] = True
-    terminated = np.zeros(30, dtype=bool)
-    terminated[[19]] = True  # the limit came as that episode ended: terminated wins
-    next_values = np.linspace(50.0, 80.0, 30)
-    args = (np.ones(30), terminated, truncated, 0.99)
-    cases.append(_numpy_case("three episodes cut by a 10-step time limit", args, {"next_values": next_values},
+    # CartPole-like: reward 1 per step, three episodes of random lengths back to back
+    ends = np.cumsum(rng.integers(5, 40, size=3)) - 1
+    T = int(ends[-1]) + 1
+    terminated = np.zeros(T, dtype=bool)
+    terminated[ends] = True
+    args = (np.ones(T), terminated, np.zeros(T, dtype=bool), 0.99)
+    cases.append(_numpy_case("three CartPole episodes", args, {}, ref.discounted_returns(*args)))
+    # The same, each episode cut by a time limit; the second limit came as that episode ended
+    limit = int(rng.integers(5, 16))
+    T = 3 * limit
+    truncated = np.zeros(T, dtype=bool)
+    truncated[[limit - 1, 2 * limit - 1, T - 1]] = True
+    terminated = np.zeros(T, dtype=bool)
+    terminated[2 * limit - 1] = True  # terminated wins
+    low = float(rng.uniform(20.0, 60.0))
+    next_values = np.linspace(low, low + float(rng.uniform(10.0, 40.0)), T)
+    args = (np.ones(T), terminated, truncated, 0.99)
+    cases.append(_numpy_case("three episodes cut by a time limit", args, {"next_values": next_values},
+                             ref.discounted_returns(*args, next_values=next_values)))
+    # Hand-picked flags (0/1 integers): a cut at t = 0 bootstraps and does not leak into the
+    # next episode; at t = 1 both flags are set and terminated wins.
+    args = (rng.normal(scale=2.0, size=4), np.array([0, 1, 0, 1]), np.array([1, 1, 0, 0]),
+            float(rng.uniform(0.3, 1.0)))
+    next_values = rng.normal(scale=5.0, size=4)
+    cases.append(_numpy_case("a cut at t = 0, both flags at t = 1", args, {"next_values": next_values},
                              ref.discounted_returns(*args, next_values=next_values)))
     return cases
 
@@ -96,18 +116,15 @@ def returns_cases() -> list[Case]:
 # --------------------------------------------------------------------------- gae
 
 
-def gae_cases() -> list[Case]:
-    rng = np.random.default_rng(20240502)
+def gae_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
     for k in range(80):
         shape = _shape(rng, k)
         rewards = rng.normal(size=shape)
         values = rng.normal(scale=3.0, size=shape)
         next_values = rng.normal(scale=3.0, size=shape)
-        terminated = _flags(rng, shape, float(rng.choice([0.0, 0.1, 0.3])), as_bool=k % 2 == 0)
-        truncated = _flags(rng, shape, float(rng.choice([0.0, 0.1, 0.3])), as_bool=k % 2 == 0)
-        if k % 5 == 0:  # the usual case: a step cannot be both
-            truncated = truncated * (1 - terminated) if k % 2 else truncated & ~terminated
+        terminated, truncated = _flag_pair(rng, shape, float(rng.choice([0.0, 0.1, 0.3])),
+                                           float(rng.choice([0.0, 0.1, 0.3])), k)
         gamma, lam = float(rng.choice(_GAMMAS)), float(rng.choice([0.0, 0.5, 0.9, 0.95, 1.0]))
         args = (rewards, values, next_values, terminated, truncated, gamma, lam)
         want = ref.gae(*args)
@@ -115,10 +132,11 @@ def gae_cases() -> list[Case]:
                  f"terminations, {int(np.sum(truncated))} truncations, gamma={gamma:g}, lam={lam:g})")
         cases.append(_numpy_case(label, args, {}, want))
     # A rollout whose episodes are only cut by time limits: bootstraps every time.
-    T = 12
+    T = int(rng.integers(8, 30))
     truncated = np.zeros(T, dtype=bool)
-    truncated[[3, 7]] = True
-    args = (np.ones(T), np.full(T, 5.0), np.full(T, 6.0), np.zeros(T, dtype=bool), truncated, 0.9, 0.95)
+    truncated[rng.choice(T - 1, size=2, replace=False)] = True
+    args = (rng.normal(size=T), rng.normal(scale=3.0, size=T), rng.normal(scale=3.0, size=T),
+            np.zeros(T, dtype=bool), truncated, float(rng.uniform(0.8, 1.0)), float(rng.uniform(0.8, 1.0)))
     cases.append(_numpy_case("episodes cut only by time limits", args, {}, ref.gae(*args)))
     return cases
 
@@ -132,11 +150,10 @@ def _grad(value, shape, what: str) -> np.ndarray | None:
     return as_array(value, shape, what)
 
 
-def reinforce_cases() -> list[Case]:
-    rng = np.random.default_rng(20240503)
+def reinforce_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
     for k in range(60):
-        B = int(rng.choice([2, 3, 8, 50, 257]))
+        B = int(rng.choice([2, 3, int(rng.integers(4, 20)), int(rng.integers(20, 300))]))
         log_probs = -rng.exponential(scale=1.0, size=B)
         returns = rng.normal(loc=float(rng.choice([0.0, 20.0])), scale=float(rng.choice([0.5, 5.0])), size=B)
         baseline = rng.normal(scale=5.0, size=B) if k % 3 else None
@@ -177,7 +194,9 @@ def reinforce_cases() -> list[Case]:
 QUESTIONS = [
     # returns-to-go of one episode, which the plots of value estimates use
     GradedQuestion("test_discounted_returns", "discounted_returns", returns_cases,
-                   withhold=("rlcourse.common.evaluation:discounted_returns_to_go",)),
-    GradedQuestion("test_gae", "gae", gae_cases),
-    GradedQuestion("test_reinforce_loss", "grader_reinforce_loss", reinforce_cases, reference="reinforce_loss"),
+                   withhold=("rlcourse.common.evaluation:discounted_returns_to_go",),
+                   visible=checks.check_discounted_returns),
+    GradedQuestion("test_gae", "gae", gae_cases, visible=checks.check_gae),
+    GradedQuestion("test_reinforce_loss", "grader_reinforce_loss", reinforce_cases, reference="reinforce_loss",
+                   visible=checks.check_reinforce_loss),
 ]

@@ -1,4 +1,6 @@
-"""Hidden grading of lesson 06 (the inputs of the source notebook's hidden tests, and more).
+"""Hidden grading of lesson 06 (the source notebook's hidden tests run these cases too).
+
+Every input is drawn from the generator each ``cases`` function is given (the course secret's).
 
 * ``td3_critic_loss`` against rlcourse.td3 on random batches (float32 tolerances).
 * ``target_policy_smoothing`` is random: without noise it must return the clipped action
@@ -7,7 +9,8 @@
   rlcourse.checks.lesson06, six standard errors), with uncorrelated dimensions and a spread over
   the batch; where the bounds bind, every result must lie within them and the share at each
   bound must match P(a′ + ε beyond it). Repeated seeds must repeat, another seed must differ.
-* ``policy_update_due`` on a grid of (critic_updates, policy_delay).
+* ``policy_update_due`` on the first 35 critic updates for delays 1, 2 and three random ones,
+  and on large update counts (multiples of the delay and not).
 
 The grader sends numpy arrays; the lesson's test cells wrap the student's functions with
 ``rlcourse.checks.lesson06.numpy_bridge`` (float32 tensors in, numpy out; a seeded numpy
@@ -24,17 +27,17 @@ import math
 import numpy as np
 
 from autograder.spec import Case, GradedQuestion, Mismatch, Output, Rng, as_array, as_number, expect_close, single
+from rlcourse.checks import lesson06 as checks
 from rlcourse.checks.lesson06 import clipped_normal_moments
 
 # --------------------------------------------------------------------------- critic loss
 
 
-def critic_loss_cases() -> list[Case]:
+def critic_loss_cases(rng: np.random.Generator) -> list[Case]:
     import torch
 
     from rlcourse.td3 import td3_critic_loss as reference
 
-    rng = np.random.default_rng(20240706)
     cases = []
     for k in range(60):
         B = int(rng.choice([1, 2, 7, 64, 256]))
@@ -60,17 +63,48 @@ def critic_loss_cases() -> list[Case]:
 BIG = 20_000
 
 
-def _smoothing_settings() -> list[dict]:
-    """Statistical cases: actions far inside the bounds, so only the noise shapes the result."""
-    rng = np.random.default_rng(20240707)
+# Ranges of noise_clip / noise_std: the share of the noise clipped to ±c is 2(1 − Φ(ratio)).
+_CLIP_REGIMES = [
+    ("noise mostly clipped", 0.3, 0.7),
+    ("noise_clip near noise_std", 0.9, 1.1),
+    ("noise sometimes clipped", 1.5, 3.0),
+    ("noise never clipped", 6.0, 9.0),
+]
+
+
+def _smoothing_settings(rng: np.random.Generator) -> list[dict]:
+    """Statistical cases: actions far inside the bounds, so only the noise shapes the result.
+    Every clipping regime once with one action dimension and once with several (2 to 4)."""
     settings = []
-    for noise_std, noise_clip, A in [(0.2, 0.5, 1), (0.2, 0.5, 3), (0.1, 0.3, 2), (0.5, 0.25, 2), (1.0, 1.0, 2),
-                                     (0.3, 2.0, 2), (0.05, 0.05, 4)]:
-        action = rng.uniform(-0.5, 0.5, size=(BIG // A, A))
-        settings.append({"label": f"a large batch, noise_std={noise_std:g}, noise_clip={noise_clip:g}, A={A}",
-                         "action": action, "noise_std": noise_std, "noise_clip": noise_clip,
-                         "low": -5.0, "high": 5.0})
+    for name, lo, hi in _CLIP_REGIMES:
+        for A in (1, int(rng.integers(2, 5))):
+            noise_std = float(np.exp(rng.uniform(np.log(0.05), np.log(1.0))))
+            noise_clip = noise_std * float(rng.uniform(lo, hi))
+            action = rng.uniform(-0.5, 0.5, size=(BIG // A, A))
+            bound = 0.5 + noise_clip + float(rng.uniform(0.5, 3.0))  # never reached
+            settings.append({"label": f"a large batch, {name}, A={A}", "action": action, "noise_std": noise_std,
+                             "noise_clip": noise_clip, "low": -bound, "high": bound})
     return settings
+
+
+def _binding_bounds(rng: np.random.Generator, A: int, noise_std: float,
+                    noise_clip: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One action row and per-dimension bounds, each dimension near its upper bound, its lower
+    bound, both (an interval narrower than 2c), or neither. A bound in reach lies between 0.1σ
+    and min(2σ, 0.9c) from the action, so P(clipped to it) is at least 2%, far from the
+    Poisson regime where six standard errors would not hold; one out of reach lies beyond c."""
+    def near() -> float:
+        return min(noise_std * float(rng.uniform(0.1, 2.0)), 0.9 * noise_clip)
+
+    def far() -> float:
+        return noise_clip + float(rng.uniform(0.05, 1.5))
+
+    kinds = rng.choice(["high", "low", "both", "neither"], size=A)
+    kinds[int(rng.integers(A))] = rng.choice(["high", "low", "both"])  # at least one bound binds
+    a = rng.uniform(-1.5, 1.5, size=A)
+    high = a + np.array([near() if k in ("high", "both") else far() for k in kinds])
+    low = a - np.array([near() if k in ("low", "both") else far() for k in kinds])
+    return a, low, high
 
 
 def _noise_check(action: np.ndarray, noise_std: float, noise_clip: float, label: str):
@@ -136,53 +170,55 @@ def _bounds_check(action: np.ndarray, noise_std: float, noise_clip: float, low: 
     return check
 
 
-def smoothing_cases() -> list[Case]:
-    rng = np.random.default_rng(20240708)
+def smoothing_cases(rng: np.random.Generator) -> list[Case]:
     cases: list[Case] = []
-    seed = 0
 
     def next_seed() -> Rng:
-        nonlocal seed
-        seed += 1
-        return Rng(20240708 + seed)
+        return Rng(int(rng.integers(2**31)))
 
-    # 1. no noise: the action clipped to the bounds, exactly (scalar and per-dimension bounds)
+    # 1. no noise: the action clipped to the bounds, exactly (scalar and per-dimension bounds);
+    #    every third case without a generator (torch's global one), as the notebook calls it
     for k in range(12):
         B, A = int(rng.choice([1, 4, 32])), int(rng.choice([1, 2, 6]))
         if k % 2:
             low, high = -rng.uniform(0.5, 3.0, size=A), rng.uniform(0.5, 3.0, size=A)
         else:
-            low, high = -1.0, 1.0
+            low, high = -float(rng.uniform(0.5, 3.0)), float(rng.uniform(0.5, 3.0))
         action = 1.3 * rng.uniform(np.broadcast_to(low, (A,)), np.broadcast_to(high, (A,)), size=(B, A))
         want = np.clip(action, low, high).astype(np.float32).astype(np.float64)
         label = f"noise_std=0 (B={B}, A={A}, {'per-dimension' if k % 2 else 'scalar'} bounds)"
-        cases.append(Case(label, (action, 0.0, float(rng.choice([0.0, 0.5])), low, high),
-                          _exact_check(want, label), kwargs={"generator": next_seed()}))
+        kwargs = {} if k % 3 == 2 else {"generator": next_seed()}
+        if not kwargs:
+            label += ", no generator"
+        cases.append(Case(label, (action, 0.0, float(rng.choice([0.0, rng.uniform(0.1, 1.0)])), low, high),
+                          _exact_check(want, label), kwargs=kwargs))
     # 2. noise statistics far from the bounds
-    for s in _smoothing_settings():
+    for s in _smoothing_settings(rng):
         cases.append(Case(s["label"], (s["action"], s["noise_std"], s["noise_clip"], s["low"], s["high"]),
                           _noise_check(s["action"], s["noise_std"], s["noise_clip"], s["label"]),
                           kwargs={"generator": next_seed()}))
-    # 3. bounds that bind, per dimension
-    for a, low, high, noise_std, noise_clip in [
-        ([0.95, -0.9], [-1.0, -1.0], [1.0, 1.0], 0.2, 0.5),
-        ([1.9, -0.45, 0.0], [-2.0, -0.5, -0.1], [2.0, 0.5, 0.1], 0.2, 0.5),
-        ([0.0, 0.3], [-0.2, -1.0], [0.2, 0.4], 0.3, 0.25),
-    ]:
-        A = len(a)
-        action = np.tile(np.array(a), (BIG // A, 1))
-        low_arr, high_arr = np.array(low), np.array(high)
-        label = f"per-dimension bounds that bind (A={A}, noise_std={noise_std:g}, noise_clip={noise_clip:g})"
+    # 3. bounds that bind, per dimension (noise_clip below, near and above noise_std)
+    for ratio in (rng.uniform(0.6, 0.9), rng.uniform(1.1, 1.6), rng.uniform(2.0, 3.0)):
+        A = int(rng.integers(2, 4))
+        noise_std = float(rng.uniform(0.1, 0.4))
+        noise_clip = noise_std * float(ratio)
+        a, low_arr, high_arr = _binding_bounds(rng, A, noise_std, noise_clip)
+        action = np.tile(a, (BIG // A, 1))
+        label = f"per-dimension bounds that bind (A={A})"
         cases.append(Case(label, (action, noise_std, noise_clip, low_arr, high_arr),
                           _bounds_check(action, noise_std, noise_clip, low_arr, high_arr, label),
                           kwargs={"generator": next_seed()}))
     # 4. without a generator (torch's global one): still a valid smoothed action
     action = rng.uniform(-0.5, 0.5, size=(BIG // 2, 2))
+    noise_std = float(rng.uniform(0.1, 0.5))
+    noise_clip = noise_std * float(rng.uniform(1.5, 3.0))
     label = "no generator given"
-    cases.append(Case(label, (action, 0.2, 0.5, -5.0, 5.0), _noise_check(action, 0.2, 0.5, label)))
+    cases.append(Case(label, (action, noise_std, noise_clip, -5.0, 5.0),
+                      _noise_check(action, noise_std, noise_clip, label)))
     # 5. reproducibility: the same seed twice, then another (checked in smoothing_final)
     action = rng.uniform(-0.5, 0.5, size=(256, 3))
-    for label, rng_seed in (("reproducibility", 5), ("reproducibility", 5), ("another seed", 6)):
+    seed = int(rng.integers(2**31))
+    for label, rng_seed in (("reproducibility", seed), ("reproducibility", seed), ("another seed", seed + 1)):
         def check(case: Case, out: Output, label=label) -> None:
             as_array(single(out), (256, 3), label)
 
@@ -201,9 +237,12 @@ def smoothing_final(cases: list[Case], outputs: list[Output]) -> None:
 # --------------------------------------------------------------------------- delayed updates
 
 
-def delay_cases() -> list[Case]:
+def delay_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
-    for delay in (1, 2, 3, 4, 7):
+    # every count of the first 35 updates, where an off-by-one shows; 1 and 2 always (no delay,
+    # the paper's), then three other delays
+    delays = [1, 2, *(int(d) for d in rng.choice(np.arange(3, 11), size=3, replace=False))]
+    for delay in delays:
         for n in range(1, 36):
             label = f"policy_delay={delay}"
 
@@ -215,7 +254,14 @@ def delay_cases() -> list[Case]:
                     raise Mismatch(f"{label}: wrong decision for some critic update counts")
 
             cases.append(Case(label, (n, delay), check))
-    for n, delay in ((1000, 2), (1001, 2), (999_999, 3), (10**6, 1)):
+    # large counts: a multiple of the delay, and (for delays above 1) one that is not
+    large = []
+    for delay in delays:
+        multiple = delay * int(rng.integers(500, 10**6))
+        large.append((multiple, delay))
+        if delay > 1:
+            large.append((multiple + int(rng.integers(1, delay)), delay))
+    for n, delay in large:
         def check(case: Case, out: Output, want=(n % delay == 0)) -> None:
             if single(out) is not want:
                 raise Mismatch("large update counts: wrong decision")
@@ -225,8 +271,8 @@ def delay_cases() -> list[Case]:
 
 
 QUESTIONS = [
-    GradedQuestion("test_td3_critic_loss", "td3_critic_loss", critic_loss_cases),
+    GradedQuestion("test_td3_critic_loss", "td3_critic_loss", critic_loss_cases, visible=checks.check_td3_critic_loss),
     GradedQuestion("test_target_policy_smoothing", "target_policy_smoothing", smoothing_cases,
-                   final=smoothing_final),
-    GradedQuestion("test_policy_update_due", "policy_update_due", delay_cases),
+                   final=smoothing_final, visible=checks.check_target_policy_smoothing),
+    GradedQuestion("test_policy_update_due", "policy_update_due", delay_cases, visible=checks.check_policy_update_due),
 ]

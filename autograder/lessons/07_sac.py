@@ -1,4 +1,6 @@
-"""Hidden grading of lesson 07 (the inputs of the source notebook's hidden tests, and more).
+"""Hidden grading of lesson 07 (the source notebook's hidden tests run these cases too).
+
+Every input is drawn from the generator each ``cases`` function is given (the course secret's).
 
 * ``squashed_gaussian_log_prob`` and ``soft_q_target`` against float64 closed forms (checked
   against rlcourse.sac in tests/test_checks_lesson07.py). The grader sends numpy arrays; the
@@ -26,13 +28,13 @@ import math
 import numpy as np
 
 from autograder.spec import Case, GradedQuestion, Mismatch, Output, as_array, as_number, expect_close, single
+from rlcourse.checks import lesson07 as checks
 from rlcourse.checks.lesson07 import squashed_log_prob_np
 
 # --------------------------------------------------------------------------- log-density
 
 
-def log_prob_cases() -> list[Case]:
-    rng = np.random.default_rng(20240707)
+def log_prob_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
     for k in range(60):
         B, A = int(rng.choice([1, 3, 16, 64])), int(rng.choice([1, 2, 6]))
@@ -59,15 +61,22 @@ def log_prob_cases() -> list[Case]:
 _SAMPLE_B = 1500
 
 
-def _sample_inputs() -> list[tuple[str, np.ndarray, np.ndarray, int]]:
-    rng = np.random.default_rng(20240708)
+def _seed(rng: np.random.Generator) -> int:
+    return int(rng.integers(2**31))
+
+
+def _sample_inputs(rng: np.random.Generator) -> list[tuple[str, np.ndarray, np.ndarray, int]]:
+    # |mean| ≤ 1.5 and σ ≤ 1 keep saturated rows (left out of the statistics) rare enough that
+    # leaving them out biases ε's mean and spread by well under one standard error
     out = []
-    for k in range(6):
+    for _ in range(6):
         A = int(rng.choice([1, 2, 3]))
         mean = rng.uniform(-1.5, 1.5, (_SAMPLE_B, A))
         log_std = rng.uniform(-2.5, 0.0, (_SAMPLE_B, A))
-        out.append((f"random means and scales (A={A})", mean, log_std, 100 + k))
-    out.append(("equal rows", np.full((_SAMPLE_B, 2), 0.3), np.full((_SAMPLE_B, 2), -0.7), 200))
+        out.append((f"random means and scales (A={A})", mean, log_std, _seed(rng)))
+    # every row the same distribution: one (mean, log_std) per dimension, repeated
+    mean_row, log_std_row = rng.uniform(-1.0, 1.0, 2), rng.uniform(-1.5, -0.3, 2)
+    out.append(("equal rows", np.tile(mean_row, (_SAMPLE_B, 1)), np.tile(log_std_row, (_SAMPLE_B, 1)), _seed(rng)))
     return out
 
 
@@ -82,9 +91,9 @@ def _parts(out: Output, shape: tuple[int, int], label: str) -> list[np.ndarray]:
     return [as_array(v, s, f"{label}: {n}") for v, s, n in zip(value, shapes, names, strict=True)]
 
 
-def sample_cases() -> list[Case]:
+def sample_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
-    for label, mean, log_std, seed in _sample_inputs():
+    for label, mean, log_std, seed in _sample_inputs(rng):
 
         def check(case: Case, out: Output, mean=mean, log_std=log_std, label=label) -> None:
             a, lp, ga_m, ga_s, gl_m, gl_s = _parts(out, mean.shape, label)
@@ -110,9 +119,9 @@ def sample_cases() -> list[Case]:
 
         cases.append(Case(label, (mean, log_std, seed), check))
     # Reproducibility: one seed twice, then another seed (checked in sample_final).
-    small_mean, small_std = np.array([[0.0, 0.5], [1.0, -1.0], [0.2, 0.0]]), np.array([[0.0, -1.0], [-0.5, 0.2],
-                                                                                           [0.0, 0.0]])
-    for label, seed in (("reproducibility", 7), ("reproducibility", 7), ("another seed", 8)):
+    small_mean, small_std = rng.normal(size=(3, 2)), rng.uniform(-1.0, 0.3, size=(3, 2))
+    first = _seed(rng)
+    for label, seed in (("reproducibility", first), ("reproducibility", first), ("another seed", first + 1)):
 
         def small_check(case: Case, out: Output, label=label) -> None:
             _parts(out, (3, 2), label)
@@ -132,8 +141,7 @@ def sample_final(cases: list[Case], outputs: list[Output]) -> None:
 # --------------------------------------------------------------------------- soft target
 
 
-def soft_q_cases() -> list[Case]:
-    rng = np.random.default_rng(20240709)
+def soft_q_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
     for k in range(60):
         B = int(rng.choice([1, 3, 16, 64]))
@@ -143,8 +151,9 @@ def soft_q_cases() -> list[Case]:
         terminated = (rng.random(B) < 0.3).astype(float)
         q1, q2 = 5.0 * rng.normal(size=shape), 5.0 * rng.normal(size=shape)
         log_prob = 2.0 * rng.normal(size=B)
-        alpha = float(rng.choice([0.0, 0.05, 0.2, 1.0]))
-        gamma = float(rng.choice([0.0, 0.9, 0.99, 1.0]))
+        # the edges (no entropy bonus; no bootstrap, no discount) among ordinary values
+        alpha = float(rng.choice([0.0, rng.uniform(0.01, 0.3), rng.uniform(0.3, 1.5)]))
+        gamma = float(rng.choice([0.0, rng.uniform(0.8, 0.999), 1.0], p=[0.15, 0.7, 0.15]))
         tensor_alpha = k % 4 == 1  # as the agent passes it: a 0-d tensor (the bridge makes one)
         want = reward + gamma * (1 - terminated) * (np.minimum(q1, q2).reshape(-1) - alpha * log_prob)
         label = (f"a random batch (B={B}, critics {'[B, 1]' if column else '[B]'}, "
@@ -162,8 +171,7 @@ def soft_q_cases() -> list[Case]:
 # --------------------------------------------------------------------------- temperature
 
 
-def alpha_cases() -> list[Case]:
-    rng = np.random.default_rng(20240710)
+def alpha_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
     for _ in range(40):
         log_alpha = float(rng.uniform(-5.0, 1.0))
@@ -192,12 +200,15 @@ def alpha_cases() -> list[Case]:
 
 
 QUESTIONS = [
-    GradedQuestion("test_squashed_gaussian_log_prob", "squashed_gaussian_log_prob", log_prob_cases),
+    GradedQuestion("test_squashed_gaussian_log_prob", "squashed_gaussian_log_prob", log_prob_cases,
+                   visible=checks.check_squashed_gaussian_log_prob),
     GradedQuestion("test_sample_squashed_gaussian", "grader_sample_squashed_gaussian", sample_cases,
                    final=sample_final, reference="sample_squashed_gaussian",
                    # sampling returns the log-prob too: graded with a correct one, so a wrong
                    # log-prob costs only its own question
-                   helpers=("squashed_gaussian_log_prob=rlcourse.sac:squashed_gaussian_log_prob",)),
-    GradedQuestion("test_soft_q_target", "soft_q_target", soft_q_cases),
-    GradedQuestion("test_alpha_loss", "grader_alpha_loss", alpha_cases, reference="alpha_loss"),
+                   helpers=("squashed_gaussian_log_prob=rlcourse.sac:squashed_gaussian_log_prob",),
+                   visible=checks.check_sample_squashed_gaussian),
+    GradedQuestion("test_soft_q_target", "soft_q_target", soft_q_cases, visible=checks.check_soft_q_target),
+    GradedQuestion("test_alpha_loss", "grader_alpha_loss", alpha_cases, reference="alpha_loss",
+                   visible=checks.check_alpha_loss),
 ]

@@ -1,14 +1,15 @@
-"""Hidden grading of lesson 09 (the inputs of the source notebook's hidden tests, and more).
+"""Hidden grading of lesson 09.
 
+The inputs are drawn from the generator each ``cases`` function is given (the course secret's).
 The three functions take torch tensors, and part of their contract is about gradients, so the
 grader reaches them through the plain-data wrappers that
 ``rlcourse.checks.lesson09.expose_to_grader`` defines in the notebook's setup cell (float32
 tensors in; the ones a learner differentiates require grad):
 
 * ``importance_weights`` through ``grader_importance_weights``: random [T, B] log-probabilities
-  with ratios from e^−3 to e^3, clip ∈ {0.5, 1, 2, 10, None}, and actions so unlikely under μ
-  that exp(log π)/exp(log μ) is 0/0 in float32; compared with rlcourse.impala.importance_weights,
-  and the weights must not carry gradient.
+  (T up to 32, B up to 8) with ratios from e^−3 to e^3, clip 1, None or random from 0.5 to 10,
+  and actions so unlikely under μ that exp(log π)/exp(log μ) is 0/0 in float32; compared with
+  rlcourse.impala.importance_weights, and the weights must not carry gradient.
 * ``vtrace`` through ``grader_vtrace``: random traces, T from 1 to 64, B from 1 to 8, episode
   ends anywhere (a zero discount), γ from 0 to 1, ρ̄ and ρ̄_pg from 0.5 to 100 (set apart), λ
   from 0 to 1, on- and off-policy; compared with rlcourse.impala.vtrace (float32 tolerances).
@@ -25,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from autograder.spec import Case, GradedQuestion, Mismatch, Output, as_array, as_number, expect_close, single
+from rlcourse.checks import lesson09 as checks
 
 
 def _float32(x: np.ndarray) -> np.ndarray:
@@ -42,15 +44,14 @@ def _parts(out: Output, n: int, label: str, what: str) -> list:
 # --------------------------------------------------------------------------- importance_weights
 
 
-def weights_cases() -> list[Case]:
+def weights_cases(rng: np.random.Generator) -> list[Case]:
     import torch
 
     from rlcourse.impala import importance_weights as reference
 
-    rng = np.random.default_rng(20240901)
     cases = []
     for k in range(50):
-        T, B = int(rng.choice([1, 2, 7, 32])), int(rng.choice([1, 3, 8]))
+        T, B = int(rng.choice([1, int(rng.integers(2, 33))])), int(rng.integers(1, 9))
         log_mu = np.log(rng.uniform(0.01, 1.0, size=(T, B)))
         log_pi = log_mu + rng.uniform(-3.0, 3.0, size=(T, B))
         unlikely = k % 10 in (8, 9)
@@ -58,7 +59,7 @@ def weights_cases() -> list[Case]:
             log_mu, log_pi = log_mu - 300.0, log_pi - 300.0
         if k % 7 == 3:   # on-policy
             log_pi = log_mu.copy()
-        clip = [1.0, 0.5, 2.0, 10.0, None][k % 5]
+        clip = [1.0, None][k % 5] if k % 5 < 2 else round(float(np.exp(rng.uniform(np.log(0.5), np.log(10.0)))), 3)
         want = reference(torch.as_tensor(log_mu, dtype=torch.float32), torch.as_tensor(log_pi, dtype=torch.float32),
                          clip=clip).double().numpy()
         label = (f"random log-probabilities ([T, B] = [{T}, {B}], clip={clip}"
@@ -89,21 +90,35 @@ def _trace(rng: np.random.Generator, T: int, B: int, on_policy: bool, p_end: flo
     return log_mu, log_pi, rewards, discounts.astype(np.float64), values, bootstrap
 
 
-def vtrace_cases() -> list[Case]:
+def _truncations(rng: np.random.Generator, k: int) -> tuple[float, float, float]:
+    """(clip_rho, clip_pg_rho, lam) of trace k: IMPALA's defaults, no truncation at all (100),
+    λ = 0 and 1, then random thresholds from 0.5 to 100, the two set apart by a factor of at least
+    1.5 (so that one used for the other shows), and random λ."""
+    if k % 8 == 0:
+        return 1.0, 1.0, 1.0
+    if k % 8 == 4:
+        return 100.0, 100.0, 1.0
+    clip_rho = float(np.exp(rng.uniform(np.log(0.5), np.log(100.0))))
+    while True:
+        clip_pg_rho = float(np.exp(rng.uniform(np.log(0.5), np.log(100.0))))
+        if max(clip_rho, clip_pg_rho) >= 1.5 * min(clip_rho, clip_pg_rho):
+            break
+    lam = {2: 0.0, 6: 1.0}.get(k % 8, float(rng.uniform(0.3, 0.99)))
+    return clip_rho, clip_pg_rho, lam
+
+
+def vtrace_cases(rng: np.random.Generator) -> list[Case]:
     import torch
 
     from rlcourse.impala import vtrace as reference
 
-    rng = np.random.default_rng(20240902)
-    settings = [(1.0, 1.0, 1.0), (1.0, 1.0, 0.95), (0.5, 2.0, 1.0), (2.0, 0.5, 0.9), (100.0, 100.0, 1.0),
-                (1.0, 100.0, 0.5), (1.5, 1.0, 0.0), (0.7, 3.0, 1.0)]
     cases = []
     for k in range(64):
-        T, B = int(rng.choice([1, 2, 5, 16, 32, 64])), int(rng.choice([1, 3, 8]))
+        T, B = int(rng.choice([1, 2, int(rng.integers(3, 65))])), int(rng.integers(1, 9))
         on_policy = k % 6 == 0
         p_end = float(rng.choice([0.0, 0.05, 0.3]))
         gamma = float(rng.choice([0.0, 0.9, 0.99, 1.0])) if k % 4 else 0.99
-        clip_rho, clip_pg_rho, lam = settings[k % len(settings)]
+        clip_rho, clip_pg_rho, lam = _truncations(rng, k)
         args = _trace(rng, T, B, on_policy, p_end, gamma)
         with torch.no_grad():
             vs, adv = reference(*(torch.as_tensor(a, dtype=torch.float32) for a in args), clip_rho, clip_pg_rho, lam)
@@ -130,11 +145,10 @@ def vtrace_cases() -> list[Case]:
 # --------------------------------------------------------------------------- impala_loss
 
 
-def loss_cases() -> list[Case]:
-    rng = np.random.default_rng(20240903)
+def loss_cases(rng: np.random.Generator) -> list[Case]:
     cases = []
     for _ in range(40):
-        T, B = int(rng.choice([1, 4, 16, 32])), int(rng.choice([1, 2, 8]))
+        T, B = int(rng.choice([1, int(rng.integers(2, 33))])), int(rng.integers(1, 9))
         lp = -rng.exponential(size=(T, B))
         entropy = rng.uniform(0.0, 0.7, size=(T, B))
         values = rng.normal(scale=5.0, size=(T, B))
@@ -167,8 +181,9 @@ def loss_cases() -> list[Case]:
 
 QUESTIONS = [
     GradedQuestion("test_importance_weights", "grader_importance_weights", weights_cases,
-                   reference="importance_weights"),
+                   reference="importance_weights", visible=checks.check_importance_weights),
     GradedQuestion("test_vtrace", "grader_vtrace", vtrace_cases, reference="vtrace",
-                   helpers=("importance_weights=rlcourse.impala:importance_weights",)),
-    GradedQuestion("test_impala_loss", "grader_impala_loss", loss_cases, reference="impala_loss"),
+                   helpers=("importance_weights=rlcourse.impala:importance_weights",), visible=checks.check_vtrace),
+    GradedQuestion("test_impala_loss", "grader_impala_loss", loss_cases, reference="impala_loss",
+                   visible=checks.check_impala_loss),
 ]

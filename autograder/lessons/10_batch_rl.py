@@ -1,5 +1,5 @@
-"""Hidden grading of lesson 10 (batch RL and BCQ): inputs like those of the source notebook's hidden
-tests, and many more.
+"""Hidden grading of lesson 10 (batch RL and BCQ): random batches drawn from the generator each
+``cases`` function is given (the course secret's), with the edge values fixed.
 
 The grader can send and read back only plain data, and this lesson's functions take torch
 tensors, so each question is reached through a wrapper that
@@ -8,15 +8,17 @@ tensors in, values and gradients out; see its docstring). The expected values co
 rlcourse.bcq (the reference, run here in the trusted grader), the gradients from closed forms in
 rlcourse.checks.lesson10 (checked against autograd in tests/test_checks_lesson10.py).
 
-* ``perturb_actions`` on random [B, A] and [B, n, A] batches, Φ from 0 to 2 (unconstrained in
-  normalised units), raw outputs up to saturation: the value clip(a + Φ·tanh(raw), −1, 1), the
-  gradient Φ(1 − tanh²(raw)) into raw where the clip is inactive and 0 where it binds (entries
-  within 1e-5 of the bound are not judged), and inputs left unchanged.
-* ``bcq_target`` on random batches, n = 1 to 10 samples, λ ∈ {0, ¼, 0.75, 1}, γ ∈ {0, 0.9, 0.99, 1},
-  with terminal transitions: eq. 13 of Fujimoto, Meger & Precup (2019), one target per
-  transition, carrying no gradient.
-* ``vae_loss`` on random batches, latent dimensions 1 to 12, log σ from −4 to 2, w ∈ {0, ½, 1, 2}:
-  the value, and its gradients in the reconstruction, μ and log σ.
+* ``perturb_actions`` on random [B, A] and [B, n, A] batches (and one 1×1), Φ = 0, Φ = 2
+  (unconstrained in normalised units) and random Φ in between, raw outputs up to saturation:
+  the value clip(a + Φ·tanh(raw), −1, 1), the gradient Φ(1 − tanh²(raw)) into raw where the
+  clip is inactive and 0 where it binds (entries within 1e-5 of the bound are not judged), and
+  inputs left unchanged.
+* ``bcq_target`` on random batches (and B = 1), n = 1 to 12 samples, λ ∈ {0, 0.75, 1} and random λ,
+  γ ∈ {0, 1} and random γ, correlated or independent critics, with terminal transitions: eq. 13
+  of Fujimoto, Meger & Precup (2019), one target per transition, carrying no gradient.
+* ``vae_loss`` on random batches (and B = 1), latent dimensions 1, 2·A and random, log σ from −4
+  to 2, w ∈ {0, ½} and random w, reconstructions near the actions or unrelated to them: the
+  value, and its gradients in the reconstruction, μ and log σ.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import math
 import numpy as np
 
 from autograder.spec import Case, GradedQuestion, Mismatch, Output, as_array, as_number, expect_close, single
+from rlcourse.checks import lesson10 as checks
 from rlcourse.checks.lesson10 import perturb_grad_np, vae_loss_grads_np
 
 
@@ -50,19 +53,34 @@ def _parts(out: Output, n: int, label: str) -> list:
 # --------------------------------------------------------------------------- perturbation
 
 
-def perturb_cases() -> list[Case]:
+def _perturb_shape(k: int, rng: np.random.Generator) -> tuple[int, ...]:
+    """A [B, A] batch, or [B, n, A] (n decoded samples per state, as BCQ's policy perturbs them);
+    the first case is a single number."""
+    if k == 0:
+        return (1, 1)
+    if k % 2:
+        return (int(rng.integers(1, 65)), int(rng.integers(1, 9)))
+    return (int(rng.integers(1, 9)), int(rng.integers(1, 13)), int(rng.integers(1, 5)))
+
+
+def _perturb_phi(k: int, rng: np.random.Generator) -> float:
+    """Φ = 0 (no perturbation) and Φ = 2 (any action reachable) fixed, small, medium and large Φ random."""
+    return [0.0, 2.0, float(rng.uniform(0.01, 0.1)), float(rng.uniform(0.1, 1.0)), float(rng.uniform(1.0, 2.0)),
+            float(rng.uniform(0.0, 2.0))][k % 6]
+
+
+def perturb_cases(rng: np.random.Generator) -> list[Case]:
     import torch
 
     reference = _reference("perturb_actions")
-    rng = np.random.default_rng(20240710)
     cases = []
     for k in range(48):
-        shape = [(1, 1), (5, 1), (16, 3), (64, 6), (4, 10, 2), (2, 10, 1)][k % 6]
-        phi = float([0.0, 0.05, 0.1, 0.25, 0.5, 1.0, 2.0, float(rng.uniform(0.01, 0.8))][k % 8])
+        shape, phi = _perturb_shape(k, rng), _perturb_phi(k, rng)
         actions = rng.uniform(-1.0, 1.0, size=shape)
         if k % 5 == 0:  # decoded actions close to the bounds, where the clip binds
             actions = np.sign(actions) * rng.uniform(0.9, 1.0, size=shape)
-        raw = rng.normal(scale=float(rng.choice([0.5, 2.0, 6.0])), size=shape)
+        # from raw outputs in tanh's linear range to saturated ones (log-uniform scale 0.3 to 8)
+        raw = rng.normal(scale=float(np.exp(rng.uniform(np.log(0.3), np.log(8.0)))), size=shape)
         a32, raw32 = _f32(actions), _f32(raw)
         want = reference(torch.as_tensor(a32, dtype=torch.float32), torch.as_tensor(raw32, dtype=torch.float32),
                          phi).double().numpy()
@@ -88,24 +106,28 @@ def perturb_cases() -> list[Case]:
 # --------------------------------------------------------------------------- target
 
 
-def target_cases() -> list[Case]:
+def target_cases(rng: np.random.Generator) -> list[Case]:
     import torch
 
     reference = _reference("bcq_target")
-    rng = np.random.default_rng(20240711)
     cases = []
     for k in range(60):
-        B, n = int(rng.choice([1, 3, 16, 100])), int([1, 2, 4, 10][k % 4])
-        reward = rng.normal(scale=2.0, size=B)
-        terminated = (rng.random(B) < 0.3).astype(float)
-        scale = float(rng.choice([1.0, 10.0, 100.0]))
+        B = 1 if k % 10 == 0 else int(rng.integers(2, 129))
+        n = 1 if k % 4 == 0 else int(rng.integers(2, 13))  # a single sample: no maximum to take
+        reward = rng.normal(scale=float(rng.uniform(0.5, 3.0)), size=B)
+        terminated = (rng.random(B) < rng.uniform(0.1, 0.5)).astype(float)
+        scale = float(10.0 ** rng.uniform(0.0, 2.0))
         q1 = scale * rng.normal(size=(B, n))
-        q2 = q1 + scale * rng.normal(scale=0.5, size=(B, n))  # correlated critics, as twins are
-        lam = float([0.0, 0.25, 0.75, 1.0][(k // 4) % 4])
-        gamma = float(rng.choice([0.0, 0.9, 0.99, 1.0]))
+        if k % 3 == 0:  # independent critics: large disagreements
+            q2 = scale * rng.normal(size=(B, n))
+        else:  # correlated critics, as twins are
+            q2 = q1 + scale * rng.normal(scale=float(rng.uniform(0.1, 1.0)), size=(B, n))
+        # λ = 0 (the maximum), 0.75 (BCQ's), 1 (TD3's minimum) and a random λ
+        lam = [0.0, 0.75, 1.0, float(rng.uniform(0.05, 0.95))][(k // 4) % 4]
+        gamma = [0.0, 1.0, float(rng.uniform(0.5, 0.999))][int(rng.integers(3))]
         args32 = [torch.as_tensor(_f32(x), dtype=torch.float32) for x in (reward, terminated, q1, q2)]
         want = reference(*args32, lam, gamma).double().numpy()
-        label = f"a random batch (B={B}, n={n}, {int(terminated.sum())} terminal, lam={lam:g}, gamma={gamma:g})"
+        label = f"a random batch (B={B}, n={n}, {int(terminated.sum())} terminal, lam={lam:.3g}, gamma={gamma:.3g})"
 
         def check(case: Case, out: Output, want=want, label=label, scale=scale) -> None:
             value, carries = _parts(out, 2, label)
@@ -121,24 +143,29 @@ def target_cases() -> list[Case]:
 # --------------------------------------------------------------------------- VAE loss
 
 
-def vae_cases() -> list[Case]:
+def vae_cases(rng: np.random.Generator) -> list[Case]:
     import torch
 
     reference = _reference("vae_loss")
-    rng = np.random.default_rng(20240712)
     cases = []
     for k in range(48):
-        B, A = int(rng.choice([1, 4, 32, 100])), int(rng.choice([1, 2, 6]))
-        L = int([2 * A, 1, 3, 12][k % 4])
+        B = 1 if k % 8 == 0 else int(rng.integers(2, 129))
+        A = int(rng.integers(1, 7))
+        # a single latent dimension, BCQ's 2·A, and a random size
+        L = [2 * A, 1, int(rng.integers(2, 17)), int(rng.integers(2, 17))][k % 4]
         actions = rng.uniform(-1.0, 1.0, size=(B, A))
-        reconstruction = np.clip(actions + rng.normal(scale=0.3, size=(B, A)), -1.0, 1.0)
-        mean = rng.normal(scale=float(rng.choice([0.1, 1.0, 3.0])), size=(B, L))
+        if k % 3 == 0:  # a decoder that has learnt nothing yet
+            reconstruction = rng.uniform(-1.0, 1.0, size=(B, A))
+        else:
+            reconstruction = np.clip(actions + rng.normal(scale=float(rng.uniform(0.05, 0.5)), size=(B, A)), -1.0, 1.0)
+        mean = rng.normal(scale=float(10.0 ** rng.uniform(-1.0, 0.5)), size=(B, L))
         log_std = rng.uniform(-4.0, 2.0, size=(B, L))
-        w = float([0.5, 0.0, 1.0, 2.0][(k // 4) % 4])
+        # w = ½ (BCQ's), w = 0 (no KL term) and random weights
+        w = [0.5, 0.0, float(rng.uniform(0.05, 3.0)), float(rng.uniform(0.05, 3.0))][(k // 4) % 4]
         args32 = [_f32(x) for x in (reconstruction, actions, mean, log_std)]
         want = float(reference(*(torch.as_tensor(x, dtype=torch.float32) for x in args32), w))
         want_grads = vae_loss_grads_np(*args32, w)
-        label = f"a random batch (B={B}, A={A}, latent {L}, kl_weight={w:g})"
+        label = f"a random batch (B={B}, A={A}, latent {L}, kl_weight={w:.3g})"
 
         def check(case: Case, out: Output, want=want, want_grads=want_grads, label=label, shapes=((B, A), (B, L))):
             value, g_rec, g_mean, g_std = _parts(out, 4, label)
@@ -158,7 +185,9 @@ def vae_cases() -> list[Case]:
 
 
 QUESTIONS = [
-    GradedQuestion("test_perturb_actions", "grader_perturb_actions", perturb_cases, reference="perturb_actions"),
-    GradedQuestion("test_bcq_target", "grader_bcq_target", target_cases, reference="bcq_target"),
-    GradedQuestion("test_vae_loss", "grader_vae_loss", vae_cases, reference="vae_loss"),
+    GradedQuestion("test_perturb_actions", "grader_perturb_actions", perturb_cases, reference="perturb_actions",
+                   visible=checks.check_perturb_actions),
+    GradedQuestion("test_bcq_target", "grader_bcq_target", target_cases, reference="bcq_target",
+                   visible=checks.check_bcq_target),
+    GradedQuestion("test_vae_loss", "grader_vae_loss", vae_cases, reference="vae_loss", visible=checks.check_vae_loss),
 ]

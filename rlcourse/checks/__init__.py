@@ -1,6 +1,8 @@
 """Visible checks for lesson notebooks: messages that help a student, not bare asserts.
 
-A lesson's test cell calls e.g. ``checks.lesson01.check_bellman_backup(bellman_backup)``.
+A lesson's test cell calls ``check("bellman_backup")``, with ``check`` from :func:`checker`:
+the lesson's question file (docs/authoring.md) names the visible check of each question, here
+``rlcourse.checks.lesson01.check_bellman_backup``.
 When the student's function is wrong, the check raises :class:`CheckFailed` whose message
 says which input failed, what was expected and what came back, and gives a hint. When it
 is right, it prints one short line.
@@ -12,6 +14,7 @@ alter them); they exist to teach.
 
 from __future__ import annotations
 
+import sys
 import warnings
 from collections.abc import Callable
 from typing import Any
@@ -36,6 +39,19 @@ def quiet_notebook() -> None:
         gymnasium.logger.min_level = 40  # gymnasium.logger.ERROR
     except ImportError:  # pragma: no cover - gymnasium is a dependency
         pass
+
+
+def checker(lesson: str) -> Callable[[str], None]:
+    """The test cells' ``check``: ``check = checker("99_toy")`` in a lesson's setup cell, then
+    ``check("discounted_return")`` under the answer runs the visible check that the lesson's
+    question file declares for the notebook's function of that name (autograder.visible)."""
+
+    def check(name: str) -> None:
+        from autograder.visible import run_visible
+
+        run_visible(lesson, name, sys._getframe(1).f_globals)  # the calling notebook's functions
+
+    return check
 
 
 def _format(value: Any, precision: int = 4) -> str:

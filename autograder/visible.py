@@ -1,0 +1,105 @@
+"""The visible check of a question, as a notebook's test cell runs it: ``check("name")``.
+
+A lesson's question file (its grading spec, autograder/lessons/<id>.py or a course's
+grading/<id>.py) declares each question once; the test cell below an answer holds one line,
+``check("discounted_return")``, with ``check = rlcourse.checks.checker("<id>")`` from the
+setup cell. This module finds the question named ``name`` there (the function the student
+writes, ``GradedQuestion.reference_name``) and runs its ``visible`` part on the notebook's
+function of that name: the :class:`autograder.spec.Example` list, or the older lessons'
+check function. The hidden part of the same declaration is what ``rlcourse grade`` scores.
+
+While answers are scored, the sandbox's ``rlcourse`` holds a ``checker`` whose checks do
+nothing (autograder.withhold); where the visible checks are meant to speak (``rlcourse
+check``, the feedback's rerun) the sandbox names the question file in ``$RLCOURSE_QUESTIONS``.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autograder.sandbox import QUESTIONS_ENV
+from autograder.spec import Example, GradedQuestion, find_spec, load_spec
+from rlcourse.checks import CheckFailed, call_student, passed
+
+
+def question_file(lesson: str) -> Path:
+    """The lesson's question file: ``$RLCOURSE_QUESTIONS`` (set by the sandbox), else the
+    course's (autograder.config.default_course_root)."""
+    from autograder.config import default_course_root
+
+    named = os.environ.get(QUESTIONS_ENV)
+    path = Path(named) if named else find_spec(lesson, default_course_root())
+    if path is None or not path.is_file():
+        raise FileNotFoundError(f"no question file for lesson {lesson!r}: expected autograder/lessons/{lesson}.py "
+                                f"or grading/{lesson}.py in the course folder")
+    return path
+
+
+def _names(question: GradedQuestion) -> tuple[str, ...]:
+    """What a test cell may call the question: its reference's name, or the notebook function
+    the grader calls (without the ``grader_`` of a wrapper the setup cell makes)."""
+    return question.reference_name, question.function, question.function.removeprefix("grader_")
+
+
+def find_question(lesson: str, name: str) -> GradedQuestion:
+    questions = load_spec(question_file(lesson))
+    found = [q for q in questions if name in _names(q)]
+    if not found:
+        known = ", ".join(_names(q)[-1] for q in questions)
+        raise KeyError(f"lesson {lesson} has no question {name!r} (it has: {known})")
+    return found[0]
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, np.ndarray):
+        return np.array2string(value, precision=4, separator=", ")
+    return repr(value)
+
+
+def _close(got: Any, want: Any, atol: float) -> bool:
+    try:
+        got_array = np.asarray(got, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    want_array = np.asarray(want, dtype=np.float64)
+    return got_array.shape == want_array.shape and bool(np.allclose(got_array, want_array, atol=atol, rtol=0.0))
+
+
+def run_examples(name: str, fn: Callable[..., Any], examples: Sequence[Example]) -> None:
+    """Each example on ``fn`` (on copies of its inputs); the first wrong one raises CheckFailed."""
+    for example in examples:
+        got = call_student(fn, *copy.deepcopy(example.args), name=name)
+        if _close(got, example.expected, example.atol):
+            continue
+        hint = example.hint
+        for mistake_hint, mistake in example.mistakes.items():
+            if _close(got, mistake(*copy.deepcopy(example.args)), example.atol):
+                hint = mistake_hint
+                break
+        call = f"{name}({', '.join(_shown(a) for a in example.args)})"
+        raise CheckFailed(f"{call} returned {_shown(got)}, expected {_shown(example.expected)}."
+                          + (f"\nHint: {hint}" if hint else ""))
+    passed(f"{name}: {len(examples)} worked example{'s' if len(examples) != 1 else ''} right")
+
+
+def run_visible(lesson: str, name: str, namespace: dict[str, Any]) -> None:
+    """The visible check of ``lesson``'s question ``name`` on ``namespace[name]``."""
+    question = find_question(lesson, name)
+    fn = namespace.get(name)
+    if not callable(fn):
+        raise CheckFailed(f"{name} is not defined: run the cell with your {name} first.")
+    if question.visible is None:
+        raise CheckFailed(f"lesson {lesson} declares no visible check for {name}")
+    if callable(question.visible):
+        question.visible(fn)
+    else:
+        run_examples(name, fn, question.visible)
+
+
+__all__ = ["QUESTIONS_ENV", "find_question", "question_file", "run_examples", "run_visible"]
