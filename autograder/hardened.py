@@ -253,7 +253,7 @@ class SandboxRunner:
             encoded = {
                 gid: [
                     {"args": encode(list(c.args)), "kwargs": encode(c.kwargs), "repeat": c.repeat,
-                     "report": list(c.report)}
+                     "report": list(c.report), "grads": list(c.grads)}
                     for c in cs
                 ]
                 for gid, cs in cases.items()

@@ -24,8 +24,9 @@ Protocol (one JSON object per line): the grader writes requests on stdin, the co
 writes events on the file descriptor named by its first argument.
 
 - stdin ``{"cells": [...], "uid": int|null, "workdir": str, "submission": str,
-  "file_bytes": int, "forbidden": [...]}`` (a cell may carry ``standins`` to put in place
-  while it runs; ``forbidden``: the calls to trap before any cell runs, see :func:`forbid`),
+  "file_bytes": int, "forbidden": [...], "torch": bool}`` (a cell may carry ``standins`` to
+  put in place while it runs; ``forbidden``: the calls to trap before any cell runs, see
+  :func:`forbid`; ``torch``: hidden inputs or results may be tensors, see :class:`TorchParts`),
   then, after the ``ready`` event, one ``{"q": id, "fn": name,
   "cases": [...], "standins": [...]}`` per question (sent only when that question starts,
   so cell code never sees hidden inputs) and finally ``{"done": true}``;
@@ -433,11 +434,35 @@ def _restore(namespace: dict[str, Any], saved: dict[str, Any]) -> None:
             namespace[name] = value
 
 
-class Encoder:
-    """Student values → plain JSON data. Only exact builtin/numpy types cross; anything else
-    (subclasses, objects with lying ``__eq__``/``__float__``) becomes a rejection."""
+class TorchParts:
+    """What the harness needs of torch, taken before any student code runs: later changes to
+    ``torch.Tensor``'s Python attributes or to the module cannot change how a tensor is read."""
 
     def __init__(self) -> None:
+        import torch
+
+        self.torch = torch
+        self.Tensor = torch.Tensor
+        self.detach, self.to_numpy, self.sum = torch.Tensor.detach, torch.Tensor.numpy, torch.sum
+        self.requires_grad, self.dtype = torch.Tensor.requires_grad.__get__, torch.Tensor.dtype.__get__
+        self.grad, self.tensor, self.generator = torch.autograd.grad, torch.tensor, torch.Generator
+        self.dtypes = {str(d).removeprefix("torch."): d
+                       for d in (torch.float32, torch.float64, torch.int64, torch.bool)}
+
+    def input_grads(self, result: Any, inputs: list[Any]) -> list[Any]:
+        """d sum(result) / d input for each of ``inputs`` (None where no gradient flows: an
+        input the result does not depend on, or one it was detached from)."""
+        if builtins.type(result) is not self.Tensor or not self.requires_grad(result):
+            return [None] * len(inputs)
+        return list(self.grad(self.sum(result), inputs, allow_unused=True))
+
+
+class Encoder:
+    """Student values → plain JSON data. Only exact builtin/numpy types cross, and exact torch
+    tensors of the usual dtypes when the lesson uses torch; anything else (subclasses, objects
+    with lying ``__eq__``/``__float__``) becomes a rejection."""
+
+    def __init__(self, torch: TorchParts | None = None) -> None:
         import numpy as np
 
         self.np = np
@@ -445,7 +470,20 @@ class Encoder:
         self.scalars = (np.float64, np.float32, np.float16, np.int64, np.int32, np.int16, np.int8,
                         np.uint8, np.uint16, np.uint32, np.uint64, np.bool_)
         self.type = builtins.type
+        self.torch = torch
         self.count = 0
+
+    def tensor(self, value: Any) -> Any:
+        t = self.torch
+        dtype = str(t.dtype(value)).removeprefix("torch.")
+        if dtype not in ("float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8", "bool"):
+            return {"__reject__": "array"}
+        array = t.to_numpy(t.detach(value))
+        encoded = self(array)
+        if "__nd__" not in encoded:
+            return encoded
+        return {"__tensor__": dtype, "shape": encoded["shape"], "b64": encoded["b64"], "data": encoded["__nd__"],
+                "requires_grad": bool(t.requires_grad(value))}
 
     def __call__(self, value: Any, depth: int = 0) -> Any:
         kind = self.type(value)
@@ -469,27 +507,35 @@ class Encoder:
                 data, dtype = value.astype("<i8"), "<i8"
             raw = self.np.ascontiguousarray(data).tobytes()
             return {"__nd__": dtype, "shape": list(value.shape), "b64": base64.b64encode(raw).decode()}
+        if self.torch is not None and kind is self.torch.Tensor:
+            return self.tensor(value)
         if kind in (list, tuple) and depth < MAX_DEPTH and len(value) <= MAX_ELEMENTS:
             return [self(v, depth + 1) for v in value]
         # The type's name is not sent: it is the student's text, and could carry hidden inputs.
         return {"__reject__": "object"}
 
 
-def decode_input(value: Any, np: Any) -> Any:
-    """Hidden inputs from the grader (trusted data, same encoding, plus generators)."""
+def decode_input(value: Any, np: Any, torch: TorchParts | None = None) -> Any:
+    """Hidden inputs from the grader (trusted data, same encoding, plus generators and tensors)."""
     if isinstance(value, list):
-        return [decode_input(v, np) for v in value]
+        return [decode_input(v, np, torch) for v in value]
     if isinstance(value, dict):
         if "__nd__" in value:
             raw = base64.b64decode(value["b64"])
             return np.frombuffer(raw, dtype=value["__nd__"]).reshape(value["shape"]).copy()
+        if "__tensor__" in value:
+            raw = base64.b64decode(value["b64"])
+            array = np.frombuffer(raw, dtype=value["data"]).reshape(value["shape"]).copy()
+            return torch.tensor(array, dtype=torch.dtypes[value["__tensor__"]], requires_grad=value["requires_grad"])
         if "__rng__" in value:
             return np.random.default_rng(value["__rng__"])
+        if "__torch_rng__" in value:
+            return torch.generator().manual_seed(value["__torch_rng__"])
         if "__float__" in value:
             return float(value["__float__"])
         if "__tuple__" in value:
-            return tuple(decode_input(v, np) for v in value["__tuple__"])
-        return {k: decode_input(v, np) for k, v in value.items()}
+            return tuple(decode_input(v, np, torch) for v in value["__tuple__"])
+        return {k: decode_input(v, np, torch) for k, v in value.items()}
     return value
 
 
@@ -514,7 +560,8 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
 
     import numpy as np
 
-    encode = Encoder()
+    torch = TorchParts() if setup.get("torch") else None  # before any cell: see TorchParts
+    encode = Encoder(torch)
     answers = frozenset(str(c["id"]) for c in setup["cells"] if c.get("kind") == "solution")
     forbid(setup.get("forbidden", []), answers)
     namespace: dict[str, Any] = {"__name__": "__main__", "__builtins__": builtins}
@@ -557,12 +604,14 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
             if not callable(fn):
                 channel.send(error="NameError")
                 continue
-            args = decode_input(case.get("args", []), np)
-            kwargs = decode_input(case.get("kwargs", {}), np)
-            returns, error, where = [], None, None
+            args = decode_input(case.get("args", []), np, torch)
+            kwargs = decode_input(case.get("kwargs", {}), np, torch)
+            returns, grads, error, where = [], [], None, None
             try:
                 for _ in range(int(case.get("repeat", 1))):
                     returns.append(fn(*args, **kwargs))
+                if case.get("grads") and torch is not None:  # of the first result, by its inputs
+                    grads = torch.input_grads(returns[0], [args[j] for j in case["grads"]])
             except BaseException as exc:  # hidden inputs: say only the exception's type and line
                 error = _error_text(exc, with_message=False)
                 where = _where(exc, with_text=False, answers=answers)
@@ -573,6 +622,7 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
                 payload = {
                     "returns": [encode(r) for r in returns],
                     "after": [encode(args[j]) for j in case.get("report", [])],
+                    "grads": [encode(g) for g in grads],
                 }
             except BaseException as exc:
                 payload = {"returns": [], "after": [], "encode_error": type(exc).__name__[:100]}

@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from autograder.harness import Encoder, decode_input
+from autograder.harness import Encoder, TorchParts, decode_input
+from autograder.sandbox import uses_torch
 from autograder.spec import (
     Case,
     GradedQuestion,
@@ -47,7 +48,9 @@ def run_cases(question: GradedQuestion, namespace: dict[str, Any], cases: list[C
     """Each failing case's label and reason (empty: all passed), as the grader would say them.
     Earlier answers the question may call are replaced by their references while it runs
     (``GradedQuestion.helpers``), as in the grader."""
-    encoder = Encoder()
+    encoded = [(encode(list(case.args)), encode(case.kwargs)) for case in cases]
+    torch = TorchParts() if any(uses_torch({"args": a, "kwargs": k}) for a, k in encoded) else None
+    encoder = Encoder(torch)
     saved = {}
     for item in question.helpers:
         name, _, target = str(item).rpartition("=")
@@ -57,19 +60,21 @@ def run_cases(question: GradedQuestion, namespace: dict[str, Any], cases: list[C
     try:
         fn = namespace.get(question.function)
         outputs, failures = [], []
-        for case in cases:
-            args = decode_input(encode(list(case.args)), np)
-            kwargs = decode_input(encode(case.kwargs), np)
-            returns, error = [], None
+        for case, (encoded_args, encoded_kwargs) in zip(cases, encoded, strict=True):
+            args = decode_input(encoded_args, np, torch)
+            kwargs = decode_input(encoded_kwargs, np, torch)
+            returns, grads, error = [], [], None
             try:
                 if not callable(fn):
                     raise NameError(question.function)
                 for _ in range(case.repeat):
                     returns.append(fn(*args, **kwargs))
+                if case.grads and torch is not None:
+                    grads = torch.input_grads(returns[0], [args[j] for j in case.grads])
             except Exception as exc:
                 error = shown_error(type(exc).__name__)
             output = Output(decode([encoder(r) for r in returns]), decode([encoder(args[j]) for j in case.report]),
-                            error)
+                            error, None, decode([encoder(g) for g in grads]))
             outputs.append(output)
             try:
                 if error is not None:

@@ -550,6 +550,12 @@ class _Session:
         os.close(self.read_fd)
 
 
+def uses_torch(encoded_case: dict[str, Any]) -> bool:
+    """Does a hidden case (as encoded for the harness) hold a tensor or a torch generator?"""
+    text = json.dumps(encoded_case)
+    return '"__tensor__"' in text or '"__torch_rng__"' in text
+
+
 def run_harness(
     cells: list[dict[str, Any]],
     questions: list[Question],
@@ -638,6 +644,8 @@ def run_harness(
                     "file_bytes": limits.file_bytes,
                     "path_first": path_first,
                     "fonts": fonts_in,
+                    # torch is taken before any cell runs when a hidden input or result may be a tensor
+                    "torch": any(uses_torch(c) for q in questions for c in q.cases),
                     "mplconfig": env["MPLCONFIGDIR"],
                     "forbidden": forbidden or [],
                 }

@@ -33,6 +33,7 @@ from autograder.harness import FORBIDDEN_ERROR, trap_points
 
 SPEC_DIR = Path(__file__).with_name("lessons")
 _DTYPES = {"<f8": np.float64, "<i8": np.int64, "|b1": np.bool_}
+_TENSOR_NAMES = ("float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8", "bool")
 
 
 class Mismatch(Exception):
@@ -73,15 +74,27 @@ def shown_shape(got: tuple[int, ...], expected: tuple[int, ...]) -> str:
     return "another shape"
 
 
+@dataclass(frozen=True)
+class TensorValue:
+    """A torch tensor the student's function returned (or a gradient), decoded: its values as
+    an exact float64/int64/bool ndarray, its dtype's name and whether it requires grad."""
+
+    array: np.ndarray
+    dtype: str
+    requires_grad: bool
+
+
 @dataclass
 class Output:
     """What one hidden case produced, decoded. ``error`` is the exception type, if any, and
-    ``where`` the notebook cell and line it came from."""
+    ``where`` the notebook cell and line it came from; ``grads`` the gradients the case asked
+    for (``Case.grads``), None where none flowed."""
 
     returns: list[Any]
     after: list[Any]
     error: str | None
     where: tuple[str, int] | None = None
+    grads: list[Any] = field(default_factory=list)
 
 
 @dataclass
@@ -95,6 +108,9 @@ class Case:
     repeat: int = 1
     report: tuple[int, ...] = ()
     """Indices of arguments whose value after the call is sent back (in-place semantics)."""
+    grads: tuple[int, ...] = ()
+    """Indices of :class:`Tensor` arguments (``requires_grad=True``) whose gradient of the sum
+    of the first result is sent back."""
 
 
 @dataclass
@@ -283,6 +299,12 @@ def load_forbidden(path: Path | None) -> Forbidden | None:
 
 def encode(value: Any) -> Any:
     """Trusted hidden inputs → the harness's JSON encoding."""
+    if isinstance(value, Tensor):
+        array = encode(np.asarray(value.values))
+        return {"__tensor__": value.dtype, "shape": array["shape"], "b64": array["b64"], "data": array["__nd__"],
+                "requires_grad": value.requires_grad}
+    if isinstance(value, TorchRng):
+        return {"__torch_rng__": value.seed}
     if isinstance(value, np.ndarray):
         kind = value.dtype.kind
         dtype = "<f8" if kind == "f" else "|b1" if kind == "b" else "<i8"
@@ -310,6 +332,29 @@ class Rng:
     seed: int
 
 
+@dataclass(frozen=True)
+class TorchRng:
+    """Placeholder for a ``torch.Generator().manual_seed(seed)`` argument, built in the sandbox."""
+
+    seed: int
+
+
+TENSOR_DTYPES = ("float32", "float64", "int64", "bool")
+
+
+@dataclass(frozen=True)
+class Tensor:
+    """A torch tensor argument of a hidden case, built in the sandbox from ``values``."""
+
+    values: Any
+    dtype: str = "float32"
+    requires_grad: bool = False
+
+    def __post_init__(self) -> None:
+        if self.dtype not in TENSOR_DTYPES:
+            raise ValueError(f"Tensor dtype must be one of {TENSOR_DTYPES}, got {self.dtype!r}")
+
+
 def decode(value: Any, depth: int = 0) -> Any:
     """Untrusted JSON from the harness → plain values; anything unexpected becomes Rejected."""
     if depth > 10:
@@ -328,6 +373,13 @@ def decode(value: Any, depth: int = 0) -> Any:
                 return Rejected("number")
         if set(value) == {"__reject__"}:
             return Rejected(_REJECTED.get(str(value["__reject__"]), "a value of another type"))
+        if set(value) == {"__tensor__", "shape", "b64", "data", "requires_grad"}:
+            if value["__tensor__"] not in _TENSOR_NAMES or type(value["requires_grad"]) is not bool:
+                return Rejected("a tensor of an unsupported dtype")
+            array = decode({"__nd__": value["data"], "shape": value["shape"], "b64": value["b64"]}, depth + 1)
+            if isinstance(array, Rejected):
+                return array
+            return TensorValue(array, value["__tensor__"], value["requires_grad"])
         if set(value) == {"__nd__", "shape", "b64"} and value["__nd__"] in _DTYPES:
             shape = value["shape"]
             if type(shape) is not list or not all(type(n) is int and n >= 0 for n in shape):
@@ -348,6 +400,7 @@ def decode_output(event: dict[str, Any] | None) -> Output:
         return Output([], [], "no result (the process stopped)")
     returns = event.get("returns")
     after = event.get("after")
+    grads = event.get("grads")
     error = event.get("error")
     if event.get("encode_error") or event.get("garbage"):
         return Output([], [], "a result the grader could not read")
@@ -356,6 +409,7 @@ def decode_output(event: dict[str, Any] | None) -> Output:
         decode(after) if type(after) is list else [],
         shown_error(error) if error is not None else None,
         where_of(event.get("where")),
+        decode(grads) if type(grads) is list else [],
     )
 
 
@@ -375,6 +429,8 @@ def describe(value: Any) -> str:
         return f"an array of {value.ndim} dimension{'s' if value.ndim != 1 else ''}"
     if isinstance(value, Rejected):
         return value.what
+    if isinstance(value, TensorValue):
+        return f"a {value.dtype} tensor of {value.array.ndim} dimension{'s' if value.array.ndim != 1 else ''}"
     if isinstance(value, list):
         return "a list" if len(value) > 3 else f"a sequence of length {len(value)}"
     return f"a {type(value).__name__}"
@@ -434,6 +490,19 @@ def expect_close(got: np.ndarray, want: np.ndarray, what: str, atol: float = 1e-
     want = np.asarray(want, dtype=np.float64)
     if got.shape != want.shape or not np.allclose(got, want, atol=atol, rtol=rtol):
         raise Mismatch(f"{what}: wrong values")
+
+
+def as_tensor(value: Any, shape: tuple[int, ...], what: str,
+              dtypes: tuple[str, ...] = ("float32", "float64"), or_array: bool = False) -> np.ndarray:
+    """A torch tensor's values as float64, if ``value`` is a tensor of one of ``dtypes`` and of
+    ``shape`` with finite values (or, with ``or_array``, such a numpy array), else Mismatch."""
+    if or_array and not isinstance(value, TensorValue):
+        return as_array(value, shape, what)
+    if not isinstance(value, TensorValue):
+        raise Mismatch(f"{what}: returned {describe(value)}, expected a torch tensor")
+    if value.dtype not in dtypes:
+        raise Mismatch(f"{what}: a {value.dtype} tensor, expected {' or '.join(dtypes)}")
+    return as_array(value.array, shape, what)
 
 
 def as_number(value: Any, what: str) -> float:
@@ -496,11 +565,15 @@ __all__ = [
     "Output",
     "Rejected",
     "Rng",
+    "TorchRng",
+    "TensorValue",
+    "Tensor",
     "KNOWN_ERRORS",
     "all_specs",
     "as_array",
     "as_int",
     "as_number",
+    "as_tensor",
     "decode",
     "decode_output",
     "encode",

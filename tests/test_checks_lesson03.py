@@ -489,41 +489,17 @@ def test_target_hand_computed_numbers_match_the_reference():
     assert clipped_double_q_target(*ex.values(), 0.99).tolist() == pytest.approx([1.99, -0.49, -1.0, 0.02])
 
 
-# --- numpy_bridge ---------------------------------------------------------------------------------
-
-
-def test_numpy_bridge_converts_numpy_and_passes_tensors_through():
-    seen = []
-
-    def target(reward, terminated, next_q1, next_q2, gamma):
-        seen.append(tuple(type(x) for x in (reward, terminated, next_q1, next_q2, gamma)))
-        return clipped_double_q_target(reward, terminated, next_q1, next_q2, gamma)
-
-    bridged = checks.numpy_bridge(target)
-    assert bridged.__name__ == "target" and checks.numpy_bridge(bridged) is bridged
-    args = (np.array([1.0, 0.5]), np.array([0.0, 1.0]), np.array([2.0, -1.0]), np.array([1.0, 3.0]))
-    out = bridged(*args, 0.5)
-    assert type(out) is np.ndarray and out.tolist() == pytest.approx([1.5, 0.5])
-    assert seen[-1][:4] == (torch.Tensor,) * 4 and seen[-1][4] is float
-    tensors = tuple(torch.tensor(a) for a in args)
-    out = bridged(*tensors, 0.5)
-    assert isinstance(out, torch.Tensor) and seen[-1][0] is torch.Tensor
-
-
 # --- the hidden cases (autograder/lessons/03_overestimation.py) ----------------------------------
 # Drawn from two course secrets: whatever the secret, they pass correct implementations and
-# catch the mistakes above. The torch targets go through numpy_bridge, as in the lesson's test
-# cells; mistakes the bridge makes harmless (an in-place edit of a copy, a list) are left out.
+# catch the mistakes above. The torch targets get float32 tensors and must return one.
 
 LESSON = "03_overestimation"
 SECRETS = ["tests-a", "tests-b"]
 HIDDEN = {q.function: q for q in load_spec(find_spec(LESSON))}
-BRIDGED = ("double_dqn_target", "clipped_double_q_target")
 
 
 def hidden_failures(function, fn, secret):
     question = HIDDEN[function]
-    fn = checks.numpy_bridge(fn) if function in BRIDGED else fn
     return run_cases(question, {function: fn}, draw_cases(question, secret, LESSON))
 
 

@@ -13,7 +13,8 @@ import torch
 import torch.nn.functional as F
 from _lesson_checks import _rejects, _stub
 
-from autograder.spec import Rng, decode, draw_cases, encode, find_spec, load_spec
+from autograder.hidden import run_cases
+from autograder.spec import draw_cases, find_spec, load_spec
 from rlcourse.checks import lesson04 as checks
 from rlcourse.common.networks import soft_update
 from rlcourse.common.replay import ReplayBuffer
@@ -351,49 +352,17 @@ def test_schedule_check_accepts_the_reference_and_refuses_division_by_zero(capsy
 
 def _namespace():
     ns = {"sample_batch": sample, "td_loss": td_loss, "soft_update": soft_update,
-          "dqn_target": checks.numpy_bridge(dqn_target), "linear_schedule": linear_schedule}
+          "dqn_target": dqn_target, "linear_schedule": linear_schedule}
     checks.expose_to_grader(ns)
     return ns
-
-
-def _inputs(value):
-    """Hidden inputs as the sandbox sees them: fresh copies, generators built from Rng."""
-    if isinstance(value, Rng):
-        return np.random.default_rng(value.seed)
-    if isinstance(value, np.ndarray):
-        return value.astype(np.float64 if value.dtype.kind == "f" else value.dtype).copy()
-    if isinstance(value, (list, tuple)):
-        return type(value)(_inputs(v) for v in value)
-    if isinstance(value, dict):
-        return {k: _inputs(v) for k, v in value.items()}
-    return value
-
-
-def _plain(value):
-    """Returns as the harness sends them (tuples become lists)."""
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return encode(value)
 
 
 SECRETS = ["tests-a", "tests-b"]
 
 
 def _failures(question, ns, secret):
-    """Run the question's cases for ``secret`` in-process, with the spec's own encoding on the
-    way back."""
-    from autograder.hardened import score_question
-
-    cases = draw_cases(question, secret, "04_dqn")
-    raw = {}
-    for k, case in enumerate(cases):
-        args, kwargs = _inputs(case.args), _inputs(case.kwargs)
-        try:
-            returns = [ns[question.function](*args, **kwargs) for _ in range(case.repeat)]
-            raw[k] = {"returns": [_plain(r) for r in returns], "after": []}
-        except Exception as exc:
-            raw[k] = {"returns": [], "after": [], "error": type(exc).__name__}
-    return score_question(question, cases, raw)
+    """The question's cases for ``secret``, run in-process as the sandbox runs them."""
+    return run_cases(question, ns, draw_cases(question, secret, "04_dqn"))
 
 
 QUESTIONS = {q.grade_id: q for q in load_spec(find_spec("04_dqn"))}
@@ -410,7 +379,7 @@ def test_spec_accepts_the_references(grade_id, secret):
     ("test_sample_batch", "sample_batch", sample_per_field),
     ("test_sample_batch", "sample_batch", sample_fixed_seed),
     ("test_sample_batch", "sample_batch", sample_skewed),
-    ("test_dqn_target", "dqn_target", checks.numpy_bridge(dqn_mean)),
+    ("test_dqn_target", "dqn_target", dqn_mean),
     ("test_td_loss", "td_loss", loss_sum),
     ("test_td_loss", "td_loss", loss_detached),
     ("test_td_loss", "td_loss", loss_all_actions),
@@ -435,10 +404,6 @@ def test_sample_reference_agrees_with_the_replay_buffer():
     ours = sample(storage, 4, 32, np.random.default_rng(5))
     theirs = buffer.sample(32)
     assert np.array_equal(ours["obs"], theirs.obs) and np.array_equal(ours["terminated"], theirs.terminated)
-
-
-def test_plain_returns_decode_to_exact_arrays():
-    assert type(decode(_plain((np.zeros(2), [np.ones(1)])))[1][0]) is np.ndarray
 
 
 def test_spec_accepts_a_float32_sampler():

@@ -1,11 +1,9 @@
 """The visible checks of lesson 06 accept the reference and correct variants, and reject
-plausible mistakes with a message that names the input and the likely cause; the bridges
-let the numpy-only grader call the torch functions. (soft_update is lesson 04's question:
-test_checks_lesson04.py.)"""
+plausible mistakes with a message that names the input and the likely cause; the hidden
+grading spec, which calls the torch functions on float32 tensors, does too. (soft_update is
+lesson 04's question: test_checks_lesson04.py.)"""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 import pytest
@@ -13,7 +11,8 @@ import torch
 import torch.nn.functional as F
 from _lesson_checks import _rejects, _stub
 
-from autograder.spec import Rng, draw_cases, encode, find_spec, load_spec
+from autograder.hidden import run_cases
+from autograder.spec import draw_cases, find_spec, load_spec
 from rlcourse.checks import lesson06 as checks
 from rlcourse.td3 import target_policy_smoothing, td3_critic_loss
 
@@ -223,31 +222,6 @@ def test_delay_check_rejects_mistakes(fn, words):
     _rejects(checks.check_policy_update_due, fn, words)
 
 
-# --- bridges -------------------------------------------------------------------------------------
-
-
-def test_numpy_bridge_converts_arrays_and_generators_and_passes_tensors_through():
-    seen = []
-
-    def smoothing(next_action, noise_std, noise_clip, low, high, generator=None):
-        seen.append((type(next_action), type(low), type(generator)))
-        return target_policy_smoothing(next_action, noise_std, noise_clip, low, high, generator=generator)
-
-    bridged = checks.numpy_bridge(smoothing)
-    assert bridged.__name__ == "smoothing" and checks.numpy_bridge(bridged) is bridged
-    action = np.zeros((5, 2))
-    out = bridged(action, 0.2, 0.5, np.array([-1.0, -1.0]), 1.0, generator=np.random.default_rng(3))
-    assert type(out) is np.ndarray and out.shape == (5, 2) and np.abs(out).max() <= 0.5
-    assert seen[-1] == (torch.Tensor, torch.Tensor, torch.Generator)
-    again = bridged(action, 0.2, 0.5, np.array([-1.0, -1.0]), 1.0, generator=np.random.default_rng(3))
-    other = bridged(action, 0.2, 0.5, np.array([-1.0, -1.0]), 1.0, generator=np.random.default_rng(4))
-    assert np.array_equal(out, again) and not np.array_equal(out, other)
-    tensor_out = bridged(torch.zeros(5, 2), 0.2, 0.5, -1.0, 1.0, generator=torch.Generator().manual_seed(0))
-    assert isinstance(tensor_out, torch.Tensor) and seen[-1][2] is torch.Generator
-    loss = checks.numpy_bridge(td3_critic_loss)(np.array([1.0, 2.0]), np.array([0.0, 2.0]), np.array([1.0, 1.0]))
-    assert type(loss) is np.ndarray and loss.shape == () and math.isclose(float(loss), 1.5, rel_tol=1e-6)
-
-
 # --- the hidden grading spec (autograder/lessons/06_td3.py), in-process -------------------------
 
 SPEC = {q.grade_id: q for q in load_spec(find_spec("06_td3"))}
@@ -255,48 +229,16 @@ SPEC = {q.grade_id: q for q in load_spec(find_spec("06_td3"))}
 SECRETS = ["tests-a", "tests-b"]
 
 
-def _inputs(value):
-    """Hidden inputs as the sandbox sees them: fresh float64 copies, generators built from Rng."""
-    if isinstance(value, Rng):
-        return np.random.default_rng(value.seed)
-    if isinstance(value, np.ndarray):
-        return value.astype(np.float64 if value.dtype.kind == "f" else value.dtype).copy()
-    if isinstance(value, (list, tuple)):
-        return type(value)(_inputs(v) for v in value)
-    if isinstance(value, dict):
-        return {k: _inputs(v) for k, v in value.items()}
-    return value
-
-
-def _plain(value):
-    """Returns as the harness sends them (tuples become lists, float32 arrays float64)."""
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return encode(value.astype(np.float64) if value.dtype.kind == "f" else value)
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
 def _failures(grade_id, fn, secret):
-    from autograder.hardened import score_question
-
+    """The question's cases for ``secret``, run in-process as the sandbox runs them (float32
+    tensors and seeded torch generators in, the returned tensor and its gradients back)."""
     question = SPEC[grade_id]
-    cases = draw_cases(question, secret, "06_td3")
-    raw = {}
-    for k, case in enumerate(cases):
-        try:
-            returns = [fn(*_inputs(case.args), **_inputs(case.kwargs))]
-            raw[k] = {"returns": [_plain(r) for r in returns], "after": []}
-        except Exception as exc:
-            raw[k] = {"returns": [], "after": [], "error": type(exc).__name__}
-    return score_question(question, cases, raw)
+    return run_cases(question, {question.function: fn}, draw_cases(question, secret, "06_td3"))
 
 
-BRIDGED = {
-    "test_td3_critic_loss": checks.numpy_bridge(td3_critic_loss),
-    "test_target_policy_smoothing": checks.numpy_bridge(target_policy_smoothing),
+REFERENCES = {
+    "test_td3_critic_loss": td3_critic_loss,
+    "test_target_policy_smoothing": target_policy_smoothing,
     "test_policy_update_due": lambda n, d: n % d == 0,
 }
 
@@ -304,13 +246,14 @@ BRIDGED = {
 @pytest.mark.parametrize("secret", SECRETS)
 @pytest.mark.parametrize("grade_id", sorted(SPEC))
 def test_spec_accepts_the_references(grade_id, secret):
-    assert _failures(grade_id, BRIDGED[grade_id], secret) == []
+    assert _failures(grade_id, REFERENCES[grade_id], secret) == []
 
 
 @pytest.mark.parametrize("grade_id, fn", [
-    ("test_td3_critic_loss", checks.numpy_bridge(loss_stacked)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_float64)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_clamp)),
+    ("test_td3_critic_loss", loss_by_hand),
+    ("test_td3_critic_loss", loss_stacked),
+    ("test_target_policy_smoothing", smoothing_float64),
+    ("test_target_policy_smoothing", smoothing_clamp),
 ])
 @pytest.mark.parametrize("secret", SECRETS)
 def test_spec_accepts_correct_variants(grade_id, fn, secret):
@@ -318,20 +261,27 @@ def test_spec_accepts_correct_variants(grade_id, fn, secret):
 
 
 @pytest.mark.parametrize("grade_id, fn", [
-    ("test_td3_critic_loss", checks.numpy_bridge(loss_broadcasts)),
-    ("test_td3_critic_loss", checks.numpy_bridge(loss_average)),
-    ("test_td3_critic_loss", checks.numpy_bridge(loss_min)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_no_noise_clip)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_clip_at_std)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_swapped)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_shared_over_batch)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_shared_over_dims)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_uniform)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_no_bounds)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_unit_bounds)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_global_rng)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(smoothing_reseeds)),
-    ("test_target_policy_smoothing", checks.numpy_bridge(lambda a, s, c, low, high, generator=None: a)),
+    ("test_td3_critic_loss", loss_broadcasts),
+    ("test_td3_critic_loss", loss_average),
+    ("test_td3_critic_loss", loss_min),
+    ("test_td3_critic_loss", loss_sum),
+    ("test_td3_critic_loss", loss_only_q1),
+    ("test_td3_critic_loss", loss_per_sample),
+    # caught now that the result itself and its gradients come back: a float, gradient into y, none into Q
+    ("test_td3_critic_loss", loss_item),
+    ("test_td3_critic_loss", loss_no_detach),
+    ("test_td3_critic_loss", lambda q1, q2, target: td3_critic_loss(q1.detach(), q2.detach(), target)),
+    ("test_target_policy_smoothing", smoothing_no_noise_clip),
+    ("test_target_policy_smoothing", smoothing_clip_at_std),
+    ("test_target_policy_smoothing", smoothing_swapped),
+    ("test_target_policy_smoothing", smoothing_shared_over_batch),
+    ("test_target_policy_smoothing", smoothing_shared_over_dims),
+    ("test_target_policy_smoothing", smoothing_uniform),
+    ("test_target_policy_smoothing", smoothing_no_bounds),
+    ("test_target_policy_smoothing", smoothing_unit_bounds),
+    ("test_target_policy_smoothing", smoothing_global_rng),
+    ("test_target_policy_smoothing", smoothing_reseeds),
+    ("test_target_policy_smoothing", lambda a, s, c, low, high, generator=None: a),
     ("test_policy_update_due", lambda n, d: (n - 1) % d == 0),
     ("test_policy_update_due", lambda n, d: int(n % d == 0)),
 ])

@@ -287,7 +287,8 @@ def test_alpha_check_rejects_mistakes(fn, words):
 
 def _grade(namespace, secret):
     """grade_id → the failures of each spec question on the hidden cases of ``secret``, the
-    functions called on plain data as the harness calls them (autograder.hidden.run_cases)."""
+    functions called on float32 tensors and plain data as the sandbox calls them
+    (autograder.hidden.run_cases)."""
     return {q.grade_id: run_cases(q, namespace, draw_cases(q, secret, "07_sac")) for q in _spec().QUESTIONS}
 
 
@@ -295,8 +296,6 @@ def _namespace(**overrides):
     ns = {"squashed_gaussian_log_prob": squashed_gaussian_log_prob,
           "sample_squashed_gaussian": sample_squashed_gaussian,
           "soft_q_target": soft_q_target, "alpha_loss": alpha_loss, **overrides}
-    ns["squashed_gaussian_log_prob"] = checks.numpy_bridge(ns["squashed_gaussian_log_prob"])
-    ns["soft_q_target"] = checks.numpy_bridge(ns["soft_q_target"])
     checks.expose_to_grader(ns)
     return ns
 
@@ -307,17 +306,27 @@ def test_spec_passes_the_reference(secret):
     assert all(not m for m in failures.values()), failures
 
 
+@pytest.mark.parametrize("secret", SECRETS)
+def test_spec_passes_correct_variants(secret):
+    failures = _grade(_namespace(squashed_gaussian_log_prob=lp_torch_distributions), secret)
+    assert all(not m for m in failures.values()), failures
+
+
 @pytest.mark.parametrize(
     "overrides, question",
     [
         ({"squashed_gaussian_log_prob": lp_naive}, "test_squashed_gaussian_log_prob"),
         ({"squashed_gaussian_log_prob": lp_eps}, "test_squashed_gaussian_log_prob"),
+        ({"squashed_gaussian_log_prob": lp_no_sum}, "test_squashed_gaussian_log_prob"),
+        ({"squashed_gaussian_log_prob": lp_mean}, "test_squashed_gaussian_log_prob"),
         ({"sample_squashed_gaussian": sample_detached}, "test_sample_squashed_gaussian"),
         ({"sample_squashed_gaussian": sample_global_rng}, "test_sample_squashed_gaussian"),
         ({"sample_squashed_gaussian": sample_shared_noise}, "test_sample_squashed_gaussian"),
         ({"sample_squashed_gaussian": sample_detached_u_in_log_prob}, "test_sample_squashed_gaussian"),
         ({"soft_q_target": soft_entropy_outside}, "test_soft_q_target"),
         ({"soft_q_target": soft_broadcast}, "test_soft_q_target"),
+        ({"soft_q_target": soft_max}, "test_soft_q_target"),
+        ({"soft_q_target": soft_terminal}, "test_soft_q_target"),
         ({"alpha_loss": alpha_in_alpha}, "test_alpha_loss"),
         ({"alpha_loss": alpha_not_detached}, "test_alpha_loss"),
         ({"alpha_loss": alpha_sum}, "test_alpha_loss"),

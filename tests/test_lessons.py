@@ -32,8 +32,8 @@ def test_committed_release_is_fresh(lesson: str) -> None:
 @lesson_params
 def test_each_test_cell_checks_the_question_its_lesson_declares(lesson: str) -> None:
     """One declaration per graded question: the question file names the visible check, the
-    test cell only says which question (``check("name")``, after the bridge some torch lessons
-    still wrap their function in), and the names resolve to the question of that cell."""
+    test cell only says which question (``check("name")``, nothing else but comments), and the
+    names resolve to the question of that cell."""
     import json
     import re
 
@@ -49,8 +49,7 @@ def test_each_test_cell_checks_the_question_its_lesson_declares(lesson: str) -> 
         if cell["cell_type"] != "code" or not meta.get("grade"):
             continue
         code = [line for line in "".join(cell["source"]).split("\n") if line.strip() and not line.startswith("#")]
-        assert code and re.fullmatch(r'check\("(\w+)"\)', code[-1]), (meta["grade_id"], code)
-        assert all(re.fullmatch(r"(\w+) = checks\.numpy_bridge\(\1\)", line) for line in code[:-1]), code
+        assert len(code) == 1 and re.fullmatch(r'check\("(\w+)"\)', code[-1]), (meta["grade_id"], code)
         name = re.fullmatch(r'check\("(\w+)"\)', code[-1]).group(1)
         assert find_question(lesson, name).grade_id == meta["grade_id"]
         tested.add(meta["grade_id"])

@@ -19,6 +19,7 @@ from autograder.spec import (
     decode,
     decode_output,
     describe,
+    encode,
     expect_close,
     pair,
     shown_error,
@@ -130,3 +131,79 @@ def test_feedback_never_quotes_the_students_own_text() -> None:
         as_array(np.zeros(914), (7,), "backup")
     assert "914" not in str(info.value)
     assert "914" not in describe(np.zeros(914)) and "914" not in describe(list(range(914)))
+
+
+# --------------------------------------------------------------------------- tensors
+
+
+def test_tensors_cross_the_sandbox_as_plain_data(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A hidden input declared as a Tensor arrives as a real torch tensor of its dtype and
+    requires_grad; a tensor returned comes back as a TensorValue with both, read through the
+    parts of torch taken before student code ran (a patched torch.Tensor.numpy changes nothing)."""
+    import torch
+
+    from autograder.harness import Encoder, TorchParts, decode_input
+    from autograder.spec import Tensor, TensorValue, TorchRng
+
+    parts = TorchParts()
+    x, seed = decode_input([encode(Tensor(np.array([1.0, -2.0]), requires_grad=True)), encode(TorchRng(7))], np,
+                           parts)
+    assert type(x) is torch.Tensor and x.dtype == torch.float32 and x.requires_grad
+    assert torch.equal(torch.rand(3, generator=seed), torch.rand(3, generator=torch.Generator().manual_seed(7)))
+    monkeypatch.setattr(torch.Tensor, "numpy", lambda self, *a, **k: np.zeros(2, dtype=np.float32))
+    got = decode(Encoder(parts)(x * 3.0))
+    assert isinstance(got, TensorValue) and got.dtype == "float32" and got.requires_grad
+    assert got.array.tolist() == [3.0, -6.0]
+    assert decode(Encoder(parts)(torch.tensor([True, False]))).dtype == "bool"
+    assert Encoder(parts)(torch.nn.Parameter(torch.ones(2))) == {"__reject__": "object"}  # a subclass
+    assert Encoder()(torch.ones(2)) == {"__reject__": "object"}  # a lesson without tensors sends none
+
+
+def test_gradients_of_a_result_name_the_inputs_they_reach() -> None:
+    import torch
+
+    from autograder.harness import TorchParts
+
+    parts = TorchParts()
+    a, b = torch.tensor([1.0, 2.0], requires_grad=True), torch.tensor([3.0, 4.0], requires_grad=True)
+    grad_a, grad_b = parts.input_grads(a * b.detach(), [a, b])
+    assert grad_a.tolist() == [3.0, 4.0] and grad_b is None  # the detached input gets none
+    assert parts.input_grads(np.ones(2), [a]) == [None]
+
+
+def test_malformed_tensors_are_refused_and_tensors_are_not_arrays() -> None:
+    from autograder.spec import TensorValue, as_tensor
+
+    good = {"__tensor__": "float32", "shape": [2], "b64": encoded(np.array([1.0, 2.0]))["b64"], "data": "<f8",
+            "requires_grad": False}
+    assert isinstance(decode(good), TensorValue)
+    assert isinstance(decode({**good, "__tensor__": "complex64"}), Rejected)
+    assert isinstance(decode({**good, "requires_grad": "yes"}), Rejected)
+    assert isinstance(decode({**good, "shape": [3]}), Rejected)
+    value = decode(good)
+    assert as_tensor(value, (2,), "x").tolist() == [1.0, 2.0]
+    with pytest.raises(Mismatch, match="expected a torch tensor"):
+        as_tensor(np.array([1.0, 2.0]), (2,), "x")
+    assert as_tensor(np.array([1.0, 2.0]), (2,), "x", or_array=True).tolist() == [1.0, 2.0]
+    with pytest.raises(Mismatch, match="expected float64"):
+        as_tensor(value, (2,), "x", dtypes=("float64",))
+    with pytest.raises(Mismatch, match="expected an array"):
+        as_array(value, (2,), "x")
+
+
+def test_in_process_cases_send_gradients_back() -> None:
+    """A case that asks for gradients (Case.grads) gets them in Output.grads: what a check needs
+    to tell a loss that detaches an input from one that does not."""
+    from autograder.hidden import run_cases
+    from autograder.spec import Case, GradedQuestion, Tensor
+
+    seen = []
+
+    def check(case, out):
+        seen.append(out.grads)
+
+    question = GradedQuestion("test_loss", "loss", lambda rng: [])
+    cases = [Case("a batch", (Tensor(np.array([1.0, 2.0]), requires_grad=True),
+                              Tensor(np.array([0.5, 0.5]), requires_grad=True)), check, grads=(0, 1))]
+    run_cases(question, {"loss": lambda x, w: (x * w.detach()).sum()}, cases)
+    assert seen[0][0].array.tolist() == [0.5, 0.5] and seen[0][1] is None

@@ -9,16 +9,16 @@ function is given (the course secret's).
   of rlcourse.tabular's reference (run with a fixed coin), exactly; over all cases Q1 must be
   picked about half the time, repeated seeds must pick the same table, and one input with
   many seeds must see both tables.
-* ``double_dqn_target`` and ``clipped_double_q_target`` against rlcourse.dqn and rlcourse.td3.
-  The grader sends numpy arrays; the lesson's test cell wraps the student's function with
-  ``rlcourse.checks.lesson03.numpy_bridge`` (float32 tensors in, numpy out), so what comes
-  back is plain data like every other answer.
+* ``double_dqn_target`` and ``clipped_double_q_target`` against rlcourse.dqn and rlcourse.td3,
+  on float32 tensors (the sandbox builds them from the grader's numbers and sends the result
+  back as plain data): the answer is a float tensor (or array) of the reference's shape.
 """
 
 from __future__ import annotations
 
 import math
 from functools import cache
+from typing import Any
 
 import numpy as np
 from scipy import integrate, special
@@ -30,8 +30,10 @@ from autograder.spec import (
     Mismatch,
     Output,
     Rng,
+    Tensor,
     as_array,
     as_number,
+    as_tensor,
     expect_close,
     single,
     unchanged,
@@ -282,6 +284,12 @@ def double_q_final(cases: list[Case], outputs: list[Output]) -> None:
 # --------------------------------------------------------------------------- torch targets
 
 
+def _float32(*arrays: np.ndarray) -> list[Any]:
+    import torch
+
+    return [torch.tensor(np.asarray(a, dtype=np.float32)) for a in arrays]
+
+
 def _distinct_argmax(rng: np.random.Generator, B: int, A: int) -> np.ndarray:
     # Online values whose row maxima lead by > 1e-3 (no float32 ties in the argmax).
     while True:
@@ -292,11 +300,13 @@ def _distinct_argmax(rng: np.random.Generator, B: int, A: int) -> np.ndarray:
 
 
 def _target_case(label: str, args: tuple, want: np.ndarray) -> Case:
+    """The target of a float32 batch, as the agents pass it: a tensor (or array) of ``want``'s shape."""
     def check(case: Case, out: Output) -> None:
-        got = as_array(single(out), want.shape, label)
+        got = as_tensor(single(out), want.shape, label, or_array=True)  # the agents accept either
         expect_close(got, want, label, atol=1e-4, rtol=1e-5)
 
-    return Case(label, args, check)
+    tensors = tuple(Tensor(np.asarray(a, dtype=np.float32)) if isinstance(a, np.ndarray) else a for a in args)
+    return Case(label, tensors, check)
 
 
 def double_dqn_cases(rng: np.random.Generator) -> list[Case]:
@@ -309,7 +319,7 @@ def double_dqn_cases(rng: np.random.Generator) -> list[Case]:
         terminated = (rng.random(B) < 0.3).astype(float)
         online, target = _distinct_argmax(rng, B, A), 5.0 * rng.normal(size=(B, A))
         gamma = float(rng.choice([0.0, 0.5, 0.9, 0.99, 1.0]))
-        want = reference(reward, terminated, online, target, gamma).numpy().astype(np.float64)
+        want = reference(*_float32(reward, terminated, online, target), gamma).numpy().astype(np.float64)
         label = f"a random batch (B={B}, A={A}, {int(terminated.sum())} terminal)"
         cases.append(_target_case(label, (reward, terminated, online, target, gamma), want))
     return cases
@@ -327,7 +337,7 @@ def clipped_cases(rng: np.random.Generator) -> list[Case]:
         terminated = (rng.random(B) < 0.3).astype(float)
         q1, q2 = 5.0 * rng.normal(size=shape), 5.0 * rng.normal(size=shape)
         gamma = float(rng.choice([0.0, 0.5, 0.9, 0.99, 1.0]))
-        want = reference(reward, terminated, q1, q2, gamma).numpy().astype(np.float64)
+        want = reference(*_float32(reward, terminated, q1, q2), gamma).numpy().astype(np.float64)
         label = f"a random batch (B={B}, critics {'[B, 1]' if column else '[B]'}, {int(terminated.sum())} terminal)"
         cases.append(_target_case(label, (reward, terminated, q1, q2, gamma), want))
     return cases

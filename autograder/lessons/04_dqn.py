@@ -10,8 +10,8 @@ secret's), so the public spec does not tell which inputs a class is graded on.
   another seed another. It is reached through ``grader_sample_batch`` (the notebook wrapper
   of ``rlcourse.checks.lesson04.expose_to_grader``: a dict does not cross), and a call of
   ``rlcourse.common.replay.ReplayBuffer`` (withheld while answers are scored) earns nothing.
-* ``dqn_target`` against rlcourse.dqn, through lesson 03's ``numpy_bridge`` (float32
-  tensors in, numpy out), as lesson 03 grades ``double_dqn_target``.
+* ``dqn_target`` against rlcourse.dqn on float32 tensors, as lesson 03 grades
+  ``double_dqn_target``: the answer is a float tensor (or array) of the reference's shape.
 * ``td_loss`` against rlcourse.dqn, value *and* gradient with respect to ``q_values``
   (``grader_td_loss``), so a loss that does not backpropagate earns nothing.
 * ``soft_update`` against rlcourse.common.networks on two modules built from plain arrays
@@ -33,8 +33,10 @@ from autograder.spec import (
     Output,
     Rejected,
     Rng,
+    Tensor,
     as_array,
     as_number,
+    as_tensor,
     describe,
     expect_close,
     shown_shape,
@@ -162,6 +164,8 @@ def _sample_final(cases: list[Case], outputs: list[Output]) -> None:
 
 
 def dqn_target_cases(rng: np.random.Generator) -> list[Case]:
+    import torch
+
     from rlcourse.dqn import dqn_target as reference
 
     cases = []
@@ -171,14 +175,15 @@ def dqn_target_cases(rng: np.random.Generator) -> list[Case]:
         terminated = (rng.random(B) < 0.3).astype(float)
         next_q = 5.0 * rng.normal(size=(B, A))
         gamma = float(rng.choice([0.0, 0.5, 0.9, 0.99, 1.0]))
-        want = reference(reward, terminated, next_q, gamma).numpy().astype(np.float64)
+        batch = [np.asarray(x, dtype=np.float32) for x in (reward, terminated, next_q)]  # as the agent passes it
+        want = reference(*map(torch.tensor, batch), gamma).numpy().astype(np.float64)
         label = f"a random batch (B={B}, A={A}, {int(terminated.sum())} terminal)"
 
         def check(case: Case, out: Output, want=want, label=label) -> None:
-            got = as_array(single(out), want.shape, label)
+            got = as_tensor(single(out), want.shape, label, or_array=True)  # the agents accept either
             expect_close(got, want, label, atol=1e-4, rtol=1e-5)
 
-        cases.append(Case(label, (reward, terminated, next_q, gamma), check))
+        cases.append(Case(label, (*map(Tensor, batch), gamma), check))
     return cases
 
 

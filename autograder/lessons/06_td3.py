@@ -2,7 +2,9 @@
 
 Every input is drawn from the generator each ``cases`` function is given (the course secret's).
 
-* ``td3_critic_loss`` against rlcourse.td3 on random batches (float32 tolerances).
+* ``td3_critic_loss`` against rlcourse.td3 on random float32 batches (float32 tolerances): a
+  0-d float tensor, whose gradients with respect to the critics' values are the reference's
+  (2(Q_i − y)/B) and which sends none into the target y.
 * ``target_policy_smoothing`` is random: without noise it must return the clipped action
   exactly; with noise, on large batches far from the bounds, the noise ã − a′ must stay within
   ±c and match the clipped normal's mean, standard deviation and share at ±c (closed forms in
@@ -12,9 +14,9 @@ Every input is drawn from the generator each ``cases`` function is given (the co
 * ``policy_update_due`` on the first 35 critic updates for delays 1, 2 and three random ones,
   and on large update counts (multiples of the delay and not).
 
-The grader sends numpy arrays; the lesson's test cells wrap the student's functions with
-``rlcourse.checks.lesson06.numpy_bridge`` (float32 tensors in, numpy out; a seeded numpy
-generator becomes a seeded ``torch.Generator``), so what comes back is plain data.
+The torch functions get float32 tensors and, for the noise, a seeded ``torch.Generator`` (the
+sandbox builds them from the grader's numbers and sends the tensor they return back as plain
+data); the smoothed action may be a float tensor or array of the action's shape.
 
 The soft (Polyak) update is graded once, in lesson 04 (autograder/lessons/04_dqn.py); lesson 06
 imports rlcourse.common.networks.soft_update.
@@ -26,7 +28,17 @@ import math
 
 import numpy as np
 
-from autograder.spec import Case, GradedQuestion, Mismatch, Output, Rng, as_array, as_number, expect_close, single
+from autograder.spec import (
+    Case,
+    GradedQuestion,
+    Mismatch,
+    Output,
+    Tensor,
+    TorchRng,
+    as_tensor,
+    expect_close,
+    single,
+)
 from rlcourse.checks import lesson06 as checks
 from rlcourse.checks.lesson06 import clipped_normal_moments
 
@@ -46,15 +58,34 @@ def critic_loss_cases(rng: np.random.Generator) -> list[Case]:
         scale = float(rng.choice([0.1, 1.0, 30.0]))
         q1, q2 = scale * rng.normal(size=shape), scale * rng.normal(size=shape)
         target = scale * rng.normal(size=B)
-        want = float(reference(*(torch.as_tensor(x, dtype=torch.float32) for x in (q1, q2, target))))
+        batch = [np.asarray(x, dtype=np.float32) for x in (q1, q2, target)]  # as the agent passes it
+        inputs = [torch.tensor(x, requires_grad=True) for x in batch]
+        loss = reference(*inputs)
+        loss.backward()
+        want = float(loss.detach())
+        # the reference's gradients: 2(Q_i − y)/B into each critic (none into y: it is detached)
+        want_grads = [x.grad.numpy().astype(np.float64) for x in inputs[:2]]
         label = f"a random batch (B={B}, critics {'[B, 1]' if column else '[B]'})"
 
-        def check(case: Case, out: Output, want=want, label=label) -> None:
-            got = as_number(single(out), label)
+        def check(case: Case, out: Output, want=want, want_grads=want_grads, B=B, label=label) -> None:
+            got = float(as_tensor(single(out), (), label))
             if not math.isclose(got, want, rel_tol=1e-4, abs_tol=1e-5):
                 raise Mismatch(f"{label}: wrong loss")
+            if len(out.grads) != 3:
+                raise Mismatch(f"{label}: the gradients could not be read back")
+            for grad, want_grad in zip(out.grads[:2], want_grads, strict=True):
+                if grad is None:
+                    raise Mismatch(f"{label}: no gradient reaches the critics "
+                                   "(build the loss from q1 and q2 with torch operations)")
+                got_grad = as_tensor(grad, want_grad.shape, f"{label}: the gradient with respect to a critic")
+                expect_close(got_grad, want_grad, f"{label}: the gradient with respect to a critic",
+                             atol=1e-5, rtol=1e-4)
+            if out.grads[2] is not None:
+                got_grad = as_tensor(out.grads[2], (B,), f"{label}: the gradient with respect to the target")
+                if np.any(got_grad != 0):
+                    raise Mismatch(f"{label}: the gradient reaches the target y (detach it)")
 
-        cases.append(Case(label, (q1, q2, target), check))
+        cases.append(Case(label, tuple(Tensor(x, requires_grad=True) for x in batch), check, grads=(0, 1, 2)))
     return cases
 
 
@@ -107,11 +138,16 @@ def _binding_bounds(rng: np.random.Generator, A: int, noise_std: float,
     return a, low, high
 
 
+def _smoothed(out: Output, shape: tuple[int, ...], label: str) -> np.ndarray:
+    # a float tensor (or array, as the visible check accepts) of the action's shape
+    return as_tensor(single(out), shape, label, or_array=True)
+
+
 def _noise_check(action: np.ndarray, noise_std: float, noise_clip: float, label: str):
     std_want, at_clip_want = clipped_normal_moments(noise_std, noise_clip)
 
     def check(case: Case, out: Output) -> None:
-        got = as_array(single(out), action.shape, label)
+        got = _smoothed(out, action.shape, label)
         noise = got - action
         n = noise.size
         if np.abs(noise).max() > noise_clip + 1e-5:
@@ -136,7 +172,7 @@ def _noise_check(action: np.ndarray, noise_std: float, noise_clip: float, label:
 
 def _exact_check(want: np.ndarray, label: str):
     def check(case: Case, out: Output) -> None:
-        got = as_array(single(out), want.shape, label)
+        got = _smoothed(out, want.shape, label)
         expect_close(got, want, label, atol=1e-6, rtol=1e-6)
 
     return check
@@ -155,7 +191,7 @@ def _bounds_check(action: np.ndarray, noise_std: float, noise_clip: float, low: 
     want_low = np.array([tail(x - lo) for lo, x in zip(low, a, strict=True)])
 
     def check(case: Case, out: Output) -> None:
-        got = as_array(single(out), action.shape, label)
+        got = _smoothed(out, action.shape, label)
         if np.any(got < low - 1e-6) or np.any(got > high + 1e-6):
             raise Mismatch(f"{label}: results outside [low, high]")
         inside = (got > low + 1e-6) & (got < high - 1e-6)
@@ -170,11 +206,16 @@ def _bounds_check(action: np.ndarray, noise_std: float, noise_clip: float, low: 
     return check
 
 
+def _tensors(args: tuple) -> tuple:
+    # the arrays as float32 tensors, as the agent passes them (float bounds stay floats)
+    return tuple(Tensor(np.asarray(a, dtype=np.float32)) if isinstance(a, np.ndarray) else a for a in args)
+
+
 def smoothing_cases(rng: np.random.Generator) -> list[Case]:
     cases: list[Case] = []
 
-    def next_seed() -> Rng:
-        return Rng(int(rng.integers(2**31)))
+    def next_seed() -> TorchRng:
+        return TorchRng(int(rng.integers(2**31)))
 
     # 1. no noise: the action clipped to the bounds, exactly (scalar and per-dimension bounds);
     #    every third case without a generator (torch's global one), as the notebook calls it
@@ -190,11 +231,11 @@ def smoothing_cases(rng: np.random.Generator) -> list[Case]:
         kwargs = {} if k % 3 == 2 else {"generator": next_seed()}
         if not kwargs:
             label += ", no generator"
-        cases.append(Case(label, (action, 0.0, float(rng.choice([0.0, rng.uniform(0.1, 1.0)])), low, high),
+        cases.append(Case(label, _tensors((action, 0.0, float(rng.choice([0.0, rng.uniform(0.1, 1.0)])), low, high)),
                           _exact_check(want, label), kwargs=kwargs))
     # 2. noise statistics far from the bounds
     for s in _smoothing_settings(rng):
-        cases.append(Case(s["label"], (s["action"], s["noise_std"], s["noise_clip"], s["low"], s["high"]),
+        cases.append(Case(s["label"], _tensors((s["action"], s["noise_std"], s["noise_clip"], s["low"], s["high"])),
                           _noise_check(s["action"], s["noise_std"], s["noise_clip"], s["label"]),
                           kwargs={"generator": next_seed()}))
     # 3. bounds that bind, per dimension (noise_clip below, near and above noise_std)
@@ -205,7 +246,7 @@ def smoothing_cases(rng: np.random.Generator) -> list[Case]:
         a, low_arr, high_arr = _binding_bounds(rng, A, noise_std, noise_clip)
         action = np.tile(a, (BIG // A, 1))
         label = f"per-dimension bounds that bind (A={A})"
-        cases.append(Case(label, (action, noise_std, noise_clip, low_arr, high_arr),
+        cases.append(Case(label, _tensors((action, noise_std, noise_clip, low_arr, high_arr)),
                           _bounds_check(action, noise_std, noise_clip, low_arr, high_arr, label),
                           kwargs={"generator": next_seed()}))
     # 4. without a generator (torch's global one): still a valid smoothed action
@@ -213,21 +254,22 @@ def smoothing_cases(rng: np.random.Generator) -> list[Case]:
     noise_std = float(rng.uniform(0.1, 0.5))
     noise_clip = noise_std * float(rng.uniform(1.5, 3.0))
     label = "no generator given"
-    cases.append(Case(label, (action, noise_std, noise_clip, -5.0, 5.0),
+    cases.append(Case(label, _tensors((action, noise_std, noise_clip, -5.0, 5.0)),
                       _noise_check(action, noise_std, noise_clip, label)))
     # 5. reproducibility: the same seed twice, then another (checked in smoothing_final)
     action = rng.uniform(-0.5, 0.5, size=(256, 3))
     seed = int(rng.integers(2**31))
     for label, rng_seed in (("reproducibility", seed), ("reproducibility", seed), ("another seed", seed + 1)):
         def check(case: Case, out: Output, label=label) -> None:
-            as_array(single(out), (256, 3), label)
+            _smoothed(out, (256, 3), label)
 
-        cases.append(Case(label, (action, 0.2, 0.5, -1.0, 1.0), check, kwargs={"generator": Rng(rng_seed)}))
+        cases.append(Case(label, _tensors((action, 0.2, 0.5, -1.0, 1.0)), check,
+                          kwargs={"generator": TorchRng(rng_seed)}))
     return cases
 
 
 def smoothing_final(cases: list[Case], outputs: list[Output]) -> None:
-    a, b, c = (single(o) for o in outputs[-3:])
+    a, b, c = (_smoothed(o, (256, 3), "reproducibility") for o in outputs[-3:])
     if not np.array_equal(a, b):
         raise Mismatch("the same generator seed must give the same noise (draw it from the generator argument)")
     if np.array_equal(a, c):

@@ -3,10 +3,11 @@
 Every input is drawn from the generator each ``cases`` function is given (the course secret's).
 
 * ``squashed_gaussian_log_prob`` and ``soft_q_target`` against float64 closed forms (checked
-  against rlcourse.sac in tests/test_checks_lesson07.py). The grader sends numpy arrays; the
-  lesson's test cells wrap the student's functions with ``numpy_bridge`` (float32 tensors in,
-  numpy out). A quarter of the log-density cases are saturated (|u| ≥ 9.5, where tanh(u) is ±1
-  in float32): the naive log(1 − tanh²u) is −inf there, and the ε = 1e-6 variant far off.
+  against rlcourse.sac in tests/test_checks_lesson07.py), on float32 tensors (the sandbox
+  builds them from the grader's numbers and sends the result back as plain data): the answer
+  is a float tensor (or array) of the closed form's shape. A quarter of the log-density cases
+  are saturated (|u| ≥ 9.5, where tanh(u) is ±1 in float32): the naive log(1 − tanh²u) is −inf
+  there, and the ε = 1e-6 variant far off.
 * ``sample_squashed_gaussian`` is random and takes a ``torch.Generator``, so it is reached
   through the notebook's ``grader_sample_squashed_gaussian(mean, log_std, seed)``
   (``rlcourse.checks.lesson07.expose_to_grader``), which returns the sample, its log-density
@@ -27,9 +28,26 @@ import math
 
 import numpy as np
 
-from autograder.spec import Case, GradedQuestion, Mismatch, Output, as_array, as_number, expect_close, single
+from autograder.spec import (
+    Case,
+    GradedQuestion,
+    Mismatch,
+    Output,
+    Tensor,
+    as_array,
+    as_number,
+    as_tensor,
+    expect_close,
+    single,
+)
 from rlcourse.checks import lesson07 as checks
 from rlcourse.checks.lesson07 import squashed_log_prob_np
+
+
+def _float32(*arrays: np.ndarray) -> tuple[Tensor, ...]:
+    # float32 tensors, as the agent passes them
+    return tuple(Tensor(np.asarray(a, dtype=np.float32)) for a in arrays)
+
 
 # --------------------------------------------------------------------------- log-density
 
@@ -49,10 +67,10 @@ def log_prob_cases(rng: np.random.Generator) -> list[Case]:
         label = f"a random batch (B={B}, A={A}{', tanh saturated' if saturated else ''})"
 
         def check(case: Case, out: Output, want=want, label=label) -> None:
-            got = as_array(single(out), want.shape, label)
+            got = as_tensor(single(out), want.shape, label, or_array=True)  # the visible check accepts either
             expect_close(got, want, label, atol=2e-3, rtol=1e-5)
 
-        cases.append(Case(label, (u, mean, log_std), check))
+        cases.append(Case(label, _float32(u, mean, log_std), check))
     return cases
 
 
@@ -154,17 +172,17 @@ def soft_q_cases(rng: np.random.Generator) -> list[Case]:
         # the edges (no entropy bonus; no bootstrap, no discount) among ordinary values
         alpha = float(rng.choice([0.0, rng.uniform(0.01, 0.3), rng.uniform(0.3, 1.5)]))
         gamma = float(rng.choice([0.0, rng.uniform(0.8, 0.999), 1.0], p=[0.15, 0.7, 0.15]))
-        tensor_alpha = k % 4 == 1  # as the agent passes it: a 0-d tensor (the bridge makes one)
+        tensor_alpha = k % 4 == 1  # as the agent passes it: a 0-d tensor
         want = reward + gamma * (1 - terminated) * (np.minimum(q1, q2).reshape(-1) - alpha * log_prob)
         label = (f"a random batch (B={B}, critics {'[B, 1]' if column else '[B]'}, "
                  f"{int(terminated.sum())} terminal{', alpha a tensor' if tensor_alpha else ''})")
 
         def check(case: Case, out: Output, want=want, label=label) -> None:
-            got = as_array(single(out), want.shape, label)
+            got = as_tensor(single(out), want.shape, label, or_array=True)  # the visible check accepts either
             expect_close(got, want, label, atol=1e-4, rtol=1e-5)
 
-        a = np.array(alpha) if tensor_alpha else alpha
-        cases.append(Case(label, (reward, terminated, q1, q2, log_prob, a, gamma), check))
+        a = _float32(np.array(alpha))[0] if tensor_alpha else alpha
+        cases.append(Case(label, (*_float32(reward, terminated, q1, q2, log_prob), a, gamma), check))
     return cases
 
 

@@ -14,13 +14,11 @@ sample of the maximum, in closed form in the comments). The Double Q-learning up
 coin: the check accepts whichever table the coin picks, verifies that update exactly, and
 checks the coin's frequency and that it comes from ``rng``.
 
-The two torch targets are checked on torch tensors. :func:`numpy_bridge` lets the hidden
-grader, which can only send numpy arrays, call them too.
+The two torch targets are checked on torch tensors, as the grader's hidden cases are.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 
@@ -374,32 +372,6 @@ def _coin_sequence(update: Callable, seed: int, n: int = 60) -> list[int]:
 # ---------------------------------------------------------------------------------------
 
 
-def numpy_bridge(fn: Callable) -> Callable:
-    """Wrap a torch target function so that it can also be called with numpy arrays.
-
-    Called with numpy arrays (as the hidden grader does), the arrays become float32 tensors
-    (as in the agents) and a tensor result comes back as a numpy array. Called with torch
-    tensors, the function runs untouched. Wrapping twice changes nothing.
-    """
-    if getattr(fn, "_rlcourse_numpy_bridge", False):
-        return fn
-
-    @functools.wraps(fn)
-    def bridged(*args, **kwargs):
-        import torch
-
-        if not any(type(x) is np.ndarray for x in args) or any(isinstance(x, torch.Tensor) for x in args):
-            return fn(*args, **kwargs)
-        args = tuple(torch.as_tensor(x, dtype=torch.float32) if type(x) is np.ndarray else x for x in args)
-        out = fn(*args, **kwargs)
-        if isinstance(out, torch.Tensor):
-            return out.detach().cpu().numpy()
-        return out
-
-    bridged._rlcourse_numpy_bridge = True  # type: ignore[attr-defined]
-    return bridged
-
-
 def _tensor(values):
     import torch
 
@@ -548,5 +520,4 @@ __all__ = [
     "check_double_estimator_bias",
     "check_double_q_learning_update",
     "check_max_estimator_bias",
-    "numpy_bridge",
 ]

@@ -12,9 +12,9 @@ every sampled row is one whole stored transition from the filled part of the buf
 indices are uniform (counts within six binomial standard errors), and the draws come from
 ``rng`` (one seed twice gives one batch, two seeds two batches).
 
-The hidden grader sends only numpy arrays and reads back only plain data. Two helpers bridge
-that gap: :func:`numpy_bridge` (lesson 03's) for ``dqn_target``, and :func:`expose_to_grader`,
-which defines three thin wrappers in the notebook's namespace (see its docstring).
+The hidden grader sends ``dqn_target`` float32 tensors and reads the tensor it returns; for
+the other answers :func:`expose_to_grader` defines three thin wrappers in the notebook's
+namespace (see its docstring).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from rlcourse.checks import CheckFailed, call_student, expect_close, passed
-from rlcourse.checks.lesson03 import _check_target, _tensor, numpy_bridge
+from rlcourse.checks.lesson03 import _check_target, _tensor
 
 #: The fields of a stored transition, in the order the grader's wrapper returns them.
 FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated")
@@ -428,6 +428,5 @@ __all__ = [
     "check_td_loss",
     "example_storage",
     "expose_to_grader",
-    "numpy_bridge",
     "params_module",
 ]

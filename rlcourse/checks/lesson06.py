@@ -14,14 +14,12 @@ large batch must stay within ±c, have mean 0, the standard deviation of a clipp
 the right share of clipped values (closed forms below, tolerances ≥ 5 standard errors), be
 drawn per sample and per dimension, and come from the ``generator`` argument.
 
-The hidden grader can only send numpy arrays: :func:`numpy_bridge` lets it call the torch
-functions (arrays become float32 tensors, a numpy generator becomes a seeded
-``torch.Generator``).
+The hidden grader calls the same functions on float32 tensors and seeded ``torch.Generator``
+objects (autograder/lessons/06_td3.py).
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 
@@ -29,50 +27,6 @@ import numpy as np
 
 from rlcourse.checks import CheckFailed, call_student, expect_close, passed
 from rlcourse.checks import float_tensor as _tensor
-
-# ---------------------------------------------------------------------------------------
-# Bridges for the hidden grader
-# ---------------------------------------------------------------------------------------
-
-
-def _to_torch(value):
-    import torch
-
-    if type(value) is np.ndarray:
-        return torch.as_tensor(value, dtype=torch.float32)
-    if isinstance(value, np.random.Generator):
-        # A seeded numpy generator stands for a seeded torch one: same seed, same draws.
-        return torch.Generator().manual_seed(int(value.integers(0, 2**62)))
-    return value
-
-
-def numpy_bridge(fn: Callable) -> Callable:
-    """Wrap a torch function so that it can also be called with numpy arrays.
-
-    Called with numpy arrays (positional or keyword) and no tensor, as the hidden grader
-    does, the arrays become float32 tensors, a ``numpy.random.Generator`` becomes a
-    ``torch.Generator`` seeded from it, and a tensor result comes back as a numpy array.
-    Called with torch tensors (the visible checks, the agent), the function runs untouched.
-    Wrapping twice changes nothing.
-    """
-    if getattr(fn, "_rlcourse_numpy_bridge", False):
-        return fn
-
-    @functools.wraps(fn)
-    def bridged(*args, **kwargs):
-        import torch
-
-        values = [*args, *kwargs.values()]
-        if any(isinstance(x, torch.Tensor) for x in values) or not any(type(x) is np.ndarray for x in values):
-            return fn(*args, **kwargs)
-        out = fn(*(_to_torch(x) for x in args), **{k: _to_torch(v) for k, v in kwargs.items()})
-        if isinstance(out, torch.Tensor):
-            return out.detach().cpu().numpy()
-        return out
-
-    bridged._rlcourse_numpy_bridge = True  # type: ignore[attr-defined]
-    return bridged
-
 
 # ---------------------------------------------------------------------------------------
 # Small helpers
@@ -386,5 +340,4 @@ __all__ = [
     "check_target_policy_smoothing",
     "check_td3_critic_loss",
     "clipped_normal_moments",
-    "numpy_bridge",
 ]

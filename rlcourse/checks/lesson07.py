@@ -12,8 +12,8 @@ implementation satisfies: the log-probability matches the action it came with, t
 are the pathwise ones of a = tanh(μ + σ·ε), the standardised noise ε looks standard normal
 (within five standard errors) and a seeded ``generator`` reproduces the draw.
 
-:func:`expose_to_grader` defines two plain-data wrappers for the hidden grader, and
-``numpy_bridge`` (from lesson 03) lets it call the torch functions with numpy arrays.
+:func:`expose_to_grader` defines two plain-data wrappers for the hidden grader; it calls the
+other two torch functions on float32 tensors directly (autograder/lessons/07_sac.py).
 """
 
 from __future__ import annotations
@@ -29,7 +29,6 @@ from rlcourse.checks import check_inputs_unchanged as _check_unchanged
 from rlcourse.checks import float_tensor as _tensor
 from rlcourse.checks import input_grads as _grads
 from rlcourse.checks import tensor_result as _as_numpy
-from rlcourse.checks.lesson03 import numpy_bridge
 
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
@@ -478,6 +477,5 @@ __all__ = [
     "check_squashed_gaussian_log_prob",
     "expose_to_grader",
     "log1m_tanh2",
-    "numpy_bridge",
     "squashed_log_prob_np",
 ]
