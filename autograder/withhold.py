@@ -56,7 +56,6 @@ CHECKS_PLUMBING: dict[str, frozenset[str]] = {
     "rlcourse.checks.lesson01": frozenset({"tiny_mdp", "random_mdp", "gridworld_4x4_model", "gridworld_5x5_model",
                                            "_grid_next_states", "_model_from_next_states"}),
     "rlcourse.checks.lesson04": frozenset({"expose_to_grader", "params_module", "example_storage"}),
-    "rlcourse.checks.lesson05": frozenset({"expose_to_grader"}),
     "rlcourse.checks.lesson07": frozenset({"expose_to_grader", "_plain"}),
     "rlcourse.checks.lesson08": frozenset({"expose_to_grader"}),
     "rlcourse.checks.lesson09": frozenset({"expose_to_grader", "_plain", "_requires_grad",

@@ -13,6 +13,7 @@ import pytest
 import torch
 from _lesson_checks import _rejects, _stub
 
+from autograder.hidden import run_cases
 from autograder.spec import Case, draw_cases, load_spec
 from rlcourse import pg
 from rlcourse.checks import lesson05 as checks
@@ -306,46 +307,7 @@ def test_checks_do_not_use_the_reference():
     assert "pg." not in source
 
 
-def test_expose_to_grader_returns_loss_and_gradients():
-    namespace: dict[str, Any] = {"reinforce_loss": loss_ref}
-    checks.expose_to_grader(namespace)
-    loss, grad, base_grad = namespace["grader_reinforce_loss"](np.array([-1.0, -2.0]), np.array([1.0, 3.0]),
-                                                               np.array([0.5, 0.5]))
-    assert loss == pytest.approx(-(-0.5 - 5.0) / 2) and base_grad is None
-    assert np.allclose(grad, [-0.25, -1.25])
-    namespace["reinforce_loss"] = loss_not_detached  # the latest definition counts
-    _, _, base_grad = namespace["grader_reinforce_loss"](np.array([-1.0, -2.0]), np.array([1.0, 3.0]),
-                                                         np.array([0.5, 0.5]))
-    assert np.allclose(base_grad, [-0.5, -1.0])
-    assert namespace["grader_reinforce_loss"]([-1.0], [1.0], None)[2] is None
-
-
 # --- the hidden grading spec -------------------------------------------------------------------
-
-
-def _plain(value: Any) -> Any:
-    """What the harness would send back: exact builtins and float64 arrays; anything else rejected."""
-    from autograder.spec import Rejected
-
-    if value is None or type(value) in (bool, int, float, str):
-        return value
-    if isinstance(value, np.generic):
-        return value.item()
-    if type(value) is np.ndarray:
-        return value if value.dtype.kind in "biuf" else Rejected("ndarray")
-    if type(value) in (list, tuple):
-        return [_plain(v) for v in value]
-    return Rejected(type(value).__name__)
-
-
-def _json(value: Any) -> Any:
-    from autograder.spec import Rejected, encode
-
-    if isinstance(value, Rejected):
-        return {"__reject__": value.what}
-    if isinstance(value, list):
-        return [_json(v) for v in value]
-    return encode(value)
 
 
 @pytest.fixture(scope="module", params=["tests-a", "tests-b"])
@@ -355,30 +317,15 @@ def spec(request) -> dict[str, tuple[Any, list[Case]]]:
 
 
 def _grade(spec, function: str, fn) -> list[str]:
-    """Run ``fn`` on the spec's hidden cases locally and score them as the grader does."""
-    from autograder.hardened import score_question
-
-    namespace: dict[str, Any] = {function.removeprefix("grader_"): fn}
-    checks.expose_to_grader(namespace)
-    call = namespace[function] if function.startswith("grader_") else fn
+    """Run ``fn`` on the spec's hidden cases in process, as the sandbox runs them, and score them."""
     question, cases = spec[function]
-    raw = {}
-    for k, case in enumerate(cases):
-        args = [a.copy() if isinstance(a, np.ndarray) else a for a in case.args]
-        returns, error = [], None
-        try:
-            returns.append(call(*args, **case.kwargs))
-        except Exception as exc:
-            error = type(exc).__name__
-        raw[k] = {"returns": [_json(_plain(r)) for r in returns],
-                  "after": [_json(_plain(args[i])) for i in case.report], "error": error}
-    return score_question(question, cases, raw)
+    return run_cases(question, {function: fn}, cases)
 
 
 @pytest.mark.parametrize("function, fn", [
     ("discounted_returns", returns_ref), ("discounted_returns", returns_double_sum),
     ("gae", pg.gae), ("gae", gae_vectorised_carry),
-    ("grader_reinforce_loss", loss_ref), ("grader_reinforce_loss", loss_explicit),
+    ("reinforce_loss", loss_ref), ("reinforce_loss", loss_explicit),
 ])
 def test_spec_accepts_correct_implementations(spec, function, fn):
     assert _grade(spec, function, fn) == []
@@ -394,10 +341,10 @@ def test_spec_accepts_correct_implementations(spec, function, fn):
     ("discounted_returns", returns_td_targets),
     ("gae", _stub), ("gae", gae_no_bootstrap_at_truncation), ("gae", gae_trace_through_truncation),
     ("gae", gae_no_gamma_in_trace), ("gae", gae_returns_instead), ("gae", gae_no_termination),
-    ("grader_reinforce_loss", _stub), ("grader_reinforce_loss", loss_sum), ("grader_reinforce_loss", loss_sign),
-    ("grader_reinforce_loss", loss_not_detached), ("grader_reinforce_loss", loss_ignores_baseline),
-    ("grader_reinforce_loss", loss_ddof0), ("grader_reinforce_loss", loss_no_centre),
-    ("grader_reinforce_loss", loss_detached_everything), ("grader_reinforce_loss", loss_float),
+    ("reinforce_loss", _stub), ("reinforce_loss", loss_sum), ("reinforce_loss", loss_sign),
+    ("reinforce_loss", loss_not_detached), ("reinforce_loss", loss_ignores_baseline),
+    ("reinforce_loss", loss_ddof0), ("reinforce_loss", loss_no_centre),
+    ("reinforce_loss", loss_detached_everything), ("reinforce_loss", loss_float),
 ])
 def test_spec_rejects_mistakes(spec, function, fn):
     assert _grade(spec, function, fn) != []

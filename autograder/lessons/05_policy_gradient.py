@@ -7,11 +7,10 @@ secret's), so the public spec does not tell which inputs a class is graded on.
   [T, N], terminations and truncations anywhere (both at once too), flags as bools or as 0/1
   floats or integers, next values per step or one scalar, γ and λ at 0 and 1, compared with
   rlcourse.pg; the inputs must come back unchanged.
-* ``reinforce_loss`` takes torch tensors and what counts is its gradient: the grader calls
-  ``grader_reinforce_loss``, the plain-data wrapper that
-  ``rlcourse.checks.lesson05.expose_to_grader`` defines in the notebook's setup cell. It returns
-  the loss, d loss/d log_probs and d loss/d baseline (must be none or zero: the baseline is
-  detached), compared with rlcourse.pg.reinforce_loss's on the same float64 inputs.
+* ``reinforce_loss`` takes torch tensors and what counts is its gradient: it gets float64
+  tensors (``log_probs`` and ``baseline`` requiring grad), and the sandbox sends back the loss,
+  d loss/d log_probs and d loss/d baseline (must be none or zero: the baseline is detached),
+  compared with rlcourse.pg.reinforce_loss's on the same inputs.
 """
 
 from __future__ import annotations
@@ -24,9 +23,10 @@ from autograder.spec import (
     GradedQuestion,
     Mismatch,
     Output,
-    Rejected,
+    Tensor,
+    TensorValue,
     as_array,
-    as_number,
+    as_tensor,
     expect_close,
     single,
     unchanged,
@@ -147,7 +147,7 @@ def gae_cases(rng: np.random.Generator) -> list[Case]:
 def _grad(value, shape, what: str) -> np.ndarray | None:
     if value is None:
         return None
-    return as_array(value, shape, what)
+    return as_tensor(value, shape, what)
 
 
 def reinforce_cases(rng: np.random.Generator) -> list[Case]:
@@ -169,13 +169,11 @@ def reinforce_cases(rng: np.random.Generator) -> list[Case]:
                  f"normalize_weights={normalize})")
 
         def check(case: Case, out: Output, want_loss=want_loss, want_grad=want_grad, label=label, B=B) -> None:
-            value = single(out)
-            if not isinstance(value, list) or len(value) != 3:
-                raise Mismatch(f"{label}: no loss came back")
-            loss_value, grad_lp, grad_b = value
-            if isinstance(loss_value, Rejected):
+            loss_value = single(out)
+            if not isinstance(loss_value, TensorValue):
                 raise Mismatch(f"{label}: the loss must be a scalar torch tensor")
-            got = as_number(loss_value, f"{label}: the loss")
+            got = float(as_tensor(loss_value, (), f"{label}: the loss"))
+            grad_lp, grad_b = (out.grads + [None, None])[:2]
             if not np.isclose(got, want_loss, rtol=1e-5, atol=1e-6):
                 raise Mismatch(f"{label}: the loss value is wrong")
             grad = _grad(grad_lp, (B,), f"{label}: d loss/d log_probs")
@@ -187,7 +185,9 @@ def reinforce_cases(rng: np.random.Generator) -> list[Case]:
                 raise Mismatch(f"{label}: the loss sends gradient into the baseline (detach it)")
 
         kwargs = {"normalize_weights": normalize}
-        cases.append(Case(label, (log_probs, returns, baseline), check, kwargs=kwargs))
+        args = (Tensor(log_probs, "float64", requires_grad=True), Tensor(returns, "float64"),
+                None if baseline is None else Tensor(baseline, "float64", requires_grad=True))
+        cases.append(Case(label, args, check, kwargs=kwargs, grads=(0,) if baseline is None else (0, 2)))
     return cases
 
 
@@ -197,6 +197,5 @@ QUESTIONS = [
                    withhold=("rlcourse.common.evaluation:discounted_returns_to_go",),
                    visible=checks.check_discounted_returns),
     GradedQuestion("test_gae", "gae", gae_cases, visible=checks.check_gae),
-    GradedQuestion("test_reinforce_loss", "grader_reinforce_loss", reinforce_cases, reference="reinforce_loss",
-                   visible=checks.check_reinforce_loss),
+    GradedQuestion("test_reinforce_loss", "reinforce_loss", reinforce_cases, visible=checks.check_reinforce_loss),
 ]

@@ -9,8 +9,8 @@ termination, a forward instead of a backward sum, a return that ignores a time-l
 does not bootstrap there, a bootstrap at a termination, a λ-trace that runs across episodes, a
 loss that is summed or has the wrong sign, a baseline that passes gradient, ...).
 
-:func:`expose_to_grader` lets the hardened grader read the loss *and its gradients* (see its
-docstring).
+The hidden grader reads ``reinforce_loss``'s value *and its gradients* (the sandbox computes
+them; autograder/lessons/05_policy_gradient.py).
 """
 
 from __future__ import annotations
@@ -25,43 +25,6 @@ from rlcourse.checks import CheckFailed, call_student, expect_close, passed
 # ---------------------------------------------------------------------------------------
 # For the hardened grader
 # ---------------------------------------------------------------------------------------
-
-
-def expose_to_grader(namespace: dict[str, Any]) -> None:
-    """Define ``grader_reinforce_loss`` in a notebook's namespace.
-
-    The hardened grader calls the student's functions on hidden inputs from outside the
-    notebook's process and reads back only plain data. ``reinforce_loss`` takes torch tensors
-    and what matters is its *gradient*, so this wrapper looks the student's function up by name
-    when called (the latest definition counts), gives it float64 tensors built from the
-    grader's numbers (``log_probs`` and ``baseline`` with ``requires_grad=True``), calls
-    ``.backward()`` on the result and returns ``[loss, d loss/d log_probs, d loss/d baseline]``
-    (a float and two numpy arrays; a missing gradient comes back as ``None``, a baseline of
-    ``None`` gives ``None`` as its gradient). It adds no logic of its own.
-    """
-
-    def grader_reinforce_loss(log_probs: Any, returns: Any, baseline: Any = None,
-                              normalize_weights: bool = False) -> list[Any]:
-        import torch
-
-        fn = namespace.get("reinforce_loss")
-        if not callable(fn):
-            raise NameError("reinforce_loss is not defined in the notebook")
-        lp = torch.tensor(np.asarray(log_probs, dtype=np.float64), requires_grad=True)
-        ret = torch.tensor(np.asarray(returns, dtype=np.float64))
-        base = None if baseline is None else torch.tensor(np.asarray(baseline, dtype=np.float64),
-                                                          requires_grad=True)
-        loss = fn(lp, ret, base, normalize_weights=normalize_weights)
-        if not isinstance(loss, torch.Tensor):
-            return [loss, None, None]
-        if loss.requires_grad:
-            loss.sum().backward()
-        value = loss.detach().double().numpy()
-        value = float(value) if value.shape == () else value
-        grads = [None if t is None or t.grad is None else t.grad.detach().double().numpy().copy() for t in (lp, base)]
-        return [value, *grads]
-
-    namespace["grader_reinforce_loss"] = grader_reinforce_loss
 
 
 # ---------------------------------------------------------------------------------------
@@ -363,5 +326,4 @@ __all__ = [
     "check_discounted_returns",
     "check_gae",
     "check_reinforce_loss",
-    "expose_to_grader",
 ]
