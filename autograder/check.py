@@ -36,7 +36,7 @@ from autograder.intake import (
 )
 from autograder.report import cause_elsewhere, cell_error, cell_names, function_of, question_titles
 from autograder.sandbox import Limits, run_harness
-from autograder.spec import find_spec
+from autograder.spec import GradedQuestion, find_spec, load_forbidden, load_spec
 
 MAX_MESSAGE_LINES = 25
 
@@ -167,7 +167,9 @@ def check_notebook(
                 "locked cells were edited (the grader uses the lesson's copies, so its results may differ): "
                 + "; ".join(names.get(g, g) for g in edited[:5])
             )
-    cells, replaced = _with_references(cells, lesson, course_root)
+    spec = find_spec(lesson, Path(course_root) if course_root is not None else None)
+    questions = load_spec(spec) if spec is not None else []
+    cells, replaced = _with_references(cells, questions)
     limits = Limits(step_seconds=float(cell_timeout), total_seconds=float(total_timeout),
                     cpu_seconds=int(total_timeout))
     with tempfile.TemporaryDirectory(prefix="rlcourse-check-") as tmp:
@@ -181,9 +183,8 @@ def check_notebook(
             snapshot(mine, files, lesson)
         except Refused as exc:
             raise UsageError(f"the grader would refuse this folder: {exc.message}") from None
-        spec = find_spec(lesson, Path(course_root) if course_root is not None else None)
         result = run_harness(cells, [], files, log, limits, sandbox, as_grader=False,
-                             forbidden=_watched_calls(lesson, course_root), questions_file=spec)
+                             forbidden=_watched_calls(spec, questions), questions_file=spec)
         log_text = log.read_text(encoding="utf-8", errors="replace") if log.is_file() else ""
     notes += result.notes
     if not result.cells and cells:
@@ -244,19 +245,15 @@ def check_notebook(
     return CheckReport(lesson, path, rows, notes, result.mode)
 
 
-def _watched_calls(lesson: str, course_root: Path | str | None) -> list[dict[str, str]]:
+def _watched_calls(spec: Path | None, questions: list[GradedQuestion]) -> list[dict[str, str]]:
     """What the grader refuses, watched in the student's answer cells (autograder.harness.forbid):
     the functions the lesson forbids, and rlcourse's references of its questions, which the
     grader withholds. Visible checks comparing with them still reach them."""
-    from autograder.spec import find_spec, load_forbidden, load_spec
     from autograder.withhold import EXCEPTION, reference_targets
 
-    spec = find_spec(lesson, Path(course_root) if course_root is not None else None)
-    if spec is None:
-        return []
     forbidden = load_forbidden(spec)
     calls = forbidden.harness_calls("watch") if forbidden else []
-    for target in reference_targets(load_spec(spec)):
+    for target in reference_targets(questions):
         shown = target.replace(":", ".")
         calls.append({"target": target, "error": EXCEPTION, "mode": "watch",
                       "message": f"{shown} is rlcourse's own implementation of a graded answer: the grader withholds "
@@ -265,23 +262,19 @@ def _watched_calls(lesson: str, course_root: Path | str | None) -> list[dict[str
     return calls
 
 
-def _with_references(cells: list[dict[str, Any]], lesson: str, course_root: Path | str | None
+def _with_references(cells: list[dict[str, Any]], questions: list[GradedQuestion]
                      ) -> tuple[list[dict[str, Any]], dict[str, list[str]]]:
     """The cells with each test cell carrying, as the grader's scoring does, rlcourse's
     reference for the earlier answers its question may call (the lesson's grading spec says
     which), so a wrong bellman_backup does not make the check of value_iteration fail too;
     and, per test cell, the names replaced. Without a spec (a course of one's own), as is."""
     from autograder.hardened import _helper_names, with_standins
-    from autograder.spec import find_spec, load_spec
     from autograder.withhold import Withheld, standin
 
-    spec = find_spec(lesson, Path(course_root) if course_root is not None else None)
-    if spec is None:
-        return cells, {}
     nothing = Withheld({}, {})  # on the student's own machine the references are public anyway
     standins: dict[str, list[dict[str, Any]]] = {}
     names: dict[str, list[str]] = {}
-    for q in load_spec(spec):
+    for q in questions:
         helpers = _helper_names(q)
         if helpers:
             standins[q.grade_id] = [standin(name, target, nothing) for name, target in helpers]
