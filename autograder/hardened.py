@@ -58,7 +58,7 @@ from autograder.spec import (
     Output,
     decode_output,
     draw_cases,
-    encode,
+    encode_case,
     find_spec,
     load_forbidden,
     load_spec,
@@ -250,14 +250,7 @@ class SandboxRunner:
             questions = load_spec(spec_path)
             check_helpers(questions)
             cases = {q.grade_id: draw_cases(q, secret, lesson) for q in questions}
-            encoded = {
-                gid: [
-                    {"args": encode(list(c.args)), "kwargs": encode(c.kwargs), "repeat": c.repeat,
-                     "report": list(c.report), "grads": list(c.grads)}
-                    for c in cs
-                ]
-                for gid, cs in cases.items()
-            }
+            encoded = {gid: [encode_case(c) for c in cs] for gid, cs in cases.items()}
             rules = load_rules(view) if view is not None else None
             standins = {
                 q.grade_id: [standin(name, target, rules) for name, target in _helper_names(q)] if rules else []

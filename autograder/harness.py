@@ -448,13 +448,24 @@ class TorchParts:
         self.grad, self.tensor, self.generator = torch.autograd.grad, torch.tensor, torch.Generator
         self.dtypes = {str(d).removeprefix("torch."): d
                        for d in (torch.float32, torch.float64, torch.int64, torch.bool)}
+        self.Module, self.Parameter, self.ParameterList = torch.nn.Module, torch.nn.Parameter, torch.nn.ParameterList
+        self.parameters = torch.nn.Module.parameters
+        self.built: dict[int, Any] = {}  # the modules decode_input made, by id (kept alive here)
+
+    def module(self, tensors: list[Any]) -> Any:
+        """A ``torch.nn.Module`` whose ``parameters()`` are ``tensors``, in order (a network
+        cannot cross as data; its parameters can)."""
+        module = self.Module()
+        module.params = self.ParameterList([self.Parameter(t, requires_grad=self.requires_grad(t)) for t in tensors])
+        self.built[id(module)] = module
+        return module
 
     def input_grads(self, result: Any, inputs: list[Any]) -> list[Any]:
         """d sum(result) / d input for each of ``inputs`` (None where no gradient flows: an
         input the result does not depend on, or one it was detached from)."""
         if builtins.type(result) is not self.Tensor or not self.requires_grad(result):
             return [None] * len(inputs)
-        return list(self.grad(self.sum(result), inputs, allow_unused=True))
+        return list(self.grad(self.sum(result), inputs, allow_unused=True, retain_graph=True))
 
 
 class Encoder:
@@ -511,8 +522,50 @@ class Encoder:
             return self.tensor(value)
         if kind in (list, tuple) and depth < MAX_DEPTH and len(value) <= MAX_ELEMENTS:
             return [self(v, depth + 1) for v in value]
+        if kind is dict and depth < MAX_DEPTH and len(value) <= MAX_ELEMENTS:
+            if not all(self.type(k) is str for k in value):
+                return {"__reject__": "object"}
+            return {"__dict__": [[k[:MAX_TEXT], self(v, depth + 1)] for k, v in value.items()]}
+        if self.torch is not None and self.torch.built.get(id(value)) is value:  # an input network
+            parameters = list(self.torch.parameters(value))
+            if len(parameters) > MAX_ELEMENTS or not all(
+                    self.type(p) in (self.torch.Tensor, self.torch.Parameter) for p in parameters):
+                return {"__reject__": "object"}
+            return {"__module__": [self.tensor(p) for p in parameters]}
         # The type's name is not sent: it is the student's text, and could carry hidden inputs.
         return {"__reject__": "object"}
+
+
+STATISTICS = ("mean", "median", "max", "midrange")
+
+
+def statistic_function(name: str, np: Any) -> Any:
+    """The function a hidden case names (``spec.Statistic``): a function cannot cross as data.
+    ``midrange`` has no ``axis`` argument, so an answer must apply it to one sample at a time."""
+    table = {"mean": np.mean, "median": np.median, "max": np.max,
+             "midrange": lambda sample: float((np.min(sample) + np.max(sample)) / 2)}
+    return table[name]
+
+
+def call_case(fn: Any, args: list[Any], kwargs: dict[str, Any], case: dict[str, Any],
+              torch: TorchParts | None) -> tuple[list[Any], list[Any], list[Any]]:
+    """Call ``fn`` as one hidden case asks: ``repeat`` times; then, of the first result, the
+    gradients (``grads``: by those inputs, of the result or of the parts ``grads_of`` of a
+    returned tuple, part by part) and the ``attributes`` named. Returns (returns, grads,
+    attributes); the caller encodes them."""
+    returns = [fn(*args, **kwargs) for _ in range(int(case.get("repeat", 1)))]
+    grads: list[Any] = []
+    if case.get("grads") and torch is not None:
+        inputs = [args[j] for j in case["grads"]]
+        parts = [returns[0]]
+        if case.get("grads_of"):
+            whole = returns[0]
+            exact = builtins.type(whole) in (tuple, list)
+            parts = [whole[i] if exact and 0 <= i < len(whole) else None for i in case["grads_of"]]
+        for part in parts:
+            grads += torch.input_grads(part, inputs)
+    attributes = [getattr(returns[0], name) for name in case.get("attributes", [])]
+    return returns, grads, attributes
 
 
 def decode_input(value: Any, np: Any, torch: TorchParts | None = None) -> Any:
@@ -531,6 +584,10 @@ def decode_input(value: Any, np: Any, torch: TorchParts | None = None) -> Any:
             return np.random.default_rng(value["__rng__"])
         if "__torch_rng__" in value:
             return torch.generator().manual_seed(value["__torch_rng__"])
+        if "__module__" in value:
+            return torch.module([decode_input(t, np, torch) for t in value["__module__"]])
+        if "__statistic__" in value:
+            return statistic_function(value["__statistic__"], np)
         if "__float__" in value:
             return float(value["__float__"])
         if "__tuple__" in value:
@@ -606,12 +663,9 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
                 continue
             args = decode_input(case.get("args", []), np, torch)
             kwargs = decode_input(case.get("kwargs", {}), np, torch)
-            returns, grads, error, where = [], [], None, None
+            returns, grads, attributes, error, where = [], [], [], None, None
             try:
-                for _ in range(int(case.get("repeat", 1))):
-                    returns.append(fn(*args, **kwargs))
-                if case.get("grads") and torch is not None:  # of the first result, by its inputs
-                    grads = torch.input_grads(returns[0], [args[j] for j in case["grads"]])
+                returns, grads, attributes = call_case(fn, args, kwargs, case, torch)
             except BaseException as exc:  # hidden inputs: say only the exception's type and line
                 error = _error_text(exc, with_message=False)
                 where = _where(exc, with_text=False, answers=answers)
@@ -623,6 +677,7 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
                     "returns": [encode(r) for r in returns],
                     "after": [encode(args[j]) for j in case.get("report", [])],
                     "grads": [encode(g) for g in grads],
+                    "attributes": [encode(a) for a in attributes],
                 }
             except BaseException as exc:
                 payload = {"returns": [], "after": [], "encode_error": type(exc).__name__[:100]}

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from autograder.harness import Encoder, TorchParts, decode_input
+from autograder.harness import Encoder, TorchParts, call_case, decode_input
 from autograder.sandbox import uses_torch
 from autograder.spec import (
     Case,
@@ -32,7 +32,7 @@ from autograder.spec import (
     course_secret,
     decode,
     draw_cases,
-    encode,
+    encode_case,
     find_spec,
     load_spec,
     shown_error,
@@ -48,8 +48,8 @@ def run_cases(question: GradedQuestion, namespace: dict[str, Any], cases: list[C
     """Each failing case's label and reason (empty: all passed), as the grader would say them.
     Earlier answers the question may call are replaced by their references while it runs
     (``GradedQuestion.helpers``), as in the grader."""
-    encoded = [(encode(list(case.args)), encode(case.kwargs)) for case in cases]
-    torch = TorchParts() if any(uses_torch({"args": a, "kwargs": k}) for a, k in encoded) else None
+    encoded = [encode_case(case) for case in cases]
+    torch = TorchParts() if any(uses_torch(c) for c in encoded) else None
     encoder = Encoder(torch)
     saved = {}
     for item in question.helpers:
@@ -60,21 +60,18 @@ def run_cases(question: GradedQuestion, namespace: dict[str, Any], cases: list[C
     try:
         fn = namespace.get(question.function)
         outputs, failures = [], []
-        for case, (encoded_args, encoded_kwargs) in zip(cases, encoded, strict=True):
-            args = decode_input(encoded_args, np, torch)
-            kwargs = decode_input(encoded_kwargs, np, torch)
-            returns, grads, error = [], [], None
+        for case, request in zip(cases, encoded, strict=True):
+            args = decode_input(request["args"], np, torch)
+            kwargs = decode_input(request["kwargs"], np, torch)
+            returns, grads, attributes, error = [], [], [], None
             try:
                 if not callable(fn):
                     raise NameError(question.function)
-                for _ in range(case.repeat):
-                    returns.append(fn(*args, **kwargs))
-                if case.grads and torch is not None:
-                    grads = torch.input_grads(returns[0], [args[j] for j in case.grads])
+                returns, grads, attributes = call_case(fn, args, kwargs, request, torch)
             except Exception as exc:
                 error = shown_error(type(exc).__name__)
             output = Output(decode([encoder(r) for r in returns]), decode([encoder(args[j]) for j in case.report]),
-                            error, None, decode([encoder(g) for g in grads]))
+                            error, None, decode([encoder(g) for g in grads]), decode([encoder(a) for a in attributes]))
             outputs.append(output)
             try:
                 if error is not None:

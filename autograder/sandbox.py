@@ -551,9 +551,10 @@ class _Session:
 
 
 def uses_torch(encoded_case: dict[str, Any]) -> bool:
-    """Does a hidden case (as encoded for the harness) hold a tensor or a torch generator?"""
+    """Does a hidden case (as encoded for the harness) hold a tensor, a network or a torch
+    generator?"""
     text = json.dumps(encoded_case)
-    return '"__tensor__"' in text or '"__torch_rng__"' in text
+    return any(f'"{key}"' in text for key in ("__tensor__", "__torch_rng__", "__module__"))
 
 
 def run_harness(

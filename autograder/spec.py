@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from autograder.harness import FORBIDDEN_ERROR, trap_points
+from autograder.harness import FORBIDDEN_ERROR, STATISTICS, statistic_function, trap_points
 
 SPEC_DIR = Path(__file__).with_name("lessons")
 _DTYPES = {"<f8": np.float64, "<i8": np.int64, "|b1": np.bool_}
@@ -95,6 +95,14 @@ class Output:
     error: str | None
     where: tuple[str, int] | None = None
     grads: list[Any] = field(default_factory=list)
+    attributes: list[Any] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ModuleValue:
+    """A :class:`Module` argument after the call: its parameters, decoded (TensorValue)."""
+
+    parameters: list[Any]
 
 
 @dataclass
@@ -111,6 +119,12 @@ class Case:
     grads: tuple[int, ...] = ()
     """Indices of :class:`Tensor` arguments (``requires_grad=True``) whose gradient of the sum
     of the first result is sent back."""
+    grads_of: tuple[int, ...] = ()
+    """When the function returns a tuple: the positions in it whose gradients are sent
+    (``Output.grads`` then holds, part by part, one gradient per index of ``grads``)."""
+    attributes: tuple[str, ...] = ()
+    """Attributes of the first result sent back in ``Output.attributes`` (for a function that
+    returns a result object, which cannot cross itself)."""
 
 
 @dataclass
@@ -305,6 +319,10 @@ def encode(value: Any) -> Any:
                 "requires_grad": value.requires_grad}
     if isinstance(value, TorchRng):
         return {"__torch_rng__": value.seed}
+    if isinstance(value, Module):
+        return {"__module__": [encode(t) for t in value.parameters]}
+    if isinstance(value, Statistic):
+        return {"__statistic__": value.name}
     if isinstance(value, np.ndarray):
         kind = value.dtype.kind
         dtype = "<f8" if kind == "f" else "|b1" if kind == "b" else "<i8"
@@ -323,6 +341,13 @@ def encode(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return {"__float__": repr(value)}
     return value
+
+
+def encode_case(case: Case) -> dict[str, Any]:
+    """A hidden case as the harness's ``call_case`` reads it."""
+    return {"args": encode(list(case.args)), "kwargs": encode(case.kwargs), "repeat": case.repeat,
+            "report": list(case.report), "grads": list(case.grads), "grads_of": list(case.grads_of),
+            "attributes": list(case.attributes)}
 
 
 @dataclass(frozen=True)
@@ -355,6 +380,36 @@ class Tensor:
             raise ValueError(f"Tensor dtype must be one of {TENSOR_DTYPES}, got {self.dtype!r}")
 
 
+@dataclass(frozen=True)
+class Module:
+    """A ``torch.nn.Module`` argument whose ``parameters()`` are these :class:`Tensor`, in
+    order, built in the sandbox; as a ``Case.report`` argument it comes back as a
+    :class:`ModuleValue`."""
+
+    parameters: tuple[Tensor, ...]
+
+    def __post_init__(self) -> None:
+        if not self.parameters or not all(isinstance(t, Tensor) and t.dtype.startswith("float")
+                                          for t in self.parameters):
+            raise ValueError("Module parameters must be a non-empty tuple of float Tensor")
+
+
+@dataclass(frozen=True)
+class Statistic:
+    """A function argument, by name (``autograder.harness.statistic_function``): the
+    sandbox passes the function, since a function cannot cross as data."""
+
+    name: str
+
+    def __post_init__(self) -> None:
+        if self.name not in STATISTICS:
+            raise ValueError(f"Statistic must be one of {STATISTICS}, got {self.name!r}")
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        """The same function, on the grader's side (for the reference's answer)."""
+        return statistic_function(self.name, np)(*args, **kwargs)
+
+
 def decode(value: Any, depth: int = 0) -> Any:
     """Untrusted JSON from the harness → plain values; anything unexpected becomes Rejected."""
     if depth > 10:
@@ -371,6 +426,13 @@ def decode(value: Any, depth: int = 0) -> Any:
                 return float(value["__float__"])
             except ValueError:
                 return Rejected("number")
+        if set(value) == {"__dict__"} and type(value["__dict__"]) is list:
+            items = value["__dict__"]
+            if not all(type(i) is list and len(i) == 2 and type(i[0]) is str for i in items):
+                return Rejected("value")
+            return {k: decode(v, depth + 1) for k, v in items}
+        if set(value) == {"__module__"} and type(value["__module__"]) is list:
+            return ModuleValue([decode(t, depth + 1) for t in value["__module__"]])
         if set(value) == {"__reject__"}:
             return Rejected(_REJECTED.get(str(value["__reject__"]), "a value of another type"))
         if set(value) == {"__tensor__", "shape", "b64", "data", "requires_grad"}:
@@ -401,6 +463,7 @@ def decode_output(event: dict[str, Any] | None) -> Output:
     returns = event.get("returns")
     after = event.get("after")
     grads = event.get("grads")
+    attributes = event.get("attributes")
     error = event.get("error")
     if event.get("encode_error") or event.get("garbage"):
         return Output([], [], "a result the grader could not read")
@@ -410,6 +473,7 @@ def decode_output(event: dict[str, Any] | None) -> Output:
         shown_error(error) if error is not None else None,
         where_of(event.get("where")),
         decode(grads) if type(grads) is list else [],
+        decode(attributes) if type(attributes) is list else [],
     )
 
 

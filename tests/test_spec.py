@@ -207,3 +207,58 @@ def test_in_process_cases_send_gradients_back() -> None:
                               Tensor(np.array([0.5, 0.5]), requires_grad=True)), check, grads=(0, 1))]
     run_cases(question, {"loss": lambda x, w: (x * w.detach()).sum()}, cases)
     assert seen[0][0].array.tolist() == [0.5, 0.5] and seen[0][1] is None
+
+
+def test_networks_dicts_result_objects_and_statistics_cross_as_plain_data() -> None:
+    """What the lessons' functions take and return besides tensors: a network (its parameters
+    go in, and come back after the call when reported), a dict of arrays, a result object (only
+    the attributes asked for come back), a tuple whose parts have gradients of their own, and a
+    statistic passed by name."""
+    import torch
+
+    from autograder.hidden import run_cases
+    from autograder.spec import Case, GradedQuestion, Module, ModuleValue, Statistic, Tensor, TensorValue
+
+    seen: list[Output] = []
+
+    def keep(case, out):
+        seen.append(out)
+
+    def halve_in_place(net, other):
+        with torch.no_grad():
+            for p in net.parameters():
+                p.mul_(0.5)
+        return {"count": np.int64(sum(1 for _ in net.parameters())), "first": np.ones(2)}
+
+    class Result:
+        statistic, pvalue = np.float64(1.5), 0.25
+
+    def pair_of(x):
+        return x * 2.0, (x**2).sum()
+
+    weights = (Tensor(np.array([2.0, 4.0])), Tensor(np.array([[1.0]]), requires_grad=True))
+    namespace = {"update": halve_in_place, "test": lambda: Result(), "pair": pair_of,
+                 "apply": lambda sample, statistic: statistic(sample)}
+    run_cases(GradedQuestion("u", "update", lambda rng: []), namespace,
+              [Case("nets", (Module(weights), Module(weights[:1])), keep, report=(0, 1))])
+    run_cases(GradedQuestion("t", "test", lambda rng: []), namespace,
+              [Case("object", (), keep, attributes=("statistic", "pvalue"))])
+    run_cases(GradedQuestion("p", "pair", lambda rng: []), namespace,
+              [Case("tuple", (Tensor(np.array([1.0, 3.0]), requires_grad=True),), keep, grads=(0,), grads_of=(0, 1))])
+    run_cases(GradedQuestion("s", "apply", lambda rng: []), namespace,
+              [Case("by name", (np.array([1.0, 5.0, 3.0]), Statistic("midrange")), keep)])
+    nets, obj, parts, stat = seen
+    assert nets.returns == [{"count": 2, "first": pytest.approx(np.ones(2))}]
+    target, other = nets.after
+    assert isinstance(target, ModuleValue) and isinstance(other, ModuleValue)
+    assert [p.array.tolist() for p in target.parameters] == [[1.0, 2.0], [[0.5]]]
+    assert target.parameters[1].requires_grad and not target.parameters[0].requires_grad
+    assert [p.array.tolist() for p in other.parameters] == [[2.0, 4.0]]  # a second module, untouched
+    assert obj.error is None and obj.attributes == [1.5, 0.25] and isinstance(obj.returns[0], Rejected)
+    assert [g.array.tolist() for g in parts.grads] == [[2.0, 2.0], [2.0, 6.0]]  # d Σ2x, d Σx²
+    assert isinstance(parts.grads[0], TensorValue)
+    assert stat.returns == [3.0] and Statistic("midrange")(np.array([1.0, 5.0, 3.0])) == 3.0
+    with pytest.raises(ValueError, match="Statistic must be one of"):
+        Statistic("trim_mean")
+    assert isinstance(decode({"__dict__": [[1, 2]]}), Rejected)  # keys must be text
+    assert isinstance(decode({"__dict__": "no"}), Rejected)
