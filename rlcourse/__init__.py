@@ -1,7 +1,8 @@
 """rlcourse: reinforcement-learning courseware with reference implementations.
 
 Importing the package registers the teaching environments (``rlcourse/GridWorld4x4-v0``,
-``rlcourse/GridWorld5x5-v0``, ``rlcourse/MaximizationBias-v0``) with gymnasium.
+``rlcourse/GridWorld5x5-v0``, ``rlcourse/MaximizationBias-v0``, and for sim-to-real
+``rlcourse/CartPoleVariable-v0``, ``rlcourse/PendulumVariable-v0``, ``rlcourse/CartPoleReal-v0``) with gymnasium.
 """
 
 from __future__ import annotations

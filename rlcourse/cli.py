@@ -258,6 +258,11 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
                    help="ignore the settings tuned for this env (rlcourse.tuned; --show-config --env ENV shows them)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a hyperparameter; repeatable, e.g. --set learning_rate=1e-3")
+    p.add_argument("--randomize", action="append", default=[], metavar="NAME=LOW:HIGH[:log]",
+                   help="domain randomisation, for envs with physical parameters (rlcourse/CartPoleVariable-v0, "
+                   "rlcourse/PendulumVariable-v0): draw NAME from [LOW, HIGH] at every episode, uniformly or with "
+                   ":log log-uniformly; repeatable or comma-separated, e.g. --randomize masspole=0.05:1.0,length="
+                   "0.25:1.0:log; --set randomize=... is the same. config.json records it under env.kwargs")
     p.add_argument("--resume", action="store_true", help="continue the interrupted run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--video", action="store_true",
@@ -268,7 +273,7 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
                    help="impala only: actors as local processes (default) or Ray actors (a local Ray, or the "
                    "cluster of --set ray_address=auto); same as --set backend=...")
     p.add_argument("--show-config", action="store_true", help="print ALGO's hyperparameters and exit")
-    p.set_defaults(run=_run_train, base_hyperparameters=None)
+    p.set_defaults(run=_run_train, base_hyperparameters=None, env_kwargs=None)
 
 
 def _run_train(args: argparse.Namespace) -> int:
@@ -299,6 +304,9 @@ def _run_train(args: argparse.Namespace) -> int:
             raise CommandError(f"--backend is for impala's actors; {args.algo} runs in one process "
                                "(rlcourse sweep --backend ray spreads seeds over Ray)", EXIT_USAGE)
         args.overrides = [*args.overrides, f"backend={args.backend}"]
+    # --set randomize=... is --randomize: it configures the env, not the algorithm
+    randomize = [*args.randomize, *(o.split("=", 1)[1] for o in args.overrides if _is_randomize(o))]
+    args.overrides = [o for o in args.overrides if not _is_randomize(o)]
     with _one_line_errors(usage=(TrainError, ConfigError, RunDirError)):
         # --config's hyperparameters, then --set on top; bad input fails here, before any work
         config = make_config(args.algo, args.base_hyperparameters, None if args.no_tuned else args.env)
@@ -306,7 +314,11 @@ def _run_train(args: argparse.Namespace) -> int:
         overrides = args.overrides
         if args.base_hyperparameters:
             overrides = {k: getattr(config, k) for k in config.field_names()}
-        run = train(args.algo, args.env, args.steps, seed=args.seed, out=args.out, overrides=overrides,
+        env_kwargs = _env_kwargs(args.env_kwargs, randomize)
+        if args.resume:
+            _check_resumed_env(args.out, args.env, env_kwargs)
+        env = _training_env(args.env, env_kwargs)
+        run = train(args.algo, env, args.steps, seed=args.seed, out=args.out, overrides=overrides,
                     resume=args.resume, progress=not args.no_progress, video=args.video, dataset=args.dataset,
                     tensorboard=args.tensorboard, tuned=not args.no_tuned)
     summary = run.config.get("summary", {})
@@ -324,6 +336,67 @@ def _run_train(args: argparse.Namespace) -> int:
     if args.video:
         print(f"video: {run.path / 'video.gif'}")
     return EXIT_OK
+
+
+def _is_randomize(override: str) -> bool:
+    return override.partition("=")[0].strip() == "randomize"
+
+
+def _env_kwargs(recorded: dict | None, randomize: list[str]) -> dict:
+    """The env's keyword arguments: those recorded in --config's run (if any), with --randomize's
+    ranges (checked, in the [low, high, scale] spelling that config.json keeps) replacing its ranges."""
+    from rlcourse.envs.randomization import parse_ranges
+
+    kwargs = dict(recorded or {})
+    try:
+        if randomize:
+            kwargs["randomize"] = parse_ranges(randomize)
+        if "randomize" in kwargs:
+            kwargs["randomize"] = {name: r.as_list() for name, r in parse_ranges(kwargs["randomize"]).items()}
+    except ValueError as exc:
+        raise TrainError(f"--randomize: {exc}") from None
+    return kwargs
+
+
+def _recorded_env_kwargs(config: dict) -> dict:
+    """The keyword arguments a run's env was made with (config.json's env.kwargs; none for an env id)."""
+    env = config.get("env")
+    kwargs = dict(env.get("kwargs") or {}) if isinstance(env, dict) else {}
+    kwargs.pop("render_mode", None)  # how it was shown, not what it was
+    return kwargs
+
+
+def _training_env(env_id: str, kwargs: dict):
+    """``env_id`` itself, or the env made from it with ``kwargs`` (its spec, and so config.json, keeps them)."""
+    if not kwargs:
+        return env_id
+    import gymnasium as gym
+
+    import rlcourse.envs  # noqa: F401  (registers the rlcourse/ ids)
+
+    try:
+        return gym.make(env_id, **kwargs)
+    except gym.error.Error as exc:
+        raise TrainError(f"unknown environment {env_id!r}: {exc}") from None
+    except ValueError as exc:  # a range the env refused (an unknown parameter)
+        raise TrainError(f"--randomize: {exc}") from None
+    except TypeError:  # the env's constructor refused a keyword
+        hint = (" (--randomize needs an env with physical parameters: rlcourse/CartPoleVariable-v0 or "
+                "rlcourse/PendulumVariable-v0)" if "randomize" in kwargs else "")
+        raise TrainError(f"{env_id} does not take the keyword arguments {', '.join(kwargs)}{hint}") from None
+
+
+def _check_resumed_env(out: Path, env_id: str, kwargs: dict) -> None:
+    """A resumed run must go on in the env it started in, randomisation included."""
+    config_path = out / "config.json"
+    if not config_path.is_file():
+        return
+    saved = json.loads(config_path.read_text())
+    saved_kwargs = _env_kwargs(_recorded_env_kwargs(saved), [])
+    if saved.get("env_id") == env_id and json.loads(json.dumps(kwargs)) != saved_kwargs:
+        raise TrainError(f"cannot resume {out}: it started on {env_id} with {saved_kwargs or 'no keyword arguments'}"
+                         f", not {kwargs or 'none'}; pass the same --randomize, or resume with --config "
+                         f"{config_path} --resume")
 
 
 def _apply_config_file(args: argparse.Namespace) -> None:
@@ -345,7 +418,10 @@ def _apply_config_file(args: argparse.Namespace) -> None:
     if args.algo is not None and record.get("algo") not in (None, args.algo):
         raise CommandError(f"--config {path} is a run of {record['algo']}, not {args.algo}", EXIT_USAGE)
     args.algo = args.algo or record.get("algo")
-    args.env = args.env or record.get("env_id") or (record["env"] if isinstance(record.get("env"), str) else None)
+    recorded_env = record.get("env_id") or (record["env"] if isinstance(record.get("env"), str) else None)
+    if args.env in (None, recorded_env):  # the run's env as it was made (randomisation included)
+        args.env_kwargs = _recorded_env_kwargs(data)
+    args.env = args.env or recorded_env
     args.steps = args.steps or record.get("total_steps") or record.get("steps")
     if args.seed is None and record.get("seed") is not None:
         args.seed = int(record["seed"])
@@ -356,7 +432,10 @@ def _register_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "evaluate", help="evaluate a trained run's greedy policy: mean return with a 95%% CI",
         description="Load the agent of run directory RUN (its config.json and checkpoint), run its greedy policy for "
-        "--episodes episodes with fixed seeds and print the mean return with a 95% bootstrap confidence interval.")
+        "--episodes episodes with fixed seeds and print the mean return with a 95% bootstrap confidence interval. "
+        "With --across, do so at every point of a grid of physical parameters and write RUN/across_NAME.csv "
+        "(NAME, mean_return, ci_low, ci_high, min_return, max_return, episodes) and RUN/across_NAME.png.",
+        epilog="Exit status: 0 when evaluated, 2 for bad input (no such run, an unknown parameter, a malformed grid).")
     p.add_argument("run_dir", type=Path, metavar="RUN", help="a run directory of rlcourse train")
     p.add_argument("--episodes", type=_int_at_least(1), default=10, metavar="N", help="episodes (default 10)")
     p.add_argument("--env", metavar="ENV",
@@ -365,10 +444,18 @@ def _register_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=_int_at_least(0), default=0, metavar="S",
                    help="seed of the evaluation episodes (default 0)")
     p.add_argument("--video", action="store_true", help="also render one episode to RUN/evaluate.gif")
+    p.add_argument("--across", action="append", default=[], metavar="NAME=LOW:HIGH:N",
+                   help="evaluate at N values of the physical parameter NAME from LOW to HIGH (NAME=LOW:HIGH:N:log: "
+                   "log-spaced; NAME=V1,V2,...: these values), the others as the run's env has them; repeatable "
+                   "(every combination). CartPole-v1 and Pendulum-v1 runs are evaluated on their variants "
+                   "rlcourse/CartPoleVariable-v0 and rlcourse/PendulumVariable-v0, a randomised run at fixed points")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (with --across)")
     p.set_defaults(run=_run_evaluate)
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
+    if args.across:
+        return _run_evaluate_across(args)
     with _one_line_errors(usage=(TrainError, RunDirError, ValueError)):
         env = args.env or load_run(args.run_dir)["config"]["env_id"]
         agent = load_agent(args.run_dir, env)
@@ -377,6 +464,26 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     if args.video:
         shown = record_policy(agent.greedy, env, args.run_dir / "evaluate.gif", seed=args.seed)
         print(f"video: {shown['path']} ({shown['frames']} frames, return {shown['return']:.2f})")
+    return EXIT_OK
+
+
+def _run_evaluate_across(args: argparse.Namespace) -> int:
+    from rlcourse.evaluate import evaluate_across, parse_grid
+
+    if args.video:
+        raise CommandError("--video shows one env; run it without --across", EXIT_USAGE)
+    with _one_line_errors(usage=(TrainError, RunDirError, ValueError)):
+        grid = parse_grid(args.across)  # a malformed grid fails before the run is read
+        config = load_run(args.run_dir)["config"]
+        env, kwargs = (args.env, {}) if args.env else (config["env_id"], _recorded_env_kwargs(config))
+        result = evaluate_across(args.run_dir, grid, env, args.episodes, args.seed, env_kwargs=kwargs,
+                                 progress=not args.no_progress)
+    stem = "across_" + "_".join(re.sub(r"[^\w.-]+", "-", name) for name in grid)
+    csv_path = result.write_csv(args.run_dir / f"{stem}.csv")
+    png_path = args.run_dir / f"{stem}.png"
+    result.plot(png_path)
+    print(f"{result.env_id}, {args.episodes} episodes per point:\n{result.summary()}")
+    print(f"table: {csv_path}\nplot:  {png_path}")
     return EXIT_OK
 
 
