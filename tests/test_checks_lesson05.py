@@ -1,10 +1,12 @@
 """The visible checks of lesson 05 accept the reference and correct variants and reject plausible
 mistakes with a message that names the likely cause; the hidden grading spec
 (autograder/lessons/05_policy_gradient.py) does the same on its own inputs, drawn for two
-course secrets."""
+course secrets. The PPO answers of the source notebook pass both, and its released stubs fail
+both."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -15,10 +17,11 @@ from _lesson_checks import _rejects, _stub
 
 from autograder.hidden import run_cases
 from autograder.spec import Case, draw_cases, load_spec
-from rlcourse import pg
+from rlcourse import pg, ppo
 from rlcourse.checks import lesson05 as checks
 
-SPEC = Path(__file__).resolve().parents[1] / "autograder" / "lessons" / "05_policy_gradient.py"
+REPO = Path(__file__).resolve().parents[1]
+SPEC = REPO / "autograder" / "lessons" / "05_policy_gradient.py"
 
 
 # --- discounted_returns ------------------------------------------------------------------------
@@ -233,6 +236,183 @@ def loss_float(log_probs, returns, baseline=None, normalize_weights=False):
     return loss_ref(log_probs, returns, baseline, normalize_weights).item()
 
 
+# --- ppo_clip_loss -----------------------------------------------------------------------------
+
+
+def _ratio(log_prob, old_log_prob):
+    return torch.exp(log_prob - old_log_prob.detach())
+
+
+def _clip_fraction(ratio, clip):
+    return ((ratio.detach() - 1).abs() > clip).double().mean().item()
+
+
+def ppo_where(log_prob, old_log_prob, advantages, clip):
+    """Correct, written with torch.where on the region each sample is in, the fraction a tensor."""
+    ratio = torch.exp(log_prob.double() - old_log_prob.detach().double())
+    adv = advantages.detach().double()
+    capped = torch.where(adv > 0, torch.clamp(ratio, max=1 + clip), torch.clamp(ratio, min=1 - clip))
+    loss = -(capped * adv).sum() / len(ratio)
+    return loss.to(log_prob.dtype), ((ratio - 1).abs() > clip).float().mean().detach()
+
+
+def ppo_max(log_prob, old_log_prob, advantages, clip):
+    ratio = _ratio(log_prob, old_log_prob)
+    return -torch.max(ratio * advantages, ratio.clamp(1 - clip, 1 + clip) * advantages).mean(), \
+        _clip_fraction(ratio, clip)
+
+
+def ppo_clip_advantage(log_prob, old_log_prob, advantages, clip):
+    ratio = _ratio(log_prob, old_log_prob)
+    return -torch.min(ratio * advantages, ratio * advantages.clamp(1 - clip, 1 + clip)).mean(), \
+        _clip_fraction(ratio, clip)
+
+
+def ppo_clip_advantage_by_eps(log_prob, old_log_prob, advantages, clip):
+    ratio = _ratio(log_prob, old_log_prob)
+    return -torch.min(ratio * advantages, ratio * advantages.clamp(-clip, clip)).mean(), _clip_fraction(ratio, clip)
+
+
+def ppo_clip_product(log_prob, old_log_prob, advantages, clip):
+    ratio = _ratio(log_prob, old_log_prob)
+    product = ratio * advantages
+    return -torch.min(product, product.clamp(1 - clip, 1 + clip)).mean(), _clip_fraction(ratio, clip)
+
+
+def ppo_old_not_detached(log_prob, old_log_prob, advantages, clip):
+    ratio = torch.exp(log_prob - old_log_prob)
+    return -torch.min(ratio * advantages, ratio.clamp(1 - clip, 1 + clip) * advantages).mean(), \
+        _clip_fraction(ratio, clip)
+
+
+def ppo_advantages_not_detached(log_prob, old_log_prob, advantages, clip):
+    ratio = _ratio(log_prob, old_log_prob)  # old_log_prob detached, the advantages not
+    return -torch.min(ratio * advantages, ratio.clamp(1 - clip, 1 + clip) * advantages).mean(), \
+        _clip_fraction(ratio, clip)
+
+
+def ppo_objective(log_prob, old_log_prob, advantages, clip):
+    loss, fraction = ppo.ppo_clip_loss(log_prob, old_log_prob, advantages, clip)
+    return -loss, fraction
+
+
+def ppo_clipped_term_only(log_prob, old_log_prob, advantages, clip):
+    ratio = _ratio(log_prob, old_log_prob)
+    return -(ratio.clamp(1 - clip, 1 + clip) * advantages).mean(), _clip_fraction(ratio, clip)
+
+
+def ppo_no_clip(log_prob, old_log_prob, advantages, clip):
+    ratio = _ratio(log_prob, old_log_prob)
+    return -(ratio * advantages).mean(), _clip_fraction(ratio, clip)
+
+
+def ppo_sum(log_prob, old_log_prob, advantages, clip):
+    loss, fraction = ppo.ppo_clip_loss(log_prob, old_log_prob, advantages, clip)
+    return loss * len(log_prob), fraction
+
+
+def ppo_inverted_ratio(log_prob, old_log_prob, advantages, clip):
+    ratio = torch.exp(old_log_prob.detach() - log_prob)
+    return -torch.min(ratio * advantages, ratio.clamp(1 - clip, 1 + clip) * advantages).mean(), \
+        _clip_fraction(ratio, clip)
+
+
+def ppo_no_exp(log_prob, old_log_prob, advantages, clip):
+    ratio = log_prob - old_log_prob.detach()
+    return -torch.min(ratio * advantages, ratio.clamp(1 - clip, 1 + clip) * advantages).mean(), \
+        _clip_fraction(ratio, clip)
+
+
+def ppo_fixed_clip(log_prob, old_log_prob, advantages, clip):
+    return ppo.ppo_clip_loss(log_prob, old_log_prob, advantages, 0.2)
+
+
+def ppo_fraction_count(log_prob, old_log_prob, advantages, clip):
+    loss, fraction = ppo.ppo_clip_loss(log_prob, old_log_prob, advantages, clip)
+    return loss, fraction * len(log_prob)
+
+
+def ppo_fraction_percent(log_prob, old_log_prob, advantages, clip):
+    loss, fraction = ppo.ppo_clip_loss(log_prob, old_log_prob, advantages, clip)
+    return loss, 100 * fraction
+
+
+def ppo_fraction_where_min_clips(log_prob, old_log_prob, advantages, clip):
+    ratio = _ratio(log_prob, old_log_prob).detach()
+    picked = ratio.clamp(1 - clip, 1 + clip) * advantages < ratio * advantages
+    return ppo.ppo_clip_loss(log_prob, old_log_prob, advantages, clip)[0], picked.double().mean().item()
+
+
+def ppo_loss_only(log_prob, old_log_prob, advantages, clip):
+    return ppo.ppo_clip_loss(log_prob, old_log_prob, advantages, clip)[0]
+
+
+def ppo_float_loss(log_prob, old_log_prob, advantages, clip):
+    loss, fraction = ppo.ppo_clip_loss(log_prob, old_log_prob, advantages, clip)
+    return loss.item(), fraction
+
+
+def ppo_detached_everything(log_prob, old_log_prob, advantages, clip):
+    return ppo.ppo_clip_loss(log_prob.detach(), old_log_prob, advantages, clip)
+
+
+def ppo_straight_through_clip(log_prob, old_log_prob, advantages, clip):
+    """The right value, but a clip that lets gradient through where it is active."""
+    ratio = _ratio(log_prob, old_log_prob)
+    clipped = ratio + (ratio.clamp(1 - clip, 1 + clip) - ratio).detach()
+    advantages = advantages.detach()
+    return -torch.min(ratio * advantages, clipped * advantages).mean(), _clip_fraction(ratio, clip)
+
+
+# --- approx_kl ---------------------------------------------------------------------------------
+
+
+def kl_explicit(log_prob, old_log_prob):
+    """Correct, with expm1 on numpy values."""
+    log_ratio = (log_prob.detach() - old_log_prob).double().numpy()
+    return float(np.mean(np.expm1(log_ratio) - log_ratio))
+
+
+def kl_detached_tensor(log_prob, old_log_prob):
+    log_ratio = (log_prob - old_log_prob).detach()
+    return (log_ratio.exp() - 1 - log_ratio).mean()
+
+
+def kl_naive(log_prob, old_log_prob):
+    return float((old_log_prob - log_prob.detach()).mean())
+
+
+def kl_naive_flipped(log_prob, old_log_prob):
+    return float((log_prob.detach() - old_log_prob).mean())
+
+
+def kl_log_ratio_flipped(log_prob, old_log_prob):
+    return ppo.approx_kl(old_log_prob, log_prob.detach())
+
+
+def kl_k2(log_prob, old_log_prob):
+    return float(((log_prob.detach() - old_log_prob) ** 2).mean() / 2)
+
+
+def kl_sum(log_prob, old_log_prob):
+    return ppo.approx_kl(log_prob, old_log_prob) * len(log_prob)
+
+
+def kl_plus_log(log_prob, old_log_prob):
+    log_ratio = (log_prob - old_log_prob).detach()
+    return float((log_ratio.exp() - 1 + log_ratio).mean())
+
+
+def kl_reverse(log_prob, old_log_prob):
+    log_ratio = (log_prob - old_log_prob).detach()
+    return float((log_ratio.exp() * log_ratio).mean())
+
+
+def kl_with_grad(log_prob, old_log_prob):
+    log_ratio = log_prob - old_log_prob
+    return (log_ratio.exp() - 1 - log_ratio).mean()
+
+
 # --- the visible checks ------------------------------------------------------------------------
 
 
@@ -301,10 +481,65 @@ def test_loss_rejects_mistakes(fn, words):
     _rejects(checks.check_reinforce_loss, fn, words)
 
 
+@pytest.mark.parametrize("fn", [ppo.ppo_clip_loss, ppo_where])
+def test_ppo_clip_loss_accepts_correct(fn, capsys):
+    checks.check_ppo_clip_loss(fn)
+    assert "✔" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("fn, words", [
+    (_stub, ["not implemented"]),
+    (ppo_max, ["use min, not max", "pessimistic bound"]),
+    (ppo_clip_advantage, ["clip the probability ratio, not the advantage"]),
+    (ppo_clip_advantage_by_eps, ["clip the probability ratio, not the advantage"]),
+    (ppo_clip_product, ["clip the probability ratio, not the advantage or the product"]),
+    (ppo_old_not_detached, ["gradient into old_log_prob", "old_log_prob.detach()"]),
+    (ppo_advantages_not_detached, ["gradient into the advantages", "advantages.detach()"]),
+    (ppo_objective, ["sign is flipped", "not the objective"]),
+    (ppo_clipped_term_only, ["min of BOTH terms"]),
+    (ppo_no_clip, ["clipped term is missing"]),
+    (ppo_sum, ["mean over the batch"]),
+    (ppo_inverted_ratio, ["NEW policy over the old"]),
+    (ppo_no_exp, ["exp(log_prob − old_log_prob), not their difference"]),
+    (ppo_fixed_clip, ["ε = 0.1, a batch of three", "clip argument ε"]),
+    (ppo_fraction_count, ["clip fraction", "not a count"]),
+    (ppo_fraction_percent, ["clip fraction", "not a percentage"]),
+    (ppo_fraction_where_min_clips, ["clip fraction", "whether or not the min picked the clipped term"]),
+    (ppo_loss_only, ["expected two values"]),
+    (ppo_float_loss, ["scalar torch tensor"]),
+    (ppo_detached_everything, ["no gradient"]),
+    (ppo_straight_through_clip, ["d loss / d log_prob", "it does not depend on r_t there"]),
+])
+def test_ppo_clip_loss_rejects_mistakes(fn, words):
+    _rejects(checks.check_ppo_clip_loss, fn, words)
+
+
+@pytest.mark.parametrize("fn", [ppo.approx_kl, kl_explicit, kl_detached_tensor])
+def test_approx_kl_accepts_correct(fn, capsys):
+    checks.check_approx_kl(fn)
+    assert "✔" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("fn, words", [
+    (_stub, ["not implemented"]),
+    (kl_naive, ["naive estimate mean(log π_old − log π_θ)"]),
+    (kl_naive_flipped, ["wrong sign even as a naive estimate"]),
+    (kl_log_ratio_flipped, ["log-ratio has the wrong sign"]),
+    (kl_k2, ["k2 estimator"]),
+    (kl_sum, ["mean over the batch"]),
+    (kl_plus_log, ["log r term is subtracted"]),
+    (kl_reverse, ["other direction"]),
+    (kl_with_grad, ["requires grad", "return float"]),
+])
+def test_approx_kl_rejects_mistakes(fn, words):
+    _rejects(checks.check_approx_kl, fn, words)
+
+
 def test_checks_do_not_use_the_reference():
     source = Path(checks.__file__).read_text(encoding="utf-8")
     assert "from rlcourse.pg" not in source and "import rlcourse.pg" not in source
     assert "pg." not in source
+    assert "rlcourse.ppo" not in source and "ppo." not in source
 
 
 # --- the hidden grading spec -------------------------------------------------------------------
@@ -326,6 +561,8 @@ def _grade(spec, function: str, fn) -> list[str]:
     ("discounted_returns", returns_ref), ("discounted_returns", returns_double_sum),
     ("gae", pg.gae), ("gae", gae_vectorised_carry),
     ("reinforce_loss", loss_ref), ("reinforce_loss", loss_explicit),
+    ("ppo_clip_loss", ppo.ppo_clip_loss), ("ppo_clip_loss", ppo_where),
+    ("approx_kl", ppo.approx_kl), ("approx_kl", kl_explicit), ("approx_kl", kl_detached_tensor),
 ])
 def test_spec_accepts_correct_implementations(spec, function, fn):
     assert _grade(spec, function, fn) == []
@@ -345,6 +582,17 @@ def test_spec_accepts_correct_implementations(spec, function, fn):
     ("reinforce_loss", loss_not_detached), ("reinforce_loss", loss_ignores_baseline),
     ("reinforce_loss", loss_ddof0), ("reinforce_loss", loss_no_centre),
     ("reinforce_loss", loss_detached_everything), ("reinforce_loss", loss_float),
+    ("ppo_clip_loss", _stub), ("ppo_clip_loss", ppo_max), ("ppo_clip_loss", ppo_clip_advantage),
+    ("ppo_clip_loss", ppo_clip_advantage_by_eps), ("ppo_clip_loss", ppo_clip_product),
+    ("ppo_clip_loss", ppo_old_not_detached), ("ppo_clip_loss", ppo_advantages_not_detached),
+    ("ppo_clip_loss", ppo_objective), ("ppo_clip_loss", ppo_clipped_term_only), ("ppo_clip_loss", ppo_no_clip),
+    ("ppo_clip_loss", ppo_sum), ("ppo_clip_loss", ppo_inverted_ratio), ("ppo_clip_loss", ppo_no_exp),
+    ("ppo_clip_loss", ppo_fixed_clip), ("ppo_clip_loss", ppo_fraction_count),
+    ("ppo_clip_loss", ppo_fraction_percent), ("ppo_clip_loss", ppo_fraction_where_min_clips),
+    ("ppo_clip_loss", ppo_loss_only), ("ppo_clip_loss", ppo_float_loss), ("ppo_clip_loss", ppo_detached_everything),
+    ("approx_kl", _stub), ("approx_kl", kl_naive), ("approx_kl", kl_naive_flipped),
+    ("approx_kl", kl_log_ratio_flipped), ("approx_kl", kl_k2), ("approx_kl", kl_sum), ("approx_kl", kl_plus_log),
+    ("approx_kl", kl_reverse), ("approx_kl", kl_with_grad),
 ])
 def test_spec_rejects_mistakes(spec, function, fn):
     assert _grade(spec, function, fn) != []
@@ -361,3 +609,35 @@ def test_spec_rejects_fake_values(spec):
     assert _grade(spec, "discounted_returns", liar) != []
     assert _grade(spec, "gae", liar) != []
     assert _grade(spec, "discounted_returns", lambda r, *a, **k: r) != []   # the input back
+
+
+@pytest.mark.parametrize("fn, words", [
+    (ppo_old_not_detached, "gradient into old_log_prob"), (ppo_advantages_not_detached, "gradient into advantages"),
+    (ppo_detached_everything, "no gradient reaches log_prob"), (kl_with_grad, "requires grad"),
+    (ppo_straight_through_clip, "the gradient with respect to log_prob"),
+])
+def test_spec_says_where_the_gradient_went_wrong(spec, fn, words):
+    function = "approx_kl" if fn is kl_with_grad else "ppo_clip_loss"
+    assert any(words in failure for failure in _grade(spec, function, fn))
+
+
+def _notebook_functions(folder: str) -> dict[str, Any]:
+    """The PPO answer cells of lesson 05's source (``solutions``) or released (``lessons``) notebook, run."""
+    nb = json.loads((REPO / folder / "05_policy_gradient" / "05_policy_gradient.ipynb").read_text(encoding="utf-8"))
+    namespace: dict[str, Any] = {"np": np, "torch": torch}
+    for cell in nb["cells"]:
+        if cell["metadata"].get("nbgrader", {}).get("grade_id") in ("ppo_clip_loss", "approx_kl"):
+            exec("".join(cell["source"]), namespace)
+    return namespace
+
+
+@pytest.mark.parametrize("function", ["ppo_clip_loss", "approx_kl"])
+def test_the_notebooks_answer_passes_and_its_stub_fails(spec, function, capsys):
+    check = getattr(checks, f"check_{function}")
+    solution, released = _notebook_functions("solutions"), _notebook_functions("lessons")
+    check(solution[function])
+    assert "✔" in capsys.readouterr().out
+    assert _grade(spec, function, solution[function]) == []
+    _rejects(check, released[function], ["not implemented"])
+    failures = _grade(spec, function, released[function])
+    assert len(failures) == len(spec[function][1]) and all("NotImplementedError" in f for f in failures)

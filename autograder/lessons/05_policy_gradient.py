@@ -11,6 +11,16 @@ secret's), so the public spec does not tell which inputs a class is graded on.
   tensors (``log_probs`` and ``baseline`` requiring grad), and the sandbox sends back the loss,
   d loss/d log_probs and d loss/d baseline (must be none or zero: the baseline is detached),
   compared with rlcourse.pg.reinforce_loss's on the same inputs.
+* ``ppo_clip_loss`` (the PPO part) takes float32 or float64 tensors and returns (loss, clip
+  fraction), compared with rlcourse.ppo.ppo_clip_loss's: random batches, ratios from nearly 1
+  to far outside [1 − ε, 1 + ε] (never within 1e-3 of an edge, so rounding cannot move a sample
+  across it), ε from 0.1 to 0.3, advantages of both signs. Whether gradient flows is read
+  from the returned loss's ``requires_grad``: in most cases only ``log_prob`` requires grad (the
+  loss must), in the others only ``old_log_prob`` or only ``advantages`` does (the loss must
+  not: both are constants of the update). The sandbox's ``Case.grads`` differentiates a tensor
+  result only, not the loss inside a tuple, hence the flag.
+* ``approx_kl``: random log-probabilities a policy update apart, ``log_prob`` requiring grad as
+  in training; a plain number (or a tensor without grad) equal to rlcourse.ppo.approx_kl's.
 """
 
 from __future__ import annotations
@@ -18,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 import rlcourse.pg as ref
+import rlcourse.ppo as ppo_ref
 from autograder.spec import (
     Case,
     GradedQuestion,
@@ -26,7 +37,9 @@ from autograder.spec import (
     Tensor,
     TensorValue,
     as_array,
+    as_number,
     as_tensor,
+    describe,
     expect_close,
     single,
     unchanged,
@@ -191,6 +204,136 @@ def reinforce_cases(rng: np.random.Generator) -> list[Case]:
     return cases
 
 
+# --------------------------------------------------------------------------- ppo_clip_loss
+
+_GRAD_INPUTS = ("log_prob", "log_prob", "old_log_prob", "advantages")  # which input requires grad, by k % 4
+
+
+def _old_log_probs(rng: np.random.Generator, B: int) -> np.ndarray:
+    """log π_old(a_t|s_t) of B sampled actions."""
+    return np.log(rng.uniform(0.02, 1.0, size=B))
+
+
+def _log_ratios(rng: np.random.Generator, B: int, scale: float, clip: float) -> np.ndarray:
+    """log r_t of one update, each r_t at least 1e-3 away from 1 ± ε (nudged by 1% where not)."""
+    log_ratio = rng.normal(scale=scale, size=B)
+    near = np.abs(np.abs(np.exp(log_ratio) - 1.0) - clip) < 1e-3
+    log_ratio[near] += 0.01
+    return log_ratio
+
+
+def _torch(values: np.ndarray, dtype: str):
+    import torch
+
+    return torch.tensor(values, dtype=getattr(torch, dtype))
+
+
+def _share(value, what: str) -> float:
+    """The clip fraction: a number, or the value of a one-element tensor."""
+    if isinstance(value, TensorValue):
+        if value.array.size != 1:
+            raise Mismatch(f"{what}: a tensor of {value.array.size} values, expected one number")
+        return float(as_array(value.array.reshape(()), (), what))
+    return as_number(value, what)
+
+
+def _ppo_case(label: str, old: np.ndarray, log_ratio: np.ndarray, advantages: np.ndarray, clip: float,
+              dtype: str, with_grad: str) -> Case:
+    log_prob = old + log_ratio
+    new_log_prob = _torch(log_prob, dtype).requires_grad_()
+    want_loss, want_fraction = ppo_ref.ppo_clip_loss(new_log_prob, _torch(old, dtype), _torch(advantages, dtype), clip)
+    (want_grad,) = _autograd(want_loss, new_log_prob)
+    want_loss, want_grad = float(want_loss), want_grad.double().numpy()
+    rtol, atol = (1e-7, 1e-9) if dtype == "float64" else (1e-5, 1e-6)
+
+    def check(case: Case, out: Output) -> None:
+        value = single(out)
+        if not isinstance(value, list) or len(value) != 2:
+            raise Mismatch(f"returned {describe(value)}, expected two values (loss, clip_fraction)")
+        loss, fraction = value
+        if not isinstance(loss, TensorValue):
+            raise Mismatch(f"the loss must be a scalar torch tensor, got {describe(loss)}")
+        got = float(as_tensor(loss, (), "the loss"))
+        if not np.isclose(got, want_loss, rtol=rtol, atol=atol):
+            raise Mismatch("the loss value is wrong")
+        if abs(_share(fraction, "the clip fraction") - want_fraction) > 1e-6:  # k/B, in float32 or float64
+            raise Mismatch("the clip fraction is wrong")
+        if with_grad == "log_prob" and not loss.requires_grad:
+            raise Mismatch("no gradient reaches log_prob")
+        if with_grad == "log_prob":  # zero exactly where the clip is active and the min takes it
+            grad = out.grads[0] if len(out.grads) == 1 else None
+            if grad is None:
+                raise Mismatch("no gradient reaches log_prob")
+            expect_close(as_tensor(grad, want_grad.shape, "d loss / d log_prob"), want_grad,
+                         "the gradient with respect to log_prob", atol=atol, rtol=rtol)
+        if with_grad != "log_prob" and loss.requires_grad:
+            raise Mismatch(f"the loss sends gradient into {with_grad} (a constant of the update: detach it)")
+
+    args = (Tensor(log_prob, dtype, requires_grad=with_grad == "log_prob"),
+            Tensor(old, dtype, requires_grad=with_grad == "old_log_prob"),
+            Tensor(advantages, dtype, requires_grad=with_grad == "advantages"), clip)
+    grads = {"grads": (0,), "grads_of": (0,)} if with_grad == "log_prob" else {}
+    return Case(f"{label} ({dtype}, {with_grad} requires grad)", args, check, **grads)
+
+
+def _autograd(output, *inputs):
+    import torch
+
+    return torch.autograd.grad(output, inputs)
+
+
+def ppo_clip_cases(rng: np.random.Generator) -> list[Case]:
+    cases = []
+    for k in range(80):
+        B = int(rng.choice([1, 2, int(rng.integers(3, 20)), int(rng.integers(20, 300))]))
+        clip = float(rng.choice([0.1, 0.2, 0.3]))
+        scale = float(rng.choice([0.02, 0.2, 0.6]))   # from nearly on-policy to far outside the clip range
+        advantages = rng.normal(loc=float(rng.choice([0.0, 1.0])), scale=float(rng.choice([0.5, 3.0])), size=B)
+        if k % 7 == 3:  # every sample on one side: only the gains of one sign are clipped
+            advantages = np.abs(advantages) * float(rng.choice([-1.0, 1.0]))
+        label = f"a random batch (B={B}, ε={clip:g}, log-ratio scale {scale:g})"
+        cases.append(_ppo_case(label, _old_log_probs(rng, B), _log_ratios(rng, B, scale, clip), advantages, clip,
+                               "float64" if k % 2 else "float32", _GRAD_INPUTS[k % 4]))
+    # The first minibatch of an update: π_θ = π_old, every ratio exactly 1, nothing clipped.
+    B = int(rng.integers(10, 100))
+    for with_grad in ("log_prob", "old_log_prob"):
+        cases.append(_ppo_case("the first minibatch of an update (every ratio 1)", _old_log_probs(rng, B),
+                               np.zeros(B), rng.normal(size=B), 0.2, "float32", with_grad))
+    # A policy that moved far: ratios up to e^±3, where only the min keeps a bad move in the loss.
+    B = int(rng.integers(10, 100))
+    cases.append(_ppo_case("ratios far outside the clip range", _old_log_probs(rng, B),
+                           _log_ratios(rng, B, 1.5, 0.2), rng.normal(scale=2.0, size=B), 0.2, "float64", "log_prob"))
+    return cases
+
+
+# --------------------------------------------------------------------------- approx_kl
+
+
+def approx_kl_cases(rng: np.random.Generator) -> list[Case]:
+    cases = []
+    for k in range(40):
+        B = int(rng.choice([1, 2, int(rng.integers(3, 20)), int(rng.integers(20, 300))]))
+        scale = float(rng.choice([0.01, 0.1, 0.5, 1.0]))
+        old = _old_log_probs(rng, B)
+        log_prob = old + rng.normal(scale=scale, size=B) if k else old.copy()  # the first: the same policy
+        dtype = "float64" if k % 2 else "float32"
+        want = ppo_ref.approx_kl(_torch(log_prob, dtype), _torch(old, dtype))
+        rtol, atol = (1e-7, 1e-10) if dtype == "float64" else (1e-4, 1e-6)
+        label = (f"a random batch (B={B}, log-ratio scale {scale:g}, {dtype})" if k
+                 else f"the same policy twice (B={B}, {dtype})")
+
+        def check(case: Case, out: Output, want=want, rtol=rtol, atol=atol) -> None:
+            value = single(out)
+            if isinstance(value, TensorValue) and value.requires_grad:
+                raise Mismatch("the estimate requires grad; return a plain number")
+            if not np.isclose(_share(value, "the estimate"), want, rtol=rtol, atol=atol):
+                raise Mismatch("the estimate is wrong")
+
+        args = (Tensor(log_prob, dtype, requires_grad=k % 3 != 2), Tensor(old, dtype))
+        cases.append(Case(label, args, check))
+    return cases
+
+
 QUESTIONS = [
     # returns-to-go of one episode, which the plots of value estimates use
     GradedQuestion("test_discounted_returns", "discounted_returns", returns_cases,
@@ -198,4 +341,6 @@ QUESTIONS = [
                    visible=checks.check_discounted_returns),
     GradedQuestion("test_gae", "gae", gae_cases, visible=checks.check_gae),
     GradedQuestion("test_reinforce_loss", "reinforce_loss", reinforce_cases, visible=checks.check_reinforce_loss),
+    GradedQuestion("test_ppo_clip_loss", "ppo_clip_loss", ppo_clip_cases, visible=checks.check_ppo_clip_loss),
+    GradedQuestion("test_approx_kl", "approx_kl", approx_kl_cases, visible=checks.check_approx_kl),
 ]

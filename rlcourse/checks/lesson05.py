@@ -9,6 +9,12 @@ termination, a forward instead of a backward sum, a return that ignores a time-l
 does not bootstrap there, a bootstrap at a termination, a λ-trace that runs across episodes, a
 loss that is summed or has the wrong sign, a baseline that passes gradient, ...).
 
+The PPO part has two more: the clipped surrogate ``ppo_clip_loss`` (its value, clip fraction
+and gradients on a batch worked out by hand; hints for max instead of min, a clipped advantage,
+old log-probabilities that pass gradient, the objective returned instead of the loss, ...) and
+the KL estimate ``approx_kl`` (hints for the naive mean(log π_old − log π_θ), a log-ratio of
+the wrong sign, ...).
+
 The hidden grader reads ``reinforce_loss``'s value *and its gradients* (the sandbox computes
 them; autograder/lessons/05_policy_gradient.py).
 """
@@ -320,10 +326,213 @@ def check_reinforce_loss(reinforce_loss: Callable) -> None:
     passed(f"{name}: −mean log π·(G − b), gradient −(G − b)/B, baseline detached, normalised weights")
 
 
+# ---------------------------------------------------------------------------------------
+# ppo_clip_loss
+# ---------------------------------------------------------------------------------------
+
+
+def _clipped_objective(ratio: np.ndarray, advantages: np.ndarray, clip: float) -> np.ndarray:
+    """min(r_t Â_t, clip(r_t, 1 − ε, 1 + ε) Â_t) per sample, from the definition (Schulman et al. 2017, eq. 7)."""
+    return np.minimum(ratio * advantages, np.clip(ratio, 1 - clip, 1 + clip) * advantages)
+
+
+_CLIP_THE_RATIO = ("clip the probability ratio, not the advantage or the product: the second term is "
+                   "clip(r_t, 1 − ε, 1 + ε)·Â_t.")
+
+def _ppo_loss_mistakes(r: np.ndarray, a: np.ndarray, e: float) -> list[tuple[str, float]]:
+    """(hint, loss) of each typical mistake on ratios r, advantages Â and ε; the first whose loss the
+    answer returns names the hint (a fixed ε = 0.2 first: it gives the right loss on the first case,
+    so it can only name the hint of the second)."""
+    clipped_ratio = np.clip(r, 1 - e, 1 + e)
+    return [
+        ("use the clip argument ε, not a fixed number.", -float(_clipped_objective(r, a, 0.2).mean())),
+        ("the sign is flipped: the optimiser MINIMISES, so return the loss −mean_t min(…), not the objective "
+         "L^CLIP itself.", float(_clipped_objective(r, a, e).mean())),
+        ("use min, not max: the objective is the smaller of the two terms (the pessimistic bound), so a ratio "
+         "that made things worse is never clipped.", -float(np.maximum(r * a, clipped_ratio * a).mean())),
+        (_CLIP_THE_RATIO, -float(np.minimum(r * a, r * np.clip(a, 1 - e, 1 + e)).mean())),
+        (_CLIP_THE_RATIO, -float(np.minimum(r * a, r * np.clip(a, -e, e)).mean())),
+        (_CLIP_THE_RATIO, -float(np.minimum(r * a, np.clip(r * a, 1 - e, 1 + e)).mean())),
+        ("take the min of BOTH terms, min(r_t Â_t, clip(r_t, 1 − ε, 1 + ε) Â_t): the clipped term alone also "
+         "clips a ratio that made things worse, and the loss would no longer pull it back.",
+         -float((clipped_ratio * a).mean())),
+        ("the clipped term is missing: −mean_t r_t Â_t is the plain surrogate, which rewards moving r_t without "
+         "limit.", -float((r * a).mean())),
+        ("use the mean over the batch, not the sum.", -float(_clipped_objective(r, a, e).sum())),
+        ("the ratio is the NEW policy over the old one: r_t = exp(log_prob_t − old_log_prob_t).",
+         -float(_clipped_objective(1 / r, a, e).mean())),
+        ("log_prob and old_log_prob are log-probabilities: the ratio is exp(log_prob − old_log_prob), not their "
+         "difference.", -float(_clipped_objective(np.log(r), a, e).mean())),
+    ]
+
+
+#: (label, old log-probabilities, ratios r, advantages Â, ε, loss, clip fraction, d loss/d log_prob).
+#: Worked by hand, L^CLIP = mean_t min(r_t Â_t, clip(r_t, 1 − ε, 1 + ε) Â_t), loss = −L^CLIP:
+#:   ε = 0.2, r = [1.5, 0.6, 0.5, 1.25, 1], Â = [1, 1, −2, −2, 3]:
+#:     r = 1.5,  Â = 1:  min(1.5, 1.2·1) = 1.2    (clipped: the gain stops at 1 + ε)
+#:     r = 0.6,  Â = 1:  min(0.6, 0.8·1) = 0.6    (not clipped: this ratio made things worse)
+#:     r = 0.5,  Â = −2: min(−1, 0.8·−2) = −1.6   (clipped: the gain stops at 1 − ε)
+#:     r = 1.25, Â = −2: min(−2.5, 1.2·−2) = −2.5 (not clipped: worse)
+#:     r = 1,    Â = 3:  3                        (inside [0.8, 1.2])
+#:   L^CLIP = (1.2 + 0.6 − 1.6 − 2.5 + 3)/5 = 0.14, loss −0.14; |r − 1| > 0.2 for four of five: 0.8.
+#:   d loss/d log π_t = −r_t Â_t/5 where the unclipped term is the minimum, 0 where the clipped
+#:   one is (flat in r_t): [0, −0.12, 0, 0.5, −0.6].
+#:   ε = 0.1, r = [1.15, 1.3, 1.05], Â = [2, −4, 1]: min(2.3, 1.1·2) = 2.2 (clipped),
+#:   min(−5.2, 1.1·−4) = −5.2 (worse: not clipped), 1.05 (inside); loss −(2.2 − 5.2 + 1.05)/3 = 0.65,
+#:   clip fraction 2/3; gradient [0, −1.3·(−4)/3, −1.05·1/3] = [0, 1.7333, −0.35].
+PPO_CASES = [
+    ("ε = 0.2, a batch of five", [-1.0, -2.0, -0.5, -1.5, -0.7], [1.5, 0.6, 0.5, 1.25, 1.0],
+     [1.0, 1.0, -2.0, -2.0, 3.0], 0.2, -0.14, 0.8, [0.0, -0.12, 0.0, 0.5, -0.6]),
+    ("ε = 0.1, a batch of three", [-0.3, -1.2, -0.9], [1.15, 1.3, 1.05], [2.0, -4.0, 1.0], 0.1, 0.65, 2 / 3,
+     [0.0, 5.2 / 3, -0.35]),
+]
+
+
+def _fraction_mistakes(ratio: np.ndarray, advantages: np.ndarray, clip: float) -> dict[str, float]:
+    outside = np.abs(ratio - 1) > clip
+    picked = _clipped_objective(ratio, advantages, clip) < ratio * advantages  # min took the clipped term
+    return {
+        "the clip fraction is a share of the batch, between 0 and 1, not a count.": float(outside.sum()),
+        "the clip fraction is a share between 0 and 1, not a percentage.": 100 * float(outside.mean()),
+        "count every sample whose ratio is outside [1 − ε, 1 + ε], |r_t − 1| > ε, whether or not the min "
+        "picked the clipped term.": float(picked.mean()),
+    }
+
+
+def _as_number(value: Any, call: str, what: str) -> float:
+    """A Python/numpy number, or the value of a one-element tensor, else CheckFailed."""
+    import torch
+
+    if isinstance(value, torch.Tensor) and value.numel() == 1:
+        return float(value.detach())
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        return float(value)
+    raise CheckFailed(f"{call} returned {type(value).__name__} {value!r} as {what}; expected a number.")
+
+
+def check_ppo_clip_loss(ppo_clip_loss: Callable) -> None:
+    """The clipped surrogate on two batches worked out by hand: the loss −mean min(r Â, clip(r) Â), the
+    clip fraction, the gradient with respect to log_prob (zero where the clip is active), and no gradient
+    into old_log_prob or the advantages."""
+    import torch
+
+    from rlcourse.checks import check_inputs_unchanged, input_grads
+
+    name = "ppo_clip_loss"
+    for label, old, ratio, adv, clip, want_loss, want_fraction, want_grad in PPO_CASES:
+        r, a = np.array(ratio), np.array(adv)
+        old_t = torch.tensor(old, dtype=torch.float64)
+        log_prob = (old_t + torch.log(torch.tensor(ratio, dtype=torch.float64))).requires_grad_()
+        old_t.requires_grad_()     # held constant by the loss: no gradient may reach these two
+        adv_t = torch.tensor(adv, dtype=torch.float64, requires_grad=True)
+        inputs = {"log_prob": log_prob, "old_log_prob": old_t, "advantages": adv_t}
+        originals = {k: v.detach().clone() for k, v in inputs.items()}
+        call = (f"{name}(log_prob={_fmt(log_prob.detach())}, old_log_prob={_fmt(old)}, advantages={_fmt(adv)}, "
+                f"clip={clip:g}) (ratios r = {_fmt(ratio)})")
+        got = call_student(ppo_clip_loss, log_prob, old_t, adv_t, clip, name=name)
+        check_inputs_unchanged(inputs, originals, call)
+        if not isinstance(got, (tuple, list)) or len(got) != 2:
+            raise CheckFailed(f"{call} returned {type(got).__name__}; expected two values.\n"
+                              "Hint: return (loss, clip_fraction).")
+        loss, fraction = got
+        if not isinstance(loss, torch.Tensor) or loss.shape != ():
+            raise CheckFailed(f"{call} returned a loss of type {type(loss).__name__}"
+                              f"{f' and shape {tuple(loss.shape)}' if isinstance(loss, torch.Tensor) else ''}; "
+                              "expected a scalar torch tensor (shape ()).\nHint: compute with torch operations "
+                              "on the inputs and average with .mean(), so that the loss has a gradient.")
+        value = float(loss.detach())
+        hint = next((text for text, loss_of_mistake in _ppo_loss_mistakes(r, a, clip)
+                     if np.isclose(value, loss_of_mistake, atol=1e-6)),
+                    "loss = −mean_t min(r_t Â_t, clip(r_t, 1 − ε, 1 + ε) Â_t), r_t = exp(log_prob_t − old_log_prob_t).")
+        expect_close(value, want_loss, what=f"the loss ({label})", inputs=call, hint=hint, atol=1e-6)
+        share = _as_number(fraction, call, "the clip fraction")
+        hint = next((text for text, v in _fraction_mistakes(r, a, clip).items() if np.isclose(share, v)),
+                    "the clip fraction is the share of samples with |r_t − 1| > ε.")
+        expect_close(share, want_fraction, what=f"the clip fraction ({label})", inputs=call, hint=hint, atol=1e-6)
+        if not loss.requires_grad:
+            raise CheckFailed(f"{call}: the loss has no gradient.\nHint: do not detach log_prob or convert it to "
+                              "numpy; only old_log_prob and the advantages are constants.")
+        grad_lp, grad_old, grad_adv = input_grads(loss, [log_prob, old_t, adv_t])
+        if np.any(grad_old != 0):
+            raise CheckFailed(
+                f"{call}: the loss sends gradient into old_log_prob (d loss/d old_log_prob = {_fmt(grad_old)}).\n"
+                "Hint: π_old is the policy that collected the data, a constant of the update: use "
+                "old_log_prob.detach() in the ratio.")
+        if np.any(grad_adv != 0):
+            raise CheckFailed(
+                f"{call}: the loss sends gradient into the advantages (d loss/d advantages = {_fmt(grad_adv)}).\n"
+                "Hint: Â_t are constants of the policy loss (the critic has its own loss): use advantages.detach().")
+        expect_close(grad_lp, want_grad, what=f"d loss / d log_prob ({label})", inputs=call, atol=1e-6,
+                     hint="d loss/d log π_t = −r_t Â_t / B where the unclipped term is the minimum, and 0 where "
+                          "the clipped term is (it does not depend on r_t there): clip with torch.clamp.")
+    passed(f"{name}: −mean min(r Â, clip(r, 1 ± ε) Â), the clip fraction, no gradient where clipped, "
+           "old_log_prob and advantages detached")
+
+
+# ---------------------------------------------------------------------------------------
+# approx_kl
+# ---------------------------------------------------------------------------------------
+
+#: (label, old log-probabilities, log-probabilities, expected). Worked by hand with
+#: k3 = mean_t[(r_t − 1) − log r_t]:
+#:   π_old(a_t|s_t) = [0.25, 0.2, 0.5], π_θ(a_t|s_t) = [0.5, 0.8, 0.25]: r = [2, 4, 0.5],
+#:   log r = [ln 2, 2 ln 2, −ln 2], so k3 = ((1 − ln 2) + (3 − 2 ln 2) + (−0.5 + ln 2))/3
+#:   = (3.5 − 2 ln 2)/3 = 0.70457 (ln 2 = 0.69315).
+#:   one sample with log r = 1: (e − 1) − 1 = e − 2 = 0.71828.
+KL_CASES = [
+    ("three samples, r = [2, 4, 0.5]", np.log([0.25, 0.2, 0.5]), np.log([0.5, 0.8, 0.25]),
+     (3.5 - 2 * np.log(2)) / 3),
+    ("one sample, log r = 1", [-2.0], [-1.0], np.e - 2),
+]
+
+#: The estimate a typical mistake gives, as a function of the log-ratios log r (hint, mistake).
+KL_MISTAKES: list[tuple[str, Callable[[np.ndarray], float]]] = [
+    ("that is the naive estimate mean(log π_old − log π_θ) = mean(−log r): unbiased, but noisy and often "
+     "negative; use mean((r − 1) − log r).", lambda lr: float(np.mean(-lr))),
+    ("mean(log π_θ − log π_old) has the wrong sign even as a naive estimate; use mean((r − 1) − log r) with "
+     "r = π_θ/π_old.", lambda lr: float(np.mean(lr))),
+    ("the log-ratio has the wrong sign: log r_t = log_prob_t − old_log_prob_t (new minus old), and "
+     "r_t = exp(log r_t).", lambda lr: float(np.mean(np.exp(-lr) - 1 + lr))),
+    ("that is ½·mean((log r)²), the k2 estimator (biased); use mean((r − 1) − log r).",
+     lambda lr: float(np.mean(lr**2) / 2)),
+    ("use the mean over the batch, not the sum.", lambda lr: float(np.sum(np.exp(lr) - 1 - lr))),
+    ("the log r term is subtracted: (r − 1) − log r, which is never negative since log r ≤ r − 1.",
+     lambda lr: float(np.mean(np.exp(lr) - 1 + lr))),
+    ("that is mean(r log r), an estimate of the other direction, KL(π_θ‖π_old); the lesson asks for "
+     "KL(π_old‖π_θ) ≈ mean((r − 1) − log r).", lambda lr: float(np.mean(np.exp(lr) * lr))),
+]
+
+
+def check_approx_kl(approx_kl: Callable) -> None:
+    """The k3 estimate mean((r − 1) − log r) of KL(π_old‖π_θ) on two samples worked out by hand, with
+    log_prob requiring grad as in training: a plain number comes back."""
+    import torch
+
+    name = "approx_kl"
+    for label, old, new, want in KL_CASES:
+        log_prob = torch.tensor(new, dtype=torch.float64, requires_grad=True)
+        old_t = torch.tensor(old, dtype=torch.float64)
+        call = f"{name}(log_prob={_fmt(new)}, old_log_prob={_fmt(old)}) ({label})"
+        got = call_student(approx_kl, log_prob, old_t, name=name)
+        if isinstance(got, torch.Tensor) and got.requires_grad:
+            raise CheckFailed(f"{call} returned a tensor that requires grad.\nHint: the estimate is a diagnostic "
+                              "of the update, not a loss: compute it on detached tensors and return float(...).")
+        value = _as_number(got, call, "the estimate")
+        log_ratio = np.asarray(new) - np.asarray(old)
+        hint = next((text for text, mistake in KL_MISTAKES if np.isclose(value, mistake(log_ratio), atol=1e-6)),
+                    "KL(π_old‖π_θ) ≈ mean_t[(r_t − 1) − log r_t], r_t = exp(log_prob_t − old_log_prob_t).")
+        expect_close(value, want, what=f"the KL estimate ({label})", inputs=call, hint=hint, atol=1e-6)
+    passed(f"{name}: mean((r − 1) − log r), a plain number")
+
+
 __all__ = [
     "GAE_ROLLOUT",
+    "KL_CASES",
+    "PPO_CASES",
     "RETURNS_CASES",
+    "check_approx_kl",
     "check_discounted_returns",
     "check_gae",
+    "check_ppo_clip_loss",
     "check_reinforce_loss",
 ]
