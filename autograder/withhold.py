@@ -50,17 +50,13 @@ EXCEPTION = "ReferenceWithheld"
 CHECKS = "rlcourse.checks"
 
 CHECKS_PLUMBING: dict[str, frozenset[str]] = {
-    # What notebooks call in their setup and test cells to hand values to the grader; none of
-    # it computes an answer. (A name of a nested function is kept with its enclosing one.)
-    "rlcourse.checks": frozenset({"quiet_notebook", "float_tensor", "input_grads"}),
+    # What the notebooks' setup cells call (lesson 01's models of its MDPs) and what a check
+    # module runs at import; none of it computes an answer. (A name of a nested function is
+    # kept with its enclosing one.)
+    "rlcourse.checks": frozenset({"quiet_notebook"}),
     "rlcourse.checks.lesson01": frozenset({"tiny_mdp", "random_mdp", "gridworld_4x4_model", "gridworld_5x5_model",
                                            "_grid_next_states", "_model_from_next_states"}),
-    "rlcourse.checks.lesson04": frozenset({"expose_to_grader", "params_module", "example_storage"}),
-    "rlcourse.checks.lesson07": frozenset({"expose_to_grader", "_plain"}),
-    "rlcourse.checks.lesson08": frozenset({"expose_to_grader"}),
-    "rlcourse.checks.lesson09": frozenset({"expose_to_grader", "_plain", "_requires_grad",
-                                           "_vtrace_case"}),  # random inputs, built at import
-    "rlcourse.checks.lesson10": frozenset({"expose_to_grader", "_plain"}),
+    "rlcourse.checks.lesson09": frozenset({"_vtrace_case"}),  # random inputs, built at import
 }
 
 SCORING_STUBS: dict[str, dict[str, str]] = {

@@ -351,10 +351,8 @@ def test_schedule_check_accepts_the_reference_and_refuses_division_by_zero(capsy
 
 
 def _namespace():
-    ns = {"sample_batch": sample, "td_loss": td_loss, "soft_update": soft_update,
-          "dqn_target": dqn_target, "linear_schedule": linear_schedule}
-    checks.expose_to_grader(ns)
-    return ns
+    return {"sample_batch": sample, "td_loss": td_loss, "soft_update": soft_update,
+            "dqn_target": dqn_target, "linear_schedule": linear_schedule}
 
 
 SECRETS = ["tests-a", "tests-b"]
@@ -379,12 +377,17 @@ def test_spec_accepts_the_references(grade_id, secret):
     ("test_sample_batch", "sample_batch", sample_per_field),
     ("test_sample_batch", "sample_batch", sample_fixed_seed),
     ("test_sample_batch", "sample_batch", sample_skewed),
+    ("test_sample_batch", "sample_batch", sample_drops_truncated),
     ("test_dqn_target", "dqn_target", dqn_mean),
     ("test_td_loss", "td_loss", loss_sum),
     ("test_td_loss", "td_loss", loss_detached),
     ("test_td_loss", "td_loss", loss_all_actions),
+    ("test_td_loss", "td_loss", loss_item),
+    ("test_td_loss", "td_loss", loss_per_sample),
     ("test_soft_update", "soft_update", soft_swapped),
     ("test_soft_update", "soft_update", soft_moves_online),
+    ("test_soft_update", "soft_update", soft_rebinds),
+    ("test_soft_update", "soft_update", soft_graph),
     ("test_linear_schedule", "linear_schedule", schedule_unclipped),
 ])
 @pytest.mark.parametrize("secret", SECRETS)

@@ -1,6 +1,7 @@
 """The visible checks of lesson 07 accept the reference and correct variants and reject plausible
-mistakes with a message that names the cause; the grading spec's closed forms and wrappers agree
-with rlcourse.sac."""
+mistakes with a message that names the cause; the grading spec's closed forms agree with
+rlcourse.sac, and its hidden cases, run in-process as the sandbox runs them, accept the references
+and reject mistakes."""
 
 from __future__ import annotations
 
@@ -282,7 +283,7 @@ def test_alpha_check_rejects_mistakes(fn, words):
     _rejects(checks.check_alpha_loss, fn, words)
 
 
-# --- the grading spec and the wrappers ------------------------------------------------------------------
+# --- the grading spec ------------------------------------------------------------------------------------
 
 
 def _grade(namespace, secret):
@@ -293,11 +294,9 @@ def _grade(namespace, secret):
 
 
 def _namespace(**overrides):
-    ns = {"squashed_gaussian_log_prob": squashed_gaussian_log_prob,
-          "sample_squashed_gaussian": sample_squashed_gaussian,
-          "soft_q_target": soft_q_target, "alpha_loss": alpha_loss, **overrides}
-    checks.expose_to_grader(ns)
-    return ns
+    return {"squashed_gaussian_log_prob": squashed_gaussian_log_prob,
+            "sample_squashed_gaussian": sample_squashed_gaussian,
+            "soft_q_target": soft_q_target, "alpha_loss": alpha_loss, **overrides}
 
 
 @pytest.mark.parametrize("secret", SECRETS)
@@ -308,7 +307,8 @@ def test_spec_passes_the_reference(secret):
 
 @pytest.mark.parametrize("secret", SECRETS)
 def test_spec_passes_correct_variants(secret):
-    failures = _grade(_namespace(squashed_gaussian_log_prob=lp_torch_distributions), secret)
+    failures = _grade(_namespace(squashed_gaussian_log_prob=lp_torch_distributions,
+                                 sample_squashed_gaussian=sample_with_normal), secret)
     assert all(not m for m in failures.values()), failures
 
 
@@ -323,6 +323,7 @@ def test_spec_passes_correct_variants(secret):
         ({"sample_squashed_gaussian": sample_global_rng}, "test_sample_squashed_gaussian"),
         ({"sample_squashed_gaussian": sample_shared_noise}, "test_sample_squashed_gaussian"),
         ({"sample_squashed_gaussian": sample_detached_u_in_log_prob}, "test_sample_squashed_gaussian"),
+        ({"sample_squashed_gaussian": sample_no_tanh}, "test_sample_squashed_gaussian"),
         ({"soft_q_target": soft_entropy_outside}, "test_soft_q_target"),
         ({"soft_q_target": soft_broadcast}, "test_soft_q_target"),
         ({"soft_q_target": soft_max}, "test_soft_q_target"),
@@ -330,6 +331,7 @@ def test_spec_passes_correct_variants(secret):
         ({"alpha_loss": alpha_in_alpha}, "test_alpha_loss"),
         ({"alpha_loss": alpha_not_detached}, "test_alpha_loss"),
         ({"alpha_loss": alpha_sum}, "test_alpha_loss"),
+        ({"alpha_loss": alpha_float}, "test_alpha_loss"),
     ],
 )
 @pytest.mark.parametrize("secret", SECRETS)

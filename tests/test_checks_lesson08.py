@@ -14,7 +14,9 @@ import pytest
 import scipy.stats
 from _lesson_checks import _stub
 
-from autograder.spec import Case, Mismatch, Output, draw_cases, load_spec
+from autograder.harness import statistic_function
+from autograder.hidden import run_cases
+from autograder.spec import Case, GradedQuestion, Mismatch, Output, Rejected, Statistic, draw_cases, load_spec
 from rlcourse import stats
 from rlcourse.checks import CheckFailed
 from rlcourse.checks import lesson08 as checks
@@ -520,35 +522,7 @@ def test_checks_do_not_use_the_reference():
     assert "from rlcourse import stats" not in source
 
 
-def test_expose_to_grader_reads_result_fields_and_names_statistics():
-    namespace: dict[str, Any] = {"welch_ttest": welch_ttest, "bootstrap_ci": bootstrap_ci}
-    checks.expose_to_grader(namespace)
-    t, p, df = namespace["grader_welch_ttest"]([0.0, 2.0], [3.0, 6.0, 9.0])
-    assert (t, round(df, 6)) == (-2.5, 2.909091) and 0 < p < 1
-    assert namespace["grader_bootstrap_ci"]([0.0, 1.0], "max", confidence=0.4, seed=0) == (1.0, 1.0)
-    namespace["welch_ttest"] = welch_one_sided  # the latest definition counts
-    assert namespace["grader_welch_ttest"]([0.0, 2.0], [3.0, 6.0, 9.0])[1] == pytest.approx(p / 2)
-    with pytest.raises(NameError):
-        checks.expose_to_grader(empty := {})
-        empty["grader_welch_ttest"]([1.0, 2.0], [3.0, 4.0])
-
-
 # --- the hidden grading spec ---------------------------------------------------------------
-
-
-def _plain(value: Any) -> Any:
-    """What the harness would send back: exact builtins and float64 arrays; anything else rejected."""
-    from autograder.spec import Rejected
-
-    if value is None or type(value) in (bool, int, float, str):
-        return value
-    if isinstance(value, np.generic) and type(value) is not np.str_:
-        return value.item()
-    if type(value) is np.ndarray:
-        return value.astype(float) if value.dtype.kind in "biuf" else Rejected("ndarray")
-    if type(value) in (list, tuple):
-        return [_plain(v) for v in value]
-    return Rejected(type(value).__name__)
 
 
 @pytest.fixture(scope="module", params=["tests-a", "tests-b"])
@@ -558,43 +532,19 @@ def spec(request) -> dict[str, tuple[Any, list[Case]]]:
 
 
 def _grade(spec, function: str, fn) -> list[str]:
-    """Run ``fn`` on the spec's hidden cases locally and score them as the grader does."""
-    from autograder.hardened import score_question
-
-    namespace: dict[str, Any] = {function.removeprefix("grader_"): fn}
-    checks.expose_to_grader(namespace)
-    call = namespace[function] if function.startswith("grader_") else fn
+    """Run ``fn`` on the spec's hidden cases in process, as the sandbox runs them (the result
+    object's attributes and the statistic by name crossing as data), and score them."""
     question, cases = spec[function]
-    raw = {}
-    for k, case in enumerate(cases):
-        returns, error = [], None
-        try:
-            for _ in range(case.repeat):
-                returns.append(call(*[a.copy() if isinstance(a, np.ndarray) else a for a in case.args],
-                                    **case.kwargs))
-        except Exception as exc:
-            error = type(exc).__name__
-        raw[k] = {"returns": [_json(_plain(r)) for r in returns], "after": [], "error": error}
-    return score_question(question, cases, raw)
-
-
-def _json(value: Any) -> Any:
-    from autograder.spec import Rejected, encode
-
-    if isinstance(value, Rejected):
-        return {"__reject__": value.what}
-    if isinstance(value, list):
-        return [_json(v) for v in value]
-    return encode(value)
+    return run_cases(question, {function: fn}, cases)
 
 
 @pytest.mark.parametrize(
     "function, fn",
     [
-        ("grader_welch_ttest", welch_ttest), ("grader_welch_ttest", welch_scipy_result),
-        ("grader_welch_ttest", welch_namespace),
-        ("grader_bootstrap_ci", bootstrap_ci), ("grader_bootstrap_ci", _boot_fast),
-        ("grader_bootstrap_ci", boot_legacy_seed),
+        ("welch_ttest", welch_ttest), ("welch_ttest", welch_scipy_result),
+        ("welch_ttest", welch_namespace),
+        ("bootstrap_ci", bootstrap_ci), ("bootstrap_ci", _boot_fast),
+        ("bootstrap_ci", boot_legacy_seed),
         ("iqm", iqm), ("iqm", iqm_trim_mean), ("iqm", iqm_partition),
         ("welch_power", welch_power), ("welch_power", power_cdf),
         ("seeds_needed", seeds_needed), ("seeds_needed", seeds_for_loop),
@@ -607,17 +557,17 @@ def test_spec_accepts_correct_implementations(spec, function, fn):
 @pytest.mark.parametrize(
     "function, fn",
     [
-        ("grader_welch_ttest", welch_pooled), ("grader_welch_ttest", welch_pooled_t_only),
-        ("grader_welch_ttest", welch_ddof0), ("grader_welch_ttest", welch_one_sided),
-        ("grader_welch_ttest", welch_student_df), ("grader_welch_ttest", welch_df_not_minus_one),
-        ("grader_welch_ttest", welch_normal_p), ("grader_welch_ttest", welch_sign),
-        ("grader_welch_ttest", welch_tuple), ("grader_welch_ttest", _stub),
-        ("grader_bootstrap_ci", boot_no_replacement), ("grader_bootstrap_ci", boot_unseeded),
-        ("grader_bootstrap_ci", boot_global_seed_once), ("grader_bootstrap_ci", boot_ignores_statistic),
-        ("grader_bootstrap_ci", boot_fixed_confidence), ("grader_bootstrap_ci", boot_alpha_levels),
-        ("grader_bootstrap_ci", boot_normal), ("grader_bootstrap_ci", boot_basic),
-        ("grader_bootstrap_ci", boot_fixed_resamples), ("grader_bootstrap_ci", boot_axis_only),
-        ("grader_bootstrap_ci", boot_returns_array),
+        ("welch_ttest", welch_pooled), ("welch_ttest", welch_pooled_t_only),
+        ("welch_ttest", welch_ddof0), ("welch_ttest", welch_one_sided),
+        ("welch_ttest", welch_student_df), ("welch_ttest", welch_df_not_minus_one),
+        ("welch_ttest", welch_normal_p), ("welch_ttest", welch_sign),
+        ("welch_ttest", welch_tuple), ("welch_ttest", _stub),
+        ("bootstrap_ci", boot_no_replacement), ("bootstrap_ci", boot_unseeded),
+        ("bootstrap_ci", boot_global_seed_once), ("bootstrap_ci", boot_ignores_statistic),
+        ("bootstrap_ci", boot_fixed_confidence), ("bootstrap_ci", boot_alpha_levels),
+        ("bootstrap_ci", boot_normal), ("bootstrap_ci", boot_basic),
+        ("bootstrap_ci", boot_fixed_resamples), ("bootstrap_ci", boot_axis_only),
+        ("bootstrap_ci", boot_returns_array),
         ("iqm", iqm_mean), ("iqm", iqm_median), ("iqm", iqm_no_sort), ("iqm", iqm_eighth),
         ("iqm", iqm_round), ("iqm", iqm_percentiles), ("iqm", iqm_per_task), ("iqm", iqm_per_task_array),
         ("welch_power", power_shifted_t), ("welch_power", power_two_sided), ("welch_power", power_beta),
@@ -648,28 +598,51 @@ def test_spec_rejects_fake_values(spec):
         def __float__(self):
             return 0.0
 
-    assert _grade(spec, "grader_welch_ttest", liar_welch) != []
-    assert _grade(spec, "grader_welch_ttest", lambda a, b: SimpleNamespace(statistic=Always(), pvalue=Always(),
+    assert _grade(spec, "welch_ttest", liar_welch) != []
+    assert _grade(spec, "welch_ttest", lambda a, b: SimpleNamespace(statistic=Always(), pvalue=Always(),
                                                                           df=Always())) != []
     assert _grade(spec, "iqm", lambda s: Always()) != []
-    assert _grade(spec, "grader_bootstrap_ci", lambda x, *a, **k: (Always(), Always())) != []
+    assert _grade(spec, "bootstrap_ci", lambda x, *a, **k: (Always(), Always())) != []
     assert _grade(spec, "seeds_needed", lambda *a, **k: True) != []
 
 
 def test_spec_tolerances_cover_resampling_noise(spec):
     """Seeds the spec never used give intervals inside its tolerance, for every bootstrap case."""
-    _, cases = spec["grader_bootstrap_ci"]
+    _, cases = spec["bootstrap_ci"]
     for case in cases:
         if case.label.startswith("reproducibility"):
             continue
-        x, name = case.args
+        x, statistic = case.args
         for seed in (987_654, 55):
-            got = _plain(_boot_fast(x, checks.GRADER_STATISTICS[name], **dict(case.kwargs, seed=seed)))
+            got = list(_boot_fast(x, statistic_function(statistic.name, np), **dict(case.kwargs, seed=seed)))
             case.check(case, Output([got] * case.repeat, [], None))  # Mismatch if the tolerance is too tight
 
 
 def test_spec_mismatch_messages_name_no_hidden_values(spec):
-    question, cases = spec["grader_welch_ttest"]
+    question, cases = spec["welch_ttest"]
     with pytest.raises(Mismatch) as info:
-        cases[0].check(cases[0], Output([[0.0, 0.5, 3.0]], [], None))
+        cases[0].check(cases[0], Output([Rejected("object")], [], None, attributes=[0.0, 0.5, 3.0]))
     assert "wrong" in str(info.value) and "[" not in str(info.value)
+
+
+def test_spec_grades_the_notebook_functions_themselves(spec):
+    """No wrapper in the notebook: the grader calls welch_ttest and bootstrap_ci, and the sandbox
+    sends back the result's three fields and passes the statistic by name."""
+    assert [(q.function, q.reference_name) for q, _ in spec.values()] == [
+        (name, name) for name in ("welch_ttest", "bootstrap_ci", "iqm", "welch_power", "seeds_needed")]
+    assert all(c.attributes == ("statistic", "pvalue", "df") for c in spec["welch_ttest"][1])
+    assert all(isinstance(c.args[1], Statistic) for c in spec["bootstrap_ci"][1])
+    seen: list[Output] = []
+
+    def keep(case, out):
+        seen.append(out)
+
+    run_cases(GradedQuestion("w", "welch_ttest", lambda rng: []), {"welch_ttest": welch_ttest},
+              [Case("hand", (np.array([0.0, 2.0]), np.array([3.0, 6.0, 9.0])), keep,
+                    attributes=("statistic", "pvalue", "df"))])
+    run_cases(GradedQuestion("b", "bootstrap_ci", lambda rng: []), {"bootstrap_ci": bootstrap_ci},
+              [Case("max", (np.array([0.0, 1.0]), Statistic("max")), keep, kwargs={"confidence": 0.4, "seed": 0})])
+    welch, boot = seen
+    t, p, df = welch.attributes
+    assert (t, round(df, 6)) == (-2.5, 2.909091) and 0 < p < 1 and isinstance(welch.returns[0], Rejected)
+    assert boot.returns == [[1.0, 1.0]]

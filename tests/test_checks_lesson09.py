@@ -1,5 +1,5 @@
 """The visible checks of lesson 09 accept the reference and correct variants and reject plausible
-mistakes with a message that names the likely cause; the plain-data wrappers add no logic; the
+mistakes with a message that names the likely cause; the
 hidden grading spec (autograder/lessons/09_impala.py) accepts the same correct functions and
 rejects the same mistakes on its own inputs."""
 
@@ -13,7 +13,8 @@ import pytest
 import torch
 from _lesson_checks import _rejects, _stub
 
-from autograder.spec import Case, Rejected, draw_cases, encode, load_spec
+from autograder.hidden import run_cases
+from autograder.spec import Case, Output, TensorValue, draw_cases, load_spec
 from rlcourse import impala
 from rlcourse.checks import lesson09 as checks
 
@@ -327,56 +328,7 @@ def test_checks_do_not_use_the_reference():
                    for node in ast.walk(tree))
 
 
-# --- the wrappers for the hardened grader --------------------------------------------------------
-
-
-def test_expose_to_grader_reports_values_and_gradients():
-    namespace: dict[str, Any] = {"importance_weights": impala.importance_weights, "vtrace": impala.vtrace,
-                                 "impala_loss": loss_ref}
-    checks.expose_to_grader(namespace)
-    weights, carries = namespace["grader_importance_weights"](np.log([[0.5, 0.5]]), np.log([[0.25, 1.0]]), None)
-    assert carries is False and np.allclose(weights, [[0.5, 2.0]])
-    namespace["importance_weights"] = weights_with_grad  # the latest definition counts
-    assert namespace["grader_importance_weights"](np.zeros((1, 2)), np.zeros((1, 2)), 1.0)[1] is True
-
-    case = checks.VTRACE_HAND_CASES[1]
-    vs, adv, carries, modified = namespace["grader_vtrace"](*case[1].values(), 1.0, 1.0, 1.0)
-    assert np.allclose(vs, case[2]) and np.allclose(adv, case[3]) and carries is False and modified is False
-    namespace["vtrace"] = vtrace_in_place
-    assert namespace["grader_vtrace"](*case[1].values(), 1.0, 1.0, 1.0)[3] is True
-    namespace["vtrace"] = vtrace_one_tensor
-    assert len(namespace["grader_vtrace"](*case[1].values(), 1.0, 1.0, 1.0)) == 1
-
-    loss, *grads = namespace["grader_impala_loss"](*checks.LOSS_EXAMPLE.values(), 0.5, 0.01)
-    assert loss == pytest.approx(0.4945) and len(grads) == 5
-    assert np.allclose(grads[0], -np.array(checks.LOSS_EXAMPLE["pg_advantages"]) / 4)
-    assert np.allclose(grads[1], -0.01 / 4) and not grads[3].any() and not grads[4].any()
-    namespace["impala_loss"] = _loss_variant(detach=False)
-    assert namespace["grader_impala_loss"](*checks.LOSS_EXAMPLE.values(), 0.5, 0.01)[4].any()
-
-
 # --- the hidden grading spec, in-process -------------------------------------------------------
-
-
-def _plain(value: Any) -> Any:
-    """What the harness sends back: exact builtins and float64 arrays; anything else rejected."""
-    if value is None or type(value) in (bool, int, float, str):
-        return value
-    if isinstance(value, np.generic):
-        return value.item()
-    if type(value) is np.ndarray:
-        return value if value.dtype.kind in "biuf" else Rejected("ndarray")
-    if type(value) in (list, tuple):
-        return [_plain(v) for v in value]
-    return Rejected(type(value).__name__)
-
-
-def _json(value: Any) -> Any:
-    if isinstance(value, Rejected):
-        return {"__reject__": value.what}
-    if isinstance(value, list):
-        return [_json(v) for v in value]
-    return encode(value)
 
 
 @pytest.fixture(scope="module", params=["tests-a", "tests-b"])
@@ -386,31 +338,55 @@ def spec(request) -> dict[str, tuple[Any, list[Case]]]:
 
 
 def _grade(spec, grade_id: str, **functions) -> list[str]:
-    """Run the notebook's functions on the spec's hidden cases and score them as the grader does
-    (with the question's helpers pointed at rlcourse, as the harness does)."""
-    import importlib
-
-    from autograder.hardened import score_question
-
+    """Run the notebook's functions on the spec's hidden cases in process, as the sandbox runs
+    them (tensors, gradients and the inputs after the call crossing as data), and score them
+    (run_cases points the question's helpers at rlcourse, as the harness does)."""
     question, cases = spec[grade_id]
     namespace: dict[str, Any] = {"importance_weights": impala.importance_weights, "vtrace": impala.vtrace,
                                  "impala_loss": loss_ref, **functions}
-    for item in question.helpers:
-        name, _, target = item.rpartition("=")
-        module, _, attr = target.partition(":")
-        namespace[name] = getattr(importlib.import_module(module), attr)
-    checks.expose_to_grader(namespace)
-    call = namespace[question.function]
-    raw = {}
-    for k, case in enumerate(cases):
-        args = [a.copy() if isinstance(a, np.ndarray) else a for a in case.args]
-        returns, error = [], None
-        try:
-            returns.append(call(*args, **case.kwargs))
-        except Exception as exc:
-            error = type(exc).__name__
-        raw[k] = {"returns": [_json(_plain(r)) for r in returns], "after": [], "error": error}
-    return score_question(question, cases, raw)
+    return run_cases(question, namespace, cases)
+
+
+def _outputs(spec, grade_id: str, fn, count: int = 1) -> list[Output]:
+    """What the sandbox sends back for the first ``count`` hidden cases of a question."""
+    question, cases = spec[grade_id]
+    seen: list[Output] = []
+    keep = [Case(c.label, c.args, lambda case, out: seen.append(out), c.kwargs, c.repeat, c.report, c.grads)
+            for c in cases[:count]]
+    run_cases(question, {question.function: fn}, keep)
+    return seen
+
+
+def test_spec_grades_the_notebook_functions_and_reads_tensors_back(spec):
+    """No wrapper in the notebook: the grader calls the three functions on float32 tensors and
+    reads back the results' values and requires_grad, vtrace's inputs after the call and the
+    loss's gradients into each of its five inputs."""
+    assert [(q.function, q.reference_name) for q, _ in spec.values()] == [
+        (name, name) for name in ("importance_weights", "vtrace", "impala_loss")]
+    weights = _outputs(spec, "test_importance_weights", impala.importance_weights)[0].returns[0]
+    assert isinstance(weights, TensorValue) and weights.dtype == "float32" and not weights.requires_grad
+    assert _outputs(spec, "test_importance_weights", weights_with_grad)[0].returns[0].requires_grad
+
+    out = _outputs(spec, "test_vtrace", impala.vtrace)[0]
+    vs, adv = out.returns[0]
+    assert not vs.requires_grad and not adv.requires_grad and len(out.after) == 6
+    assert [t.requires_grad for t in out.after] == [False, True, False, False, True, True]
+    changed = _outputs(spec, "test_vtrace", vtrace_in_place)[0]
+    assert changed.after[3].array.max() <= 0.5  # the discounts, clamped in place, come back so
+    assert not isinstance(_outputs(spec, "test_vtrace", vtrace_one_tensor)[0].returns[0], list)
+
+    _, cases = spec["test_impala_loss"]
+    out = _outputs(spec, "test_impala_loss", loss_ref)[0]
+    adv_in = cases[0].args[4]  # a Tensor, sent as float32
+    assert out.returns[0].array.shape == () and len(out.grads) == 5
+    assert np.allclose(out.grads[0].array, -_f32(adv_in.values) / np.size(adv_in.values), atol=1e-7)
+    assert out.grads[3] is None and out.grads[4] is None
+    leaky = _outputs(spec, "test_impala_loss", _loss_variant(detach=False))[0]
+    assert leaky.grads[4] is not None and leaky.grads[4].array.any()
+
+
+def _f32(x: Any) -> np.ndarray:
+    return np.asarray(x, dtype=np.float32).astype(np.float64)
 
 
 @pytest.mark.parametrize("grade_id, functions", [
@@ -443,6 +419,7 @@ def test_spec_grades_vtrace_with_rlcourse_weights(spec):
     ("test_importance_weights", {"importance_weights": weights_unstable}),
     ("test_importance_weights", {"importance_weights": weights_with_grad}),
     ("test_importance_weights", {"importance_weights": weights_log}),
+    ("test_importance_weights", {"importance_weights": weights_in_place}),
     ("test_vtrace", {"vtrace": _stub}),
     *[("test_vtrace", {"vtrace": fn}) for fn, _ in VTRACE_MISTAKES],
     ("test_vtrace", {"vtrace": vtrace_with_grad}),

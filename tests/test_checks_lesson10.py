@@ -1,6 +1,6 @@
 """The visible checks of lesson 10 accept the reference and correct variants and reject plausible
 mistakes with a message that names the cause; the closed forms and the slow loop agree with
-rlcourse.bcq; the grading spec passes the reference through the notebook's wrappers and fails
+rlcourse.bcq; the grading spec passes the reference, called as the sandbox calls it, and fails
 the mistakes."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from _lesson_checks import _rejects, _stub
 from torch.distributions import Normal, kl_divergence
 
 from autograder.hidden import run_cases
-from autograder.spec import draw_cases, find_spec, load_spec
+from autograder.spec import Case, Output, Tensor, TensorValue, draw_cases, find_spec, load_spec
 from rlcourse.bcq import bcq_target, perturb_actions, vae_loss
 from rlcourse.checks import lesson10 as checks
 
@@ -330,7 +330,7 @@ def test_vae_closed_forms_match_the_reference_and_autograd():
     assert math.isclose(checks.vae_loss_np(*ex.values(), 1.0), checks.VAE_RECON + checks.VAE_KL_MEAN, rel_tol=1e-12)
 
 
-# --- the grading spec and the wrappers ---------------------------------------------------------------
+# --- the grading spec ---------------------------------------------------------------
 
 LESSON = "10_batch_rl"
 SPEC = load_spec(find_spec(LESSON))
@@ -339,22 +339,20 @@ SECRETS = ["tests-a", "tests-b"]
 
 
 def _grade(namespace, secret):
-    """Each question's failures on the hidden cases of ``secret``, calling the wrappers as the
-    grader would (plain data in and out, through the harness's encoding)."""
+    """Each question's failures on the hidden cases of ``secret``, calling the functions as the
+    sandbox does (tensors, gradients and inputs after the call through the harness's encoding)."""
     return {q.grade_id: run_cases(q, namespace, draw_cases(q, secret, LESSON)) for q in SPEC}
 
 
 def _namespace(**overrides):
-    ns = {"perturb_actions": perturb_actions, "bcq_target": bcq_target, "vae_loss": vae_loss, **overrides}
-    checks.expose_to_grader(ns)
-    return ns
+    return {"perturb_actions": perturb_actions, "bcq_target": bcq_target, "vae_loss": vae_loss, **overrides}
 
 
-def test_spec_names_the_wrappers_and_the_references():
+def test_spec_names_the_functions_themselves():
     assert [(q.grade_id, q.function, q.reference_name) for q in SPEC] == [
-        ("test_perturb_actions", "grader_perturb_actions", "perturb_actions"),
-        ("test_bcq_target", "grader_bcq_target", "bcq_target"),
-        ("test_vae_loss", "grader_vae_loss", "vae_loss"),
+        ("test_perturb_actions", "perturb_actions", "perturb_actions"),
+        ("test_bcq_target", "bcq_target", "bcq_target"),
+        ("test_vae_loss", "vae_loss", "vae_loss"),
     ]
 
 
@@ -363,7 +361,8 @@ def test_hidden_inputs_depend_on_the_secret():
         a, b = (draw_cases(question, secret, LESSON) for secret in SECRETS)
         assert [c.label for c in a] != [c.label for c in b], question.grade_id
         again = draw_cases(question, SECRETS[0], LESSON)
-        assert all(np.array_equal(x.args[1], y.args[1]) for x, y in zip(a, again, strict=True)), question.grade_id
+        assert all(np.array_equal(x.args[1].values, y.args[1].values) for x, y in zip(a, again, strict=True)), \
+            question.grade_id
 
 
 @pytest.mark.parametrize("secret", SECRETS)
@@ -403,13 +402,36 @@ def test_spec_rejects_mistakes(overrides, question, secret):
     assert _grade(_namespace(**overrides), secret)[question], f"{overrides} passed {question} (secret {secret!r})"
 
 
-def test_wrappers_return_plain_data():
-    ns = _namespace()
-    out = ns["grader_perturb_actions"](np.array([[0.5, 0.99]]), np.array([[0.0, 5.0]]), 0.1)
-    assert type(out[0]) is np.ndarray and np.allclose(out[0], [[0.5, 1.0]])
-    assert np.allclose(out[1], [[0.1, 0.0]], atol=1e-6) and out[2] is False
-    y, carries = ns["grader_bcq_target"](np.array([1.0]), np.array([0.0]), np.array([[1.0, 3.0]]),
-                                         np.array([[2.0, 1.0]]), 0.75, 0.5)
-    assert np.allclose(y, [1.0 + 0.5 * 1.5]) and carries is False
-    loss, *grads = ns["grader_vae_loss"](np.zeros((1, 1)), np.ones((1, 1)), np.zeros((1, 2)), np.zeros((1, 2)), 0.5)
-    assert type(loss) is float and math.isclose(loss, 1.0) and np.allclose(grads[0], [[-2.0]])
+def _outputs(question: str, case: Case, **overrides) -> Output:
+    """What the sandbox sends back for one case of ``question``, calling the notebook's function."""
+    seen: list[Output] = []
+    keep = Case(case.label, case.args, lambda c, out: seen.append(out), case.kwargs, case.repeat, case.report,
+                case.grads)
+    run_cases(next(q for q in SPEC if q.grade_id == question), _namespace(**overrides), [keep])
+    return seen[0]
+
+
+def test_values_gradients_and_inputs_come_back_as_data():
+    """No wrapper in the notebook: the functions get float32 tensors and the sandbox sends back
+    their results (values and requires_grad), the inputs after the call and the gradients."""
+    actions, raw = Tensor(np.array([[0.5, 0.99]])), Tensor(np.array([[0.0, 5.0]]), requires_grad=True)
+    case = Case("one", (actions, raw, 0.1), None, report=(0, 1), grads=(1,))
+    out = _outputs("test_perturb_actions", case)
+    assert isinstance(out.returns[0], TensorValue) and np.allclose(out.returns[0].array, [[0.5, 1.0]])
+    assert np.allclose(out.grads[0].array, [[0.1, 0.0]], atol=1e-6)
+    assert [a.array.tolist() for a in out.after] == [[[0.5, float(np.float32(0.99))]], [[0.0, 5.0]]]
+    moved = _outputs("test_perturb_actions", case, perturb_actions=perturb_in_place)
+    assert moved.after[0].array.tolist() != out.after[0].array.tolist()
+
+    q1, q2 = (Tensor(np.array(q), requires_grad=True) for q in ([[1.0, 3.0]], [[2.0, 1.0]]))
+    case = Case("one", (Tensor(np.array([1.0])), Tensor(np.array([0.0])), q1, q2, 0.75, 0.5), None)
+    y = _outputs("test_bcq_target", case).returns[0]
+    assert np.allclose(y.array, [1.0 + 0.5 * 1.5]) and not y.requires_grad
+    assert _outputs("test_bcq_target", case, bcq_target=target_with_grad).returns[0].requires_grad
+
+    case = Case("one", (Tensor(np.zeros((1, 1)), requires_grad=True), Tensor(np.ones((1, 1))),
+                        Tensor(np.zeros((1, 2)), requires_grad=True), Tensor(np.zeros((1, 2)), requires_grad=True),
+                        0.5), None, grads=(0, 2, 3))
+    loss = _outputs("test_vae_loss", case)
+    assert loss.returns[0].array.shape == () and math.isclose(float(loss.returns[0].array), 1.0)
+    assert np.allclose(loss.grads[0].array, [[-2.0]]) and len(loss.grads) == 3

@@ -7,16 +7,17 @@ secret's), so the public spec does not tell which inputs a class is graded on.
   every returned row must be one whole stored transition (found by its unique observation),
   from the filled rows ``0 … size − 1`` only; over one large batch the row counts must be
   within six binomial standard errors of uniform; one seed twice must give one batch and
-  another seed another. It is reached through ``grader_sample_batch`` (the notebook wrapper
-  of ``rlcourse.checks.lesson04.expose_to_grader``: a dict does not cross), and a call of
-  ``rlcourse.common.replay.ReplayBuffer`` (withheld while answers are scored) earns nothing.
+  another seed another. The batch it returns, a dict of arrays, comes back from the sandbox
+  as a dict; a call of ``rlcourse.common.replay.ReplayBuffer`` (withheld while answers are
+  scored) earns nothing.
 * ``dqn_target`` against rlcourse.dqn on float32 tensors, as lesson 03 grades
   ``double_dqn_target``: the answer is a float tensor (or array) of the reference's shape.
-* ``td_loss`` against rlcourse.dqn, value *and* gradient with respect to ``q_values``
-  (``grader_td_loss``), so a loss that does not backpropagate earns nothing.
-* ``soft_update`` against rlcourse.common.networks on two modules built from plain arrays
-  (``grader_soft_update``); the target after the update and the untouched online net are
-  read back.
+* ``td_loss`` against rlcourse.dqn, value *and* gradient with respect to ``q_values`` (a
+  float32 tensor requiring grad; the sandbox sends back d loss/d q_values), so a loss that
+  does not backpropagate earns nothing.
+* ``soft_update`` against rlcourse.common.networks on two modules whose parameters are the
+  case's float32 tensors (the target without gradients, as in the agent); the sandbox sends
+  back both modules' parameters after the call: the target updated, the online net untouched.
 * ``linear_schedule`` against rlcourse.dqn.
 """
 
@@ -30,6 +31,8 @@ from autograder.spec import (
     Case,
     GradedQuestion,
     Mismatch,
+    Module,
+    ModuleValue,
     Output,
     Rejected,
     Rng,
@@ -79,10 +82,9 @@ def _field(value: object, stored: np.ndarray, batch: int, what: str) -> np.ndarr
 def _rows(out: Output, storage: dict[str, np.ndarray], size: int, batch: int, label: str) -> np.ndarray:
     """The stored row of every sampled transition; Mismatch unless each is whole and filled."""
     values = single(out)
-    if not isinstance(values, list) or len(values) != len(FIELDS):
+    if not isinstance(values, dict) or not set(FIELDS) <= set(values):
         raise Mismatch(f"{label}: return a dict with the fields {', '.join(FIELDS)}")
-    got = {key: _field(v, storage[key], batch, f"{label}: batch[{key!r}]") for key, v in zip(FIELDS, values,
-                                                                                               strict=True)}
+    got = {key: _field(values[key], storage[key], batch, f"{label}: batch[{key!r}]") for key in FIELDS}
     index = {row.tobytes(): i for i, row in enumerate(storage["obs"])}
     rows = np.array([index.get(row.tobytes(), -1) for row in got["obs"]], dtype=np.int64)
     if np.any(rows < 0):
@@ -153,7 +155,7 @@ def _sample_final(cases: list[Case], outputs: list[Output]) -> None:
     p = 1.0 / size
     if np.any(np.abs(counts - batch * p) > 6 * math.sqrt(batch * p * (1 - p))):
         raise Mismatch("the rows are not drawn uniformly (each filled row with probability 1/size)")
-    a, b, c = (single(o)[0] for o in outputs[-3:])
+    a, b, c = (single(o)["obs"] for o in outputs[-3:])
     if not np.array_equal(np.asarray(a), np.asarray(b)):
         raise Mismatch("the same seed must give the same batch (draw the indices from rng)")
     if np.array_equal(np.asarray(a), np.asarray(c)):
@@ -210,18 +212,17 @@ def td_loss_cases(rng: np.random.Generator) -> list[Case]:
         label = f"a random batch (B={B}, A={A}, loss={loss!r})"
 
         def check(case: Case, out: Output, want=want, want_grad=want_grad, label=label) -> None:
-            values = single(out)
-            if not isinstance(values, list) or len(values) != 2:
-                raise Mismatch(f"{label}: no loss came back")
-            got = as_number(values[0], f"{label}: the loss (a scalar tensor)")
+            got = float(as_tensor(single(out), (), f"{label}: the loss (a scalar tensor)"))
             if not math.isclose(got, want, rel_tol=1e-5, abs_tol=1e-6):
                 raise Mismatch(f"{label}: the loss value is wrong")
-            if values[1] is None:
+            grad = out.grads[0] if len(out.grads) == 1 else None
+            if grad is None:
                 raise Mismatch(f"{label}: no gradient reaches q_values (compute the loss with torch operations)")
-            expect_close(as_array(values[1], want_grad.shape, f"{label}: the gradient"), want_grad,
+            expect_close(as_tensor(grad, want_grad.shape, f"{label}: the gradient"), want_grad,
                          f"{label}: the gradient with respect to q_values", atol=1e-6, rtol=1e-4)
 
-        cases.append(Case(label, (q_values, actions, targets, loss), check))
+        args = (Tensor(q_values, requires_grad=True), Tensor(actions, "int64"), Tensor(targets))
+        cases.append(Case(label, args, check, kwargs={"loss": loss}, grads=(0,)))
     return cases
 
 
@@ -249,18 +250,23 @@ def soft_update_cases(rng: np.random.Generator) -> list[Case]:
             f"{len(shapes)} parameter tensors, a random tau"
 
         def check(case: Case, out: Output, want_target=want_target, want_online=want_online, label=label) -> None:
-            values = single(out)
-            if not isinstance(values, list) or len(values) != 2 or not all(
-                    isinstance(v, list) and len(v) == len(want_target) for v in values):
+            single(out)  # Mismatch if it raised
+            if len(out.after) != 2 or not all(
+                    isinstance(v, ModuleValue) and len(v.parameters) == len(want_target) for v in out.after):
                 raise Mismatch(f"{label}: the parameters could not be read back")
-            for got, want in zip(values[1], want_online, strict=True):
-                if not np.array_equal(as_array(got, want.shape, f"{label}: the online net"), want):
+            for got, want in zip(out.after[1].parameters, want_online, strict=True):
+                if not np.array_equal(as_tensor(got, want.shape, f"{label}: the online net"), want):
                     raise Mismatch(f"{label}: the online network was changed")
-            for got, want in zip(values[0], want_target, strict=True):
-                expect_close(as_array(got, want.shape, f"{label}: the target net"), want,
+            for got, want in zip(out.after[0].parameters, want_target, strict=True):
+                expect_close(as_tensor(got, want.shape, f"{label}: the target net"), want,
                              f"{label}: the target network after the update", atol=1e-6, rtol=1e-5)
+            if any(got.requires_grad for got in out.after[0].parameters):
+                raise Mismatch(f"{label}: the target network was attached to the autograd graph "
+                               "(update it inside torch.no_grad())")
 
-        cases.append(Case(label, (target, online, tau), check))
+        modules = (Module(tuple(Tensor(p) for p in target)),   # float32; the target without gradients
+                   Module(tuple(Tensor(p, requires_grad=True) for p in online)))
+        cases.append(Case(label, (*modules, tau), check, report=(0, 1)))
     return cases
 
 
@@ -306,14 +312,13 @@ def schedule_cases(rng: np.random.Generator) -> list[Case]:
 
 
 QUESTIONS = [
-    GradedQuestion("test_sample_batch", "grader_sample_batch", sample_cases, final=_sample_final,
+    GradedQuestion("test_sample_batch", "sample_batch", sample_cases, final=_sample_final,
                    reference="ReplayBuffer", visible=checks.check_sample_batch),
     # r + γ(1 − d)·x with one critic, as DDPG and TD3 without clipping compute it
     GradedQuestion("test_dqn_target", "dqn_target", dqn_target_cases,
                    withhold=("rlcourse.ddpg:ddpg_target", "rlcourse.td3:_single_critic_target"),
                    visible=checks.check_dqn_target),
-    GradedQuestion("test_td_loss", "grader_td_loss", td_loss_cases, reference="td_loss", visible=checks.check_td_loss),
-    GradedQuestion("test_soft_update", "grader_soft_update", soft_update_cases, reference="soft_update",
-                   visible=checks.check_soft_update),
+    GradedQuestion("test_td_loss", "td_loss", td_loss_cases, visible=checks.check_td_loss),
+    GradedQuestion("test_soft_update", "soft_update", soft_update_cases, visible=checks.check_soft_update),
     GradedQuestion("test_linear_schedule", "linear_schedule", schedule_cases, visible=checks.check_linear_schedule),
 ]

@@ -8,18 +8,18 @@ Every input is drawn from the generator each ``cases`` function is given (the co
   is a float tensor (or array) of the closed form's shape. A quarter of the log-density cases
   are saturated (|u| ≥ 9.5, where tanh(u) is ±1 in float32): the naive log(1 − tanh²u) is −inf
   there, and the ε = 1e-6 variant far off.
-* ``sample_squashed_gaussian`` is random and takes a ``torch.Generator``, so it is reached
-  through the notebook's ``grader_sample_squashed_gaussian(mean, log_std, seed)``
-  (``rlcourse.checks.lesson07.expose_to_grader``), which returns the sample, its log-density
-  and their gradients with respect to mean and log_std. Any correct implementation satisfies,
+* ``sample_squashed_gaussian`` is random and takes a ``torch.Generator``: it gets float32
+  ``mean`` and ``log_std`` requiring grad and a seeded generator (``TorchRng``), and the
+  sandbox sends back the sample, its log-density and the gradients of each with respect to
+  mean and log_std (None where none flows: graded as zero). Any correct implementation satisfies,
   per entry with |a| < 0.999 (where atanh of a float32 action is accurate): log π matches the
   closed form at u = atanh(a); ∂a/∂μ = 1 − a², ∂a/∂log σ = (1 − a²)(u − μ) (the pathwise
   gradients); ∂log π/∂μ = 2a, ∂log π/∂log σ = −1 + 2a(u − μ) (through u, ε fixed). Over all
   entries, ε = (u − μ)/σ has mean 0 and standard deviation 1 within five standard errors, and
   is uncorrelated across action dimensions. One seed twice gives one sample; another seed,
   another.
-* ``alpha_loss`` through ``grader_alpha_loss(log_alpha, log_prob, target_entropy)``: the loss
-  value, its gradient in log α, and no gradient into log_prob.
+* ``alpha_loss`` on a 0-d ``log_alpha`` and a ``log_prob``, float32 tensors that both require
+  grad: the loss value (a 0-d tensor), its gradient in log α, and no gradient into log_prob.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ from autograder.spec import (
     Mismatch,
     Output,
     Tensor,
-    as_array,
-    as_number,
+    TensorValue,
+    TorchRng,
     as_tensor,
     expect_close,
     single,
@@ -99,14 +99,22 @@ def _sample_inputs(rng: np.random.Generator) -> list[tuple[str, np.ndarray, np.n
 
 
 def _parts(out: Output, shape: tuple[int, int], label: str) -> list[np.ndarray]:
+    """The action, log_prob and (Case.grads_of=(0, 1), grads=(0, 1)) d Σaction/d mean,
+    d Σaction/d log_std, d Σlog_prob/d mean, d Σlog_prob/d log_std; zeros where no gradient flows."""
     value = single(out)
-    if not isinstance(value, list) or len(value) != 6:
+    if not isinstance(value, list) or len(value) != 2 or len(out.grads) != 4:
         raise Mismatch(f"{label}: return (action, log_prob)")
     B, _ = shape
     names = ["the action", "log_prob", "d action/d mean", "d action/d log_std", "d log_prob/d mean",
              "d log_prob/d log_std"]
     shapes = [shape, (B,), shape, shape, shape, shape]
-    return [as_array(v, s, f"{label}: {n}") for v, s, n in zip(value, shapes, names, strict=True)]
+    return [np.zeros(s) if k >= 2 and v is None else as_tensor(v, s, f"{label}: {n}")
+            for k, (v, s, n) in enumerate(zip([*value, *out.grads], shapes, names, strict=True))]
+
+
+def _sample_args(mean: np.ndarray, log_std: np.ndarray, seed: int) -> tuple[Tensor, Tensor, TorchRng]:
+    return (Tensor(np.asarray(mean, dtype=np.float32), requires_grad=True),
+            Tensor(np.asarray(log_std, dtype=np.float32), requires_grad=True), TorchRng(seed))
 
 
 def sample_cases(rng: np.random.Generator) -> list[Case]:
@@ -135,7 +143,7 @@ def sample_cases(rng: np.random.Generator) -> list[Case]:
                     not np.allclose(gl_s[ok], (-1 + 2 * a * (u - mean))[ok], atol=2e-3, rtol=1e-3):
                 raise Mismatch(f"{label}: log_prob's gradients do not flow through the sample u")
 
-        cases.append(Case(label, (mean, log_std, seed), check))
+        cases.append(Case(label, _sample_args(mean, log_std, seed), check, grads=(0, 1), grads_of=(0, 1)))
     # Reproducibility: one seed twice, then another seed (checked in sample_final).
     small_mean, small_std = rng.normal(size=(3, 2)), rng.uniform(-1.0, 0.3, size=(3, 2))
     first = _seed(rng)
@@ -144,12 +152,13 @@ def sample_cases(rng: np.random.Generator) -> list[Case]:
         def small_check(case: Case, out: Output, label=label) -> None:
             _parts(out, (3, 2), label)
 
-        cases.append(Case(label, (small_mean, small_std, seed), small_check))
+        cases.append(Case(label, _sample_args(small_mean, small_std, seed), small_check, grads=(0, 1),
+                          grads_of=(0, 1)))
     return cases
 
 
 def sample_final(cases: list[Case], outputs: list[Output]) -> None:
-    first, again, other = (as_array(single(o)[0], (3, 2), "the action") for o in outputs[-3:])
+    first, again, other = (as_tensor(single(o)[0], (3, 2), "the action") for o in outputs[-3:])
     if not np.array_equal(first, again):
         raise Mismatch("the same seed must give the same sample (draw the noise from generator)")
     if np.array_equal(first, other):
@@ -201,11 +210,13 @@ def alpha_cases(rng: np.random.Generator) -> list[Case]:
 
         def check(case: Case, out: Output, inner=inner, log_alpha=log_alpha, n=log_prob.size, label=label) -> None:
             value = single(out)
-            if not isinstance(value, list) or len(value) != 3:
+            if not isinstance(value, TensorValue) or len(out.grads) != 2:
                 raise Mismatch(f"{label}: return the loss as a 0-d tensor")
-            loss = as_number(value[0], f"{label}: the loss (a scalar)")
-            grad = as_number(value[1], f"{label}: d loss/d log_alpha")
-            grad_lp = as_array(value[2], (n,), f"{label}: d loss/d log_prob")
+            loss = float(as_tensor(value, (), f"{label}: the loss (a scalar)"))
+            # no gradient reaching an input comes back as None: zero
+            grad_alpha, grad_lp = out.grads
+            grad = 0.0 if grad_alpha is None else float(as_tensor(grad_alpha, (), f"{label}: d loss/d log_alpha"))
+            grad_lp = np.zeros(n) if grad_lp is None else as_tensor(grad_lp, (n,), f"{label}: d loss/d log_prob")
             if not math.isclose(loss, -log_alpha * inner, rel_tol=1e-4, abs_tol=1e-4):
                 raise Mismatch(f"{label}: the loss is wrong (-mean(log alpha * (log pi + target entropy)))")
             if not math.isclose(grad, -inner, rel_tol=1e-4, abs_tol=1e-4):
@@ -213,20 +224,20 @@ def alpha_cases(rng: np.random.Generator) -> list[Case]:
             if np.any(grad_lp != 0):
                 raise Mismatch(f"{label}: the loss sends gradients into log_prob (treat it as a constant)")
 
-        cases.append(Case(label, (log_alpha, log_prob, target), check))
+        args = (Tensor(np.float32(log_alpha), requires_grad=True),
+                Tensor(log_prob.astype(np.float32), requires_grad=True), target)
+        cases.append(Case(label, args, check, grads=(0, 1)))
     return cases
 
 
 QUESTIONS = [
     GradedQuestion("test_squashed_gaussian_log_prob", "squashed_gaussian_log_prob", log_prob_cases,
                    visible=checks.check_squashed_gaussian_log_prob),
-    GradedQuestion("test_sample_squashed_gaussian", "grader_sample_squashed_gaussian", sample_cases,
-                   final=sample_final, reference="sample_squashed_gaussian",
+    GradedQuestion("test_sample_squashed_gaussian", "sample_squashed_gaussian", sample_cases, final=sample_final,
                    # sampling returns the log-prob too: graded with a correct one, so a wrong
                    # log-prob costs only its own question
                    helpers=("squashed_gaussian_log_prob=rlcourse.sac:squashed_gaussian_log_prob",),
                    visible=checks.check_sample_squashed_gaussian),
     GradedQuestion("test_soft_q_target", "soft_q_target", soft_q_cases, visible=checks.check_soft_q_target),
-    GradedQuestion("test_alpha_loss", "grader_alpha_loss", alpha_cases, reference="alpha_loss",
-                   visible=checks.check_alpha_loss),
+    GradedQuestion("test_alpha_loss", "alpha_loss", alpha_cases, visible=checks.check_alpha_loss),
 ]

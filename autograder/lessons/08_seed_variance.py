@@ -3,10 +3,11 @@
 The inputs are drawn from the generator each ``cases`` function is given (the course
 secret's), so reading this file gives their kinds, not their values. Every expected value
 comes from rlcourse.stats, computed here in the grader; the sandbox only returns the
-student's outputs on these inputs. Two functions are reached through the plain-data
-wrappers that ``rlcourse.checks.lesson08.expose_to_grader`` defines in the notebook's setup cell:
-``grader_welch_ttest`` (the result's ``.statistic``, ``.pvalue`` and ``.df``) and
-``grader_bootstrap_ci`` (``statistic`` passed by name, as the grader sends only data).
+student's outputs on these inputs. Two functions return or take what cannot cross the
+sandbox as data, and the sandbox translates: ``welch_ttest`` returns a result object, of which
+only ``.statistic``, ``.pvalue`` and ``.df`` come back (``Case.attributes``), and
+``bootstrap_ci`` gets its ``statistic`` by name (``spec.Statistic``: mean, median, max or a
+midrange without an ``axis`` argument, which must be applied to one resample at a time).
 
 Bootstrap intervals are random and the student's resampling stream differs from scipy's, so
 each interval is compared with the reference's (200 000 resamples) within what five binomial
@@ -24,25 +25,26 @@ import warnings
 import numpy as np
 
 import rlcourse.stats as ref
+from autograder.harness import STATISTICS
 from autograder.spec import (
     Case,
     Forbidden,
     GradedQuestion,
     Mismatch,
     Output,
+    Statistic,
     as_number,
     single,
 )
 from rlcourse.checks import lesson08 as checks
-from rlcourse.checks.lesson08 import GRADER_STATISTICS
 
 _BIG = 200_000
 _LEVEL_SES = 5.0
-# The reference evaluates the same statistics vectorised (GRADER_STATISTICS["midrange"] takes
-# no axis on purpose, and scipy would call it once per resample).
+# The reference evaluates the same statistics vectorised (the sandbox's "midrange" takes no
+# axis on purpose, and scipy would call it once per resample).
 _REFERENCE_STATISTICS = {"mean": np.mean, "median": np.median, "max": np.max,
                          "midrange": lambda x, axis=-1: (np.min(x, axis=axis) + np.max(x, axis=axis)) / 2}
-assert set(_REFERENCE_STATISTICS) == set(GRADER_STATISTICS)
+assert set(_REFERENCE_STATISTICS) == set(STATISTICS)
 
 
 def _numbers(value: object, count: int, what: str) -> list[float]:
@@ -90,7 +92,7 @@ def welch_cases(rng: np.random.Generator) -> list[Case]:
         def check(case: Case, out: Output, want=want, label=label) -> None:
             if out.error:
                 raise Mismatch(f"{label}: raised {out.error} (return a result with .statistic, .pvalue, .df)")
-            t, p, df = _numbers(single(out), 3, f"{label}: .statistic, .pvalue, .df")
+            t, p, df = _numbers(out.attributes, 3, f"{label}: .statistic, .pvalue, .df")
             if not np.isclose(t, want.statistic, rtol=1e-7, atol=1e-9):
                 raise Mismatch(f"{label}: the t statistic is wrong")
             if not np.isclose(df, want.df, rtol=1e-7, atol=1e-9):
@@ -98,7 +100,7 @@ def welch_cases(rng: np.random.Generator) -> list[Case]:
             if not np.isclose(p, want.pvalue, rtol=1e-6, atol=1e-10):
                 raise Mismatch(f"{label}: the p-value is wrong (two-sided, t distribution)")
 
-        cases.append(Case(label, (a, b), check))
+        cases.append(Case(label, (a, b), check, attributes=("statistic", "pvalue", "df")))
     return cases
 
 
@@ -218,7 +220,7 @@ def bootstrap_cases(rng: np.random.Generator) -> list[Case]:
 
         # Each case is called twice with one seed: it must give one interval.
         kwargs = {**settings, "seed": int(rng.integers(2**31))}
-        cases.append(Case(label, (x, name), check, kwargs=kwargs, repeat=2))
+        cases.append(Case(label, (x, Statistic(name)), check, kwargs=kwargs, repeat=2))
     # Reproducibility across seeds: two neighbouring seeds must give different intervals.
     scores, seed = rng.normal(50.0, 12.0, 15), int(rng.integers(2**31))
     for label, s in (("reproducibility (one seed)", seed), ("reproducibility (the next seed)", seed + 1)):
@@ -228,7 +230,7 @@ def bootstrap_cases(rng: np.random.Generator) -> list[Case]:
                 raise Mismatch(f"{label}: raised {out.error}")
             _numbers(single(out), 2, f"{label}: (low, high)")
 
-        cases.append(Case(label, (scores, "mean"), seed_check,
+        cases.append(Case(label, (scores, Statistic("mean")), seed_check,
                           kwargs={"n_resamples": 2000, "confidence": 0.95, "seed": s}))
     return cases
 
@@ -348,11 +350,10 @@ FORBIDDEN = Forbidden(
 )
 
 QUESTIONS = [
-    GradedQuestion("test_welch_ttest", "grader_welch_ttest", welch_cases, reference="welch_ttest",
+    GradedQuestion("test_welch_ttest", "welch_ttest", welch_cases,
                    withhold=("rlcourse.stats:student_ttest", "rlcourse.stats:welch_satterthwaite_df"),
                    visible=checks.check_welch_ttest),
-    GradedQuestion("test_bootstrap_ci", "grader_bootstrap_ci", bootstrap_cases, final=bootstrap_final,
-                   reference="bootstrap_ci",
+    GradedQuestion("test_bootstrap_ci", "bootstrap_ci", bootstrap_cases, final=bootstrap_final,
                    withhold=("rlcourse.stats:bootstrap_diff_ci", "rlcourse.stats:stratified_bootstrap_ci"),
                    visible=checks.check_bootstrap_ci),
     GradedQuestion("test_iqm", "iqm", iqm_cases, visible=checks.check_iqm),

@@ -1,44 +1,60 @@
 """Hidden grading of lesson 09.
 
 The inputs are drawn from the generator each ``cases`` function is given (the course secret's).
-The three functions take torch tensors, and part of their contract is about gradients, so the
-grader reaches them through the plain-data wrappers that
-``rlcourse.checks.lesson09.expose_to_grader`` defines in the notebook's setup cell (float32
-tensors in; the ones a learner differentiates require grad):
+The three functions take torch tensors, and part of their contract is about gradients: the
+sandbox hands them float32 tensors (the ones a learner differentiates require grad) and sends
+back the results as tensors (values, dtype, whether they require grad), the inputs after the
+call (``Case.report``) and, for the loss, its gradients (``Case.grads``):
 
-* ``importance_weights`` through ``grader_importance_weights``: random [T, B] log-probabilities
-  (T up to 32, B up to 8) with ratios from e^−3 to e^3, clip 1, None or random from 0.5 to 10,
-  and actions so unlikely under μ that exp(log π)/exp(log μ) is 0/0 in float32; compared with
-  rlcourse.impala.importance_weights, and the weights must not carry gradient.
-* ``vtrace`` through ``grader_vtrace``: random traces, T from 1 to 64, B from 1 to 8, episode
-  ends anywhere (a zero discount), γ from 0 to 1, ρ̄ and ρ̄_pg from 0.5 to 100 (set apart), λ
-  from 0 to 1, on- and off-policy; compared with rlcourse.impala.vtrace (float32 tolerances).
-  The results must carry no gradient and the inputs must be left unchanged. While it runs,
-  ``importance_weights`` in the notebook is rlcourse's, so a wrong one costs only its own
-  question.
-* ``impala_loss`` through ``grader_impala_loss``: the loss value and its gradients with
-  respect to log π, the entropy and the values (closed forms: −A/N, −c_e/N, −c_v(v_s − V)/N),
-  and no gradient into the targets v_s and A.
+* ``importance_weights``: random [T, B] log-probabilities (T up to 32, B up to 8) with ratios
+  from e^−3 to e^3, clip 1, None or random from 0.5 to 10, and actions so unlikely under μ that
+  exp(log π)/exp(log μ) is 0/0 in float32; compared with rlcourse.impala.importance_weights,
+  and the weights (a tensor) must not carry gradient.
+* ``vtrace``: random traces, T from 1 to 64, B from 1 to 8, episode ends anywhere (a zero
+  discount), γ from 0 to 1, ρ̄ and ρ̄_pg from 0.5 to 100 (set apart), λ from 0 to 1, on- and
+  off-policy; compared with rlcourse.impala.vtrace (float32 tolerances). The results must carry
+  no gradient and the inputs must be left unchanged. While it runs, ``importance_weights`` in
+  the notebook is rlcourse's, so a wrong one costs only its own question.
+* ``impala_loss``: the loss value (a scalar tensor) and its gradients with respect to log π,
+  the entropy and the values (closed forms: −A/N, −c_e/N, −c_v(v_s − V)/N), and no gradient
+  into the targets v_s and A.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from autograder.spec import Case, GradedQuestion, Mismatch, Output, as_array, as_number, expect_close, single
+from autograder.spec import (
+    Case,
+    GradedQuestion,
+    Mismatch,
+    Output,
+    Tensor,
+    TensorValue,
+    as_tensor,
+    expect_close,
+    single,
+)
 from rlcourse.checks import lesson09 as checks
 
 
 def _float32(x: np.ndarray) -> np.ndarray:
-    """What the wrappers hand the student: the float32 value of a float64 input, as float64."""
+    """What the student's function gets: the float32 value of a float64 input, as float64."""
     return np.asarray(x, dtype=np.float64).astype(np.float32).astype(np.float64)
 
 
-def _parts(out: Output, n: int, label: str, what: str) -> list:
-    value = single(out)
-    if not isinstance(value, list) or len(value) != n:
-        raise Mismatch(f"{label}: {what}")
-    return value
+def _grad(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """A gradient the sandbox sent back, zeros where none flowed."""
+    return np.zeros(shape) if value is None else as_tensor(value, shape, what)
+
+
+def _modified(out: Output, originals: Sequence[np.ndarray]) -> bool:
+    """Did the call change one of its tensor inputs (``Case.report``) in place?"""
+    return len(out.after) != len(originals) or not all(
+        isinstance(got, TensorValue) and got.array.shape == want.shape and np.array_equal(got.array, want)
+        for got, want in zip(out.after, originals, strict=False))
 
 
 # --------------------------------------------------------------------------- importance_weights
@@ -65,14 +81,22 @@ def weights_cases(rng: np.random.Generator) -> list[Case]:
         label = (f"random log-probabilities ([T, B] = [{T}, {B}], clip={clip}"
                  f"{', very unlikely actions' if unlikely else ''}{', on-policy' if k % 7 == 3 else ''})")
 
-        def check(case: Case, out: Output, want=want, label=label) -> None:
-            weights, carries_grad = _parts(out, 2, label, "return the weights as one tensor")
-            got = as_array(weights, want.shape, label)
-            expect_close(got, want, label, atol=1e-6, rtol=1e-5)
-            if carries_grad is not False:
-                raise Mismatch(f"{label}: the weights carry gradient (compute them under torch.no_grad())")
+        originals = (_float32(log_mu), _float32(log_pi))
 
-        cases.append(Case(label, (log_mu, log_pi, clip), check))
+        def check(case: Case, out: Output, want=want, label=label, originals=originals) -> None:
+            weights = single(out)
+            if not isinstance(weights, TensorValue):
+                raise Mismatch(f"{label}: return the weights as one tensor")
+            got = as_tensor(weights, want.shape, label)
+            expect_close(got, want, label, atol=1e-6, rtol=1e-5)
+            if weights.requires_grad:
+                raise Mismatch(f"{label}: the weights carry gradient (compute them under torch.no_grad())")
+            if _modified(out, originals):
+                raise Mismatch(f"{label}: the input tensors were modified")
+
+        # target_log_probs requires grad, as the learner's do: the weights must not carry it
+        args = (Tensor(log_mu), Tensor(log_pi, requires_grad=True), clip)
+        cases.append(Case(label, args, check, report=(0, 1)))
     return cases
 
 
@@ -127,18 +151,26 @@ def vtrace_cases(rng: np.random.Generator) -> list[Case]:
                  f"{'episode ends, ' if p_end else ''}gamma={gamma:g}, clip_rho={clip_rho:g}, "
                  f"clip_pg_rho={clip_pg_rho:g}, lam={lam:g})")
 
-        def check(case: Case, out: Output, want_vs=want_vs, want_adv=want_adv, label=label) -> None:
-            vs, adv, carries_grad, modified = _parts(out, 4, label, "return the pair (vs, pg_advantages)")
-            expect_close(as_array(vs, want_vs.shape, f"{label}: vs"), want_vs, f"{label}: vs", atol=1e-3,
+        originals = [_float32(a) for a in args]
+
+        def check(case: Case, out: Output, want_vs=want_vs, want_adv=want_adv, label=label,
+                  originals=originals) -> None:
+            value = single(out)
+            if not isinstance(value, list) or len(value) != 2:
+                raise Mismatch(f"{label}: return the pair (vs, pg_advantages)")
+            vs, adv = value
+            expect_close(as_tensor(vs, want_vs.shape, f"{label}: vs"), want_vs, f"{label}: vs", atol=1e-3,
                          rtol=1e-4)
-            expect_close(as_array(adv, want_adv.shape, f"{label}: pg_advantages"), want_adv,
+            expect_close(as_tensor(adv, want_adv.shape, f"{label}: pg_advantages"), want_adv,
                          f"{label}: pg_advantages", atol=1e-3, rtol=1e-4)
-            if carries_grad is not False:
+            if vs.requires_grad or adv.requires_grad:
                 raise Mismatch(f"{label}: vs or pg_advantages carry gradient (compute them under torch.no_grad())")
-            if modified is not False:
+            if _modified(out, originals):
                 raise Mismatch(f"{label}: the input tensors were modified")
 
-        cases.append(Case(label, (*args, clip_rho, clip_pg_rho, lam), check))
+        # log π, the values and the bootstrap value require grad, as the learner's do
+        tensors = tuple(Tensor(a, requires_grad=j in (1, 4, 5)) for j, a in enumerate(args))
+        cases.append(Case(label, (*tensors, clip_rho, clip_pg_rho, lam), check, report=tuple(range(6))))
     return cases
 
 
@@ -164,26 +196,27 @@ def loss_cases(rng: np.random.Generator) -> list[Case]:
         label = (f"a random batch ([T, B] = [{T}, {B}], value_coef={value_coef:g}, entropy_coef={entropy_coef:g})")
 
         def check(case: Case, out: Output, want=want, want_grads=want_grads, label=label, shape=(T, B)) -> None:
-            loss, *grads = _parts(out, 6, label, "no loss came back")
-            got = as_number(loss, f"{label}: the loss")
+            got = float(as_tensor(single(out), (), f"{label}: the loss"))
+            grads = (out.grads + [None] * 5)[:5]
             if not np.isclose(got, want, rtol=1e-4, atol=1e-5):
                 raise Mismatch(f"{label}: the loss value is wrong")
             for g, w, what in zip(grads[:3], want_grads, ("log π", "the entropy", "the values"), strict=True):
-                expect_close(as_array(g, shape, f"{label}: d loss/d {what}"), w, f"{label}: d loss/d {what}",
+                expect_close(_grad(g, shape, f"{label}: d loss/d {what}"), w, f"{label}: d loss/d {what}",
                              atol=1e-7, rtol=1e-4)
             for g, what in zip(grads[3:], ("vs", "pg_advantages"), strict=True):
-                if np.any(as_array(g, shape, f"{label}: d loss/d {what}") != 0):
+                if np.any(_grad(g, shape, f"{label}: d loss/d {what}") != 0):
                     raise Mismatch(f"{label}: the loss sends gradient into {what} (detach it)")
 
-        cases.append(Case(label, (lp, entropy, values, vs, adv, value_coef, entropy_coef), check))
+        # every input requires grad: the gradients must reach the first three and not the targets
+        args = (*(Tensor(x, requires_grad=True) for x in (lp, entropy, values, vs, adv)), value_coef, entropy_coef)
+        cases.append(Case(label, args, check, grads=(0, 1, 2, 3, 4)))
     return cases
 
 
 QUESTIONS = [
-    GradedQuestion("test_importance_weights", "grader_importance_weights", weights_cases,
-                   reference="importance_weights", visible=checks.check_importance_weights),
-    GradedQuestion("test_vtrace", "grader_vtrace", vtrace_cases, reference="vtrace",
+    GradedQuestion("test_importance_weights", "importance_weights", weights_cases,
+                   visible=checks.check_importance_weights),
+    GradedQuestion("test_vtrace", "vtrace", vtrace_cases,
                    helpers=("importance_weights=rlcourse.impala:importance_weights",), visible=checks.check_vtrace),
-    GradedQuestion("test_impala_loss", "grader_impala_loss", loss_cases, reference="impala_loss",
-                   visible=checks.check_impala_loss),
+    GradedQuestion("test_impala_loss", "impala_loss", loss_cases, visible=checks.check_impala_loss),
 ]

@@ -1,12 +1,13 @@
 """Hidden grading of lesson 10 (batch RL and BCQ): random batches drawn from the generator each
 ``cases`` function is given (the course secret's), with the edge values fixed.
 
-The grader can send and read back only plain data, and this lesson's functions take torch
-tensors, so each question is reached through a wrapper that
-``rlcourse.checks.lesson10.expose_to_grader`` defines in the notebook's setup cell (float32
-tensors in, values and gradients out; see its docstring). The expected values come from
-rlcourse.bcq (the reference, run here in the trusted grader), the gradients from closed forms in
-rlcourse.checks.lesson10 (checked against autograd in tests/test_checks_lesson10.py).
+This lesson's functions take torch tensors, and part of their contract is about gradients: the
+sandbox hands them float32 tensors (those the agent differentiates require grad) and sends back
+the results as tensors (values, dtype, whether they require grad), the inputs after the call
+(``Case.report``) and the gradients a question needs (``Case.grads``). The expected values
+come from rlcourse.bcq (the reference, run here in the trusted grader), the gradients from
+closed forms in rlcourse.checks.lesson10 (checked against autograd in
+tests/test_checks_lesson10.py).
 
 * ``perturb_actions`` on random [B, A] and [B, n, A] batches (and one 1×1), Φ = 0, Φ = 2
   (unconstrained in normalised units) and random Φ in between, raw outputs up to saturation:
@@ -24,10 +25,21 @@ rlcourse.checks.lesson10 (checked against autograd in tests/test_checks_lesson10
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
-from autograder.spec import Case, GradedQuestion, Mismatch, Output, as_array, as_number, expect_close, single
+from autograder.spec import (
+    Case,
+    GradedQuestion,
+    Mismatch,
+    Output,
+    Tensor,
+    TensorValue,
+    as_tensor,
+    expect_close,
+    single,
+)
 from rlcourse.checks import lesson10 as checks
 from rlcourse.checks.lesson10 import perturb_grad_np, vae_loss_grads_np
 
@@ -43,11 +55,23 @@ def _f32(x: np.ndarray) -> np.ndarray:
     return np.asarray(x, dtype=np.float32).astype(np.float64)
 
 
-def _parts(out: Output, n: int, label: str) -> list:
+def _tensor_result(out: Output, label: str) -> TensorValue:
     value = single(out)
-    if not isinstance(value, list) or len(value) != n:
+    if not isinstance(value, TensorValue):
         raise Mismatch(f"{label}: expected a torch tensor as the result")
     return value
+
+
+def _grad(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """A gradient the sandbox sent back, zeros where none flowed."""
+    return np.zeros(shape) if value is None else as_tensor(value, shape, what)
+
+
+def _modified(out: Output, originals: Sequence[np.ndarray]) -> bool:
+    """Did the call change one of its tensor inputs (``Case.report``) in place?"""
+    return len(out.after) != len(originals) or not all(
+        isinstance(got, TensorValue) and got.array.shape == want.shape and np.array_equal(got.array, want)
+        for got, want in zip(out.after, originals, strict=False))
 
 
 # --------------------------------------------------------------------------- perturbation
@@ -88,18 +112,20 @@ def perturb_cases(rng: np.random.Generator) -> list[Case]:
         judged = np.abs(np.abs(a32 + phi * np.tanh(raw32)) - 1.0) > 1e-5  # away from the clip's kink
         label = f"a random batch (shape {list(shape)}, phi={phi:.3g})"
 
-        def check(case: Case, out: Output, want=want, want_grad=want_grad, judged=judged, label=label) -> None:
-            value, grad, modified = _parts(out, 3, label)
-            got = as_array(value, want.shape, label)
+        def check(case: Case, out: Output, want=want, want_grad=want_grad, judged=judged, label=label,
+                  originals=(a32, raw32)) -> None:
+            got = as_tensor(_tensor_result(out, label), want.shape, label)
             expect_close(got, want, f"{label}: the perturbed actions", atol=2e-6, rtol=1e-5)
-            if modified is not False:
+            if _modified(out, originals):
                 raise Mismatch(f"{label}: the input tensors were modified (avoid in-place operations)")
-            got_grad = as_array(grad, want.shape, f"{label}: the gradient")
+            got_grad = _grad((out.grads + [None])[0], want.shape, f"{label}: the gradient")
             if not np.allclose(got_grad[judged], want_grad[judged], atol=1e-5, rtol=1e-4):
                 raise Mismatch(f"{label}: the gradient with respect to raw_perturbation is wrong (it must flow "
                                "through Φ·tanh(raw), and stop where the clip binds)")
 
-        cases.append(Case(label, (actions, raw, phi), check))
+        # raw_perturbation requires grad (the perturbation network's output): d Σ result / d raw comes back
+        args = (Tensor(actions), Tensor(raw, requires_grad=True), phi)
+        cases.append(Case(label, args, check, report=(0, 1), grads=(1,)))
     return cases
 
 
@@ -130,13 +156,16 @@ def target_cases(rng: np.random.Generator) -> list[Case]:
         label = f"a random batch (B={B}, n={n}, {int(terminated.sum())} terminal, lam={lam:.3g}, gamma={gamma:.3g})"
 
         def check(case: Case, out: Output, want=want, label=label, scale=scale) -> None:
-            value, carries = _parts(out, 2, label)
-            got = as_array(value, want.shape, label)
+            value = single(out)
+            got = as_tensor(value, want.shape, label, or_array=True)  # the visible check takes an array too
             expect_close(got, want, label, atol=1e-5 * scale, rtol=1e-5)
-            if carries is not False:
+            if isinstance(value, TensorValue) and value.requires_grad:
                 raise Mismatch(f"{label}: the target carries gradient (compute it under torch.no_grad() or detach it)")
 
-        cases.append(Case(label, (reward, terminated, q1, q2, lam, gamma), check))
+        # the critics' values require grad, as if computed with it: the target must not carry it
+        args = (Tensor(reward), Tensor(terminated), Tensor(q1, requires_grad=True), Tensor(q2, requires_grad=True),
+                lam, gamma)
+        cases.append(Case(label, args, check))
     return cases
 
 
@@ -168,26 +197,27 @@ def vae_cases(rng: np.random.Generator) -> list[Case]:
         label = f"a random batch (B={B}, A={A}, latent {L}, kl_weight={w:.3g})"
 
         def check(case: Case, out: Output, want=want, want_grads=want_grads, label=label, shapes=((B, A), (B, L))):
-            value, g_rec, g_mean, g_std = _parts(out, 4, label)
-            got = as_number(value, f"{label}: the loss (one number)")
+            got = float(as_tensor(_tensor_result(out, label), (), f"{label}: the loss (one number)"))
+            g_rec, g_mean, g_std = (out.grads + [None] * 3)[:3]
             if not math.isclose(got, want, rel_tol=1e-4, abs_tol=1e-5):
                 raise Mismatch(f"{label}: wrong loss")
             for g, w_g, shape, what in zip((g_rec, g_mean, g_std), want_grads, (shapes[0], shapes[1], shapes[1]),
                                            ("reconstruction", "mean", "log_std"), strict=True):
-                got_g = as_array(g, shape, f"{label}: the gradient with respect to {what}")
+                got_g = _grad(g, shape, f"{label}: the gradient with respect to {what}")
                 scale = max(1.0, float(np.abs(w_g).max()))
                 if not np.allclose(got_g, w_g, atol=1e-6 * scale, rtol=1e-3):
                     raise Mismatch(f"{label}: the gradient with respect to {what} is wrong (the loss must be "
                                    "differentiable, built with torch operations)")
 
-        cases.append(Case(label, (reconstruction, actions, mean, log_std, w), check))
+        # the decoder's and the encoder's outputs require grad; the actions are data
+        args = (Tensor(reconstruction, requires_grad=True), Tensor(actions), Tensor(mean, requires_grad=True),
+                Tensor(log_std, requires_grad=True), w)
+        cases.append(Case(label, args, check, grads=(0, 2, 3)))
     return cases
 
 
 QUESTIONS = [
-    GradedQuestion("test_perturb_actions", "grader_perturb_actions", perturb_cases, reference="perturb_actions",
-                   visible=checks.check_perturb_actions),
-    GradedQuestion("test_bcq_target", "grader_bcq_target", target_cases, reference="bcq_target",
-                   visible=checks.check_bcq_target),
-    GradedQuestion("test_vae_loss", "grader_vae_loss", vae_cases, reference="vae_loss", visible=checks.check_vae_loss),
+    GradedQuestion("test_perturb_actions", "perturb_actions", perturb_cases, visible=checks.check_perturb_actions),
+    GradedQuestion("test_bcq_target", "bcq_target", target_cases, visible=checks.check_bcq_target),
+    GradedQuestion("test_vae_loss", "vae_loss", vae_cases, visible=checks.check_vae_loss),
 ]

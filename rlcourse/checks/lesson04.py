@@ -12,83 +12,28 @@ every sampled row is one whole stored transition from the filled part of the buf
 indices are uniform (counts within six binomial standard errors), and the draws come from
 ``rng`` (one seed twice gives one batch, two seeds two batches).
 
-The hidden grader sends ``dqn_target`` float32 tensors and reads the tensor it returns; for
-the other answers :func:`expose_to_grader` defines three thin wrappers in the notebook's
-namespace (see its docstring).
+The hidden grader calls the student's functions themselves, on tensors, modules and arrays the
+sandbox builds from the grader's numbers; it reads back the returned tensor or batch, the TD
+loss's gradient and the networks after ``soft_update`` (autograder/lessons/04_dqn.py).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
 from rlcourse.checks import CheckFailed, call_student, expect_close, passed
 from rlcourse.checks.lesson03 import _check_target, _tensor
 
-#: The fields of a stored transition, in the order the grader's wrapper returns them.
+#: The fields of a stored transition.
 FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated")
 
 
 # ---------------------------------------------------------------------------------------
-# For the hardened grader
+# Helpers
 # ---------------------------------------------------------------------------------------
-
-
-def expose_to_grader(namespace: dict[str, Any]) -> None:
-    """Define ``grader_sample_batch``, ``grader_td_loss`` and ``grader_soft_update`` in a
-    notebook's namespace.
-
-    The hardened grader calls the student's functions on hidden inputs from outside the
-    notebook's process; it sends numpy arrays and reads back only plain data (numbers, arrays,
-    lists). Three of this lesson's functions do not fit that, and these wrappers translate.
-    They look the student's function up by name when called (so the latest definition counts)
-    and add no logic of their own: a wrong answer stays wrong, a correct one stays right.
-
-    - ``grader_sample_batch(storage, size, batch_size, rng)`` → the returned batch's fields as a
-      list, in the order of :data:`FIELDS` (a dict does not cross).
-    - ``grader_td_loss(q_values, actions, targets, loss)`` → ``[loss value, dloss/dq_values]``:
-      the arrays become tensors (float32, actions int64), ``q_values`` with ``requires_grad``; the
-      gradient is ``None`` when the returned loss is not a scalar tensor attached to q_values.
-    - ``grader_soft_update(target_params, online_params, tau)`` → ``[target after, online
-      after]``: each list of arrays becomes a module whose ``parameters()`` are those arrays
-      (float32; the target without gradients, as in the agent), the student's ``soft_update``
-      runs on the two modules, and their parameters are read back.
-    """
-
-    def student(name: str) -> Callable[..., Any]:
-        fn = namespace.get(name)
-        if not callable(fn):
-            raise NameError(f"{name} is not defined in the notebook")
-        return fn
-
-    def grader_sample_batch(storage: Any, size: Any, batch_size: Any, rng: Any) -> list[Any]:
-        batch = student("sample_batch")(storage, size, batch_size, rng)
-        return [batch[key] for key in FIELDS]
-
-    def grader_td_loss(q_values: Any, actions: Any, targets: Any, loss: str) -> list[Any]:
-        import torch
-
-        q = torch.tensor(q_values, dtype=torch.float32, requires_grad=True)
-        out = student("td_loss")(q, torch.as_tensor(actions, dtype=torch.int64),
-                                 torch.as_tensor(targets, dtype=torch.float32), loss=loss)
-        if not isinstance(out, torch.Tensor):
-            return [out, None]
-        grad = None
-        if out.ndim == 0 and out.requires_grad:
-            (grad,) = torch.autograd.grad(out, q, allow_unused=True)
-        return [out.detach().double().numpy(), None if grad is None else grad.double().numpy()]
-
-    def grader_soft_update(target_params: Any, online_params: Any, tau: Any) -> list[Any]:
-        target, online = params_module(target_params, False), params_module(online_params, True)
-        student("soft_update")(target, online, tau)
-        return [[p.detach().double().numpy() for p in net.parameters()] for net in (target, online)]
-
-    namespace["grader_sample_batch"] = grader_sample_batch
-    namespace["grader_td_loss"] = grader_td_loss
-    namespace["grader_soft_update"] = grader_soft_update
 
 
 def params_module(arrays, requires_grad: bool):
@@ -427,6 +372,5 @@ __all__ = [
     "check_soft_update",
     "check_td_loss",
     "example_storage",
-    "expose_to_grader",
     "params_module",
 ]

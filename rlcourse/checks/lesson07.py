@@ -12,84 +12,24 @@ implementation satisfies: the log-probability matches the action it came with, t
 are the pathwise ones of a = tanh(μ + σ·ε), the standardised noise ε looks standard normal
 (within five standard errors) and a seeded ``generator`` reproduces the draw.
 
-:func:`expose_to_grader` defines two plain-data wrappers for the hidden grader; it calls the
-other two torch functions on float32 tensors directly (autograder/lessons/07_sac.py).
+The hidden grader calls the student's functions themselves on float32 tensors (and a seeded
+``torch.Generator``) that the sandbox builds, and reads back the results and their gradients
+(autograder/lessons/07_sac.py).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
 from rlcourse.checks import CheckFailed, call_student, expect_close, passed
 from rlcourse.checks import check_inputs_unchanged as _check_unchanged
 from rlcourse.checks import float_tensor as _tensor
-from rlcourse.checks import input_grads as _grads
 from rlcourse.checks import tensor_result as _as_numpy
 
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
-
-# ---------------------------------------------------------------------------------------
-# For the hardened grader
-# ---------------------------------------------------------------------------------------
-
-
-def _plain(value) -> Any:
-    import torch
-
-    if isinstance(value, torch.Tensor):
-        return value.detach().double().numpy()
-    return value
-
-
-def expose_to_grader(namespace: dict[str, Any]) -> None:
-    """Define ``grader_sample_squashed_gaussian`` and ``grader_alpha_loss`` in a notebook's namespace.
-
-    The hardened grader calls the student's functions from outside the notebook's process and
-    can send and read back only plain data (numbers, numpy arrays). Two of this lesson's
-    functions need torch objects: ``sample_squashed_gaussian`` takes a ``torch.Generator`` and
-    its point is the gradient, and ``alpha_loss``'s is the gradient with respect to log α.
-    The wrappers look the student's function up by name when called (so the latest definition
-    counts) and translate:
-
-    - ``grader_sample_squashed_gaussian(mean, log_std, seed)`` → ``[a, log_prob, ∂Σa/∂mean,
-      ∂Σa/∂log_std, ∂Σlog_prob/∂mean, ∂Σlog_prob/∂log_std]`` with float32 tensors that require
-      grad, ``torch.Generator().manual_seed(seed)``, and zeros where no gradient flows;
-    - ``grader_alpha_loss(log_alpha, log_prob, target_entropy)`` → ``[loss, ∂loss/∂log_alpha,
-      ∂loss/∂log_prob]``, both inputs float32 tensors that require grad.
-
-    They add no logic of their own: a wrong answer stays wrong, and a correct one stays right.
-    """
-
-    def student(name: str) -> Callable[..., Any]:
-        fn = namespace.get(name)
-        if not callable(fn):
-            raise NameError(f"{name} is not defined in the notebook")
-        return fn
-
-    def grader_sample_squashed_gaussian(mean: Any, log_std: Any, seed: int) -> list[Any]:
-        import torch
-
-        m = torch.tensor(np.asarray(mean), dtype=torch.float32, requires_grad=True)
-        s = torch.tensor(np.asarray(log_std), dtype=torch.float32, requires_grad=True)
-        out = student("sample_squashed_gaussian")(m, s, torch.Generator().manual_seed(int(seed)))
-        action, log_prob = out
-        return [_plain(action), _plain(log_prob), *_grads(action, (m, s)), *_grads(log_prob, (m, s))]
-
-    def grader_alpha_loss(log_alpha: Any, log_prob: Any, target_entropy: float) -> list[Any]:
-        import torch
-
-        la = torch.tensor(float(log_alpha), dtype=torch.float32, requires_grad=True)
-        lp = torch.tensor(np.asarray(log_prob), dtype=torch.float32, requires_grad=True)
-        loss = student("alpha_loss")(la, lp, target_entropy)
-        return [_plain(loss), *_grads(loss, (la, lp))]
-
-    namespace["grader_sample_squashed_gaussian"] = grader_sample_squashed_gaussian
-    namespace["grader_alpha_loss"] = grader_alpha_loss
-
 
 # ---------------------------------------------------------------------------------------
 # Closed forms (float64 numpy) and helpers
@@ -475,7 +415,6 @@ __all__ = [
     "check_sample_squashed_gaussian",
     "check_soft_q_target",
     "check_squashed_gaussian_log_prob",
-    "expose_to_grader",
     "log1m_tanh2",
     "squashed_log_prob_np",
 ]

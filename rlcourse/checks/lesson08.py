@@ -13,8 +13,9 @@ quantile levels far from its jumps, or compare with ``scipy.stats.bootstrap`` wi
 standard errors of the resampling noise, so any correct implementation passes whatever order
 it draws its random numbers in.
 
-:func:`expose_to_grader` lets the hardened grader read the results of two functions whose
-values are not plain numbers (see its docstring).
+The hidden grader calls the student's functions themselves: the sandbox sends back
+``welch_ttest``'s ``.statistic``, ``.pvalue`` and ``.df``, and passes ``bootstrap_ci`` its
+``statistic`` by name (autograder/lessons/08_seed_variance.py).
 """
 
 from __future__ import annotations
@@ -29,56 +30,6 @@ import numpy as np
 import scipy.stats
 
 from rlcourse.checks import CheckFailed, call_student, passed
-
-# ---------------------------------------------------------------------------------------
-# For the hardened grader
-# ---------------------------------------------------------------------------------------
-
-#: Statistics the grader may ask ``bootstrap_ci`` to use, by name (it sends only data).
-GRADER_STATISTICS: dict[str, Callable[..., Any]] = {
-    "mean": np.mean,
-    "median": np.median,
-    "max": np.max,
-    # A function without an ``axis`` argument: it must be applied to one resample at a time.
-    # (Not a trimmed mean: that is the IQM, which this lesson asks students to write, and
-    # everything here is within reach of their code while it is scored.)
-    "midrange": lambda sample: float((np.min(sample) + np.max(sample)) / 2),
-}
-
-
-def expose_to_grader(namespace: dict[str, Any]) -> None:
-    """Define ``grader_welch_ttest`` and ``grader_bootstrap_ci`` in a notebook's namespace.
-
-    The hardened grader calls the student's functions on hidden inputs from outside the
-    notebook's process and can read back only plain data (numbers, arrays, lists). Two of this
-    lesson's functions do not fit that: ``welch_ttest`` returns a result *object*, and
-    ``bootstrap_ci`` takes a *function* (``statistic``). These two wrappers look the student's
-    function up by name when called (so the latest definition counts) and translate:
-
-    - ``grader_welch_ttest(a, b)`` → ``[result.statistic, result.pvalue, result.df]``, the raw
-      attribute values (the grader checks their types itself);
-    - ``grader_bootstrap_ci(x, statistic, **kwargs)`` → ``bootstrap_ci(x, f, **kwargs)`` with
-      ``f = GRADER_STATISTICS[statistic]``.
-
-    They add no logic of their own: a wrong answer stays wrong, and a correct one stays right.
-    """
-
-    def student(name: str) -> Callable[..., Any]:
-        fn = namespace.get(name)
-        if not callable(fn):
-            raise NameError(f"{name} is not defined in the notebook")
-        return fn
-
-    def grader_welch_ttest(a: Any, b: Any) -> list[Any]:
-        result = student("welch_ttest")(a, b)
-        return [result.statistic, result.pvalue, result.df]
-
-    def grader_bootstrap_ci(x: Any, statistic: str, **kwargs: Any) -> Any:
-        return student("bootstrap_ci")(x, GRADER_STATISTICS[statistic], **kwargs)
-
-    namespace["grader_welch_ttest"] = grader_welch_ttest
-    namespace["grader_bootstrap_ci"] = grader_bootstrap_ci
-
 
 # ---------------------------------------------------------------------------------------
 # Helpers
@@ -580,7 +531,6 @@ def check_seeds_needed(seeds_needed: Callable) -> None:
 
 
 __all__ = [
-    "GRADER_STATISTICS",
     "POWER_CASES",
     "SEEDS_CASES",
     "SKEWED",
@@ -590,5 +540,4 @@ __all__ = [
     "check_seeds_needed",
     "check_welch_power",
     "check_welch_ttest",
-    "expose_to_grader",
 ]

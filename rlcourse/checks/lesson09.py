@@ -10,8 +10,9 @@ a hint aimed at the likely mistake (the ratio upside down, λ or γ missing from
 confused with ρ̄, V(x_{s+1}) instead of v_{s+1} in the advantage, targets that carry gradient,
 a loss that is summed or has a sign flipped, ...).
 
-:func:`expose_to_grader` gives the hardened grader, which can only send and read back plain
-data, three thin wrappers that call the student's torch functions (see its docstring).
+The hidden grader calls the student's functions themselves on float32 tensors; the sandbox
+sends back the results, whether they require grad, the inputs after the call and the loss's
+gradients (autograder/lessons/09_impala.py).
 """
 
 from __future__ import annotations
@@ -24,91 +25,6 @@ import numpy as np
 
 from rlcourse.checks import CheckFailed, call_student, expect_close, passed
 from rlcourse.checks import float_tensor as _tensor
-from rlcourse.checks import input_grads as _grads
-
-# ---------------------------------------------------------------------------------------
-# For the hardened grader
-# ---------------------------------------------------------------------------------------
-
-
-def _plain(value: Any) -> Any:
-    import torch
-
-    if isinstance(value, torch.Tensor):
-        value = value.detach().double().numpy().copy()
-        return float(value) if value.shape == () else value
-    return value
-
-
-def _requires_grad(*values: Any) -> bool:
-    import torch
-
-    return any(isinstance(v, torch.Tensor) and v.requires_grad for v in values)
-
-
-def expose_to_grader(namespace: dict[str, Any]) -> None:
-    """Define ``grader_importance_weights``, ``grader_vtrace`` and ``grader_impala_loss`` in a
-    notebook's namespace.
-
-    The hardened grader calls the student's functions from outside the notebook's process and
-    can send and read back only plain data. This lesson's functions take torch tensors, and
-    part of their contract concerns gradients (importance weights and V-trace results are
-    constants; the loss must send gradient into the log-probabilities, the values and the
-    entropy, and none into the targets). Each wrapper looks the student's function up by name
-    when called (the latest definition counts), builds float32 tensors from the grader's arrays
-    (the ones a learner differentiates with ``requires_grad=True``), calls the function with the
-    arguments in the stub's order and returns plain data:
-
-    - ``grader_importance_weights(behaviour_log_probs, target_log_probs, clip)`` →
-      ``[weights, carries_grad]``;
-    - ``grader_vtrace(behaviour_log_probs, target_log_probs, rewards, discounts, values,
-      bootstrap_value, clip_rho, clip_pg_rho, lam)`` → ``[vs, pg_advantages, carries_grad,
-      modified_inputs]`` (or the single returned value when it is not a pair);
-    - ``grader_impala_loss(target_log_probs, entropy, values, vs, pg_advantages, value_coef,
-      entropy_coef)`` → ``[loss, d/d target_log_probs, d/d entropy, d/d values, d/d vs,
-      d/d pg_advantages]`` (zeros where no gradient flows).
-
-    They add no logic of their own: a wrong answer stays wrong, and a correct one stays right.
-    """
-
-    def student(name: str) -> Callable[..., Any]:
-        fn = namespace.get(name)
-        if not callable(fn):
-            raise NameError(f"{name} is not defined in the notebook")
-        return fn
-
-    def tensor(x: Any, grad: bool = False):
-        import torch
-
-        return torch.tensor(np.asarray(x, dtype=np.float64), dtype=torch.float32, requires_grad=grad)
-
-    def grader_importance_weights(behaviour_log_probs: Any, target_log_probs: Any, clip: Any = 1.0) -> list[Any]:
-        log_mu, log_pi = tensor(behaviour_log_probs), tensor(target_log_probs, grad=True)
-        out = student("importance_weights")(log_mu, log_pi, clip)
-        return [_plain(out), _requires_grad(out)]
-
-    def grader_vtrace(behaviour_log_probs: Any, target_log_probs: Any, rewards: Any, discounts: Any, values: Any,
-                      bootstrap_value: Any, clip_rho: float = 1.0, clip_pg_rho: float = 1.0,
-                      lam: float = 1.0) -> list[Any]:
-        args = [tensor(behaviour_log_probs), tensor(target_log_probs, grad=True), tensor(rewards),
-                tensor(discounts), tensor(values, grad=True), tensor(bootstrap_value, grad=True)]
-        before = [a.detach().clone() for a in args]
-        out = student("vtrace")(*args, clip_rho, clip_pg_rho, lam)
-        modified = any(not bool((a.detach() == b).all()) for a, b in zip(args, before, strict=True))
-        if isinstance(out, (tuple, list)) and len(out) == 2:
-            return [_plain(out[0]), _plain(out[1]), _requires_grad(*out), modified]
-        return [_plain(out)]
-
-    def grader_impala_loss(target_log_probs: Any, entropy: Any, values: Any, vs: Any, pg_advantages: Any,
-                           value_coef: float = 0.5, entropy_coef: float = 0.01) -> list[Any]:
-        inputs = [tensor(x, grad=True) for x in (target_log_probs, entropy, values, vs, pg_advantages)]
-        loss = student("impala_loss")(*inputs, value_coef, entropy_coef)
-        return [_plain(loss), *_grads(loss, inputs)]
-
-    namespace["grader_importance_weights"] = grader_importance_weights
-    namespace["grader_vtrace"] = grader_vtrace
-    namespace["grader_impala_loss"] = grader_impala_loss
-
 
 # ---------------------------------------------------------------------------------------
 # Helpers
@@ -140,6 +56,12 @@ def _as_numpy(got: Any, call: str, shape: tuple[int, ...], what: str) -> np.ndar
         raise CheckFailed(f"{call}: NaN or infinity in {what}: {_fmt(arr)}.\nHint: compute the ratio as "
                           "exp(log π − log μ); exp(log π) / exp(log μ) is 0/0 for very unlikely actions.")
     return arr
+
+
+def _requires_grad(*values: Any) -> bool:
+    import torch
+
+    return any(isinstance(v, torch.Tensor) and v.requires_grad for v in values)
 
 
 def _first_hint(got: np.ndarray, mistakes: list[tuple[str, Any]], default: str, atol: float = 1e-4) -> str:
@@ -496,6 +418,5 @@ __all__ = [
     "check_importance_weights",
     "check_impala_loss",
     "check_vtrace",
-    "expose_to_grader",
     "vtrace_double_sum",
 ]

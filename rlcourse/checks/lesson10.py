@@ -10,9 +10,9 @@ the expected and the returned values, and a hint aimed at the likely mistake (no
 λ on the wrong term, the maximum over samples taken per critic, a KL summed instead of
 averaged, log σ read as log σ², ...).
 
-:func:`expose_to_grader` gives the hardened grader, which can only send and read back plain
-data, three thin wrappers that call the student's torch functions and return values and
-gradients (see its docstring).
+The hidden grader calls the student's functions themselves on float32 tensors; the sandbox
+sends back the results, whether they require grad, the inputs after the call and the
+gradients a question needs (autograder/lessons/10_batch_rl.py).
 """
 
 from __future__ import annotations
@@ -26,86 +26,7 @@ import numpy as np
 from rlcourse.checks import CheckFailed, call_student, expect_close, passed
 from rlcourse.checks import check_inputs_unchanged as _check_unchanged
 from rlcourse.checks import float_tensor as _tensor
-from rlcourse.checks import input_grads as _grads
 from rlcourse.checks import tensor_result as _as_numpy
-
-# ---------------------------------------------------------------------------------------
-# For the hardened grader
-# ---------------------------------------------------------------------------------------
-
-
-def _plain(value: Any) -> Any:
-    import torch
-
-    if isinstance(value, torch.Tensor):
-        value = value.detach().double().numpy().copy()
-        return float(value) if value.shape == () else value
-    return value
-
-
-def expose_to_grader(namespace: dict[str, Any]) -> None:
-    """Define ``grader_perturb_actions``, ``grader_bcq_target`` and ``grader_vae_loss`` in a
-    notebook's namespace.
-
-    The hardened grader calls the student's functions from outside the notebook's process and
-    can send and read back only plain data (numbers, numpy arrays). This lesson's functions
-    take torch tensors, and part of their contract concerns gradients: the perturbation must
-    pass gradient to the perturbation network's raw output, the target must carry none, and
-    the VAE loss must be differentiable in the decoder's and encoder's outputs. Each wrapper
-    looks the student's function up by name when called (the latest definition counts), builds
-    float32 tensors from the grader's arrays, calls the function with the arguments in the
-    stub's order and returns plain data:
-
-    - ``grader_perturb_actions(actions, raw_perturbation, phi)`` → ``[perturbed, d Σperturbed /
-      d raw_perturbation, inputs_modified]`` (``raw_perturbation`` requires grad);
-    - ``grader_bcq_target(reward, terminated, next_q1, next_q2, lam, gamma)`` → ``[targets,
-      carries_grad]`` (``next_q1`` and ``next_q2`` require grad, as if computed with it);
-    - ``grader_vae_loss(reconstruction, actions, mean, log_std, kl_weight)`` → ``[loss,
-      d loss/d reconstruction, d loss/d mean, d loss/d log_std]`` (zeros where no gradient
-      flows).
-
-    They add no logic of their own: a wrong answer stays wrong, and a correct one stays right.
-    """
-
-    def student(name: str) -> Callable[..., Any]:
-        fn = namespace.get(name)
-        if not callable(fn):
-            raise NameError(f"{name} is not defined in the notebook")
-        return fn
-
-    def tensor(value: Any, grad: bool = False):
-        import torch
-
-        return torch.tensor(np.asarray(value, dtype=np.float64), dtype=torch.float32, requires_grad=grad)
-
-    def grader_perturb_actions(actions: Any, raw_perturbation: Any, phi: float) -> list[Any]:
-        import torch
-
-        a, raw = tensor(actions), tensor(raw_perturbation, grad=True)
-        before = (a.detach().clone(), raw.detach().clone())
-        out = student("perturb_actions")(a, raw, float(phi))
-        (grad,) = _grads(out, (raw,))
-        modified = not (torch.equal(a.detach(), before[0]) and torch.equal(raw.detach(), before[1]))
-        return [_plain(out), grad, bool(modified)]
-
-    def grader_bcq_target(reward: Any, terminated: Any, next_q1: Any, next_q2: Any, lam: float,
-                          gamma: float) -> list[Any]:
-        import torch
-
-        q1, q2 = tensor(next_q1, grad=True), tensor(next_q2, grad=True)
-        out = student("bcq_target")(tensor(reward), tensor(terminated), q1, q2, float(lam), float(gamma))
-        carries = bool(isinstance(out, torch.Tensor) and out.requires_grad)
-        return [_plain(out), carries]
-
-    def grader_vae_loss(reconstruction: Any, actions: Any, mean: Any, log_std: Any, kl_weight: float) -> list[Any]:
-        rec, m, s = tensor(reconstruction, grad=True), tensor(mean, grad=True), tensor(log_std, grad=True)
-        loss = student("vae_loss")(rec, tensor(actions), m, s, float(kl_weight))
-        return [_plain(loss), *_grads(loss, (rec, m, s))]
-
-    namespace["grader_perturb_actions"] = grader_perturb_actions
-    namespace["grader_bcq_target"] = grader_bcq_target
-    namespace["grader_vae_loss"] = grader_vae_loss
-
 
 # ---------------------------------------------------------------------------------------
 # Closed forms (numpy float64) and helpers
@@ -456,7 +377,6 @@ __all__ = [
     "check_bcq_target",
     "check_perturb_actions",
     "check_vae_loss",
-    "expose_to_grader",
     "gaussian_kl_np",
     "perturb_grad_np",
     "perturb_np",
