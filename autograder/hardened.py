@@ -234,7 +234,6 @@ def check_helpers(questions: list[GradedQuestion]) -> None:
             if name not in scored:
                 raise ValueError(f"{q.grade_id}: the stand-in for {name!r} ({target}) is not the function of an "
                                  "earlier question")
-        scored.add(q.function.removeprefix("grader_"))
         scored.add(q.function)
 
 
@@ -380,8 +379,7 @@ class _Context:
 def _answer_cells(cells: list[dict[str, Any]], questions: list[GradedQuestion]) -> dict[str, int]:
     out = {}
     for q in questions:
-        name = q.function.removeprefix("grader_")
-        pattern = re.compile(rf"^def\s+{re.escape(name)}\s*\(", re.M)
+        pattern = re.compile(rf"^def\s+{re.escape(q.function)}\s*\(", re.M)
         for i, cell in enumerate(cells):
             if cell["kind"] == "solution" and pattern.search(cell["source"]):
                 out[q.grade_id] = i
@@ -402,7 +400,7 @@ def _decide(q: GradedQuestion, cases: list[Case], context: _Context, max_score: 
     """The score, status and cause of one question from the scoring run."""
     result = context.result
     title = context.titles.get(q.grade_id, q.grade_id)
-    function = q.function.removeprefix("grader_")
+    function = q.function
     index = context.answer_cell.get(q.grade_id)
     own = context.cells[index]["id"] if index is not None else ""
     report = QuestionReport(q.grade_id, title, "autograded", max_score, 0.0, "failed", answer_cell=own)

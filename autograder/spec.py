@@ -155,8 +155,8 @@ class GradedQuestion:
     hint: str = ""
     reference: str = ""
     """The rlcourse function a submission must not call (default: ``function``). Set it when
-    the graded name is a notebook wrapper around the student's function, e.g. one that turns
-    a result object into plain data."""
+    rlcourse computes the answer under another name (lesson 04's ``sample_batch`` is
+    ``ReplayBuffer``'s sampling)."""
 
     helpers: tuple[str, ...] = ()
     """Earlier graded functions this one may call, as ``"name=module:attr"`` (or

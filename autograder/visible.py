@@ -42,9 +42,9 @@ def question_file(lesson: str) -> Path:
 
 
 def _names(question: GradedQuestion) -> tuple[str, ...]:
-    """What a test cell may call the question: its reference's name, or the notebook function
-    the grader calls (without the ``grader_`` of a wrapper the setup cell makes)."""
-    return question.reference_name, question.function, question.function.removeprefix("grader_")
+    """What a test cell may call the question: its reference's name or the notebook function
+    the grader calls."""
+    return question.reference_name, question.function
 
 
 def find_question(lesson: str, name: str) -> GradedQuestion:
