@@ -31,6 +31,7 @@ BENCHMARKS = {
     "impala_collapse": ("benchmarks.impala", ["collapse"]),
     "impala_scaling": ("benchmarks.impala", ["scaling"]),
     "bcq": ("benchmarks.bcq", []),
+    "sim_to_real": ("benchmarks.sim_to_real", []),
     "profile": ("benchmarks.profile", []),
 }
 

@@ -21,6 +21,13 @@ TUNED: dict[tuple[str, str], tuple[dict[str, Any], str]] = {
     ("ppo", "CartPole-v1"): ({"num_envs": 8, "n_steps": 32, "batch_size": 256, "n_epochs": 20, "gamma": 0.98,
                               "gae_lambda": 0.8, "learning_rate": 1e-3},
                              "RL Zoo's CartPole-v1 settings; checked by benchmarks.ppo, section 'PPO on CartPole-v1'"),
+    # CartPole-v1's, with observations standardised and a longer horizon: with CartPole-v1's settings a
+    # policy trained on randomised pole lengths often balanced but let the cart run off the track.
+    ("ppo", "rlcourse/CartPoleVariable-v0"): ({"num_envs": 8, "n_steps": 32, "batch_size": 256, "n_epochs": 20,
+                                                "gamma": 0.99, "gae_lambda": 0.8, "learning_rate": 1e-3,
+                                                "normalize_observations": True},
+                                               "benchmarks.sim_to_real, section 'Sim-to-real: PPO on cart-poles of "
+                                               "varied pole length, nominal vs domain-randomised'"),
 }
 
 
