@@ -143,8 +143,10 @@ def time_baseline(ref: str, subs: Path, out: Path) -> tuple[float, list[float], 
         try:
             script = Path(tmp) / "baseline.py"
             script.write_text(_BASELINE)
-            done = subprocess.run([sys.executable, str(script), str(tree), LESSON, str(subs), str(out)], cwd=tree,
-                                  check=True, capture_output=True, text=True)
+            # Sampled like this version's run (time_rlcourse): the sampler's CPU is a cost both pay.
+            with PeakMemory():
+                done = subprocess.run([sys.executable, str(script), str(tree), LESSON, str(subs), str(out)],
+                                      cwd=tree, check=True, capture_output=True, text=True)
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=REPO, capture_output=True)
     result = json.loads(done.stdout.strip().splitlines()[-1])
