@@ -611,6 +611,19 @@ def same_as(reference: Callable[..., Any], inputs: Sequence[tuple[Any, ...]], la
     return cases
 
 
+def gradient(value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """A gradient the sandbox sent back (``Case.grads``) as an array of ``shape``; zeros where
+    none flowed (None)."""
+    return np.zeros(shape) if value is None else as_tensor(value, shape, what)
+
+
+def modified(output: Output, originals: Sequence[np.ndarray]) -> bool:
+    """Did the call change one of its tensor arguments sent back by ``Case.report``?"""
+    return len(output.after) != len(originals) or not all(
+        isinstance(got, TensorValue) and got.array.shape == want.shape and np.array_equal(got.array, want)
+        for got, want in zip(output.after, originals, strict=False))
+
+
 def unchanged(output: Output, originals: Sequence[np.ndarray], what: str) -> None:
     if len(output.after) != len(originals):
         raise Mismatch(f"{what}: the inputs could not be read back after the call")
@@ -646,6 +659,8 @@ __all__ = [
     "decode_output",
     "encode",
     "expect_close",
+    "gradient",
+    "modified",
     "course_secret",
     "draw_cases",
     "find_spec",

@@ -64,18 +64,6 @@ def test_accelerations_are_gymnasiums_euler_step():
         np.testing.assert_allclose(ours, stepped, rtol=1e-9, atol=1e-9)
 
 
-def _log_env(env, transitions: int, seed: int) -> tuple[np.ndarray, ...]:
-    rng = np.random.default_rng(seed)
-    states, actions, next_states = [], [], []
-    obs, _ = env.reset(seed=seed)
-    while len(states) < transitions:
-        action = int(rng.integers(2))
-        next_obs, _, terminated, truncated, _ = env.step(action)
-        states.append(obs), actions.append(action), next_states.append(next_obs)
-        obs = env.reset()[0] if terminated or truncated else next_obs
-    return np.array(states), np.array(actions), np.array(next_states)
-
-
 @pytest.mark.parametrize("physics", [
     {"masscart": 1.0, "masspole": 0.1, "length": 0.5, "force_mag": 10.0, "gravity": 9.8},   # CartPole-v1's
     {"masscart": 2.0, "masspole": 0.4, "length": 0.8, "force_mag": 12.0, "gravity": 9.5},
@@ -83,7 +71,7 @@ def _log_env(env, transitions: int, seed: int) -> tuple[np.ndarray, ...]:
 ])
 def test_identification_recovers_the_noise_free_env_within_2_percent(physics):
     env = gym.make("rlcourse/CartPoleVariable-v0", **physics)
-    states, actions, next_states = _log_env(env, 300, seed=1)
+    states, actions, next_states = checks.log_random_actions(env, 300, seed=1)
     got = sim2real.identify_cartpole(states, actions, next_states, physics["force_mag"])
     for name in ("masscart", "masspole", "length", "gravity"):
         assert abs(got[name] - physics[name]) <= 0.02 * physics[name], (name, got, physics)

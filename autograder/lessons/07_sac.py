@@ -38,6 +38,7 @@ from autograder.spec import (
     TorchRng,
     as_tensor,
     expect_close,
+    gradient,
     single,
 )
 from rlcourse.checks import lesson07 as checks
@@ -108,7 +109,7 @@ def _parts(out: Output, shape: tuple[int, int], label: str) -> list[np.ndarray]:
     names = ["the action", "log_prob", "d action/d mean", "d action/d log_std", "d log_prob/d mean",
              "d log_prob/d log_std"]
     shapes = [shape, (B,), shape, shape, shape, shape]
-    return [np.zeros(s) if k >= 2 and v is None else as_tensor(v, s, f"{label}: {n}")
+    return [gradient(v, s, f"{label}: {n}") if k >= 2 else as_tensor(v, s, f"{label}: {n}")
             for k, (v, s, n) in enumerate(zip([*value, *out.grads], shapes, names, strict=True))]
 
 
@@ -216,7 +217,7 @@ def alpha_cases(rng: np.random.Generator) -> list[Case]:
             # no gradient reaching an input comes back as None: zero
             grad_alpha, grad_lp = out.grads
             grad = 0.0 if grad_alpha is None else float(as_tensor(grad_alpha, (), f"{label}: d loss/d log_alpha"))
-            grad_lp = np.zeros(n) if grad_lp is None else as_tensor(grad_lp, (n,), f"{label}: d loss/d log_prob")
+            grad_lp = gradient(grad_lp, (n,), f"{label}: d loss/d log_prob")
             if not math.isclose(loss, -log_alpha * inner, rel_tol=1e-4, abs_tol=1e-4):
                 raise Mismatch(f"{label}: the loss is wrong (-mean(log alpha * (log pi + target entropy)))")
             if not math.isclose(grad, -inner, rel_tol=1e-4, abs_tol=1e-4):

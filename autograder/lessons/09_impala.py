@@ -22,8 +22,6 @@ call (``Case.report``) and, for the loss, its gradients (``Case.grads``):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from autograder.spec import (
@@ -35,6 +33,8 @@ from autograder.spec import (
     TensorValue,
     as_tensor,
     expect_close,
+    gradient,
+    modified,
     single,
 )
 from rlcourse.checks import lesson09 as checks
@@ -43,18 +43,6 @@ from rlcourse.checks import lesson09 as checks
 def _float32(x: np.ndarray) -> np.ndarray:
     """What the student's function gets: the float32 value of a float64 input, as float64."""
     return np.asarray(x, dtype=np.float64).astype(np.float32).astype(np.float64)
-
-
-def _grad(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
-    """A gradient the sandbox sent back, zeros where none flowed."""
-    return np.zeros(shape) if value is None else as_tensor(value, shape, what)
-
-
-def _modified(out: Output, originals: Sequence[np.ndarray]) -> bool:
-    """Did the call change one of its tensor inputs (``Case.report``) in place?"""
-    return len(out.after) != len(originals) or not all(
-        isinstance(got, TensorValue) and got.array.shape == want.shape and np.array_equal(got.array, want)
-        for got, want in zip(out.after, originals, strict=False))
 
 
 # --------------------------------------------------------------------------- importance_weights
@@ -91,7 +79,7 @@ def weights_cases(rng: np.random.Generator) -> list[Case]:
             expect_close(got, want, label, atol=1e-6, rtol=1e-5)
             if weights.requires_grad:
                 raise Mismatch(f"{label}: the weights carry gradient (compute them under torch.no_grad())")
-            if _modified(out, originals):
+            if modified(out, originals):
                 raise Mismatch(f"{label}: the input tensors were modified")
 
         # target_log_probs requires grad, as the learner's do: the weights must not carry it
@@ -165,7 +153,7 @@ def vtrace_cases(rng: np.random.Generator) -> list[Case]:
                          f"{label}: pg_advantages", atol=1e-3, rtol=1e-4)
             if vs.requires_grad or adv.requires_grad:
                 raise Mismatch(f"{label}: vs or pg_advantages carry gradient (compute them under torch.no_grad())")
-            if _modified(out, originals):
+            if modified(out, originals):
                 raise Mismatch(f"{label}: the input tensors were modified")
 
         # log π, the values and the bootstrap value require grad, as the learner's do
@@ -201,10 +189,10 @@ def loss_cases(rng: np.random.Generator) -> list[Case]:
             if not np.isclose(got, want, rtol=1e-4, atol=1e-5):
                 raise Mismatch(f"{label}: the loss value is wrong")
             for g, w, what in zip(grads[:3], want_grads, ("log π", "the entropy", "the values"), strict=True):
-                expect_close(_grad(g, shape, f"{label}: d loss/d {what}"), w, f"{label}: d loss/d {what}",
+                expect_close(gradient(g, shape, f"{label}: d loss/d {what}"), w, f"{label}: d loss/d {what}",
                              atol=1e-7, rtol=1e-4)
             for g, what in zip(grads[3:], ("vs", "pg_advantages"), strict=True):
-                if np.any(_grad(g, shape, f"{label}: d loss/d {what}") != 0):
+                if np.any(gradient(g, shape, f"{label}: d loss/d {what}") != 0):
                     raise Mismatch(f"{label}: the loss sends gradient into {what} (detach it)")
 
         # every input requires grad: the gradients must reach the first three and not the targets

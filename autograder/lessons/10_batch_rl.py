@@ -25,7 +25,6 @@ tests/test_checks_lesson10.py).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -38,6 +37,8 @@ from autograder.spec import (
     TensorValue,
     as_tensor,
     expect_close,
+    gradient,
+    modified,
     single,
 )
 from rlcourse.checks import lesson10 as checks
@@ -60,18 +61,6 @@ def _tensor_result(out: Output, label: str) -> TensorValue:
     if not isinstance(value, TensorValue):
         raise Mismatch(f"{label}: expected a torch tensor as the result")
     return value
-
-
-def _grad(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
-    """A gradient the sandbox sent back, zeros where none flowed."""
-    return np.zeros(shape) if value is None else as_tensor(value, shape, what)
-
-
-def _modified(out: Output, originals: Sequence[np.ndarray]) -> bool:
-    """Did the call change one of its tensor inputs (``Case.report``) in place?"""
-    return len(out.after) != len(originals) or not all(
-        isinstance(got, TensorValue) and got.array.shape == want.shape and np.array_equal(got.array, want)
-        for got, want in zip(out.after, originals, strict=False))
 
 
 # --------------------------------------------------------------------------- perturbation
@@ -116,9 +105,9 @@ def perturb_cases(rng: np.random.Generator) -> list[Case]:
                   originals=(a32, raw32)) -> None:
             got = as_tensor(_tensor_result(out, label), want.shape, label)
             expect_close(got, want, f"{label}: the perturbed actions", atol=2e-6, rtol=1e-5)
-            if _modified(out, originals):
+            if modified(out, originals):
                 raise Mismatch(f"{label}: the input tensors were modified (avoid in-place operations)")
-            got_grad = _grad((out.grads + [None])[0], want.shape, f"{label}: the gradient")
+            got_grad = gradient((out.grads + [None])[0], want.shape, f"{label}: the gradient")
             if not np.allclose(got_grad[judged], want_grad[judged], atol=1e-5, rtol=1e-4):
                 raise Mismatch(f"{label}: the gradient with respect to raw_perturbation is wrong (it must flow "
                                "through Φ·tanh(raw), and stop where the clip binds)")
@@ -203,7 +192,7 @@ def vae_cases(rng: np.random.Generator) -> list[Case]:
                 raise Mismatch(f"{label}: wrong loss")
             for g, w_g, shape, what in zip((g_rec, g_mean, g_std), want_grads, (shapes[0], shapes[1], shapes[1]),
                                            ("reconstruction", "mean", "log_std"), strict=True):
-                got_g = _grad(g, shape, f"{label}: the gradient with respect to {what}")
+                got_g = gradient(g, shape, f"{label}: the gradient with respect to {what}")
                 scale = max(1.0, float(np.abs(w_g).max()))
                 if not np.allclose(got_g, w_g, atol=1e-6 * scale, rtol=1e-3):
                     raise Mismatch(f"{label}: the gradient with respect to {what} is wrong (the loss must be "

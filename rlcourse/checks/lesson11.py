@@ -7,8 +7,9 @@ question file (autograder/lessons/11_sim_to_real.py). Here:
   range, a fresh draw at every call (not one draw kept), the same draws for the same seed of the
   generator it is given (and others for another seed), and the share of draws below the range's
   geometric mean (half of them for a log-uniform range) or its midpoint (half, uniform);
-* :func:`check_identify_cartpole` runs the answer on a trajectory logged from gymnasium's own
-  CartPoleEnv with other physics (random actions, Euler steps): the estimates must come within
+* :func:`check_identify_cartpole` runs the answer on a trajectory logged from gymnasium's
+  CartPole dynamics with other physics (rlcourse.envs.physical; random actions, Euler steps): the
+  estimates must come within
   2% of the true masscart, masspole, length and gravity.
 
 Neither calls rlcourse.sim2real (the reference the hidden tests use).
@@ -95,17 +96,9 @@ _TRUE = {"masscart": 2.0, "masspole": 0.4, "length": 0.8, "gravity": 9.5}
 _FORCE = 12.0
 
 
-def logged_cartpole(physics: dict[str, float], force_mag: float, transitions: int, seed: int) -> tuple[np.ndarray, ...]:
-    """(states, actions, next_states) of ``transitions`` steps of gymnasium's CartPoleEnv with ``physics``
-    (random actions, a reset whenever the pole falls): what a log of the robot would hold."""
-    from gymnasium.envs.classic_control.cartpole import CartPoleEnv
-
-    env = CartPoleEnv()
-    for name, value in physics.items():
-        setattr(env, name, value)
-    env.force_mag = force_mag
-    env.total_mass = env.masscart + env.masspole     # gymnasium derives these in __init__ only
-    env.polemass_length = env.masspole * env.length
+def log_random_actions(env, transitions: int, seed: int) -> tuple[np.ndarray, ...]:
+    """(states, actions, next_states) of ``transitions`` steps of random actions on ``env``, a new
+    episode whenever one ends: what a log of the robot would hold."""
     rng = np.random.default_rng(seed)
     states, actions, next_states = [], [], []
     obs, _ = env.reset(seed=seed)
@@ -116,8 +109,18 @@ def logged_cartpole(physics: dict[str, float], force_mag: float, transitions: in
         actions.append(action)
         next_states.append(next_obs)
         obs = env.reset()[0] if terminated or truncated else next_obs
-    env.close()
     return np.array(states, dtype=np.float64), np.array(actions), np.array(next_states, dtype=np.float64)
+
+
+def logged_cartpole(physics: dict[str, float], force_mag: float, transitions: int, seed: int) -> tuple[np.ndarray, ...]:
+    """A log (:func:`log_random_actions`) of CartPole-v1's dynamics with ``physics`` and ``force_mag``."""
+    from rlcourse.envs.physical import CartPoleVariableEnv
+
+    env = CartPoleVariableEnv(**physics, force_mag=force_mag)
+    try:
+        return log_random_actions(env, transitions, seed)
+    finally:
+        env.close()
 
 
 def check_identify_cartpole(identify_cartpole: Callable) -> None:
@@ -160,4 +163,4 @@ def _identify_hint(wrong: dict[str, float], got: dict[str, Any]) -> str:
             "angles and velocities of the state the step started from.")
 
 
-__all__ = ["check_identify_cartpole", "check_sample_parameters", "logged_cartpole"]
+__all__ = ["check_identify_cartpole", "check_sample_parameters", "log_random_actions", "logged_cartpole"]
