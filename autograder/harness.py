@@ -451,6 +451,7 @@ class TorchParts:
         self.Module, self.Parameter, self.ParameterList = torch.nn.Module, torch.nn.Parameter, torch.nn.ParameterList
         self.parameters = torch.nn.Module.parameters
         self.built: dict[int, Any] = {}  # the modules decode_input made, by id (kept alive here)
+        self.originals: dict[int, tuple] = {}  # their Parameter objects as built, before student code ran
 
     def module(self, tensors: list[Any]) -> Any:
         """A ``torch.nn.Module`` whose ``parameters()`` are ``tensors``, in order (a network
@@ -458,6 +459,7 @@ class TorchParts:
         module = self.Module()
         module.params = self.ParameterList([self.Parameter(t, requires_grad=self.requires_grad(t)) for t in tensors])
         self.built[id(module)] = module
+        self.originals[id(module)] = tuple(module.params)
         return module
 
     def input_grads(self, result: Any, inputs: list[Any]) -> list[Any]:
@@ -531,7 +533,11 @@ class Encoder:
             if len(parameters) > MAX_ELEMENTS or not all(
                     self.type(p) in (self.torch.Tensor, self.torch.Parameter) for p in parameters):
                 return {"__reject__": "object"}
-            return {"__module__": [self.tensor(p) for p in parameters]}
+            # kept: each parameter is the object built (updated in place), not a replacement that
+            # anything holding the network, such as its optimizer, would not see
+            originals = self.torch.originals[id(value)]
+            kept = [i < len(originals) and p is originals[i] for i, p in enumerate(parameters)]
+            return {"__module__": [self.tensor(p) for p in parameters], "kept": kept}
         # The type's name is not sent: it is the student's text, and could carry hidden inputs.
         return {"__reject__": "object"}
 

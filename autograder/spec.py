@@ -100,9 +100,11 @@ class Output:
 
 @dataclass(frozen=True)
 class ModuleValue:
-    """A :class:`Module` argument after the call: its parameters, decoded (TensorValue)."""
+    """A :class:`Module` argument after the call: its parameters, decoded (TensorValue), and for
+    each whether it is still the Parameter object the module was built with."""
 
     parameters: list[Any]
+    kept: list[bool]
 
 
 @dataclass
@@ -434,8 +436,10 @@ def decode(value: Any, depth: int = 0) -> Any:
             if not all(type(i) is list and len(i) == 2 and type(i[0]) is str for i in items):
                 return Rejected("value")
             return {k: decode(v, depth + 1) for k, v in items}
-        if set(value) == {"__module__"} and type(value["__module__"]) is list:
-            return ModuleValue([decode(t, depth + 1) for t in value["__module__"]])
+        if (set(value) == {"__module__", "kept"} and type(value["__module__"]) is list
+                and type(value["kept"]) is list and all(type(k) is bool for k in value["kept"])
+                and len(value["kept"]) == len(value["__module__"])):
+            return ModuleValue([decode(t, depth + 1) for t in value["__module__"]], value["kept"])
         if set(value) == {"__reject__"}:
             return Rejected(_REJECTED.get(str(value["__reject__"]), "a value of another type"))
         if set(value) == {"__tensor__", "shape", "b64", "data", "requires_grad"}:

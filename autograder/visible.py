@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import os
+import reprlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -68,6 +69,27 @@ def _shown(value: Any) -> str:
     return repr(value)
 
 
+# A call whose inputs take more than this many characters (a grid world's transitions, a batch of
+# traces) shows its long inputs in brief, so that the returned value, the expected one and the hint
+# stay on the screen.
+_LONG_CALL = 400
+_BRIEF = reprlib.Repr()  # keyword arguments only from Python 3.12
+_BRIEF.maxlevel, _BRIEF.maxdict, _BRIEF.maxlist, _BRIEF.maxtuple, _BRIEF.maxother = 2, 4, 6, 6, 60
+
+
+def _shown_call(name: str, args: tuple) -> str:
+    shown = [_shown(a) for a in args]
+    if sum(map(len, shown)) > _LONG_CALL:
+        shown = [text if len(text) <= 120 else _brief(_plain(a)) for text, a in zip(shown, args, strict=True)]
+    return f"{name}({', '.join(shown)})"
+
+
+def _brief(value: Any) -> str:
+    if isinstance(value, np.ndarray):
+        return f"<{value.dtype} array of shape {value.shape}>"
+    return _BRIEF.repr(value)
+
+
 def _close(got: Any, want: Any, atol: float) -> bool:
     try:
         got_array = np.asarray(_plain(got), dtype=np.float64)
@@ -95,9 +117,8 @@ def run_examples(name: str, fn: Callable[..., Any], examples: Sequence[Example],
             if _close(got, mistake(*copy.deepcopy(example.args)), example.atol):
                 hint = mistake_hint
                 break
-        call = f"{name}({', '.join(_shown(a) for a in example.args)})"
-        raise CheckFailed(f"{call} returned {_shown(got)}, expected {_shown(example.expected)}."
-                          + (f"\nHint: {hint}" if hint else ""))
+        raise CheckFailed(f"{_shown_call(name, example.args)} returned {_shown(got)}, expected "
+                          f"{_shown(example.expected)}." + (f"\nHint: {hint}" if hint else ""))
     if not quiet:
         passed(f"{name}: {len(examples)} worked example{'s' if len(examples) != 1 else ''} right")
 

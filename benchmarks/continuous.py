@@ -125,7 +125,7 @@ def _median_crossing(results):
 
 
 def pendulum_verdict(ours: dict, sb3: dict, steps: int, busy: bool) -> str:
-    """The paragraph judging the Pendulum runs against issue 4, from their numbers: ``ours``
+    """The paragraph judging the Pendulum runs against their targets, from their numbers: ``ours``
     and ``sb3`` map an algo to its per-seed crossings ((step, wall seconds) or None); the
     targets are ≥ 4/5 of the seeds at −200 by ``steps`` (scaled to the seeds run) and a
     median wall time ≤ 60 s."""
@@ -144,7 +144,7 @@ def pendulum_verdict(ours: dict, sb3: dict, steps: int, busy: bool) -> str:
             ratios.append(f"{statistics.median(theirs) / wall:.1f}× ({algo.upper()})")
         elif sb3.get(algo):
             ratios.append(f"— ({algo.upper()}: no SB3 seed reached −200)")
-    text = "Verdicts against issue 4: " + "; ".join(parts) + "."
+    text = "Verdicts against the targets: " + "; ".join(parts) + "."
     if ratios:
         text += f" SB3, in the same run, needs {' and '.join(ratios)} our median wall time to −200."
     text += (" Other work shared the machine, so the wall times are upper bounds." if busy
@@ -436,11 +436,11 @@ MUJOCO_TARGETS = {
     # At 256-256 and batch 256 two torch threads run an update 1.7x faster than one on a
     # 2-core machine (the products are large enough to split); see "TD3 and SAC throughput".
     # The TD3 paper starts HalfCheetah with 10,000 steps of uniformly random actions (1,000 on
-    # the other tasks; Fujimoto et al. 2018, Sec. 6.1); with our default 1,000 a seed could stall
-    # below 1000 (2026-12-13 run: one of two seeds ended at 899).
+    # the other tasks; Fujimoto et al. 2018, Sec. 6.1); with our default 1,000 a seed can stall
+    # below 1000.
     "HalfCheetah-v5": ("td3", 100_000, 5000.0, {"torch_threads": 2, "learning_starts": 10_000}),
     # The paper's own settings (Sec. 6.1 and its appendix: 400-300 networks, Adam 1e-3 for both,
-    # batch 100), which gave its curve's 5514 at 100k steps on HalfCheetah-v1 (issue 4).
+    # batch 100), which gave its curve's 5514 at 100k steps on HalfCheetah-v1.
     "HalfCheetah-v5:paper": ("td3", 100_000, 5000.0, {"torch_threads": 2, "learning_starts": 10_000,
                                                       "hidden": (400, 300), "actor_lr": 1e-3, "critic_lr": 1e-3,
                                                       "batch_size": 100}),
@@ -456,7 +456,7 @@ MUJOCO_TARGETS = {
 }
 
 
-# Issue 4's wall-time limit per seed, minutes (HalfCheetah only), by env id.
+# The wall-time target per seed, minutes (HalfCheetah only), by env id.
 MUJOCO_WALL_LIMIT = {"HalfCheetah-v5": 15}
 
 

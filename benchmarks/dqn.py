@@ -1,12 +1,12 @@
 """DQN and Double DQN on CartPole-v1 (and Acrobot-v1), against stable-baselines3 in the same run.
 
-Measures, per seed, the first env step at which the mean of the last 20 *training* episodes
-reaches 475, and the wall time to that point; then throughput (env steps per second,
-training included) of rlcourse and SB3 with SB3's RL-Zoo CartPole settings (architecture,
-batch and update schedule identical), as a ratio. Both use one torch thread.
+With DQN's defaults: per seed, the first env step at which the mean of the last 20 *training*
+episodes reaches 475, and the wall time to that point, with SB3's RL-Zoo settings in the same run;
+the defaults on Acrobot-v1. ``--throughput``: env steps per second (training included) of rlcourse
+and SB3 with SB3's RL-Zoo CartPole settings (architecture, batch and update schedule identical), as
+a ratio. ``--fast-variants``: the sweep that chose the defaults. One torch thread throughout.
 
-    python -m benchmarks.dqn [--seeds 10] [--sb3-seeds 2] [--jobs 1] [--skip-acrobot]
-    python -m benchmarks.dqn --defaults [--seeds 10] [--sb3-seeds 2]   # the defaults against the targets
+    python -m benchmarks.dqn [--seeds 10] [--sb3-seeds 2] [--jobs 1] [--skip-acrobot]  # the defaults
     python -m benchmarks.dqn --fast-variants [--seeds 10]                # the sweep that chose them
     python -m benchmarks.dqn --throughput
 
@@ -40,12 +40,6 @@ ZOO_CARTPOLE = {
     # SB3's own defaults, spelled out because rlcourse's differ: hard target copy, Huber loss.
     "tau": 1.0, "loss": "huber", "max_grad_norm": 10.0,
 }
-
-
-# One gradient step and one Polyak step (τ = 0.005) per env step, on the defaults' network and
-# batch: DQN's defaults before the FAST preset's schedule became them. The main section's
-# CartPole rows; the defaults (a gradient step every 4 env steps) have their own section.
-EVERY_STEP = {"train_freq": 1, "learning_rate": 1e-3, "target_update_interval": 1, "tau": 0.005}
 
 
 def steps_to_threshold(steps, returns, wall, threshold=THRESHOLD, window=WINDOW):
@@ -146,8 +140,6 @@ def main(argv=None) -> None:
     parser.add_argument("--acrobot-seeds", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=1, help="rlcourse learning runs in parallel")
     parser.add_argument("--skip-acrobot", action="store_true")
-    parser.add_argument("--defaults", action="store_true",
-                        help="only the learning runs, with DQN's defaults, and the targets (own section of the doc)")
     parser.add_argument("--throughput", action="store_true",
                         help="only the paired env-steps/s runs against SB3 at its settings (own section of the doc)")
     parser.add_argument("--fast-variants", action="store_true",
@@ -155,72 +147,11 @@ def main(argv=None) -> None:
     parser.add_argument("--seed-offset", type=int, default=100,
                         help="with --fast-variants: first seed (held out from the other sections' 0..9)")
     args = parser.parse_args(argv)
-    if args.defaults:
-        return defaults_section(args)
     if args.throughput:
         return throughput_only(args)
     if args.fast_variants:
         return fast_variants(args)
-
-    from rlcourse.common.seeding import set_torch_threads
-
-    set_torch_threads(1)
-    rows, per_seed = [], []
-    jobs = [(algo, "CartPole-v1", args.steps, seed, EVERY_STEP) for algo in ("dqn", "ddqn")
-            for seed in range(args.seeds)]
-    if not args.skip_acrobot:
-        jobs += [("dqn", "Acrobot-v1", 100_000, seed, {}) for seed in range(args.acrobot_seeds)]
-    outcomes = dict(zip([job[:4] for job in jobs], run_jobs(jobs, args.jobs), strict=True))
-    for algo in ("dqn", "ddqn"):
-        results = [outcomes[(algo, "CartPole-v1", args.steps, seed)][0] for seed in range(args.seeds)]
-        print(algo, results, flush=True)
-        med_steps, med_wall = fmt_solved(results)
-        rows.append(f"| rlcourse `{algo}` with `EVERY_STEP` | {sum(r is not None for r in results)}/{args.seeds} | "
-                    f"{med_steps} | {med_wall} |")
-        per_seed.append(f"- {algo}: " + "; ".join(
-            f"{seed}: {r[0]:,} ({r[1]:.0f} s)" if r else f"{seed}: not solved" for seed, r in enumerate(results)))
-
-    sb3_note = ""
-    throughput = ""
-    try:
-        import stable_baselines3  # noqa: F401
-
-        have_sb3 = True
-    except ImportError:
-        have_sb3 = False
-        sb3_note = "\nstable-baselines3 is not installed (`pip install -e '.[bench]'`): SB3 rows skipped.\n"
-    if have_sb3:
-        rows.append(sb3_learning_row(sb3_learning_runs(args.steps, args.sb3_seeds)))
-        throughput = "\n" + paired_throughput(args.throughput_steps) + "\n"
-
-    acrobot = ""
-    if not args.skip_acrobot:
-        finals = [outcomes[("dqn", "Acrobot-v1", 100_000, seed)][1] for seed in range(args.acrobot_seeds)]
-        print("acrobot", finals, flush=True)
-        acrobot = (f"\nAcrobot-v1, DQN defaults, 100k steps, {args.acrobot_seeds} seeds: mean of the last 20 training "
-                   f"episodes {', '.join(f'{f:.0f}' for f in finals)} (target ≥ −100: "
-                   f"{sum(f >= -100 for f in finals)}/{args.acrobot_seeds}).\n")
-    parallel = (f" Learning runs {args.jobs} at a time (one per core), so their wall times include some "
-                "contention." if args.jobs > 1 else "")
-
-    body = f"""
-CartPole-v1: first env step at which the mean return of the last {WINDOW} training episodes reaches
-{THRESHOLD:.0f}, within {args.steps:,} steps; medians over the seeds that got there. One torch thread.{parallel}
-rlcourse runs with `benchmarks.dqn.EVERY_STEP` = {EVERY_STEP}: one gradient step and one target
-update per env step; the defaults (one of each every 4 env steps) are in "DQN and Double DQN defaults on CartPole-v1".
-
-| agent | seeds solved | median steps to threshold | median wall time to threshold |
-|---|---|---|---|
-{chr(10).join(rows)}
-
-Per seed (steps and wall time to threshold):
-
-{chr(10).join(per_seed)}
-{sb3_note}{throughput}{acrobot}
-Reproduce: `python -m benchmarks.dqn --seeds {args.seeds} --sb3-seeds {args.sb3_seeds} --jobs {args.jobs}`.
-"""
-    write_section("DQN and Double DQN on CartPole-v1", body)
-    print(body)
+    return defaults_section(args)
 
 
 def sb3_learning_runs(steps: int, seeds: int) -> list:
@@ -278,7 +209,7 @@ def defaults_vs_sb3(walls, sb3_runs) -> str:
 
 
 def throughput_only(args) -> None:
-    """The paired throughput alone, in its own section (the full run puts it in the main one)."""
+    """The paired throughput, in its own section."""
     from rlcourse.common.seeding import set_torch_threads
 
     try:
@@ -298,7 +229,8 @@ Reproduce: `python -m benchmarks.dqn --throughput --throughput-steps {args.throu
 
 
 def defaults_section(args) -> None:
-    """DQN and Double DQN with their defaults: the issue's 9-of-10 and wall-time targets."""
+    """DQN and Double DQN with their defaults against the 9-of-10 and wall-time targets, SB3 in the
+    same run, and the defaults on Acrobot-v1."""
     from rlcourse.common.seeding import set_torch_threads
     from rlcourse.dqn import DQNConfig
 
@@ -307,6 +239,8 @@ def defaults_section(args) -> None:
     schedule = {key: getattr(defaults, key) for key in ("hidden", "batch_size", "train_freq", "learning_rate",
                                                          "target_update_interval", "tau")}
     jobs = [(algo, "CartPole-v1", args.steps, seed, {}) for algo in ("dqn", "ddqn") for seed in range(args.seeds)]
+    if not args.skip_acrobot:
+        jobs += [("dqn", "Acrobot-v1", 100_000, seed, {}) for seed in range(args.acrobot_seeds)]
     outcomes = dict(zip([j[:4] for j in jobs], run_jobs(jobs, args.jobs), strict=True))
     rows, per_seed, walls = [], [], []
     for algo in ("dqn", "ddqn"):
@@ -332,15 +266,22 @@ def defaults_section(args) -> None:
             sb3_results = sb3_learning_runs(args.steps, args.sb3_seeds)
             rows.append(sb3_learning_row(sb3_results))
             sb3 = "\n" + defaults_vs_sb3(walls, sb3_results) + "\n"
+    acrobot = ""
+    if not args.skip_acrobot:
+        finals = [outcomes[("dqn", "Acrobot-v1", 100_000, seed)][1] for seed in range(args.acrobot_seeds)]
+        print("acrobot", finals, flush=True)
+        acrobot = (f"\nAcrobot-v1, DQN defaults, 100k steps, {args.acrobot_seeds} seeds: mean of the last {WINDOW} "
+                   f"training episodes {', '.join(f'{f:.0f}' for f in finals)} (target ≥ −100: "
+                   f"{sum(f >= -100 for f in finals)}/{args.acrobot_seeds}).\n")
     parallel = (f" Learning runs {args.jobs} at a time (one per core), so their wall times include some "
                 "contention." if args.jobs > 1 else " Runs one after another.")
     body = f"""
-DQN's defaults (`rlcourse.dqn.DQNConfig`), {schedule}: one gradient step every 4 env steps
-(`EVERY_STEP` takes one per env step), with a larger step size and a faster-moving target, so an env step costs a
-fraction of `EVERY_STEP`'s (its numbers are in "DQN and Double DQN on CartPole-v1"); chosen on seeds 100..109
-("DQN: variants of FAST on held-out seeds"), so the seeds below played no part in choosing them.
-CartPole-v1, the same criterion: first env step at which the mean return of the last {WINDOW}
-training episodes reaches {THRESHOLD:.0f}, within {args.steps:,} steps. One torch thread.{parallel}
+DQN's defaults (`rlcourse.dqn.DQNConfig`), {schedule}: one gradient step and one target update
+every 4 env steps (a gradient step costs many env steps on a CPU: "Where an update's time goes"),
+chosen on seeds 100..109 ("DQN: variants of FAST on held-out seeds"), so the seeds below played no
+part in choosing them.
+CartPole-v1: first env step at which the mean return of the last {WINDOW} training episodes reaches
+{THRESHOLD:.0f}, within {args.steps:,} steps; medians over the seeds that got there. One torch thread.{parallel}
 
 | agent | seeds solved | median steps to threshold | median wall time to threshold |
 |---|---|---|---|
@@ -351,22 +292,19 @@ Per seed (steps and wall time to threshold):
 {chr(10).join(per_seed)}
 
 {verdicts}
-{sb3}
-How much to read into the seed counts: a seed's outcome at these budgets is chaotic. `FAST_BEFORE`
-(64-64, batch 64) solved 9/10 and 8/10 of these seeds with one version of the code and 6/10
-and 5/10 with one that differed only in floating-point rounding (the first metric to differ did
-so in the 8th digit). Machines differ the same way: the matrix kernels, and so their rounding,
-differ between CPUs, and these settings solved 7/10 (dqn) and 10/10 (ddqn) of these seeds on another
-CPU. Ten seeds estimate a success rate, not a property of each seed.
+{sb3}{acrobot}
+A seed's outcome at these budgets is chaotic: a change in floating-point rounding alone (another CPU's
+matrix kernels, another torch) changes which seeds solve. Ten seeds estimate a success rate, not a
+property of each seed.
 
-Reproduce: `python -m benchmarks.dqn --defaults --seeds {args.seeds} --sb3-seeds {args.sb3_seeds} --jobs {args.jobs}`.
+Reproduce: `python -m benchmarks.dqn --seeds {args.seeds} --sb3-seeds {args.sb3_seeds} --jobs {args.jobs}`.
 """
     write_section("DQN and Double DQN defaults on CartPole-v1", body)
     print(body)
 
 
 
-# rlcourse.dqn.FAST (a preset, now gone) until 2026-12-14, the base of the variants below.
+# The preset rlcourse.dqn.FAST had before the sweep below (the preset is gone: its winner became the defaults).
 FAST_BEFORE = {"hidden": (64, 64), "batch_size": 64, "train_freq": 4, "learning_rate": 2.5e-3,
                "target_update_interval": 4, "tau": 0.05}
 # One change each to FAST_BEFORE, chosen for what could steady a run that learns from few

@@ -19,7 +19,7 @@ BENCHMARKS = {
     "ppo_learning": ("benchmarks.ppo", ["learning"]),
     "ppo_throughput": ("benchmarks.ppo", ["throughput"]),
     "dqn": ("benchmarks.dqn", []),
-    "dqn_defaults": ("benchmarks.dqn", ["--defaults"]),
+    "dqn_throughput": ("benchmarks.dqn", ["--throughput"]),
     "dqn_fast_variants": ("benchmarks.dqn", ["--fast-variants"]),
     "grading": ("benchmarks.grading", []),
     "seed_study": ("benchmarks.seed_study", []),

@@ -8,7 +8,7 @@ rlcourse.tuned's settings for that env id. Every policy is evaluated greedily wi
 seeds (:func:`rlcourse.evaluate.evaluate_across`, seed 0) at each half-length of a log-spaced grid
 over the range (plus the nominal 0.5) and on the "real robot" ``rlcourse/CartPoleReal-v0``.
 
-The claim checked (issue 26): the randomised policy's worst case over the grid is above the
+The claim checked: the randomised policy's worst case over the grid is above the
 nominal policy's, with a 95% bootstrap CI of the difference (over seeds) that excludes 0, while
 the nominal policy loses at least half its return somewhere in the range. Also reported: the
 price of robustness, the nominal policy's return minus the randomised one's at half-length 0.5.

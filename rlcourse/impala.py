@@ -328,9 +328,8 @@ class IMPALALearner(_CategoricalAgent):
         # Without the correction μ is taken to be π: every weight is 1 and V-trace reduces to
         # the on-policy n-step return (Espeholt et al. 2018, Remark 2; their "no correction").
         mu_log_probs = stack["log_probs"] if c.off_policy_correction else pi_log_probs
-        trace_clip = {"clip_c": c.clip_c} if c.clip_c != 1.0 else {}  # lesson 09's vtrace has c̄ = 1 built in
         vs, pg_adv = self.vtrace_fn(mu_log_probs, pi_log_probs, rewards, discounts, values[:-1].detach(),
-                                    values[-1].detach(), c.clip_rho, c.clip_pg_rho, c.vtrace_lambda, **trace_clip)
+                                    values[-1].detach(), c.clip_rho, c.clip_pg_rho, c.vtrace_lambda, c.clip_c)
         vs, pg_adv = torch.as_tensor(vs).detach(), torch.as_tensor(pg_adv).detach()
         if c.normalize_advantages:
             pg_adv = (pg_adv - pg_adv.mean()) / (pg_adv.std() + 1e-8)

@@ -1,6 +1,6 @@
 """The DQN benchmark's sections: the variants sweep keeps results as they finish and reuses
-them; the main section runs EVERY_STEP, the defaults section the defaults; verdicts follow the
-numbers. Training is replaced by a stand-in with made-up outcomes."""
+them; the main section runs the defaults on CartPole and Acrobot, with SB3 in the same run; verdicts
+follow the numbers. Training is replaced by a stand-in with made-up outcomes."""
 
 from __future__ import annotations
 
@@ -73,14 +73,17 @@ def test_defaults_section_reports_sb3_from_the_same_run_as_a_ratio(tmp_path, mon
 
     def fake_jobs(jobs, n_parallel):
         assert all(overrides == {} for *_, overrides in jobs)  # the defaults, nothing overridden
-        return [(outcome.get((algo, seed)), 400.0) for algo, _, _, seed, _ in jobs]
+        assert [(algo, env_id) for algo, env_id, *_ in jobs] == [("dqn", "CartPole-v1")] * 2 + [
+            ("ddqn", "CartPole-v1")] * 2 + [("dqn", "Acrobot-v1")] * 2
+        return [(outcome.get((algo, seed)), 400.0) if env_id == "CartPole-v1" else (None, -90.0 - seed)
+                for algo, env_id, _, seed, _ in jobs]
 
     # SB3: seed 0 solves at 60 s, seed 1 does not (the threshold is never reached).
     sb3_returns = iter([[500.0] * 20, [100.0] * 20])
     monkeypatch.setattr(bd, "run_jobs", fake_jobs)
     monkeypatch.setattr(bd, "run_sb3", lambda *a: (list(range(1000, 21_000, 1000)), next(sb3_returns),
                                                   [3.0 * i for i in range(1, 21)], 70.0))
-    bd.main(["--defaults", "--seeds", "2", "--sb3-seeds", "2"])
+    bd.main(["--seeds", "2", "--sb3-seeds", "2", "--acrobot-seeds", "2"])
     text = (tmp_path / "benchmarks.md").read_text()
     assert "## DQN and Double DQN defaults on CartPole-v1" in text
     assert "'train_freq': 4, 'learning_rate': 0.0025, 'target_update_interval': 4, 'tau': 0.05}" in text
@@ -90,28 +93,18 @@ def test_defaults_section_reports_sb3_from_the_same_run_as_a_ratio(tmp_path, mon
     assert "SB3's over the defaults': `dqn` 5.0×, `ddqn` 3.0×." in text
     assert "- dqn: 2/2 seeds solved (target ≥ 9/10), median wall time 12.0 s (target ≤ 15 s: met)" in text
     assert "- ddqn: 1/2 seeds solved (target ≥ 9/10), median wall time 20.0 s (target ≤ 15 s: not met)" in text
-    assert "--defaults --seeds 2 --sb3-seeds 2" in text
-
-
-def test_main_section_runs_every_step_on_cartpole_and_the_defaults_on_acrobot(tmp_path, monkeypatch):
-    monkeypatch.setattr(benchmarks.common, "RESULTS", tmp_path / "benchmarks.md")
-    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # not installed: no SB3 rows
-    seen = []
-
-    def fake_jobs(jobs, n_parallel):
-        seen.extend((algo, env_id, overrides) for algo, env_id, _, _, overrides in jobs)
-        return [((20_000 + 1000 * seed, 60.0 + seed), -80.0) if env_id == "CartPole-v1" else (None, -90.0 - seed)
-                for _, env_id, _, seed, _ in jobs]
-
-    monkeypatch.setattr(bd, "run_jobs", fake_jobs)
-    bd.main(["--seeds", "3", "--acrobot-seeds", "2"])
-    assert seen == ([("dqn", "CartPole-v1", bd.EVERY_STEP)] * 3 + [("ddqn", "CartPole-v1", bd.EVERY_STEP)] * 3
-                    + [("dqn", "Acrobot-v1", {})] * 2)
-    text = (tmp_path / "benchmarks.md").read_text()
-    assert "| rlcourse `dqn` with `EVERY_STEP` | 3/3 | 21,000 | 61.0 s |" in text
-    assert "| rlcourse `ddqn` with `EVERY_STEP` | 3/3 | 21,000 | 61.0 s |" in text
-    assert "SB3 rows skipped" in text
     assert "mean of the last 20 training episodes -90, -91 (target ≥ −100: 2/2)" in text
+    assert "`python -m benchmarks.dqn --seeds 2 --sb3-seeds 2 --jobs 1`" in text
+
+
+def test_without_sb3_the_section_says_so_and_has_no_sb3_row(tmp_path, monkeypatch):
+    monkeypatch.setattr(benchmarks.common, "RESULTS", tmp_path / "benchmarks.md")
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # not installed
+    monkeypatch.setattr(bd, "run_jobs", lambda jobs, n: [((20_000, 6.0), 480.0)] * len(jobs))
+    bd.main(["--seeds", "1", "--skip-acrobot"])
+    text = (tmp_path / "benchmarks.md").read_text()
+    assert "stable-baselines3 is not installed" in text and "stable-baselines3 DQN" not in text
+    assert "Acrobot" not in text and "| rlcourse `dqn` (defaults) | 1/1 | 20,000 | 6.0 s |" in text
 
 
 def test_defaults_vs_sb3_gives_a_lower_bound_when_sb3_solved_nothing():

@@ -99,6 +99,11 @@ def soft_new_parameters(target, online, tau):
         setattr(target.params, name, torch.nn.Parameter((tau * o + (1 - tau) * t).detach(), requires_grad=False))
 
 
+def soft_new_parameters_keeping_grad(target, online, tau):  # new objects, requires_grad as before: looks alike
+    for (name, t), o in zip(list(target.params.named_parameters()), online.parameters(), strict=True):
+        setattr(target.params, name, torch.nn.Parameter((tau * o + (1 - tau) * t).detach(), t.requires_grad))
+
+
 def schedule_unclipped(start, end, duration, step): return start + (end - start) * step / duration if duration else end
 def schedule_divides(start, end, duration, step): return start + (end - start) * min(1.0, step / duration)
 
@@ -127,6 +132,7 @@ WRONG = {
         Wrong(soft_swapped, ["swapped"]), Wrong(soft_rebinds, ["did not change", "in place"]),
         # the hidden cases see it where the target's parameters required grad (the new ones do not)
         Wrong(soft_new_parameters, ["replaced the target network's parameters"]),
+        Wrong(soft_new_parameters_keeping_grad, ["replaced the target network's parameters"]),
         Wrong(soft_moves_online, ["changed the online network"]),
         Wrong(soft_graph, ["autograd graph", "torch.no_grad()"]),
     ],

@@ -52,13 +52,13 @@ def weights_with_grad(behaviour_log_probs, target_log_probs, clip=1.0):
 
 # --- vtrace -----------------------------------------------------------------------------------------
 def vtrace_float64_loop(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value,
-                        clip_rho=1.0, clip_pg_rho=1.0, lam=1.0, forward=False):
+                        clip_rho=1.0, clip_pg_rho=1.0, lam=1.0, clip_c=1.0, forward=False):
     """Correct: the backward recursion in float64, on detached inputs, step by step (``forward``: the
     mistake of summing the past instead of the future)."""
     log_mu, log_pi, r, g, v, boot = (x.detach().double() for x in (behaviour_log_probs, target_log_probs, rewards,
                                                                     discounts, values, bootstrap_value))
     ratio = torch.exp(log_pi - log_mu)
-    rho, c, vs = ratio.clamp(max=clip_rho), lam * ratio.clamp(max=1.0), torch.empty_like(v)
+    rho, c, vs = ratio.clamp(max=clip_rho), lam * ratio.clamp(max=clip_c), torch.empty_like(v)
     if forward:
         acc, next_v = torch.zeros_like(boot), torch.cat([v[1:], boot[None]])
         for t in range(len(v)):
@@ -91,7 +91,7 @@ def vtrace_one_tensor(*args, **kwargs):
 
 def test_double_sum_is_the_reference_vtrace():
     """vtrace_double_sum, the visible checks' V-trace, agrees with rlcourse.impala.vtrace on random traces, also
-    with c̄ ≠ 1 (0.5 and 2; the notebook's vtrace has c̄ = 1, so the hidden cases cannot set it)."""
+    with c̄ ≠ 1 (0.5 and 2)."""
     for seed in range(5):
         case = checks._vtrace_case(9, 3, seed, 0.2, 0.9)
         for clip_rho, clip_pg_rho, lam, clip_c in [(1.0, 1.0, 1.0, 1.0), (0.5, 2.0, 0.7, 1.0), (3.0, 1.0, 0.0, 1.0),
@@ -140,6 +140,8 @@ WRONG = {
         Wrong(vtrace_one_tensor, ["expected a pair (vs, pg_advantages)"]),
         Wrong(lambda *args, **kwargs: tuple(x.reshape(-1) for x in impala.vtrace(*args, **kwargs)),
               ["shape", "[T, B]"]),
+        Wrong(lambda m, p, r, d, v, b, clip_rho=1.0, clip_pg_rho=1.0, lam=1.0, clip_c=1.0: impala.vtrace(
+            m, p, r, d, v, b, clip_rho, clip_pg_rho, lam), ["truncated at clip_c", "λ·min(c̄, π/μ)"]),  # c̄ ignored
     ],
     "impala_loss": [
         Wrong(SPEC["_loss_variant"](detach=False), ["sends gradient into", "detach"]),

@@ -54,3 +54,27 @@ def test_each_test_cell_checks_the_question_its_lesson_declares(lesson: str) -> 
         assert find_question(lesson, name).grade_id == meta["grade_id"]
         tested.add(meta["grade_id"])
     assert tested == set(questions)
+
+
+def test_a_failed_worked_example_shows_long_inputs_in_brief() -> None:
+    """A grid world's transitions or a batch of traces would push the returned value, the expected
+    one and the hint off the screen: past 400 characters of inputs, each long one is shown by its
+    dtype and shape; short ones, and the returned and expected values, in full."""
+    import numpy as np
+    import pytest
+
+    from autograder.spec import Example
+    from autograder.visible import run_examples
+    from rlcourse.checks import CheckFailed
+
+    transitions, values = np.full((16, 4, 16), 1 / 16), np.zeros(16)
+    example = Example((transitions, values, 0.9), np.ones(16), hint="back up every state")
+    with pytest.raises(CheckFailed) as failure:
+        run_examples("bellman_backup", lambda P, V, gamma: V, [example])
+    message = str(failure.value)
+    assert message.startswith("bellman_backup(<float64 array of shape (16, 4, 16)>, [0., 0.,")  # V: 16 numbers, kept
+    assert ", 0.9) returned [0., 0.," in message and "expected [1., 1.," in message
+    assert message.endswith("Hint: back up every state") and message.count("\n") < 6
+    short = Example((np.arange(3.0), 2.0), 1.0)
+    with pytest.raises(CheckFailed, match=r"^f\(\[0\., 1\., 2\.\], 2\.0\) returned 0, expected 1\.0\."):
+        run_examples("f", lambda x, k: 0, [short])

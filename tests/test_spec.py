@@ -254,6 +254,7 @@ def test_networks_dicts_result_objects_and_statistics_cross_as_plain_data() -> N
     assert [p.array.tolist() for p in target.parameters] == [[1.0, 2.0], [[0.5]]]
     assert target.parameters[1].requires_grad and not target.parameters[0].requires_grad
     assert [p.array.tolist() for p in other.parameters] == [[2.0, 4.0]]  # a second module, untouched
+    assert target.kept == [True, True] and other.kept == [True]  # updated in place: the same Parameter objects
     assert obj.error is None and obj.attributes == [1.5, 0.25] and isinstance(obj.returns[0], Rejected)
     assert [g.array.tolist() for g in parts.grads] == [[2.0, 2.0], [2.0, 6.0]]  # d Σ2x, d Σx²
     assert isinstance(parts.grads[0], TensorValue)

@@ -203,12 +203,12 @@ def test_the_learner_passes_its_clips_and_lambda_to_vtrace():
 
     env = gym.make("CartPole-v1")
     sent, _ = _collect_unrolls(2)
-    for clip_c, passed in [(1.0, {}), (0.5, {"clip_c": 0.5}), (2.0, {"clip_c": 2.0})]:
+    for clip_c in (1.0, 0.5, 2.0):
         config = IMPALAConfig(envs_per_actor=3, batch_size=6, clip_rho=1.5, clip_pg_rho=0.8, vtrace_lambda=0.9,
                               clip_c=clip_c)
         learner = IMPALALearner(env.observation_space, env.action_space, config, 10_000, 0, vtrace_fn=spy_vtrace)
         learner.update(sent, 100)
-        assert calls[-1] == ((1.5, 0.8, 0.9), passed)
+        assert calls[-1] == ((1.5, 0.8, 0.9, clip_c), {})  # ρ̄, ρ̄_pg, λ and c̄ in the reference's order
 
 
 def test_impala_loss_by_hand_and_the_learner_trains_on_the_plugged_in_loss():

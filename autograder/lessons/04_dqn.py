@@ -3,8 +3,8 @@ given (the course secret's). ``sample_batch`` (rlcourse samples in ``ReplayBuffe
 transition (found by its unique observation) from the filled rows; one large batch uniform within six binomial
 standard errors; one seed twice gives one batch, another seed another. ``dqn_target``, ``td_loss`` (value and
 gradient) and ``linear_schedule`` against rlcourse.dqn. ``soft_update`` on modules of float32 tensors, the target's
-requiring grad or not: updated, its ``requires_grad`` as before, the online net untouched (a new Parameter that
-keeps ``requires_grad`` only the visible check sees: the sandbox sends values, not identities)."""
+requiring grad or not: updated in place (each parameter still the object the module was built with, its
+``requires_grad`` as before), the online net untouched."""
 
 from __future__ import annotations
 
@@ -384,6 +384,8 @@ def soft_update_cases(rng: np.random.Generator) -> list[Case]:
             _soft_verdict(*([(as_tensor(p, w.shape, f"{label}: a parameter"), p.requires_grad)
                              for p, w in zip(v.parameters, before[0], strict=True)] for v in out.after),
                           before, tau, grad, label)
+            if not all(out.after[0].kept):
+                raise Mismatch(f"{label}: soft_update replaced the target network's parameters.\n{_IN_PLACE}")
 
         modules = (spec.Module(tuple(Tensor(p, requires_grad=grad) for p in before[0])),
                    spec.Module(tuple(Tensor(p, requires_grad=True) for p in before[1])))

@@ -9,8 +9,8 @@ learner differentiates require grad) and sends back the results as tensors, the 
 (``Case.report``) and the loss's gradients (``Case.grads``). importance_weights: [T, B] up to [32, 8], ratios
 from e^−3 to e^3, clip 1, None or 0.5 to 10, actions so unlikely under μ that exp(log π)/exp(log μ) is 0/0 in
 float32. vtrace: T from 1 to 64, B to 8, episode ends anywhere, γ from 0 to 1, ρ̄ and ρ̄_pg from 0.5 to 100 (set
-apart), λ from 0 to 1, on- and off-policy, with rlcourse's importance_weights in the notebook (c̄ is 1: the
-notebook's vtrace has no clip_c). impala_loss: the value and the gradients into log π, H and V (−A/N, −c_e/N,
+apart), c̄ 1 or, set apart from ρ̄, from 0.5 to 100, λ from 0 to 1, on- and off-policy, with rlcourse's
+importance_weights in the notebook. impala_loss: the value and the gradients into log π, H and V (−A/N, −c_e/N,
 −c_v(v_s − V)/N), none into v_s and A. Results are compared with rlcourse.impala's, in float32 tolerances.
 """
 
@@ -193,10 +193,10 @@ def _variant(**switches):
     clips and λ; ``no_bootstrap``: V(x_T) taken as 0), as float32 tensors: a typical mistake."""
 
     def vtrace(behaviour_log_probs, target_log_probs, rewards, discounts, values, bootstrap_value, clip_rho=1.0,
-               clip_pg_rho=1.0, lam=1.0):
+               clip_pg_rho=1.0, lam=1.0, clip_c=1.0):
         arrays = [x.detach().double().numpy() for x in (behaviour_log_probs, target_log_probs, rewards, discounts,
                                                         values, bootstrap_value)]
-        kwargs = dict(clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lam=lam)
+        kwargs = dict(clip_rho=clip_rho, clip_pg_rho=clip_pg_rho, lam=lam, clip_c=clip_c)
         kwargs.update({k: v(kwargs) if callable(v) else v for k, v in switches.items()})
         arrays[5] = arrays[5] * (0.0 if kwargs.pop("no_bootstrap", False) else 1.0)
         return tuple(torch.as_tensor(x, dtype=torch.float32) for x in checks.vtrace_double_sum(*arrays, **kwargs))
@@ -209,13 +209,13 @@ _VTRACE_DEFAULT = ("v_s − V(x_s) = δ_s + γ_s c_s (v_{s+1} − V(x_{s+1})) fr
                    "π/μ)·(r_s + γ_s v_{s+1} − V(x_s)), with v_T = bootstrap_value.")
 
 
-def _vtrace_example(label: str, case: dict, vs, advantages, clip_rho=1.0, clip_pg_rho=1.0, lam=1.0,
+def _vtrace_example(label: str, case: dict, vs, advantages, clip_rho=1.0, clip_pg_rho=1.0, lam=1.0, clip_c=1.0,
                     mistakes=None) -> Example:
     """A worked example of vtrace on ``case``'s [T, B] arrays (log π, V and V(x_T) requiring grad), with the
     mistakes it is the first to tell apart."""
     tensors = [_t(case[k], grad=k in ("log_pi", "values", "bootstrap_value")) for k in
                ("log_mu", "log_pi", "rewards", "discounts", "values", "bootstrap_value")]
-    return Example((*tensors, clip_rho, clip_pg_rho, lam), np.array([vs, advantages], dtype=float), atol=1e-4,
+    return Example((*tensors, clip_rho, clip_pg_rho, lam, clip_c), np.array([vs, advantages], dtype=float), atol=1e-4,
                    mistakes=mistakes or {}, hint=f"{label}: {_VTRACE_DEFAULT}")
 
 
@@ -224,6 +224,8 @@ def _trace(log_mu, log_pi, rewards, discounts, values, bootstrap_value) -> dict:
                 bootstrap_value=bootstrap_value)
 
 
+_C_AT_RHO = ("the traces c_i are truncated at clip_c (c̄), not at clip_rho: ρ̄ (clip_rho) only truncates the ρ_t in "
+             "δ_t (Remark 1 of the paper: ρ̄ chooses the fixed point, c̄ the speed of convergence).")
 # Off-policy, two steps: π/μ = 2 at t = 0 (ρ_0 = c_0 = 1 after truncation), 0.5 at t = 1 (ρ_1 = c_1 = 0.5);
 # r = [1, 1], γ = 0.9, V = [2, 2], V(x_2) = 2.
 _TWO_STEPS = _trace([[0.25], [0.5]], [[0.5], [0.25]], [[1.0], [1.0]], [[0.9], [0.9]], [[2.0], [2.0]], [2.0])
@@ -265,12 +267,16 @@ VTRACE = [
     _vtrace_example("the same two steps with clip_pg_rho = 2", _TWO_STEPS, [[3.16], [2.4]], [[2.32], [0.4]],
                     clip_pg_rho=2.0, mistakes={"the advantage is truncated at clip_pg_rho (ρ̄_pg), its own threshold, "
                                                "not at clip_rho.": _variant(pg_clip="rho")}),
+    # clip_rho = 1.5, clip_c = 2: ρ_0 = 1.5, δ_0 = 1.5·0.8 = 1.2, c_0 = min(2, 2) = 2, so v_0 = 2 + 1.2 + 0.9·2·0.4
+    # = 3.92 (v_1 = 2.4 and the advantages as before; c̄ = 1 would give 3.56, c̄ = ρ̄ = 1.5 3.74)
+    _vtrace_example("the same two steps with clip_rho = 1.5 and clip_c = 2", _TWO_STEPS, [[3.92], [2.4]],
+                    [[1.16], [0.4]], clip_rho=1.5, clip_c=2.0, mistakes={
+                        "the traces are truncated at clip_c (c̄): c_i = λ·min(c̄, π/μ), not λ·min(1, π/μ).":
+                            _variant(clip_c=1.0), _C_AT_RHO: _variant(clip_c=lambda kw: kw["clip_rho"])}),
     # random traces, against the double sum of eq. 1 (the first with clip_rho = 1.5 ≠ c̄)
     *(_vtrace_example(label, case, *checks.vtrace_double_sum(**case, clip_rho=clip_rho, clip_pg_rho=clip_pg_rho,
                                                              lam=lam), clip_rho, clip_pg_rho, lam, mistakes={
-        "the traces c_i are truncated at c̄ = 1, not at clip_rho: ρ̄ (clip_rho) only truncates the ρ_t in δ_t "
-        "(Remark 1 of the paper: ρ̄ chooses the fixed point, c̄ the speed of convergence).":
-            _variant(clip_c=lambda kw: kw["clip_rho"])} if k == 0 else None)
+        _C_AT_RHO: _variant(clip_c=lambda kw: kw["clip_rho"])} if k == 0 else None)
       for k, (label, case, clip_rho, clip_pg_rho, lam) in enumerate(checks.VTRACE_RANDOM)),
 ]
 
@@ -298,15 +304,19 @@ def vtrace_cases(rng: np.random.Generator) -> list[Case]:
         T, B = int(rng.choice([1, 2, int(rng.integers(3, 65))])), int(rng.integers(1, 9))
         on_policy, p_end = k % 6 == 0, float(rng.choice([0.0, 0.05, 0.3]))
         gamma = float(rng.choice([0.0, 0.9, 0.99, 1.0])) if k % 4 else 0.99
-        # (clip_rho, clip_pg_rho, lam): IMPALA's defaults, no truncation at all (100), λ = 0 and 1, then random
-        # thresholds from 0.5 to 100, the two set apart by a factor of at least 1.5 (so that one used for the
-        # other shows), and random λ
+        # (clip_rho, clip_pg_rho, lam, clip_c): IMPALA's defaults, no truncation at all (100), λ = 0 and 1, then
+        # random thresholds from 0.5 to 100, ρ̄_pg and c̄ (every other case; else 1) each set apart from ρ̄ by a
+        # factor of at least 1.5 (so that one used for the other shows), and random λ
         if k % 8 in (0, 4):
-            clip_rho, clip_pg_rho, lam = (1.0, 1.0, 1.0) if k % 8 == 0 else (100.0, 100.0, 1.0)
+            clip_rho, clip_pg_rho, lam, clip_c = (1.0, 1.0, 1.0, 1.0) if k % 8 == 0 else (100.0, 100.0, 1.0, 100.0)
         else:
-            clip_rho = clip_pg_rho = float(np.exp(rng.uniform(np.log(0.5), np.log(100.0))))
+            clip_rho = float(np.exp(rng.uniform(np.log(0.5), np.log(100.0))))
+            clip_pg_rho = clip_c = clip_rho
             while max(clip_rho, clip_pg_rho) < 1.5 * min(clip_rho, clip_pg_rho):
                 clip_pg_rho = float(np.exp(rng.uniform(np.log(0.5), np.log(100.0))))
+            while max(clip_rho, clip_c) < 1.5 * min(clip_rho, clip_c):
+                clip_c = float(np.exp(rng.uniform(np.log(0.5), np.log(100.0))))
+            clip_c = clip_c if k % 2 else 1.0
             lam = {2: 0.0, 6: 1.0}.get(k % 8, float(rng.uniform(0.3, 0.99)))
         log_mu = np.log(rng.uniform(0.02, 1.0, size=(T, B)))
         log_pi = log_mu.copy() if on_policy else log_mu + rng.uniform(-2.5, 2.5, size=(T, B))
@@ -316,15 +326,16 @@ def vtrace_cases(rng: np.random.Generator) -> list[Case]:
         bootstrap = float(rng.choice([1.0, 10.0, 50.0])) * rng.normal(size=B) / 5
         args = (log_mu, log_pi, rewards, discounts, values, bootstrap)
         with torch.no_grad():
-            vs, adv = reference(*(torch.as_tensor(a, dtype=torch.float32) for a in args), clip_rho, clip_pg_rho, lam)
+            vs, adv = reference(*(torch.as_tensor(a, dtype=torch.float32) for a in args), clip_rho, clip_pg_rho, lam,
+                                clip_c)
         label = (f"a random trace ([T, B] = [{T}, {B}], {'on' if on_policy else 'off'}-policy, "
                  f"{'episode ends, ' if p_end else ''}gamma={gamma:g}, clip_rho={clip_rho:g}, "
-                 f"clip_pg_rho={clip_pg_rho:g}, lam={lam:g})")
+                 f"clip_pg_rho={clip_pg_rho:g}, lam={lam:g}, clip_c={clip_c:g})")
         check = _tensors_check(label, {"vs": vs.double().numpy(), "pg_advantages": adv.double().numpy()},
                                [_float32(a) for a in args], 1e-3, 1e-4)
         # log π, the values and the bootstrap value require grad, as the learner's do
         tensors = tuple(Tensor(a, requires_grad=j in (1, 4, 5)) for j, a in enumerate(args))
-        cases.append(Case(label, (*tensors, clip_rho, clip_pg_rho, lam), check, report=tuple(range(6))))
+        cases.append(Case(label, (*tensors, clip_rho, clip_pg_rho, lam, clip_c), check, report=tuple(range(6))))
     return cases
 
 
