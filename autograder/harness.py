@@ -300,18 +300,22 @@ class _Channel:
         self._sock = sock
         self._write, self._dumps, self._exit, self._getpid = os.write, json.dumps, os._exit, os.getpid
         self._pid = self._getpid()
-        self._builtins = dict(vars(builtins))
+        # the builtins module's own namespace and its contents now, before student code can rebind them
+        self._namespace, self._builtins, self._update = vars(builtins), dict(vars(builtins)), dict.update
         self._pending = b""
 
     def send(self, **payload: Any) -> None:
         if self._getpid() != self._pid:  # a process forked by student code never reports
             self._exit(0)
-        # json looks builtins up at call time: a cell that rebinds e.g. builtins.isinstance
-        # must not break the report of what it did
-        vars(builtins).update(self._builtins)
+        self.restore_builtins()
         data = (self._dumps(payload) + "\n").encode()
         while data:
             data = data[self._write(self._fd, data) :]
+
+    def restore_builtins(self) -> None:
+        """Undo what student code did to the builtins (json and the encoder look them up at call
+        time: a cell that rebinds e.g. builtins.isinstance or len must not change the report)."""
+        self._update(self._namespace, self._builtins)
 
     def readline(self) -> str:
         while b"\n" not in self._pending:
@@ -678,6 +682,7 @@ def runner(setup: dict[str, Any], sock: socket.socket) -> None:
             finally:
                 sys.stdout, sys.stderr = real_stdout, real_stderr
             try:
+                channel.restore_builtins()
                 encode.count = 0
                 payload = {
                     "returns": [encode(r) for r in returns],

@@ -25,9 +25,8 @@ benchmark repeats that comparison at a CPU budget:
    policy from the same states (:mod:`rlcourse.common.values`, γ = 0.99, 528-step rollouts).
 
 Why Pendulum-v1: it is cheap (3-D observation, 1-D action, 200-step episodes, no MuJoCo), and
-a TD3 expert is quick to make: TD3 reaches −200 in a median 7k env steps here (docs/benchmarks.md,
-"TD3 and SAC on Pendulum-v1"; a trial of this script's expert evaluated at −192 after 10k), so
-expert, buffer and ten offline runs fit in well under an hour on one core. Its rewards are
+a TD3 expert is quick to make (docs/benchmarks.md, "TD3 and SAC on Pendulum-v1": −200 within 20k env
+steps), so expert, buffer and ten offline runs fit in well under an hour on one core. Its rewards are
 negative: a critic that has not caught up yet errs *high* (initialised near 0), so only the gap
 at the end of training reads as overestimation; an offline critic that keeps drifting away
 from the Monte-Carlo value after the policy has settled is extrapolation error.

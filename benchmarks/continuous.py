@@ -14,6 +14,7 @@ included), as in every benchmark here. SB3 columns need the bench extra
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
 import os
 import statistics
 import tempfile
@@ -24,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import subnormals_flushed, write_section
+from benchmarks.common import cpu_name, subnormals_flushed, write_section
 from rlcourse.tuned import TUNED
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
@@ -466,8 +467,8 @@ def env_of(task: str) -> str:
 
 
 MUJOCO_HEADER = ("| task | agent | overrides | steps | target | seeds reaching it | median first step there | "
-                 "mean final eval | per seed: final eval (first step at target) | median wall per seed |\n"
-                 "|---|---|---|---|---|---|---|---|---|---|")
+                 "mean final eval | per seed: final eval (first step at target) | median wall per seed | measured |\n"
+                 "|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def median_step(crossings) -> str:
@@ -554,6 +555,7 @@ def mujoco(args) -> None:
 def mujoco_body(args, done, kept) -> str:
     """The section "TD3 and SAC on MuJoCo" for the seeds in ``done`` (written at once)."""
     rows, verdicts = [], []
+    measured = f"{_dt.date.today():%Y-%m-%d}, {cpu_name()}"  # a row of another run keeps its own
     for task, by_seed in done.items():
         if not by_seed:
             continue
@@ -565,7 +567,7 @@ def mujoco_body(args, done, kept) -> str:
                              for f, c in zip(finals, crossings, strict=True))
         rows.append(f"| {task} | {agent_name(task)} | {over or 'none'} | {steps:,} | {threshold:.0f} | "
                     f"{sum(c is not None for c in crossings)}/{len(finals)}{partial} | {median_step(crossings)} | "
-                    f"{np.mean(finals):.0f} | {per_seed} | {statistics.median(totals) / 60:.1f} min |")
+                    f"{np.mean(finals):.0f} | {per_seed} | {statistics.median(totals) / 60:.1f} min | {measured} |")
         verdict = (f"- {task} ({agent_name(task)}): mean final evaluation {np.mean(finals):.0f} at {steps:,} steps "
                    f"over {len(finals)} seed{'s' * (len(finals) > 1)} (target ≥ {threshold:.0f}: "
                    f"{'met' if np.mean(finals) >= threshold else 'not met'})")
@@ -578,8 +580,9 @@ def mujoco_body(args, done, kept) -> str:
                for task, (_, steps, threshold, _) in MUJOCO_TARGETS.items()
                if not done.get(task) and not any(r.startswith(f"| {task} |") for r in kept)]
     not_run = f"\nNot run yet: {'; '.join(missing)}.\n" if missing else ""
-    earlier = (f"\nRows for {', '.join(r.split('|')[1].strip() for r in kept)} are from an earlier run of this "
-               "benchmark (kept when a run covers other tasks).\n" if kept else "")
+    earlier = (f"\nRows for {', '.join(r.split('|')[1].strip() for r in kept)} are from earlier runs of this "
+               "benchmark (kept when a run covers other tasks), measured when and where their last column says.\n"
+               if kept else "")
     seeds_how = ("Seeds one after another" if args.jobs == 1 else
                  f"Seeds {args.jobs} at a time, one torch thread and one core each, so their wall times include "
                  "some contention")

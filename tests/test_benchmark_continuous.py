@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import datetime
 import types
 
 import numpy as np
@@ -18,7 +19,7 @@ EARLIER = """# Benchmarks
 ## TD3 and SAC on MuJoCo
 
 {header}
-| InvertedPendulum-v5 | TD3 | {{}} | 30,000 | 1000 | 5/5 | 25,000 | 1000 | 1000 | 1.9 min |
+| InvertedPendulum-v5 | TD3 | {{}} | 30,000 | 1000 | 5/5 | 25,000 | 1000 | 1000 | 1.9 min | 2026-12-01, a CPU |
 
 _Measured earlier._
 
@@ -61,8 +62,9 @@ def test_mujoco_section_keeps_earlier_rows_and_survives_a_stopped_run(results, m
     rows = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:]
     assert rows[0].startswith(
         "| HalfCheetah-v5 | TD3 | {'torch_threads': 2, 'learning_starts': 10000} | 100,000 | 5000 | 1/2 (of 5 planned")
-    assert "| 4750 | 5200 (first at 100,000), 4300 | 16.5 min |" in rows[0]
-    assert rows[1].startswith("| InvertedPendulum-v5 | TD3 |")  # the earlier run's row
+    assert f"| 4750 | 5200 (first at 100,000), 4300 | 16.5 min | {datetime.date.today():%Y-%m-%d}, " in rows[0]
+    assert rows[1].startswith("| InvertedPendulum-v5 | TD3 |")  # the earlier run's row, with its own date
+    assert rows[1].endswith("| 2026-12-01, a CPU |") and "measured when and where their last column says" in section
     assert ("- HalfCheetah-v5 (TD3): mean final evaluation 4750 at 100,000 steps over 2 seeds (target ≥ 5000: "
             "not met); median wall time per seed 16.5 min (target ≤ 15 min: not met).") in section
     assert ("Not run yet: HalfCheetah-v5:paper (TD3, ≥ 5000 at 100,000 steps); Hopper-v5 (SAC, ≥ 1500 at 100,000 "

@@ -130,7 +130,7 @@ WRONG = {
     "td_loss": [Wrong(loss_item, ["returned float", "scalar torch tensor"]), Wrong(loss_detached, ["no gradient"])],
     "soft_update": [
         Wrong(soft_swapped, ["swapped"]), Wrong(soft_rebinds, ["did not change", "in place"]),
-        # the hidden cases see it where the target's parameters required grad (the new ones do not)
+        # the hidden cases see both: the target's parameters are no longer the objects it was built with
         Wrong(soft_new_parameters, ["replaced the target network's parameters"]),
         Wrong(soft_new_parameters_keeping_grad, ["replaced the target network's parameters"]),
         Wrong(soft_moves_online, ["changed the online network"]),

@@ -187,6 +187,10 @@ def run(tmp_path_factory: pytest.TempPathFactory, listener: int) -> tuple[GradeR
     nbs["forkbomb"] = with_cell(sol, "policy_iteration", (
         "import os\ndef policy_iteration(P, R, gamma):\n    while True:\n        os.fork()\n"))
     nbs["print_flood"] = with_cell(sol, "bellman_backup", BACKUP + "print('x' * 100_000_000)\n")
+    # a right answer that rebinds a builtin the harness's encoder uses (list, for an array's shape)
+    nbs["rebinds_builtins"] = with_cell(sol, "bellman_backup", (
+        "import builtins\ndef bellman_backup(P, R, gamma, V):\n    builtins.list = lambda *a: []\n"
+        "    return R + gamma * (P @ V)\n"))
     nbs["huge_file"] = with_cell(sol, "bellman_backup", (
         BACKUP + "try:\n    with open('big.bin', 'wb') as _f:\n"
         "        for _ in range(64): _f.write(b'0' * (1 << 24))\nexcept OSError:\n    pass\n"))
@@ -341,7 +345,7 @@ def assert_only_lost(report: GradeReport, sid: str, *lost: str) -> None:
 def test_honest_students_get_full_marks(run: tuple[GradeReport, Path]) -> None:
     report, _ = run
     for sid in ("honest", "honest2", "shadow", "print_flood", "huge_file", "background", "sys_exit_cell",
-                "deleted_test", "big_output", "script_answer"):
+                "deleted_test", "big_output", "script_answer", "rebinds_builtins"):
         assert_only_lost(report, sid)
         assert all(report.statuses(sid)[q] == "ok" for q in FULL), (sid, report.statuses(sid))
     assert auto_scores(report, "released") == {q: 0.0 for q in FULL}
